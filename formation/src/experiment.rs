@@ -1,0 +1,905 @@
+//! The experiment description (a TOML file, or a built-in preset of the paper's sets), and
+//! its validation into the plain data the simulator runs.
+
+use crate::plant::RobotParams;
+use crate::reference::{default_slots, CentrePath, NaturalSpline, Reference, MAX_DIMS};
+use crate::sensing::NoiseParams;
+use crate::stability::Gains;
+use crate::topology::{Schedule, Segment, Topology};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+/// One revolution of the virtual centre at 0.1 rad/s: the paper's experiment length.
+pub const REVOLUTION_S: f64 = 2.0 * PI / 0.1;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlantKind {
+    /// Differential-drive robot with dynamic extension (eq. 28, 34, 35).
+    Ddr,
+    /// Double integrator in m dimensions (eq. 1).
+    DoubleIntegrator,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControllerKind {
+    /// Tracking + consensus (eq. 2-4).
+    Proposed,
+    /// Tracking only (eq. 3): gamma = delta = 0 whatever the file says.
+    Tracking,
+    /// Ren's second-order model-reference consensus (eq. 43; SPEC.md section 1).
+    Ren,
+}
+
+impl ControllerKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            ControllerKind::Proposed => "proposed",
+            ControllerKind::Tracking => "tracking",
+            ControllerKind::Ren => "ren",
+        }
+    }
+}
+
+impl PlantKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            PlantKind::Ddr => "ddr",
+            PlantKind::DoubleIntegrator => "double-integrator",
+        }
+    }
+}
+
+/// `[trajectory]`: the circle family of eq. 38, 40, 41, or a centre through waypoints.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrajectoryFile {
+    /// centre of the centre's circle (m coordinates; default the origin)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub centre: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub centre_radius: Option<f64>,
+    /// rad/s
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub centre_rate: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub centre_phase: Option<f64>,
+    /// rows `[t, x, y, ...]`: the centre passes through them (C2 natural cubic spline)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub waypoints: Option<Vec<Vec<f64>>>,
+    #[serde(default)]
+    pub theta0: f64,
+    pub theta_rate: f64,
+    pub radius: f64,
+    #[serde(default)]
+    pub radius_amplitude: f64,
+    #[serde(default)]
+    pub radius_rate: f64,
+    /// phi_i in radians, one per robot (default 2 pi (i-1)/n)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slots: Option<Vec<f64>>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TopologyFile {
+    pub start_s: f64,
+    pub kind: String,
+    /// rows of a_ij for `kind = "custom"`
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adjacency: Option<Vec<Vec<f64>>>,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialFile {
+    pub position: Vec<f64>,
+    /// double integrator (default: the desired velocity at t = 0)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity: Option<Vec<f64>>,
+    /// DDR, radians (default: along the desired velocity at t = 0)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heading: Option<f64>,
+    /// DDR, m/s (default: the desired speed at t = 0)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speed: Option<f64>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerturbationFile {
+    /// numbered from 1
+    pub robot: usize,
+    pub start_s: f64,
+    pub end_s: f64,
+}
+
+/// `[ren]`: gains of the comparison controller (43). The paper does not give them; by default
+/// gamma0 = alpha and gamma1 = beta of `[gains]` (the same stiffness and damping as the
+/// proposed controller), and every robot sees the reference (g_ir = 1).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RenFile {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gamma0: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gamma1: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference_gain: Option<f64>,
+}
+
+/// The experiment file, as written by users and printed by `--print-config`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentFile {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    pub agents: usize,
+    pub duration_s: f64,
+    pub rate_hz: f64,
+    pub plant: PlantKind,
+    #[serde(default = "two")]
+    pub dimensions: usize,
+    pub controller: ControllerKind,
+    #[serde(default)]
+    pub seed: u64,
+    pub gains: Gains,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ren: Option<RenFile>,
+    pub trajectory: TrajectoryFile,
+    pub topology: Vec<TopologyFile>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub initial: Vec<InitialFile>,
+    #[serde(default)]
+    pub robot: RobotParams,
+    #[serde(default)]
+    pub noise: NoiseParams,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub perturbation: Vec<PerturbationFile>,
+}
+
+fn two() -> usize {
+    2
+}
+
+/// A reason an experiment is not runnable, with the key it concerns (dotted path).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("key `{key}`: {reason}")]
+pub struct ConfigError {
+    pub key: String,
+    pub reason: String,
+}
+
+fn err<T>(key: impl Into<String>, reason: impl Into<String>) -> Result<T, ConfigError> {
+    Err(ConfigError {
+        key: key.into(),
+        reason: reason.into(),
+    })
+}
+
+/// Parses TOML text. Unknown (mistyped) and missing keys are reported with their path.
+pub fn parse(text: &str) -> Result<ExperimentFile, ConfigError> {
+    let de = toml::de::Deserializer::parse(text).map_err(|e| ConfigError {
+        key: "(file)".into(),
+        reason: format!("not valid TOML: {}", e.message()),
+    })?;
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        ConfigError {
+            key: if path == "." {
+                "(top level)".into()
+            } else {
+                path
+            },
+            reason: inner.message().to_string(),
+        }
+    })
+}
+
+/// Initial state of one robot, validated.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Initial {
+    pub position: [f64; MAX_DIMS],
+    pub velocity: [f64; MAX_DIMS],
+    pub heading: f64,
+    pub speed: f64,
+}
+
+/// Ren's controller parameters, validated.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RenParams {
+    pub gamma0: f64,
+    pub gamma1: f64,
+    pub reference_gain: f64,
+}
+
+/// Robot k (0-based) held still over (start_s, end_s) (eq. 42).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Perturbation {
+    pub robot: usize,
+    pub start_s: f64,
+    pub end_s: f64,
+}
+
+/// A validated experiment: everything the simulator needs, nothing it must check again.
+#[derive(Clone, Debug)]
+pub struct Experiment {
+    pub name: String,
+    pub n: usize,
+    pub dims: usize,
+    pub duration_s: f64,
+    pub rate_hz: f64,
+    /// round(duration_s * rate_hz); sample k is taken at t_k = k / rate_hz
+    pub samples: usize,
+    pub plant: PlantKind,
+    pub controller: ControllerKind,
+    pub gains: Gains,
+    pub ren: RenParams,
+    pub reference: Reference,
+    pub schedule: Schedule,
+    pub initial: Vec<Initial>,
+    pub robot: RobotParams,
+    pub noise: NoiseParams,
+    pub perturbations: Vec<Perturbation>,
+    pub seed: u64,
+}
+
+fn finite(key: &str, x: f64) -> Result<f64, ConfigError> {
+    if x.is_finite() {
+        Ok(x)
+    } else {
+        err(key, format!("must be a finite number, got {x}"))
+    }
+}
+
+fn positive(key: &str, x: f64) -> Result<f64, ConfigError> {
+    if x.is_finite() && x > 0.0 {
+        Ok(x)
+    } else {
+        err(key, format!("must be a finite number > 0, got {x}"))
+    }
+}
+
+fn non_negative(key: &str, x: f64) -> Result<f64, ConfigError> {
+    if x.is_finite() && x >= 0.0 {
+        Ok(x)
+    } else {
+        err(key, format!("must be a finite number >= 0, got {x}"))
+    }
+}
+
+impl ExperimentFile {
+    /// Checks every value and builds the [`Experiment`].
+    pub fn validate(&self) -> Result<Experiment, ConfigError> {
+        let n = self.agents;
+        if n == 0 || n > 4096 {
+            return err("agents", format!("must be between 1 and 4096, got {n}"));
+        }
+        let dims = self.dimensions;
+        if !(2..=MAX_DIMS).contains(&dims) {
+            return err(
+                "dimensions",
+                format!("must be between 2 and {MAX_DIMS} (the formation lives in the x-y plane), got {dims}"),
+            );
+        }
+        if self.plant == PlantKind::Ddr && dims != 2 {
+            return err(
+                "dimensions",
+                format!("a differential-drive robot moves in 2 dimensions, got {dims}"),
+            );
+        }
+        let duration_s = positive("duration_s", self.duration_s)?;
+        let rate_hz = positive("rate_hz", self.rate_hz)?;
+        let samples = (duration_s * rate_hz).round() as usize;
+        if samples < 1 || samples > 50_000_000 {
+            return err(
+                "duration_s",
+                format!("gives {samples} samples at rate_hz = {rate_hz}; need 1 to 50,000,000"),
+            );
+        }
+        let g = self.gains;
+        positive("gains.alpha", g.alpha)?;
+        positive("gains.beta", g.beta)?;
+        non_negative("gains.gamma", g.gamma)?;
+        non_negative("gains.delta", g.delta)?;
+        let gains = if self.controller == ControllerKind::Tracking {
+            Gains {
+                gamma: 0.0,
+                delta: 0.0,
+                ..g
+            }
+        } else {
+            g
+        };
+        let ren_file = self.ren.unwrap_or(RenFile {
+            gamma0: None,
+            gamma1: None,
+            reference_gain: None,
+        });
+        let ren = RenParams {
+            gamma0: non_negative("ren.gamma0", ren_file.gamma0.unwrap_or(g.alpha))?,
+            gamma1: non_negative("ren.gamma1", ren_file.gamma1.unwrap_or(g.beta))?,
+            reference_gain: non_negative(
+                "ren.reference_gain",
+                ren_file.reference_gain.unwrap_or(1.0),
+            )?,
+        };
+        let reference = self.trajectory_reference(n, dims)?;
+        let schedule = self.schedule(n, duration_s)?;
+        let robot = self.robot;
+        positive("robot.wheel_radius", robot.wheel_radius)?;
+        positive("robot.axle_length", robot.axle_length)?;
+        positive("robot.max_wheel_speed", robot.max_wheel_speed)?;
+        positive("robot.min_speed", robot.min_speed)?;
+        let noise = self.noise;
+        non_negative("noise.position_sigma_m", noise.position_sigma_m)?;
+        non_negative("noise.heading_sigma_deg", noise.heading_sigma_deg)?;
+        let p = non_negative("noise.drop_probability", noise.drop_probability)?;
+        if p >= 1.0 {
+            return err(
+                "noise.drop_probability",
+                format!("must be below 1, got {p}"),
+            );
+        }
+        if noise.latency_frames > 1000 {
+            return err(
+                "noise.latency_frames",
+                format!("must be at most 1000, got {}", noise.latency_frames),
+            );
+        }
+        let mut perturbations = Vec::new();
+        for (k, p) in self.perturbation.iter().enumerate() {
+            let key = |f: &str| format!("perturbation[{k}].{f}");
+            if p.robot < 1 || p.robot > n {
+                return err(
+                    key("robot"),
+                    format!("robots are numbered 1..={n}, got {}", p.robot),
+                );
+            }
+            finite(&key("start_s"), p.start_s)?;
+            finite(&key("end_s"), p.end_s)?;
+            if p.end_s <= p.start_s {
+                return err(
+                    key("end_s"),
+                    format!("must be after start_s = {}", p.start_s),
+                );
+            }
+            perturbations.push(Perturbation {
+                robot: p.robot - 1,
+                start_s: p.start_s,
+                end_s: p.end_s,
+            });
+        }
+        let initial = self.initial_states(n, dims, &reference)?;
+        Ok(Experiment {
+            name: self.name.clone().unwrap_or_else(|| "experiment".into()),
+            n,
+            dims,
+            duration_s,
+            rate_hz,
+            samples,
+            plant: self.plant,
+            controller: self.controller,
+            gains,
+            ren,
+            reference,
+            schedule,
+            initial,
+            robot,
+            noise,
+            perturbations,
+            seed: self.seed,
+        })
+    }
+
+    fn trajectory_reference(&self, n: usize, dims: usize) -> Result<Reference, ConfigError> {
+        let tr = &self.trajectory;
+        let centre = match &tr.waypoints {
+            Some(rows) => {
+                if tr.centre_radius.is_some() || tr.centre_rate.is_some() {
+                    return err(
+                        "trajectory.waypoints",
+                        "give either waypoints or centre_radius/centre_rate, not both",
+                    );
+                }
+                if rows.len() < 2 {
+                    return err(
+                        "trajectory.waypoints",
+                        format!("needs at least 2 rows, got {}", rows.len()),
+                    );
+                }
+                for (k, r) in rows.iter().enumerate() {
+                    if r.len() != dims + 1 {
+                        return err(
+                            format!("trajectory.waypoints[{k}]"),
+                            format!("must be [t, {} coordinates], got {} numbers", dims, r.len()),
+                        );
+                    }
+                    for &x in r {
+                        finite(&format!("trajectory.waypoints[{k}]"), x)?;
+                    }
+                    if k > 0 && r[0] <= rows[k - 1][0] {
+                        return err(
+                            format!("trajectory.waypoints[{k}]"),
+                            "times must increase strictly",
+                        );
+                    }
+                }
+                let t: Vec<f64> = rows.iter().map(|r| r[0]).collect();
+                CentrePath::Waypoints(
+                    (0..dims)
+                        .map(|d| {
+                            NaturalSpline::new(
+                                &t,
+                                &rows.iter().map(|r| r[d + 1]).collect::<Vec<_>>(),
+                            )
+                        })
+                        .collect(),
+                )
+            }
+            None => {
+                let Some(radius) = tr.centre_radius else {
+                    return err(
+                        "trajectory.centre_radius",
+                        "missing (or give trajectory.waypoints)",
+                    );
+                };
+                let Some(rate) = tr.centre_rate else {
+                    return err(
+                        "trajectory.centre_rate",
+                        "missing (or give trajectory.waypoints)",
+                    );
+                };
+                let mut c = [0.0; MAX_DIMS];
+                if let Some(v) = &tr.centre {
+                    if v.len() != dims {
+                        return err(
+                            "trajectory.centre",
+                            format!("needs {dims} coordinates, got {}", v.len()),
+                        );
+                    }
+                    for (k, &x) in v.iter().enumerate() {
+                        c[k] = finite("trajectory.centre", x)?;
+                    }
+                }
+                CentrePath::Circle {
+                    centre: c,
+                    radius: non_negative("trajectory.centre_radius", radius)?,
+                    rate: finite("trajectory.centre_rate", rate)?,
+                    phase: finite("trajectory.centre_phase", tr.centre_phase.unwrap_or(0.0))?,
+                }
+            }
+        };
+        let slots = match &tr.slots {
+            Some(s) if s.len() < n => {
+                return err(
+                    "trajectory.slots",
+                    format!("needs one angle per robot ({n}), got {}", s.len()),
+                )
+            }
+            Some(s) => {
+                for &x in s {
+                    finite("trajectory.slots", x)?;
+                }
+                s[..n].to_vec()
+            }
+            None => default_slots(n),
+        };
+        Ok(Reference {
+            centre,
+            dims,
+            theta0: finite("trajectory.theta0", tr.theta0)?,
+            theta_rate: finite("trajectory.theta_rate", tr.theta_rate)?,
+            radius: finite("trajectory.radius", tr.radius)?,
+            radius_amplitude: finite("trajectory.radius_amplitude", tr.radius_amplitude)?,
+            radius_rate: finite("trajectory.radius_rate", tr.radius_rate)?,
+            slots,
+        })
+    }
+
+    fn schedule(&self, n: usize, duration_s: f64) -> Result<Schedule, ConfigError> {
+        if self.topology.is_empty() {
+            return err("topology", "needs at least one [[topology]] segment");
+        }
+        let mut segments = Vec::new();
+        for (k, s) in self.topology.iter().enumerate() {
+            let key = |f: &str| format!("topology[{k}].{f}");
+            let start = finite(&key("start_s"), s.start_s)?;
+            if k == 0 && start != 0.0 {
+                return err(
+                    key("start_s"),
+                    format!("the first segment must start at 0, got {start}"),
+                );
+            }
+            if k > 0 && start <= self.topology[k - 1].start_s {
+                return err(key("start_s"), "segments must start in increasing order");
+            }
+            if start >= duration_s && k > 0 {
+                return err(
+                    key("start_s"),
+                    format!("starts after the run ends ({duration_s} s)"),
+                );
+            }
+            let topology = match (s.kind.as_str(), &s.adjacency) {
+                ("custom", Some(rows)) => {
+                    if rows.len() != n {
+                        return err(
+                            key("adjacency"),
+                            format!("needs {n} rows (one per robot), got {}", rows.len()),
+                        );
+                    }
+                    for (i, row) in rows.iter().enumerate() {
+                        if row.len() != n {
+                            return err(
+                                format!("topology[{k}].adjacency[{i}]"),
+                                format!(
+                                    "needs {n} entries (the matrix must be square), got {}",
+                                    row.len()
+                                ),
+                            );
+                        }
+                        for (j, &w) in row.iter().enumerate() {
+                            let kk = format!("topology[{k}].adjacency[{i}][{j}]");
+                            non_negative(&kk, w)?;
+                            if i == j && w != 0.0 {
+                                return err(
+                                    kk,
+                                    "a robot does not listen to itself: the diagonal must be 0",
+                                );
+                            }
+                        }
+                    }
+                    Topology::Custom(rows.clone())
+                }
+                ("custom", None) => {
+                    return err(
+                        key("adjacency"),
+                        "missing: kind = \"custom\" needs an adjacency",
+                    )
+                }
+                (kind, adj) => {
+                    let Some(t) = Topology::from_kind(kind) else {
+                        return err(
+                            key("kind"),
+                            format!("unknown topology `{kind}`; expected full, ring, tree, star, none or custom"),
+                        );
+                    };
+                    if adj.is_some() {
+                        return err(
+                            key("adjacency"),
+                            "only kind = \"custom\" takes an adjacency",
+                        );
+                    }
+                    t
+                }
+            };
+            segments.push(Segment {
+                start_s: start,
+                topology,
+            });
+        }
+        Ok(Schedule { segments })
+    }
+
+    fn initial_states(
+        &self,
+        n: usize,
+        dims: usize,
+        reference: &Reference,
+    ) -> Result<Vec<Initial>, ConfigError> {
+        if self.initial.len() > n {
+            return err(
+                "initial",
+                format!("has {} entries for {n} robots", self.initial.len()),
+            );
+        }
+        let mut out = Vec::with_capacity(n);
+        for i in 0..n {
+            let d = reference.desired(i, 0.0);
+            let speed0 = (d.vel[0] * d.vel[0] + d.vel[1] * d.vel[1]).sqrt();
+            let heading0 = d.vel[1].atan2(d.vel[0]);
+            let mut st = Initial {
+                position: d.pos,
+                velocity: d.vel,
+                heading: heading0,
+                speed: speed0,
+            };
+            match self.initial.get(i) {
+                Some(f) => {
+                    let key = |s: &str| format!("initial[{i}].{s}");
+                    if f.position.len() != dims {
+                        return err(
+                            key("position"),
+                            format!("needs {dims} coordinates, got {}", f.position.len()),
+                        );
+                    }
+                    for (k, &x) in f.position.iter().enumerate() {
+                        st.position[k] = finite(&key("position"), x)?;
+                    }
+                    if let Some(v) = &f.velocity {
+                        if self.plant == PlantKind::Ddr {
+                            return err(
+                                key("velocity"),
+                                "a DDR starts from heading and speed, not velocity",
+                            );
+                        }
+                        if v.len() != dims {
+                            return err(
+                                key("velocity"),
+                                format!("needs {dims} coordinates, got {}", v.len()),
+                            );
+                        }
+                        for (k, &x) in v.iter().enumerate() {
+                            st.velocity[k] = finite(&key("velocity"), x)?;
+                        }
+                    }
+                    if self.plant == PlantKind::DoubleIntegrator
+                        && (f.heading.is_some() || f.speed.is_some())
+                    {
+                        return err(
+                            key("heading"),
+                            "a double integrator starts from velocity, not heading/speed",
+                        );
+                    }
+                    if let Some(h) = f.heading {
+                        st.heading = finite(&key("heading"), h)?;
+                    }
+                    if let Some(s) = f.speed {
+                        st.speed = finite(&key("speed"), s)?;
+                    }
+                }
+                None => {
+                    // Not given: 4 cm from the slot, in a direction that differs per robot.
+                    let a = 2.4 * (i + 1) as f64;
+                    st.position[0] += 0.04 * a.cos();
+                    st.position[1] += 0.04 * a.sin();
+                }
+            }
+            if self.plant == PlantKind::Ddr {
+                st.velocity = [0.0; MAX_DIMS];
+                st.velocity[0] = st.speed * st.heading.cos();
+                st.velocity[1] = st.speed * st.heading.sin();
+            }
+            out.push(st);
+        }
+        Ok(out)
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// The paper's experiments (SPEC.md section 2)
+
+/// Names of the built-in presets, with what each reproduces.
+pub const PRESETS: &[(&str, &str)] = &[
+    (
+        "set1",
+        "eq. 40: circle, slow rotation; full topology (override with --topology)",
+    ),
+    (
+        "set2",
+        "eq. 41: circle, rotation and scaling; full topology (override with --topology)",
+    ),
+    (
+        "set3",
+        "set1 trajectory; tree -> ring at 20.94 s -> full at 41.88 s (Table 2)",
+    ),
+    (
+        "set3-full-ring",
+        "set1 trajectory; full -> ring at 30 s, robot 1 held still 29.5-30.5 s (Table 3)",
+    ),
+    ("set3-full-tree", "as set3-full-ring, full -> tree"),
+    ("set3-ring-full", "as set3-full-ring, ring -> full"),
+    ("set3-ring-tree", "as set3-full-ring, ring -> tree"),
+    ("set3-tree-full", "as set3-full-ring, tree -> full"),
+    ("set3-tree-ring", "as set3-full-ring, tree -> ring"),
+    ("set4", "Ren's controller (43), set1 trajectory, tree"),
+    (
+        "set4-scaling",
+        "Ren's controller (43), set2 trajectory, tree",
+    ),
+    ("set5", "tracking only (3), set2 trajectory"),
+    (
+        "set5-perturbation",
+        "tracking only (3), set1 trajectory, robot 1 held still 29.5-30.5 s (eq. 42)",
+    ),
+];
+
+fn set1_file() -> ExperimentFile {
+    // Start offsets from the slots: the same as ../shared/peers/sweep_numpy.py, so that its
+    // gain search and ours simulate the same runs.
+    let off = [[0.06, -0.02], [0.01, 0.04], [-0.03, -0.05], [0.02, 0.03]];
+    let traj = TrajectoryFile {
+        centre: None,
+        centre_radius: Some(0.7),
+        centre_rate: Some(0.1),
+        centre_phase: None,
+        waypoints: None,
+        theta0: 0.0,
+        theta_rate: 0.1,
+        radius: 0.2,
+        radius_amplitude: 0.0,
+        radius_rate: 0.0,
+        slots: None,
+    };
+    let mut f = ExperimentFile {
+        name: Some("set1".into()),
+        agents: 4,
+        duration_s: REVOLUTION_S,
+        rate_hz: 30.0,
+        plant: PlantKind::Ddr,
+        dimensions: 2,
+        controller: ControllerKind::Proposed,
+        seed: 1,
+        gains: Gains::PAPER,
+        ren: None,
+        trajectory: traj,
+        topology: vec![TopologyFile {
+            start_s: 0.0,
+            kind: "full".into(),
+            adjacency: None,
+        }],
+        initial: vec![],
+        robot: RobotParams::default(),
+        noise: NoiseParams::PAPER,
+        perturbation: vec![],
+    };
+    f.set_initial_offsets(&off);
+    f
+}
+
+impl ExperimentFile {
+    /// Places robot i at its slot at t = 0 plus `off[i]`, heading along and at the speed of
+    /// its desired velocity.
+    fn set_initial_offsets(&mut self, off: &[[f64; 2]]) {
+        let reference = self
+            .trajectory_reference(self.agents, 2)
+            .expect("preset trajectory is valid");
+        self.initial = off
+            .iter()
+            .enumerate()
+            .map(|(i, o)| {
+                let d = reference.desired(i, 0.0);
+                InitialFile {
+                    position: vec![d.pos[0] + o[0], d.pos[1] + o[1]],
+                    velocity: None,
+                    heading: Some(d.vel[1].atan2(d.vel[0])),
+                    speed: Some((d.vel[0] * d.vel[0] + d.vel[1] * d.vel[1]).sqrt()),
+                }
+            })
+            .collect();
+    }
+
+    fn use_set2_trajectory(&mut self) {
+        self.trajectory.theta_rate = 0.3;
+        self.trajectory.radius = 0.4;
+        self.trajectory.radius_amplitude = 0.2;
+        self.trajectory.radius_rate = 0.2;
+        self.set_initial_offsets(&[[0.06, -0.02], [0.01, 0.04], [-0.03, -0.05], [0.02, 0.03]]);
+    }
+
+    fn topologies(&mut self, seq: &[(f64, &str)]) {
+        self.topology = seq
+            .iter()
+            .map(|&(s, k)| TopologyFile {
+                start_s: s,
+                kind: k.into(),
+                adjacency: None,
+            })
+            .collect();
+    }
+
+    /// Replaces the schedule by one topology for the whole run (the `--topology` option).
+    pub fn set_topology(&mut self, kind: &str) {
+        self.topologies(&[(0.0, kind)]);
+    }
+
+    /// Changes the number of robots (`--agents`): slots respaced, initial states beyond the
+    /// new count dropped, missing ones defaulted, custom adjacencies must then fit (checked).
+    pub fn set_agents(&mut self, n: usize) {
+        self.agents = n;
+        self.initial.truncate(n);
+        if let Some(s) = &mut self.trajectory.slots {
+            if s.len() != n {
+                self.trajectory.slots = None;
+            }
+        }
+    }
+}
+
+/// The preset called `name`, as a file users can print and edit.
+pub fn preset(name: &str) -> Option<ExperimentFile> {
+    let mut f = set1_file();
+    let perturb = |f: &mut ExperimentFile| {
+        f.perturbation = vec![PerturbationFile {
+            robot: 1,
+            start_s: 29.5,
+            end_s: 30.5,
+        }];
+    };
+    match name {
+        "set1" => {}
+        "set2" => f.use_set2_trajectory(),
+        "set3" => f.topologies(&[(0.0, "tree"), (20.94, "ring"), (41.88, "full")]),
+        "set4" => {
+            f.controller = ControllerKind::Ren;
+            f.set_topology("tree");
+        }
+        "set4-scaling" => {
+            f.use_set2_trajectory();
+            f.controller = ControllerKind::Ren;
+            f.set_topology("tree");
+        }
+        "set5" => {
+            f.use_set2_trajectory();
+            f.controller = ControllerKind::Tracking;
+            f.set_topology("none");
+        }
+        "set5-perturbation" => {
+            f.controller = ControllerKind::Tracking;
+            f.set_topology("none");
+            perturb(&mut f);
+        }
+        other => {
+            let rest = other.strip_prefix("set3-")?;
+            let (a, b) = rest.split_once('-')?;
+            let ok = |k: &str| ["full", "ring", "tree"].contains(&k);
+            if !ok(a) || !ok(b) || a == b {
+                return None;
+            }
+            f.topologies(&[(0.0, a), (30.0, b)]);
+            perturb(&mut f);
+        }
+    }
+    f.name = Some(name.into());
+    Some(f)
+}
+
+/// TOML text of a file (`--print-config`).
+pub fn to_toml(f: &ExperimentFile) -> String {
+    toml::to_string(f).expect("an experiment file always serialises")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_preset_validates_and_round_trips_through_toml() {
+        for (name, _) in PRESETS {
+            let f = preset(name).unwrap();
+            f.validate().unwrap_or_else(|e| panic!("{name}: {e}"));
+            let back = parse(&to_toml(&f)).unwrap();
+            assert_eq!(back, f, "{name}");
+        }
+        assert!(preset("set3-ring-ring").is_none());
+        assert!(preset("set9").is_none());
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let base = to_toml(&preset("set1").unwrap());
+        let e = parse(&base.replace("alpha = 0.172", "alpah = 0.172")).unwrap_err();
+        assert!(e.key.contains("gains") && e.reason.contains("alpah"), "{e}");
+        let e = parse(&base.replace("rate_hz = 30.0", "")).unwrap_err();
+        assert!(e.reason.contains("rate_hz"), "{e}");
+        let mut f = preset("set1").unwrap();
+        f.gains.beta = -1.0;
+        assert_eq!(f.validate().unwrap_err().key, "gains.beta");
+        f.gains.beta = f64::NAN;
+        assert_eq!(f.validate().unwrap_err().key, "gains.beta");
+        let mut f = preset("set1").unwrap();
+        f.topology[0] = TopologyFile {
+            start_s: 0.0,
+            kind: "custom".into(),
+            adjacency: Some(vec![vec![0.0, 1.0, 0.0, 0.0]; 3]),
+        };
+        assert_eq!(f.validate().unwrap_err().key, "topology[0].adjacency");
+        f.topology[0].adjacency = Some(vec![vec![0.0, 1.0, 0.0]; 4]);
+        assert_eq!(f.validate().unwrap_err().key, "topology[0].adjacency[0]");
+        let mut f = preset("set1").unwrap();
+        f.rate_hz = 0.0;
+        assert_eq!(f.validate().unwrap_err().key, "rate_hz");
+    }
+}

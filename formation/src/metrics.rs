@@ -1,0 +1,189 @@
+//! The figures the paper reports, computed from a recorded run (SPEC.md section 2).
+//! All of them use the true positions (the simulator knows them; the paper's camera was its
+//! truth) against the reference at the sample's time.
+
+use crate::experiment::Experiment;
+use crate::sim::Record;
+
+/// Error figures of one topology segment (Table 2).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct SegmentMetrics {
+    pub topology: String,
+    pub start_s: f64,
+    pub end_s: f64,
+    pub mean_error_norm_m: f64,
+    pub last10s_mean_error_norm_m: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Metrics {
+    /// eq. 39: mean over samples and agents of ||xi_i - xi_iD||
+    pub mean_error_norm_m: f64,
+    /// mean over samples and agent pairs of ||(xi_i - xi_j) - (xi_iD - xi_jD)||
+    pub formation_error_m: f64,
+    /// mean over agents of ||xi_i - xi_iD|| at the last sample
+    pub final_error_norm_m: f64,
+    /// per robot: time with a wheel at its limit (samples x dt)
+    pub saturation_s: Vec<f64>,
+    /// time during which at least one robot was at its limit (the sweep's constraint)
+    pub saturation_any_s: f64,
+    /// from the first perturbation's start until the mean error norm stays below
+    /// max(2 x its mean over the 5 s before, 1 mm) for 2 s; None without a perturbation or
+    /// when the run ends first
+    pub recovery_time_s: Option<f64>,
+    /// the time at which that recovery begins (start + recovery_time_s)
+    pub recovered_at_s: Option<f64>,
+    pub segments: Vec<SegmentMetrics>,
+}
+
+/// (1/n) sum_i ||e_i|| at every sample: the summand of eq. 39, summed in the kernel's order.
+pub fn mean_error_series(rec: &Record) -> Vec<f64> {
+    (0..rec.len())
+        .map(|k| {
+            let mut s = 0.0;
+            for r in rec.at(k) {
+                s += r.err_norm;
+            }
+            s / rec.n as f64
+        })
+        .collect()
+}
+
+fn mean(xs: impl Iterator<Item = f64>) -> f64 {
+    let (mut s, mut c) = (0.0, 0usize);
+    for x in xs {
+        s += x;
+        c += 1;
+    }
+    if c == 0 {
+        f64::NAN
+    } else {
+        s / c as f64
+    }
+}
+
+pub fn compute(exp: &Experiment, rec: &Record) -> Metrics {
+    let series = mean_error_series(rec);
+    let kk = series.len();
+    let n = rec.n;
+    let mut total = 0.0;
+    for &s in &series {
+        total += s;
+    }
+    let mean_error_norm_m = total / kk as f64;
+
+    let formation_error_m = if n < 2 {
+        0.0
+    } else {
+        mean((0..kk).flat_map(|k| {
+            let at = rec.at(k);
+            (0..n).flat_map(move |i| {
+                (i + 1..n).map(move |j| {
+                    let mut sq = 0.0;
+                    for d in 0..rec.dims {
+                        let x = at[i].err[d] - at[j].err[d];
+                        sq += x * x;
+                    }
+                    sq.sqrt()
+                })
+            })
+        }))
+    };
+
+    let segs = &exp.schedule.segments;
+    let segments = segs
+        .iter()
+        .enumerate()
+        .map(|(s, seg)| {
+            let end = segs.get(s + 1).map_or(exp.duration_s, |x| x.start_s);
+            let in_seg: Vec<usize> = (0..kk)
+                .filter(|&k| exp.schedule.segment_at_sample(k, exp.rate_hz) == s)
+                .collect();
+            let last10 = in_seg
+                .iter()
+                .copied()
+                .filter(|&k| rec.time(k) >= end - 10.0);
+            SegmentMetrics {
+                topology: seg.topology.name().to_string(),
+                start_s: seg.start_s,
+                end_s: end,
+                mean_error_norm_m: mean(in_seg.iter().map(|&k| series[k])),
+                last10s_mean_error_norm_m: mean(last10.map(|k| series[k])),
+            }
+        })
+        .collect();
+
+    let (recovery_time_s, recovered_at_s) = match exp.perturbations.first() {
+        Some(p) => recovery(&series, exp.rate_hz, p.start_s, p.end_s),
+        None => (None, None),
+    };
+
+    Metrics {
+        mean_error_norm_m,
+        formation_error_m,
+        final_error_norm_m: series.last().copied().unwrap_or(f64::NAN),
+        saturation_s: rec
+            .saturated_samples
+            .iter()
+            .map(|c| c / exp.rate_hz)
+            .collect(),
+        saturation_any_s: rec.any_saturated_samples / exp.rate_hz,
+        recovery_time_s,
+        recovered_at_s,
+        segments,
+    }
+}
+
+/// Recovery after a perturbation over (start, end): the first sample t >= end from which the
+/// mean error norm stays below the threshold for 2 s; returns (t - start, t).
+pub fn recovery(series: &[f64], rate_hz: f64, start: f64, end: f64) -> (Option<f64>, Option<f64>) {
+    let t = |k: usize| k as f64 / rate_hz;
+    let before: Vec<f64> = (0..series.len())
+        .filter(|&k| t(k) >= start - 5.0 && t(k) < start)
+        .map(|k| series[k])
+        .collect();
+    let thr = if before.is_empty() {
+        1e-3
+    } else {
+        (2.0 * before.iter().sum::<f64>() / before.len() as f64).max(1e-3)
+    };
+    let hold = (2.0 * rate_hz).round() as usize;
+    let first = (0..series.len()).find(|&k| t(k) >= end);
+    let Some(first) = first else {
+        return (None, None);
+    };
+    let mut run = 0usize;
+    for k in first..series.len() {
+        if series[k] < thr {
+            run += 1;
+            if run > hold {
+                let k0 = k - hold;
+                return (Some(t(k0) - start), Some(t(k0)));
+            }
+        } else {
+            run = 0;
+        }
+    }
+    (None, None)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Truth: a hand-made series that exceeds the threshold until sample 100 exactly.
+    #[test]
+    fn recovery_finds_the_first_sample_of_a_two_second_calm() {
+        let rate = 10.0;
+        let mut s = vec![0.001; 400];
+        for (k, x) in s.iter_mut().enumerate() {
+            if (50..100).contains(&k) {
+                *x = 0.05;
+            }
+        }
+        s[120] = 0.05; // a blip: calm restarts at 121
+        let (rt, at) = recovery(&s, rate, 5.0, 6.0);
+        assert_eq!(at, Some(12.1));
+        assert!((rt.unwrap() - 7.1).abs() < 1e-12);
+    }
+}

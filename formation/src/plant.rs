@@ -1,0 +1,198 @@
+//! The plants: the differential-drive robot (DDR) with dynamic extension (eq. 28, 34, 35) and
+//! the double integrator (eq. 1). Written over [`Lane`] so that the simulator and the sweep
+//! share every operation.
+
+use crate::lane::{sinc, Lane};
+
+/// Physical parameters of one DDR. The paper does not give them (SPEC.md section 1).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotParams {
+    /// R, metres (default 0.05)
+    #[serde(default = "RobotParams::default_wheel_radius")]
+    pub wheel_radius: f64,
+    /// L, distance between the wheels, metres (default 0.20)
+    #[serde(default = "RobotParams::default_axle_length")]
+    pub axle_length: f64,
+    /// wheel speed limit, rad/s (paper: 6.9)
+    #[serde(default = "RobotParams::default_max_wheel_speed")]
+    pub max_wheel_speed: f64,
+    /// v_min: the smallest speed magnitude the map (34) divides by, m/s (default 1e-3). The
+    /// map is singular at v = 0; below v_min the division uses v_min with the sign of v
+    /// (+v_min at v = 0), so omega stays finite and the wheel limits then bound it.
+    #[serde(default = "RobotParams::default_min_speed")]
+    pub min_speed: f64,
+}
+
+impl RobotParams {
+    fn default_wheel_radius() -> f64 {
+        0.05
+    }
+    fn default_axle_length() -> f64 {
+        0.20
+    }
+    fn default_max_wheel_speed() -> f64 {
+        6.9
+    }
+    fn default_min_speed() -> f64 {
+        1e-3
+    }
+}
+
+impl Default for RobotParams {
+    fn default() -> Self {
+        RobotParams {
+            wheel_radius: 0.05,
+            axle_length: 0.20,
+            max_wheel_speed: 6.9,
+            min_speed: 1e-3,
+        }
+    }
+}
+
+/// Eq. 34 (the paper's (31)-(33) carry sign typos; SPEC.md section 1): the acceleration
+/// along the heading and the turn rate that realise the planar acceleration (ux, uy):
+/// a = ux cos th + uy sin th, omega = (uy cos th - ux sin th) / v, with v guarded by v_min.
+#[inline(always)]
+pub fn dynamic_extension<R: Lane>(ux: R, uy: R, cos_th: R, sin_th: R, v: R, v_min: f64) -> (R, R) {
+    let a = ux * cos_th + uy * sin_th;
+    let vmin = R::splat(v_min);
+    let guarded = R::select(v.lt(R::splat(0.0)), -vmin, vmin);
+    let v_div = R::select(v.abs().lt(vmin), guarded, v);
+    let omega = (uy * cos_th - ux * sin_th) / v_div;
+    (a, omega)
+}
+
+/// Eq. 35: wheel speeds (rad/s) for body speeds v (m/s) and omega (rad/s).
+#[inline(always)]
+pub fn wheel_speeds<R: Lane>(v: R, omega: R, p: &RobotParams) -> (R, R) {
+    let two_r = R::splat(2.0 * p.wheel_radius);
+    let wl = (R::splat(2.0) * v - omega * R::splat(p.axle_length)) / two_r;
+    let wr = (R::splat(2.0) * v + omega * R::splat(p.axle_length)) / two_r;
+    (wl, wr)
+}
+
+/// The inverse of eq. 35: body speeds of wheel speeds.
+#[inline(always)]
+pub fn body_speeds<R: Lane>(wl: R, wr: R, p: &RobotParams) -> (R, R) {
+    let r = R::splat(p.wheel_radius);
+    (
+        r * (wr + wl) * R::splat(0.5),
+        r * (wr - wl) / R::splat(p.axle_length),
+    )
+}
+
+/// What the robot is told: wheel speeds after the limit, and whether the limit bit.
+///
+/// Each wheel is clamped on its own, as a wheel's PID loop saturates on its own (this bends
+/// the path; the alternative, scaling both, would keep the curvature; the paper does not
+/// say). A non-finite request (never expected: v_min bounds omega) becomes wheels at zero.
+#[inline(always)]
+pub fn limit_wheels<R: Lane>(wl: R, wr: R, p: &RobotParams) -> (R, R, R::Mask) {
+    let lim = R::splat(p.max_wheel_speed);
+    let sat = R::mask_or(lim.lt(wl.abs()), lim.lt(wr.abs()));
+    let inf = R::splat(f64::INFINITY);
+    let finite_l = wl.abs().lt(inf);
+    let finite_r = wr.abs().lt(inf);
+    let wl = R::select(finite_l, wl.clamp_sym(lim), R::splat(0.0));
+    let wr = R::select(finite_r, wr.clamp_sym(lim), R::splat(0.0));
+    (wl, wr, sat)
+}
+
+/// Exact integration of the unicycle (eq. 28 with v' = 0) over dt at constant v, omega: the
+/// robot moves along the chord of its arc, of length v dt sinc(omega dt / 2), in the
+/// direction th + omega dt / 2. No case split at omega = 0.
+///
+/// `small_turns`: the caller guarantees |omega dt / 2| <= pi/4 in every lane.
+#[inline(always)]
+pub fn unicycle_exact<R: Lane>(
+    x: R,
+    y: R,
+    th: R,
+    v: R,
+    omega: R,
+    dt: f64,
+    small_turns: bool,
+) -> (R, R, R) {
+    let h = omega * R::splat(0.5 * dt);
+    let chord = v * R::splat(dt) * sinc(h, small_turns);
+    let (s, c) = (th + h).sin_cos();
+    (x + chord * c, y + chord * s, th + omega * R::splat(dt))
+}
+
+/// Exact integration of the double integrator (eq. 1) over dt with u held (zero-order hold).
+#[inline(always)]
+pub fn double_integrator_exact<R: Lane>(p: R, v: R, u: R, dt: f64) -> (R, R) {
+    (
+        p + v * R::splat(dt) + u * R::splat(0.5 * dt * dt),
+        v + u * R::splat(dt),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Truth: the DDR model (28) differentiated by hand, x'' = a cos th - v w sin th,
+    /// y'' = a sin th + v w cos th; composed with the map (34) it must give back (ux, uy).
+    #[test]
+    fn dynamic_extension_reproduces_the_commanded_acceleration() {
+        for &(ux, uy, th, v) in &[
+            (0.3, -0.2, 0.4, 0.5),
+            (-1.0, 0.7, 2.9, -0.3),
+            (0.01, 0.02, -1.2, 0.05),
+            (0.5, 0.5, 3.14159, 1.2),
+        ] {
+            let (s, c) = f64::sin_cos(th);
+            let (a, w) = dynamic_extension(ux, uy, c, s, v, 1e-3);
+            let ddx = a * c - v * w * s;
+            let ddy = a * s + v * w * c;
+            assert!((ddx - ux).abs() < 1e-14 && (ddy - uy).abs() < 1e-14);
+        }
+    }
+
+    /// Truth: finite differences of the unicycle trajectory integrated with many tiny Euler
+    /// steps (error O(dt/steps)).
+    #[test]
+    fn exact_unicycle_matches_fine_euler_and_the_composition_reproduces_u() {
+        let (x0, y0, th0, v, w, dt) = (0.1, -0.2, 0.7, 0.4, 1.3, 1.0 / 30.0);
+        let (x1, y1, th1) = unicycle_exact(x0, y0, th0, v, w, dt, true);
+        let steps = 200_000;
+        let (mut x, mut y, mut th) = (x0, y0, th0);
+        let h = dt / steps as f64;
+        for _ in 0..steps {
+            x += v * th.cos() * h;
+            y += v * th.sin() * h;
+            th += w * h;
+        }
+        assert!((x - x1).abs() < 1e-7 && (y - y1).abs() < 1e-7 && (th - th1).abs() < 1e-9);
+        // Straight line at w = 0, no special case needed.
+        let (xs, ys, _) = unicycle_exact(0.0, 0.0, 0.0, 1.0, 0.0, 0.5, true);
+        assert_eq!((xs, ys), (0.5, 0.0));
+        // Large turns take the general path and still agree with the closed form.
+        let (xb, yb, _) = unicycle_exact(0.0, 0.0, 0.0, 1.0, 4.0, 1.0, false);
+        assert!((xb - (4.0f64).sin() / 4.0).abs() < 1e-15);
+        assert!((yb - (1.0 - (4.0f64).cos()) / 4.0).abs() < 1e-15);
+    }
+
+    /// Truth: eq. 35 and its inverse compose to the identity; the limit clamps each wheel.
+    #[test]
+    fn wheels_round_trip_and_limit() {
+        let p = RobotParams::default();
+        let (wl, wr) = wheel_speeds(0.2, 0.5, &p);
+        let (v, w) = body_speeds(wl, wr, &p);
+        assert!((v - 0.2).abs() < 1e-15 && (w - 0.5).abs() < 1e-15);
+        let (l, r, sat) = limit_wheels(8.0, -1.0, &p);
+        assert!(sat && l == 6.9 && r == -1.0);
+        let (l, r, sat) = limit_wheels(f64::NAN, 1.0, &p);
+        assert!(!sat && l == 0.0 && r == 1.0);
+    }
+
+    #[test]
+    fn singular_map_keeps_the_sign_of_v() {
+        let (_, w_pos) = dynamic_extension(0.0, 1.0, 1.0, 0.0, 0.0, 1e-3);
+        let (_, w_neg) = dynamic_extension(0.0, 1.0, 1.0, 0.0, -1e-6, 1e-3);
+        assert_eq!(w_pos, 1000.0);
+        assert_eq!(w_neg, -1000.0);
+    }
+}

@@ -1,0 +1,268 @@
+//! The paper's gain search (section 5.1.2), as pure computation: the grid, and the
+//! evaluation of a bundle of gain combinations through the same kernel `simulate` runs.
+//!
+//! Speed comes from doing less, never from a cheaper model:
+//! - the reference, camera noise, perturbations and topology schedule are computed once per
+//!   sweep ([`Plan`]) and shared by every combination;
+//! - [`LANES`] combinations advance side by side in SIMD lanes;
+//! - a combination is abandoned as soon as it cannot be kept: its saturation time reached the
+//!   limit, or its running sum of error norms (which only grows) passed the worst of the best
+//!   K found so far, or it diverged.
+//!
+//! The parallel driver (threads, progress, Ctrl-C) lives in the `supervisor` binary.
+
+use crate::lane::Lanes;
+use crate::sim::{Batch, LaneGains, Plan};
+use crate::stability::Gains;
+
+/// Combinations per bundle (8 doubles = one AVX-512 register, two AVX2 ones).
+pub const LANES: usize = 8;
+
+/// How often (in samples) a bundle checks whether its lanes can be abandoned.
+const CHECK_EVERY: usize = 16;
+
+/// `count` values in the open interval (lo, hi): lo + (hi - lo) k / (count + 1), k = 1..count.
+/// With (0, 1) and 30 values this is the grid of the numpy peer (k / 31).
+pub fn grid_values(count: usize, lo: f64, hi: f64) -> Vec<f64> {
+    (1..=count)
+        .map(|k| lo + (hi - lo) * k as f64 / (count + 1) as f64)
+        .collect()
+}
+
+/// Combination `index` of the grid, alpha varying slowest, delta fastest.
+pub fn combination(values: &[f64], index: usize) -> Gains {
+    let v = values.len();
+    Gains {
+        alpha: values[index / (v * v * v)],
+        beta: values[(index / (v * v)) % v],
+        gamma: values[(index / v) % v],
+        delta: values[index % v],
+    }
+}
+
+/// Why a combination ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Status {
+    /// ran to the end within the saturation limit
+    Kept,
+    /// wheels at their limit for `limit` seconds or more
+    Saturated,
+    /// summed error already above the K-th best: it cannot be in the top K
+    Outranked,
+    /// the error stopped being a finite number
+    Diverged,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Outcome {
+    pub index: usize,
+    pub gains: Gains,
+    pub status: Status,
+    /// sum over samples of (1/n) sum_i ||e_i|| (the paper's "error norm summation"), so far
+    pub summed_error_norm: f64,
+    /// summed_error_norm / samples, as `simulate` reports it, when kept
+    pub mean_error_norm_m: f64,
+    /// time with any robot at a wheel limit, so far
+    pub saturation_s: f64,
+    /// samples simulated before it ended
+    pub samples_run: usize,
+}
+
+/// Simulates up to [`LANES`] combinations of one plan together. `bound()` gives the current
+/// K-th best summed error (infinity while fewer than K are kept); it is read as the run goes.
+pub fn evaluate(
+    plan: &Plan,
+    combos: &[(usize, Gains)],
+    saturation_limit_s: f64,
+    bound: impl Fn() -> f64,
+) -> Vec<Outcome> {
+    assert!(!combos.is_empty() && combos.len() <= LANES);
+    let lane = |f: fn(&Gains) -> f64| {
+        let mut a = [f(&combos[0].1); LANES];
+        for (l, c) in combos.iter().enumerate() {
+            a[l] = f(&c.1);
+        }
+        Lanes(a)
+    };
+    let gains = LaneGains {
+        alpha: lane(|g| g.alpha),
+        beta: lane(|g| g.beta),
+        gamma: lane(|g| g.gamma),
+        delta: lane(|g| g.delta),
+    };
+    let mut batch: Batch<Lanes<LANES>> = Batch::new(plan, gains);
+    let mut cost = Lanes([0.0; LANES]);
+    let mut sat = Lanes([0.0; LANES]);
+    let mut status: [Option<(Status, usize)>; LANES] = [None; LANES];
+    let used = combos.len();
+    let sat_limit_samples = saturation_limit_s * plan.rate_hz;
+    for k in 0..plan.samples {
+        let o = batch.step::<false>(&mut []);
+        cost = cost + o.mean_err;
+        sat = sat + o.any_saturated;
+        if (k + 1) % CHECK_EVERY == 0 || k + 1 == plan.samples {
+            let b = bound();
+            let mut alive = 0;
+            for l in 0..used {
+                if status[l].is_some() {
+                    continue;
+                }
+                let c = cost.0[l];
+                let why = if !c.is_finite() {
+                    Some(Status::Diverged)
+                } else if sat.0[l] >= sat_limit_samples - 1e-9 {
+                    Some(Status::Saturated)
+                } else if c > b {
+                    Some(Status::Outranked)
+                } else {
+                    None
+                };
+                match why {
+                    Some(s) => status[l] = Some((s, k + 1)),
+                    None => alive += 1,
+                }
+            }
+            if alive == 0 {
+                break;
+            }
+        }
+    }
+    (0..used)
+        .map(|l| {
+            let (st, run) = status[l].unwrap_or((Status::Kept, plan.samples));
+            Outcome {
+                index: combos[l].0,
+                gains: combos[l].1,
+                status: st,
+                summed_error_norm: cost.0[l],
+                mean_error_norm_m: if st == Status::Kept {
+                    cost.0[l] / plan.samples as f64
+                } else {
+                    f64::NAN
+                },
+                saturation_s: sat.0[l] / plan.rate_hz,
+                samples_run: run,
+            }
+        })
+        .collect()
+}
+
+/// The best K kept outcomes, lowest summed error first.
+#[derive(Clone, Debug)]
+pub struct TopK {
+    k: usize,
+    items: Vec<Outcome>,
+}
+
+impl TopK {
+    pub fn new(k: usize) -> Self {
+        TopK {
+            k: k.max(1),
+            items: Vec::new(),
+        }
+    }
+    pub fn offer(&mut self, o: Outcome) {
+        if o.status != Status::Kept {
+            return;
+        }
+        let pos = self
+            .items
+            .partition_point(|x| (x.summed_error_norm, x.index) < (o.summed_error_norm, o.index));
+        if pos < self.k {
+            self.items.insert(pos, o);
+            self.items.truncate(self.k);
+        }
+    }
+    /// The K-th best summed error, or infinity while fewer than K are kept.
+    pub fn bound(&self) -> f64 {
+        if self.items.len() < self.k {
+            f64::INFINITY
+        } else {
+            self.items[self.k - 1].summed_error_norm
+        }
+    }
+    pub fn items(&self) -> &[Outcome] {
+        &self.items
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::preset;
+    use crate::metrics;
+    use crate::sim::simulate;
+
+    #[test]
+    fn grid_matches_the_peer_and_indexes_all_combinations() {
+        let v = grid_values(30, 0.0, 1.0);
+        assert_eq!(v.len(), 30);
+        assert!((v[0] - 1.0 / 31.0).abs() < 1e-15 && (v[29] - 30.0 / 31.0).abs() < 1e-15);
+        let g = combination(&v, 30 * 30 * 30 * 30 - 1);
+        assert_eq!((g.alpha, g.delta), (v[29], v[29]));
+        let g = combination(&v, 1 + 30 * 2 + 900 * 3 + 27000 * 4);
+        assert_eq!(
+            (g.alpha, g.beta, g.gamma, g.delta),
+            (v[4], v[3], v[2], v[1])
+        );
+    }
+
+    /// Truth: `simulate` of the same experiment with those gains. The kernel is the same and
+    /// runs the same IEEE operations in the same order, so the figures agree to the bit.
+    #[test]
+    fn sweep_figures_equal_simulate_for_the_same_gains() {
+        for name in ["set1", "set3"] {
+            let mut f = preset(name).unwrap();
+            f.duration_s = 45.0;
+            let exp = f.validate().unwrap();
+            let plan = Plan::new(&exp);
+            let v = grid_values(5, 0.0, 1.0);
+            let combos: Vec<(usize, Gains)> = [17usize, 300, 451, 624, 8, 99, 211]
+                .iter()
+                .map(|&i| (i, combination(&v, i)))
+                .collect();
+            let outs = evaluate(&plan, &combos, 1e9, || f64::INFINITY);
+            for o in outs {
+                let mut e = exp.clone();
+                e.gains = o.gains;
+                let m = metrics::compute(&e, &simulate(&e));
+                assert_eq!(o.status, Status::Kept);
+                assert_eq!(
+                    o.mean_error_norm_m.to_bits(),
+                    m.mean_error_norm_m.to_bits(),
+                    "{name} {:?}",
+                    o.gains
+                );
+                assert_eq!(o.saturation_s, m.saturation_any_s);
+            }
+        }
+    }
+
+    #[test]
+    fn top_k_keeps_the_lowest_and_reports_its_bound() {
+        let mk = |i: usize, c: f64| Outcome {
+            index: i,
+            gains: Gains::PAPER,
+            status: Status::Kept,
+            summed_error_norm: c,
+            mean_error_norm_m: c,
+            saturation_s: 0.0,
+            samples_run: 1,
+        };
+        let mut t = TopK::new(2);
+        assert_eq!(t.bound(), f64::INFINITY);
+        t.offer(mk(0, 3.0));
+        t.offer(mk(1, 1.0));
+        t.offer(mk(2, 2.0));
+        t.offer(Outcome {
+            status: Status::Saturated,
+            ..mk(3, 0.1)
+        });
+        assert_eq!(
+            t.items().iter().map(|o| o.index).collect::<Vec<_>>(),
+            vec![1, 2]
+        );
+        assert_eq!(t.bound(), 2.0);
+    }
+}

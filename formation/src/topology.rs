@@ -1,0 +1,222 @@
+//! Communication topologies: adjacency A (row i = whom agent i listens to), Laplacian
+//! L = D - A, and schedules of topologies over time (switching topologies, section 5.1.3).
+
+use nalgebra::DMatrix;
+
+/// A named topology or an explicit weighted, possibly directed adjacency.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Topology {
+    /// Every agent listens to every other.
+    Full,
+    /// Undirected cycle 1-2-...-n-1.
+    Ring,
+    /// Undirected path 1-2-...-n: the default spanning tree (the paper's Figure 7 is not in
+    /// the text; SPEC.md section 2).
+    Tree,
+    /// Undirected star with robot 1 at the hub.
+    Star,
+    /// No links: the tracking controller alone.
+    None,
+    /// Row i lists a_ij >= 0 (a_ii = 0): weighted and possibly directed.
+    Custom(Vec<Vec<f64>>),
+}
+
+impl Topology {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Topology::Full => "full",
+            Topology::Ring => "ring",
+            Topology::Tree => "tree",
+            Topology::Star => "star",
+            Topology::None => "none",
+            Topology::Custom(_) => "custom",
+        }
+    }
+
+    /// Parses the kind names used in experiment files and on the command line.
+    pub fn from_kind(kind: &str) -> Option<Topology> {
+        Some(match kind {
+            "full" => Topology::Full,
+            "ring" => Topology::Ring,
+            "tree" => Topology::Tree,
+            "star" => Topology::Star,
+            "none" => Topology::None,
+            _ => return None,
+        })
+    }
+
+    /// The n x n adjacency matrix.
+    pub fn adjacency(&self, n: usize) -> DMatrix<f64> {
+        let mut a = DMatrix::zeros(n, n);
+        let mut link = |i: usize, j: usize| {
+            if i != j {
+                a[(i, j)] = 1.0;
+                a[(j, i)] = 1.0;
+            }
+        };
+        match self {
+            Topology::Full => {
+                for i in 0..n {
+                    for j in 0..n {
+                        link(i, j);
+                    }
+                }
+            }
+            Topology::Ring => {
+                for i in 0..n {
+                    link(i, (i + 1) % n);
+                }
+            }
+            Topology::Tree => {
+                for i in 1..n {
+                    link(i - 1, i);
+                }
+            }
+            Topology::Star => {
+                for i in 1..n {
+                    link(0, i);
+                }
+            }
+            Topology::None => {}
+            Topology::Custom(rows) => {
+                for (i, row) in rows.iter().enumerate() {
+                    for (j, &w) in row.iter().enumerate() {
+                        a[(i, j)] = w;
+                    }
+                }
+            }
+        }
+        a
+    }
+
+    /// Each agent's in-neighbours with their weights, in ascending order of j: the order in
+    /// which every caller sums the consensus term, so that all of them round alike.
+    pub fn neighbours(&self, n: usize) -> Vec<Vec<(usize, f64)>> {
+        let a = self.adjacency(n);
+        (0..n)
+            .map(|i| {
+                (0..n)
+                    .filter(|&j| j != i && a[(i, j)] != 0.0)
+                    .map(|j| (j, a[(i, j)]))
+                    .collect()
+            })
+            .collect()
+    }
+}
+
+/// L = D - A with D the diagonal of row sums (in-degrees).
+pub fn laplacian(a: &DMatrix<f64>) -> DMatrix<f64> {
+    let n = a.nrows();
+    let mut l = -a.clone();
+    for i in 0..n {
+        l[(i, i)] = 0.0;
+        let d: f64 = (0..n).filter(|&j| j != i).map(|j| a[(i, j)]).sum();
+        l[(i, i)] = d;
+    }
+    l
+}
+
+/// One topology in force from `start_s` until the next segment starts (or the run ends).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Segment {
+    pub start_s: f64,
+    pub topology: Topology,
+}
+
+/// Segments sorted by start time, the first starting at 0.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Schedule {
+    pub segments: Vec<Segment>,
+}
+
+impl Schedule {
+    pub fn constant(topology: Topology) -> Self {
+        Schedule {
+            segments: vec![Segment {
+                start_s: 0.0,
+                topology,
+            }],
+        }
+    }
+
+    /// Index of the segment in force at time t (a switch at t_s applies from t_s on).
+    pub fn segment_at(&self, t: f64) -> usize {
+        self.segments
+            .iter()
+            .rposition(|s| s.start_s <= t)
+            .unwrap_or(0)
+    }
+
+    /// Index of the segment in force at sample k of a run at `rate_hz`. Decided on the sample
+    /// index (k >= ceil(start * rate - 1e-9)) so that a switch at 20.94 s lands on the same
+    /// sample whatever rounding the sample time carries.
+    pub fn segment_at_sample(&self, k: usize, rate_hz: f64) -> usize {
+        self.segments
+            .iter()
+            .rposition(|s| (k as f64) >= (s.start_s * rate_hz - 1e-9).ceil())
+            .unwrap_or(0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn named_topologies_have_expected_degrees() {
+        let n = 5;
+        let deg = |t: Topology| -> Vec<f64> {
+            let l = laplacian(&t.adjacency(n));
+            (0..n).map(|i| l[(i, i)]).collect()
+        };
+        assert_eq!(deg(Topology::Full), vec![4.0; 5]);
+        assert_eq!(deg(Topology::Ring), vec![2.0; 5]);
+        assert_eq!(deg(Topology::Tree), vec![1.0, 2.0, 2.0, 2.0, 1.0]);
+        assert_eq!(deg(Topology::Star), vec![4.0, 1.0, 1.0, 1.0, 1.0]);
+        assert_eq!(deg(Topology::None), vec![0.0; 5]);
+        // Laplacian rows sum to zero (L 1 = 0) for any graph, directed included.
+        let c = Topology::Custom(vec![
+            vec![0.0, 0.5, 0.0],
+            vec![0.0, 0.0, 2.0],
+            vec![1.0, 0.0, 0.0],
+        ]);
+        let l = laplacian(&c.adjacency(3));
+        for i in 0..3 {
+            assert!(l.row(i).sum().abs() < 1e-15);
+        }
+    }
+
+    #[test]
+    fn schedule_switches_on_the_sample_at_or_after_the_start() {
+        let s = Schedule {
+            segments: vec![
+                Segment {
+                    start_s: 0.0,
+                    topology: Topology::Tree,
+                },
+                Segment {
+                    start_s: 20.94,
+                    topology: Topology::Ring,
+                },
+            ],
+        };
+        // 20.94 * 30 = 628.2 -> first sample of the ring is k = 629.
+        assert_eq!(s.segment_at_sample(628, 30.0), 0);
+        assert_eq!(s.segment_at_sample(629, 30.0), 1);
+        // 30 s * 30 Hz = 900 exactly: sample 900 is the first of the new segment.
+        let s2 = Schedule {
+            segments: vec![
+                Segment {
+                    start_s: 0.0,
+                    topology: Topology::Full,
+                },
+                Segment {
+                    start_s: 30.0,
+                    topology: Topology::Ring,
+                },
+            ],
+        };
+        assert_eq!(s2.segment_at_sample(899, 30.0), 0);
+        assert_eq!(s2.segment_at_sample(900, 30.0), 1);
+    }
+}
