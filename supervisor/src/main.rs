@@ -1,1 +1,219 @@
-fn main() {}
+//! `supervisor`: runs the paper's experiments.
+//!
+//! Offline commands (this file): `simulate` (in-process closed loop), `stability`
+//! (eigenvalues of E per topology segment), `sweep` (the paper's gain search), `presets`,
+//! `bench`. Every piece of mathematics is in the `formation` crate; this binary parses
+//! arguments, reads and writes files, and reports.
+
+mod bench;
+mod load;
+mod output;
+mod plot;
+mod sweep;
+
+use clap::{Parser, Subcommand};
+use formation::experiment::{self, PRESETS};
+use formation::metrics;
+use formation::sim::simulate;
+use formation::stability;
+use load::{ExperimentArgs, InputError};
+use serde_json::json;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+#[derive(Parser)]
+#[command(
+    name = "supervisor",
+    version,
+    about = "Time-varying formation tracking of differential-drive robots (Gonzalez-Yances et al. 2023): experiments, stability, gain search",
+    long_about = None
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run an experiment in process and write summary.json, samples.csv, trajectories.png,
+    /// error.png
+    Simulate {
+        #[command(flatten)]
+        exp: ExperimentArgs,
+        /// Output directory (default out/<experiment>)
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print the experiment (after overrides) as TOML and exit
+        #[arg(long)]
+        print_config: bool,
+    },
+    /// Eigenvalues of the closed-loop error matrix E (eq. 11) and of the Laplacian for each
+    /// topology segment; stable iff every eigenvalue of E has a negative real part
+    Stability {
+        #[command(flatten)]
+        exp: ExperimentArgs,
+        /// Print JSON instead of a table
+        #[arg(long)]
+        json: bool,
+    },
+    /// The paper's gain search (section 5.1.2): every combination of --values values per
+    /// gain, kept if no wheel saturates for 0.5 s or more, ranked by summed error norm
+    Sweep {
+        #[command(flatten)]
+        exp: ExperimentArgs,
+        /// Values per gain (the grid has values^4 combinations)
+        #[arg(long, default_value_t = 30)]
+        values: usize,
+        /// The open interval the values are spread over, LO,HI
+        #[arg(long, default_value = "0,1", value_parser = parse_range)]
+        range: (f64, f64),
+        /// How many of the best to keep and write
+        #[arg(long, default_value_t = 10)]
+        top: usize,
+        /// Saturation limit in seconds (time any robot has a wheel at its limit)
+        #[arg(long, default_value_t = 0.5)]
+        saturation_limit: f64,
+        /// Output directory for sweep.csv (default out/<experiment>-sweep)
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// List the built-in presets (the paper's experiment sets)
+    Presets,
+    /// Benchmarks: the gain search against the numpy peer, one set2 run, 50 robots in a ring
+    Bench(bench::BenchArgs),
+}
+
+fn parse_range(s: &str) -> Result<(f64, f64), String> {
+    let (a, b) = s.split_once(',').ok_or("expected LO,HI")?;
+    let lo: f64 = a.trim().parse().map_err(|e| format!("LO: {e}"))?;
+    let hi: f64 = b.trim().parse().map_err(|e| format!("HI: {e}"))?;
+    if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+        return Err(format!("need finite LO < HI, got {lo},{hi}"));
+    }
+    Ok((lo, hi))
+}
+
+fn default_out(name: &str, suffix: &str) -> PathBuf {
+    PathBuf::from("out").join(format!("{name}{suffix}"))
+}
+
+fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
+    match cli.command {
+        Command::Simulate { exp, out, print_config } => {
+            let (file, e) = exp.load()?;
+            if print_config {
+                print!("{}", experiment::to_toml(&file));
+                return Ok(());
+            }
+            let rec = simulate(&e);
+            let m = metrics::compute(&e, &rec);
+            let dir = out.unwrap_or_else(|| default_out(&e.name, ""));
+            output::write_run(&dir, &e, &rec, &m)
+                .map_err(|err| format!("{}: cannot write outputs: {err}", dir.display()))?;
+            output::print_table(&e, &m);
+            println!("  wrote {}/{{summary.json, samples.csv, trajectories.png, error.png}}", dir.display());
+        }
+        Command::Stability { exp, json } => {
+            let (_, e) = exp.load()?;
+            let mut segs = Vec::new();
+            for s in &e.schedule.segments {
+                let r = stability::analyse(&e.gains, &s.topology.adjacency(e.n), e.dims);
+                segs.push((s, r));
+            }
+            let pairs = |v: &[nalgebra::Complex<f64>]| v.iter().map(|z| [z.re, z.im]).collect::<Vec<_>>();
+            if json {
+                let v = json!({
+                    "experiment": e.name,
+                    "gains": e.gains,
+                    "agents": e.n,
+                    "dimensions": e.dims,
+                    "segments": segs.iter().map(|(s, r)| json!({
+                        "topology": s.topology.name(),
+                        "start_s": s.start_s,
+                        "eigenvalues": pairs(&r.eigenvalues),
+                        "laplacian_eigenvalues": pairs(&r.laplacian_eigenvalues),
+                        "max_real_part": r.max_real_part,
+                        "stable": r.stable,
+                        "gershgorin_discs_neg_laplacian": r.gershgorin,
+                    })).collect::<Vec<_>>(),
+                });
+                println!("{}", serde_json::to_string_pretty(&v)?);
+            } else {
+                let g = e.gains;
+                println!(
+                    "{}: n = {}, m = {}, alpha = {}, beta = {}, gamma = {}, delta = {}",
+                    e.name, e.n, e.dims, g.alpha, g.beta, g.gamma, g.delta
+                );
+                for (s, r) in &segs {
+                    println!(
+                        "segment from {:.2} s, topology {}: max Re(lambda(E)) = {:.6} -> {}",
+                        s.start_s,
+                        s.topology.name(),
+                        r.max_real_part,
+                        if r.stable { "stable" } else { "NOT stable" }
+                    );
+                    let fmt = |v: &[nalgebra::Complex<f64>]| {
+                        v.iter()
+                            .map(|z| format!("{:.5}{:+.5}i", z.re, z.im))
+                            .collect::<Vec<_>>()
+                            .join("  ")
+                    };
+                    println!("  eig(L): {}", fmt(&r.laplacian_eigenvalues));
+                    println!("  eig(E): {}", fmt(&r.eigenvalues));
+                }
+            }
+        }
+        Command::Sweep { exp, values, range, top, saturation_limit, out } => {
+            let (_, e) = exp.load()?;
+            sweep::check(&e)?;
+            if values == 0 || values > 200 {
+                return Err(Box::new(InputError(format!("--values: must be between 1 and 200, got {values}"))));
+            }
+            let cancel = Arc::new(AtomicBool::new(false));
+            {
+                let c = cancel.clone();
+                let _ = ctrlc::set_handler(move || c.store(true, Ordering::Relaxed));
+            }
+            let cfg = sweep::SweepConfig {
+                values: formation::sweep::grid_values(values, range.0, range.1),
+                top,
+                saturation_limit_s: saturation_limit,
+                progress: true,
+            };
+            let r = sweep::run(&e, &cfg, &cancel);
+            sweep::print(&r);
+            let dir = out.unwrap_or_else(|| default_out(&e.name, "-sweep"));
+            std::fs::create_dir_all(&dir).map_err(|err| format!("{}: {err}", dir.display()))?;
+            let p = output::write_atomic(&dir, "sweep.csv", sweep::csv(&r).as_bytes())
+                .map_err(|err| format!("{}: {err}", dir.display()))?;
+            println!("  wrote {}", p.display());
+            if r.cancelled {
+                return Err("cancelled".into());
+            }
+        }
+        Command::Presets => {
+            for (name, what) in PRESETS {
+                println!("{name:<20} {what}");
+            }
+        }
+        Command::Bench(args) => bench::run(&args)?,
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            if e.is::<InputError>() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}

@@ -1,0 +1,168 @@
+//! `supervisor bench`: the figures of the `formation` issue, printed, with the numpy peer run
+//! in the same process run for the ratio. Medians throughout (the machine is shared).
+
+use crate::sweep::{self as driver, SweepConfig};
+use clap::Args;
+use formation::experiment::preset;
+use formation::sensing::NoiseParams;
+use formation::sim::{simulate, Batch, LaneGains, Plan};
+use formation::sweep::grid_values;
+use serde_json::json;
+use std::path::PathBuf;
+use std::process::Command;
+use std::sync::atomic::AtomicBool;
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// Values per gain of the reduced grid run by both us and the peer (taken from the
+    /// paper's 30-value grid, as the peer does)
+    #[arg(long, default_value_t = 8)]
+    pub values: usize,
+    /// Also run the full 30^4 = 810,000-combination grid
+    #[arg(long)]
+    pub full: bool,
+    /// Repetitions for medians
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
+    /// The peer script
+    #[arg(long, default_value = "../shared/peers/sweep_numpy.py")]
+    pub peer: PathBuf,
+    /// Python with numpy for the peer (skipped with a note when it cannot run)
+    #[arg(long, default_value = "python3")]
+    pub python: String,
+    /// Print JSON
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
+}
+
+/// The peer's reduced grid: np.linspace(0, 1, 32)[1:-1][::max(1, 30 // per)][:per].
+fn peer_grid(per: usize) -> Vec<f64> {
+    let all = grid_values(30, 0.0, 1.0);
+    all.iter().step_by((30 / per).max(1)).take(per).copied().collect()
+}
+
+/// Runs the peer once; returns (simulations/s, its stdout line).
+fn run_peer(args: &BenchArgs) -> Result<(f64, String), String> {
+    let out = Command::new(&args.python)
+        .arg(&args.peer)
+        .arg(args.values.to_string())
+        .output()
+        .map_err(|e| format!("cannot start {}: {e}", args.python))?;
+    let text = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    if !out.status.success() {
+        return Err(format!("peer failed: {}", String::from_utf8_lossy(&out.stderr).trim()));
+    }
+    // "... in X s = Y simulations/s ..."
+    let rate = text
+        .split(" = ")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|s| s.parse::<f64>().ok())
+        .ok_or_else(|| format!("cannot read the peer's output: {text}"))?;
+    Ok((rate, text))
+}
+
+pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
+    let mut report = serde_json::Map::new();
+    let never = AtomicBool::new(false);
+
+    // 1. The gain search: set1, ring, perfect camera, as the peer.
+    let mut f = preset("set1").expect("preset");
+    f.set_topology("ring");
+    f.noise = NoiseParams::OFF;
+    let exp = f.validate()?;
+    let cfg = SweepConfig { values: peer_grid(args.values), top: 10, saturation_limit_s: 0.5, progress: false };
+    let mut rates = Vec::new();
+    let mut last = None;
+    for _ in 0..args.repeats {
+        let r = driver::run(&exp, &cfg, &never);
+        rates.push(r.evaluated as f64 / r.seconds);
+        last = Some(r);
+    }
+    let ours = median(rates);
+    let last = last.expect("at least one repeat");
+    println!("gain search, set1 ring, {}^4 = {} combinations:", args.values, last.combinations);
+    println!("  ours: {ours:.0} simulations/s (median of {})", args.repeats);
+    driver::print(&last);
+    report.insert("sweep_reduced_sims_per_s".into(), json!(ours));
+    report.insert("sweep_reduced_combinations".into(), json!(last.combinations));
+    let mut peer_rates = Vec::new();
+    let mut peer_line = String::new();
+    for _ in 0..args.repeats.clamp(1, 3) {
+        match run_peer(args) {
+            Ok((r, line)) => {
+                peer_rates.push(r);
+                peer_line = line;
+            }
+            Err(e) => {
+                println!("  peer: not run ({e})");
+                break;
+            }
+        }
+    }
+    if !peer_rates.is_empty() {
+        let p = median(peer_rates);
+        println!("  peer (numpy): {p:.0} simulations/s -- {peer_line}");
+        println!("  ratio ours/peer: {:.1}x", ours / p);
+        report.insert("peer_sims_per_s".into(), json!(p));
+        report.insert("ratio".into(), json!(ours / p));
+    }
+
+    // 2. The full paper grid.
+    if args.full {
+        let cfg = SweepConfig { values: grid_values(30, 0.0, 1.0), top: 10, saturation_limit_s: 0.5, progress: false };
+        let r = driver::run(&exp, &cfg, &never);
+        println!("full grid 30^4 = {}: {:.2} s", r.combinations, r.seconds);
+        driver::print(&r);
+        report.insert("sweep_full_seconds".into(), json!(r.seconds));
+    }
+
+    // 3. One set2 run, 4 DDRs, 62.83 s at 30 Hz, recorded (what `simulate` computes).
+    let e2 = preset("set2").expect("preset").validate()?;
+    let reps = 51;
+    let mut times = Vec::with_capacity(reps);
+    for _ in 0..reps {
+        let t = Instant::now();
+        let rec = simulate(&e2);
+        std::hint::black_box(&rec);
+        times.push(t.elapsed().as_secs_f64());
+    }
+    let set2_ms = median(times) * 1e3;
+    println!("one set2 run (4 DDRs, {} samples, camera noise on): {set2_ms:.3} ms (median of {reps})", e2.samples);
+    report.insert("set2_run_ms".into(), json!(set2_ms));
+
+    // 4. 50 robots in a ring at 30 Hz: closed-loop steps per second.
+    let mut f50 = preset("set1").expect("preset");
+    f50.set_agents(50);
+    f50.set_topology("ring");
+    let e50 = f50.validate()?;
+    let plan = Plan::new(&e50);
+    let mut rates = Vec::new();
+    for _ in 0..args.repeats {
+        let mut b: Batch<f64> = Batch::new(&plan, LaneGains::of(&e50.gains));
+        let t = Instant::now();
+        for _ in 0..plan.samples {
+            std::hint::black_box(b.step::<false>(&mut []));
+        }
+        rates.push(plan.samples as f64 / t.elapsed().as_secs_f64());
+    }
+    let steps = median(rates);
+    println!("50 robots, ring, 30 Hz: {steps:.0} closed-loop steps/s (Robotarium rps: 333)");
+    report.insert("ring50_steps_per_s".into(), json!(steps));
+
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&serde_json::Value::Object(report))?);
+    }
+    Ok(())
+}

@@ -1,0 +1,158 @@
+//! What a run leaves behind: summary.json, samples.csv, trajectories.png, error.png.
+//! Every file is written under a temporary name and renamed into place, so a reader never
+//! sees half a file and a failed run leaves the previous outputs as they were.
+
+use formation::experiment::{Experiment, PlantKind};
+use formation::metrics::Metrics;
+use formation::sim::Record;
+use serde_json::{json, Value};
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Writes `bytes` to `dir/name` atomically (temporary file, fsync, rename).
+pub fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> std::io::Result<PathBuf> {
+    let final_path = dir.join(name);
+    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, &final_path)?;
+    Ok(final_path)
+}
+
+/// The summary object (summary.json).
+pub fn summary(exp: &Experiment, m: &Metrics) -> Value {
+    json!({
+        "experiment": exp.name,
+        "controller": exp.controller.name(),
+        "plant": exp.plant.name(),
+        "agents": exp.n,
+        "dimensions": exp.dims,
+        "duration_s": exp.duration_s,
+        "rate_hz": exp.rate_hz,
+        "samples": exp.samples,
+        "seed": exp.seed,
+        "gains": exp.gains,
+        "noise": exp.noise,
+        "robot": exp.robot,
+        "mean_error_norm_m": m.mean_error_norm_m,
+        "formation_error_m": m.formation_error_m,
+        "final_error_norm_m": m.final_error_norm_m,
+        "saturation_s": m.saturation_s,
+        "saturation_any_s": m.saturation_any_s,
+        "recovery_time_s": m.recovery_time_s,
+        "recovered_at_s": m.recovered_at_s,
+        "perturbations": exp.perturbations.iter().map(|p| json!({
+            "robot": p.robot + 1, "start_s": p.start_s, "end_s": p.end_s
+        })).collect::<Vec<_>>(),
+        "segments": m.segments,
+    })
+}
+
+/// samples.csv: one row per sample per robot (robots numbered from 1).
+pub fn samples_csv(exp: &Experiment, rec: &Record) -> String {
+    let dims = rec.dims;
+    let axes = ["x", "y", "z", "w"];
+    let mut h = String::from("t,robot");
+    let cols = |h: &mut String, pre: &str, suf: &str| {
+        for a in axes.iter().take(dims) {
+            let _ = write!(h, ",{pre}{a}{suf}");
+        }
+    };
+    cols(&mut h, "", "");
+    h.push_str(",theta,v");
+    cols(&mut h, "", "d");
+    cols(&mut h, "v", "d");
+    cols(&mut h, "e", "");
+    cols(&mut h, "de", "");
+    cols(&mut h, "u", "");
+    h.push_str(",omega,wl,wr,saturated,seen\n");
+    let ddr = exp.plant == PlantKind::Ddr;
+    let mut s = String::with_capacity(h.len() + rec.samples.len() * 260);
+    s.push_str(&h);
+    let plan_des = |k: usize, i: usize| exp.reference.desired(i, rec.time(k));
+    for k in 0..rec.len() {
+        let t = rec.time(k);
+        for (i, r) in rec.at(k).iter().enumerate() {
+            let des = plan_des(k, i);
+            let _ = write!(s, "{t},{}", i + 1);
+            for d in 0..dims {
+                let _ = write!(s, ",{}", r.pos[d]);
+            }
+            if ddr {
+                let _ = write!(s, ",{},{}", r.th, r.v);
+            } else {
+                s.push_str(",,");
+            }
+            for d in 0..dims {
+                let _ = write!(s, ",{}", des.pos[d]);
+            }
+            for d in 0..dims {
+                let _ = write!(s, ",{}", des.vel[d]);
+            }
+            for v in [&r.err, &r.derr, &r.u] {
+                for x in v.iter().take(dims) {
+                    let _ = write!(s, ",{x}");
+                }
+            }
+            if ddr {
+                let _ = write!(s, ",{},{},{},{}", r.omega, r.wl, r.wr, r.saturated as u8);
+            } else {
+                s.push_str(",,,,0");
+            }
+            let _ = writeln!(s, ",{}", r.seen as u8);
+        }
+    }
+    s
+}
+
+/// Writes the four outputs of a run into `dir` (created if missing).
+pub fn write_run(dir: &Path, exp: &Experiment, rec: &Record, m: &Metrics) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let mut sum = serde_json::to_string_pretty(&summary(exp, m)).expect("summary serialises");
+    sum.push('\n');
+    write_atomic(dir, "samples.csv", samples_csv(exp, rec).as_bytes())?;
+    crate::plot::trajectories(dir, exp, rec)?;
+    crate::plot::error(dir, exp, rec)?;
+    write_atomic(dir, "summary.json", sum.as_bytes())?;
+    Ok(())
+}
+
+/// The short table printed after a run, with the paper's figure where it gives one.
+pub fn print_table(exp: &Experiment, m: &Metrics) {
+    let mm = |x: f64| format!("{:.3} mm", x * 1e3);
+    println!(
+        "{} | {} controller, {} plant, {} robots, {:.2} s at {} Hz ({} samples)",
+        exp.name,
+        exp.controller.name(),
+        exp.plant.name(),
+        exp.n,
+        exp.duration_s,
+        exp.rate_hz,
+        exp.samples
+    );
+    println!("  mean error norm (eq. 39)  {}", mm(m.mean_error_norm_m));
+    println!("  formation (shape) error   {}", mm(m.formation_error_m));
+    println!("  final error norm          {}", mm(m.final_error_norm_m));
+    println!("  segment     start    end      mean         last 10 s");
+    for s in &m.segments {
+        println!(
+            "  {:<10} {:>6.2} {:>6.2}   {:>11} {:>11}",
+            s.topology,
+            s.start_s,
+            s.end_s,
+            mm(s.mean_error_norm_m),
+            mm(s.last10s_mean_error_norm_m)
+        );
+    }
+    let sat: Vec<String> = m.saturation_s.iter().map(|s| format!("{s:.2}")).collect();
+    println!("  saturation per robot (s)  [{}]  any: {:.2} s", sat.join(", "), m.saturation_any_s);
+    match (m.recovery_time_s, m.recovered_at_s) {
+        (Some(r), Some(a)) => println!("  recovery                  {r:.2} s (calm from t = {a:.2} s)"),
+        _ if !exp.perturbations.is_empty() => println!("  recovery                  not within the run"),
+        _ => {}
+    }
+}

@@ -1,0 +1,194 @@
+//! `supervisor sweep`: the paper's gain search on every core, with a progress bar and Ctrl-C.
+
+use formation::experiment::{ControllerKind, Experiment, PlantKind};
+use formation::sim::Plan;
+use formation::stability::Gains;
+use formation::sweep::{combination, evaluate, Outcome, Status, TopK, LANES};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use crate::load::InputError;
+
+pub struct SweepConfig {
+    /// the values every gain takes (the grid is their 4-fold product)
+    pub values: Vec<f64>,
+    pub top: usize,
+    pub saturation_limit_s: f64,
+    pub progress: bool,
+}
+
+/// What a sweep found, and how much work it did.
+pub struct SweepResult {
+    pub best: Vec<Outcome>,
+    pub combinations: usize,
+    pub evaluated: usize,
+    pub kept: usize,
+    pub saturated: usize,
+    pub outranked: usize,
+    pub diverged: usize,
+    /// samples simulated / (combinations x samples per run)
+    pub work_fraction: f64,
+    pub seconds: f64,
+    pub cancelled: bool,
+}
+
+pub fn check(exp: &Experiment) -> Result<(), InputError> {
+    if exp.plant != PlantKind::Ddr {
+        return Err(InputError(format!(
+            "{}: key `plant`: the gain search keeps combinations by wheel saturation, so it needs plant = \"ddr\"",
+            exp.name
+        )));
+    }
+    if exp.controller != ControllerKind::Proposed {
+        return Err(InputError(format!(
+            "{}: key `controller`: the gain search tunes alpha, beta, gamma, delta of the proposed controller; got {}",
+            exp.name,
+            exp.controller.name()
+        )));
+    }
+    Ok(())
+}
+
+/// Runs the sweep. `cancel` is polled between bundles.
+pub fn run(exp: &Experiment, cfg: &SweepConfig, cancel: &AtomicBool) -> SweepResult {
+    let t0 = Instant::now();
+    let plan = Plan::new(exp);
+    let values = &cfg.values;
+    let v = values.len();
+    let total = v * v * v * v;
+    let top = Mutex::new(TopK::new(cfg.top));
+    let bound_bits = AtomicU64::new(f64::INFINITY.to_bits());
+    let counts: [AtomicUsize; 4] = Default::default();
+    let samples_run = AtomicU64::new(0);
+    let evaluated = AtomicUsize::new(0);
+    let bar = if cfg.progress {
+        let b = ProgressBar::new(total as u64);
+        b.set_style(
+            ProgressStyle::with_template("{bar:40} {pos}/{len} combinations  {per_sec}  eta {eta}  {msg}")
+                .expect("valid template"),
+        );
+        b
+    } else {
+        ProgressBar::hidden()
+    };
+
+    let bound = || f64::from_bits(bound_bits.load(Ordering::Relaxed));
+    let run_bundle = |combos: &[(usize, Gains)]| {
+        let outs = evaluate(&plan, combos, cfg.saturation_limit_s, bound);
+        let mut ran = 0u64;
+        for o in &outs {
+            ran += o.samples_run as u64;
+            let slot = match o.status {
+                Status::Kept => 0,
+                Status::Saturated => 1,
+                Status::Outranked => 2,
+                Status::Diverged => 3,
+            };
+            counts[slot].fetch_add(1, Ordering::Relaxed);
+        }
+        samples_run.fetch_add(ran, Ordering::Relaxed);
+        evaluated.fetch_add(outs.len(), Ordering::Relaxed);
+        if outs.iter().any(|o| o.status == Status::Kept && o.summed_error_norm <= bound()) {
+            let mut t = top.lock().expect("no panics while holding the lock");
+            for o in &outs {
+                t.offer(*o);
+            }
+            bound_bits.store(t.bound().to_bits(), Ordering::Relaxed);
+            if let Some(b) = t.items().first() {
+                bar.set_message(format!("best {:.3} mm", b.mean_error_norm_m * 1e3));
+            }
+        }
+        bar.inc(outs.len() as u64);
+    };
+
+    // Combinations on a coarse sub-grid go first: they find a good K-th best early, so that
+    // the rest are abandoned from their first samples on. Each combination runs once.
+    let picks: Vec<usize> = {
+        let c = v.min(3);
+        (0..c).map(|j| ((2 * j + 1) * v) / (2 * c)).collect()
+    };
+    let on_coarse = |i: usize| {
+        let (a, b, c, d) = (i / (v * v * v), (i / (v * v)) % v, (i / v) % v, i % v);
+        [a, b, c, d].iter().all(|x| picks.contains(x))
+    };
+    let first: Vec<usize> = (0..total).filter(|&i| on_coarse(i)).collect();
+    let rest: Vec<usize> = (0..total).filter(|&i| !on_coarse(i)).collect();
+    for order in [first, rest] {
+        order.par_chunks(LANES).for_each(|chunk| {
+            if cancel.load(Ordering::Relaxed) {
+                return;
+            }
+            let combos: Vec<(usize, Gains)> = chunk.iter().map(|&i| (i, combination(values, i))).collect();
+            run_bundle(&combos);
+        });
+    }
+    bar.finish_and_clear();
+
+    let ev = evaluated.load(Ordering::Relaxed);
+    SweepResult {
+        best: top.into_inner().expect("lock not poisoned").items().to_vec(),
+        combinations: total,
+        evaluated: ev,
+        kept: counts[0].load(Ordering::Relaxed),
+        saturated: counts[1].load(Ordering::Relaxed),
+        outranked: counts[2].load(Ordering::Relaxed),
+        diverged: counts[3].load(Ordering::Relaxed),
+        work_fraction: samples_run.load(Ordering::Relaxed) as f64 / (ev.max(1) as f64 * plan.samples as f64),
+        seconds: t0.elapsed().as_secs_f64(),
+        cancelled: cancel.load(Ordering::Relaxed),
+    }
+}
+
+/// The top K as CSV (rank 1 = best).
+pub fn csv(r: &SweepResult) -> String {
+    let mut s = String::from("rank,alpha,beta,gamma,delta,summed_error_norm,mean_error_norm_m,saturation_s\n");
+    for (k, o) in r.best.iter().enumerate() {
+        s.push_str(&format!(
+            "{},{},{},{},{},{},{},{}\n",
+            k + 1,
+            o.gains.alpha,
+            o.gains.beta,
+            o.gains.gamma,
+            o.gains.delta,
+            o.summed_error_norm,
+            o.mean_error_norm_m,
+            o.saturation_s
+        ));
+    }
+    s
+}
+
+pub fn print(r: &SweepResult) {
+    println!(
+        "{} of {} combinations in {:.2} s ({:.0} simulations/s){}",
+        r.evaluated,
+        r.combinations,
+        r.seconds,
+        r.evaluated as f64 / r.seconds,
+        if r.cancelled { " -- cancelled, best so far:" } else { "" }
+    );
+    println!(
+        "  kept {}  saturated {}  outranked {}  diverged {}  (simulated {:.1}% of all samples)",
+        r.kept,
+        r.saturated,
+        r.outranked,
+        r.diverged,
+        r.work_fraction * 100.0
+    );
+    match r.best.first() {
+        Some(b) => println!(
+            "  best: alpha = {:.4}, beta = {:.4}, gamma = {:.4}, delta = {:.4}: summed error norm {:.6} m, mean {:.3} mm, saturation {:.2} s",
+            b.gains.alpha,
+            b.gains.beta,
+            b.gains.gamma,
+            b.gains.delta,
+            b.summed_error_norm,
+            b.mean_error_norm_m * 1e3,
+            b.saturation_s
+        ),
+        None => println!("  no combination stayed below the saturation limit"),
+    }
+}
