@@ -180,21 +180,34 @@ fn err<T>(key: impl Into<String>, reason: impl Into<String>) -> Result<T, Config
 
 /// Parses TOML text. Unknown (mistyped) and missing keys are reported with their path.
 pub fn parse(text: &str) -> Result<ExperimentFile, ConfigError> {
-    let de = toml::de::Deserializer::parse(text).map_err(|e| ConfigError {
-        key: "(file)".into(),
-        reason: format!("not valid TOML: {}", e.message()),
+    let de = toml::de::Deserializer::parse(text).map_err(|e| {
+        let at = e.span().map_or(String::new(), |s| {
+            let before = &text[..s.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let col = before.len() - before.rfind('\n').map_or(0, |p| p + 1) + 1;
+            format!(" at line {line}, column {col}")
+        });
+        ConfigError {
+            key: "(file)".into(),
+            reason: format!("not valid TOML{at}: {}", e.message().trim()),
+        }
     })?;
     serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();
-        let inner = e.into_inner();
-        ConfigError {
-            key: if path == "." {
-                "(top level)".into()
-            } else {
-                path
-            },
-            reason: inner.message().to_string(),
-        }
+        let reason = e.into_inner().message().to_string();
+        // A missing key cannot be located by the path (it is not there): name it from the
+        // message "missing field `x`".
+        let missing = reason
+            .strip_prefix("missing field `")
+            .and_then(|r| r.split('`').next())
+            .map(str::to_string);
+        let key = match (path.as_str(), missing) {
+            (".", Some(m)) => m,
+            (p, Some(m)) => format!("{p}.{m}"),
+            (".", None) => "(top level)".into(),
+            (p, None) => p.to_string(),
+        };
+        ConfigError { key, reason }
     })
 }
 
@@ -293,7 +306,7 @@ impl ExperimentFile {
         let duration_s = positive("duration_s", self.duration_s)?;
         let rate_hz = positive("rate_hz", self.rate_hz)?;
         let samples = (duration_s * rate_hz).round() as usize;
-        if samples < 1 || samples > 50_000_000 {
+        if !(1..=50_000_000).contains(&samples) {
             return err(
                 "duration_s",
                 format!("gives {samples} samples at rate_hz = {rate_hz}; need 1 to 50,000,000"),

@@ -7,6 +7,11 @@
 //! the *same* order, including our own `sin_cos` (the platform's libm is not vectorisable and
 //! could round differently), the sweep reports bit-for-bit the figures `simulate` reports.
 
+// Element loops over fixed arrays are written with indices so that LLVM vectorises them.
+#![allow(clippy::needless_range_loop)]
+// fdlibm's constants are kept digit for digit as published.
+#![allow(clippy::excessive_precision)]
+
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
 /// A number or a bundle of numbers with IEEE-754 double semantics, element-wise.
@@ -203,7 +208,7 @@ impl<const N: usize> Lane for Lanes<N> {
     }
 }
 
-// fdlibm k_sin.c / k_cos.c coefficients, valid on |x| <= pi/4.
+// fdlibm k_sin.c / k_cos.c coefficients, valid on |x| <= pi/4, kept as fdlibm prints them.
 const S1: f64 = -1.666_666_666_666_663_243_48e-1;
 const S2: f64 = 8.333_333_333_322_489_461_24e-3;
 const S3: f64 = -1.984_126_982_985_794_931_34e-4;

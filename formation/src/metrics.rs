@@ -153,8 +153,8 @@ pub fn recovery(series: &[f64], rate_hz: f64, start: f64, end: f64) -> (Option<f
         return (None, None);
     };
     let mut run = 0usize;
-    for k in first..series.len() {
-        if series[k] < thr {
+    for (k, &x) in series.iter().enumerate().skip(first) {
+        if x < thr {
             run += 1;
             if run > hold {
                 let k0 = k - hold;

@@ -151,6 +151,25 @@ mod tests {
         }
     }
 
+    /// Truth: finite differences. Drive the unicycle (28) with the turn rate of (34) and the
+    /// speed ramped by its a for a short h: the velocity vector changes by u h + O(h^2).
+    #[test]
+    fn map_composed_with_the_unicycle_gives_u_by_finite_differences() {
+        let (ux, uy, th, v) = (0.3, -0.25, 0.9, 0.4);
+        let (s, c) = f64::sin_cos(th);
+        let (a, w) = dynamic_extension(ux, uy, c, s, v, 1e-3);
+        for h in [1e-4, 1e-5] {
+            let (v1, th1) = (v + a * h, th + w * h);
+            let dvx = (v1 * th1.cos() - v * th.cos()) / h;
+            let dvy = (v1 * th1.sin() - v * th.sin()) / h;
+            // O(h) forward difference: |u| * |w| * h bounds the truncation.
+            assert!(
+                (dvx - ux).abs() < 5.0 * h && (dvy - uy).abs() < 5.0 * h,
+                "h={h}: ({dvx}, {dvy})"
+            );
+        }
+    }
+
     /// Truth: finite differences of the unicycle trajectory integrated with many tiny Euler
     /// steps (error O(dt/steps)).
     #[test]

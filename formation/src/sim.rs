@@ -15,6 +15,8 @@
 //!
 //! Metrics use the true pose against the reference at t_k.
 
+// Loops index robots are indexed across several parallel arrays (state, scratch, plan tables).
+#![allow(clippy::needless_range_loop)]
 use crate::experiment::{ControllerKind, Experiment, Initial, PlantKind, RenParams};
 use crate::lane::Lane;
 use crate::plant::{

@@ -11,6 +11,8 @@
 //!
 //! The parallel driver (threads, progress, Ctrl-C) lives in the `supervisor` binary.
 
+// Loops index lanes are indexed across parallel arrays (status, cost, saturation).
+#![allow(clippy::needless_range_loop)]
 use crate::lane::Lanes;
 use crate::sim::{Batch, LaneGains, Plan};
 use crate::stability::Gains;

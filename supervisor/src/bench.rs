@@ -49,7 +49,11 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// The peer's reduced grid: np.linspace(0, 1, 32)[1:-1][::max(1, 30 // per)][:per].
 fn peer_grid(per: usize) -> Vec<f64> {
     let all = grid_values(30, 0.0, 1.0);
-    all.iter().step_by((30 / per).max(1)).take(per).copied().collect()
+    all.iter()
+        .step_by((30 / per).max(1))
+        .take(per)
+        .copied()
+        .collect()
 }
 
 /// Runs the peer once; returns (simulations/s, its stdout line).
@@ -61,7 +65,10 @@ fn run_peer(args: &BenchArgs) -> Result<(f64, String), String> {
         .map_err(|e| format!("cannot start {}: {e}", args.python))?;
     let text = String::from_utf8_lossy(&out.stdout).trim().to_string();
     if !out.status.success() {
-        return Err(format!("peer failed: {}", String::from_utf8_lossy(&out.stderr).trim()));
+        return Err(format!(
+            "peer failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
     }
     // "... in X s = Y simulations/s ..."
     let rate = text
@@ -82,7 +89,12 @@ pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
     f.set_topology("ring");
     f.noise = NoiseParams::OFF;
     let exp = f.validate()?;
-    let cfg = SweepConfig { values: peer_grid(args.values), top: 10, saturation_limit_s: 0.5, progress: false };
+    let cfg = SweepConfig {
+        values: peer_grid(args.values),
+        top: 10,
+        saturation_limit_s: 0.5,
+        progress: false,
+    };
     let mut rates = Vec::new();
     let mut last = None;
     for _ in 0..args.repeats {
@@ -92,11 +104,20 @@ pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
     }
     let ours = median(rates);
     let last = last.expect("at least one repeat");
-    println!("gain search, set1 ring, {}^4 = {} combinations:", args.values, last.combinations);
-    println!("  ours: {ours:.0} simulations/s (median of {})", args.repeats);
+    println!(
+        "gain search, set1 ring, {}^4 = {} combinations:",
+        args.values, last.combinations
+    );
+    println!(
+        "  ours: {ours:.0} simulations/s (median of {})",
+        args.repeats
+    );
     driver::print(&last);
     report.insert("sweep_reduced_sims_per_s".into(), json!(ours));
-    report.insert("sweep_reduced_combinations".into(), json!(last.combinations));
+    report.insert(
+        "sweep_reduced_combinations".into(),
+        json!(last.combinations),
+    );
     let mut peer_rates = Vec::new();
     let mut peer_line = String::new();
     for _ in 0..args.repeats.clamp(1, 3) {
@@ -121,7 +142,12 @@ pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
 
     // 2. The full paper grid.
     if args.full {
-        let cfg = SweepConfig { values: grid_values(30, 0.0, 1.0), top: 10, saturation_limit_s: 0.5, progress: false };
+        let cfg = SweepConfig {
+            values: grid_values(30, 0.0, 1.0),
+            top: 10,
+            saturation_limit_s: 0.5,
+            progress: false,
+        };
         let r = driver::run(&exp, &cfg, &never);
         println!("full grid 30^4 = {}: {:.2} s", r.combinations, r.seconds);
         driver::print(&r);
@@ -139,7 +165,10 @@ pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         times.push(t.elapsed().as_secs_f64());
     }
     let set2_ms = median(times) * 1e3;
-    println!("one set2 run (4 DDRs, {} samples, camera noise on): {set2_ms:.3} ms (median of {reps})", e2.samples);
+    println!(
+        "one set2 run (4 DDRs, {} samples, camera noise on): {set2_ms:.3} ms (median of {reps})",
+        e2.samples
+    );
     report.insert("set2_run_ms".into(), json!(set2_ms));
 
     // 4. 50 robots in a ring at 30 Hz: closed-loop steps per second.
@@ -162,7 +191,10 @@ pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
     report.insert("ring50_steps_per_s".into(), json!(steps));
 
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&serde_json::Value::Object(report))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::Value::Object(report))?
+        );
     }
     Ok(())
 }

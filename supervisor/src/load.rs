@@ -87,7 +87,8 @@ impl ExperimentArgs {
                 }
                 let text = std::fs::read_to_string(&path)
                     .map_err(|e| InputError(format!("{}: cannot read: {e}", path.display())))?;
-                let mut f = experiment::parse(&text).map_err(|e| InputError(format!("{}: {e}", path.display())))?;
+                let mut f = experiment::parse(&text)
+                    .map_err(|e| InputError(format!("{}: {e}", path.display())))?;
                 if f.name.is_none() {
                     f.name = path.file_stem().map(|s| s.to_string_lossy().into_owned());
                 }
@@ -135,7 +136,9 @@ impl ExperimentArgs {
 
     pub fn load(&self) -> Result<(ExperimentFile, Experiment), InputError> {
         let f = self.file()?;
-        let e = f.validate().map_err(|e| InputError(format!("{}: {e}", self.source())))?;
+        let e = f
+            .validate()
+            .map_err(|e| InputError(format!("{}: {e}", self.source())))?;
         Ok((f, e))
     }
 }

@@ -101,7 +101,11 @@ fn default_out(name: &str, suffix: &str) -> PathBuf {
 
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     match cli.command {
-        Command::Simulate { exp, out, print_config } => {
+        Command::Simulate {
+            exp,
+            out,
+            print_config,
+        } => {
             let (file, e) = exp.load()?;
             if print_config {
                 print!("{}", experiment::to_toml(&file));
@@ -113,7 +117,10 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             output::write_run(&dir, &e, &rec, &m)
                 .map_err(|err| format!("{}: cannot write outputs: {err}", dir.display()))?;
             output::print_table(&e, &m);
-            println!("  wrote {}/{{summary.json, samples.csv, trajectories.png, error.png}}", dir.display());
+            println!(
+                "  wrote {}/{{summary.json, samples.csv, trajectories.png, error.png}}",
+                dir.display()
+            );
         }
         Command::Stability { exp, json } => {
             let (_, e) = exp.load()?;
@@ -122,7 +129,8 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 let r = stability::analyse(&e.gains, &s.topology.adjacency(e.n), e.dims);
                 segs.push((s, r));
             }
-            let pairs = |v: &[nalgebra::Complex<f64>]| v.iter().map(|z| [z.re, z.im]).collect::<Vec<_>>();
+            let pairs =
+                |v: &[nalgebra::Complex<f64>]| v.iter().map(|z| [z.re, z.im]).collect::<Vec<_>>();
             if json {
                 let v = json!({
                     "experiment": e.name,
@@ -165,11 +173,20 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
         }
-        Command::Sweep { exp, values, range, top, saturation_limit, out } => {
+        Command::Sweep {
+            exp,
+            values,
+            range,
+            top,
+            saturation_limit,
+            out,
+        } => {
             let (_, e) = exp.load()?;
             sweep::check(&e)?;
             if values == 0 || values > 200 {
-                return Err(Box::new(InputError(format!("--values: must be between 1 and 200, got {values}"))));
+                return Err(Box::new(InputError(format!(
+                    "--values: must be between 1 and 200, got {values}"
+                ))));
             }
             let cancel = Arc::new(AtomicBool::new(false));
             {

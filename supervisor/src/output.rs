@@ -149,10 +149,18 @@ pub fn print_table(exp: &Experiment, m: &Metrics) {
         );
     }
     let sat: Vec<String> = m.saturation_s.iter().map(|s| format!("{s:.2}")).collect();
-    println!("  saturation per robot (s)  [{}]  any: {:.2} s", sat.join(", "), m.saturation_any_s);
+    println!(
+        "  saturation per robot (s)  [{}]  any: {:.2} s",
+        sat.join(", "),
+        m.saturation_any_s
+    );
     match (m.recovery_time_s, m.recovered_at_s) {
-        (Some(r), Some(a)) => println!("  recovery                  {r:.2} s (calm from t = {a:.2} s)"),
-        _ if !exp.perturbations.is_empty() => println!("  recovery                  not within the run"),
+        (Some(r), Some(a)) => {
+            println!("  recovery                  {r:.2} s (calm from t = {a:.2} s)")
+        }
+        _ if !exp.perturbations.is_empty() => {
+            println!("  recovery                  not within the run")
+        }
         _ => {}
     }
 }

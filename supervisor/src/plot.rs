@@ -55,7 +55,6 @@ fn render(
 /// Figure (A): each robot's path (solid), its desired path (dashed), start (circle) and end
 /// (filled circle) positions.
 pub fn trajectories(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Result<()> {
-    let n = rec.n;
     let kk = rec.len();
     let mut lo = [f64::INFINITY; 2];
     let mut hi = [f64::NEG_INFINITY; 2];
@@ -96,7 +95,10 @@ pub fn trajectories(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Resu
             .margin(15)
             .x_label_area_size(45)
             .y_label_area_size(60)
-            .build_cartesian_2d(cx - span / 2.0..cx + span / 2.0, cy - span / 2.0..cy + span / 2.0)
+            .build_cartesian_2d(
+                cx - span / 2.0..cx + span / 2.0,
+                cy - span / 2.0..cy + span / 2.0,
+            )
             .map_err(|e| e.to_string())?;
         chart
             .configure_mesh()
@@ -104,24 +106,37 @@ pub fn trajectories(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Resu
             .y_desc("y (m)")
             .draw()
             .map_err(|e| e.to_string())?;
-        for i in 0..n {
+        for (i, want) in desired.iter().enumerate() {
             let c = colour(i);
-            let path: Vec<(f64, f64)> = (0..kk).map(|k| (rec.at(k)[i].pos[0], rec.at(k)[i].pos[1])).collect();
+            let path: Vec<(f64, f64)> = (0..kk)
+                .map(|k| (rec.at(k)[i].pos[0], rec.at(k)[i].pos[1]))
+                .collect();
             chart
-                .draw_series(DashedLineSeries::new(desired[i].iter().copied(), 6, 5, c.mix(0.45).stroke_width(1)))
+                .draw_series(DashedLineSeries::new(
+                    want.iter().copied(),
+                    6,
+                    5,
+                    c.mix(0.45).stroke_width(1),
+                ))
                 .map_err(|e| e.to_string())?;
             chart
                 .draw_series(LineSeries::new(path.iter().copied(), c.stroke_width(2)))
                 .map_err(|e| e.to_string())?
                 .label(format!("robot {}", i + 1))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
             let (s, e) = (path[0], path[kk - 1]);
             chart
-                .draw_series([Circle::new(s, 5, c.stroke_width(2)), Circle::new(e, 6, c.filled())])
+                .draw_series([
+                    Circle::new(s, 5, c.stroke_width(2)),
+                    Circle::new(e, 6, c.filled()),
+                ])
                 .map_err(|e| e.to_string())?;
         }
         chart
             .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .draw()
@@ -169,12 +184,18 @@ pub fn error(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Result<()> 
             .map_err(|e| e.to_string())?;
         for p in &exp.perturbations {
             chart
-                .draw_series([Rectangle::new([(p.start_s, 0.0), (p.end_s, ymax)], RED.mix(0.15).filled())])
+                .draw_series([Rectangle::new(
+                    [(p.start_s, 0.0), (p.end_s, ymax)],
+                    RED.mix(0.15).filled(),
+                )])
                 .map_err(|e| e.to_string())?;
         }
         for s in exp.schedule.segments.iter().skip(1) {
             chart
-                .draw_series(LineSeries::new([(s.start_s, 0.0), (s.start_s, ymax)], BLACK.mix(0.5).stroke_width(2)))
+                .draw_series(LineSeries::new(
+                    [(s.start_s, 0.0), (s.start_s, ymax)],
+                    BLACK.mix(0.5).stroke_width(2),
+                ))
                 .map_err(|e| e.to_string())?;
         }
         for i in 0..n.min(64) {
@@ -186,7 +207,9 @@ pub fn error(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Result<()> 
                 ))
                 .map_err(|e| e.to_string())?
                 .label(format!("robot {}", i + 1))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
         }
         chart
             .draw_series(LineSeries::new(

@@ -67,8 +67,10 @@ pub fn run(exp: &Experiment, cfg: &SweepConfig, cancel: &AtomicBool) -> SweepRes
     let bar = if cfg.progress {
         let b = ProgressBar::new(total as u64);
         b.set_style(
-            ProgressStyle::with_template("{bar:40} {pos}/{len} combinations  {per_sec}  eta {eta}  {msg}")
-                .expect("valid template"),
+            ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} combinations  {per_sec}  eta {eta}  {msg}",
+            )
+            .expect("valid template"),
         );
         b
     } else {
@@ -91,7 +93,10 @@ pub fn run(exp: &Experiment, cfg: &SweepConfig, cancel: &AtomicBool) -> SweepRes
         }
         samples_run.fetch_add(ran, Ordering::Relaxed);
         evaluated.fetch_add(outs.len(), Ordering::Relaxed);
-        if outs.iter().any(|o| o.status == Status::Kept && o.summed_error_norm <= bound()) {
+        if outs
+            .iter()
+            .any(|o| o.status == Status::Kept && o.summed_error_norm <= bound())
+        {
             let mut t = top.lock().expect("no panics while holding the lock");
             for o in &outs {
                 t.offer(*o);
@@ -121,7 +126,8 @@ pub fn run(exp: &Experiment, cfg: &SweepConfig, cancel: &AtomicBool) -> SweepRes
             if cancel.load(Ordering::Relaxed) {
                 return;
             }
-            let combos: Vec<(usize, Gains)> = chunk.iter().map(|&i| (i, combination(values, i))).collect();
+            let combos: Vec<(usize, Gains)> =
+                chunk.iter().map(|&i| (i, combination(values, i))).collect();
             run_bundle(&combos);
         });
     }
@@ -129,14 +135,19 @@ pub fn run(exp: &Experiment, cfg: &SweepConfig, cancel: &AtomicBool) -> SweepRes
 
     let ev = evaluated.load(Ordering::Relaxed);
     SweepResult {
-        best: top.into_inner().expect("lock not poisoned").items().to_vec(),
+        best: top
+            .into_inner()
+            .expect("lock not poisoned")
+            .items()
+            .to_vec(),
         combinations: total,
         evaluated: ev,
         kept: counts[0].load(Ordering::Relaxed),
         saturated: counts[1].load(Ordering::Relaxed),
         outranked: counts[2].load(Ordering::Relaxed),
         diverged: counts[3].load(Ordering::Relaxed),
-        work_fraction: samples_run.load(Ordering::Relaxed) as f64 / (ev.max(1) as f64 * plan.samples as f64),
+        work_fraction: samples_run.load(Ordering::Relaxed) as f64
+            / (ev.max(1) as f64 * plan.samples as f64),
         seconds: t0.elapsed().as_secs_f64(),
         cancelled: cancel.load(Ordering::Relaxed),
     }
@@ -144,7 +155,9 @@ pub fn run(exp: &Experiment, cfg: &SweepConfig, cancel: &AtomicBool) -> SweepRes
 
 /// The top K as CSV (rank 1 = best).
 pub fn csv(r: &SweepResult) -> String {
-    let mut s = String::from("rank,alpha,beta,gamma,delta,summed_error_norm,mean_error_norm_m,saturation_s\n");
+    let mut s = String::from(
+        "rank,alpha,beta,gamma,delta,summed_error_norm,mean_error_norm_m,saturation_s\n",
+    );
     for (k, o) in r.best.iter().enumerate() {
         s.push_str(&format!(
             "{},{},{},{},{},{},{},{}\n",
@@ -168,7 +181,11 @@ pub fn print(r: &SweepResult) {
         r.combinations,
         r.seconds,
         r.evaluated as f64 / r.seconds,
-        if r.cancelled { " -- cancelled, best so far:" } else { "" }
+        if r.cancelled {
+            " -- cancelled, best so far:"
+        } else {
+            ""
+        }
     );
     println!(
         "  kept {}  saturated {}  outranked {}  diverged {}  (simulated {:.1}% of all samples)",

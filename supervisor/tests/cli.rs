@@ -1,0 +1,324 @@
+//! The supervisor binary as users run it: real files in, real files out.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn supervisor(args: &[&str], cwd: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_supervisor"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("supervisor runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn print_config(name: &str, dir: &Path) -> String {
+    let o = supervisor(&["simulate", "-e", name, "--print-config"], dir);
+    assert!(o.status.success(), "{}", stderr(&o));
+    String::from_utf8(o.stdout).unwrap()
+}
+
+#[test]
+fn simulate_writes_the_four_outputs_with_the_documented_fields() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = supervisor(
+        &["simulate", "-e", "set3-full-ring", "--out", "run"],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let run = dir.path().join("run");
+    for f in [
+        "summary.json",
+        "samples.csv",
+        "trajectories.png",
+        "error.png",
+    ] {
+        assert!(run.join(f).metadata().unwrap().len() > 100, "{f}");
+    }
+    let s: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("summary.json")).unwrap()).unwrap();
+    for key in [
+        "experiment",
+        "controller",
+        "plant",
+        "agents",
+        "duration_s",
+        "rate_hz",
+        "samples",
+        "gains",
+        "mean_error_norm_m",
+        "formation_error_m",
+        "final_error_norm_m",
+        "saturation_s",
+        "recovery_time_s",
+        "segments",
+    ] {
+        assert!(s.get(key).is_some(), "summary.json lacks {key}");
+    }
+    assert_eq!(s["samples"], 1885);
+    assert_eq!(s["saturation_s"].as_array().unwrap().len(), 4);
+    assert!(s["recovery_time_s"].as_f64().unwrap() > 0.0);
+    let segs = s["segments"].as_array().unwrap();
+    assert_eq!(segs.len(), 2);
+    assert_eq!(segs[0]["topology"], "full");
+    assert_eq!(segs[1]["start_s"], 30.0);
+    for k in ["mean_error_norm_m", "last10s_mean_error_norm_m", "end_s"] {
+        assert!(segs[1][k].as_f64().unwrap() > 0.0);
+    }
+    let csv = std::fs::read_to_string(run.join("samples.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for col in [
+        "t",
+        "robot",
+        "x",
+        "y",
+        "theta",
+        "v",
+        "xd",
+        "yd",
+        "vxd",
+        "vyd",
+        "ex",
+        "ey",
+        "dex",
+        "dey",
+        "ux",
+        "uy",
+        "omega",
+        "wl",
+        "wr",
+        "saturated",
+    ] {
+        assert!(header.contains(&col), "samples.csv lacks {col}");
+    }
+    assert_eq!(csv.lines().count(), 1 + 1885 * 4);
+    // The mean of the per-row error norms is the summary's eq. 39 figure.
+    let (ex, ey) = (
+        header.iter().position(|c| *c == "ex").unwrap(),
+        header.iter().position(|c| *c == "ey").unwrap(),
+    );
+    let mut sum = 0.0;
+    let mut rows = 0usize;
+    for l in csv.lines().skip(1) {
+        let f: Vec<f64> = l
+            .split(',')
+            .map(|x| x.parse().unwrap_or(f64::NAN))
+            .collect();
+        sum += (f[ex] * f[ex] + f[ey] * f[ey]).sqrt();
+        rows += 1;
+    }
+    let mean = sum / rows as f64;
+    let want = s["mean_error_norm_m"].as_f64().unwrap();
+    assert!(
+        (mean - want).abs() < 1e-12 * want.max(1.0),
+        "{mean} vs {want}"
+    );
+}
+
+#[test]
+fn same_seed_same_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    for out in ["a", "b"] {
+        let o = supervisor(
+            &["simulate", "-e", "set2", "--noise", "paper", "--out", out],
+            dir.path(),
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    for f in [
+        "summary.json",
+        "samples.csv",
+        "trajectories.png",
+        "error.png",
+    ] {
+        let a = std::fs::read(dir.path().join("a").join(f)).unwrap();
+        let b = std::fs::read(dir.path().join("b").join(f)).unwrap();
+        assert!(a == b, "{f} differs between two runs with the same seed");
+    }
+    let o = supervisor(
+        &["simulate", "-e", "set2", "--seed", "2", "--out", "c"],
+        dir.path(),
+    );
+    assert!(o.status.success());
+    let a = std::fs::read(dir.path().join("a/samples.csv")).unwrap();
+    let c = std::fs::read(dir.path().join("c/samples.csv")).unwrap();
+    assert!(a != c, "another seed gives another camera");
+}
+
+/// Each bad input: exit code 2, a message naming the file, the key and the reason, and no
+/// output directory created.
+#[test]
+fn bad_input_is_reported_with_file_key_and_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = print_config("set1", dir.path());
+    let cases: Vec<(&str, String, &[&str])> = vec![
+        (
+            "mistyped",
+            base.replace("alpha = 0.172", "alpah = 0.172"),
+            &["gains", "alpah"],
+        ),
+        (
+            "missing",
+            base.replace("rate_hz = 30.0\n", ""),
+            &["rate_hz", "missing"],
+        ),
+        (
+            "negative",
+            base.replace("beta = 0.782", "beta = -0.5"),
+            &["gains.beta", "> 0"],
+        ),
+        (
+            "nan",
+            base.replace("gamma = 0.172", "gamma = nan"),
+            &["gains.gamma", "finite"],
+        ),
+        (
+            "rate",
+            base.replace("rate_hz = 30.0", "rate_hz = 0.0"),
+            &["rate_hz", "> 0"],
+        ),
+        (
+            "nonsquare",
+            base.replace(
+                "kind = \"full\"",
+                "kind = \"custom\"\nadjacency = [[0, 1, 0], [1, 0, 1], [0, 1, 0], [1, 1, 1]]",
+            ),
+            &["topology[0].adjacency[0]", "square"],
+        ),
+        (
+            "wrongsize",
+            base.replace(
+                "kind = \"full\"",
+                "kind = \"custom\"\nadjacency = [[0, 1], [1, 0]]",
+            ),
+            &["topology[0].adjacency", "4 rows"],
+        ),
+        (
+            "kind",
+            base.replace("kind = \"full\"", "kind = \"mesh\""),
+            &["topology[0].kind", "mesh"],
+        ),
+        ("syntax", base.replace("[gains]", "[gains"), &["TOML"]),
+    ];
+    for (name, text, needles) in cases {
+        let file = dir.path().join(format!("{name}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let out = format!("out-{name}");
+        let o = supervisor(
+            &["simulate", "-e", file.to_str().unwrap(), "--out", &out],
+            dir.path(),
+        );
+        let msg = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{name}: {msg}");
+        assert!(
+            msg.contains(&format!("{name}.toml")),
+            "{name}: file not named: {msg}"
+        );
+        for n in needles {
+            assert!(msg.contains(n), "{name}: `{n}` not in: {msg}");
+        }
+        assert!(!dir.path().join(&out).exists(), "{name}: output written");
+    }
+    let o = supervisor(&["simulate", "-e", "set9", "--out", "x"], dir.path());
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("set9") && stderr(&o).contains("no such preset"));
+    assert!(!dir.path().join("x").exists());
+    for cmd in ["stability", "sweep"] {
+        let file = dir.path().join("negative.toml");
+        let o = supervisor(&[cmd, "-e", file.to_str().unwrap()], dir.path());
+        assert_eq!(o.status.code(), Some(2), "{cmd}");
+    }
+}
+
+#[test]
+fn stability_json_has_one_entry_per_segment() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = supervisor(&["stability", "-e", "set3", "--json"], dir.path());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let segs = v["segments"].as_array().unwrap();
+    assert_eq!(segs.len(), 3);
+    for s in segs {
+        assert_eq!(s["eigenvalues"].as_array().unwrap().len(), 16); // 2 n m
+        assert_eq!(s["laplacian_eigenvalues"].as_array().unwrap().len(), 4);
+        assert!(s["max_real_part"].as_f64().unwrap() < 0.0);
+        assert_eq!(s["stable"], true);
+    }
+    // Truth: the path graph P4 has Laplacian eigenvalues 2 - 2 cos(k pi / 4), k = 0..3.
+    let mut l: Vec<f64> = segs[0]["laplacian_eigenvalues"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|z| z[0].as_f64().unwrap())
+        .collect();
+    l.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    for (k, x) in l.iter().enumerate() {
+        let want = 2.0 - 2.0 * (k as f64 * std::f64::consts::PI / 4.0).cos();
+        assert!((x - want).abs() < 1e-9, "{x} vs {want}");
+    }
+}
+
+/// The sweep simulates the model `simulate` runs: the best combination it reports, written
+/// into an experiment file and simulated, gives the same mean error norm and saturation.
+#[test]
+fn sweep_best_equals_simulate_with_those_gains() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = supervisor(
+        &[
+            "sweep",
+            "-e",
+            "set1",
+            "--topology",
+            "ring",
+            "--values",
+            "3",
+            "--top",
+            "3",
+            "--out",
+            "sw",
+        ],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(dir.path().join("sw/sweep.csv")).unwrap();
+    let rows: Vec<Vec<String>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    assert_eq!(rows.len(), 3);
+    let base = print_config("set1", dir.path());
+    for (k, r) in rows.iter().enumerate() {
+        let text = base
+            .replace("alpha = 0.172", &format!("alpha = {}", r[1]))
+            .replace("beta = 0.782", &format!("beta = {}", r[2]))
+            .replace("gamma = 0.172", &format!("gamma = {}", r[3]))
+            .replace("delta = 0.782", &format!("delta = {}", r[4]))
+            .replace("kind = \"full\"", "kind = \"ring\"");
+        let file = dir.path().join(format!("best{k}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let out = format!("best{k}");
+        let o = supervisor(
+            &["simulate", "-e", file.to_str().unwrap(), "--out", &out],
+            dir.path(),
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        let s: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(dir.path().join(&out).join("summary.json")).unwrap(),
+        )
+        .unwrap();
+        let sweep_mean: f64 = r[6].parse().unwrap();
+        assert_eq!(
+            sweep_mean,
+            s["mean_error_norm_m"].as_f64().unwrap(),
+            "rank {}",
+            k + 1
+        );
+        let sweep_sat: f64 = r[7].parse().unwrap();
+        assert_eq!(sweep_sat, s["saturation_any_s"].as_f64().unwrap());
+    }
+}
