@@ -64,7 +64,7 @@ pub fn trajectories(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Resu
         hi[0] = hi[0].max(x);
         hi[1] = hi[1].max(y);
     };
-    let desired: Vec<Vec<(f64, f64)>> = (0..n)
+    let desired: Vec<Vec<(f64, f64)>> = (0..rec.n)
         .map(|i| {
             (0..kk)
                 .map(|k| {
