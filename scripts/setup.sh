@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# System packages the build needs on a fresh Debian (run as root, or with sudo):
+#   pkg-config, fontconfig and freetype headers  -> plotters' text rendering (font-kit)
+#   fonts-dejavu-core                             -> a sans-serif font for the plots' labels
+set -euo pipefail
+pkgs=(pkg-config libfontconfig1-dev libfreetype-dev fonts-dejavu-core)
+missing=()
+for p in "${pkgs[@]}"; do
+  dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  SUDO=""
+  [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  export DEBIAN_FRONTEND=noninteractive
+  $SUDO apt-get update -qq
+  $SUDO apt-get install -y -qq "${missing[@]}"
+fi
