@@ -69,14 +69,24 @@ pub struct FrameNoise {
 
 /// The noise of every frame for every robot: `table[k * n + i]`.
 pub fn realise(params: &NoiseParams, seed: u64, n: usize, samples: usize) -> Vec<FrameNoise> {
+    if params.is_off()
+        || params.position_sigma_m == 0.0
+            && params.heading_sigma_deg == 0.0
+            && params.drop_probability == 0.0
+    {
+        return vec![FrameNoise::default(); n * samples];
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut normals = Normals::default();
     let sig_p = params.position_sigma_m;
     let sig_h = params.heading_sigma_deg.to_radians();
     let mut out = Vec::with_capacity(n * samples);
     for _ in 0..samples * n {
-        // Always draw all four numbers so that the stream position never depends on params.
-        let (g1, g2) = gaussian_pair(&mut rng);
-        let (g3, _) = gaussian_pair(&mut rng);
+        // Always three normals and one uniform per frame, whatever the parameters, so that
+        // changing one sigma leaves the other draws as they were.
+        let g1 = normals.next(&mut rng);
+        let g2 = normals.next(&mut rng);
+        let g3 = normals.next(&mut rng);
         let u = unit(&mut rng);
         out.push(FrameNoise {
             dx: sig_p * g1,
@@ -93,13 +103,28 @@ fn unit(rng: &mut ChaCha8Rng) -> f64 {
     (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
-/// Two independent standard normals (Box-Muller).
-fn gaussian_pair(rng: &mut ChaCha8Rng) -> (f64, f64) {
-    let u1 = 1.0 - unit(rng); // (0, 1]
-    let u2 = unit(rng);
-    let r = (-2.0 * u1.ln()).sqrt();
-    let (s, c) = (2.0 * std::f64::consts::PI * u2).sin_cos();
-    (r * c, r * s)
+/// Standard normals by Marsaglia's polar method (no trigonometry), two per accepted draw.
+#[derive(Default)]
+struct Normals {
+    spare: Option<f64>,
+}
+
+impl Normals {
+    fn next(&mut self, rng: &mut ChaCha8Rng) -> f64 {
+        if let Some(x) = self.spare.take() {
+            return x;
+        }
+        loop {
+            let u = 2.0 * unit(rng) - 1.0;
+            let v = 2.0 * unit(rng) - 1.0;
+            let s = u * u + v * v;
+            if s > 0.0 && s < 1.0 {
+                let f = (-2.0 * s.ln() / s).sqrt();
+                self.spare = Some(v * f);
+                return u * f;
+            }
+        }
+    }
 }
 
 #[cfg(test)]
