@@ -322,3 +322,33 @@ fn sweep_best_equals_simulate_with_those_gains() {
         assert_eq!(sweep_sat, s["saturation_any_s"].as_f64().unwrap());
     }
 }
+
+/// Ctrl-C during a sweep: it stops, prints the best found so far, writes the CSV, and exits
+/// non-zero (the result is partial).
+#[test]
+fn sweep_cancelled_with_sigint_prints_the_best_so_far() {
+    let dir = tempfile::tempdir().unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_supervisor"))
+        .args(["sweep", "-e", "set2", "--values", "40", "--out", "sw"])
+        .current_dir(dir.path())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(700));
+    let st = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let o = child.wait_with_output().unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        !o.status.success(),
+        "a cancelled sweep is not a success: {out}"
+    );
+    assert!(out.contains("cancelled, best so far"), "{out}");
+    assert!(out.contains("best: alpha"), "{out}");
+    let csv = std::fs::read_to_string(dir.path().join("sw/sweep.csv")).unwrap();
+    assert!(csv.lines().count() > 1);
+}
