@@ -25,7 +25,7 @@ pub trait Lane:
     + Sized
 {
     /// Element-wise boolean.
-    type Mask: Copy;
+    type Mask: Copy + std::fmt::Debug;
     fn splat(x: f64) -> Self;
     fn sqrt(self) -> Self;
     fn abs(self) -> Self;

@@ -139,33 +139,312 @@ impl LaneGains<f64> {
     }
 }
 
-/// What the camera sees of one robot (true state).
+/// The true state of one robot (the plant's side), and the command it is executing.
 #[derive(Clone, Copy, Debug)]
-struct Snapshot<R> {
-    pos: [R; MAX_DIMS],
-    vel: [R; MAX_DIMS],
-    th: R,
-    v: R,
+pub struct PlantRobot<R: Lane> {
+    pub pos: [R; MAX_DIMS],
+    /// true velocity (double integrator)
+    pub vel: [R; MAX_DIMS],
+    /// DDR true heading, and speed over the last interval (what the wheel encoders report)
+    pub th: R,
+    pub v: R,
+    /// the command in force: held until the next one arrives
+    pub cmd: Command<R>,
 }
 
-/// One robot: its true state (plant) and its controller's state (agent).
+/// One robot's command, as the agent sends it and the plant holds it.
 #[derive(Clone, Copy, Debug)]
-struct Robot<R: Lane> {
-    pos: [R; MAX_DIMS],
-    /// true velocity (double integrator)
-    vel: [R; MAX_DIMS],
-    /// DDR true heading and speed over the last interval (what the wheel encoders report)
-    th: R,
-    v: R,
-    /// agent: the integrated speed command and the last turn rate
-    v_cmd: R,
-    omega: R,
-    /// wheel command held until the next one
-    wl: R,
-    wr: R,
-    saturated: R::Mask,
-    /// last commanded planar acceleration (held by a double integrator; Ren's a_j)
+pub struct Command<R: Lane> {
+    /// planar acceleration u_i (the double integrator applies it; Ren's a_j)
+    pub u: [R; MAX_DIMS],
+    /// DDR: the agent's speed command (integrated a), turn rate, limited wheel speeds
+    pub v_cmd: R,
+    pub omega: R,
+    pub wl: R,
+    pub wr: R,
+    pub saturated: R::Mask,
+}
+
+/// What the camera reports of one robot for one frame: pose with noise, encoder speed.
+#[derive(Clone, Copy, Debug)]
+pub struct Measurement<R> {
+    pub pos: [R; MAX_DIMS],
+    /// DDR: measured heading; double integrator: unused
+    pub th: R,
+    /// DDR: wheel-encoder speed
+    pub v: R,
+    /// double integrator: velocity
+    pub vel: [R; MAX_DIMS],
+}
+
+/// What agent i computes from its measurement and shares with its neighbours (eq. 5, 6).
+#[derive(Clone, Copy, Debug)]
+pub struct AgentErrors<R> {
+    pub e: [R; MAX_DIMS],
+    pub de: [R; MAX_DIMS],
+    /// measured velocity (Ren's v_i)
+    pub vm: [R; MAX_DIMS],
+    /// cos, sin of the measured heading (DDR)
+    pub cs: (R, R),
+}
+
+/// What a neighbour j contributes to agent i's law: its errors and its last acceleration.
+#[derive(Clone, Copy, Debug)]
+pub struct NeighbourState<'a, R> {
+    pub e: &'a [R; MAX_DIMS],
+    pub de: &'a [R; MAX_DIMS],
+    pub vm: &'a [R; MAX_DIMS],
+    /// a_j of the previous sample (Ren)
+    pub u_prev: &'a [R; MAX_DIMS],
+}
+
+impl<R: Lane> PlantRobot<R> {
+    /// Robot i at t = 0, executing the initial command (its initial speed, no turn).
+    pub fn initial(plan: &Plan, i: usize) -> Self {
+        let z = R::splat(0.0);
+        let ini = &plan.initial[i];
+        let mut pos = [z; MAX_DIMS];
+        let mut vel = [z; MAX_DIMS];
+        for d in 0..plan.dims {
+            pos[d] = R::splat(ini.position[d]);
+            vel[d] = R::splat(ini.velocity[d]);
+        }
+        let (wl, wr) = wheel_speeds(ini.speed, 0.0, &plan.robot);
+        PlantRobot {
+            pos,
+            vel,
+            th: R::splat(ini.heading),
+            v: R::splat(ini.speed),
+            cmd: Command {
+                u: [z; MAX_DIMS],
+                v_cmd: R::splat(ini.speed),
+                omega: z,
+                wl: R::splat(wl),
+                wr: R::splat(wr),
+                saturated: z.lt(z),
+            },
+        }
+    }
+}
+
+/// The camera: robot i's frame captured at sample `kc` from its true state `truth`.
+#[inline(always)]
+pub fn measure<R: Lane>(plan: &Plan, kc: usize, i: usize, truth: &PlantRobot<R>) -> Measurement<R> {
+    let noise = plan.noise[kc * plan.n + i];
+    let mut pos = truth.pos;
+    pos[0] = pos[0] + R::splat(noise.dx);
+    pos[1] = pos[1] + R::splat(noise.dy);
+    Measurement {
+        pos,
+        th: truth.th + R::splat(noise.dtheta),
+        v: truth.v,
+        vel: truth.vel,
+    }
+}
+
+/// Agent i's errors from a frame captured at sample `kc`, against the reference at that
+/// frame's time (eq. 5, 6). A DDR's velocity is its encoder speed along the measured heading.
+#[inline(always)]
+pub fn agent_errors<R: Lane>(
+    plan: &Plan,
+    kc: usize,
+    i: usize,
+    m: &Measurement<R>,
+) -> AgentErrors<R> {
+    let z = R::splat(0.0);
+    let des = &plan.desired[kc * plan.n + i];
+    let mut vm = m.vel;
+    let mut cs = (z, z);
+    if plan.plant == PlantKind::Ddr {
+        let (s, c) = m.th.sin_cos();
+        cs = (c, s);
+        vm = [z; MAX_DIMS];
+        vm[0] = m.v * c;
+        vm[1] = m.v * s;
+    }
+    let mut e = [z; MAX_DIMS];
+    let mut de = [z; MAX_DIMS];
+    for d in 0..plan.dims {
+        e[d] = m.pos[d] - R::splat(des.pos[d]);
+        de[d] = vm[d] - R::splat(des.vel[d]);
+    }
+    AgentErrors { e, de, vm, cs }
+}
+
+/// Agent i's acceleration (eq. 2-4, or eq. 43 for Ren) from its own errors and those of the
+/// neighbours heard from, given in ascending j with their weights a_ij.
+#[inline(always)]
+pub fn control_law<'a, R: Lane + 'a, I>(
+    plan: &Plan,
+    g: &LaneGains<R>,
+    kc: usize,
+    i: usize,
+    own: &AgentErrors<R>,
+    neighbours: I,
+) -> [R; MAX_DIMS]
+where
+    I: Iterator<Item = (f64, NeighbourState<'a, R>)> + Clone,
+{
+    let z = R::splat(0.0);
+    let (e, de) = (own.e, own.de);
+    let des = &plan.desired[kc * plan.n + i];
+    let mut u = [z; MAX_DIMS];
+    match plan.controller {
+        ControllerKind::Proposed | ControllerKind::Tracking => {
+            for d in 0..plan.dims {
+                // eq. 4: the consensus term, summed in ascending j
+                let mut cons = z;
+                for (w, nb) in neighbours.clone() {
+                    cons = cons
+                        + R::splat(w) * (g.gamma * (e[d] - nb.e[d]) + g.delta * (de[d] - nb.de[d]));
+                }
+                // eq. 2, 3, 8
+                u[d] = R::splat(des.acc[d]) - g.beta * de[d] - g.alpha * e[d] - cons;
+            }
+        }
+        ControllerKind::Ren => {
+            // eq. 43 as in SPEC.md: with xi_iD = c + delta_i, (q_i - delta_i) - q_r = e_i and
+            // (q_i - delta_i) - (q_j - delta_j) = e_i - e_j. a_j is neighbour j's acceleration
+            // of the previous sample (the latest it can have broadcast).
+            let ren = plan.ren;
+            let (dc, ddc) = plan.centre_motion[kc];
+            let vi = own.vm;
+            let (g0, g1, gr) = (
+                R::splat(ren.gamma0),
+                R::splat(ren.gamma1),
+                R::splat(ren.reference_gain),
+            );
+            let mut k_i = ren.reference_gain;
+            for (w, _) in neighbours.clone() {
+                k_i += w;
+            }
+            for d in 0..plan.dims {
+                let mut sum = z;
+                for (w, nb) in neighbours.clone() {
+                    let term = nb.u_prev[d] - g0 * (e[d] - nb.e[d]) - g1 * (vi[d] - nb.vm[d]);
+                    sum = sum + R::splat(w) * term;
+                }
+                sum = sum + gr * (R::splat(ddc[d]) - g0 * e[d] - g1 * (vi[d] - R::splat(dc[d])));
+                u[d] = if k_i > 0.0 { sum / R::splat(k_i) } else { z };
+            }
+        }
+    }
+    u
+}
+
+/// Agent i's new command from its acceleration: for a DDR the map (34) with the agent's
+/// speed command `prev.v_cmd`, which it integrates, then the wheels (35) and their limit.
+#[inline(always)]
+pub fn agent_command<R: Lane>(
+    plan: &Plan,
+    prev: &Command<R>,
+    own: &AgentErrors<R>,
     u: [R; MAX_DIMS],
+) -> Command<R> {
+    let mut c = *prev;
+    c.u = u;
+    if plan.plant == PlantKind::Ddr {
+        let (cos, sin) = own.cs;
+        let (a, omega) = dynamic_extension(u[0], u[1], cos, sin, prev.v_cmd, plan.robot.min_speed);
+        c.v_cmd = prev.v_cmd + a * R::splat(plan.dt);
+        c.omega = omega;
+        let (wl, wr) = wheel_speeds(c.v_cmd, omega, &plan.robot);
+        let (wl, wr, sat) = limit_wheels(wl, wr, &plan.robot);
+        c.wl = wl;
+        c.wr = wr;
+        c.saturated = sat;
+    }
+    c
+}
+
+/// The plant moves robot `r` over one sample under its command in force; a robot held still
+/// (eq. 42) does not move.
+#[inline(always)]
+pub fn plant_advance<R: Lane>(plan: &Plan, r: &mut PlantRobot<R>, held: bool) {
+    let z = R::splat(0.0);
+    if plan.plant == PlantKind::Ddr {
+        if held {
+            r.v = z;
+        } else {
+            let (v, w) = body_speeds(r.cmd.wl, r.cmd.wr, &plan.robot);
+            let (x, y, th) =
+                unicycle_exact(r.pos[0], r.pos[1], r.th, v, w, plan.dt, plan.small_turns);
+            r.pos[0] = x;
+            r.pos[1] = y;
+            r.th = th;
+            r.v = v;
+        }
+    } else if held {
+        r.vel = [z; MAX_DIMS];
+    } else {
+        for d in 0..plan.dims {
+            let (x, v) = double_integrator_exact(r.pos[d], r.vel[d], r.cmd.u[d], plan.dt);
+            r.pos[d] = x;
+            r.vel[d] = v;
+        }
+    }
+}
+
+/// The true position error of robot i at sample k and its norm (what the metrics use).
+#[inline(always)]
+pub fn true_error<R: Lane>(
+    plan: &Plan,
+    k: usize,
+    i: usize,
+    r: &PlantRobot<R>,
+) -> ([R; MAX_DIMS], R) {
+    let z = R::splat(0.0);
+    let des = &plan.desired[k * plan.n + i];
+    let mut sq = z;
+    let mut err = [z; MAX_DIMS];
+    for d in 0..plan.dims {
+        err[d] = r.pos[d] - R::splat(des.pos[d]);
+        sq = sq + err[d] * err[d];
+    }
+    (err, sq.sqrt())
+}
+
+/// The record of robot i at sample k: true state, true errors, the command in force.
+pub fn record_sample<R: Lane>(
+    plan: &Plan,
+    k: usize,
+    i: usize,
+    r: &PlantRobot<R>,
+    seen: bool,
+) -> RobotSample<R> {
+    let z = R::splat(0.0);
+    let ddr = plan.plant == PlantKind::Ddr;
+    let des = &plan.desired[k * plan.n + i];
+    let (err, norm) = true_error(plan, k, i, r);
+    let mut vel = r.vel;
+    if ddr {
+        let (s, c) = r.th.sin_cos();
+        vel[0] = r.v * c;
+        vel[1] = r.v * s;
+    }
+    let mut derr = [z; MAX_DIMS];
+    for d in 0..plan.dims {
+        derr[d] = vel[d] - R::splat(des.vel[d]);
+    }
+    RobotSample {
+        pos: r.pos,
+        vel,
+        th: r.th,
+        v: r.v,
+        err,
+        derr,
+        err_norm: norm,
+        u: r.cmd.u,
+        omega: r.cmd.omega,
+        wl: r.cmd.wl,
+        wr: r.cmd.wr,
+        saturated: if ddr {
+            R::mask_to_unit(r.cmd.saturated)
+        } else {
+            z
+        },
+        seen,
+    }
 }
 
 /// One robot at one sample, as recorded.
@@ -199,18 +478,17 @@ pub struct StepOut<R> {
     pub any_saturated: R,
 }
 
-/// The state of one run, or of one bundle of runs that differ only in their gains.
+/// The state of one run, or of one bundle of runs that differ only in their gains: the
+/// plant's robots, and the camera's ring of past frames. (The agents' state is the command
+/// each last sent, held by the plant: an agent that receives no frame sends nothing.)
 pub struct Batch<'p, R: Lane> {
     plan: &'p Plan,
     gains: LaneGains<R>,
-    robots: Vec<Robot<R>>,
+    robots: Vec<PlantRobot<R>>,
     /// ring of the last `latency + 1` captures: `history[slot * n + i]`
-    history: Vec<Snapshot<R>>,
-    scratch_e: Vec<[R; MAX_DIMS]>,
-    scratch_de: Vec<[R; MAX_DIMS]>,
-    scratch_vm: Vec<[R; MAX_DIMS]>,
-    scratch_cs: Vec<(R, R)>,
-    scratch_u: Vec<[R; MAX_DIMS]>,
+    history: Vec<PlantRobot<R>>,
+    errors: Vec<Option<AgentErrors<R>>>,
+    new_cmd: Vec<Option<Command<R>>>,
     /// samples each robot spent with its wheels at the limit
     pub saturated_samples: Vec<R>,
     pub k: usize,
@@ -218,51 +496,18 @@ pub struct Batch<'p, R: Lane> {
 
 impl<'p, R: Lane> Batch<'p, R> {
     pub fn new(plan: &'p Plan, gains: LaneGains<R>) -> Self {
-        let z = R::splat(0.0);
-        let zero = [z; MAX_DIMS];
-        let robots = plan
-            .initial
-            .iter()
-            .map(|ini| {
-                let mut pos = zero;
-                let mut vel = zero;
-                for d in 0..plan.dims {
-                    pos[d] = R::splat(ini.position[d]);
-                    vel[d] = R::splat(ini.velocity[d]);
-                }
-                let (wl, wr) = wheel_speeds(ini.speed, 0.0, &plan.robot);
-                Robot {
-                    pos,
-                    vel,
-                    th: R::splat(ini.heading),
-                    v: R::splat(ini.speed),
-                    v_cmd: R::splat(ini.speed),
-                    omega: z,
-                    wl: R::splat(wl),
-                    wr: R::splat(wr),
-                    saturated: z.lt(z),
-                    u: zero,
-                }
-            })
-            .collect();
         let n = plan.n;
-        let snap = Snapshot {
-            pos: zero,
-            vel: zero,
-            th: z,
-            v: z,
-        };
+        let robots: Vec<PlantRobot<R>> = (0..n).map(|i| PlantRobot::initial(plan, i)).collect();
         Batch {
             plan,
             gains,
+            history: (0..plan.latency + 1)
+                .flat_map(|_| robots.iter().copied())
+                .collect(),
             robots,
-            history: vec![snap; n * (plan.latency + 1)],
-            scratch_e: vec![zero; n],
-            scratch_de: vec![zero; n],
-            scratch_vm: vec![zero; n],
-            scratch_cs: vec![(z, z); n],
-            scratch_u: vec![zero; n],
-            saturated_samples: vec![z; n],
+            errors: vec![None; n],
+            new_cmd: vec![None; n],
+            saturated_samples: vec![R::splat(0.0); n],
             k: 0,
         }
     }
@@ -272,202 +517,75 @@ impl<'p, R: Lane> Batch<'p, R> {
     #[inline(always)]
     pub fn step<const RECORD: bool>(&mut self, out: &mut [RobotSample<R>]) -> StepOut<R> {
         let p = self.plan;
-        let (n, dims, k, dt) = (p.n, p.dims, self.k, p.dt);
-        let ddr = p.plant == PlantKind::Ddr;
+        let (n, k) = (p.n, self.k);
         let z = R::splat(0.0);
         let ring = p.latency + 1;
 
-        // 1. capture
-        for i in 0..n {
-            let r = &self.robots[i];
-            self.history[(k % ring) * n + i] = Snapshot {
-                pos: r.pos,
-                vel: r.vel,
-                th: r.th,
-                v: r.v,
-            };
+        // 1. capture (with no latency the camera sees the robots as they are)
+        if p.latency > 0 {
+            self.history[(k % ring) * n..(k % ring + 1) * n].copy_from_slice(&self.robots);
         }
-        // 2. measure and compute errors (eq. 5, 6)
+        // 2. each seen agent measures and computes its errors
         let kc = k.wrapping_sub(p.latency);
         for i in 0..n {
-            if !p.seen(k, i) {
-                continue;
-            }
-            let snap = self.history[(kc % ring) * n + i];
-            let noise = p.noise[kc * n + i];
-            let des = &p.desired[kc * n + i];
-            let mut pm = snap.pos;
-            pm[0] = pm[0] + R::splat(noise.dx);
-            pm[1] = pm[1] + R::splat(noise.dy);
-            let mut vm = snap.vel;
-            if ddr {
-                let (s, c) = (snap.th + R::splat(noise.dtheta)).sin_cos();
-                self.scratch_cs[i] = (c, s);
-                vm[0] = snap.v * c;
-                vm[1] = snap.v * s;
-            }
-            for d in 0..dims {
-                self.scratch_e[i][d] = pm[d] - R::splat(des.pos[d]);
-                self.scratch_de[i][d] = vm[d] - R::splat(des.vel[d]);
-            }
-            self.scratch_vm[i] = vm;
+            self.errors[i] = if p.seen(k, i) {
+                let truth = if p.latency > 0 {
+                    &self.history[(kc % ring) * n + i]
+                } else {
+                    &self.robots[i]
+                };
+                let m = measure(p, kc, i, truth);
+                Some(agent_errors(p, kc, i, &m))
+            } else {
+                None
+            };
         }
-        // 3. control law
+        // 3. control law with the neighbours heard from, and the new commands
         let nbrs = &p.neighbours[p.segment_of_sample[k] as usize];
-        let g = self.gains;
         for i in 0..n {
-            if !p.seen(k, i) {
-                continue;
-            }
-            let (e, de) = (self.scratch_e[i], self.scratch_de[i]);
-            let des = &p.desired[kc * n + i];
-            let mut u = [z; MAX_DIMS];
-            match p.controller {
-                ControllerKind::Proposed | ControllerKind::Tracking => {
-                    for d in 0..dims {
-                        // eq. 4: the consensus term, summed in ascending j
-                        let mut cons = z;
-                        for &(j, w) in &nbrs[i] {
-                            if p.seen(k, j) {
-                                let ej = self.scratch_e[j][d];
-                                let dej = self.scratch_de[j][d];
-                                cons = cons
-                                    + R::splat(w)
-                                        * (g.gamma * (e[d] - ej) + g.delta * (de[d] - dej));
-                            }
-                        }
-                        // eq. 2, 3, 8
-                        u[d] = R::splat(des.acc[d]) - g.beta * de[d] - g.alpha * e[d] - cons;
-                    }
-                }
-                ControllerKind::Ren => {
-                    // eq. 43 as in SPEC.md: with xi_iD = c + delta_i, (q_i - delta_i) - q_r = e_i
-                    // and (q_i - delta_i) - (q_j - delta_j) = e_i - e_j. a_j is neighbour j's
-                    // acceleration of the previous sample (the latest it can have broadcast).
-                    let ren = p.ren;
-                    let (dc, ddc) = p.centre_motion[kc];
-                    let vi = self.scratch_vm[i];
-                    let (g0, g1, gr) = (
-                        R::splat(ren.gamma0),
-                        R::splat(ren.gamma1),
-                        R::splat(ren.reference_gain),
-                    );
-                    let mut k_i = ren.reference_gain;
-                    for &(j, w) in &nbrs[i] {
-                        if p.seen(k, j) {
-                            k_i += w;
-                        }
-                    }
-                    for d in 0..dims {
-                        let mut sum = z;
-                        for &(j, w) in &nbrs[i] {
-                            if p.seen(k, j) {
-                                let term = self.robots[j].u[d]
-                                    - g0 * (e[d] - self.scratch_e[j][d])
-                                    - g1 * (vi[d] - self.scratch_vm[j][d]);
-                                sum = sum + R::splat(w) * term;
-                            }
-                        }
-                        sum = sum
-                            + gr * (R::splat(ddc[d]) - g0 * e[d] - g1 * (vi[d] - R::splat(dc[d])));
-                        u[d] = if k_i > 0.0 { sum / R::splat(k_i) } else { z };
-                    }
-                }
-            }
-            self.scratch_u[i] = u;
+            self.new_cmd[i] = None;
+            let Some(own) = &self.errors[i] else { continue };
+            let (errors, robots) = (&self.errors, &self.robots);
+            let heard = nbrs[i].iter().filter_map(|&(j, w)| {
+                errors[j].as_ref().map(|ej| {
+                    (
+                        w,
+                        NeighbourState {
+                            e: &ej.e,
+                            de: &ej.de,
+                            vm: &ej.vm,
+                            u_prev: &robots[j].cmd.u,
+                        },
+                    )
+                })
+            });
+            let u = control_law(p, &self.gains, kc, i, own, heard);
+            self.new_cmd[i] = Some(agent_command(p, &self.robots[i].cmd, own, u));
         }
-        // 4. plant commands
-        for i in 0..n {
-            if !p.seen(k, i) {
-                continue;
-            }
-            let u = self.scratch_u[i];
-            let r = &mut self.robots[i];
-            r.u = u;
-            if ddr {
-                let (c, s) = self.scratch_cs[i];
-                let (a, omega) = dynamic_extension(u[0], u[1], c, s, r.v_cmd, p.robot.min_speed);
-                r.v_cmd = r.v_cmd + a * R::splat(dt);
-                r.omega = omega;
-                let (wl, wr) = wheel_speeds(r.v_cmd, omega, &p.robot);
-                let (wl, wr, sat) = limit_wheels(wl, wr, &p.robot);
-                r.wl = wl;
-                r.wr = wr;
-                r.saturated = sat;
-            }
-        }
-        // 5. metrics against the reference at t_k, and the record
+        // 4. the plant takes the new commands; metrics and record
         let mut sum_norm = z;
         let mut any_sat = z.lt(z);
+        let ddr = p.plant == PlantKind::Ddr;
         for i in 0..n {
+            if let Some(c) = self.new_cmd[i] {
+                self.robots[i].cmd = c;
+            }
             let r = &self.robots[i];
-            let des = &p.desired[k * n + i];
-            let mut sq = z;
-            let mut err = [z; MAX_DIMS];
-            for d in 0..dims {
-                err[d] = r.pos[d] - R::splat(des.pos[d]);
-                sq = sq + err[d] * err[d];
-            }
-            let norm = sq.sqrt();
-            sum_norm = sum_norm + norm;
-            if ddr {
-                any_sat = R::mask_or(any_sat, r.saturated);
-                self.saturated_samples[i] =
-                    self.saturated_samples[i] + R::mask_to_unit(r.saturated);
-            }
             if RECORD {
-                let mut vel = r.vel;
-                if ddr {
-                    let (s, c) = r.th.sin_cos();
-                    vel[0] = r.v * c;
-                    vel[1] = r.v * s;
-                }
-                let mut derr = [z; MAX_DIMS];
-                for d in 0..dims {
-                    derr[d] = vel[d] - R::splat(des.vel[d]);
-                }
-                out[i] = RobotSample {
-                    pos: r.pos,
-                    vel,
-                    th: r.th,
-                    v: r.v,
-                    err,
-                    derr,
-                    err_norm: norm,
-                    u: r.u,
-                    omega: r.omega,
-                    wl: r.wl,
-                    wr: r.wr,
-                    saturated: if ddr { R::mask_to_unit(r.saturated) } else { z },
-                    seen: p.seen(k, i),
-                };
+                out[i] = record_sample(p, k, i, r, self.errors[i].is_some());
+                sum_norm = sum_norm + out[i].err_norm;
+            } else {
+                sum_norm = sum_norm + true_error(p, k, i, r).1;
+            }
+            if ddr {
+                any_sat = R::mask_or(any_sat, r.cmd.saturated);
+                self.saturated_samples[i] =
+                    self.saturated_samples[i] + R::mask_to_unit(r.cmd.saturated);
             }
         }
-        // 6. the plant moves under the held command
+        // 5. the plant moves under the held commands
         for i in 0..n {
-            let held = p.held[k * n + i];
-            let r = &mut self.robots[i];
-            if ddr {
-                if held {
-                    r.v = z;
-                } else {
-                    let (v, w) = body_speeds(r.wl, r.wr, &p.robot);
-                    let (x, y, th) =
-                        unicycle_exact(r.pos[0], r.pos[1], r.th, v, w, dt, p.small_turns);
-                    r.pos[0] = x;
-                    r.pos[1] = y;
-                    r.th = th;
-                    r.v = v;
-                }
-            } else if held {
-                r.vel = [z; MAX_DIMS];
-            } else {
-                for d in 0..dims {
-                    let (x, v) = double_integrator_exact(r.pos[d], r.vel[d], r.u[d], dt);
-                    r.pos[d] = x;
-                    r.vel[d] = v;
-                }
-            }
+            plant_advance(p, &mut self.robots[i], p.held[k * n + i]);
         }
         self.k += 1;
         StepOut {
