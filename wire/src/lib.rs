@@ -1,1 +1,760 @@
-pub fn x() {}
+//! # wire
+//!
+//! Everything that crosses between the processes of one formation system, in one place, so
+//! that every process agrees on it by construction: the payload types (fixed-size
+//! `#[repr(C)]`, explicit versioned type names), the service names, every service's limits
+//! derived from the number of agents n, the domain (iceoryx2 prefix) that isolates independent
+//! systems on one machine, and the plan's encoding.
+//!
+//! Services of a domain (n agents, robots numbered from 1):
+//!
+//! | service | pattern | payload | who publishes / notifies | who reads / listens |
+//! |---|---|---|---|---|
+//! | `fm/plan` | pub/sub, history 1 | [`PlanV1`] | supervisor | everyone |
+//! | `fm/control` | pub/sub, history 4 | [`ControlV1`] | ctl, supervisor, the pose source (sequenced) | agents, plant, supervisor |
+//! | `fm/pose/<i>` | pub/sub | [`PoseV1`] | plant-sim or vision | agent i, supervisor |
+//! | `fm/state/<i>` | pub/sub | [`StateV1`] | agent i | agent i's current neighbours |
+//! | `fm/commands` | pub/sub | [`CommandV1`] | every agent | plant-sim |
+//! | `fm/record` | pub/sub | [`RecordV1`] | plant-sim | supervisor |
+//! | `fm/status` | pub/sub | [`StatusV1`] | agents, plant-sim | supervisor, ctl |
+//! | `fm/wake/agent/<i>` | event | | plant, neighbours, ctl | agent i |
+//! | `fm/wake/plant` | event | | agents, ctl | plant-sim |
+//! | `fm/wake/supervisor` | event | | plant-sim, agents | supervisor, ctl |
+
+use formation::reference::MAX_DIMS;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use serde::{Deserialize, Serialize};
+use std::fmt::Debug;
+
+/// The version every payload carries in its `version` field; a message with another version
+/// is dropped and counted.
+pub const WIRE_VERSION: u32 = 1;
+
+/// Largest system the runtime sizes its services for.
+pub const MAX_AGENTS: usize = 64;
+
+/// Largest encoded plan (the experiment file as TOML plus the run's settings).
+pub const PLAN_BYTES: usize = 64 * 1024;
+
+pub type Ipc = ipc::Service;
+pub type Vec4 = [f64; MAX_DIMS];
+
+/// A frame of the camera (or of the plant simulator standing in for it) for one robot.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("fm::PoseV1")]
+#[repr(C)]
+pub struct PoseV1 {
+    pub version: u32,
+    /// robot number, from 1
+    pub robot: u32,
+    pub run: u64,
+    /// the sample this frame serves (k)
+    pub seq: u64,
+    /// the sample at which it was captured (k - latency)
+    pub capture_seq: u64,
+    /// capture time, seconds: the agent's only clock
+    pub t: f64,
+    /// 0: the robot is not in this frame (dropped): the agent sends no new command
+    pub seen: u32,
+    pub _pad: u32,
+    pub pos: Vec4,
+    pub theta: f64,
+    /// encoder speed (plant-sim) or speed estimated from the track (vision)
+    pub speed: f64,
+    /// velocity (double integrator)
+    pub vel: Vec4,
+    /// the command the robot executes now (NaN when unknown, as from a camera): lets an agent
+    /// that (re)starts continue from it
+    pub hint_v_cmd: f64,
+    pub hint_u: Vec4,
+}
+
+/// What agent i tells its neighbours about sample `seq` (eq. 5, 6).
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("fm::StateV1")]
+#[repr(C)]
+pub struct StateV1 {
+    pub version: u32,
+    pub robot: u32,
+    pub run: u64,
+    pub seq: u64,
+    /// 0: no frame this sample; neighbours drop the link at once
+    pub valid: u32,
+    pub _pad: u32,
+    pub e: Vec4,
+    pub de: Vec4,
+    pub vm: Vec4,
+    /// the agent's last acceleration (Ren's a_j)
+    pub u_prev: Vec4,
+}
+
+/// Kinds of [`CommandV1`].
+pub mod command_kind {
+    /// a new command computed from the frame of `seq`
+    pub const NEW: u32 = 1;
+    /// no frame this sample: keep executing the previous command
+    pub const HOLD: u32 = 2;
+}
+
+/// Agent i's wheel command for sample `seq`, echoing the pose's sequence number.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("fm::CommandV1")]
+#[repr(C)]
+pub struct CommandV1 {
+    pub version: u32,
+    pub robot: u32,
+    pub run: u64,
+    pub seq: u64,
+    pub kind: u32,
+    pub saturated: u32,
+    pub u: Vec4,
+    pub v_cmd: f64,
+    pub omega: f64,
+    pub wl: f64,
+    pub wr: f64,
+    /// how many neighbours' states were missing (deadline) for this sample
+    pub missing_neighbours: u32,
+    pub _pad: u32,
+}
+
+/// Flags of [`RecordV1`].
+pub mod record_flag {
+    /// the robot's agent was silent too long: wheels at zero
+    pub const STOPPED: u32 = 1;
+    /// a command arrived again after the robot was stopped
+    pub const REJOINED: u32 = 2;
+    /// the robot was in this sample's frame
+    pub const SEEN: u32 = 4;
+    /// a new command (not a held one) is in force for this sample
+    pub const NEW_COMMAND: u32 = 8;
+}
+
+/// The plant's ground-truth record of robot i at sample `seq` (what `samples.csv` holds).
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("fm::RecordV1")]
+#[repr(C)]
+pub struct RecordV1 {
+    pub version: u32,
+    pub robot: u32,
+    pub run: u64,
+    pub seq: u64,
+    pub flags: u32,
+    pub saturated: u32,
+    pub pos: Vec4,
+    pub vel: Vec4,
+    pub theta: f64,
+    pub v: f64,
+    pub err: Vec4,
+    pub derr: Vec4,
+    pub err_norm: f64,
+    pub u: Vec4,
+    pub omega: f64,
+    pub wl: f64,
+    pub wr: f64,
+    /// wall time from publishing this sample's poses to holding every live agent's command
+    pub loop_ns: u64,
+    /// live agents that missed the deadline of this sample
+    pub late_agents: u32,
+    /// malformed messages the plant dropped so far
+    pub malformed: u32,
+}
+
+/// Who sends a [`StatusV1`].
+pub mod status_kind {
+    pub const AGENT: u32 = 1;
+    pub const PLANT: u32 = 2;
+}
+
+/// Periodic status of a process (and its final one, with `exiting = 1`).
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("fm::StatusV1")]
+#[repr(C)]
+pub struct StatusV1 {
+    pub version: u32,
+    pub kind: u32,
+    pub robot: u32,
+    pub exiting: u32,
+    pub run: u64,
+    pub seq: u64,
+    pub pid: u32,
+    pub neighbours: u32,
+    /// samples with a neighbour missing, so far
+    pub samples_missing_neighbours: u64,
+    pub malformed: u64,
+    pub poses: u64,
+    pub commands: u64,
+    /// |e_i| of the last sample
+    pub error_norm: f64,
+    /// CPU time spent so far, ns
+    pub cpu_ns: u64,
+}
+
+/// Operations of [`ControlV1`].
+pub mod control_op {
+    /// every process of the domain exits
+    pub const STOP: u32 = 1;
+    /// a topology request (from ctl): the pose source assigns it a sample
+    pub const TOPOLOGY_REQUEST: u32 = 2;
+    /// a topology switch in force from `from_seq` on (assigned by the pose source)
+    pub const TOPOLOGY: u32 = 3;
+}
+
+/// A command to a running system.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("fm::ControlV1")]
+#[repr(C)]
+pub struct ControlV1 {
+    pub version: u32,
+    pub op: u32,
+    pub run: u64,
+    /// a unique id of the request (so a request and its assignment can be matched)
+    pub request: u64,
+    pub from_seq: u64,
+    /// number of robots the adjacency below is for
+    pub n: u32,
+    /// topology kind (see [`topology_kind`]); `CUSTOM` uses `adjacency`
+    pub kind: u32,
+    pub adjacency: [[f64; MAX_AGENTS]; MAX_AGENTS],
+}
+
+pub mod topology_kind {
+    pub const FULL: u32 = 1;
+    pub const RING: u32 = 2;
+    pub const TREE: u32 = 3;
+    pub const STAR: u32 = 4;
+    pub const NONE: u32 = 5;
+    pub const CUSTOM: u32 = 6;
+}
+
+/// The plan: the experiment and the run's settings, postcard-encoded.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("fm::PlanV1")]
+#[repr(C)]
+pub struct PlanV1 {
+    pub version: u32,
+    pub len: u32,
+    pub run: u64,
+    pub bytes: [u8; PLAN_BYTES],
+}
+
+/// What the plan says, decoded.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanWire {
+    pub run: u64,
+    /// the experiment file (after command-line overrides), as TOML
+    pub experiment_toml: String,
+    /// lockstep (a sample advances when all answered) or real time (a 30 Hz clock)
+    pub lockstep: bool,
+    /// how long the plant waits for a live agent's command, and an agent for a live
+    /// neighbour's state, in microseconds of wall time
+    pub deadline_us: u64,
+}
+
+/// An error decoding or validating something that came over the wire.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Malformed(pub String);
+
+impl std::fmt::Display for Malformed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Malformed {}
+
+impl PlanWire {
+    pub fn encode(&self) -> Result<PlanV1, Malformed> {
+        let bytes = postcard::to_stdvec(self).map_err(|e| Malformed(format!("plan: {e}")))?;
+        if bytes.len() > PLAN_BYTES {
+            return Err(Malformed(format!(
+                "plan: {} bytes encoded, the wire carries at most {PLAN_BYTES}",
+                bytes.len()
+            )));
+        }
+        let mut msg = PlanV1 { version: WIRE_VERSION, len: bytes.len() as u32, run: self.run, bytes: [0; PLAN_BYTES] };
+        msg.bytes[..bytes.len()].copy_from_slice(&bytes);
+        Ok(msg)
+    }
+
+    pub fn decode(msg: &PlanV1) -> Result<PlanWire, Malformed> {
+        if msg.version != WIRE_VERSION {
+            return Err(Malformed(format!("plan: wire version {} (expected {WIRE_VERSION})", msg.version)));
+        }
+        let len = msg.len as usize;
+        if len > PLAN_BYTES {
+            return Err(Malformed(format!("plan: length {len} exceeds {PLAN_BYTES}")));
+        }
+        let p: PlanWire =
+            postcard::from_bytes(&msg.bytes[..len]).map_err(|e| Malformed(format!("plan: undecodable: {e}")))?;
+        if p.run != msg.run {
+            return Err(Malformed("plan: run id of header and body differ".into()));
+        }
+        Ok(p)
+    }
+}
+
+fn finite(xs: &[f64]) -> bool {
+    xs.iter().all(|x| x.is_finite())
+}
+
+/// Checks shared by every message: version, run, robot number.
+fn check_header(what: &str, version: u32, run: u64, robot: u32, expect_run: u64, n: usize) -> Result<(), Malformed> {
+    if version != WIRE_VERSION {
+        return Err(Malformed(format!("{what}: wire version {version} (expected {WIRE_VERSION})")));
+    }
+    if run != expect_run {
+        return Err(Malformed(format!("{what}: run {run} is not this run ({expect_run})")));
+    }
+    if robot < 1 || robot as usize > n {
+        return Err(Malformed(format!("{what}: robot {robot} outside 1..={n}")));
+    }
+    Ok(())
+}
+
+impl PoseV1 {
+    pub fn validate(&self, run: u64, n: usize) -> Result<(), Malformed> {
+        check_header("pose", self.version, self.run, self.robot, run, n)?;
+        if self.capture_seq > self.seq || self.seen > 1 {
+            return Err(Malformed("pose: capture after use, or bad flag".into()));
+        }
+        if self.seen == 1 && !(finite(&self.pos) && finite(&self.vel) && self.theta.is_finite() && self.speed.is_finite() && self.t.is_finite()) {
+            return Err(Malformed("pose: non-finite value".into()));
+        }
+        Ok(())
+    }
+}
+
+impl StateV1 {
+    pub fn validate(&self, run: u64, n: usize) -> Result<(), Malformed> {
+        check_header("state", self.version, self.run, self.robot, run, n)?;
+        if self.valid > 1 {
+            return Err(Malformed("state: bad flag".into()));
+        }
+        if self.valid == 1 && !(finite(&self.e) && finite(&self.de) && finite(&self.vm) && finite(&self.u_prev)) {
+            return Err(Malformed("state: non-finite value".into()));
+        }
+        Ok(())
+    }
+}
+
+impl CommandV1 {
+    pub fn validate(&self, run: u64, n: usize, max_wheel_speed: f64) -> Result<(), Malformed> {
+        check_header("command", self.version, self.run, self.robot, run, n)?;
+        match self.kind {
+            command_kind::HOLD => Ok(()),
+            command_kind::NEW => {
+                if !(finite(&self.u) && finite(&[self.v_cmd, self.omega, self.wl, self.wr])) {
+                    return Err(Malformed("command: non-finite value".into()));
+                }
+                if self.wl.abs() > max_wheel_speed || self.wr.abs() > max_wheel_speed {
+                    return Err(Malformed("command: wheel speed beyond the robot's limit".into()));
+                }
+                Ok(())
+            }
+            k => Err(Malformed(format!("command: unknown kind {k}"))),
+        }
+    }
+}
+
+/// The services' limits, all derived from n here so that every process opens every service
+/// with the same settings (iceoryx2 refuses to open a service asking for more than it was
+/// created with).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    pub n: usize,
+}
+
+impl Limits {
+    pub fn for_agents(n: usize) -> Self {
+        Limits { n }
+    }
+    /// processes that may open any one service: n agents (and their restarts), plant, vision,
+    /// supervisor, ctl, tests
+    pub fn nodes(&self) -> usize {
+        2 * self.n + 8
+    }
+}
+
+/// A domain: the iceoryx2 prefix of one system's files.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Domain(pub String);
+
+impl Domain {
+    pub fn parse(s: &str) -> Result<Domain, String> {
+        let ok = !s.is_empty()
+            && s.len() <= 32
+            && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+        if ok {
+            Ok(Domain(s.to_string()))
+        } else {
+            Err(format!("domain `{s}`: use 1 to 32 letters, digits, '-' or '_'"))
+        }
+    }
+
+    /// File-name prefix of the domain's shared memory and metadata files.
+    pub fn prefix(&self) -> String {
+        format!("fm_{}_", self.0)
+    }
+
+    pub fn config(&self) -> Config {
+        let mut c = Config::default();
+        c.global.prefix = FileName::new(self.prefix().as_bytes()).expect("a validated domain is a valid file name");
+        c
+    }
+
+    /// A node of this domain.
+    pub fn node(&self, name: &str) -> Result<Node<Ipc>, String> {
+        let node_name = NodeName::new(name).map_err(|e| format!("node name {name}: {e:?}"))?;
+        NodeBuilder::new()
+            .name(&node_name)
+            .config(&self.config())
+            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .create::<Ipc>()
+            .map_err(|e| format!("cannot create an iceoryx2 node in domain {}: {e:?}", self.0))
+    }
+}
+
+pub fn service_name(s: &str) -> ServiceName {
+    ServiceName::new(s).expect("service names here are valid")
+}
+
+pub type Err = Box<dyn std::error::Error>;
+
+fn e<E: Debug>(what: &str) -> impl FnOnce(E) -> Err + '_ {
+    move |err| format!("{what}: {err:?}").into()
+}
+
+/// Opens (or creates) the services of a domain with the settings for n agents.
+pub struct Services<'a> {
+    pub node: &'a Node<Ipc>,
+    pub limits: Limits,
+}
+
+impl<'a> Services<'a> {
+    pub fn new(node: &'a Node<Ipc>, n: usize) -> Self {
+        Services { node, limits: Limits::for_agents(n) }
+    }
+
+    fn pubsub<T: Debug + ZeroCopySend>(
+        &self,
+        name: &str,
+        publishers: usize,
+        subscribers: usize,
+        buffer: usize,
+        history: usize,
+        safe_overflow: bool,
+    ) -> Result<PubSubFactory<Ipc, T, ()>, Err> {
+        self.node
+            .service_builder(&service_name(name))
+            .publish_subscribe::<T>()
+            .max_publishers(publishers)
+            .max_subscribers(subscribers)
+            .subscriber_max_buffer_size(buffer)
+            .history_size(history)
+            .subscriber_max_borrowed_samples(2)
+            .max_nodes(self.limits.nodes())
+            .enable_safe_overflow(safe_overflow)
+            .open_or_create()
+            .map_err(e(name))
+    }
+
+    fn event(&self, name: &str, notifiers: usize, listeners: usize) -> Result<EventFactory<Ipc>, Err> {
+        self.node
+            .service_builder(&service_name(name))
+            .event()
+            .max_notifiers(notifiers)
+            .max_listeners(listeners)
+            .max_nodes(self.limits.nodes())
+            .open_or_create()
+            .map_err(e(name))
+    }
+
+    /// The plan: independent of n (it is how a process learns n).
+    pub fn plan(node: &Node<Ipc>) -> Result<PubSubFactory<Ipc, PlanV1, ()>, Err> {
+        node.service_builder(&service_name("fm/plan"))
+            .publish_subscribe::<PlanV1>()
+            .max_publishers(2)
+            .max_subscribers(MAX_AGENTS + 8)
+            .subscriber_max_buffer_size(1)
+            .history_size(1)
+            .subscriber_max_borrowed_samples(1)
+            .max_nodes(2 * MAX_AGENTS + 8)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(e("fm/plan"))
+    }
+
+    pub fn control(&self) -> Result<PubSubFactory<Ipc, ControlV1, ()>, Err> {
+        let n = self.limits.n;
+        self.pubsub("fm/control", 8, n + 8, 8, 4, true)
+    }
+    pub fn pose(&self, robot: usize) -> Result<PubSubFactory<Ipc, PoseV1, ()>, Err> {
+        self.pubsub(&format!("fm/pose/{robot}"), 4, 6, 8, 0, true)
+    }
+    pub fn state(&self, robot: usize) -> Result<PubSubFactory<Ipc, StateV1, ()>, Err> {
+        let n = self.limits.n;
+        self.pubsub(&format!("fm/state/{robot}"), 4, n + 4, 8, 0, true)
+    }
+    pub fn commands(&self) -> Result<PubSubFactory<Ipc, CommandV1, ()>, Err> {
+        let n = self.limits.n;
+        self.pubsub("fm/commands", 2 * n + 4, 4, 8 * n + 8, 0, true)
+    }
+    /// Records are never dropped in lockstep (the plant's publisher blocks on a full buffer).
+    pub fn record(&self) -> Result<PubSubFactory<Ipc, RecordV1, ()>, Err> {
+        let n = self.limits.n;
+        self.pubsub("fm/record", 2, 2, 256 * n, 0, false)
+    }
+    pub fn status(&self) -> Result<PubSubFactory<Ipc, StatusV1, ()>, Err> {
+        let n = self.limits.n;
+        self.pubsub("fm/status", 2 * n + 4, 4, 8 * n + 8, 0, true)
+    }
+    pub fn wake_agent(&self, robot: usize) -> Result<EventFactory<Ipc>, Err> {
+        let n = self.limits.n;
+        self.event(&format!("fm/wake/agent/{robot}"), 2 * n + 8, 4)
+    }
+    pub fn wake_plant(&self) -> Result<EventFactory<Ipc>, Err> {
+        let n = self.limits.n;
+        self.event("fm/wake/plant", 2 * n + 8, 4)
+    }
+    pub fn wake_supervisor(&self) -> Result<EventFactory<Ipc>, Err> {
+        let n = self.limits.n;
+        self.event("fm/wake/supervisor", 2 * n + 8, 4)
+    }
+}
+
+/// Reads the plan of a domain, waiting up to `timeout`.
+pub fn wait_for_plan(node: &Node<Ipc>, timeout: std::time::Duration) -> Result<Option<PlanWire>, Err> {
+    let plan = Services::plan(node)?;
+    let sub = plan.subscriber_builder().create().map_err(e("fm/plan subscriber"))?;
+    let t0 = std::time::Instant::now();
+    loop {
+        while let Some(s) = sub.receive().map_err(e("fm/plan receive"))? {
+            if let Ok(p) = PlanWire::decode(&s) {
+                return Ok(Some(p));
+            }
+        }
+        if t0.elapsed() > timeout {
+            return Ok(None);
+        }
+        if node.wait(std::time::Duration::from_millis(10)).is_err() {
+            return Ok(None);
+        }
+    }
+}
+
+/// A pose with every number zero, for building messages field by field.
+pub fn zero_pose() -> PoseV1 {
+    PoseV1 {
+        version: WIRE_VERSION,
+        robot: 0,
+        run: 0,
+        seq: 0,
+        capture_seq: 0,
+        t: 0.0,
+        seen: 0,
+        _pad: 0,
+        pos: [0.0; MAX_DIMS],
+        theta: 0.0,
+        speed: 0.0,
+        vel: [0.0; MAX_DIMS],
+        hint_v_cmd: f64::NAN,
+        hint_u: [f64::NAN; MAX_DIMS],
+    }
+}
+
+pub fn zero_state() -> StateV1 {
+    StateV1 {
+        version: WIRE_VERSION,
+        robot: 0,
+        run: 0,
+        seq: 0,
+        valid: 0,
+        _pad: 0,
+        e: [0.0; MAX_DIMS],
+        de: [0.0; MAX_DIMS],
+        vm: [0.0; MAX_DIMS],
+        u_prev: [0.0; MAX_DIMS],
+    }
+}
+
+pub fn zero_command() -> CommandV1 {
+    CommandV1 {
+        version: WIRE_VERSION,
+        robot: 0,
+        run: 0,
+        seq: 0,
+        kind: command_kind::HOLD,
+        saturated: 0,
+        u: [0.0; MAX_DIMS],
+        v_cmd: 0.0,
+        omega: 0.0,
+        wl: 0.0,
+        wr: 0.0,
+        missing_neighbours: 0,
+        _pad: 0,
+    }
+}
+
+pub fn zero_status() -> StatusV1 {
+    StatusV1 {
+        version: WIRE_VERSION,
+        kind: 0,
+        robot: 0,
+        exiting: 0,
+        run: 0,
+        seq: 0,
+        pid: std::process::id(),
+        neighbours: 0,
+        samples_missing_neighbours: 0,
+        malformed: 0,
+        poses: 0,
+        commands: 0,
+        error_norm: 0.0,
+        cpu_ns: 0,
+    }
+}
+
+pub fn zero_control() -> ControlV1 {
+    ControlV1 {
+        version: WIRE_VERSION,
+        op: 0,
+        run: 0,
+        request: 0,
+        from_seq: 0,
+        n: 0,
+        kind: 0,
+        adjacency: [[0.0; MAX_AGENTS]; MAX_AGENTS],
+    }
+}
+
+/// The topology a [`ControlV1`] describes, for n robots.
+pub fn control_topology(c: &ControlV1) -> Result<formation::topology::Topology, Malformed> {
+    use formation::topology::Topology;
+    let n = c.n as usize;
+    if n == 0 || n > MAX_AGENTS {
+        return Err(Malformed(format!("control: n = {n}")));
+    }
+    Ok(match c.kind {
+        topology_kind::FULL => Topology::Full,
+        topology_kind::RING => Topology::Ring,
+        topology_kind::TREE => Topology::Tree,
+        topology_kind::STAR => Topology::Star,
+        topology_kind::NONE => Topology::None,
+        topology_kind::CUSTOM => {
+            let rows: Vec<Vec<f64>> = (0..n).map(|i| c.adjacency[i][..n].to_vec()).collect();
+            for (i, r) in rows.iter().enumerate() {
+                for (j, &w) in r.iter().enumerate() {
+                    if !(w.is_finite() && w >= 0.0) || (i == j && w != 0.0) {
+                        return Err(Malformed(format!("control: adjacency[{i}][{j}] = {w}")));
+                    }
+                }
+            }
+            Topology::Custom(rows)
+        }
+        k => return Err(Malformed(format!("control: unknown topology kind {k}"))),
+    })
+}
+
+/// Encodes a topology into a [`ControlV1`].
+pub fn topology_control(t: &formation::topology::Topology, n: usize) -> ControlV1 {
+    use formation::topology::Topology;
+    let mut c = zero_control();
+    c.n = n as u32;
+    c.kind = match t {
+        Topology::Full => topology_kind::FULL,
+        Topology::Ring => topology_kind::RING,
+        Topology::Tree => topology_kind::TREE,
+        Topology::Star => topology_kind::STAR,
+        Topology::None => topology_kind::NONE,
+        Topology::Custom(rows) => {
+            for (i, r) in rows.iter().enumerate().take(MAX_AGENTS) {
+                for (j, &w) in r.iter().enumerate().take(MAX_AGENTS) {
+                    c.adjacency[i][j] = w;
+                }
+            }
+            topology_kind::CUSTOM
+        }
+    };
+    c
+}
+
+/// Monotonic wall clock in ns (only for latency figures and deadlines, never for the
+/// control law, whose time comes from the samples).
+pub fn now_ns() -> u64 {
+    use std::sync::OnceLock;
+    static T0: OnceLock<std::time::Instant> = OnceLock::new();
+    T0.get_or_init(std::time::Instant::now).elapsed().as_nanos() as u64
+}
+
+/// CPU time of this process so far, ns.
+pub fn cpu_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime only writes the timespec we pass it.
+    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plan_round_trips_and_rejects_corruption() {
+        let p = PlanWire { run: 7, experiment_toml: "agents = 4\n".into(), lockstep: true, deadline_us: 50_000 };
+        let msg = p.encode().unwrap();
+        assert_eq!(PlanWire::decode(&msg).unwrap(), p);
+        let mut bad = msg;
+        bad.version = 99;
+        assert!(PlanWire::decode(&bad).is_err());
+        let mut bad = msg;
+        bad.len = (PLAN_BYTES + 1) as u32;
+        assert!(PlanWire::decode(&bad).is_err());
+        let mut bad = msg;
+        bad.run = 8;
+        assert!(PlanWire::decode(&bad).is_err());
+    }
+
+    #[test]
+    fn messages_are_checked() {
+        let mut p = zero_pose();
+        p.robot = 2;
+        p.run = 5;
+        p.seen = 1;
+        assert!(p.validate(5, 4).is_ok());
+        assert!(p.validate(6, 4).is_err());
+        p.pos[0] = f64::NAN;
+        assert!(p.validate(5, 4).is_err());
+        let mut c = zero_command();
+        c.robot = 4;
+        c.run = 5;
+        c.kind = command_kind::NEW;
+        assert!(c.validate(5, 4, 6.9).is_ok());
+        c.wl = 7.0;
+        assert!(c.validate(5, 4, 6.9).is_err());
+        c.robot = 5;
+        assert!(c.validate(5, 4, 6.9).is_err());
+    }
+
+    #[test]
+    fn topology_round_trips_through_control() {
+        use formation::topology::Topology;
+        for t in [
+            Topology::Full,
+            Topology::Ring,
+            Topology::Custom(vec![vec![0.0, 1.0, 0.0], vec![0.0, 0.0, 0.5], vec![2.0, 0.0, 0.0]]),
+        ] {
+            let c = topology_control(&t, 3);
+            assert_eq!(control_topology(&c).unwrap(), t);
+        }
+    }
+
+    #[test]
+    fn domains_are_file_name_safe() {
+        assert!(Domain::parse("test-1_a").is_ok());
+        assert!(Domain::parse("a/b").is_err());
+        assert!(Domain::parse("").is_err());
+        assert_eq!(Domain::parse("x").unwrap().prefix(), "fm_x_");
+    }
+}
