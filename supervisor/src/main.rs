@@ -6,9 +6,11 @@
 //! arguments, reads and writes files, and reports.
 
 mod bench;
+mod ctl;
 mod load;
 mod output;
 mod plot;
+mod run;
 mod sweep;
 
 use clap::{Parser, Subcommand};
@@ -79,6 +81,17 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Run an experiment as one process per robot over iceoryx2 (plant-sim + n agents),
+    /// recording it; writes what `simulate` writes plus events and message counts
+    Run(run::RunArgs),
+    /// Talk to a running system: status, topology switch, stop
+    Ctl {
+        /// iceoryx2 domain of the system
+        #[arg(long, default_value = "main")]
+        domain: String,
+        #[command(subcommand)]
+        command: ctl::CtlCommand,
+    },
     /// List the built-in presets (the paper's experiment sets)
     Presets,
     /// Benchmarks: the gain search against the numpy peer, one set2 run, 50 robots in a ring
@@ -114,7 +127,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             let rec = simulate(&e);
             let m = metrics::compute(&e, &rec);
             let dir = out.unwrap_or_else(|| default_out(&e.name, ""));
-            output::write_run(&dir, &e, &rec, &m)
+            output::write_run(&dir, &e, &rec, &m, None, false)
                 .map_err(|err| format!("{}: cannot write outputs: {err}", dir.display()))?;
             output::print_table(&e, &m);
             println!(
@@ -216,6 +229,8 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             }
         }
         Command::Bench(args) => bench::run(&args)?,
+        Command::Run(args) => run::run(&args)?,
+        Command::Ctl { domain, command } => ctl::run(&domain, &command)?,
     }
     Ok(())
 }

@@ -4,7 +4,7 @@
 
 use formation::experiment::{Experiment, PlantKind};
 use formation::metrics::Metrics;
-use formation::sim::Record;
+use formation::sim::{Record, RobotSample};
 use serde_json::{json, Value};
 use std::fmt::Write as _;
 use std::io::Write as _;
@@ -52,13 +52,12 @@ pub fn summary(exp: &Experiment, m: &Metrics) -> Value {
     })
 }
 
-/// samples.csv: one row per sample per robot (robots numbered from 1).
-pub fn samples_csv(exp: &Experiment, rec: &Record) -> String {
-    let dims = rec.dims;
+/// The header of samples.csv.
+pub fn csv_header(exp: &Experiment) -> String {
     let axes = ["x", "y", "z", "w"];
     let mut h = String::from("t,robot");
     let cols = |h: &mut String, pre: &str, suf: &str| {
-        for a in axes.iter().take(dims) {
+        for a in axes.iter().take(exp.dims) {
             let _ = write!(h, ",{pre}{a}{suf}");
         }
     };
@@ -70,51 +69,75 @@ pub fn samples_csv(exp: &Experiment, rec: &Record) -> String {
     cols(&mut h, "de", "");
     cols(&mut h, "u", "");
     h.push_str(",omega,wl,wr,saturated,seen\n");
+    h
+}
+
+/// The rows of sample k (one per robot, robots numbered from 1).
+pub fn csv_rows(s: &mut String, exp: &Experiment, k: usize, robots: &[RobotSample<f64>]) {
+    let dims = exp.dims;
     let ddr = exp.plant == PlantKind::Ddr;
-    let mut s = String::with_capacity(h.len() + rec.samples.len() * 260);
-    s.push_str(&h);
-    let plan_des = |k: usize, i: usize| exp.reference.desired(i, rec.time(k));
-    for k in 0..rec.len() {
-        let t = rec.time(k);
-        for (i, r) in rec.at(k).iter().enumerate() {
-            let des = plan_des(k, i);
-            let _ = write!(s, "{t},{}", i + 1);
-            for d in 0..dims {
-                let _ = write!(s, ",{}", r.pos[d]);
-            }
-            if ddr {
-                let _ = write!(s, ",{},{}", r.th, r.v);
-            } else {
-                s.push_str(",,");
-            }
-            for d in 0..dims {
-                let _ = write!(s, ",{}", des.pos[d]);
-            }
-            for d in 0..dims {
-                let _ = write!(s, ",{}", des.vel[d]);
-            }
-            for v in [&r.err, &r.derr, &r.u] {
-                for x in v.iter().take(dims) {
-                    let _ = write!(s, ",{x}");
-                }
-            }
-            if ddr {
-                let _ = write!(s, ",{},{},{},{}", r.omega, r.wl, r.wr, r.saturated as u8);
-            } else {
-                s.push_str(",,,,0");
-            }
-            let _ = writeln!(s, ",{}", r.seen as u8);
+    let t = formation::sim::sample_time(k, exp.rate_hz);
+    for (i, r) in robots.iter().enumerate() {
+        let des = exp.reference.desired(i, t);
+        let _ = write!(s, "{t},{}", i + 1);
+        for d in 0..dims {
+            let _ = write!(s, ",{}", r.pos[d]);
         }
+        if ddr {
+            let _ = write!(s, ",{},{}", r.th, r.v);
+        } else {
+            s.push_str(",,");
+        }
+        for d in 0..dims {
+            let _ = write!(s, ",{}", des.pos[d]);
+        }
+        for d in 0..dims {
+            let _ = write!(s, ",{}", des.vel[d]);
+        }
+        for v in [&r.err, &r.derr, &r.u] {
+            for x in v.iter().take(dims) {
+                let _ = write!(s, ",{x}");
+            }
+        }
+        if ddr {
+            let _ = write!(s, ",{},{},{},{}", r.omega, r.wl, r.wr, r.saturated as u8);
+        } else {
+            s.push_str(",,,,0");
+        }
+        let _ = writeln!(s, ",{}", r.seen as u8);
+    }
+}
+
+/// samples.csv of a whole run.
+pub fn samples_csv(exp: &Experiment, rec: &Record) -> String {
+    let mut s = String::with_capacity(rec.samples.len() * 260);
+    s.push_str(&csv_header(exp));
+    for k in 0..rec.len() {
+        csv_rows(&mut s, exp, k, rec.at(k));
     }
     s
 }
 
-/// Writes the four outputs of a run into `dir` (created if missing).
-pub fn write_run(dir: &Path, exp: &Experiment, rec: &Record, m: &Metrics) -> std::io::Result<()> {
+/// Writes the four outputs of a run into `dir` (created if missing). `extra` adds keys to
+/// summary.json; `csv_written` says samples.csv is already there (streamed by a recording).
+pub fn write_run(
+    dir: &Path,
+    exp: &Experiment,
+    rec: &Record,
+    m: &Metrics,
+    extra: Option<serde_json::Map<String, Value>>,
+    csv_written: bool,
+) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
-    let mut sum = serde_json::to_string_pretty(&summary(exp, m)).expect("summary serialises");
+    let mut v = summary(exp, m);
+    if let (Some(obj), Some(extra)) = (v.as_object_mut(), extra) {
+        obj.extend(extra);
+    }
+    let mut sum = serde_json::to_string_pretty(&v).expect("summary serialises");
     sum.push('\n');
-    write_atomic(dir, "samples.csv", samples_csv(exp, rec).as_bytes())?;
+    if !csv_written {
+        write_atomic(dir, "samples.csv", samples_csv(exp, rec).as_bytes())?;
+    }
     crate::plot::trajectories(dir, exp, rec)?;
     crate::plot::error(dir, exp, rec)?;
     write_atomic(dir, "summary.json", sum.as_bytes())?;

@@ -179,6 +179,8 @@ pub struct StatusV1 {
     pub run: u64,
     pub seq: u64,
     pub pid: u32,
+    /// number of robots in the system (so that a tool can learn n from any status)
+    pub agents: u32,
     pub neighbours: u32,
     /// samples with a neighbour missing, so far
     pub samples_missing_neighbours: u64,
@@ -199,6 +201,8 @@ pub mod control_op {
     pub const TOPOLOGY_REQUEST: u32 = 2;
     /// a topology switch in force from `from_seq` on (assigned by the pose source)
     pub const TOPOLOGY: u32 = 3;
+    /// robot `robot`'s agent is being (re)started: the plant waits for it again
+    pub const EXPECT: u32 = 4;
 }
 
 /// A command to a running system.
@@ -212,6 +216,8 @@ pub struct ControlV1 {
     /// a unique id of the request (so a request and its assignment can be matched)
     pub request: u64,
     pub from_seq: u64,
+    /// EXPECT: the robot, from 1
+    pub robot: u32,
     /// number of robots the adjacency below is for
     pub n: u32,
     /// topology kind (see [`topology_kind`]); `CUSTOM` uses `adjacency`
@@ -273,21 +279,45 @@ impl PlanWire {
                 bytes.len()
             )));
         }
-        let mut msg = PlanV1 { version: WIRE_VERSION, len: bytes.len() as u32, run: self.run, bytes: [0; PLAN_BYTES] };
+        let mut msg = PlanV1 {
+            version: WIRE_VERSION,
+            len: bytes.len() as u32,
+            run: self.run,
+            bytes: [0; PLAN_BYTES],
+        };
         msg.bytes[..bytes.len()].copy_from_slice(&bytes);
         Ok(msg)
     }
 
+    /// The experiment the plan carries, validated as a file would be.
+    pub fn experiment(&self) -> Result<formation::experiment::Experiment, Malformed> {
+        let f = formation::experiment::parse(&self.experiment_toml)
+            .map_err(|e| Malformed(format!("plan: {e}")))?;
+        let exp = f.validate().map_err(|e| Malformed(format!("plan: {e}")))?;
+        if exp.n > MAX_AGENTS {
+            return Err(Malformed(format!(
+                "plan: {} agents; the runtime carries at most {MAX_AGENTS}",
+                exp.n
+            )));
+        }
+        Ok(exp)
+    }
+
     pub fn decode(msg: &PlanV1) -> Result<PlanWire, Malformed> {
         if msg.version != WIRE_VERSION {
-            return Err(Malformed(format!("plan: wire version {} (expected {WIRE_VERSION})", msg.version)));
+            return Err(Malformed(format!(
+                "plan: wire version {} (expected {WIRE_VERSION})",
+                msg.version
+            )));
         }
         let len = msg.len as usize;
         if len > PLAN_BYTES {
-            return Err(Malformed(format!("plan: length {len} exceeds {PLAN_BYTES}")));
+            return Err(Malformed(format!(
+                "plan: length {len} exceeds {PLAN_BYTES}"
+            )));
         }
-        let p: PlanWire =
-            postcard::from_bytes(&msg.bytes[..len]).map_err(|e| Malformed(format!("plan: undecodable: {e}")))?;
+        let p: PlanWire = postcard::from_bytes(&msg.bytes[..len])
+            .map_err(|e| Malformed(format!("plan: undecodable: {e}")))?;
         if p.run != msg.run {
             return Err(Malformed("plan: run id of header and body differ".into()));
         }
@@ -300,12 +330,23 @@ fn finite(xs: &[f64]) -> bool {
 }
 
 /// Checks shared by every message: version, run, robot number.
-fn check_header(what: &str, version: u32, run: u64, robot: u32, expect_run: u64, n: usize) -> Result<(), Malformed> {
+fn check_header(
+    what: &str,
+    version: u32,
+    run: u64,
+    robot: u32,
+    expect_run: u64,
+    n: usize,
+) -> Result<(), Malformed> {
     if version != WIRE_VERSION {
-        return Err(Malformed(format!("{what}: wire version {version} (expected {WIRE_VERSION})")));
+        return Err(Malformed(format!(
+            "{what}: wire version {version} (expected {WIRE_VERSION})"
+        )));
     }
     if run != expect_run {
-        return Err(Malformed(format!("{what}: run {run} is not this run ({expect_run})")));
+        return Err(Malformed(format!(
+            "{what}: run {run} is not this run ({expect_run})"
+        )));
     }
     if robot < 1 || robot as usize > n {
         return Err(Malformed(format!("{what}: robot {robot} outside 1..={n}")));
@@ -319,7 +360,13 @@ impl PoseV1 {
         if self.capture_seq > self.seq || self.seen > 1 {
             return Err(Malformed("pose: capture after use, or bad flag".into()));
         }
-        if self.seen == 1 && !(finite(&self.pos) && finite(&self.vel) && self.theta.is_finite() && self.speed.is_finite() && self.t.is_finite()) {
+        if self.seen == 1
+            && !(finite(&self.pos)
+                && finite(&self.vel)
+                && self.theta.is_finite()
+                && self.speed.is_finite()
+                && self.t.is_finite())
+        {
             return Err(Malformed("pose: non-finite value".into()));
         }
         Ok(())
@@ -332,7 +379,9 @@ impl StateV1 {
         if self.valid > 1 {
             return Err(Malformed("state: bad flag".into()));
         }
-        if self.valid == 1 && !(finite(&self.e) && finite(&self.de) && finite(&self.vm) && finite(&self.u_prev)) {
+        if self.valid == 1
+            && !(finite(&self.e) && finite(&self.de) && finite(&self.vm) && finite(&self.u_prev))
+        {
             return Err(Malformed("state: non-finite value".into()));
         }
         Ok(())
@@ -349,7 +398,9 @@ impl CommandV1 {
                     return Err(Malformed("command: non-finite value".into()));
                 }
                 if self.wl.abs() > max_wheel_speed || self.wr.abs() > max_wheel_speed {
-                    return Err(Malformed("command: wheel speed beyond the robot's limit".into()));
+                    return Err(Malformed(
+                        "command: wheel speed beyond the robot's limit".into(),
+                    ));
                 }
                 Ok(())
             }
@@ -385,11 +436,14 @@ impl Domain {
     pub fn parse(s: &str) -> Result<Domain, String> {
         let ok = !s.is_empty()
             && s.len() <= 32
-            && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+            && s.chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
         if ok {
             Ok(Domain(s.to_string()))
         } else {
-            Err(format!("domain `{s}`: use 1 to 32 letters, digits, '-' or '_'"))
+            Err(format!(
+                "domain `{s}`: use 1 to 32 letters, digits, '-' or '_'"
+            ))
         }
     }
 
@@ -400,7 +454,8 @@ impl Domain {
 
     pub fn config(&self) -> Config {
         let mut c = Config::default();
-        c.global.prefix = FileName::new(self.prefix().as_bytes()).expect("a validated domain is a valid file name");
+        c.global.prefix = FileName::new(self.prefix().as_bytes())
+            .expect("a validated domain is a valid file name");
         c
     }
 
@@ -434,7 +489,10 @@ pub struct Services<'a> {
 
 impl<'a> Services<'a> {
     pub fn new(node: &'a Node<Ipc>, n: usize) -> Self {
-        Services { node, limits: Limits::for_agents(n) }
+        Services {
+            node,
+            limits: Limits::for_agents(n),
+        }
     }
 
     fn pubsub<T: Debug + ZeroCopySend>(
@@ -460,7 +518,12 @@ impl<'a> Services<'a> {
             .map_err(e(name))
     }
 
-    fn event(&self, name: &str, notifiers: usize, listeners: usize) -> Result<EventFactory<Ipc>, Err> {
+    fn event(
+        &self,
+        name: &str,
+        notifiers: usize,
+        listeners: usize,
+    ) -> Result<EventFactory<Ipc>, Err> {
         self.node
             .service_builder(&service_name(name))
             .event()
@@ -491,7 +554,7 @@ impl<'a> Services<'a> {
         self.pubsub("fm/control", 8, n + 8, 8, 4, true)
     }
     pub fn pose(&self, robot: usize) -> Result<PubSubFactory<Ipc, PoseV1, ()>, Err> {
-        self.pubsub(&format!("fm/pose/{robot}"), 4, 6, 8, 0, true)
+        self.pubsub(&format!("fm/pose/{robot}"), 4, 6, 8, 1, true)
     }
     pub fn state(&self, robot: usize) -> Result<PubSubFactory<Ipc, StateV1, ()>, Err> {
         let n = self.limits.n;
@@ -524,10 +587,84 @@ impl<'a> Services<'a> {
     }
 }
 
+/// Opens existing services whatever n they were created for (a tool that does not know n,
+/// such as `supervisor ctl` after the supervisor died): every limit is asked at its minimum.
+pub struct Existing<'a> {
+    pub node: &'a Node<Ipc>,
+}
+
+impl Existing<'_> {
+    fn pubsub<T: Debug + ZeroCopySend>(
+        &self,
+        name: &str,
+    ) -> Result<PubSubFactory<Ipc, T, ()>, Err> {
+        self.node
+            .service_builder(&service_name(name))
+            .publish_subscribe::<T>()
+            .max_publishers(1)
+            .max_subscribers(1)
+            .subscriber_max_buffer_size(1)
+            .history_size(0)
+            .subscriber_max_borrowed_samples(1)
+            .max_nodes(1)
+            .open()
+            .map_err(e(name))
+    }
+    pub fn control(&self) -> Result<PubSubFactory<Ipc, ControlV1, ()>, Err> {
+        self.pubsub("fm/control")
+    }
+    pub fn status(&self) -> Result<PubSubFactory<Ipc, StatusV1, ()>, Err> {
+        self.pubsub("fm/status")
+    }
+    pub fn event(&self, name: &str) -> Result<EventFactory<Ipc>, Err> {
+        self.node
+            .service_builder(&service_name(name))
+            .event()
+            .max_notifiers(1)
+            .max_listeners(1)
+            .max_nodes(1)
+            .open()
+            .map_err(e(name))
+    }
+}
+
+/// Once no process of the domain is alive: removes dead nodes' stale resources and the
+/// small node-counter segment iceoryx2 keeps per domain in /dev/shm, so that a stopped system
+/// leaves no shared-memory files behind. Returns false (and removes nothing) while a process
+/// of the domain is alive.
+pub fn remove_domain_leftovers(domain: &Domain) -> bool {
+    let cfg = domain.config();
+    let mut alive = 0;
+    let mut dead = Vec::new();
+    let _ = Node::<Ipc>::list(&cfg, |s| {
+        match s {
+            NodeState::Alive(_) => alive += 1,
+            NodeState::Dead(view) => dead.push(view),
+            _ => {}
+        }
+        CallbackProgression::Continue
+    });
+    for view in dead {
+        let _ = view.try_remove_stale_resources();
+    }
+    if alive > 0 {
+        return false;
+    }
+    // SAFETY: no process of this domain is alive (checked just above), which is the
+    // function's precondition.
+    unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Ipc>(&cfg) }.is_ok()
+}
+
 /// Reads the plan of a domain, waiting up to `timeout`.
-pub fn wait_for_plan(node: &Node<Ipc>, timeout: std::time::Duration) -> Result<Option<PlanWire>, Err> {
+pub fn wait_for_plan(
+    node: &Node<Ipc>,
+    timeout: std::time::Duration,
+) -> Result<Option<PlanWire>, Err> {
     let plan = Services::plan(node)?;
-    let sub = plan.subscriber_builder().create().map_err(e("fm/plan subscriber"))?;
+    let sub = plan
+        .subscriber_builder()
+        .create()
+        .map_err(e("fm/plan subscriber"))?;
     let t0 = std::time::Instant::now();
     loop {
         while let Some(s) = sub.receive().map_err(e("fm/plan receive"))? {
@@ -606,6 +743,7 @@ pub fn zero_status() -> StatusV1 {
         run: 0,
         seq: 0,
         pid: std::process::id(),
+        agents: 0,
         neighbours: 0,
         samples_missing_neighbours: 0,
         malformed: 0,
@@ -623,6 +761,7 @@ pub fn zero_control() -> ControlV1 {
         run: 0,
         request: 0,
         from_seq: 0,
+        robot: 0,
         n: 0,
         kind: 0,
         adjacency: [[0.0; MAX_AGENTS]; MAX_AGENTS],
@@ -680,6 +819,20 @@ pub fn topology_control(t: &formation::topology::Topology, n: usize) -> ControlV
     c
 }
 
+/// Makes the kernel kill this process when its parent dies (used for the children of a
+/// lockstep run, so that a SIGKILLed supervisor leaves no orphans).
+pub fn die_with_parent() {
+    // SAFETY: prctl(PR_SET_PDEATHSIG) takes a signal number and has no memory effects.
+    unsafe {
+        libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+    }
+    // The parent may have died before the call: then we were re-parented already.
+    // SAFETY: getppid has no preconditions.
+    if unsafe { libc::getppid() } == 1 {
+        std::process::exit(1);
+    }
+}
+
 /// Monotonic wall clock in ns (only for latency figures and deadlines, never for the
 /// control law, whose time comes from the samples).
 pub fn now_ns() -> u64 {
@@ -690,7 +843,10 @@ pub fn now_ns() -> u64 {
 
 /// CPU time of this process so far, ns.
 pub fn cpu_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: clock_gettime only writes the timespec we pass it.
     unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
@@ -702,7 +858,12 @@ mod tests {
 
     #[test]
     fn plan_round_trips_and_rejects_corruption() {
-        let p = PlanWire { run: 7, experiment_toml: "agents = 4\n".into(), lockstep: true, deadline_us: 50_000 };
+        let p = PlanWire {
+            run: 7,
+            experiment_toml: "agents = 4\n".into(),
+            lockstep: true,
+            deadline_us: 50_000,
+        };
         let msg = p.encode().unwrap();
         assert_eq!(PlanWire::decode(&msg).unwrap(), p);
         let mut bad = msg;
@@ -743,7 +904,11 @@ mod tests {
         for t in [
             Topology::Full,
             Topology::Ring,
-            Topology::Custom(vec![vec![0.0, 1.0, 0.0], vec![0.0, 0.0, 0.5], vec![2.0, 0.0, 0.0]]),
+            Topology::Custom(vec![
+                vec![0.0, 1.0, 0.0],
+                vec![0.0, 0.0, 0.5],
+                vec![2.0, 0.0, 0.0],
+            ]),
         ] {
             let c = topology_control(&t, 3);
             assert_eq!(control_topology(&c).unwrap(), t);

@@ -1,0 +1,423 @@
+//! `agent`: one robot's controller, as its own process.
+//!
+//! Waits for the plan, then per frame of its robot: computes its errors (eq. 5, 6), publishes
+//! them for its neighbours, collects its current neighbours' errors for the same sample until
+//! they are all in or a deadline passes (a silent neighbour is a missing link for that sample,
+//! a_ij = 0), applies the control law and the dynamic extension, and publishes its wheel
+//! command. It subscribes to its current neighbours only and moves its subscriptions when the
+//! topology switches. All the mathematics is `formation::sim`'s.
+
+use clap::Parser;
+use formation::experiment::Experiment;
+use formation::reference::MAX_DIMS;
+use formation::sim::{
+    agent_command, agent_errors, control_law, Command, LaneGains, Measurement, NeighbourState, Plan,
+};
+use formation::topology::Topology;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::subscriber::Subscriber;
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+use wire::*;
+
+#[derive(Parser)]
+#[command(
+    name = "agent",
+    about = "One robot's formation controller (eq. 2-4, 34, 35) over iceoryx2"
+)]
+struct Args {
+    /// Robot number, from 1
+    #[arg(long)]
+    id: usize,
+    /// iceoryx2 domain (isolates independent systems on one machine)
+    #[arg(long, default_value = "main")]
+    domain: String,
+    /// Exit when the parent process dies (set by `supervisor run` in lockstep mode)
+    #[arg(long)]
+    die_with_parent: bool,
+    /// How long to wait for the plan, seconds
+    #[arg(long, default_value_t = 60.0)]
+    plan_timeout: f64,
+}
+
+fn main() -> std::process::ExitCode {
+    let args = Args::parse();
+    if args.die_with_parent {
+        die_with_parent();
+    }
+    match run(&args) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("agent {}: {e}", args.id);
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
+/// The topology in force at a sample: the plan's schedule, then the switches the pose source
+/// assigned (each replaces the schedule from its sample on).
+struct Topologies<'a> {
+    exp: &'a Experiment,
+    /// (from_seq, topology), in order of from_seq
+    switches: Vec<(u64, Topology)>,
+    cache: BTreeMap<(usize, usize), (Vec<(usize, f64)>, Vec<usize>)>,
+}
+
+impl<'a> Topologies<'a> {
+    /// Identifies the topology in force at sample k: (schedule segment, number of switches).
+    fn key(&self, k: u64) -> (usize, usize) {
+        let sw = self.switches.iter().filter(|(s, _)| *s <= k).count();
+        let seg = if sw > 0 {
+            usize::MAX
+        } else {
+            self.exp
+                .schedule
+                .segment_at_sample(k as usize, self.exp.rate_hz)
+        };
+        (seg, sw)
+    }
+
+    /// In-neighbours (j, a_ij) of robot i, ascending, and the robots that listen to i.
+    fn at(&mut self, k: u64, i: usize) -> &(Vec<(usize, f64)>, Vec<usize>) {
+        let key = self.key(k);
+        let n = self.exp.n;
+        let (exp, switches) = (self.exp, &self.switches);
+        self.cache.entry(key).or_insert_with(|| {
+            let topo = if key.1 > 0 {
+                &switches[key.1 - 1].1
+            } else {
+                &exp.schedule.segments[key.0].topology
+            };
+            let nb = topo.neighbours(n);
+            let listeners = (0..n)
+                .filter(|&j| nb[j].iter().any(|&(src, _)| src == i))
+                .collect();
+            (nb[i].clone(), listeners)
+        })
+    }
+}
+
+struct Neighbour {
+    sub: Subscriber<Ipc, StateV1, ()>,
+    /// the latest valid message, by sequence number
+    latest: Option<StateV1>,
+    /// false after it missed a deadline: not waited for until it speaks again
+    live: bool,
+}
+
+fn run(args: &Args) -> Result<(), Err> {
+    let domain = Domain::parse(&args.domain)?;
+    let me = args.id;
+    let node = domain.node(&format!("agent-{me}"))?;
+    let Some(pw) = wait_for_plan(&node, Duration::from_secs_f64(args.plan_timeout))? else {
+        return Err("no plan arrived (is the supervisor running in this domain?)".into());
+    };
+    let exp = pw.experiment()?;
+    let (n, run) = (exp.n, pw.run);
+    if me < 1 || me > n {
+        return Err(format!("--id {me}: this system has robots 1..={n}").into());
+    }
+    let i = me - 1;
+    let plan = Plan::new(&exp);
+    let gains = LaneGains::of(&exp.gains);
+    let svc = Services::new(&node, n);
+    let deadline = Duration::from_micros(pw.deadline_us);
+
+    let pose_sub = svc
+        .pose(me)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| format!("pose: {e:?}"))?;
+    let state_pub = svc
+        .state(me)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| format!("state: {e:?}"))?;
+    let cmd_pub = svc
+        .commands()?
+        .publisher_builder()
+        .create()
+        .map_err(|e| format!("commands: {e:?}"))?;
+    let status_pub = svc
+        .status()?
+        .publisher_builder()
+        .create()
+        .map_err(|e| format!("status: {e:?}"))?;
+    let control_sub = svc
+        .control()?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| format!("control: {e:?}"))?;
+    let wake = svc
+        .wake_agent(me)?
+        .listener_builder()
+        .create()
+        .map_err(|e| format!("wake: {e:?}"))?;
+    let wake_plant = svc
+        .wake_plant()?
+        .notifier_builder()
+        .create()
+        .map_err(|e| format!("wake: {e:?}"))?;
+    let wake_sup = svc
+        .wake_supervisor()?
+        .notifier_builder()
+        .create()
+        .map_err(|e| format!("wake: {e:?}"))?;
+    let mut wake_others: BTreeMap<usize, Notifier<Ipc>> = BTreeMap::new();
+    let mut neighbours: BTreeMap<usize, Neighbour> = BTreeMap::new();
+    let mut topo = Topologies {
+        exp: &exp,
+        switches: Vec::new(),
+        cache: BTreeMap::new(),
+    };
+
+    // Subscribes to exactly the in-neighbours of sample k (before anyone publishes for k).
+    let subscribe =
+        |neighbours: &mut BTreeMap<usize, Neighbour>, want: &[(usize, f64)]| -> Result<(), Err> {
+            neighbours.retain(|j, _| want.iter().any(|&(w, _)| w == *j));
+            for &(j, _) in want {
+                if let std::collections::btree_map::Entry::Vacant(v) = neighbours.entry(j) {
+                    let sub = svc
+                        .state(j + 1)?
+                        .subscriber_builder()
+                        .create()
+                        .map_err(|e| format!("state {}: {e:?}", j + 1))?;
+                    v.insert(Neighbour {
+                        sub,
+                        latest: None,
+                        live: true,
+                    });
+                }
+            }
+            Ok(())
+        };
+
+    let mut stats = zero_status();
+    stats.kind = status_kind::AGENT;
+    stats.robot = me as u32;
+    stats.run = run;
+    stats.agents = n as u32;
+    let send_status = |stats: &mut StatusV1, exiting: bool| {
+        stats.exiting = exiting as u32;
+        stats.cpu_ns = cpu_ns();
+        let _ = status_pub.send_copy(*stats);
+        let _ = wake_sup.notify();
+        let _ = wake_plant.notify();
+    };
+
+    // Ready for sample 0: subscribed to its neighbours; then hello.
+    let first = topo.at(0, i).0.clone();
+    subscribe(&mut neighbours, &first)?;
+    stats.neighbours = first.len() as u32;
+    send_status(&mut stats, false);
+
+    let mut prev: Option<Command<f64>> = None;
+    let mut last_seq: Option<u64> = None;
+    let mut last_status = Instant::now();
+    'outer: loop {
+        if node.wait(Duration::ZERO).is_err() {
+            break;
+        }
+        // Control first: a topology switch is always announced before the frame it applies to.
+        while let Some(s) = control_sub
+            .receive()
+            .map_err(|e| format!("control: {e:?}"))?
+        {
+            let c = *s;
+            if c.version != WIRE_VERSION || (c.run != run && c.run != 0) {
+                stats.malformed += 1;
+                continue;
+            }
+            match c.op {
+                control_op::STOP => break 'outer,
+                control_op::TOPOLOGY => match control_topology(&c) {
+                    Ok(t) if c.n as usize == n => {
+                        topo.switches.push((c.from_seq, t));
+                        topo.switches.sort_by_key(|s| s.0);
+                        topo.cache.clear();
+                    }
+                    _ => stats.malformed += 1,
+                },
+                _ => {}
+            }
+        }
+        // The newest valid frame of my robot.
+        let mut frame: Option<PoseV1> = None;
+        while let Some(s) = pose_sub.receive().map_err(|e| format!("pose: {e:?}"))? {
+            let p = *s;
+            if p.validate(run, n).is_err() || p.robot as usize != me {
+                stats.malformed += 1;
+                continue;
+            }
+            if last_seq.is_none_or(|l| p.seq > l) && frame.is_none_or(|f| p.seq > f.seq) {
+                frame = Some(p);
+            }
+        }
+        let Some(pose) = frame else {
+            let _ = wake.timed_wait(|_| {}, Duration::from_millis(50));
+            if last_status.elapsed() > Duration::from_millis(500) {
+                send_status(&mut stats, false);
+                last_status = Instant::now();
+            }
+            continue;
+        };
+        let k = pose.seq;
+        last_seq = Some(k);
+        stats.poses += 1;
+        stats.seq = k;
+        let (in_nb, listeners) = topo.at(k, i).clone();
+        subscribe(&mut neighbours, &in_nb)?;
+        for &j in &listeners {
+            if let std::collections::btree_map::Entry::Vacant(v) = wake_others.entry(j) {
+                if let Ok(f) = svc.wake_agent(j + 1) {
+                    if let Ok(nf) = f.notifier_builder().create() {
+                        v.insert(nf);
+                    }
+                }
+            }
+        }
+        // (Re)start: continue from the command the robot executes, if the source knows it.
+        let mut prev_cmd = prev.unwrap_or_else(|| start_command(&plan, i, &pose));
+
+        let mut state = zero_state();
+        state.robot = me as u32;
+        state.run = run;
+        state.seq = k;
+        let kc = pose.capture_seq as usize;
+        let own = (pose.seen == 1).then(|| {
+            let m = Measurement {
+                pos: pose.pos,
+                th: pose.theta,
+                v: pose.speed,
+                vel: pose.vel,
+            };
+            agent_errors(&plan, kc, i, &m)
+        });
+        if let Some(o) = &own {
+            state.valid = 1;
+            state.e = o.e;
+            state.de = o.de;
+            state.vm = o.vm;
+            state.u_prev = prev_cmd.u;
+        }
+        state_pub
+            .send_copy(state)
+            .map_err(|e| format!("state send: {e:?}"))?;
+        for j in &listeners {
+            if let Some(w) = wake_others.get(j) {
+                let _ = w.notify();
+            }
+        }
+
+        let mut cmd = zero_command();
+        cmd.robot = me as u32;
+        cmd.run = run;
+        cmd.seq = k;
+        if let Some(own) = own {
+            // Collect the neighbours' states of sample k.
+            let until = Instant::now() + deadline;
+            loop {
+                for (j, nb) in neighbours.iter_mut() {
+                    while let Ok(Some(s)) = nb.sub.receive() {
+                        let st = *s;
+                        if st.validate(run, n).is_err() || st.robot as usize != j + 1 {
+                            stats.malformed += 1;
+                            continue;
+                        }
+                        nb.live = true;
+                        if nb.latest.is_none_or(|l| st.seq >= l.seq) {
+                            nb.latest = Some(st);
+                        }
+                    }
+                }
+                let waiting = neighbours
+                    .values()
+                    .any(|nb| nb.live && nb.latest.is_none_or(|l| l.seq < k));
+                if !waiting {
+                    break;
+                }
+                let now = Instant::now();
+                if now >= until {
+                    for nb in neighbours.values_mut() {
+                        if nb.latest.is_none_or(|l| l.seq < k) {
+                            nb.live = false;
+                        }
+                    }
+                    break;
+                }
+                let _ = wake.timed_wait(|_| {}, (until - now).min(Duration::from_millis(5)));
+            }
+            let mut missing = 0u32;
+            let mut heard: Vec<(f64, &StateV1)> = Vec::with_capacity(in_nb.len());
+            for &(j, w) in &in_nb {
+                match neighbours.get(&j).and_then(|nb| nb.latest.as_ref()) {
+                    Some(st) if st.seq == k && st.valid == 1 => heard.push((w, st)),
+                    Some(st) if st.seq == k => {} // not in its frame: a missing link, not a fault
+                    _ => missing += 1,
+                }
+            }
+            let nstates = heard.iter().map(|(w, st)| {
+                (
+                    *w,
+                    NeighbourState {
+                        e: &st.e,
+                        de: &st.de,
+                        vm: &st.vm,
+                        u_prev: &st.u_prev,
+                    },
+                )
+            });
+            let u = control_law(&plan, &gains, kc, i, &own, nstates);
+            let c = agent_command(&plan, &prev_cmd, &own, u);
+            prev_cmd = c;
+            cmd.kind = command_kind::NEW;
+            cmd.u = c.u;
+            cmd.v_cmd = c.v_cmd;
+            cmd.omega = c.omega;
+            cmd.wl = c.wl;
+            cmd.wr = c.wr;
+            cmd.saturated = c.saturated as u32;
+            cmd.missing_neighbours = missing;
+            if missing > 0 {
+                stats.samples_missing_neighbours += 1;
+            }
+            stats.error_norm = own.e[..plan.dims].iter().map(|x| x * x).sum::<f64>().sqrt();
+        } else {
+            cmd.kind = command_kind::HOLD;
+        }
+        prev = Some(prev_cmd);
+        cmd_pub
+            .send_copy(cmd)
+            .map_err(|e| format!("command send: {e:?}"))?;
+        stats.commands += 1;
+        let _ = wake_plant.notify();
+
+        // Subscribe now to the neighbours of the next sample, before anyone publishes for it.
+        let next = topo.at(k + 1, i).0.clone();
+        subscribe(&mut neighbours, &next)?;
+        stats.neighbours = next.len() as u32;
+        if k % 30 == 0 || last_status.elapsed() > Duration::from_millis(500) {
+            send_status(&mut stats, false);
+            last_status = Instant::now();
+        }
+    }
+    send_status(&mut stats, true);
+    Ok(())
+}
+
+/// The command an agent starts from: the plan's initial one at the start of a run, or the one
+/// the robot is executing (when the pose source knows it), or its measured speed.
+fn start_command(plan: &Plan, i: usize, pose: &PoseV1) -> Command<f64> {
+    let mut c = formation::sim::PlantRobot::<f64>::initial(plan, i).cmd;
+    if pose.seq == 0 {
+        return c;
+    }
+    if pose.hint_v_cmd.is_finite() && pose.hint_u.iter().all(|x| x.is_finite()) {
+        c.v_cmd = pose.hint_v_cmd;
+        c.u = pose.hint_u;
+    } else {
+        c.v_cmd = pose.speed;
+        c.u = [0.0; MAX_DIMS];
+    }
+    c
+}

@@ -1,0 +1,490 @@
+//! `plant-sim`: the simulated robots and their camera, as a process.
+//!
+//! Waits for the plan, then per sample k: publishes every robot's frame (pose with noise,
+//! dropped or late as the sensing model says), waits for the live agents' commands (lockstep:
+//! until all answered or a deadline; real time: the same within one 30 Hz period), applies
+//! them, publishes the ground-truth record, and moves the robots. A robot whose agent is
+//! silent for more than 200 ms of sample time is stopped (wheels at zero) until it speaks.
+//! All the physics is `formation::sim`'s.
+
+use clap::Parser;
+use formation::experiment::PlantKind;
+use formation::sim::{
+    measure, plant_advance, record_sample, sample_time, Command, Plan, PlantRobot,
+};
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::BackpressureStrategy;
+use std::time::Duration;
+use wire::*;
+
+#[derive(Parser)]
+#[command(
+    name = "plant-sim",
+    about = "Simulated differential-drive robots and overhead camera, publishing poses"
+)]
+struct Args {
+    /// iceoryx2 domain (isolates independent systems on one machine)
+    #[arg(long, default_value = "main")]
+    domain: String,
+    /// Exit when the parent process dies (set by `supervisor run` in lockstep mode)
+    #[arg(long)]
+    die_with_parent: bool,
+    /// How long to wait for the plan, seconds
+    #[arg(long, default_value_t = 30.0)]
+    plan_timeout: f64,
+}
+
+/// An agent silent for longer than this (sample time) gets its robot stopped.
+const SILENCE_S: f64 = 0.2;
+/// How long to wait at start for every agent's hello, and for a restarting agent.
+const STARTUP: Duration = Duration::from_secs(20);
+
+fn main() -> std::process::ExitCode {
+    let args = Args::parse();
+    if args.die_with_parent {
+        die_with_parent();
+    }
+    match run(&args) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("plant-sim: {e}");
+            std::process::ExitCode::from(1)
+        }
+    }
+}
+
+struct Robot {
+    state: PlantRobot<f64>,
+    /// sample of the last message (command or hold) from its agent
+    last_heard: Option<usize>,
+    /// waited for in this sample (lockstep barrier)
+    live: bool,
+    stopped: bool,
+    rejoined: bool,
+    hello: bool,
+    /// being (re)started: waited for with the start-up patience
+    expecting: bool,
+}
+
+fn run(args: &Args) -> Result<(), Err> {
+    let domain = Domain::parse(&args.domain)?;
+    let node = domain.node("plant-sim")?;
+    let Some(pw) = wait_for_plan(&node, Duration::from_secs_f64(args.plan_timeout))? else {
+        return Err("no plan arrived (is the supervisor running in this domain?)".into());
+    };
+    let exp = pw.experiment()?;
+    let plan = Plan::new(&exp);
+    let (n, run) = (plan.n, pw.run);
+    let svc = Services::new(&node, n);
+
+    let pose_pubs: Vec<_> = (1..=n)
+        .map(|i| {
+            svc.pose(i)?
+                .publisher_builder()
+                .create()
+                .map_err(|e| format!("pose publisher: {e:?}").into())
+        })
+        .collect::<Result<Vec<_>, Err>>()?;
+    let wake_agents: Vec<_> = (1..=n)
+        .map(|i| {
+            svc.wake_agent(i)?
+                .notifier_builder()
+                .create()
+                .map_err(|e| format!("notifier: {e:?}").into())
+        })
+        .collect::<Result<Vec<_>, Err>>()?;
+    let commands = svc
+        .commands()?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| format!("commands: {e:?}"))?;
+    let status_svc = svc.status()?;
+    let status_pub = status_svc
+        .publisher_builder()
+        .create()
+        .map_err(|e| format!("status: {e:?}"))?;
+    let status_sub = status_svc
+        .subscriber_builder()
+        .create()
+        .map_err(|e| format!("status: {e:?}"))?;
+    let record_pub = svc
+        .record()?
+        .publisher_builder()
+        .backpressure_strategy(if pw.lockstep {
+            BackpressureStrategy::RetryUntilDelivered
+        } else {
+            BackpressureStrategy::DiscardData
+        })
+        .create()
+        .map_err(|e| format!("record: {e:?}"))?;
+    let control = svc.control()?;
+    let control_sub = control
+        .subscriber_builder()
+        .create()
+        .map_err(|e| format!("control: {e:?}"))?;
+    let control_pub = control
+        .publisher_builder()
+        .create()
+        .map_err(|e| format!("control: {e:?}"))?;
+    let wake = svc
+        .wake_plant()?
+        .listener_builder()
+        .create()
+        .map_err(|e| format!("wake: {e:?}"))?;
+    let wake_sup = svc
+        .wake_supervisor()?
+        .notifier_builder()
+        .create()
+        .map_err(|e| format!("wake: {e:?}"))?;
+
+    let mut robots: Vec<Robot> = (0..n)
+        .map(|i| Robot {
+            state: PlantRobot::initial(&plan, i),
+            last_heard: None,
+            live: true,
+            stopped: false,
+            rejoined: false,
+            hello: false,
+            expecting: false,
+        })
+        .collect();
+    let ring = plan.latency + 1;
+    let mut history: Vec<PlantRobot<f64>> = robots
+        .iter()
+        .map(|r| r.state)
+        .cycle()
+        .take(n * ring)
+        .collect();
+    let mut malformed: u64 = 0;
+    let silence_samples = (SILENCE_S * plan.rate_hz).floor() as usize;
+    let deadline = Duration::from_micros(pw.deadline_us);
+    let period = Duration::from_secs_f64(plan.dt);
+    let mut stop = false;
+
+    let send_status = |seq: u64, exiting: bool, malformed: u64| {
+        let mut s = zero_status();
+        s.kind = status_kind::PLANT;
+        s.run = run;
+        s.agents = n as u32;
+        s.seq = seq;
+        s.exiting = exiting as u32;
+        s.malformed = malformed;
+        s.cpu_ns = cpu_ns();
+        let _ = status_pub.send_copy(s);
+        let _ = wake_sup.notify();
+    };
+
+    // Start-up: every agent says hello once it is subscribed; until then no frame is sent.
+    let t_start = std::time::Instant::now();
+    while !robots.iter().all(|r| r.hello) && t_start.elapsed() < STARTUP {
+        if node.wait(Duration::from_millis(2)).is_err() {
+            return Ok(());
+        }
+        drain_status(&status_sub, run, n, &mut robots, &mut malformed);
+        if drain_control(
+            &control_sub,
+            run,
+            n,
+            &mut robots,
+            &mut stop,
+            None,
+            &control_pub,
+            &wake_agents,
+        ) {
+            break;
+        }
+    }
+    for r in robots.iter_mut() {
+        r.live = r.hello;
+    }
+    send_status(0, false, malformed);
+
+    let clock0 = std::time::Instant::now();
+    for k in 0..plan.samples {
+        if node.wait(Duration::ZERO).is_err() || stop {
+            break;
+        }
+        if !pw.lockstep {
+            // Real time: sample k goes out at clock0 + k * period.
+            let due = period * k as u32;
+            while clock0.elapsed() < due {
+                let left = due.saturating_sub(clock0.elapsed());
+                let _ = wake.timed_wait(|_| {}, left.min(Duration::from_millis(5)));
+                if drain_control(
+                    &control_sub,
+                    run,
+                    n,
+                    &mut robots,
+                    &mut stop,
+                    Some(k),
+                    &control_pub,
+                    &wake_agents,
+                ) {
+                    break;
+                }
+            }
+        }
+        drain_status(&status_sub, run, n, &mut robots, &mut malformed);
+        if drain_control(
+            &control_sub,
+            run,
+            n,
+            &mut robots,
+            &mut stop,
+            Some(k),
+            &control_pub,
+            &wake_agents,
+        ) {
+            break;
+        }
+
+        // 1. the camera: capture, then every robot's frame for this sample
+        history[(k % ring) * n..(k % ring + 1) * n]
+            .iter_mut()
+            .zip(&robots)
+            .for_each(|(h, r)| *h = r.state);
+        let kc = k.wrapping_sub(plan.latency);
+        let t_pub = now_ns();
+        for i in 0..n {
+            let mut p = zero_pose();
+            p.robot = (i + 1) as u32;
+            p.run = run;
+            p.seq = k as u64;
+            let c = &robots[i].state.cmd;
+            p.hint_v_cmd = c.v_cmd;
+            p.hint_u = c.u;
+            if plan.seen(k, i) {
+                let m = measure(&plan, kc, i, &history[(kc % ring) * n + i]);
+                p.seen = 1;
+                p.capture_seq = kc as u64;
+                p.t = sample_time(kc, plan.rate_hz);
+                p.pos = m.pos;
+                p.theta = m.th;
+                p.speed = m.v;
+                p.vel = m.vel;
+            } else {
+                p.capture_seq = k.saturating_sub(plan.latency) as u64;
+                p.t = sample_time(p.capture_seq as usize, plan.rate_hz);
+            }
+            pose_pubs[i]
+                .send_copy(p)
+                .map_err(|e| format!("pose send: {e:?}"))?;
+            let _ = wake_agents[i].notify();
+        }
+
+        // 2. the live agents' commands for this sample
+        let mut answered = vec![false; n];
+        let mut new_cmd: Vec<Option<CommandV1>> = vec![None; n];
+        let patience = if robots.iter().any(|r| r.expecting) {
+            STARTUP
+        } else {
+            deadline
+        };
+        let wait_until = std::time::Instant::now() + patience;
+        loop {
+            while let Some(s) = commands.receive().map_err(|e| format!("commands: {e:?}"))? {
+                let c = *s;
+                if c.validate(run, n, plan.robot.max_wheel_speed).is_err() || c.seq > k as u64 {
+                    malformed += 1;
+                    continue;
+                }
+                let i = c.robot as usize - 1;
+                let r = &mut robots[i];
+                if !r.live {
+                    r.live = true; // it speaks again: wait for it from now on
+                }
+                if c.seq == k as u64 {
+                    answered[i] = true;
+                    if c.kind == command_kind::NEW {
+                        new_cmd[i] = Some(c);
+                    }
+                }
+            }
+            let pending = (0..n).any(|i| robots[i].live && !answered[i]);
+            if !pending {
+                break;
+            }
+            let now = std::time::Instant::now();
+            if now >= wait_until {
+                break;
+            }
+            if !pw.lockstep && clock0.elapsed() >= period * (k as u32 + 1) {
+                break; // real time: the next frame is due
+            }
+            let _ = wake.timed_wait(|_| {}, (wait_until - now).min(Duration::from_millis(5)));
+            if node.wait(Duration::ZERO).is_err() {
+                stop = true;
+                break;
+            }
+        }
+        let loop_ns = now_ns() - t_pub;
+        let mut late = 0u32;
+        for i in 0..n {
+            let r = &mut robots[i];
+            if answered[i] {
+                r.expecting = false;
+                if r.stopped {
+                    r.stopped = false;
+                    r.rejoined = true;
+                }
+                r.last_heard = Some(k);
+            } else if r.live {
+                late += 1;
+                r.live = false; // not waited for again until it speaks
+            }
+            if let Some(c) = new_cmd[i] {
+                r.state.cmd = Command {
+                    u: c.u,
+                    v_cmd: c.v_cmd,
+                    omega: c.omega,
+                    wl: c.wl,
+                    wr: c.wr,
+                    saturated: c.saturated != 0,
+                };
+            }
+            let silent = match r.last_heard {
+                Some(h) => k - h > silence_samples,
+                None => k > silence_samples,
+            };
+            if silent && !r.stopped {
+                r.stopped = true;
+            }
+            if r.stopped {
+                r.state.cmd.wl = 0.0;
+                r.state.cmd.wr = 0.0;
+                r.state.cmd.v_cmd = 0.0;
+                r.state.cmd.u = [0.0; formation::reference::MAX_DIMS];
+                r.state.cmd.saturated = false;
+                if plan.plant == PlantKind::DoubleIntegrator {
+                    r.state.vel = [0.0; formation::reference::MAX_DIMS];
+                }
+            }
+        }
+
+        // 3. the ground truth of this sample, for the recording
+        for i in 0..n {
+            let r = &mut robots[i];
+            let s = record_sample(&plan, k, i, &r.state, plan.seen(k, i));
+            let mut flags = 0;
+            if s.seen {
+                flags |= record_flag::SEEN;
+            }
+            if new_cmd[i].is_some() {
+                flags |= record_flag::NEW_COMMAND;
+            }
+            if r.stopped {
+                flags |= record_flag::STOPPED;
+            }
+            if r.rejoined {
+                flags |= record_flag::REJOINED;
+                r.rejoined = false;
+            }
+            let rec = RecordV1 {
+                version: WIRE_VERSION,
+                robot: (i + 1) as u32,
+                run,
+                seq: k as u64,
+                flags,
+                saturated: (s.saturated != 0.0) as u32,
+                pos: s.pos,
+                vel: s.vel,
+                theta: s.th,
+                v: s.v,
+                err: s.err,
+                derr: s.derr,
+                err_norm: s.err_norm,
+                u: s.u,
+                omega: s.omega,
+                wl: s.wl,
+                wr: s.wr,
+                loop_ns,
+                late_agents: late,
+                malformed: malformed as u32,
+            };
+            record_pub
+                .send_copy(rec)
+                .map_err(|e| format!("record send: {e:?}"))?;
+        }
+        let _ = wake_sup.notify();
+
+        // 4. the robots move under the commands in force
+        for i in 0..n {
+            let held = plan.held[k * n + i] || robots[i].stopped;
+            plant_advance(&plan, &mut robots[i].state, held);
+        }
+        if k % 30 == 29 {
+            send_status(k as u64, false, malformed);
+            if robots.iter().any(|r| !r.live) {
+                for p in &pose_pubs {
+                    let _ = p.update_connections();
+                }
+            }
+        }
+    }
+    send_status(plan.samples as u64, true, malformed);
+    Ok(())
+}
+
+fn drain_status(sub: &Subscriber, run: u64, n: usize, robots: &mut [Robot], malformed: &mut u64) {
+    while let Ok(Some(s)) = sub.receive() {
+        let st = *s;
+        if st.version != WIRE_VERSION || st.run != run {
+            *malformed += 1;
+            continue;
+        }
+        if st.kind == status_kind::AGENT && st.robot >= 1 && st.robot as usize <= n {
+            let r = &mut robots[st.robot as usize - 1];
+            r.hello = true;
+            if st.exiting == 0 && !r.live && r.last_heard.is_some() {
+                r.live = true;
+            }
+        }
+    }
+}
+
+type Subscriber = iceoryx2::port::subscriber::Subscriber<Ipc, StatusV1, ()>;
+type ControlSub = iceoryx2::port::subscriber::Subscriber<Ipc, ControlV1, ()>;
+type ControlPub = iceoryx2::port::publisher::Publisher<Ipc, ControlV1, ()>;
+type Notifier = iceoryx2::port::notifier::Notifier<Ipc>;
+
+/// Handles control messages; returns true when asked to stop. As the pose source, the plant
+/// sequences topology requests: it assigns them the next sample and republishes them.
+#[allow(clippy::too_many_arguments)]
+fn drain_control(
+    sub: &ControlSub,
+    run: u64,
+    n: usize,
+    robots: &mut [Robot],
+    stop: &mut bool,
+    k: Option<usize>,
+    publ: &ControlPub,
+    wake_agents: &[Notifier],
+) -> bool {
+    while let Ok(Some(s)) = sub.receive() {
+        let c = *s;
+        if c.version != WIRE_VERSION || (c.run != run && c.run != 0) {
+            continue;
+        }
+        match c.op {
+            control_op::STOP => *stop = true,
+            control_op::EXPECT if c.robot >= 1 && c.robot as usize <= n => {
+                let r = &mut robots[c.robot as usize - 1];
+                r.live = true;
+                r.expecting = true;
+                r.hello = true;
+            }
+            control_op::TOPOLOGY_REQUEST if control_topology(&c).is_ok() && c.n as usize == n => {
+                let mut a = c;
+                a.op = control_op::TOPOLOGY;
+                a.run = run;
+                a.from_seq = k.map_or(0, |k| k as u64 + 1);
+                let _ = publ.send_copy(a);
+                for w in wake_agents {
+                    let _ = w.notify();
+                }
+            }
+            _ => {}
+        }
+    }
+    *stop
+}

@@ -1,0 +1,217 @@
+//! `supervisor ctl`: talks to a running system directly over its services, so it works
+//! whether or not the supervisor that started the system is still alive.
+
+use crate::load::InputError;
+use clap::Subcommand;
+use formation::topology::Topology;
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+use wire::*;
+
+#[derive(Subcommand, Debug, Clone)]
+pub enum CtlCommand {
+    /// Each agent's latest status (sample, error norm, neighbours, message counts)
+    Status,
+    /// Switch the topology at the next sample: full, ring, tree, star, none, or a TOML file
+    /// with `kind = "custom"` and `adjacency = [[...], ...]`
+    Topology { topology: String },
+    /// Stop every process of the system
+    Stop,
+}
+
+/// Listens to the status service for up to `wait`; returns the latest status per (kind, robot).
+fn statuses(
+    node: &iceoryx2::node::Node<Ipc>,
+    wait: Duration,
+) -> Result<BTreeMap<(u32, u32), StatusV1>, Err> {
+    let ex = Existing { node };
+    let sub = ex
+        .status()?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| format!("status: {e:?}"))?;
+    let mut seen: BTreeMap<(u32, u32), StatusV1> = BTreeMap::new();
+    let t0 = Instant::now();
+    while t0.elapsed() < wait {
+        while let Ok(Some(s)) = sub.receive() {
+            let st = *s;
+            if st.version == WIRE_VERSION {
+                seen.insert((st.kind, st.robot), st);
+            }
+        }
+        let n = seen.values().map(|s| s.agents).max().unwrap_or(0);
+        let agents = seen
+            .keys()
+            .filter(|(k, _)| *k == status_kind::AGENT)
+            .count() as u32;
+        if n > 0
+            && agents >= n
+            && seen.contains_key(&(status_kind::PLANT, 0))
+            && t0.elapsed() > Duration::from_millis(300)
+        {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Ok(seen)
+}
+
+fn parse_topology(s: &str) -> Result<Topology, InputError> {
+    if let Some(t) = Topology::from_kind(s) {
+        return Ok(t);
+    }
+    let text = std::fs::read_to_string(s).map_err(|e| {
+        InputError(format!(
+            "{s}: not a topology kind (full, ring, tree, star, none) nor a readable file: {e}"
+        ))
+    })?;
+    #[derive(serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct F {
+        kind: String,
+        adjacency: Option<Vec<Vec<f64>>>,
+    }
+    let f: F = toml::from_str(&text).map_err(|e| InputError(format!("{s}: {}", e.message())))?;
+    match (f.kind.as_str(), f.adjacency) {
+        ("custom", Some(rows)) => {
+            let n = rows.len();
+            for (i, r) in rows.iter().enumerate() {
+                if r.len() != n {
+                    return Err(InputError(format!(
+                        "{s}: key `adjacency[{i}]`: needs {n} entries (square)"
+                    )));
+                }
+                for (j, &w) in r.iter().enumerate() {
+                    if !(w.is_finite() && w >= 0.0) || (i == j && w != 0.0) {
+                        return Err(InputError(format!(
+                            "{s}: key `adjacency[{i}][{j}]`: must be >= 0, and 0 on the diagonal"
+                        )));
+                    }
+                }
+            }
+            Ok(Topology::Custom(rows))
+        }
+        ("custom", None) => Err(InputError(format!(
+            "{s}: key `adjacency`: missing for kind = \"custom\""
+        ))),
+        (k, _) => Topology::from_kind(k)
+            .ok_or_else(|| InputError(format!("{s}: key `kind`: unknown topology `{k}`"))),
+    }
+}
+
+pub fn run(domain: &str, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Error>> {
+    let domain = Domain::parse(domain).map_err(|e| InputError(format!("--domain: {e}")))?;
+    let node = domain.node(&format!("ctl-{}", std::process::id()))?;
+    let ex = Existing { node: &node };
+    let missing = || InputError(format!("no running system in domain `{}`", domain.0));
+    match cmd {
+        CtlCommand::Status => {
+            let seen = statuses(&node, Duration::from_millis(1500))?;
+            if seen.is_empty() {
+                return Err(Box::new(missing()));
+            }
+            println!(
+                "robot  pid      sample   |e| (mm)  nbrs  poses   commands  missing  malformed"
+            );
+            for ((kind, robot), s) in &seen {
+                if *kind == status_kind::AGENT {
+                    println!(
+                        "{:<6} {:<8} {:<8} {:<9.3} {:<5} {:<7} {:<9} {:<8} {}{}",
+                        robot,
+                        s.pid,
+                        s.seq,
+                        s.error_norm * 1e3,
+                        s.neighbours,
+                        s.poses,
+                        s.commands,
+                        s.samples_missing_neighbours,
+                        s.malformed,
+                        if s.exiting == 1 { "  (exited)" } else { "" }
+                    );
+                }
+            }
+            if let Some(p) = seen.get(&(status_kind::PLANT, 0)) {
+                println!(
+                    "plant  {:<8} {:<8} malformed dropped: {}",
+                    p.pid, p.seq, p.malformed
+                );
+            }
+        }
+        CtlCommand::Topology { topology } => {
+            let t = parse_topology(topology)?;
+            let seen = statuses(&node, Duration::from_millis(1500))?;
+            let n = seen.values().map(|s| s.agents).max().unwrap_or(0) as usize;
+            if n == 0 {
+                return Err(Box::new(missing()));
+            }
+            if let Topology::Custom(rows) = &t {
+                if rows.len() != n {
+                    return Err(Box::new(InputError(format!(
+                        "{topology}: {} rows for a system of {n} robots",
+                        rows.len()
+                    ))));
+                }
+            }
+            let control = ex.control()?;
+            let sub = control
+                .subscriber_builder()
+                .create()
+                .map_err(|e| format!("control: {e:?}"))?;
+            let publ = control
+                .publisher_builder()
+                .create()
+                .map_err(|e| format!("control: {e:?}"))?;
+            let mut c = topology_control(&t, n);
+            c.op = control_op::TOPOLOGY_REQUEST;
+            c.request = (std::process::id() as u64) << 32 | (now_ns() & 0xffff_ffff);
+            publ.send_copy(c)
+                .map_err(|e| format!("control send: {e:?}"))?;
+            if let Ok(w) = ex.event("fm/wake/plant") {
+                if let Ok(nf) = w.notifier_builder().create() {
+                    let _ = nf.notify();
+                }
+            }
+            let t0 = Instant::now();
+            while t0.elapsed() < Duration::from_secs(3) {
+                while let Ok(Some(s)) = sub.receive() {
+                    if s.op == control_op::TOPOLOGY && s.request == c.request {
+                        println!("topology {} in force from sample {}", t.name(), s.from_seq);
+                        return Ok(());
+                    }
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            return Err("the pose source did not confirm the switch within 3 s".into());
+        }
+        CtlCommand::Stop => {
+            let seen = statuses(&node, Duration::from_millis(600))?;
+            let n = seen.values().map(|s| s.agents).max().unwrap_or(0) as usize;
+            let control = ex.control().map_err(|_| missing())?;
+            let publ = control
+                .publisher_builder()
+                .create()
+                .map_err(|e| format!("control: {e:?}"))?;
+            let mut c = zero_control();
+            c.op = control_op::STOP;
+            c.run = seen.values().map(|s| s.run).max().unwrap_or(0);
+            publ.send_copy(c)
+                .map_err(|e| format!("control send: {e:?}"))?;
+            let mut names = vec![
+                "fm/wake/plant".to_string(),
+                "fm/wake/supervisor".to_string(),
+            ];
+            names.extend((1..=n.max(1)).map(|i| format!("fm/wake/agent/{i}")));
+            for name in names {
+                if let Ok(w) = ex.event(&name) {
+                    if let Ok(nf) = w.notifier_builder().create() {
+                        let _ = nf.notify();
+                    }
+                }
+            }
+            // Keep the message available a moment for processes that poll.
+            std::thread::sleep(Duration::from_millis(300));
+            println!("stop sent to domain {}", domain.0);
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,609 @@
+//! `supervisor run`: the system of the design card, one process per robot.
+//!
+//! Publishes the plan, spawns `plant-sim` and the n agents, watches them, records every
+//! sample the plant reports (streamed into samples.csv as it arrives, so a crash loses
+//! nothing recorded), applies scripted faults, and writes the outputs `simulate` writes plus
+//! the run's events and message counts.
+
+use crate::load::{ExperimentArgs, InputError};
+use crate::output;
+use clap::{Args, ValueEnum};
+use formation::experiment::{Experiment, PlantKind};
+use formation::metrics;
+use formation::reference::MAX_DIMS;
+use formation::sim::{sample_time, Record, RobotSample};
+use formation::topology::Segment;
+use serde_json::{json, Value};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use wire::*;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum RestartPolicy {
+    /// a dead agent stays dead (its robot is stopped)
+    Never,
+    /// an agent that dies (killed, or exits with an error) is started again
+    OnFailure,
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub exp: ExperimentArgs,
+    /// Output directory (default out/<experiment>-run)
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// A fixed 30 Hz clock (the rate of the plan) instead of lockstep
+    #[arg(long)]
+    pub realtime: bool,
+    /// iceoryx2 domain: independent systems on one machine use different domains
+    #[arg(long, default_value = "main")]
+    pub domain: String,
+    /// Kill agent K (SIGKILL) at sample time T seconds: K@T (repeatable)
+    #[arg(long, value_parser = parse_fault)]
+    pub kill: Vec<(usize, f64)>,
+    /// Start agent K again at sample time T seconds: K@T (repeatable)
+    #[arg(long, value_parser = parse_fault)]
+    pub restart: Vec<(usize, f64)>,
+    /// What to do when an agent dies
+    #[arg(long, value_enum, default_value = "never")]
+    pub restart_policy: RestartPolicy,
+    /// Wall-time deadline for a live agent's command and a live neighbour's state, ms
+    /// (default: 1000 in lockstep, 20 in real time)
+    #[arg(long)]
+    pub deadline_ms: Option<u64>,
+}
+
+fn parse_fault(s: &str) -> Result<(usize, f64), String> {
+    let (k, t) = s.split_once('@').ok_or("expected K@T, e.g. 2@30")?;
+    let k: usize = k.parse().map_err(|e| format!("robot `{k}`: {e}"))?;
+    let t: f64 = t.parse().map_err(|e| format!("time `{t}`: {e}"))?;
+    if k == 0 || !t.is_finite() || t < 0.0 {
+        return Err(format!("need a robot >= 1 and a time >= 0, got {s}"));
+    }
+    Ok((k, t))
+}
+
+/// Where the other binaries are: beside this one.
+fn bin(name: &str) -> PathBuf {
+    let me = std::env::current_exe().expect("current exe");
+    me.parent().expect("exe dir").join(name)
+}
+
+struct Proc {
+    name: String,
+    child: Child,
+}
+
+fn spawn(name: &str, args: &[String], logs: &Path) -> Result<Proc, Box<dyn std::error::Error>> {
+    let exe = if name == "plant-sim" {
+        bin("plant-sim")
+    } else {
+        bin("agent")
+    };
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(logs.join(format!("{name}.log")))?;
+    let child = Command::new(&exe)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .spawn()
+        .map_err(|e| format!("cannot start {}: {e}", exe.display()))?;
+    Ok(Proc {
+        name: name.to_string(),
+        child,
+    })
+}
+
+/// Per-robot message counts, summed over the agent's incarnations.
+#[derive(Default, Clone, Copy)]
+struct Counts {
+    poses: u64,
+    commands: u64,
+    missing: u64,
+    malformed: u64,
+}
+
+pub fn run(args: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
+    let (file, exp) = args.exp.load()?;
+    let n = exp.n;
+    if n > MAX_AGENTS {
+        return Err(Box::new(InputError(format!(
+            "{}: key `agents`: the process runtime carries at most {MAX_AGENTS} robots, got {n}",
+            args.exp.source()
+        ))));
+    }
+    for &(k, t) in args.kill.iter().chain(&args.restart) {
+        if k > n {
+            return Err(Box::new(InputError(format!(
+                "--kill/--restart {k}@{t}: robots are 1..={n}"
+            ))));
+        }
+    }
+    let domain = Domain::parse(&args.domain).map_err(|e| InputError(format!("--domain: {e}")))?;
+    let lockstep = !args.realtime;
+    let deadline_us = 1000 * args.deadline_ms.unwrap_or(if lockstep { 1000 } else { 20 });
+    let run_id = (std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)?
+        .as_nanos() as u64)
+        ^ ((std::process::id() as u64) << 40)
+        | 1;
+    let plan_wire = PlanWire {
+        run: run_id,
+        experiment_toml: formation::experiment::to_toml(&file),
+        lockstep,
+        deadline_us,
+    };
+    let plan_msg = plan_wire
+        .encode()
+        .map_err(|e| InputError(format!("{}: {e}", args.exp.source())))?;
+
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join(format!("{}-run", exp.name)));
+    let logs = dir.join("logs");
+    std::fs::create_dir_all(&logs).map_err(|e| format!("{}: {e}", logs.display()))?;
+
+    // The node's creation removes the resources of dead nodes of this domain.
+    let node = domain.node("supervisor")?;
+    let _ = node.try_cleanup_dead_nodes();
+    let svc = Services::new(&node, n);
+    let plan_pub = Services::plan(&node)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| format!("plan: {e:?}"))?;
+    plan_pub
+        .send_copy(plan_msg)
+        .map_err(|e| format!("plan send: {e:?}"))?;
+    let record_sub = svc
+        .record()?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| format!("record: {e:?}"))?;
+    let status_sub = svc
+        .status()?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| format!("status: {e:?}"))?;
+    let control = svc.control()?;
+    let control_sub = control
+        .subscriber_builder()
+        .create()
+        .map_err(|e| format!("control: {e:?}"))?;
+    let control_pub = control
+        .publisher_builder()
+        .create()
+        .map_err(|e| format!("control: {e:?}"))?;
+    let wake = svc
+        .wake_supervisor()?
+        .listener_builder()
+        .create()
+        .map_err(|e| format!("wake: {e:?}"))?;
+    let wake_plant = svc
+        .wake_plant()?
+        .notifier_builder()
+        .create()
+        .map_err(|e| format!("wake: {e:?}"))?;
+    let wake_agents: Vec<_> = (1..=n)
+        .map(|i| {
+            svc.wake_agent(i)?
+                .notifier_builder()
+                .create()
+                .map_err(|e| format!("wake: {e:?}").into())
+        })
+        .collect::<Result<Vec<_>, Box<dyn std::error::Error>>>()?;
+
+    let common = |extra: &[String]| -> Vec<String> {
+        let mut v = vec!["--domain".to_string(), domain.0.clone()];
+        if lockstep {
+            v.push("--die-with-parent".into());
+        }
+        v.extend_from_slice(extra);
+        v
+    };
+    let mut plant = Some(spawn("plant-sim", &common(&[]), &logs)?);
+    let mut agents: Vec<Option<Proc>> = Vec::with_capacity(n);
+    for k in 1..=n {
+        agents.push(Some(spawn(
+            &format!("agent-{k}"),
+            &common(&["--id".into(), k.to_string()]),
+            &logs,
+        )?));
+    }
+
+    let mut csv = std::io::BufWriter::new(std::fs::File::create(dir.join("samples.csv"))?);
+    csv.write_all(output::csv_header(&exp).as_bytes())?;
+    let mut last_flush = Instant::now();
+    let mut row = String::new();
+
+    let empty = RobotSample {
+        pos: [0.0; MAX_DIMS],
+        vel: [0.0; MAX_DIMS],
+        th: 0.0,
+        v: 0.0,
+        err: [0.0; MAX_DIMS],
+        derr: [0.0; MAX_DIMS],
+        err_norm: 0.0,
+        u: [0.0; MAX_DIMS],
+        omega: 0.0,
+        wl: 0.0,
+        wr: 0.0,
+        saturated: 0.0,
+        seen: false,
+    };
+    let mut samples: Vec<RobotSample<f64>> = Vec::with_capacity(n * exp.samples);
+    let mut pending: BTreeMap<u64, Vec<Option<RobotSample<f64>>>> = BTreeMap::new();
+    let mut sat = vec![0.0f64; n];
+    let mut any_sat = 0.0f64;
+    let mut events: Vec<Value> = Vec::new();
+    let mut stopped = vec![false; n];
+    let mut switches: Vec<(u64, formation::topology::Topology)> = Vec::new();
+    let mut counts = vec![Counts::default(); n];
+    let mut incarnation: Vec<(u32, Counts)> = vec![(0, Counts::default()); n];
+    let mut plant_malformed = 0u64;
+    let mut loop_ns: Vec<u64> = Vec::with_capacity(exp.samples);
+    let mut late_total = 0u64;
+    let mut kills: Vec<(usize, f64, bool)> =
+        args.kill.iter().map(|&(k, t)| (k, t, false)).collect();
+    let mut restarts: Vec<(usize, f64, bool)> =
+        args.restart.iter().map(|&(k, t)| (k, t, false)).collect();
+    let mut last_plan = Instant::now();
+    let mut interrupted = false;
+    let mut plant_done_at: Option<Instant> = None;
+    let t_wall = Instant::now();
+    let mut request = 0u64;
+
+    let now_t = |samples: &Vec<RobotSample<f64>>| sample_time(samples.len() / n, exp.rate_hz);
+
+    loop {
+        if node.wait(Duration::ZERO).is_err() {
+            interrupted = true;
+            break;
+        }
+        let _ = wake.timed_wait(|_| {}, Duration::from_millis(20));
+        // Records, in order; a sample is complete when all n robots are in.
+        while let Some(s) = record_sub.receive().map_err(|e| format!("record: {e:?}"))? {
+            let r = *s;
+            if r.version != WIRE_VERSION || r.run != run_id || r.robot < 1 || r.robot as usize > n {
+                plant_malformed += 1;
+                continue;
+            }
+            let i = r.robot as usize - 1;
+            let slot = pending.entry(r.seq).or_insert_with(|| vec![None; n]);
+            let mut u = [0.0; MAX_DIMS];
+            u.copy_from_slice(&r.u);
+            slot[i] = Some(RobotSample {
+                pos: r.pos,
+                vel: r.vel,
+                th: r.theta,
+                v: r.v,
+                err: r.err,
+                derr: r.derr,
+                err_norm: r.err_norm,
+                u,
+                omega: r.omega,
+                wl: r.wl,
+                wr: r.wr,
+                saturated: r.saturated as f64,
+                seen: r.flags & record_flag::SEEN != 0,
+            });
+            let t = sample_time(r.seq as usize, exp.rate_hz);
+            if r.flags & record_flag::STOPPED != 0 && !stopped[i] {
+                stopped[i] = true;
+                events.push(json!({"t": t, "kind": "robot-stopped", "robot": i + 1}));
+            }
+            if r.flags & record_flag::REJOINED != 0 {
+                stopped[i] = false;
+                events.push(json!({"t": t, "kind": "agent-rejoined", "robot": i + 1}));
+            }
+            if i == 0 {
+                loop_ns.push(r.loop_ns);
+                late_total += r.late_agents as u64;
+            }
+            plant_malformed = plant_malformed.max(r.malformed as u64);
+        }
+        while let Some((&seq, slot)) = pending.iter().next() {
+            if seq as usize != samples.len() / n || slot.iter().any(|s| s.is_none()) {
+                break;
+            }
+            let slot = pending.remove(&seq).expect("present");
+            let k = seq as usize;
+            let rs: Vec<RobotSample<f64>> = slot.into_iter().map(|s| s.unwrap_or(empty)).collect();
+            let mut any = false;
+            if exp.plant == PlantKind::Ddr {
+                for (i, r) in rs.iter().enumerate() {
+                    sat[i] += r.saturated;
+                    any |= r.saturated != 0.0;
+                }
+            }
+            any_sat += any as u8 as f64;
+            row.clear();
+            output::csv_rows(&mut row, &exp, k, &rs);
+            csv.write_all(row.as_bytes())?;
+            samples.extend(rs);
+        }
+        if last_flush.elapsed() > Duration::from_millis(500) {
+            csv.flush()?;
+            last_flush = Instant::now();
+        }
+        // Status: message counts per agent incarnation.
+        while let Some(s) = status_sub.receive().map_err(|e| format!("status: {e:?}"))? {
+            let st = *s;
+            if st.version != WIRE_VERSION || st.run != run_id {
+                continue;
+            }
+            if st.kind == status_kind::PLANT {
+                plant_malformed = plant_malformed.max(st.malformed);
+            } else if st.kind == status_kind::AGENT && st.robot >= 1 && st.robot as usize <= n {
+                let i = st.robot as usize - 1;
+                let (pid, base) = &mut incarnation[i];
+                if *pid != st.pid {
+                    *base = counts[i];
+                    *pid = st.pid;
+                }
+                counts[i] = Counts {
+                    poses: base.poses + st.poses,
+                    commands: base.commands + st.commands,
+                    missing: base.missing + st.samples_missing_neighbours,
+                    malformed: base.malformed + st.malformed,
+                };
+            }
+        }
+        // Topology switches the pose source assigned.
+        while let Some(s) = control_sub
+            .receive()
+            .map_err(|e| format!("control: {e:?}"))?
+        {
+            let c = *s;
+            if c.version == WIRE_VERSION && c.op == control_op::TOPOLOGY && c.run == run_id {
+                if let Ok(t) = control_topology(&c) {
+                    events.push(json!({
+                        "t": sample_time(c.from_seq as usize, exp.rate_hz),
+                        "kind": "topology-switch",
+                        "robot": null,
+                        "topology": t.name(),
+                    }));
+                    switches.push((c.from_seq, t));
+                }
+            }
+        }
+        // Children.
+        let t = now_t(&samples);
+        for (k, at, done) in kills.iter_mut() {
+            if !*done && t >= *at {
+                *done = true;
+                if let Some(p) = agents[*k - 1].as_mut() {
+                    let _ = p.child.kill();
+                }
+            }
+        }
+        for i in 0..n {
+            let exited = match agents[i].as_mut() {
+                Some(p) => p.child.try_wait()?.map(|st| (st, p.name.clone())),
+                None => None,
+            };
+            if let Some((st, _)) = exited {
+                agents[i] = None;
+                events.push(
+                    json!({"t": t, "kind": "agent-lost", "robot": i + 1, "exit": format!("{st}")}),
+                );
+                if args.restart_policy == RestartPolicy::OnFailure && !st.success() {
+                    agents[i] = Some(restart_agent(
+                        i,
+                        &common,
+                        &logs,
+                        &control_pub,
+                        &wake_plant,
+                        &mut request,
+                    )?);
+                }
+            }
+        }
+        for (k, at, done) in restarts.iter_mut() {
+            if !*done && t >= *at {
+                *done = true;
+                if agents[*k - 1].is_none() {
+                    agents[*k - 1] = Some(restart_agent(
+                        *k - 1,
+                        &common,
+                        &logs,
+                        &control_pub,
+                        &wake_plant,
+                        &mut request,
+                    )?);
+                }
+            }
+        }
+        if last_plan.elapsed() > Duration::from_millis(200) {
+            // Republished so that agents started by hand find it.
+            let _ = plan_pub.send_copy(plan_msg);
+            last_plan = Instant::now();
+        }
+        if samples.len() >= n * exp.samples {
+            break;
+        }
+        if let Some(p) = plant.as_mut() {
+            if p.child.try_wait()?.is_some() {
+                plant = None;
+                plant_done_at = Some(Instant::now());
+            }
+        }
+        if plant_done_at.is_some_and(|t| t.elapsed() > Duration::from_millis(500)) {
+            break; // the plant ended; what it sent is in
+        }
+    }
+    let wall_s = t_wall.elapsed().as_secs_f64();
+
+    // Stop every process of the run, politely first.
+    let mut stop = zero_control();
+    stop.op = control_op::STOP;
+    stop.run = run_id;
+    let _ = control_pub.send_copy(stop);
+    let _ = wake_plant.notify();
+    for w in &wake_agents {
+        let _ = w.notify();
+    }
+    let mut procs: Vec<Proc> = agents.into_iter().flatten().chain(plant).collect();
+    let t_stop = Instant::now();
+    while !procs.is_empty() && t_stop.elapsed() < Duration::from_secs(3) {
+        procs.retain_mut(|p| matches!(p.child.try_wait(), Ok(None)));
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    for p in procs.iter_mut() {
+        let _ = p.child.kill();
+        let _ = p.child.wait();
+    }
+    // Drain what the agents said on their way out.
+    std::thread::sleep(Duration::from_millis(50));
+    while let Ok(Some(s)) = status_sub.receive() {
+        let st = *s;
+        if st.version == WIRE_VERSION
+            && st.run == run_id
+            && st.kind == status_kind::AGENT
+            && st.robot >= 1
+            && st.robot as usize <= n
+        {
+            let i = st.robot as usize - 1;
+            let (pid, base) = &mut incarnation[i];
+            if *pid != st.pid {
+                *base = counts[i];
+                *pid = st.pid;
+            }
+            counts[i] = Counts {
+                poses: base.poses + st.poses,
+                commands: base.commands + st.commands,
+                missing: base.missing + st.samples_missing_neighbours,
+                malformed: base.malformed + st.malformed,
+            };
+        }
+    }
+    csv.flush()?;
+    csv.get_ref().sync_all()?;
+    drop(csv);
+
+    let k_done = samples.len() / n;
+    let mut exp_out: Experiment = exp.clone();
+    // Metrics over what was recorded, with the topology switches made during the run.
+    if k_done < exp.samples {
+        exp_out.samples = k_done;
+        exp_out.duration_s = k_done as f64 / exp.rate_hz;
+    }
+    for (from, t) in &switches {
+        let start = *from as f64 / exp.rate_hz;
+        exp_out.schedule.segments.retain(|s| s.start_s < start);
+        exp_out.schedule.segments.push(Segment {
+            start_s: start,
+            topology: t.clone(),
+        });
+    }
+    events.sort_by(|a, b| {
+        a["t"]
+            .as_f64()
+            .partial_cmp(&b["t"].as_f64())
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    for (k, s) in exp.schedule.segments.iter().enumerate().skip(1) {
+        events.push(json!({"t": s.start_s, "kind": "topology-switch", "robot": null, "topology": s.topology.name(), "scheduled": k}));
+    }
+    let rec = Record {
+        n,
+        dims: exp.dims,
+        rate_hz: exp.rate_hz,
+        samples,
+        saturated_samples: sat,
+        any_saturated_samples: any_sat,
+    };
+    let mut extra = serde_json::Map::new();
+    extra.insert(
+        "mode".into(),
+        json!(if lockstep { "lockstep" } else { "realtime" }),
+    );
+    extra.insert("domain".into(), json!(domain.0));
+    extra.insert("events".into(), Value::Array(events));
+    extra.insert(
+        "messages".into(),
+        json!((0..n)
+            .map(|i| json!({
+                "robot": i + 1,
+                "poses": counts[i].poses,
+                "commands": counts[i].commands,
+                "samples_missing_neighbours": counts[i].missing,
+                "malformed_dropped": counts[i].malformed,
+            }))
+            .collect::<Vec<_>>()),
+    );
+    extra.insert("plant_malformed_dropped".into(), json!(plant_malformed));
+    extra.insert("samples_recorded".into(), json!(k_done));
+    extra.insert("late_agent_samples".into(), json!(late_total));
+    extra.insert("wall_s".into(), json!(wall_s));
+    if k_done == 0 {
+        return Err(format!("no sample was recorded (see {}/)", logs.display()).into());
+    }
+    let m = metrics::compute(&exp_out, &rec);
+    output::write_run(&dir, &exp_out, &rec, &m, Some(extra), true)
+        .map_err(|err| format!("{}: cannot write outputs: {err}", dir.display()))?;
+    output::print_table(&exp_out, &m);
+    let mut sorted = loop_ns.clone();
+    sorted.sort_unstable();
+    if !sorted.is_empty() {
+        println!(
+            "  {} samples in {:.2} s wall ({}), loop p50 {:.1} us",
+            k_done,
+            wall_s,
+            if lockstep { "lockstep" } else { "real time" },
+            sorted[sorted.len() / 2] as f64 / 1e3
+        );
+    }
+    println!(
+        "  wrote {}/{{summary.json, samples.csv, trajectories.png, error.png, logs/}}",
+        dir.display()
+    );
+    drop((
+        plan_pub,
+        record_sub,
+        status_sub,
+        control_sub,
+        control_pub,
+        control,
+        wake,
+        wake_plant,
+        wake_agents,
+    ));
+    drop(node);
+    remove_domain_leftovers(&domain);
+    if interrupted {
+        return Err("interrupted: stopped every process and wrote what was recorded".into());
+    }
+    Ok(())
+}
+
+fn restart_agent(
+    i: usize,
+    common: &dyn Fn(&[String]) -> Vec<String>,
+    logs: &Path,
+    control: &iceoryx2::port::publisher::Publisher<Ipc, ControlV1, ()>,
+    wake_plant: &iceoryx2::port::notifier::Notifier<Ipc>,
+    request: &mut u64,
+) -> Result<Proc, Box<dyn std::error::Error>> {
+    // Tell the plant to wait for it (in lockstep the run would otherwise race ahead).
+    *request += 1;
+    let mut c = zero_control();
+    c.op = control_op::EXPECT;
+    c.run = 0;
+    c.request = *request;
+    c.robot = (i + 1) as u32;
+    let _ = control.send_copy(c);
+    let _ = wake_plant.notify();
+    spawn(
+        &format!("agent-{}", i + 1),
+        &common(&["--id".into(), (i + 1).to_string()]),
+        logs,
+    )
+}
