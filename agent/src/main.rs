@@ -121,7 +121,9 @@ fn run(args: &Args) -> Result<(), Err> {
     let plan = Plan::new(&exp);
     let gains = LaneGains::of(&exp.gains);
     let svc = Services::new(&node, n);
-    let deadline = Duration::from_micros(pw.deadline_us);
+    // Half the plant's deadline: an agent that waited for a silent neighbour still answers
+    // the plant in time.
+    let deadline = Duration::from_micros(pw.deadline_us / 2);
 
     let pose_sub = svc
         .pose(me)?

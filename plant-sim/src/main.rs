@@ -274,6 +274,7 @@ fn run(args: &Args) -> Result<(), Err> {
 
         // 2. the live agents' commands for this sample
         let mut answered = vec![false; n];
+        let mut missing_nb = vec![0u32; n];
         let mut new_cmd: Vec<Option<CommandV1>> = vec![None; n];
         let patience = if robots.iter().any(|r| r.expecting) {
             STARTUP
@@ -295,6 +296,7 @@ fn run(args: &Args) -> Result<(), Err> {
                 }
                 if c.seq == k as u64 {
                     answered[i] = true;
+                    missing_nb[i] = c.missing_neighbours;
                     if c.kind == command_kind::NEW {
                         new_cmd[i] = Some(c);
                     }
@@ -372,6 +374,9 @@ fn run(args: &Args) -> Result<(), Err> {
             if new_cmd[i].is_some() {
                 flags |= record_flag::NEW_COMMAND;
             }
+            if answered[i] {
+                flags |= record_flag::ANSWERED;
+            }
             if r.stopped {
                 flags |= record_flag::STOPPED;
             }
@@ -400,6 +405,8 @@ fn run(args: &Args) -> Result<(), Err> {
                 loop_ns,
                 late_agents: late,
                 malformed: malformed as u32,
+                missing_neighbours: missing_nb[i],
+                _pad: 0,
             };
             record_pub
                 .send_copy(rec)

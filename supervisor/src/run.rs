@@ -101,13 +101,33 @@ fn spawn(name: &str, args: &[String], logs: &Path) -> Result<Proc, Box<dyn std::
     })
 }
 
-/// Per-robot message counts, summed over the agent's incarnations.
+/// Per-robot message counts, from the plant's records (so a crash of an agent loses none).
 #[derive(Default, Clone, Copy)]
 struct Counts {
     poses: u64,
     commands: u64,
     missing: u64,
-    malformed: u64,
+}
+
+/// Keeps the malformed-message count of every agent incarnation (pid) and the plant's.
+fn note_status(
+    st: &StatusV1,
+    run: u64,
+    n: usize,
+    incarnation: &mut [BTreeMap<u32, u64>],
+    malformed: &mut [u64],
+    plant: &mut u64,
+) {
+    if st.version != WIRE_VERSION || st.run != run {
+        return;
+    }
+    if st.kind == status_kind::PLANT {
+        *plant = (*plant).max(st.malformed);
+    } else if st.kind == status_kind::AGENT && st.robot >= 1 && st.robot as usize <= n {
+        let i = st.robot as usize - 1;
+        incarnation[i].insert(st.pid, st.malformed);
+        malformed[i] = incarnation[i].values().sum();
+    }
 }
 
 pub fn run(args: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
@@ -246,7 +266,8 @@ pub fn run(args: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
     let mut stopped = vec![false; n];
     let mut switches: Vec<(u64, formation::topology::Topology)> = Vec::new();
     let mut counts = vec![Counts::default(); n];
-    let mut incarnation: Vec<(u32, Counts)> = vec![(0, Counts::default()); n];
+    let mut incarnation: Vec<BTreeMap<u32, u64>> = vec![BTreeMap::new(); n];
+    let mut malformed = vec![0u64; n];
     let mut plant_malformed = 0u64;
     let mut loop_ns: Vec<u64> = Vec::with_capacity(exp.samples);
     let mut late_total = 0u64;
@@ -295,6 +316,9 @@ pub fn run(args: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
                 seen: r.flags & record_flag::SEEN != 0,
             });
             let t = sample_time(r.seq as usize, exp.rate_hz);
+            counts[i].poses += 1;
+            counts[i].commands += (r.flags & record_flag::ANSWERED != 0) as u64;
+            counts[i].missing += (r.missing_neighbours > 0) as u64;
             if r.flags & record_flag::STOPPED != 0 && !stopped[i] {
                 stopped[i] = true;
                 events.push(json!({"t": t, "kind": "robot-stopped", "robot": i + 1}));
@@ -333,28 +357,9 @@ pub fn run(args: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
             csv.flush()?;
             last_flush = Instant::now();
         }
-        // Status: message counts per agent incarnation.
+        // Status: malformed messages each agent incarnation dropped.
         while let Some(s) = status_sub.receive().map_err(|e| format!("status: {e:?}"))? {
-            let st = *s;
-            if st.version != WIRE_VERSION || st.run != run_id {
-                continue;
-            }
-            if st.kind == status_kind::PLANT {
-                plant_malformed = plant_malformed.max(st.malformed);
-            } else if st.kind == status_kind::AGENT && st.robot >= 1 && st.robot as usize <= n {
-                let i = st.robot as usize - 1;
-                let (pid, base) = &mut incarnation[i];
-                if *pid != st.pid {
-                    *base = counts[i];
-                    *pid = st.pid;
-                }
-                counts[i] = Counts {
-                    poses: base.poses + st.poses,
-                    commands: base.commands + st.commands,
-                    missing: base.missing + st.samples_missing_neighbours,
-                    malformed: base.malformed + st.malformed,
-                };
-            }
+            note_status(&s, run_id, n, &mut incarnation, &mut malformed, &mut plant_malformed);
         }
         // Topology switches the pose source assigned.
         while let Some(s) = control_sub
@@ -463,26 +468,7 @@ pub fn run(args: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
     // Drain what the agents said on their way out.
     std::thread::sleep(Duration::from_millis(50));
     while let Ok(Some(s)) = status_sub.receive() {
-        let st = *s;
-        if st.version == WIRE_VERSION
-            && st.run == run_id
-            && st.kind == status_kind::AGENT
-            && st.robot >= 1
-            && st.robot as usize <= n
-        {
-            let i = st.robot as usize - 1;
-            let (pid, base) = &mut incarnation[i];
-            if *pid != st.pid {
-                *base = counts[i];
-                *pid = st.pid;
-            }
-            counts[i] = Counts {
-                poses: base.poses + st.poses,
-                commands: base.commands + st.commands,
-                missing: base.missing + st.samples_missing_neighbours,
-                malformed: base.malformed + st.malformed,
-            };
-        }
+        note_status(&s, run_id, n, &mut incarnation, &mut malformed, &mut plant_malformed);
     }
     csv.flush()?;
     csv.get_ref().sync_all()?;
@@ -535,7 +521,7 @@ pub fn run(args: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
                 "poses": counts[i].poses,
                 "commands": counts[i].commands,
                 "samples_missing_neighbours": counts[i].missing,
-                "malformed_dropped": counts[i].malformed,
+                "malformed_dropped": malformed[i],
             }))
             .collect::<Vec<_>>()),
     );

@@ -129,6 +129,8 @@ pub mod record_flag {
     pub const SEEN: u32 = 4;
     /// a new command (not a held one) is in force for this sample
     pub const NEW_COMMAND: u32 = 8;
+    /// the robot's agent answered this sample (a new command or a hold)
+    pub const ANSWERED: u32 = 16;
 }
 
 /// The plant's ground-truth record of robot i at sample `seq` (what `samples.csv` holds).
@@ -159,6 +161,9 @@ pub struct RecordV1 {
     pub late_agents: u32,
     /// malformed messages the plant dropped so far
     pub malformed: u32,
+    /// neighbours whose state the agent missed for this sample (from its command)
+    pub missing_neighbours: u32,
+    pub _pad: u32,
 }
 
 /// Who sends a [`StatusV1`].
