@@ -45,14 +45,29 @@ fn main() -> std::process::ExitCode {
     if args.die_with_parent {
         die_with_parent();
     }
-    match run(&args) {
+    let domain = match Domain::parse(&args.domain) {
+        Ok(d) => d,
+        Err(e) => {
+            eprintln!("agent {}: --domain: {e}", args.id);
+            return std::process::ExitCode::from(2);
+        }
+    };
+    match run(&args, &domain) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("agent {}: {e}", args.id);
-            std::process::ExitCode::from(2)
+            // A robot number the plan does not have is the user's mistake; the rest is not.
+            std::process::ExitCode::from(if e.to_string().starts_with("--id") {
+                2
+            } else {
+                1
+            })
         }
     }
 }
+
+/// Robot i's in-neighbours (j, a_ij), ascending, and the robots that listen to it.
+type Links = (Vec<(usize, f64)>, Vec<usize>);
 
 /// The topology in force at a sample: the plan's schedule, then the switches the pose source
 /// assigned (each replaces the schedule from its sample on).
@@ -60,7 +75,7 @@ struct Topologies<'a> {
     exp: &'a Experiment,
     /// (from_seq, topology), in order of from_seq
     switches: Vec<(u64, Topology)>,
-    cache: BTreeMap<(usize, usize), (Vec<(usize, f64)>, Vec<usize>)>,
+    cache: BTreeMap<(usize, usize), Links>,
 }
 
 impl<'a> Topologies<'a> {
@@ -78,7 +93,7 @@ impl<'a> Topologies<'a> {
     }
 
     /// In-neighbours (j, a_ij) of robot i, ascending, and the robots that listen to i.
-    fn at(&mut self, k: u64, i: usize) -> &(Vec<(usize, f64)>, Vec<usize>) {
+    fn at(&mut self, k: u64, i: usize) -> &Links {
         let key = self.key(k);
         let n = self.exp.n;
         let (exp, switches) = (self.exp, &self.switches);
@@ -105,8 +120,7 @@ struct Neighbour {
     live: bool,
 }
 
-fn run(args: &Args) -> Result<(), Err> {
-    let domain = Domain::parse(&args.domain)?;
+fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
     let me = args.id;
     let node = domain.node(&format!("agent-{me}"))?;
     let Some(pw) = wait_for_plan(&node, Duration::from_secs_f64(args.plan_timeout))? else {
@@ -216,32 +230,13 @@ fn run(args: &Args) -> Result<(), Err> {
     let mut prev: Option<Command<f64>> = None;
     let mut last_seq: Option<u64> = None;
     let mut last_status = Instant::now();
-    'outer: loop {
+    loop {
         if node.wait(Duration::ZERO).is_err() {
             break;
         }
         // Control first: a topology switch is always announced before the frame it applies to.
-        while let Some(s) = control_sub
-            .receive()
-            .map_err(|e| format!("control: {e:?}"))?
-        {
-            let c = *s;
-            if c.version != WIRE_VERSION || (c.run != run && c.run != 0) {
-                stats.malformed += 1;
-                continue;
-            }
-            match c.op {
-                control_op::STOP => break 'outer,
-                control_op::TOPOLOGY => match control_topology(&c) {
-                    Ok(t) if c.n as usize == n => {
-                        topo.switches.push((c.from_seq, t));
-                        topo.switches.sort_by_key(|s| s.0);
-                        topo.cache.clear();
-                    }
-                    _ => stats.malformed += 1,
-                },
-                _ => {}
-            }
+        if drain_control(&control_sub, run, n, &mut topo, &mut stats)? {
+            break;
         }
         // The newest valid frame of my robot.
         let mut frame: Option<PoseV1> = None;
@@ -263,6 +258,11 @@ fn run(args: &Args) -> Result<(), Err> {
             }
             continue;
         };
+        // The pose source published any switch for this frame before the frame itself: read
+        // control again now that the frame is here, so that no switch slips past it.
+        if drain_control(&control_sub, run, n, &mut topo, &mut stats)? {
+            break;
+        }
         let k = pose.seq;
         last_seq = Some(k);
         stats.poses += 1;
@@ -405,6 +405,36 @@ fn run(args: &Args) -> Result<(), Err> {
     }
     send_status(&mut stats, true);
     Ok(())
+}
+
+/// Applies control messages: topology switches; returns true on stop.
+fn drain_control(
+    sub: &Subscriber<Ipc, ControlV1, ()>,
+    run: u64,
+    n: usize,
+    topo: &mut Topologies<'_>,
+    stats: &mut StatusV1,
+) -> Result<bool, Err> {
+    while let Some(s) = sub.receive().map_err(|e| format!("control: {e:?}"))? {
+        let c = *s;
+        if c.version != WIRE_VERSION || (c.run != run && c.run != 0) {
+            stats.malformed += 1;
+            continue;
+        }
+        match c.op {
+            control_op::STOP => return Ok(true),
+            control_op::TOPOLOGY => match control_topology(&c) {
+                Ok(t) if c.n as usize == n => {
+                    topo.switches.push((c.from_seq, t));
+                    topo.switches.sort_by_key(|s| s.0);
+                    topo.cache.clear();
+                }
+                _ => stats.malformed += 1,
+            },
+            _ => {}
+        }
+    }
+    Ok(false)
 }
 
 /// The command an agent starts from: the plan's initial one at the start of a run, or the one

@@ -415,9 +415,9 @@ fn run(args: &Args) -> Result<(), Err> {
         let _ = wake_sup.notify();
 
         // 4. the robots move under the commands in force
-        for i in 0..n {
-            let held = plan.held[k * n + i] || robots[i].stopped;
-            plant_advance(&plan, &mut robots[i].state, held);
+        for (i, r) in robots.iter_mut().enumerate() {
+            let held = plan.held[k * n + i] || r.stopped;
+            plant_advance(&plan, &mut r.state, held);
         }
         if k % 30 == 29 {
             send_status(k as u64, false, malformed);

@@ -359,7 +359,14 @@ pub fn run(args: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
         }
         // Status: malformed messages each agent incarnation dropped.
         while let Some(s) = status_sub.receive().map_err(|e| format!("status: {e:?}"))? {
-            note_status(&s, run_id, n, &mut incarnation, &mut malformed, &mut plant_malformed);
+            note_status(
+                &s,
+                run_id,
+                n,
+                &mut incarnation,
+                &mut malformed,
+                &mut plant_malformed,
+            );
         }
         // Topology switches the pose source assigned.
         while let Some(s) = control_sub
@@ -389,6 +396,7 @@ pub fn run(args: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
         }
+        #[allow(clippy::needless_range_loop)] // agents[i] is replaced inside the loop
         for i in 0..n {
             let exited = match agents[i].as_mut() {
                 Some(p) => p.child.try_wait()?.map(|st| (st, p.name.clone())),
@@ -468,7 +476,14 @@ pub fn run(args: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
     // Drain what the agents said on their way out.
     std::thread::sleep(Duration::from_millis(50));
     while let Ok(Some(s)) = status_sub.receive() {
-        note_status(&s, run_id, n, &mut incarnation, &mut malformed, &mut plant_malformed);
+        note_status(
+            &s,
+            run_id,
+            n,
+            &mut incarnation,
+            &mut malformed,
+            &mut plant_malformed,
+        );
     }
     csv.flush()?;
     csv.get_ref().sync_all()?;

@@ -1,0 +1,135 @@
+//! Helpers of the multi-process tests: where the binaries are, unique domains, reading outputs.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// The directory of the workspace's binaries (target/<profile>), found from this test's own
+/// executable (target/<profile>/deps/<test>).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test exe");
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>")
+        .to_path_buf();
+    for b in ["supervisor", "agent", "plant-sim"] {
+        assert!(
+            dir.join(b).exists(),
+            "{} missing: build the workspace (cargo test --workspace builds it)",
+            b
+        );
+    }
+    dir
+}
+
+pub fn bin(name: &str) -> PathBuf {
+    bin_dir().join(name)
+}
+
+/// A domain no other test uses.
+pub fn domain(tag: &str) -> String {
+    format!("t{}-{}", std::process::id(), tag)
+}
+
+pub fn supervisor(args: &[&str], cwd: &Path) -> Output {
+    Command::new(bin("supervisor"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("supervisor runs")
+}
+
+pub fn spawn_supervisor(args: &[&str], cwd: &Path) -> Child {
+    Command::new(bin("supervisor"))
+        .args(args)
+        .current_dir(cwd)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("supervisor starts")
+}
+
+pub fn text(o: &Output) -> String {
+    format!(
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+pub fn summary(dir: &Path) -> Value {
+    serde_json::from_slice(&std::fs::read(dir.join("summary.json")).expect("summary.json"))
+        .expect("json")
+}
+
+pub fn events(s: &Value, kind: &str) -> Vec<Value> {
+    s["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["kind"] == kind)
+        .cloned()
+        .collect()
+}
+
+/// The files of a domain in /dev/shm.
+pub fn shm_files(domain: &str) -> Vec<String> {
+    let prefix = format!("fm_{domain}_");
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(&prefix))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Pids of live processes whose command line mentions `needle`.
+pub fn pids_with(needle: &str) -> Vec<u32> {
+    let mut out = Vec::new();
+    if let Ok(d) = std::fs::read_dir("/proc") {
+        for e in d.flatten() {
+            let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+                continue;
+            };
+            if let Ok(cmd) = std::fs::read(e.path().join("cmdline")) {
+                let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
+                let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
+                let zombie = stat.split(") ").nth(1).is_some_and(|s| s.starts_with('Z'));
+                if cmd.contains(needle) && !zombie && pid != std::process::id() {
+                    out.push(pid);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Waits until `f` holds or `timeout` passes; returns whether it held.
+pub fn eventually(timeout: Duration, mut f: impl FnMut() -> bool) -> bool {
+    let t0 = Instant::now();
+    while t0.elapsed() < timeout {
+        if f() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    f()
+}
+
+pub fn sigkill(pid: u32) {
+    // SAFETY: kill(2) with a pid and a signal number.
+    unsafe {
+        libc::kill(pid as i32, libc::SIGKILL);
+    }
+}
+
+pub fn sigint(pid: u32) {
+    // SAFETY: kill(2) with a pid and a signal number.
+    unsafe {
+        libc::kill(pid as i32, libc::SIGINT);
+    }
+}

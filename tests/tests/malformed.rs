@@ -1,0 +1,155 @@
+//! Malformed and wrong-version messages on every service a run reads are dropped and
+//! counted, never acted on: a lockstep run under a stream of them still reproduces the
+//! in-process simulation to the byte.
+
+use std::time::{Duration, Instant};
+use system_tests::*;
+use wire::*;
+
+#[test]
+fn malformed_messages_are_dropped_and_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("malformed");
+    let run = spawn_supervisor(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--duration",
+            "150",
+            "--domain",
+            &d,
+            "--out",
+            "m",
+        ],
+        dir.path(),
+    );
+
+    let dom = Domain::parse(&d).unwrap();
+    let node = dom.node("injector").unwrap();
+    let plan = wait_for_plan(&node, Duration::from_secs(10))
+        .unwrap()
+        .expect("the run publishes its plan");
+    let (n, run_id) = (4, plan.run);
+    let svc = Services::new(&node, n);
+    let pose = svc.pose(1).unwrap().publisher_builder().create().unwrap();
+    let state = svc.state(2).unwrap().publisher_builder().create().unwrap();
+    let cmds = svc
+        .commands()
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    let control = svc.control().unwrap().publisher_builder().create().unwrap();
+    let status = svc.status().unwrap().publisher_builder().create().unwrap();
+    let wake: Vec<_> = (1..=n)
+        .map(|i| {
+            svc.wake_agent(i)
+                .unwrap()
+                .notifier_builder()
+                .create()
+                .unwrap()
+        })
+        .collect();
+    let wake_plant = svc
+        .wake_plant()
+        .unwrap()
+        .notifier_builder()
+        .create()
+        .unwrap();
+
+    let t0 = Instant::now();
+    let mut sent = 0;
+    while t0.elapsed() < Duration::from_millis(1500) {
+        // pose: wrong version; right run but NaN; robot number of another robot
+        let mut p = zero_pose();
+        p.robot = 1;
+        p.run = run_id;
+        p.seq = u64::MAX / 2;
+        p.seen = 1;
+        p.version = 99;
+        pose.send_copy(p).unwrap();
+        p.version = WIRE_VERSION;
+        p.pos[0] = f64::NAN;
+        pose.send_copy(p).unwrap();
+        p.pos[0] = 0.0;
+        p.robot = 7;
+        pose.send_copy(p).unwrap();
+        // state of robot 2: NaN errors; another run
+        let mut s = zero_state();
+        s.robot = 2;
+        s.run = run_id;
+        s.seq = u64::MAX / 2;
+        s.valid = 1;
+        s.e[0] = f64::INFINITY;
+        state.send_copy(s).unwrap();
+        s.e[0] = 0.0;
+        s.run = run_id ^ 1;
+        state.send_copy(s).unwrap();
+        // commands: wheels past the limit; unknown kind; wrong version
+        let mut c = zero_command();
+        c.robot = 1;
+        c.run = run_id;
+        c.kind = command_kind::NEW;
+        c.wl = 1e9;
+        cmds.send_copy(c).unwrap();
+        c.wl = 0.0;
+        c.kind = 77;
+        cmds.send_copy(c).unwrap();
+        c.kind = command_kind::NEW;
+        c.version = 2;
+        cmds.send_copy(c).unwrap();
+        // control: a stop of another version and of another run must not stop anything
+        let mut k = zero_control();
+        k.op = control_op::STOP;
+        k.version = 9;
+        control.send_copy(k).unwrap();
+        k.version = WIRE_VERSION;
+        k.run = run_id ^ 2;
+        control.send_copy(k).unwrap();
+        // status of a wrong version
+        let mut st = zero_status();
+        st.version = 5;
+        status.send_copy(st).unwrap();
+        for w in &wake {
+            let _ = w.notify();
+        }
+        let _ = wake_plant.notify();
+        sent += 1;
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    drop((pose, state, cmds, control, status, wake, wake_plant));
+    let o = run.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(sent > 100);
+
+    let s = summary(&dir.path().join("m"));
+    let msgs = s["messages"].as_array().unwrap();
+    assert!(
+        msgs[0]["malformed_dropped"].as_u64().unwrap() > 0,
+        "agent 1 saw bad poses: {}",
+        msgs[0]
+    );
+    for m in msgs {
+        // every agent listens to 2 (full topology) and reads the control service
+        assert!(m["malformed_dropped"].as_u64().unwrap() > 0, "{m}");
+    }
+    assert!(s["plant_malformed_dropped"].as_u64().unwrap() > 0);
+    // Never acted on: the recording is the simulation's.
+    let o = supervisor(
+        &[
+            "simulate",
+            "-e",
+            "set1",
+            "--duration",
+            "150",
+            "--out",
+            "sim",
+        ],
+        dir.path(),
+    );
+    assert!(o.status.success());
+    let a = std::fs::read(dir.path().join("m/samples.csv")).unwrap();
+    let b = std::fs::read(dir.path().join("sim/samples.csv")).unwrap();
+    assert!(a == b, "a malformed message changed the run");
+}

@@ -1,0 +1,455 @@
+//! The distributed runtime: real binaries, real iceoryx2 services between real processes,
+//! each test in its own domain.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+use system_tests::*;
+
+fn run_ok(args: &[&str], cwd: &Path) -> String {
+    let o = supervisor(args, cwd);
+    let t = text(&o);
+    assert!(o.status.success(), "supervisor {args:?} failed:\n{t}");
+    t
+}
+
+/// Truth: the in-process simulator. The processes compute with the same `formation`
+/// functions, and nothing is lost or reordered on the wire, so the recordings are identical
+/// to the byte, camera noise, drops, latency, perturbation and topology switch included.
+#[test]
+fn lockstep_run_reproduces_simulate_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("exact");
+    for preset in ["set3-full-ring", "set4"] {
+        run_ok(&["simulate", "-e", preset, "--out", "sim"], dir.path());
+        run_ok(
+            &["run", "-e", preset, "--domain", &d, "--out", "run"],
+            dir.path(),
+        );
+        let a = std::fs::read(dir.path().join("sim/samples.csv")).unwrap();
+        let b = std::fs::read(dir.path().join("run/samples.csv")).unwrap();
+        assert!(
+            a == b,
+            "{preset}: samples.csv differs between run and simulate"
+        );
+        let (s, r) = (
+            summary(&dir.path().join("sim")),
+            summary(&dir.path().join("run")),
+        );
+        for k in [
+            "mean_error_norm_m",
+            "formation_error_m",
+            "final_error_norm_m",
+            "saturation_s",
+            "recovery_time_s",
+            "segments",
+        ] {
+            assert_eq!(s[k], r[k], "{preset}: {k}");
+        }
+        for m in r["messages"].as_array().unwrap() {
+            assert_eq!(m["poses"], 1885);
+            assert_eq!(m["malformed_dropped"], 0);
+            assert_eq!(m["samples_missing_neighbours"], 0);
+        }
+        assert!(
+            shm_files(&d).is_empty(),
+            "shared memory left: {:?}",
+            shm_files(&d)
+        );
+    }
+}
+
+/// Killing agent 2 at 20 s: the run completes, robot 2 is stopped within 200 ms of sample
+/// time, its neighbours (ring: 1 and 3) drop the link and keep converging.
+#[test]
+fn killed_agent_stops_its_robot_and_neighbours_carry_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("kill");
+    run_ok(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--topology",
+            "ring",
+            "--noise",
+            "off",
+            "--domain",
+            &d,
+            "--kill",
+            "2@20",
+            "--out",
+            "k",
+        ],
+        dir.path(),
+    );
+    let s = summary(&dir.path().join("k"));
+    let lost = events(&s, "agent-lost");
+    assert_eq!(lost.len(), 1);
+    assert_eq!(lost[0]["robot"], 2);
+    let stopped = events(&s, "robot-stopped");
+    assert_eq!(stopped.len(), 1, "{}", s["events"]);
+    let dt = stopped[0]["t"].as_f64().unwrap() - lost[0]["t"].as_f64().unwrap();
+    assert!(
+        dt <= 0.2 + 1e-9,
+        "robot stopped {dt} s after its agent was lost"
+    );
+    // From then on its wheels are at zero.
+    let csv = std::fs::read_to_string(dir.path().join("k/samples.csv")).unwrap();
+    let h: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |c: &str| h.iter().position(|x| *x == c).unwrap();
+    let t_stop = stopped[0]["t"].as_f64().unwrap();
+    let mut after = 0;
+    for l in csv.lines().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        let t: f64 = f[0].parse().unwrap();
+        if f[1] == "2" && t >= t_stop {
+            assert_eq!((f[col("wl")], f[col("wr")]), ("0", "0"), "t = {t}");
+            after += 1;
+        }
+    }
+    assert!(after > 1000);
+    let msgs = s["messages"].as_array().unwrap();
+    for r in [0, 2] {
+        assert!(
+            msgs[r]["samples_missing_neighbours"].as_u64().unwrap() > 1000,
+            "robot {} {}",
+            r + 1,
+            msgs[r]
+        );
+    }
+    assert_eq!(msgs[3]["samples_missing_neighbours"], 0); // robot 4 does not listen to 2
+                                                          // The rest keep converging: robot 4's error at the end is small.
+    let last: Vec<&str> = csv.lines().last().unwrap().split(',').collect();
+    assert_eq!(last[1], "4");
+    let (ex, ey): (f64, f64) = (
+        last[col("ex")].parse().unwrap(),
+        last[col("ey")].parse().unwrap(),
+    );
+    assert!(
+        (ex * ex + ey * ey).sqrt() < 0.01,
+        "robot 4 ends {ex}, {ey} off"
+    );
+    assert!(shm_files(&d).is_empty());
+}
+
+/// With on-failure restart the killed agent comes back and its robot keeps being commanded;
+/// a manual restart after a stop brings an agent-rejoined event within a few samples.
+#[test]
+fn restarted_agent_rejoins() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("restart");
+    run_ok(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--topology",
+            "ring",
+            "--domain",
+            &d,
+            "--kill",
+            "3@10",
+            "--restart-policy",
+            "on-failure",
+            "--out",
+            "a",
+        ],
+        dir.path(),
+    );
+    let s = summary(&dir.path().join("a"));
+    assert_eq!(events(&s, "agent-lost").len(), 1);
+    let m3 = &s["messages"].as_array().unwrap()[2];
+    assert!(m3["commands"].as_u64().unwrap() >= 1885 - 6, "{m3}");
+
+    let d2 = domain("restart2");
+    run_ok(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--domain",
+            &d2,
+            "--kill",
+            "2@10",
+            "--restart",
+            "2@15",
+            "--out",
+            "b",
+        ],
+        dir.path(),
+    );
+    let s = summary(&dir.path().join("b"));
+    let stopped = events(&s, "robot-stopped");
+    let rejoined = events(&s, "agent-rejoined");
+    assert_eq!(stopped.len(), 1, "{}", s["events"]);
+    assert_eq!(rejoined.len(), 1, "{}", s["events"]);
+    let t = rejoined[0]["t"].as_f64().unwrap();
+    assert!((15.0..15.0 + 0.2).contains(&t), "rejoined at {t}");
+}
+
+/// Topology switching by schedule (set3) reproduces simulate, shown above; by `ctl`, in
+/// lockstep: the switch is assigned a sample, and the recording equals simulate of the same
+/// experiment with that switch written into its schedule.
+#[test]
+fn topology_switch_by_ctl_applies_at_the_assigned_sample() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("ctl");
+    let run = spawn_supervisor(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--topology",
+            "tree",
+            "--duration",
+            "400",
+            "--domain",
+            &d,
+            "--out",
+            "r",
+        ],
+        dir.path(),
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    let o = supervisor(&["ctl", "--domain", &d, "topology", "ring"], dir.path());
+    assert!(o.status.success(), "{}", text(&o));
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    let from: u64 = out
+        .split("from sample ")
+        .nth(1)
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    let o = run.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&dir.path().join("r"));
+    let sw = events(&s, "topology-switch");
+    assert_eq!(sw.len(), 1);
+    assert_eq!(sw[0]["topology"], "ring");
+    assert_eq!(s["segments"].as_array().unwrap().len(), 2);
+    // The same experiment with the switch in its schedule, simulated in process.
+    let cfg = supervisor(
+        &[
+            "simulate",
+            "-e",
+            "set1",
+            "--topology",
+            "tree",
+            "--duration",
+            "400",
+            "--print-config",
+        ],
+        dir.path(),
+    );
+    let toml = String::from_utf8(cfg.stdout).unwrap();
+    let start = from as f64 / 30.0;
+    let toml = toml.replace(
+        "kind = \"tree\"\n",
+        &format!("kind = \"tree\"\n\n[[topology]]\nstart_s = {start}\nkind = \"ring\"\n"),
+    );
+    std::fs::write(dir.path().join("switched.toml"), toml).unwrap();
+    run_ok(
+        &["simulate", "-e", "switched.toml", "--out", "s"],
+        dir.path(),
+    );
+    let a = std::fs::read(dir.path().join("s/samples.csv")).unwrap();
+    let b = std::fs::read(dir.path().join("r/samples.csv")).unwrap();
+    assert!(
+        a == b,
+        "the ctl switch did not apply exactly at sample {from}"
+    );
+}
+
+/// An agent started by hand joins a running system.
+#[test]
+fn agent_started_by_hand_joins() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("hand");
+    // A short deadline: the run goes on soon after the kill, and the robot is stopped long
+    // before the hand-started agent arrives (the run takes several seconds of wall time).
+    let run = spawn_supervisor(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--duration",
+            "900",
+            "--deadline-ms",
+            "100",
+            "--domain",
+            &d,
+            "--kill",
+            "3@5",
+            "--out",
+            "h",
+        ],
+        dir.path(),
+    );
+    std::thread::sleep(Duration::from_millis(2500));
+    let mut agent = Command::new(bin("agent"))
+        .args(["--id", "3", "--domain", &d])
+        .spawn()
+        .unwrap();
+    let o = run.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let _ = agent.wait(); // it exits on the supervisor's stop
+    let s = summary(&dir.path().join("h"));
+    assert_eq!(events(&s, "robot-stopped").len(), 1, "{}", s["events"]);
+    assert_eq!(events(&s, "agent-rejoined").len(), 1, "{}", s["events"]);
+}
+
+/// SIGKILL of the supervisor. Real time: the agents and the plant carry on with the plan they
+/// hold, and `ctl stop` still stops them. Lockstep: the children exit within a second.
+#[test]
+fn supervisor_killed() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("svkill-rt");
+    let run = spawn_supervisor(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--realtime",
+            "--domain",
+            &d,
+            "--out",
+            "rt",
+        ],
+        dir.path(),
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    sigkill(run.id());
+    let mut run = run;
+    let _ = run.wait();
+    let needle = format!("--domain {d}");
+    assert_eq!(
+        pids_with(&needle).len(),
+        5,
+        "plant and 4 agents still running"
+    );
+    let status = |dir: &Path| text(&supervisor(&["ctl", "--domain", &d, "status"], dir));
+    let seq = |t: &str| -> u64 {
+        t.lines()
+            .find(|l| l.starts_with("plant"))
+            .and_then(|l| l.split_whitespace().nth(2))
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let s1 = seq(&status(dir.path()));
+    std::thread::sleep(Duration::from_millis(500));
+    let s2 = seq(&status(dir.path()));
+    assert!(s2 > s1, "the plant stopped advancing ({s1} -> {s2})");
+    let o = supervisor(&["ctl", "--domain", &d, "stop"], dir.path());
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        eventually(Duration::from_secs(3), || pids_with(&needle).is_empty()),
+        "{:?}",
+        pids_with(&needle)
+    );
+    // The recording up to the kill is on disk.
+    let csv = std::fs::read_to_string(dir.path().join("rt/samples.csv")).unwrap();
+    assert!(csv.lines().count() > 4 * 10);
+
+    let d = domain("svkill-ls");
+    let run = spawn_supervisor(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--duration",
+            "600",
+            "--domain",
+            &d,
+            "--out",
+            "ls",
+        ],
+        dir.path(),
+    );
+    let needle = format!("--domain {d}");
+    assert!(eventually(Duration::from_secs(5), || pids_with(&needle)
+        .len()
+        == 6));
+    std::thread::sleep(Duration::from_millis(300));
+    sigkill(run.id());
+    let mut run = run;
+    let _ = run.wait();
+    assert!(
+        eventually(Duration::from_secs(1), || pids_with(&needle).is_empty()),
+        "orphans: {:?}",
+        pids_with(&needle)
+    );
+}
+
+/// Ctrl-C on the supervisor stops every child, keeps the recording, leaves no shared memory.
+#[test]
+fn ctrl_c_stops_everything_and_cleans_up() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("sigint");
+    let run = spawn_supervisor(
+        &[
+            "run",
+            "-e",
+            "set2",
+            "--realtime",
+            "--domain",
+            &d,
+            "--out",
+            "c",
+        ],
+        dir.path(),
+    );
+    let needle = format!("--domain {d}");
+    // the supervisor, the plant and 4 agents
+    assert!(eventually(Duration::from_secs(5), || pids_with(&needle)
+        .len()
+        == 6));
+    let csv = dir.path().join("c/samples.csv");
+    let rows = || std::fs::read_to_string(&csv).map_or(0, |t| t.lines().count());
+    assert!(
+        eventually(Duration::from_secs(20), || rows() > 4 * 20),
+        "no sample recorded"
+    );
+    sigint(run.id());
+    let o = run.wait_with_output().unwrap();
+    assert!(!o.status.success());
+    assert!(text(&o).contains("interrupted"), "{}", text(&o));
+    assert!(pids_with(&needle).is_empty());
+    let s = summary(&dir.path().join("c"));
+    assert!(s["samples_recorded"].as_u64().unwrap() > 10);
+    assert!(shm_files(&d).is_empty(), "{:?}", shm_files(&d));
+}
+
+/// Two systems in two domains at once do not see each other: each reproduces its own
+/// experiment exactly.
+#[test]
+fn two_domains_in_parallel() {
+    let dir = tempfile::tempdir().unwrap();
+    let (da, db) = (domain("para-a"), domain("para-b"));
+    let a = spawn_supervisor(
+        &["run", "-e", "set1", "--domain", &da, "--out", "a"],
+        dir.path(),
+    );
+    let b = spawn_supervisor(
+        &[
+            "run", "-e", "set2", "--agents", "5", "--domain", &db, "--out", "b",
+        ],
+        dir.path(),
+    );
+    for c in [a, b] {
+        let o = c.wait_with_output().unwrap();
+        assert!(o.status.success(), "{}", text(&o));
+    }
+    run_ok(&["simulate", "-e", "set1", "--out", "sa"], dir.path());
+    run_ok(
+        &["simulate", "-e", "set2", "--agents", "5", "--out", "sb"],
+        dir.path(),
+    );
+    for (x, y) in [("a", "sa"), ("b", "sb")] {
+        let p = std::fs::read(dir.path().join(x).join("samples.csv")).unwrap();
+        let q = std::fs::read(dir.path().join(y).join("samples.csv")).unwrap();
+        assert!(p == q, "{x} differs from its simulation");
+    }
+}
