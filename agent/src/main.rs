@@ -213,9 +213,11 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
     stats.robot = me as u32;
     stats.run = run;
     stats.agents = n as u32;
+    // CPU time is counted from the first frame on: the control loop's cost, not start-up's.
+    let cpu0 = std::cell::Cell::new(None::<u64>);
     let send_status = |stats: &mut StatusV1, exiting: bool| {
         stats.exiting = exiting as u32;
-        stats.cpu_ns = cpu_ns();
+        stats.cpu_ns = cpu0.get().map_or(0, |c| cpu_ns() - c);
         let _ = status_pub.send_copy(*stats);
         let _ = wake_sup.notify();
         let _ = wake_plant.notify();
@@ -251,6 +253,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             }
         }
         let Some(pose) = frame else {
+            // Between samples: block until woken.
             let _ = wake.timed_wait(|_| {}, Duration::from_millis(50));
             if last_status.elapsed() > Duration::from_millis(500) {
                 send_status(&mut stats, false);
@@ -264,6 +267,9 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             break;
         }
         let k = pose.seq;
+        if cpu0.get().is_none() {
+            cpu0.set(Some(cpu_ns()));
+        }
         last_seq = Some(k);
         stats.poses += 1;
         stats.seq = k;

@@ -10,6 +10,7 @@ mod ctl;
 mod load;
 mod output;
 mod plot;
+mod rtbench;
 mod run;
 mod sweep;
 
@@ -94,8 +95,11 @@ enum Command {
     },
     /// List the built-in presets (the paper's experiment sets)
     Presets,
-    /// Benchmarks: the gain search against the numpy peer, one set2 run, 50 robots in a ring
-    Bench(bench::BenchArgs),
+    /// Latency of the process runtime's control loop (real time), against UDP on 127.0.0.1
+    Bench(rtbench::RtBenchArgs),
+    /// Speed of the in-process simulator: the gain search against the numpy peer, one set2
+    /// run, 50 robots in a ring
+    BenchSim(bench::BenchArgs),
 }
 
 fn parse_range(s: &str) -> Result<(f64, f64), String> {
@@ -228,8 +232,11 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 println!("{name:<20} {what}");
             }
         }
-        Command::Bench(args) => bench::run(&args)?,
-        Command::Run(args) => run::run(&args)?,
+        Command::Bench(args) => rtbench::run(&args)?,
+        Command::BenchSim(args) => bench::run(&args)?,
+        Command::Run(args) => {
+            run::run(&args)?;
+        }
         Command::Ctl { domain, command } => ctl::run(&domain, &command)?,
     }
     Ok(())

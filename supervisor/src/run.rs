@@ -55,6 +55,22 @@ pub struct RunArgs {
     /// (default: 1000 in lockstep, 20 in real time)
     #[arg(long)]
     pub deadline_ms: Option<u64>,
+    /// (for `bench`) print nothing
+    #[arg(skip)]
+    pub quiet: bool,
+}
+
+/// What a run measured of itself, for `bench`.
+pub struct RunReport {
+    /// per sample: wall time from publishing the poses to holding every live agent's command
+    pub loop_ns: Vec<u64>,
+    /// samples in which a live agent missed the plant's deadline
+    pub late_samples: u64,
+    /// samples in which an agent missed a neighbour's state
+    pub missing_neighbour_samples: u64,
+    /// per agent: CPU time of its control loop per sample, ns
+    pub agent_cpu_ns_per_sample: Vec<f64>,
+    pub samples: usize,
 }
 
 fn parse_fault(s: &str) -> Result<(usize, f64), String> {
@@ -114,7 +130,7 @@ fn note_status(
     st: &StatusV1,
     run: u64,
     n: usize,
-    incarnation: &mut [BTreeMap<u32, u64>],
+    incarnation: &mut [BTreeMap<u32, (u64, u64)>],
     malformed: &mut [u64],
     plant: &mut u64,
 ) {
@@ -125,12 +141,12 @@ fn note_status(
         *plant = (*plant).max(st.malformed);
     } else if st.kind == status_kind::AGENT && st.robot >= 1 && st.robot as usize <= n {
         let i = st.robot as usize - 1;
-        incarnation[i].insert(st.pid, st.malformed);
-        malformed[i] = incarnation[i].values().sum();
+        incarnation[i].insert(st.pid, (st.malformed, st.cpu_ns));
+        malformed[i] = incarnation[i].values().map(|v| v.0).sum();
     }
 }
 
-pub fn run(args: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
+pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     let (file, exp) = args.exp.load()?;
     let n = exp.n;
     if n > MAX_AGENTS {
@@ -266,7 +282,7 @@ pub fn run(args: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
     let mut stopped = vec![false; n];
     let mut switches: Vec<(u64, formation::topology::Topology)> = Vec::new();
     let mut counts = vec![Counts::default(); n];
-    let mut incarnation: Vec<BTreeMap<u32, u64>> = vec![BTreeMap::new(); n];
+    let mut incarnation: Vec<BTreeMap<u32, (u64, u64)>> = vec![BTreeMap::new(); n];
     let mut malformed = vec![0u64; n];
     let mut plant_malformed = 0u64;
     let mut loop_ns: Vec<u64> = Vec::with_capacity(exp.samples);
@@ -329,7 +345,7 @@ pub fn run(args: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
             }
             if i == 0 {
                 loop_ns.push(r.loop_ns);
-                late_total += r.late_agents as u64;
+                late_total += (r.late_agents > 0) as u64;
             }
             plant_malformed = plant_malformed.max(r.malformed as u64);
         }
@@ -550,10 +566,22 @@ pub fn run(args: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
     let m = metrics::compute(&exp_out, &rec);
     output::write_run(&dir, &exp_out, &rec, &m, Some(extra), true)
         .map_err(|err| format!("{}: cannot write outputs: {err}", dir.display()))?;
-    output::print_table(&exp_out, &m);
+    let report = RunReport {
+        loop_ns: loop_ns.clone(),
+        late_samples: late_total,
+        missing_neighbour_samples: counts.iter().map(|c| c.missing).sum(),
+        agent_cpu_ns_per_sample: incarnation
+            .iter()
+            .map(|m| m.values().map(|v| v.1).sum::<u64>() as f64 / k_done as f64)
+            .collect(),
+        samples: k_done,
+    };
     let mut sorted = loop_ns.clone();
     sorted.sort_unstable();
-    if !sorted.is_empty() {
+    if !args.quiet {
+        output::print_table(&exp_out, &m);
+    }
+    if !sorted.is_empty() && !args.quiet {
         println!(
             "  {} samples in {:.2} s wall ({}), loop p50 {:.1} us",
             k_done,
@@ -562,10 +590,12 @@ pub fn run(args: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
             sorted[sorted.len() / 2] as f64 / 1e3
         );
     }
-    println!(
-        "  wrote {}/{{summary.json, samples.csv, trajectories.png, error.png, logs/}}",
-        dir.display()
-    );
+    if !args.quiet {
+        println!(
+            "  wrote {}/{{summary.json, samples.csv, trajectories.png, error.png, logs/}}",
+            dir.display()
+        );
+    }
     drop((
         plan_pub,
         record_sub,
@@ -582,7 +612,7 @@ pub fn run(args: &RunArgs) -> Result<(), Box<dyn std::error::Error>> {
     if interrupted {
         return Err("interrupted: stopped every process and wrote what was recorded".into());
     }
-    Ok(())
+    Ok(report)
 }
 
 fn restart_agent(
