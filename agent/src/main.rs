@@ -143,42 +143,42 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         .pose(me)?
         .subscriber_builder()
         .create()
-        .map_err(|e| format!("pose: {e:?}"))?;
+        .or_wire("pose")?;
     let state_pub = svc
         .state(me)?
         .publisher_builder()
         .create()
-        .map_err(|e| format!("state: {e:?}"))?;
+        .or_wire("state")?;
     let cmd_pub = svc
         .commands()?
         .publisher_builder()
         .create()
-        .map_err(|e| format!("commands: {e:?}"))?;
+        .or_wire("commands")?;
     let status_pub = svc
         .status()?
         .publisher_builder()
         .create()
-        .map_err(|e| format!("status: {e:?}"))?;
+        .or_wire("status")?;
     let control_sub = svc
         .control()?
         .subscriber_builder()
         .create()
-        .map_err(|e| format!("control: {e:?}"))?;
+        .or_wire("control")?;
     let wake = svc
         .wake_agent(me)?
         .listener_builder()
         .create()
-        .map_err(|e| format!("wake: {e:?}"))?;
+        .or_wire("wake")?;
     let wake_plant = svc
         .wake_plant()?
         .notifier_builder()
         .create()
-        .map_err(|e| format!("wake: {e:?}"))?;
+        .or_wire("wake")?;
     let wake_sup = svc
         .wake_supervisor()?
         .notifier_builder()
         .create()
-        .map_err(|e| format!("wake: {e:?}"))?;
+        .or_wire("wake")?;
     let mut wake_others: BTreeMap<usize, Notifier<Ipc>> = BTreeMap::new();
     let mut neighbours: BTreeMap<usize, Neighbour> = BTreeMap::new();
     let mut topo = Topologies {
@@ -225,7 +225,12 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
 
     // Ready for sample 0: subscribed to its neighbours; then hello.
     let first = topo.at(0, i).0.clone();
-    subscribe(&mut neighbours, &first)?;
+    let upcoming = |topo: &mut Topologies<'_>, k: u64| -> Vec<(usize, f64)> {
+        let mut v = topo.at(k, i).0.clone();
+        v.extend(topo.at(k + 1, i).0.iter().copied());
+        v
+    };
+    subscribe(&mut neighbours, &upcoming(&mut topo, 0))?;
     stats.neighbours = first.len() as u32;
     send_status(&mut stats, false);
 
@@ -242,7 +247,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         }
         // The newest valid frame of my robot.
         let mut frame: Option<PoseV1> = None;
-        while let Some(s) = pose_sub.receive().map_err(|e| format!("pose: {e:?}"))? {
+        while let Some(s) = pose_sub.receive().or_wire("pose")? {
             let p = *s;
             if p.validate(run, n).is_err() || p.robot as usize != me {
                 stats.malformed += 1;
@@ -274,7 +279,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         stats.poses += 1;
         stats.seq = k;
         let (in_nb, listeners) = topo.at(k, i).clone();
-        subscribe(&mut neighbours, &in_nb)?;
+        subscribe(&mut neighbours, &upcoming(&mut topo, k))?;
         for &j in &listeners {
             if let std::collections::btree_map::Entry::Vacant(v) = wake_others.entry(j) {
                 if let Ok(f) = svc.wake_agent(j + 1) {
@@ -308,9 +313,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             state.vm = o.vm;
             state.u_prev = prev_cmd.u;
         }
-        state_pub
-            .send_copy(state)
-            .map_err(|e| format!("state send: {e:?}"))?;
+        state_pub.send_copy(state).or_wire("state send")?;
         for j in &listeners {
             if let Some(w) = wake_others.get(j) {
                 let _ = w.notify();
@@ -338,17 +341,21 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
                         }
                     }
                 }
-                let waiting = neighbours
-                    .values()
-                    .any(|nb| nb.live && nb.latest.is_none_or(|l| l.seq < k));
+                let waiting = in_nb.iter().any(|(j, _)| {
+                    neighbours
+                        .get(j)
+                        .is_some_and(|nb| nb.live && nb.latest.is_none_or(|l| l.seq < k))
+                });
                 if !waiting {
                     break;
                 }
                 let now = Instant::now();
                 if now >= until {
-                    for nb in neighbours.values_mut() {
-                        if nb.latest.is_none_or(|l| l.seq < k) {
-                            nb.live = false;
+                    for (j, _) in &in_nb {
+                        if let Some(nb) = neighbours.get_mut(j) {
+                            if nb.latest.is_none_or(|l| l.seq < k) {
+                                nb.live = false;
+                            }
                         }
                     }
                     break;
@@ -394,16 +401,13 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             cmd.kind = command_kind::HOLD;
         }
         prev = Some(prev_cmd);
-        cmd_pub
-            .send_copy(cmd)
-            .map_err(|e| format!("command send: {e:?}"))?;
+        cmd_pub.send_copy(cmd).or_wire("command send")?;
         stats.commands += 1;
         let _ = wake_plant.notify();
 
-        // Subscribe now to the neighbours of the next sample, before anyone publishes for it.
-        let next = topo.at(k + 1, i).0.clone();
-        subscribe(&mut neighbours, &next)?;
-        stats.neighbours = next.len() as u32;
+        // Subscribe now to the neighbours of the next two samples.
+        subscribe(&mut neighbours, &upcoming(&mut topo, k + 1))?;
+        stats.neighbours = topo.at(k + 1, i).0.len() as u32;
         if k % 30 == 0 || last_status.elapsed() > Duration::from_millis(500) {
             send_status(&mut stats, false);
             last_status = Instant::now();
@@ -421,7 +425,7 @@ fn drain_control(
     topo: &mut Topologies<'_>,
     stats: &mut StatusV1,
 ) -> Result<bool, Err> {
-    while let Some(s) = sub.receive().map_err(|e| format!("control: {e:?}"))? {
+    while let Some(s) = sub.receive().or_wire("control")? {
         let c = *s;
         if c.version != WIRE_VERSION || (c.run != run && c.run != 0) {
             stats.malformed += 1;

@@ -469,6 +469,27 @@ pub struct RobotSample<R> {
     pub seen: bool,
 }
 
+impl RobotSample<f64> {
+    /// A sample with every number zero (a slot to be filled).
+    pub fn zero() -> Self {
+        RobotSample {
+            pos: [0.0; MAX_DIMS],
+            vel: [0.0; MAX_DIMS],
+            th: 0.0,
+            v: 0.0,
+            err: [0.0; MAX_DIMS],
+            derr: [0.0; MAX_DIMS],
+            err_norm: 0.0,
+            u: [0.0; MAX_DIMS],
+            omega: 0.0,
+            wl: 0.0,
+            wr: 0.0,
+            saturated: 0.0,
+            seen: false,
+        }
+    }
+}
+
 /// Per-lane outcome of one sample.
 #[derive(Clone, Copy, Debug)]
 pub struct StepOut<R> {
@@ -628,21 +649,7 @@ pub fn simulate(exp: &Experiment) -> Record {
 
 pub fn simulate_plan(plan: &Plan, gains: &LaneGains<f64>) -> Record {
     let n = plan.n;
-    let empty = RobotSample {
-        pos: [0.0; MAX_DIMS],
-        vel: [0.0; MAX_DIMS],
-        th: 0.0,
-        v: 0.0,
-        err: [0.0; MAX_DIMS],
-        derr: [0.0; MAX_DIMS],
-        err_norm: 0.0,
-        u: [0.0; MAX_DIMS],
-        omega: 0.0,
-        wl: 0.0,
-        wr: 0.0,
-        saturated: 0.0,
-        seen: false,
-    };
+    let empty = RobotSample::zero();
     let mut samples = vec![empty; n * plan.samples];
     let mut batch = Batch::new(plan, *gains);
     let mut any = 0.0;

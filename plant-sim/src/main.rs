@@ -82,7 +82,7 @@ fn run(args: &Args) -> Result<(), Err> {
             svc.pose(i)?
                 .publisher_builder()
                 .create()
-                .map_err(|e| format!("pose publisher: {e:?}").into())
+                .or_wire("pose publisher")
         })
         .collect::<Result<Vec<_>, Err>>()?;
     let wake_agents: Vec<_> = (1..=n)
@@ -90,23 +90,17 @@ fn run(args: &Args) -> Result<(), Err> {
             svc.wake_agent(i)?
                 .notifier_builder()
                 .create()
-                .map_err(|e| format!("notifier: {e:?}").into())
+                .or_wire("notifier")
         })
         .collect::<Result<Vec<_>, Err>>()?;
     let commands = svc
         .commands()?
         .subscriber_builder()
         .create()
-        .map_err(|e| format!("commands: {e:?}"))?;
+        .or_wire("commands")?;
     let status_svc = svc.status()?;
-    let status_pub = status_svc
-        .publisher_builder()
-        .create()
-        .map_err(|e| format!("status: {e:?}"))?;
-    let status_sub = status_svc
-        .subscriber_builder()
-        .create()
-        .map_err(|e| format!("status: {e:?}"))?;
+    let status_pub = status_svc.publisher_builder().create().or_wire("status")?;
+    let status_sub = status_svc.subscriber_builder().create().or_wire("status")?;
     let record_pub = svc
         .record()?
         .publisher_builder()
@@ -116,26 +110,20 @@ fn run(args: &Args) -> Result<(), Err> {
             BackpressureStrategy::DiscardData
         })
         .create()
-        .map_err(|e| format!("record: {e:?}"))?;
+        .or_wire("record")?;
     let control = svc.control()?;
-    let control_sub = control
-        .subscriber_builder()
-        .create()
-        .map_err(|e| format!("control: {e:?}"))?;
-    let control_pub = control
-        .publisher_builder()
-        .create()
-        .map_err(|e| format!("control: {e:?}"))?;
+    let control_sub = control.subscriber_builder().create().or_wire("control")?;
+    let control_pub = control.publisher_builder().create().or_wire("control")?;
     let wake = svc
         .wake_plant()?
         .listener_builder()
         .create()
-        .map_err(|e| format!("wake: {e:?}"))?;
+        .or_wire("wake")?;
     let wake_sup = svc
         .wake_supervisor()?
         .notifier_builder()
         .create()
-        .map_err(|e| format!("wake: {e:?}"))?;
+        .or_wire("wake")?;
 
     let mut robots: Vec<Robot> = (0..n)
         .map(|i| Robot {
@@ -266,9 +254,7 @@ fn run(args: &Args) -> Result<(), Err> {
                 p.capture_seq = k.saturating_sub(plan.latency) as u64;
                 p.t = sample_time(p.capture_seq as usize, plan.rate_hz);
             }
-            pose_pubs[i]
-                .send_copy(p)
-                .map_err(|e| format!("pose send: {e:?}"))?;
+            pose_pubs[i].send_copy(p).or_wire("pose send")?;
             let _ = wake_agents[i].notify();
         }
 
@@ -283,7 +269,7 @@ fn run(args: &Args) -> Result<(), Err> {
         };
         let wait_until = std::time::Instant::now() + patience;
         loop {
-            while let Some(s) = commands.receive().map_err(|e| format!("commands: {e:?}"))? {
+            while let Some(s) = commands.receive().or_wire("commands")? {
                 let c = *s;
                 if c.validate(run, n, plan.robot.max_wheel_speed).is_err() || c.seq > k as u64 {
                     malformed += 1;
@@ -408,9 +394,7 @@ fn run(args: &Args) -> Result<(), Err> {
                 missing_neighbours: missing_nb[i],
                 _pad: 0,
             };
-            record_pub
-                .send_copy(rec)
-                .map_err(|e| format!("record send: {e:?}"))?;
+            record_pub.send_copy(rec).or_wire("record send")?;
         }
         let _ = wake_sup.notify();
 
@@ -455,7 +439,7 @@ type ControlPub = iceoryx2::port::publisher::Publisher<Ipc, ControlV1, ()>;
 type Notifier = iceoryx2::port::notifier::Notifier<Ipc>;
 
 /// Handles control messages; returns true when asked to stop. As the pose source, the plant
-/// sequences topology requests: it assigns them the next sample and republishes them.
+/// sequences topology requests: it assigns them a sample and republishes them.
 #[allow(clippy::too_many_arguments)]
 fn drain_control(
     sub: &ControlSub,
@@ -484,7 +468,9 @@ fn drain_control(
                 let mut a = c;
                 a.op = control_op::TOPOLOGY;
                 a.run = run;
-                a.from_seq = k.map_or(0, |k| k as u64 + 1);
+                // Two samples ahead: every agent learns of it with this sample's frame and
+                // subscribes to its new neighbours a sample before it needs them.
+                a.from_seq = k.map_or(0, |k| k as u64 + 2);
                 let _ = publ.send_copy(a);
                 for w in wake_agents {
                     let _ = w.notify();

@@ -12,7 +12,7 @@ use wire::*;
 pub enum CtlCommand {
     /// Each agent's latest status (sample, error norm, neighbours, message counts)
     Status,
-    /// Switch the topology at the next sample: full, ring, tree, star, none, or a TOML file
+    /// Switch the topology (two samples on): full, ring, tree, star, none, or a TOML file
     /// with `kind = "custom"` and `adjacency = [[...], ...]`
     Topology { topology: String },
     /// Stop every process of the system
@@ -29,7 +29,7 @@ fn statuses(
         .status()?
         .subscriber_builder()
         .create()
-        .map_err(|e| format!("status: {e:?}"))?;
+        .or_wire("status")?;
     let mut seen: BTreeMap<(u32, u32), StatusV1> = BTreeMap::new();
     let t0 = Instant::now();
     while t0.elapsed() < wait {
@@ -153,19 +153,12 @@ pub fn run(domain: &str, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Err
                 }
             }
             let control = ex.control()?;
-            let sub = control
-                .subscriber_builder()
-                .create()
-                .map_err(|e| format!("control: {e:?}"))?;
-            let publ = control
-                .publisher_builder()
-                .create()
-                .map_err(|e| format!("control: {e:?}"))?;
+            let sub = control.subscriber_builder().create().or_wire("control")?;
+            let publ = control.publisher_builder().create().or_wire("control")?;
             let mut c = topology_control(&t, n);
             c.op = control_op::TOPOLOGY_REQUEST;
             c.request = (std::process::id() as u64) << 32 | (now_ns() & 0xffff_ffff);
-            publ.send_copy(c)
-                .map_err(|e| format!("control send: {e:?}"))?;
+            publ.send_copy(c).or_wire("control send")?;
             if let Ok(w) = ex.event("fm/wake/plant") {
                 if let Ok(nf) = w.notifier_builder().create() {
                     let _ = nf.notify();
@@ -187,15 +180,11 @@ pub fn run(domain: &str, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Err
             let seen = statuses(&node, Duration::from_millis(600))?;
             let n = seen.values().map(|s| s.agents).max().unwrap_or(0) as usize;
             let control = ex.control().map_err(|_| missing())?;
-            let publ = control
-                .publisher_builder()
-                .create()
-                .map_err(|e| format!("control: {e:?}"))?;
+            let publ = control.publisher_builder().create().or_wire("control")?;
             let mut c = zero_control();
             c.op = control_op::STOP;
             c.run = seen.values().map(|s| s.run).max().unwrap_or(0);
-            publ.send_copy(c)
-                .map_err(|e| format!("control send: {e:?}"))?;
+            publ.send_copy(c).or_wire("control send")?;
             let mut names = vec![
                 "fm/wake/plant".to_string(),
                 "fm/wake/supervisor".to_string(),

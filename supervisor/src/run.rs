@@ -10,7 +10,6 @@ use crate::output;
 use clap::{Args, ValueEnum};
 use formation::experiment::{Experiment, PlantKind};
 use formation::metrics;
-use formation::reference::MAX_DIMS;
 use formation::sim::{sample_time, Record, RobotSample};
 use formation::topology::Segment;
 use serde_json::{json, Value};
@@ -52,7 +51,8 @@ pub struct RunArgs {
     #[arg(long, value_enum, default_value = "never")]
     pub restart_policy: RestartPolicy,
     /// Wall-time deadline for a live agent's command and a live neighbour's state, ms
-    /// (default: 1000 in lockstep, 20 in real time)
+    /// (default: 5000 in lockstep, where exactness must not depend on the machine's load;
+    /// 20 in real time)
     #[arg(long)]
     pub deadline_ms: Option<u64>,
     /// (for `bench`) print nothing
@@ -164,7 +164,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     }
     let domain = Domain::parse(&args.domain).map_err(|e| InputError(format!("--domain: {e}")))?;
     let lockstep = !args.realtime;
-    let deadline_us = 1000 * args.deadline_ms.unwrap_or(if lockstep { 1000 } else { 20 });
+    let deadline_us = 1000 * args.deadline_ms.unwrap_or(if lockstep { 5000 } else { 20 });
     let run_id = (std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)?
         .as_nanos() as u64)
@@ -194,45 +194,37 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     let plan_pub = Services::plan(&node)?
         .publisher_builder()
         .create()
-        .map_err(|e| format!("plan: {e:?}"))?;
-    plan_pub
-        .send_copy(plan_msg)
-        .map_err(|e| format!("plan send: {e:?}"))?;
+        .or_wire("plan")?;
+    plan_pub.send_copy(plan_msg).or_wire("plan send")?;
     let record_sub = svc
         .record()?
         .subscriber_builder()
         .create()
-        .map_err(|e| format!("record: {e:?}"))?;
+        .or_wire("record")?;
     let status_sub = svc
         .status()?
         .subscriber_builder()
         .create()
-        .map_err(|e| format!("status: {e:?}"))?;
+        .or_wire("status")?;
     let control = svc.control()?;
-    let control_sub = control
-        .subscriber_builder()
-        .create()
-        .map_err(|e| format!("control: {e:?}"))?;
-    let control_pub = control
-        .publisher_builder()
-        .create()
-        .map_err(|e| format!("control: {e:?}"))?;
+    let control_sub = control.subscriber_builder().create().or_wire("control")?;
+    let control_pub = control.publisher_builder().create().or_wire("control")?;
     let wake = svc
         .wake_supervisor()?
         .listener_builder()
         .create()
-        .map_err(|e| format!("wake: {e:?}"))?;
+        .or_wire("wake")?;
     let wake_plant = svc
         .wake_plant()?
         .notifier_builder()
         .create()
-        .map_err(|e| format!("wake: {e:?}"))?;
+        .or_wire("wake")?;
     let wake_agents: Vec<_> = (1..=n)
         .map(|i| {
             svc.wake_agent(i)?
                 .notifier_builder()
                 .create()
-                .map_err(|e| format!("wake: {e:?}").into())
+                .or_wire("wake")
         })
         .collect::<Result<Vec<_>, Box<dyn std::error::Error>>>()?;
 
@@ -259,21 +251,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     let mut last_flush = Instant::now();
     let mut row = String::new();
 
-    let empty = RobotSample {
-        pos: [0.0; MAX_DIMS],
-        vel: [0.0; MAX_DIMS],
-        th: 0.0,
-        v: 0.0,
-        err: [0.0; MAX_DIMS],
-        derr: [0.0; MAX_DIMS],
-        err_norm: 0.0,
-        u: [0.0; MAX_DIMS],
-        omega: 0.0,
-        wl: 0.0,
-        wr: 0.0,
-        saturated: 0.0,
-        seen: false,
-    };
+    let empty = RobotSample::zero();
     let mut samples: Vec<RobotSample<f64>> = Vec::with_capacity(n * exp.samples);
     let mut pending: BTreeMap<u64, Vec<Option<RobotSample<f64>>>> = BTreeMap::new();
     let mut sat = vec![0.0f64; n];
@@ -306,7 +284,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         }
         let _ = wake.timed_wait(|_| {}, Duration::from_millis(20));
         // Records, in order; a sample is complete when all n robots are in.
-        while let Some(s) = record_sub.receive().map_err(|e| format!("record: {e:?}"))? {
+        while let Some(s) = record_sub.receive().or_wire("record")? {
             let r = *s;
             if r.version != WIRE_VERSION || r.run != run_id || r.robot < 1 || r.robot as usize > n {
                 plant_malformed += 1;
@@ -314,8 +292,6 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             }
             let i = r.robot as usize - 1;
             let slot = pending.entry(r.seq).or_insert_with(|| vec![None; n]);
-            let mut u = [0.0; MAX_DIMS];
-            u.copy_from_slice(&r.u);
             slot[i] = Some(RobotSample {
                 pos: r.pos,
                 vel: r.vel,
@@ -324,7 +300,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
                 err: r.err,
                 derr: r.derr,
                 err_norm: r.err_norm,
-                u,
+                u: r.u,
                 omega: r.omega,
                 wl: r.wl,
                 wr: r.wr,
@@ -374,7 +350,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             last_flush = Instant::now();
         }
         // Status: malformed messages each agent incarnation dropped.
-        while let Some(s) = status_sub.receive().map_err(|e| format!("status: {e:?}"))? {
+        while let Some(s) = status_sub.receive().or_wire("status")? {
             note_status(
                 &s,
                 run_id,
@@ -385,10 +361,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             );
         }
         // Topology switches the pose source assigned.
-        while let Some(s) = control_sub
-            .receive()
-            .map_err(|e| format!("control: {e:?}"))?
-        {
+        while let Some(s) = control_sub.receive().or_wire("control")? {
             let c = *s;
             if c.version == WIRE_VERSION && c.op == control_op::TOPOLOGY && c.run == run_id {
                 if let Ok(t) = control_topology(&c) {

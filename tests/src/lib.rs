@@ -28,6 +28,13 @@ pub fn bin(name: &str) -> PathBuf {
     bin_dir().join(name)
 }
 
+/// Runs the system tests one at a time: each starts several processes, and on two cores the
+/// real-time ones must not be starved by the others.
+pub fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// A domain no other test uses.
 pub fn domain(tag: &str) -> String {
     format!("t{}-{}", std::process::id(), tag)

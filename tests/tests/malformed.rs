@@ -8,6 +8,7 @@ use wire::*;
 
 #[test]
 fn malformed_messages_are_dropped_and_counted() {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let d = domain("malformed");
     let run = spawn_supervisor(

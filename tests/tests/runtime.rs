@@ -18,6 +18,7 @@ fn run_ok(args: &[&str], cwd: &Path) -> String {
 /// to the byte, camera noise, drops, latency, perturbation and topology switch included.
 #[test]
 fn lockstep_run_reproduces_simulate_exactly() {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let d = domain("exact");
     for preset in ["set3-full-ring", "set4"] {
@@ -63,6 +64,7 @@ fn lockstep_run_reproduces_simulate_exactly() {
 /// time, its neighbours (ring: 1 and 3) drop the link and keep converging.
 #[test]
 fn killed_agent_stops_its_robot_and_neighbours_carry_on() {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let d = domain("kill");
     run_ok(
@@ -78,6 +80,8 @@ fn killed_agent_stops_its_robot_and_neighbours_carry_on() {
             &d,
             "--kill",
             "2@20",
+            "--deadline-ms",
+            "300",
             "--out",
             "k",
         ],
@@ -137,6 +141,7 @@ fn killed_agent_stops_its_robot_and_neighbours_carry_on() {
 /// a manual restart after a stop brings an agent-rejoined event within a few samples.
 #[test]
 fn restarted_agent_rejoins() {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let d = domain("restart");
     run_ok(
@@ -174,6 +179,8 @@ fn restarted_agent_rejoins() {
             "2@10",
             "--restart",
             "2@15",
+            "--deadline-ms",
+            "300",
             "--out",
             "b",
         ],
@@ -193,6 +200,7 @@ fn restarted_agent_rejoins() {
 /// experiment with that switch written into its schedule.
 #[test]
 fn topology_switch_by_ctl_applies_at_the_assigned_sample() {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let d = domain("ctl");
     let run = spawn_supervisor(
@@ -225,6 +233,7 @@ fn topology_switch_by_ctl_applies_at_the_assigned_sample() {
     let o = run.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
     let s = summary(&dir.path().join("r"));
+    assert_eq!(s["late_agent_samples"], 0, "an agent missed a deadline");
     let sw = events(&s, "topology-switch");
     assert_eq!(sw.len(), 1);
     assert_eq!(sw[0]["topology"], "ring");
@@ -265,6 +274,7 @@ fn topology_switch_by_ctl_applies_at_the_assigned_sample() {
 /// An agent started by hand joins a running system.
 #[test]
 fn agent_started_by_hand_joins() {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let d = domain("hand");
     // A short deadline: the run goes on soon after the kill, and the robot is stopped long
@@ -304,6 +314,7 @@ fn agent_started_by_hand_joins() {
 /// hold, and `ctl stop` still stops them. Lockstep: the children exit within a second.
 #[test]
 fn supervisor_killed() {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let d = domain("svkill-rt");
     let run = spawn_supervisor(
@@ -386,6 +397,7 @@ fn supervisor_killed() {
 /// Ctrl-C on the supervisor stops every child, keeps the recording, leaves no shared memory.
 #[test]
 fn ctrl_c_stops_everything_and_cleans_up() {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let d = domain("sigint");
     let run = spawn_supervisor(
@@ -426,6 +438,7 @@ fn ctrl_c_stops_everything_and_cleans_up() {
 /// experiment exactly.
 #[test]
 fn two_domains_in_parallel() {
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let (da, db) = (domain("para-a"), domain("para-b"));
     let a = spawn_supervisor(

@@ -482,6 +482,17 @@ pub fn service_name(s: &str) -> ServiceName {
 
 pub type Err = Box<dyn std::error::Error>;
 
+/// Turns an iceoryx2 error into this crate's error, naming what failed.
+pub trait OrWire<T> {
+    fn or_wire(self, what: &str) -> Result<T, Err>;
+}
+
+impl<T, E: Debug> OrWire<T> for Result<T, E> {
+    fn or_wire(self, what: &str) -> Result<T, Err> {
+        self.map_err(|err| format!("{what}: {err:?}").into())
+    }
+}
+
 fn e<E: Debug>(what: &str) -> impl FnOnce(E) -> Err + '_ {
     move |err| format!("{what}: {err:?}").into()
 }
