@@ -2,8 +2,9 @@
 # System packages the build needs on a fresh Debian (run as root, or with sudo):
 #   pkg-config, fontconfig and freetype headers  -> plotters' text rendering (font-kit)
 #   fonts-dejavu-core                             -> a sans-serif font for the plots' labels
+#   libopencv-dev, clang, libclang-dev            -> the vision process (OpenCV 4.6 ArUco via the opencv crate)
 set -euo pipefail
-pkgs=(pkg-config libfontconfig1-dev libfreetype-dev fonts-dejavu-core)
+pkgs=(pkg-config libfontconfig1-dev libfreetype-dev fonts-dejavu-core libopencv-dev clang libclang-dev)
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")
