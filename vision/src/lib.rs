@@ -219,6 +219,14 @@ impl Detector {
         Ok(Detector { dict, params })
     }
 
+    /// OpenCV's default detector settings (for comparison in `vision bench`).
+    pub fn with_opencv_defaults(dictionary_name: &str) -> Result<Detector> {
+        Ok(Detector {
+            dict: dictionary(dictionary_name)?,
+            params: aruco::DetectorParameters::create()?,
+        })
+    }
+
     pub fn dictionary(&self) -> &core::Ptr<aruco::Dictionary> {
         &self.dict
     }

@@ -40,6 +40,9 @@ enum Cmd {
         noise: f64,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Use OpenCV's default detector settings instead of ours (for comparison)
+        #[arg(long)]
+        opencv_defaults: bool,
         #[arg(long)]
         json: bool,
     },
@@ -99,6 +102,7 @@ fn run(cli: Cli) -> Result<()> {
             blur,
             noise,
             seed,
+            opencv_defaults,
             json,
         } => {
             if !synthetic {
@@ -106,7 +110,11 @@ fn run(cli: Cli) -> Result<()> {
             }
             let cam = FloorCamera::paper_lab(0.0);
             let inv = invert(&cam.floor_to_image);
-            let det = Detector::new(&dictionary)?;
+            let det = if opencv_defaults {
+                Detector::with_opencv_defaults(&dictionary)?
+            } else {
+                Detector::new(&dictionary)?
+            };
             let imp = Imperfections {
                 blur_sigma_px: blur,
                 noise_sigma: noise,
