@@ -52,7 +52,10 @@ fn main() -> std::process::ExitCode {
             return std::process::ExitCode::from(2);
         }
     };
-    match run(&args, &domain) {
+    let result = run(&args, &domain);
+    // The last process of a domain to leave removes its files from /dev/shm.
+    remove_domain_leftovers(&domain);
+    match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("agent {}: {e}", args.id);

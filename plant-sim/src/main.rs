@@ -44,7 +44,12 @@ fn main() -> std::process::ExitCode {
     if args.die_with_parent {
         die_with_parent();
     }
-    match run(&args) {
+    let result = run(&args);
+    // The last process of a domain to leave removes its files from /dev/shm.
+    if let Ok(d) = Domain::parse(&args.domain) {
+        remove_domain_leftovers(&d);
+    }
+    match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("plant-sim: {e}");
@@ -119,6 +124,19 @@ fn run(args: &Args) -> Result<(), Err> {
         .listener_builder()
         .create()
         .or_wire("wake")?;
+    let truth_pub = match pw.vision_poses {
+        true => Some(svc.truth()?.publisher_builder().create().or_wire("truth")?),
+        false => None,
+    };
+    let wake_vision = match pw.vision_poses {
+        true => Some(
+            svc.wake_vision()?
+                .notifier_builder()
+                .create()
+                .or_wire("wake")?,
+        ),
+        false => None,
+    };
     let wake_sup = svc
         .wake_supervisor()?
         .notifier_builder()
@@ -233,7 +251,26 @@ fn run(args: &Args) -> Result<(), Err> {
             .for_each(|(h, r)| *h = r.state);
         let kc = k.wrapping_sub(plan.latency);
         let t_pub = now_ns();
+        if let (Some(tp), Some(wv)) = (&truth_pub, &wake_vision) {
+            // The camera is `vision --synthetic`: it gets the truth and publishes the poses.
+            for (i, r) in robots.iter().enumerate() {
+                let t = TruthV1 {
+                    version: WIRE_VERSION,
+                    robot: (i + 1) as u32,
+                    run,
+                    seq: k as u64,
+                    x: r.state.pos[0],
+                    y: r.state.pos[1],
+                    theta: r.state.th,
+                };
+                tp.send_copy(t).or_wire("truth send")?;
+            }
+            let _ = wv.notify();
+        }
         for i in 0..n {
+            if truth_pub.is_some() {
+                break;
+            }
             let mut p = zero_pose();
             p.robot = (i + 1) as u32;
             p.run = run;

@@ -87,6 +87,7 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         restart: vec![],
         restart_policy: RestartPolicy::Never,
         deadline_ms: None,
+        poses: run::PoseSource::Plant,
         quiet: true,
     };
     let rep = run::run(&ra)?;

@@ -28,6 +28,12 @@ pub enum RestartPolicy {
     OnFailure,
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum PoseSource {
+    Plant,
+    VisionSynthetic,
+}
+
 #[derive(Args, Debug, Clone)]
 pub struct RunArgs {
     #[command(flatten)]
@@ -55,6 +61,11 @@ pub struct RunArgs {
     /// 20 in real time)
     #[arg(long)]
     pub deadline_ms: Option<u64>,
+    /// Who measures the robots: the plant's own camera model (`plant`), or `vision-synthetic`:
+    /// the vision process renders the plant's ground truth as the overhead camera would see
+    /// it and detects the markers (the closed loop through real detection)
+    #[arg(long, value_enum, default_value = "plant")]
+    pub poses: PoseSource,
     /// (for `bench`) print nothing
     #[arg(skip)]
     pub quiet: bool,
@@ -95,10 +106,10 @@ struct Proc {
 }
 
 fn spawn(name: &str, args: &[String], logs: &Path) -> Result<Proc, Box<dyn std::error::Error>> {
-    let exe = if name == "plant-sim" {
-        bin("plant-sim")
-    } else {
-        bin("agent")
+    let exe = match name {
+        "plant-sim" => bin("plant-sim"),
+        "vision" => bin("vision"),
+        _ => bin("agent"),
     };
     let log = std::fs::OpenOptions::new()
         .create(true)
@@ -170,11 +181,13 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         .as_nanos() as u64)
         ^ ((std::process::id() as u64) << 40)
         | 1;
+    let vision_poses = args.poses == PoseSource::VisionSynthetic;
     let plan_wire = PlanWire {
         run: run_id,
         experiment_toml: formation::experiment::to_toml(&file),
         lockstep,
         deadline_us,
+        vision_poses,
     };
     let plan_msg = plan_wire
         .encode()
@@ -237,6 +250,13 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         v
     };
     let mut plant = Some(spawn("plant-sim", &common(&[]), &logs)?);
+    let vision = if vision_poses {
+        let mut a = vec!["run".to_string(), "--synthetic".to_string()];
+        a.extend(common(&[]));
+        Some(spawn("vision", &a, &logs)?)
+    } else {
+        None
+    };
     let mut agents: Vec<Option<Proc>> = Vec::with_capacity(n);
     for k in 1..=n {
         agents.push(Some(spawn(
@@ -452,7 +472,12 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     for w in &wake_agents {
         let _ = w.notify();
     }
-    let mut procs: Vec<Proc> = agents.into_iter().flatten().chain(plant).collect();
+    let mut procs: Vec<Proc> = agents
+        .into_iter()
+        .flatten()
+        .chain(plant)
+        .chain(vision)
+        .collect();
     let t_stop = Instant::now();
     while !procs.is_empty() && t_stop.elapsed() < Duration::from_secs(3) {
         procs.retain_mut(|p| matches!(p.child.try_wait(), Ok(None)));

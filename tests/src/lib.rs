@@ -94,6 +94,13 @@ pub fn shm_files(domain: &str) -> Vec<String> {
         .unwrap_or_default()
 }
 
+/// Removes what a test's processes left in the domain (after SIGKILLs, stale resources).
+pub fn cleanup(domain: &str) {
+    if let Ok(d) = wire::Domain::parse(domain) {
+        wire::remove_domain_leftovers(&d);
+    }
+}
+
 /// Pids of live processes whose command line mentions `needle`.
 pub fn pids_with(needle: &str) -> Vec<u32> {
     let mut out = Vec::new();

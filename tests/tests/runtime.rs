@@ -387,11 +387,9 @@ fn supervisor_killed() {
     sigkill(run.id());
     let mut run = run;
     let _ = run.wait();
-    assert!(
-        eventually(Duration::from_secs(1), || pids_with(&needle).is_empty()),
-        "orphans: {:?}",
-        pids_with(&needle)
-    );
+    let gone = eventually(Duration::from_secs(1), || pids_with(&needle).is_empty());
+    cleanup(&d);
+    assert!(gone, "orphans: {:?}", pids_with(&needle));
 }
 
 /// Ctrl-C on the supervisor stops every child, keeps the recording, leaves no shared memory.

@@ -6,6 +6,8 @@
 //! camera that renders what the camera would see of robots at known poses (for tests, demos
 //! and benchmarks without hardware), detection, and marker corners -> robot pose.
 
+pub mod live;
+
 use opencv::core::{self, Mat, Point2f, Scalar, Size, Vector};
 use opencv::prelude::*;
 use opencv::{aruco, calib3d, imgproc};
@@ -149,18 +151,39 @@ pub fn render(
             .iter()
             .map(|&(a, b)| Point2f::new(a, b))
             .collect();
-        let mtx = imgproc::get_perspective_transform(&src, &dst, core::DECOMP_LU)?;
-        let mut out = img.clone();
+        // Warp into the marker's bounding box only (the rest of the frame is untouched).
+        let (mut x0, mut y0, mut x1, mut y1) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
+        for p in dst.iter() {
+            x0 = x0.min(p.x);
+            y0 = y0.min(p.y);
+            x1 = x1.max(p.x);
+            y1 = y1.max(p.y);
+        }
+        let bx0 = (x0.floor() as i32 - 2).clamp(0, cam.width);
+        let by0 = (y0.floor() as i32 - 2).clamp(0, cam.height);
+        let bx1 = (x1.ceil() as i32 + 2).clamp(0, cam.width);
+        let by1 = (y1.ceil() as i32 + 2).clamp(0, cam.height);
+        if bx1 <= bx0 || by1 <= by0 {
+            continue; // outside the view
+        }
+        let local: Vector<Point2f> = dst
+            .iter()
+            .map(|p| Point2f::new(p.x - bx0 as f32, p.y - by0 as f32))
+            .collect();
+        let mtx = imgproc::get_perspective_transform(&src, &local, core::DECOMP_LU)?;
+        let rect = core::Rect::new(bx0, by0, bx1 - bx0, by1 - by0);
+        let mut roi = Mat::roi_mut(&mut img, rect)?;
+        let mut patch = roi.try_clone()?;
         imgproc::warp_perspective(
             &tile,
-            &mut out,
+            &mut patch,
             &mtx,
-            Size::new(cam.width, cam.height),
+            rect.size(),
             imgproc::INTER_AREA,
             core::BORDER_TRANSPARENT,
             Scalar::all(0.0),
         )?;
-        img = out;
+        patch.copy_to(&mut roi)?;
     }
     let mut blurred = Mat::default();
     if imp.blur_sigma_px > 0.0 {

@@ -19,6 +19,21 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// The camera in the loop: render the plant's ground truth, detect, publish the poses
+    Run {
+        /// Render frames from the plant's ground truth (the only source of this slice)
+        #[arg(long)]
+        synthetic: bool,
+        #[arg(long, default_value = "main")]
+        domain: String,
+        /// Exit when the parent process dies (set by `supervisor run` in lockstep mode)
+        #[arg(long)]
+        die_with_parent: bool,
+        #[arg(long, default_value_t = 0.8)]
+        blur: f64,
+        #[arg(long, default_value_t = 3.0)]
+        noise: f64,
+    },
     /// Detection time and pose accuracy on rendered frames of 4 robots at random poses
     Bench {
         /// Render the frames (the only source of this benchmark)
@@ -94,6 +109,27 @@ fn main() -> std::process::ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Cmd::Run {
+            synthetic,
+            domain,
+            die_with_parent,
+            blur,
+            noise,
+        } => {
+            if !synthetic {
+                return Err("run needs --synthetic (camera sources come in a later slice)".into());
+            }
+            if die_with_parent {
+                wire::die_with_parent();
+            }
+            vision::live::run(
+                &domain,
+                Imperfections {
+                    blur_sigma_px: blur,
+                    noise_sigma: noise,
+                },
+            )?;
+        }
         Cmd::Bench {
             synthetic,
             frames,

@@ -98,6 +98,21 @@ pub mod command_kind {
     pub const HOLD: u32 = 2;
 }
 
+/// Ground truth of robot i at the capture of sample `seq`, from the plant to a synthetic
+/// camera (`vision --synthetic`), which renders and measures it.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("fm::TruthV1")]
+#[repr(C)]
+pub struct TruthV1 {
+    pub version: u32,
+    pub robot: u32,
+    pub run: u64,
+    pub seq: u64,
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+}
+
 /// Agent i's wheel command for sample `seq`, echoing the pose's sequence number.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("fm::CommandV1")]
@@ -261,6 +276,9 @@ pub struct PlanWire {
     /// how long the plant waits for a live agent's command, and an agent for a live
     /// neighbour's state, in microseconds of wall time
     pub deadline_us: u64,
+    /// who publishes the poses agents read: the plant (`false`) or `vision --synthetic`
+    /// rendering the plant's ground truth (`true`)
+    pub vision_poses: bool,
 }
 
 /// An error decoding or validating something that came over the wire.
@@ -597,6 +615,14 @@ impl<'a> Services<'a> {
         let n = self.limits.n;
         self.event("fm/wake/plant", 2 * n + 8, 4)
     }
+    pub fn truth(&self) -> Result<PubSubFactory<Ipc, TruthV1, ()>, Err> {
+        let n = self.limits.n;
+        self.pubsub("fm/truth", 2, 4, 8 * n + 8, 0, true)
+    }
+    pub fn wake_vision(&self) -> Result<EventFactory<Ipc>, Err> {
+        let n = self.limits.n;
+        self.event("fm/wake/vision", 2 * n + 8, 4)
+    }
     pub fn wake_supervisor(&self) -> Result<EventFactory<Ipc>, Err> {
         let n = self.limits.n;
         self.event("fm/wake/supervisor", 2 * n + 8, 4)
@@ -879,6 +905,7 @@ mod tests {
             experiment_toml: "agents = 4\n".into(),
             lockstep: true,
             deadline_us: 50_000,
+            vision_poses: true,
         };
         let msg = p.encode().unwrap();
         assert_eq!(PlanWire::decode(&msg).unwrap(), p);
