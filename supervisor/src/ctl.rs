@@ -101,6 +101,13 @@ fn parse_topology(s: &str) -> Result<Topology, InputError> {
 
 pub fn run(domain: &str, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Error>> {
     let domain = Domain::parse(domain).map_err(|e| InputError(format!("--domain: {e}")))?;
+    let result = talk(&domain, cmd);
+    // If this was the last process of the domain (after `stop`), leave no files behind.
+    remove_domain_leftovers(&domain);
+    result
+}
+
+fn talk(domain: &Domain, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Error>> {
     let node = domain.node(&format!("ctl-{}", std::process::id()))?;
     let ex = Existing { node: &node };
     let missing = || InputError(format!("no running system in domain `{}`", domain.0));

@@ -153,4 +153,6 @@ fn malformed_messages_are_dropped_and_counted() {
     let a = std::fs::read(dir.path().join("m/samples.csv")).unwrap();
     let b = std::fs::read(dir.path().join("sim/samples.csv")).unwrap();
     assert!(a == b, "a malformed message changed the run");
+    drop(node);
+    cleanup(&d);
 }

@@ -360,6 +360,7 @@ fn supervisor_killed() {
         "{:?}",
         pids_with(&needle)
     );
+    cleanup(&d);
     // The recording up to the kill is on disk.
     let csv = std::fs::read_to_string(dir.path().join("rt/samples.csv")).unwrap();
     assert!(csv.lines().count() > 4 * 10);
