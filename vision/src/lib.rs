@@ -6,6 +6,7 @@
 //! camera that renders what the camera would see of robots at known poses (for tests, demos
 //! and benchmarks without hardware), detection, and marker corners -> robot pose.
 
+pub mod calib;
 pub mod live;
 
 use opencv::core::{self, Mat, Point2f, Scalar, Size, Vector};
@@ -369,4 +370,80 @@ pub fn wrap(a: f64) -> f64 {
     } else {
         t
     }
+}
+
+/// The path of frame k of an image sequence named by a printf pattern (`frames/%05d.png`).
+pub fn frame_path(pattern: &str, k: usize) -> Result<String> {
+    let start = pattern
+        .find('%')
+        .ok_or_else(|| format!("--input {pattern}: needs a %d or %05d for the frame number"))?;
+    let rest = &pattern[start + 1..];
+    let end = rest
+        .find('d')
+        .ok_or_else(|| format!("--input {pattern}: needs a %d or %05d for the frame number"))?;
+    let spec = &rest[..end];
+    let width: usize = if spec.is_empty() {
+        0
+    } else {
+        spec.trim_start_matches('0')
+            .parse()
+            .map_err(|_| format!("--input {pattern}: bad width `{spec}`"))?
+    };
+    Ok(format!(
+        "{}{:0width$}{}",
+        &pattern[..start],
+        k,
+        &rest[end + 1..],
+        width = width
+    ))
+}
+
+/// Measures every frame of an image sequence: one row per frame and robot,
+/// `frame,robot,seen,x,y,theta` (a robot not found is reported unseen, with empty fields).
+pub fn measure_sequence(pattern: &str, cal: &calib::Calibration) -> Result<String> {
+    let det = Detector::new(&cal.dictionary)?;
+    let mounts = cal.mounts();
+    let first = (0..2).find(|&k| {
+        frame_path(pattern, k)
+            .map(|p| std::path::Path::new(&p).exists())
+            .unwrap_or(false)
+    });
+    let Some(first) = first else {
+        return Err(format!("--input {pattern}: no frame 0 or 1 found").into());
+    };
+    let mut out = String::from("frame,robot,seen,x,y,theta\n");
+    let mut k = first;
+    loop {
+        let path = frame_path(pattern, k)?;
+        let p = std::path::Path::new(&path);
+        if !p.exists() {
+            break;
+        }
+        let img = calib::read_frame(p)?;
+        if img.cols() != cal.width || img.rows() != cal.height {
+            return Err(format!(
+                "{path}: {}x{} frame, the calibration is for {}x{}",
+                img.cols(),
+                img.rows(),
+                cal.width,
+                cal.height
+            )
+            .into());
+        }
+        let dets = det.detect(&img)?;
+        for (robot, m) in &mounts {
+            match dets.iter().find(|d| d.id == m.id) {
+                Some(d) => {
+                    let pose = pose_from_corners(&cal.image_to_floor, &d.corners, m);
+                    out.push_str(&format!(
+                        "{k},{robot},1,{},{},{}\n",
+                        pose.x, pose.y, pose.theta
+                    ));
+                }
+                None => out.push_str(&format!("{k},{robot},0,,,\n")),
+            }
+        }
+        k += 1;
+    }
+    Ok(out)
 }

@@ -19,6 +19,30 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// Fit the image -> floor map from a frame showing reference markers at known floor
+    /// positions; writes the calibration file and prints the reprojection error
+    Calibrate {
+        /// The frame (an image file)
+        #[arg(long)]
+        frame: std::path::PathBuf,
+        /// TOML: `dictionary`, `[[reference]] marker, floor = [x, y]` (>= 4), `[[robot]]`
+        #[arg(long)]
+        reference: std::path::PathBuf,
+        /// Where to write the calibration
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
+    /// Measure a recorded image sequence (replay): one CSV row per frame and robot
+    Poses {
+        /// printf pattern of the frames, e.g. frames/%05d.png
+        #[arg(long)]
+        input: String,
+        #[arg(long)]
+        calibration: std::path::PathBuf,
+        /// CSV output (default: standard output)
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+    },
     /// The camera in the loop: render the plant's ground truth, detect, publish the poses
     Run {
         /// Render frames from the plant's ground truth (the only source of this slice)
@@ -109,6 +133,34 @@ fn main() -> std::process::ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Cmd::Calibrate {
+            frame,
+            reference,
+            out,
+        } => {
+            let c = vision::calib::calibrate(&frame, &reference)?;
+            c.save(&out)?;
+            println!(
+                "calibrated {}x{} from {}: reprojection error {:.3} mm; wrote {}",
+                c.width,
+                c.height,
+                frame.display(),
+                c.reprojection_error_m * 1e3,
+                out.display()
+            );
+        }
+        Cmd::Poses {
+            input,
+            calibration,
+            out,
+        } => {
+            let cal = vision::calib::Calibration::load(&calibration)?;
+            let csv = measure_sequence(&input, &cal)?;
+            match out {
+                Some(p) => std::fs::write(&p, csv).map_err(|e| format!("{}: {e}", p.display()))?,
+                None => print!("{csv}"),
+            }
+        }
         Cmd::Run {
             synthetic,
             domain,

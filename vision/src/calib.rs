@@ -1,0 +1,182 @@
+//! The calibration file (TOML): the map from image to floor, the dictionary, and which marker
+//! sits where on which robot. `vision calibrate` writes it from a frame of reference markers
+//! at known floor positions.
+
+use crate::{fit_homography, Detector, MarkerMount, H3};
+use opencv::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotMarker {
+    /// robot number, from 1
+    pub robot: usize,
+    /// ArUco id on it
+    pub marker: i32,
+    /// printed black square, metres
+    pub side_m: f64,
+    /// marker centre from the wheel-axis centre, robot frame (x forward, y left), metres
+    pub offset: [f64; 2],
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Calibration {
+    pub width: i32,
+    pub height: i32,
+    pub dictionary: String,
+    /// floor (metres) = H image (pixels), homogeneous, row-major
+    pub image_to_floor: [[f64; 3]; 3],
+    /// RMS distance on the floor between the reference points and their fitted images
+    pub reprojection_error_m: f64,
+    pub robot: Vec<RobotMarker>,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReferencePoint {
+    pub marker: i32,
+    pub floor: [f64; 2],
+}
+
+/// What `vision calibrate` reads: reference markers at known floor positions, and the robots.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Reference {
+    pub dictionary: String,
+    pub reference: Vec<ReferencePoint>,
+    pub robot: Vec<RobotMarker>,
+}
+
+fn read_toml<T: for<'de> Deserialize<'de>>(path: &Path) -> crate::Result<T> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+    toml::from_str(&text).map_err(|e| {
+        let at = e.span().map_or(String::new(), |s| {
+            let line = text[..s.start.min(text.len())].matches('\n').count() + 1;
+            format!(" (line {line})")
+        });
+        format!("{}{at}: {}", path.display(), e.message().trim()).into()
+    })
+}
+
+impl Calibration {
+    pub fn load(path: &Path) -> crate::Result<Calibration> {
+        let c: Calibration = read_toml(path)?;
+        let bad = |k: &str, why: &str| -> crate::Result<Calibration> {
+            Err(format!("{}: key `{k}`: {why}", path.display()).into())
+        };
+        if c.width <= 0 || c.height <= 0 {
+            return bad("width", "the image size must be positive");
+        }
+        if !c.image_to_floor.iter().flatten().all(|x| x.is_finite()) {
+            return bad("image_to_floor", "must be finite numbers");
+        }
+        let h = &c.image_to_floor;
+        let det = h[0][0] * (h[1][1] * h[2][2] - h[1][2] * h[2][1])
+            - h[0][1] * (h[1][0] * h[2][2] - h[1][2] * h[2][0])
+            + h[0][2] * (h[1][0] * h[2][1] - h[1][1] * h[2][0]);
+        if det.abs() < 1e-300 {
+            return bad("image_to_floor", "is singular");
+        }
+        for (k, r) in c.robot.iter().enumerate() {
+            let side_ok = r.side_m.is_finite() && r.side_m > 0.0;
+            if r.robot == 0 || !side_ok || !r.offset.iter().all(|x| x.is_finite()) {
+                return bad(
+                    &format!("robot[{k}]"),
+                    "robot >= 1, side_m > 0 and a finite offset are needed",
+                );
+            }
+        }
+        crate::dictionary(&c.dictionary)
+            .map_err(|e| format!("{}: key `dictionary`: {e}", path.display()))?;
+        Ok(c)
+    }
+
+    pub fn save(&self, path: &Path) -> crate::Result<()> {
+        let text = toml::to_string(self)?;
+        let tmp = path.with_extension("toml.tmp");
+        std::fs::write(&tmp, text).map_err(|e| format!("{}: {e}", tmp.display()))?;
+        std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(())
+    }
+
+    pub fn mounts(&self) -> Vec<(usize, MarkerMount)> {
+        self.robot
+            .iter()
+            .map(|r| {
+                (
+                    r.robot,
+                    MarkerMount {
+                        id: r.marker,
+                        side_m: r.side_m,
+                        offset: (r.offset[0], r.offset[1]),
+                    },
+                )
+            })
+            .collect()
+    }
+}
+
+/// Fits the image -> floor map from a frame showing the reference markers.
+pub fn calibrate(frame: &Path, reference: &Path) -> crate::Result<Calibration> {
+    let r: Reference = read_toml(reference)?;
+    if r.reference.len() < 4 {
+        return Err(format!(
+            "{}: key `reference`: needs at least 4 points, got {}",
+            reference.display(),
+            r.reference.len()
+        )
+        .into());
+    }
+    let img = read_frame(frame)?;
+    let det = Detector::new(&r.dictionary)
+        .map_err(|e| format!("{}: key `dictionary`: {e}", reference.display()))?;
+    let found = det.detect(&img)?;
+    let mut image_pts = Vec::new();
+    let mut floor_pts = Vec::new();
+    let mut missing = Vec::new();
+    for p in &r.reference {
+        match found.iter().find(|d| d.id == p.marker) {
+            Some(d) => {
+                let cx = d.corners.iter().map(|c| c.0).sum::<f64>() / 4.0;
+                let cy = d.corners.iter().map(|c| c.1).sum::<f64>() / 4.0;
+                image_pts.push((cx, cy));
+                floor_pts.push((p.floor[0], p.floor[1]));
+            }
+            None => missing.push(p.marker),
+        }
+    }
+    if image_pts.len() < 4 {
+        return Err(format!(
+            "{}: reference markers {missing:?} not found; at least 4 are needed",
+            frame.display()
+        )
+        .into());
+    }
+    let (h, err): (H3, f64) = fit_homography(&image_pts, &floor_pts)?;
+    Ok(Calibration {
+        width: img.cols(),
+        height: img.rows(),
+        dictionary: r.dictionary,
+        image_to_floor: h,
+        reprojection_error_m: err,
+        robot: r.robot,
+    })
+}
+
+/// Reads one frame as 8-bit grey; an unreadable or undecodable file is an error naming it.
+pub fn read_frame(path: &Path) -> crate::Result<opencv::core::Mat> {
+    if !path.exists() {
+        return Err(format!("{}: no such frame", path.display()).into());
+    }
+    let s = path
+        .to_str()
+        .ok_or_else(|| format!("{}: not a UTF-8 path", path.display()))?;
+    let img = opencv::imgcodecs::imread(s, opencv::imgcodecs::IMREAD_GRAYSCALE)?;
+    if img.empty() {
+        return Err(format!("{}: cannot decode the image", path.display()).into());
+    }
+    Ok(img)
+}

@@ -1,0 +1,250 @@
+//! Calibration from a frame of reference markers, replay of an image sequence, bad inputs:
+//! through the real `vision` binary and real files.
+
+use std::path::Path;
+use std::process::Command;
+use vision::*;
+
+const ROBOTS: &str = "[[robot]]\nrobot = 1\nmarker = 1\nside_m = 0.1\noffset = [0.02, 0.0]\n\n[[robot]]\nrobot = 2\nmarker = 2\nside_m = 0.1\noffset = [0.02, 0.0]\n";
+
+fn write_frame(path: &Path, robots: &[(Pose, MarkerMount)], seed: i32) {
+    let cam = FloorCamera::paper_lab(0.0);
+    let det = Detector::new("DICT_4X4_50").unwrap();
+    let img = render(
+        &cam,
+        det.dictionary(),
+        robots,
+        &Imperfections {
+            blur_sigma_px: 0.8,
+            noise_sigma: 3.0,
+        },
+        seed,
+    )
+    .unwrap();
+    assert!(
+        opencv::imgcodecs::imwrite(path.to_str().unwrap(), &img, &opencv::core::Vector::new())
+            .unwrap()
+    );
+}
+
+fn vision(args: &[&str], cwd: &Path) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_vision"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .unwrap()
+}
+
+fn refs() -> Vec<(i32, (f64, f64))> {
+    vec![
+        (40, (-1.6, -0.8)),
+        (41, (1.6, -0.8)),
+        (42, (1.6, 0.8)),
+        (43, (-1.6, 0.8)),
+        (44, (0.0, 0.9)),
+    ]
+}
+
+fn calibrate_in(dir: &Path) {
+    let robots: Vec<(Pose, MarkerMount)> = refs()
+        .iter()
+        .map(|&(id, (x, y))| {
+            (
+                Pose { x, y, theta: 0.3 },
+                MarkerMount {
+                    id,
+                    side_m: 0.15,
+                    offset: (0.0, 0.0),
+                },
+            )
+        })
+        .collect();
+    write_frame(&dir.join("ref.png"), &robots, 1);
+    let mut r = String::from("dictionary = \"DICT_4X4_50\"\n\n");
+    for (id, (x, y)) in refs() {
+        r.push_str(&format!(
+            "[[reference]]\nmarker = {id}\nfloor = [{x}, {y}]\n\n"
+        ));
+    }
+    r.push_str(ROBOTS);
+    std::fs::write(dir.join("reference.toml"), r).unwrap();
+    let o = vision(
+        &[
+            "calibrate",
+            "--frame",
+            "ref.png",
+            "--reference",
+            "reference.toml",
+            "--out",
+            "calib.toml",
+        ],
+        dir,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// Truth: the synthetic camera's own map (floor -> image); calibration must find its inverse.
+#[test]
+fn calibration_from_reference_markers_recovers_the_camera_map() {
+    let dir = tempfile::tempdir().unwrap();
+    calibrate_in(dir.path());
+    let cal = calib::Calibration::load(&dir.path().join("calib.toml")).unwrap();
+    assert!(
+        cal.reprojection_error_m < 1e-3,
+        "{} m",
+        cal.reprojection_error_m
+    );
+    let truth = invert(&FloorCamera::paper_lab(0.0).floor_to_image);
+    for &(u, v) in &[(100.0, 100.0), (640.0, 360.0), (1200.0, 650.0)] {
+        let (a, b) = (apply(&cal.image_to_floor, (u, v)), apply(&truth, (u, v)));
+        assert!(
+            (a.0 - b.0).hypot(a.1 - b.1) < 2e-3,
+            "pixel ({u}, {v}): {a:?} vs {b:?}"
+        );
+    }
+}
+
+/// Replaying a recorded sequence gives the same poses every time, and they are the rendered
+/// ones (truth) to within the accuracy of detection.
+#[test]
+fn replay_of_an_image_sequence_is_repeatable_and_accurate() {
+    let dir = tempfile::tempdir().unwrap();
+    calibrate_in(dir.path());
+    std::fs::create_dir(dir.path().join("frames")).unwrap();
+    let mount = |id| MarkerMount {
+        id,
+        side_m: 0.1,
+        offset: (0.02, 0.0),
+    };
+    let truth: Vec<[Pose; 2]> = (0..4)
+        .map(|k| {
+            let t = k as f64 * 0.1;
+            [
+                Pose {
+                    x: 0.3 + t,
+                    y: -0.2,
+                    theta: 0.1 + t,
+                },
+                Pose {
+                    x: -0.8,
+                    y: 0.4 - t,
+                    theta: 3.1,
+                },
+            ]
+        })
+        .collect();
+    for (k, p) in truth.iter().enumerate() {
+        write_frame(
+            &dir.path().join(format!("frames/{k:05}.png")),
+            &[(p[0], mount(1)), (p[1], mount(2))],
+            k as i32,
+        );
+    }
+    let run = || {
+        let o = vision(
+            &[
+                "poses",
+                "--input",
+                "frames/%05d.png",
+                "--calibration",
+                "calib.toml",
+            ],
+            dir.path(),
+        );
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8(o.stdout).unwrap()
+    };
+    let a = run();
+    assert_eq!(a, run(), "replay differs");
+    let rows: Vec<Vec<String>> = a
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    assert_eq!(rows.len(), 8);
+    for r in rows {
+        let (k, robot): (usize, usize) = (r[0].parse().unwrap(), r[1].parse().unwrap());
+        assert_eq!(r[2], "1");
+        let t = truth[k][robot - 1];
+        let (x, y): (f64, f64) = (r[3].parse().unwrap(), r[4].parse().unwrap());
+        assert!(
+            (x - t.x).hypot(y - t.y) < 3e-3,
+            "frame {k} robot {robot}: ({x}, {y}) vs {t:?}"
+        );
+    }
+}
+
+/// A corrupt calibration file, a corrupt frame, a missing sequence: a clear error naming the
+/// file, exit code 2, no crash.
+#[test]
+fn bad_inputs_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    calibrate_in(dir.path());
+    std::fs::write(
+        dir.path().join("bad.toml"),
+        "width = 1280\nheight = \"tall\"\n",
+    )
+    .unwrap();
+    let o = vision(
+        &[
+            "poses",
+            "--input",
+            "f/%05d.png",
+            "--calibration",
+            "bad.toml",
+        ],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("bad.toml") && e.contains("line 2"), "{e}");
+
+    std::fs::create_dir(dir.path().join("f")).unwrap();
+    std::fs::copy(dir.path().join("ref.png"), dir.path().join("f/00000.png")).unwrap();
+    std::fs::write(dir.path().join("f/00001.png"), b"not a png at all").unwrap();
+    let o = vision(
+        &[
+            "poses",
+            "--input",
+            "f/%05d.png",
+            "--calibration",
+            "calib.toml",
+        ],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("f/00001.png") && e.contains("cannot decode"),
+        "{e}"
+    );
+
+    let o = vision(
+        &[
+            "poses",
+            "--input",
+            "nothing/%05d.png",
+            "--calibration",
+            "calib.toml",
+        ],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no frame"));
+
+    let o = vision(
+        &[
+            "calibrate",
+            "--frame",
+            "missing.png",
+            "--reference",
+            "reference.toml",
+            "--out",
+            "x.toml",
+        ],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("missing.png"));
+    assert!(!dir.path().join("x.toml").exists());
+}
