@@ -240,6 +240,11 @@ impl Detector {
         let mut params = aruco::DetectorParameters::create()?;
         params.set_corner_refinement_method(aruco::CORNER_REFINE_CONTOUR);
         params.set_adaptive_thresh_constant(15.0);
+        // One adaptive-threshold pass with a 13 px window instead of OpenCV's three (3, 13,
+        // 23 px): the markers here are 30-45 px across, which the 13 px window segments well.
+        params.set_adaptive_thresh_win_size_min(13);
+        params.set_adaptive_thresh_win_size_max(13);
+        params.set_adaptive_thresh_win_size_step(10);
         Ok(Detector { dict, params })
     }
 
