@@ -82,22 +82,8 @@ fn run(args: &Args) -> Result<(), Err> {
     let (n, run) = (plan.n, pw.run);
     let svc = Services::new(&node, n);
 
-    let pose_pubs: Vec<_> = (1..=n)
-        .map(|i| {
-            svc.pose(i)?
-                .publisher_builder()
-                .create()
-                .or_wire("pose publisher")
-        })
-        .collect::<Result<Vec<_>, Err>>()?;
-    let wake_agents: Vec<_> = (1..=n)
-        .map(|i| {
-            svc.wake_agent(i)?
-                .notifier_builder()
-                .create()
-                .or_wire("notifier")
-        })
-        .collect::<Result<Vec<_>, Err>>()?;
+    let pose_pubs = svc.pose_publishers()?;
+    let wake_agents = svc.agent_notifiers()?;
     let commands = svc
         .commands()?
         .subscriber_builder()

@@ -232,14 +232,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         .notifier_builder()
         .create()
         .or_wire("wake")?;
-    let wake_agents: Vec<_> = (1..=n)
-        .map(|i| {
-            svc.wake_agent(i)?
-                .notifier_builder()
-                .create()
-                .or_wire("wake")
-        })
-        .collect::<Result<Vec<_>, Box<dyn std::error::Error>>>()?;
+    let wake_agents = svc.agent_notifiers()?;
 
     let common = |extra: &[String]| -> Vec<String> {
         let mut v = vec!["--domain".to_string(), domain.0.clone()];

@@ -46,17 +46,8 @@ pub fn run(domain: &str, imp: Imperfections) -> Result<(), Err> {
         .subscriber_builder()
         .create()
         .or_wire("control")?;
-    let pose_pubs: Vec<_> = (1..=n)
-        .map(|i| svc.pose(i)?.publisher_builder().create().or_wire("pose"))
-        .collect::<Result<Vec<_>, Err>>()?;
-    let wake_agents: Vec<_> = (1..=n)
-        .map(|i| {
-            svc.wake_agent(i)?
-                .notifier_builder()
-                .create()
-                .or_wire("wake")
-        })
-        .collect::<Result<Vec<_>, Err>>()?;
+    let pose_pubs = svc.pose_publishers()?;
+    let wake_agents = svc.agent_notifiers()?;
     let cam = FloorCamera::paper_lab(0.0);
     let inv = invert(&cam.floor_to_image);
     let det = Detector::new("DICT_4X4_50")?;

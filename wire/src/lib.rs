@@ -615,6 +615,32 @@ impl<'a> Services<'a> {
         let n = self.limits.n;
         self.event("fm/wake/plant", 2 * n + 8, 4)
     }
+    /// A notifier for every agent's wake-up event (robot i at index i - 1).
+    pub fn agent_notifiers(&self) -> Result<Vec<iceoryx2::port::notifier::Notifier<Ipc>>, Err> {
+        (1..=self.limits.n)
+            .map(|i| {
+                self.wake_agent(i)?
+                    .notifier_builder()
+                    .create()
+                    .or_wire("wake notifier")
+            })
+            .collect()
+    }
+
+    /// A publisher on every robot's pose service (robot i at index i - 1).
+    pub fn pose_publishers(
+        &self,
+    ) -> Result<Vec<iceoryx2::port::publisher::Publisher<Ipc, PoseV1, ()>>, Err> {
+        (1..=self.limits.n)
+            .map(|i| {
+                self.pose(i)?
+                    .publisher_builder()
+                    .create()
+                    .or_wire("pose publisher")
+            })
+            .collect()
+    }
+
     pub fn truth(&self) -> Result<PubSubFactory<Ipc, TruthV1, ()>, Err> {
         let n = self.limits.n;
         self.pubsub("fm/truth", 2, 4, 8 * n + 8, 0, true)
