@@ -244,7 +244,12 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     };
     let mut plant = Some(spawn("plant-sim", &common(&[]), &logs)?);
     let vision = if vision_poses {
-        let mut a = vec!["run".to_string(), "--synthetic".to_string()];
+        let mut a = vec![
+            "run".to_string(),
+            "--synthetic".to_string(),
+            "--report".to_string(),
+            dir.join("vision.json").to_string_lossy().into_owned(),
+        ];
         a.extend(common(&[]));
         Some(spawn("vision", &a, &logs)?)
     } else {
@@ -551,6 +556,13 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     extra.insert("samples_recorded".into(), json!(k_done));
     extra.insert("late_agent_samples".into(), json!(late_total));
     extra.insert("wall_s".into(), json!(wall_s));
+    if vision_poses {
+        // The camera's pose error against the ground truth it rendered.
+        let v = std::fs::read(dir.join("vision.json"))
+            .ok()
+            .and_then(|b| serde_json::from_slice::<Value>(&b).ok());
+        extra.insert("vision".into(), v.unwrap_or(Value::Null));
+    }
     if k_done == 0 {
         return Err(format!("no sample was recorded (see {}/)", logs.display()).into());
     }

@@ -53,5 +53,11 @@ fn set1_through_the_synthetic_camera_stays_within_2_mm() {
     let csv = std::fs::read_to_string(dir.path().join("v/samples.csv")).unwrap();
     let unseen = csv.lines().skip(1).filter(|l| l.ends_with(",0")).count();
     assert_eq!(unseen, 0, "{unseen} robot-samples without a detection");
+    // The recording has the camera's pose error against the ground truth it rendered.
+    let cam = &v["vision"];
+    assert!(cam["position_rms_m"].as_f64().unwrap() < 1.5e-3, "{cam}");
+    assert!(cam["heading_rms_deg"].as_f64().unwrap() < 0.5, "{cam}");
+    assert_eq!(cam["missed"], 0);
+    assert_eq!(cam["found"], 4 * 1885);
     assert!(shm_files(&d).is_empty());
 }

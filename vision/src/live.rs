@@ -22,7 +22,40 @@ pub fn mount(robot: usize) -> MarkerMount {
     }
 }
 
-pub fn run(domain: &str, imp: Imperfections) -> Result<(), Err> {
+/// Pose error of the measurements against the ground truth they were rendered from.
+#[derive(Default)]
+struct Errors {
+    pos_sq: f64,
+    head_sq: f64,
+    found: u64,
+    missed: u64,
+}
+
+impl Errors {
+    fn json(&self) -> String {
+        let n = self.found.max(1) as f64;
+        format!(
+            "{{\"position_rms_m\": {}, \"heading_rms_deg\": {}, \"found\": {}, \"missed\": {}}}\n",
+            (self.pos_sq / n).sqrt(),
+            (self.head_sq / n).sqrt().to_degrees(),
+            self.found,
+            self.missed
+        )
+    }
+}
+
+/// Runs the camera in the loop; with `report`, writes the pose error against ground truth
+/// there (JSON) when the run ends.
+pub fn run(domain: &str, imp: Imperfections, report: Option<&std::path::Path>) -> Result<(), Err> {
+    let mut errors = Errors::default();
+    let r = run_loop(domain, imp, &mut errors);
+    if let Some(p) = report {
+        std::fs::write(p, errors.json()).map_err(|e| format!("{}: {e}", p.display()))?;
+    }
+    r
+}
+
+fn run_loop(domain: &str, imp: Imperfections, errors: &mut Errors) -> Result<(), Err> {
     let domain = Domain::parse(domain)?;
     let node = domain.node("vision")?;
     let Some(pw) = wait_for_plan(&node, Duration::from_secs(30))? else {
@@ -107,6 +140,10 @@ pub fn run(domain: &str, imp: Imperfections) -> Result<(), Err> {
             p.t = k as f64 * dt;
             if let Some(d) = dets.iter().find(|d| d.id == m.id) {
                 let pose = pose_from_corners(&inv, &d.corners, &m);
+                let truth = &robots[i].0;
+                errors.found += 1;
+                errors.pos_sq += (pose.x - truth.x).powi(2) + (pose.y - truth.y).powi(2);
+                errors.head_sq += crate::wrap(pose.theta - truth.theta).powi(2);
                 let tr = &mut track[i];
                 tr.push((k, pose));
                 if tr.len() > 3 {
@@ -124,6 +161,9 @@ pub fn run(domain: &str, imp: Imperfections) -> Result<(), Err> {
                 p.pos[1] = pose.y;
                 p.theta = pose.theta;
                 p.speed = speed;
+            }
+            if p.seen == 0 {
+                errors.missed += 1;
             }
             let _ = pose_pubs[i].send_copy(p);
             let _ = wake_agents[i].notify();

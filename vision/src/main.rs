@@ -57,6 +57,9 @@ enum Cmd {
         blur: f64,
         #[arg(long, default_value_t = 3.0)]
         noise: f64,
+        /// Write the pose error against ground truth here (JSON) at the end
+        #[arg(long)]
+        report: Option<std::path::PathBuf>,
     },
     /// Detection time and pose accuracy on rendered frames of 4 robots at random poses
     Bench {
@@ -167,6 +170,7 @@ fn run(cli: Cli) -> Result<()> {
             die_with_parent,
             blur,
             noise,
+            report,
         } => {
             if !synthetic {
                 return Err("run needs --synthetic (camera sources come in a later slice)".into());
@@ -180,6 +184,7 @@ fn run(cli: Cli) -> Result<()> {
                     blur_sigma_px: blur,
                     noise_sigma: noise,
                 },
+                report.as_deref(),
             )?;
         }
         Cmd::Bench {
