@@ -168,11 +168,20 @@ fn run(args: &Args) -> Result<(), Err> {
 
     // Start-up: every agent says hello once it is subscribed; until then no frame is sent.
     let t_start = std::time::Instant::now();
-    while !robots.iter().all(|r| r.hello) && t_start.elapsed() < STARTUP {
+    // With the synthetic camera, it too must be listening before the first truth goes out.
+    let mut vision_ready = !pw.vision_poses;
+    while !(robots.iter().all(|r| r.hello) && vision_ready) && t_start.elapsed() < STARTUP {
         if node.wait(Duration::from_millis(2)).is_err() {
             return Ok(());
         }
-        drain_status(&status_sub, run, n, &mut robots, &mut malformed);
+        drain_status(
+            &status_sub,
+            run,
+            n,
+            &mut robots,
+            &mut malformed,
+            &mut vision_ready,
+        );
         if drain_control(
             &control_sub,
             run,
@@ -196,37 +205,36 @@ fn run(args: &Args) -> Result<(), Err> {
         if node.wait(Duration::ZERO).is_err() || stop {
             break;
         }
-        if !pw.lockstep {
-            // Real time: sample k goes out at clock0 + k * period.
-            let due = period * k as u32;
-            while clock0.elapsed() < due {
-                let left = due.saturating_sub(clock0.elapsed());
-                let _ = wake.timed_wait(|_| {}, left.min(Duration::from_millis(5)));
-                if drain_control(
-                    &control_sub,
-                    run,
-                    n,
-                    &mut robots,
-                    &mut stop,
-                    Some(k),
-                    &control_pub,
-                    &wake_agents,
-                ) {
-                    break;
-                }
-            }
-        }
-        drain_status(&status_sub, run, n, &mut robots, &mut malformed);
-        if drain_control(
-            &control_sub,
+        // Control (and, in real time, the wait until sample k is due: clock0 + k * period).
+        drain_status(
+            &status_sub,
             run,
             n,
             &mut robots,
-            &mut stop,
-            Some(k),
-            &control_pub,
-            &wake_agents,
-        ) {
+            &mut malformed,
+            &mut vision_ready,
+        );
+        let due = period * k as u32;
+        loop {
+            if drain_control(
+                &control_sub,
+                run,
+                n,
+                &mut robots,
+                &mut stop,
+                Some(k),
+                &control_pub,
+                &wake_agents,
+            ) {
+                break;
+            }
+            let left = due.saturating_sub(clock0.elapsed());
+            if pw.lockstep || left.is_zero() {
+                break;
+            }
+            let _ = wake.timed_wait(|_| {}, left.min(Duration::from_millis(5)));
+        }
+        if stop {
             break;
         }
 
@@ -439,12 +447,22 @@ fn run(args: &Args) -> Result<(), Err> {
     Ok(())
 }
 
-fn drain_status(sub: &Subscriber, run: u64, n: usize, robots: &mut [Robot], malformed: &mut u64) {
+fn drain_status(
+    sub: &Subscriber,
+    run: u64,
+    n: usize,
+    robots: &mut [Robot],
+    malformed: &mut u64,
+    vision: &mut bool,
+) {
     while let Ok(Some(s)) = sub.receive() {
         let st = *s;
         if st.version != WIRE_VERSION || st.run != run {
             *malformed += 1;
             continue;
+        }
+        if st.kind == status_kind::VISION {
+            *vision = true;
         }
         if st.kind == status_kind::AGENT && st.robot >= 1 && st.robot as usize <= n {
             let r = &mut robots[st.robot as usize - 1];

@@ -81,6 +81,17 @@ fn run_loop(domain: &str, imp: Imperfections, errors: &mut Errors) -> Result<(),
         .or_wire("control")?;
     let pose_pubs = svc.pose_publishers()?;
     let wake_agents = svc.agent_notifiers()?;
+    // Hello: the plant sends no truth before the camera listens.
+    let status = svc
+        .status()?
+        .publisher_builder()
+        .create()
+        .or_wire("status")?;
+    let mut hello = zero_status();
+    hello.kind = status_kind::VISION;
+    hello.run = run;
+    hello.agents = n as u32;
+    status.send_copy(hello).or_wire("status send")?;
     let cam = FloorCamera::paper_lab(0.0);
     let inv = invert(&cam.floor_to_image);
     let det = Detector::new("DICT_4X4_50")?;
@@ -88,6 +99,7 @@ fn run_loop(domain: &str, imp: Imperfections, errors: &mut Errors) -> Result<(),
     let mut frame: Vec<Option<TruthV1>> = vec![None; n];
     let mut track: Vec<Vec<(u64, Pose)>> = vec![Vec::new(); n];
     let mut seq: Option<u64> = None;
+    let mut listening = false;
     loop {
         if node.wait(Duration::ZERO).is_err() {
             return Ok(());
@@ -108,8 +120,14 @@ fn run_loop(domain: &str, imp: Imperfections, errors: &mut Errors) -> Result<(),
                 frame.iter_mut().for_each(|f| *f = None);
             }
             frame[t.robot as usize - 1] = Some(t);
+            listening = true;
         }
         let (Some(k), true) = (seq, frame.iter().all(|f| f.is_some())) else {
+            if !listening {
+                // Until the first truth arrives, repeat the hello (the plant may have
+                // subscribed after the first one).
+                let _ = status.send_copy(hello);
+            }
             let _ = wake.timed_wait(|_| {}, Duration::from_millis(50));
             continue;
         };

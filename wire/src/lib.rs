@@ -185,6 +185,8 @@ pub struct RecordV1 {
 pub mod status_kind {
     pub const AGENT: u32 = 1;
     pub const PLANT: u32 = 2;
+    /// the synthetic camera, once it listens to the ground truth
+    pub const VISION: u32 = 3;
 }
 
 /// Periodic status of a process (and its final one, with `exiting = 1`).
