@@ -88,6 +88,9 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         restart_policy: RestartPolicy::Never,
         deadline_ms: None,
         poses: run::PoseSource::Plant,
+        camera_lens: false,
+        record_frames: None,
+        replay: None,
         quiet: true,
     };
     let rep = run::run(&ra)?;

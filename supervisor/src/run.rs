@@ -32,6 +32,7 @@ pub enum RestartPolicy {
 pub enum PoseSource {
     Plant,
     VisionSynthetic,
+    VisionReplay,
 }
 
 #[derive(Args, Debug, Clone)]
@@ -61,11 +62,22 @@ pub struct RunArgs {
     /// 20 in real time)
     #[arg(long)]
     pub deadline_ms: Option<u64>,
-    /// Who measures the robots: the plant's own camera model (`plant`), or `vision-synthetic`:
+    /// Who measures the robots: the plant's own camera model (`plant`); `vision-synthetic`:
     /// the vision process renders the plant's ground truth as the overhead camera would see
-    /// it and detects the markers (the closed loop through real detection)
+    /// it and detects the markers (the closed loop through real detection); `vision-replay`:
+    /// the vision process detects the frames of a recorded run (--replay)
     #[arg(long, value_enum, default_value = "plant")]
     pub poses: PoseSource,
+    /// (vision-synthetic) see the floor through a typical webcam lens, tilted 2e-2/m
+    #[arg(long)]
+    pub camera_lens: bool,
+    /// (vision-synthetic) record the camera's frames: a lossless video (.mkv/.avi) or a printf
+    /// pattern of PNG files, with the camera's calibration beside them
+    #[arg(long)]
+    pub record_frames: Option<String>,
+    /// (vision-replay) the recorded frames to replay
+    #[arg(long)]
+    pub replay: Option<String>,
     /// (for `bench`) print nothing
     #[arg(skip)]
     pub quiet: bool,
@@ -92,6 +104,27 @@ fn parse_fault(s: &str) -> Result<(usize, f64), String> {
         return Err(format!("need a robot >= 1 and a time >= 0, got {s}"));
     }
     Ok((k, t))
+}
+
+/// The last line a child wrote to its log (its error, when it failed).
+fn last_line(log: &Path) -> String {
+    std::fs::read_to_string(log)
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .rev()
+                .find(|l| !l.trim().is_empty())
+                .map(str::to_string)
+        })
+        .unwrap_or_else(|| format!("see {}", log.display()))
+}
+
+/// A path as the children (which run elsewhere) must be given it.
+fn absolute(p: &str) -> String {
+    match std::path::absolute(p) {
+        Ok(a) => a.to_string_lossy().into_owned(),
+        Err(_) => p.to_string(),
+    }
 }
 
 /// Where the other binaries are: beside this one.
@@ -181,7 +214,36 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         .as_nanos() as u64)
         ^ ((std::process::id() as u64) << 40)
         | 1;
-    let vision_poses = args.poses == PoseSource::VisionSynthetic;
+    let vision_poses = args.poses != PoseSource::Plant;
+    match (
+        args.poses,
+        &args.replay,
+        &args.record_frames,
+        args.camera_lens,
+    ) {
+        (PoseSource::VisionReplay, None, _, _) => {
+            return Err(Box::new(InputError(
+                "--poses vision-replay needs --replay FRAMES".into(),
+            )))
+        }
+        (PoseSource::VisionSynthetic, Some(_), _, _) => {
+            return Err(Box::new(InputError(
+                "--replay is for --poses vision-replay".into(),
+            )))
+        }
+        (PoseSource::VisionReplay | PoseSource::Plant, _, Some(_), _)
+        | (PoseSource::VisionReplay | PoseSource::Plant, _, _, true) => {
+            return Err(Box::new(InputError(
+                "--record-frames and --camera-lens are for --poses vision-synthetic".into(),
+            )))
+        }
+        (PoseSource::Plant, Some(_), _, _) => {
+            return Err(Box::new(InputError(
+                "--replay is for --poses vision-replay".into(),
+            )))
+        }
+        _ => {}
+    }
     let plan_wire = PlanWire {
         run: run_id,
         experiment_toml: formation::experiment::to_toml(&file),
@@ -243,13 +305,22 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         v
     };
     let mut plant = Some(spawn("plant-sim", &common(&[]), &logs)?);
-    let vision = if vision_poses {
+    let mut vision = if vision_poses {
         let mut a = vec![
             "run".to_string(),
-            "--synthetic".to_string(),
             "--report".to_string(),
             dir.join("vision.json").to_string_lossy().into_owned(),
         ];
+        match &args.replay {
+            Some(r) => a.extend(["--replay".to_string(), absolute(r)]),
+            None => a.push("--synthetic".into()),
+        }
+        if let Some(r) = &args.record_frames {
+            a.extend(["--record".to_string(), absolute(r)]);
+        }
+        if args.camera_lens {
+            a.extend(["--lens", "--tilt", "0.02"].map(String::from));
+        }
         a.extend(common(&[]));
         Some(spawn("vision", &a, &logs)?)
     } else {
@@ -289,6 +360,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         args.restart.iter().map(|&(k, t)| (k, t, false)).collect();
     let mut last_plan = Instant::now();
     let mut interrupted = false;
+    let mut vision_failed: Option<String> = None;
     let mut plant_done_at: Option<Instant> = None;
     let t_wall = Instant::now();
     let mut request = 0u64;
@@ -449,6 +521,17 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         if samples.len() >= n * exp.samples {
             break;
         }
+        if let Some(v) = vision.as_mut() {
+            // The camera is the only pose source: without it the run cannot go on.
+            if let Some(st) = v.child.try_wait()? {
+                vision = None;
+                vision_failed = Some(format!(
+                    "vision exited ({st}) at sample time {t:.2} s: {}",
+                    last_line(&logs.join("vision.log"))
+                ));
+                break;
+            }
+        }
         if let Some(p) = plant.as_mut() {
             if p.child.try_wait()?.is_some() {
                 plant = None;
@@ -563,8 +646,25 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             .and_then(|b| serde_json::from_slice::<Value>(&b).ok());
         extra.insert("vision".into(), v.unwrap_or(Value::Null));
     }
+    drop((
+        plan_pub,
+        record_sub,
+        status_sub,
+        control_sub,
+        control_pub,
+        control,
+        wake,
+        wake_plant,
+        wake_agents,
+    ));
+    drop(node);
+    remove_domain_leftovers(&domain);
     if k_done == 0 {
-        return Err(format!("no sample was recorded (see {}/)", logs.display()).into());
+        return Err(match vision_failed {
+            Some(v) => v,
+            None => format!("no sample was recorded (see {}/)", logs.display()),
+        }
+        .into());
     }
     let m = metrics::compute(&exp_out, &rec);
     output::write_run(&dir, &exp_out, &rec, &m, Some(extra), true)
@@ -599,21 +699,11 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             dir.display()
         );
     }
-    drop((
-        plan_pub,
-        record_sub,
-        status_sub,
-        control_sub,
-        control_pub,
-        control,
-        wake,
-        wake_plant,
-        wake_agents,
-    ));
-    drop(node);
-    remove_domain_leftovers(&domain);
     if interrupted {
         return Err("interrupted: stopped every process and wrote what was recorded".into());
+    }
+    if let Some(v) = vision_failed {
+        return Err(format!("{v} (wrote what was recorded)").into());
     }
     Ok(report)
 }

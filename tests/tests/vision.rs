@@ -61,3 +61,176 @@ fn set1_through_the_synthetic_camera_stays_within_2_mm() {
     assert_eq!(cam["found"], 4 * 1885);
     assert!(shm_files(&d).is_empty());
 }
+
+fn vision(args: &[&str], cwd: &std::path::Path) -> std::process::Output {
+    std::process::Command::new(bin("vision"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("vision runs")
+}
+
+/// A run through the synthetic camera (webcam lens, perspective) records its frames as a
+/// lossless video with the camera's calibration beside it. Truth: the recorded run itself.
+/// Replaying the video through `vision` in step with the plant gives the same run again, byte
+/// for byte, and the offline replay (`vision poses`) finds every marker in every frame.
+#[test]
+fn a_recorded_run_replays_from_its_video_to_the_same_run() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let (d1, d2) = (domain("rec"), domain("replay"));
+    let common = ["run", "-e", "set1", "--duration", "2", "--noise", "off"];
+    let rec = [
+        &common[..],
+        &[
+            "--poses",
+            "vision-synthetic",
+            "--camera-lens",
+            "--record-frames",
+            "cam.mkv",
+            "--domain",
+            &d1,
+            "--out",
+            "a",
+        ],
+    ]
+    .concat();
+    let o = supervisor(&rec, dir.path());
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(dir.path().join("cam.toml").exists(), "calibration beside");
+    let rep = [
+        &common[..],
+        &[
+            "--poses",
+            "vision-replay",
+            "--replay",
+            "cam.mkv",
+            "--domain",
+            &d2,
+            "--out",
+            "b",
+        ],
+    ]
+    .concat();
+    let o = supervisor(&rep, dir.path());
+    assert!(o.status.success(), "{}", text(&o));
+    let read = |p: &str| std::fs::read(dir.path().join(p)).unwrap();
+    assert!(
+        read("a/samples.csv") == read("b/samples.csv"),
+        "replay differs"
+    );
+    let (a, b) = (
+        summary(&dir.path().join("a")),
+        summary(&dir.path().join("b")),
+    );
+    assert_eq!(a["vision"], b["vision"]);
+    assert_eq!(a["vision"]["missed"], 0);
+    assert!(a["vision"]["position_rms_m"].as_f64().unwrap() < 1.5e-3);
+    let o = vision(
+        &["poses", "--input", "cam.mkv", "--calibration", "cam.toml"],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let csv = String::from_utf8(o.stdout).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    let frames = a["samples_recorded"].as_u64().unwrap() as usize;
+    assert_eq!(rows.len(), 4 * frames, "4 robots x {frames} frames");
+    assert!(rows.iter().all(|r| r.split(',').nth(2) == Some("1")));
+    assert!(shm_files(&d1).is_empty() && shm_files(&d2).is_empty());
+}
+
+/// A missing camera, a device that is not a camera, a corrupt video, a corrupt calibration:
+/// each is a clear error naming it and a non-zero exit, while the system running in the
+/// domain carries on untouched (every agent answers every sample, none is lost). A replay of
+/// a missing recording stops `supervisor run` with the camera's error.
+#[test]
+fn bad_camera_sources_are_clear_errors_and_the_agents_carry_on() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("badcam");
+    let run = spawn_supervisor(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--duration",
+            "4",
+            "--realtime",
+            "--domain",
+            &d,
+            "--out",
+            "r",
+        ],
+        dir.path(),
+    );
+    let p = dir.path();
+    let cal = p.join("cal.toml");
+    std::fs::write(
+        &cal,
+        "width = 1280\nheight = 720\ndictionary = \"DICT_4X4_50\"\n\
+         image_to_floor = [[0.0032258, 0.0, -2.0645], [0.0, -0.0032258, 1.1613], [0.0, 0.0, 1.0]]\n\
+         reprojection_error_m = 0.0\n\n[[robot]]\nrobot = 1\nmarker = 1\nside_m = 0.1\noffset = [0.02, 0.0]\n",
+    )
+    .unwrap();
+    std::fs::write(p.join("corrupt.mkv"), vec![0x5au8; 4096]).unwrap();
+    std::fs::write(p.join("bad.toml"), "width = 1280\nheight = \"tall\"\n").unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(800));
+    let cases: [(&[&str], &[&str]); 4] = [
+        (
+            &["--camera", "/dev/video99", "--calibration", "cal.toml"],
+            &["/dev/video99", "no such device"],
+        ),
+        (
+            &["--camera", "/dev/null", "--calibration", "cal.toml"],
+            &["/dev/null", "cannot open"],
+        ),
+        (
+            &["--video", "corrupt.mkv", "--calibration", "cal.toml"],
+            &["corrupt.mkv", "cannot open"],
+        ),
+        (
+            &["--video", "corrupt.mkv", "--calibration", "bad.toml"],
+            &["bad.toml", "line 2"],
+        ),
+    ];
+    for (args, needles) in cases {
+        let a = [&["run", "--domain", &d][..], args].concat();
+        let o = vision(&a, p);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o));
+        let err = String::from_utf8_lossy(&o.stderr);
+        for n in needles {
+            assert!(err.contains(n), "{args:?}: `{n}` not in: {err}");
+        }
+    }
+    let o = run.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&p.join("r"));
+    assert!(events(&s, "agent-lost").is_empty(), "{}", s["events"]);
+    let samples = s["samples_recorded"].as_u64().unwrap();
+    for m in s["messages"].as_array().unwrap() {
+        assert_eq!(m["poses"], samples, "{m}");
+    }
+    let o = supervisor(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--poses",
+            "vision-replay",
+            "--replay",
+            "missing.mkv",
+            "--domain",
+            &d,
+            "--out",
+            "m",
+        ],
+        p,
+    );
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("missing.mkv") && err.contains("no such file"),
+        "{err}"
+    );
+    assert!(shm_files(&d).is_empty(), "{:?}", shm_files(&d));
+}

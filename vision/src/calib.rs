@@ -2,7 +2,7 @@
 //! sits where on which robot. `vision calibrate` writes it from a frame of reference markers
 //! at known floor positions.
 
-use crate::{fit_homography, Detector, MarkerMount, H3};
+use crate::{fit_homography, Detector, FloorMap, Lens, MarkerMount, H3};
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -26,11 +26,16 @@ pub struct Calibration {
     pub width: i32,
     pub height: i32,
     pub dictionary: String,
-    /// floor (metres) = H image (pixels), homogeneous, row-major
+    /// floor (metres) = H ideal image (pixels, after the lens is undone), homogeneous,
+    /// row-major
     pub image_to_floor: [[f64; 3]; 3],
     /// RMS distance on the floor between the reference points and their fitted images
     pub reprojection_error_m: f64,
     pub robot: Vec<RobotMarker>,
+    /// The camera's intrinsics and distortion (from OpenCV's calibrateCamera); none: an ideal
+    /// pinhole
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lens: Option<Lens>,
 }
 
 #[derive(Clone, Debug, PartialEq, Deserialize)]
@@ -47,6 +52,9 @@ pub struct Reference {
     pub dictionary: String,
     pub reference: Vec<ReferencePoint>,
     pub robot: Vec<RobotMarker>,
+    /// Optional intrinsics and distortion: the reference points are undistorted before the fit
+    #[serde(default)]
+    pub lens: Option<Lens>,
 }
 
 fn read_toml<T: for<'de> Deserialize<'de>>(path: &Path) -> crate::Result<T> {
@@ -91,6 +99,10 @@ impl Calibration {
         }
         crate::dictionary(&c.dictionary)
             .map_err(|e| format!("{}: key `dictionary`: {e}", path.display()))?;
+        if let Some(l) = &c.lens {
+            l.check()
+                .map_err(|e| format!("{}: key `lens`: {e}", path.display()))?;
+        }
         Ok(c)
     }
 
@@ -100,6 +112,13 @@ impl Calibration {
         std::fs::write(&tmp, text).map_err(|e| format!("{}: {e}", tmp.display()))?;
         std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))?;
         Ok(())
+    }
+
+    pub fn floor_map(&self) -> FloorMap {
+        FloorMap {
+            lens: self.lens.clone(),
+            image_to_floor: self.image_to_floor,
+        }
     }
 
     pub fn mounts(&self) -> Vec<(usize, MarkerMount)> {
@@ -130,6 +149,10 @@ pub fn calibrate(frame: &Path, reference: &Path) -> crate::Result<Calibration> {
         )
         .into());
     }
+    if let Some(l) = &r.lens {
+        l.check()
+            .map_err(|e| format!("{}: key `lens`: {e}", reference.display()))?;
+    }
     let img = read_frame(frame)?;
     let det = Detector::new(&r.dictionary)
         .map_err(|e| format!("{}: key `dictionary`: {e}", reference.display()))?;
@@ -140,9 +163,13 @@ pub fn calibrate(frame: &Path, reference: &Path) -> crate::Result<Calibration> {
     for p in &r.reference {
         match found.iter().find(|d| d.id == p.marker) {
             Some(d) => {
-                let cx = d.corners.iter().map(|c| c.0).sum::<f64>() / 4.0;
-                let cy = d.corners.iter().map(|c| c.1).sum::<f64>() / 4.0;
-                image_pts.push((cx, cy));
+                let ideal = match &r.lens {
+                    Some(l) => l.undistort(&d.corners)?,
+                    None => d.corners.to_vec(),
+                };
+                image_pts.push(crate::marker_centre(&[
+                    ideal[0], ideal[1], ideal[2], ideal[3],
+                ]));
                 floor_pts.push((p.floor[0], p.floor[1]));
             }
             None => missing.push(p.marker),
@@ -163,6 +190,7 @@ pub fn calibrate(frame: &Path, reference: &Path) -> crate::Result<Calibration> {
         image_to_floor: h,
         reprojection_error_m: err,
         robot: r.robot,
+        lens: r.lens,
     })
 }
 

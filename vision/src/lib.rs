@@ -7,7 +7,11 @@
 //! and benchmarks without hardware), detection, and marker corners -> robot pose.
 
 pub mod calib;
+pub mod capture;
+pub mod lens;
 pub mod live;
+
+pub use lens::Lens;
 
 use opencv::core::{self, Mat, Point2f, Scalar, Size, Vector};
 use opencv::prelude::*;
@@ -37,25 +41,74 @@ pub fn invert(h: &H3) -> H3 {
     m.map(|r| r.map(|x| x / det))
 }
 
-/// The camera: image size and the map from floor metres to image pixels.
-#[derive(Clone, Debug, PartialEq)]
+/// The synthetic camera: image size, the map from floor metres to ideal (pinhole) pixels, and
+/// optionally a lens that distorts them (with the maps that render through it).
+#[derive(Clone)]
 pub struct FloorCamera {
     pub width: i32,
     pub height: i32,
-    /// floor (x right, y up, metres) -> image (u right, v down, pixels)
+    /// floor (x right, y up, metres) -> ideal image (u right, v down, pixels)
     pub floor_to_image: H3,
+    lens: Option<(Lens, Mat, Mat)>,
 }
+
+/// How far outside the frame the ideal image is rendered before a barrel lens pulls it in.
+const LENS_MARGIN: i32 = 160;
 
 impl FloorCamera {
     /// The paper's lab: 1280x720 over 4.13 m x 2.32 m (310 px/m), floor origin at the image
-    /// centre, camera straight above. `tilt` adds perspective (0 = none; 1e-2 is mild).
+    /// centre, camera straight above. `tilt` (1/m) adds perspective: the scale changes by
+    /// `tilt` per metre along x (0 = none; 2e-2 is a camera a degree or so off vertical).
     pub fn paper_lab(tilt: f64) -> FloorCamera {
         let s = 310.0;
         FloorCamera {
             width: 1280,
             height: 720,
             floor_to_image: [[s, 0.0, 640.0], [0.0, -s, 360.0], [tilt, 0.0, 1.0]],
+            lens: None,
         }
+    }
+
+    /// The same camera seen through `lens` (builds the render maps once: ~0.1 s at 720p).
+    pub fn with_lens(mut self, lens: Lens) -> Result<FloorCamera> {
+        lens.check()?;
+        let (mx, my) = lens.render_maps(self.width, self.height, LENS_MARGIN as f64)?;
+        self.lens = Some((lens, mx, my));
+        Ok(self)
+    }
+
+    pub fn lens(&self) -> Option<&Lens> {
+        self.lens.as_ref().map(|l| &l.0)
+    }
+
+    /// The exact measurement map of this camera (what a perfect calibration gives).
+    pub fn floor_map(&self) -> FloorMap {
+        FloorMap {
+            lens: self.lens().cloned(),
+            image_to_floor: invert(&self.floor_to_image),
+        }
+    }
+}
+
+/// The measurement's map from image pixels to the floor: undo the lens (if any), then the
+/// homography from ideal pixels to floor metres.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FloorMap {
+    pub lens: Option<Lens>,
+    pub image_to_floor: H3,
+}
+
+impl FloorMap {
+    /// The robot's pose from its marker's detected corners (see [`pose_from_corners`]).
+    pub fn pose(&self, corners: &[(f64, f64); 4], mount: &MarkerMount) -> Result<Pose> {
+        let ideal = match &self.lens {
+            None => *corners,
+            Some(l) => {
+                let u = l.undistort(corners)?;
+                [u[0], u[1], u[2], u[3]]
+            }
+        };
+        Ok(pose_from_corners(&self.image_to_floor, &ideal, mount))
     }
 }
 
@@ -103,6 +156,9 @@ pub fn dictionary(name: &str) -> Result<core::Ptr<aruco::Dictionary>> {
     Ok(aruco::get_predefined_dictionary(d)?)
 }
 
+/// The floor's grey level in rendered frames.
+const FLOOR_GREY: f64 = 110.0;
+
 /// What the synthetic camera adds to a perfect rendering.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Imperfections {
@@ -121,34 +177,64 @@ pub fn render(
     imp: &Imperfections,
     seed: i32,
 ) -> Result<Mat> {
-    let mut img =
-        Mat::new_rows_cols_with_default(cam.height, cam.width, core::CV_8UC1, Scalar::all(110.0))?;
+    // Through a lens the ideal image is drawn on a canvas `LENS_MARGIN` wider on each side
+    // (a barrel lens shows more than the ideal frame), then remapped to the sensor.
+    let m0 = if cam.lens.is_some() { LENS_MARGIN } else { 0 };
+    let (cw, ch) = (cam.width + 2 * m0, cam.height + 2 * m0);
+    let mut img = Mat::new_rows_cols_with_default(ch, cw, core::CV_8UC1, Scalar::all(FLOOR_GREY))?;
     // Marker image: the black square with its bits, inside a white quiet zone of one cell
-    // (4x4 bits + 2 border cells = 6 cells; quiet zone 1 cell each side: 8 cells in all).
+    // (4x4 bits + 2 border cells = 6 cells; quiet zone 1 cell each side), inside a ring of
+    // floor grey one cell wide, so that the warp interpolates the white/floor edge like every
+    // other edge (warping the white edge itself against the untouched frame aliases it into
+    // one-pixel steps, which a marker near an axis-aligned heading can lose its quiet zone to).
     let cell = 40;
     let bits = dict.marker_size() + 2;
     for (pose, m) in robots {
         let mut marker = Mat::default();
         aruco::draw_marker(dict, m.id, cell * bits, &mut marker, 1)?;
-        let side = cell * (bits + 2);
+        let side = cell * (bits + 4);
         let mut tile =
-            Mat::new_rows_cols_with_default(side, side, core::CV_8UC1, Scalar::all(255.0))?;
+            Mat::new_rows_cols_with_default(side, side, core::CV_8UC1, Scalar::all(FLOOR_GREY))?;
+        let quiet = cell * (bits + 2);
+        let mut white = Mat::roi_mut(&mut tile, core::Rect::new(cell, cell, quiet, quiet))?;
+        white.set_to(&Scalar::all(255.0), &core::no_array())?;
         let mut roi = Mat::roi_mut(
             &mut tile,
-            core::Rect::new(cell, cell, cell * bits, cell * bits),
+            core::Rect::new(2 * cell, 2 * cell, cell * bits, cell * bits),
         )?;
         marker.copy_to(&mut roi)?;
-        let scale = (bits + 2) as f64 / bits as f64;
+        let scale = (bits + 4) as f64 / bits as f64;
         let corners = marker_floor_corners(pose, m, scale);
         let dst: Vector<Point2f> = corners
             .iter()
             .map(|&p| {
                 let (u, v) = apply(&cam.floor_to_image, p);
-                Point2f::new(u as f32, v as f32)
+                Point2f::new((u + m0 as f64) as f32, (v + m0 as f64) as f32)
             })
             .collect();
-        let s = side as f32;
-        let src: Vector<Point2f> = [(0.0, 0.0), (s, 0.0), (s, s), (0.0, s)]
+        // Shrink the tile to about its size in the frame first (a box filter: INTER_AREA), so
+        // that the warp samples it about one to one; warping the 40 px cells straight down
+        // point-samples the edges into one-pixel steps.
+        let edge = (0..4)
+            .map(|k| {
+                let (a, b) = (dst.get(k).unwrap(), dst.get((k + 1) % 4).unwrap());
+                (a.x - b.x).hypot(a.y - b.y)
+            })
+            .fold(0.0f32, f32::max);
+        let t = (edge.ceil() as i32 + 1).clamp(8, side);
+        let mut small = Mat::default();
+        imgproc::resize(
+            &tile,
+            &mut small,
+            Size::new(t, t),
+            0.0,
+            0.0,
+            imgproc::INTER_AREA,
+        )?;
+        let tile = small;
+        // The tile's outer edges (pixel centres at 0..t-1) are at -0.5 and t - 0.5.
+        let (lo, hi) = (-0.5f32, t as f32 - 0.5);
+        let src: Vector<Point2f> = [(lo, lo), (hi, lo), (hi, hi), (lo, hi)]
             .iter()
             .map(|&(a, b)| Point2f::new(a, b))
             .collect();
@@ -160,10 +246,10 @@ pub fn render(
             x1 = x1.max(p.x);
             y1 = y1.max(p.y);
         }
-        let bx0 = (x0.floor() as i32 - 2).clamp(0, cam.width);
-        let by0 = (y0.floor() as i32 - 2).clamp(0, cam.height);
-        let bx1 = (x1.ceil() as i32 + 2).clamp(0, cam.width);
-        let by1 = (y1.ceil() as i32 + 2).clamp(0, cam.height);
+        let bx0 = (x0.floor() as i32 - 2).clamp(0, cw);
+        let by0 = (y0.floor() as i32 - 2).clamp(0, ch);
+        let bx1 = (x1.ceil() as i32 + 2).clamp(0, cw);
+        let by1 = (y1.ceil() as i32 + 2).clamp(0, ch);
         if bx1 <= bx0 || by1 <= by0 {
             continue; // outside the view
         }
@@ -180,11 +266,24 @@ pub fn render(
             &mut patch,
             &mtx,
             rect.size(),
-            imgproc::INTER_AREA,
+            imgproc::INTER_LINEAR,
             core::BORDER_TRANSPARENT,
             Scalar::all(0.0),
         )?;
         patch.copy_to(&mut roi)?;
+    }
+    if let Some((_, mx, my)) = &cam.lens {
+        let mut sensor = Mat::default();
+        imgproc::remap(
+            &img,
+            &mut sensor,
+            mx,
+            my,
+            imgproc::INTER_CUBIC,
+            core::BORDER_CONSTANT,
+            Scalar::all(FLOOR_GREY),
+        )?;
+        img = sensor;
     }
     let mut blurred = Mat::default();
     if imp.blur_sigma_px > 0.0 {
@@ -220,8 +319,10 @@ pub fn render(
 }
 
 /// The detector with the settings chosen here: corner refinement CONTOUR, adaptive threshold
-/// constant 15 (OpenCV's defaults take about 28 ms on a noisy 720p frame; these about 4 ms at
-/// the same accuracy, see `vision bench`).
+/// constant 10 and one 13 px window (OpenCV's defaults take about 12 ms on a noisy 720p frame
+/// here; these about 1.6 ms, and are more accurate: see `vision bench --opencv-defaults`).
+/// The constant was 15 first; 10 loses no marker in 24,000 through a webcam lens where 15
+/// lost one in 4,000 (a marker near an axis-aligned heading).
 pub struct Detector {
     dict: core::Ptr<aruco::Dictionary>,
     params: core::Ptr<aruco::DetectorParameters>,
@@ -239,7 +340,7 @@ impl Detector {
         let dict = dictionary(dictionary_name)?;
         let mut params = aruco::DetectorParameters::create()?;
         params.set_corner_refinement_method(aruco::CORNER_REFINE_CONTOUR);
-        params.set_adaptive_thresh_constant(15.0);
+        params.set_adaptive_thresh_constant(10.0);
         // One adaptive-threshold pass with a 13 px window instead of OpenCV's three (3, 13,
         // 23 px): the markers here are 30-45 px across, which the 13 px window segments well.
         params.set_adaptive_thresh_win_size_min(13);
@@ -323,6 +424,23 @@ pub fn pose_from_corners(
     }
 }
 
+/// The image of a marker's centre: where its diagonals cross (exact under any homography,
+/// unlike the mean of the corners).
+pub fn marker_centre(c: &[(f64, f64); 4]) -> (f64, f64) {
+    // c0 + s (c2 - c0) = c1 + t (c3 - c1)
+    let (d1, d2) = (
+        (c[2].0 - c[0].0, c[2].1 - c[0].1),
+        (c[3].0 - c[1].0, c[3].1 - c[1].1),
+    );
+    let den = d1.0 * d2.1 - d1.1 * d2.0;
+    if den.abs() < 1e-12 {
+        return ((c[0].0 + c[2].0) / 2.0, (c[0].1 + c[2].1) / 2.0);
+    }
+    let (bx, by) = (c[1].0 - c[0].0, c[1].1 - c[0].1);
+    let s = (bx * d2.1 - by * d2.0) / den;
+    (c[0].0 + s * d1.0, c[0].1 + s * d1.1)
+}
+
 /// A homography from point pairs (least squares over all of them, at least four), and the
 /// RMS reprojection error in the target plane's units.
 pub fn fit_homography(from: &[(f64, f64)], to: &[(f64, f64)]) -> Result<(H3, f64)> {
@@ -403,31 +521,18 @@ pub fn frame_path(pattern: &str, k: usize) -> Result<String> {
     ))
 }
 
-/// Measures every frame of an image sequence: one row per frame and robot,
-/// `frame,robot,seen,x,y,theta` (a robot not found is reported unseen, with empty fields).
+/// Measures every frame of an image sequence (printf pattern) or a video file: one row per
+/// frame and robot, `frame,robot,seen,x,y,theta` (a robot not found is reported unseen, with
+/// empty fields).
 pub fn measure_sequence(pattern: &str, cal: &calib::Calibration) -> Result<String> {
     let det = Detector::new(&cal.dictionary)?;
+    let map = cal.floor_map();
     let mounts = cal.mounts();
-    let first = (0..2).find(|&k| {
-        frame_path(pattern, k)
-            .map(|p| std::path::Path::new(&p).exists())
-            .unwrap_or(false)
-    });
-    let Some(first) = first else {
-        return Err(format!("--input {pattern}: no frame 0 or 1 found").into());
-    };
     let mut out = String::from("frame,robot,seen,x,y,theta\n");
-    let mut k = first;
-    loop {
-        let path = frame_path(pattern, k)?;
-        let p = std::path::Path::new(&path);
-        if !p.exists() {
-            break;
-        }
-        let img = calib::read_frame(p)?;
+    let mut row = |name: &str, k: usize, img: &Mat| -> Result<()> {
         if img.cols() != cal.width || img.rows() != cal.height {
             return Err(format!(
-                "{path}: {}x{} frame, the calibration is for {}x{}",
+                "{name}: {}x{} frame, the calibration is for {}x{}",
                 img.cols(),
                 img.rows(),
                 cal.width,
@@ -435,11 +540,11 @@ pub fn measure_sequence(pattern: &str, cal: &calib::Calibration) -> Result<Strin
             )
             .into());
         }
-        let dets = det.detect(&img)?;
+        let dets = det.detect(img)?;
         for (robot, m) in &mounts {
             match dets.iter().find(|d| d.id == m.id) {
                 Some(d) => {
-                    let pose = pose_from_corners(&cal.image_to_floor, &d.corners, m);
+                    let pose = map.pose(&d.corners, m)?;
                     out.push_str(&format!(
                         "{k},{robot},1,{},{},{}\n",
                         pose.x, pose.y, pose.theta
@@ -448,6 +553,38 @@ pub fn measure_sequence(pattern: &str, cal: &calib::Calibration) -> Result<Strin
                 None => out.push_str(&format!("{k},{robot},0,,,\n")),
             }
         }
+        Ok(())
+    };
+    if !pattern.contains('%') {
+        // A video file, through videoio.
+        let mut cap = capture::Capture::file(pattern)?;
+        while let Some(f) = cap.next_frame()? {
+            row(
+                &format!("{pattern} frame {}", f.index),
+                f.index as usize,
+                &f.image,
+            )?;
+        }
+        return Ok(out);
+    }
+    // An image sequence, file by file, so that a corrupt frame is named.
+    let first = (0..2).find(|&k| {
+        frame_path(pattern, k)
+            .map(|p| std::path::Path::new(&p).exists())
+            .unwrap_or(false)
+    });
+    let Some(first) = first else {
+        return Err(format!("--input {pattern}: no frame 0 or 1 found").into());
+    };
+    let mut k = first;
+    loop {
+        let path = frame_path(pattern, k)?;
+        let p = std::path::Path::new(&path);
+        if !p.exists() {
+            break;
+        }
+        let img = calib::read_frame(p)?;
+        row(&path, k, &img)?;
         k += 1;
     }
     Ok(out)

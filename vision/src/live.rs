@@ -1,25 +1,52 @@
-//! `vision run --synthetic`: the camera in the loop. Per sample, takes the plant's ground
-//! truth, renders the frame the overhead camera would see, detects the markers and publishes
-//! what it measured as the agents' poses (the same messages `plant-sim` publishes otherwise).
+//! `vision run`: the camera as the system's pose source. It publishes the same pose messages
+//! `plant-sim` publishes otherwise, so the agents cannot tell the two apart.
+//!
+//! Two ways to run:
+//! - In step with the plant (`--synthetic`, `--replay`): `plant-sim` publishes each sample's
+//!   ground truth instead of poses; per sample, the camera renders that truth as the overhead
+//!   camera would see it (synthetic) or takes the recorded frame of that sample (replay),
+//!   detects the markers and publishes what it measured. The pose error against the ground
+//!   truth goes into the report. A synthetic run can record its frames (`--record`) with the
+//!   exact calibration of its camera beside them; replaying them gives the same run again.
+//! - Free running (`--camera`, `--video`, `--input`): no plant; every frame of the source is
+//!   measured and published as the next sample, a camera at its own pace, a file at the plan's
+//!   rate.
 //!
 //! Velocity comes from the position track, as in the paper: the speed along the measured
 //! heading from a central difference over the last three frames, which lags one frame
 //! (33 ms at 30 Hz). Before three frames exist it uses the difference it has, and at the first
 //! frame the plan's initial speed. A robot not detected is published as not seen.
 
-use crate::{
-    invert, pose_from_corners, render, Detector, FloorCamera, Imperfections, MarkerMount, Pose,
-};
-use std::time::Duration;
+use crate::calib::Calibration;
+use crate::capture::{calibration_beside, Capture, Recorder};
+use crate::{render, Detector, FloorCamera, FloorMap, Imperfections, MarkerMount, Pose};
+use opencv::prelude::*;
+use std::time::{Duration, Instant};
 use wire::*;
 
-/// The mount of robot i's marker: id i (from 1), 0.10 m, 2 cm ahead of the wheel axis.
+/// The mount of robot i's marker in the synthetic camera: id i (from 1), 0.10 m, 2 cm ahead
+/// of the wheel axis.
 pub fn mount(robot: usize) -> MarkerMount {
     MarkerMount {
         id: robot as i32,
         side_m: 0.10,
         offset: (0.02, 0.0),
     }
+}
+
+/// Where the frames come from.
+pub enum Source {
+    /// Render the plant's ground truth with this camera.
+    Synthetic {
+        camera: FloorCamera,
+        imperfections: Imperfections,
+        /// Record the rendered frames here (video or image-sequence pattern)
+        record: Option<String>,
+    },
+    /// The recorded frames of a run, frame k for sample k, in step with the plant.
+    Replay(Capture, Calibration),
+    /// A camera or a file, free running.
+    Live(Capture, Calibration),
 }
 
 /// Pose error of the measurements against the ground truth they were rendered from.
@@ -44,18 +71,122 @@ impl Errors {
     }
 }
 
-/// Runs the camera in the loop; with `report`, writes the pose error against ground truth
-/// there (JSON) when the run ends.
-pub fn run(domain: &str, imp: Imperfections, report: Option<&std::path::Path>) -> Result<(), Err> {
+/// Frame -> per-robot pose messages: detection, the floor map, the velocity filter.
+struct Measurer {
+    det: Detector,
+    map: FloorMap,
+    /// (robot index from 0, its marker)
+    mounts: Vec<(usize, MarkerMount)>,
+    track: Vec<Vec<(u64, Pose)>>,
+    initial_speed: Vec<f64>,
+    dt: f64,
+}
+
+impl Measurer {
+    fn new(
+        dictionary: &str,
+        map: FloorMap,
+        mounts: Vec<(usize, MarkerMount)>,
+        exp: &formation::experiment::Experiment,
+    ) -> Result<Measurer, Err> {
+        let n = exp.n;
+        Ok(Measurer {
+            det: Detector::new(dictionary)?,
+            map,
+            mounts,
+            track: vec![Vec::new(); n],
+            initial_speed: exp.initial.iter().map(|s| s.speed).collect(),
+            dt: 1.0 / exp.rate_hz,
+        })
+    }
+
+    /// One pose message per robot for sample `k` captured at `t` (unseen where no marker).
+    fn measure(&mut self, img: &Mat, k: u64, t: f64, run: u64) -> Result<Vec<PoseV1>, Err> {
+        let n = self.track.len();
+        let dets = self.det.detect(img)?;
+        let mut out = Vec::with_capacity(n);
+        for i in 0..n {
+            let mut p = zero_pose();
+            p.robot = (i + 1) as u32;
+            p.run = run;
+            p.seq = k;
+            p.capture_seq = k;
+            p.t = t;
+            let m = self.mounts.iter().find(|(r, _)| *r == i).map(|(_, m)| *m);
+            if let Some((m, d)) = m.and_then(|m| dets.iter().find(|d| d.id == m.id).map(|d| (m, d)))
+            {
+                let pose = self.map.pose(&d.corners, &m)?;
+                let tr = &mut self.track[i];
+                tr.push((k, pose));
+                if tr.len() > 3 {
+                    tr.remove(0);
+                }
+                let dt = self.dt;
+                let speed = match tr.as_slice() {
+                    [.., (k0, a), _, (k2, c)] if k2 - k0 == 2 => {
+                        along(a, c, pose.theta) / (2.0 * dt)
+                    }
+                    [.., (k1, b), (k2, c)] if k2 - k1 == 1 => along(b, c, pose.theta) / dt,
+                    _ => self.initial_speed[i],
+                };
+                p.seen = 1;
+                p.pos[0] = pose.x;
+                p.pos[1] = pose.y;
+                p.theta = pose.theta;
+                p.speed = speed;
+            }
+            out.push(p);
+        }
+        Ok(out)
+    }
+}
+
+/// Runs the camera; with `report`, writes the pose error against ground truth there (JSON)
+/// when the run ends (in step with the plant only: free running has no truth).
+pub fn run(domain: &str, source: Source, report: Option<&std::path::Path>) -> Result<(), Err> {
     let mut errors = Errors::default();
-    let r = run_loop(domain, imp, &mut errors);
+    let r = run_loop(domain, source, &mut errors);
     if let Some(p) = report {
         std::fs::write(p, errors.json()).map_err(|e| format!("{}: {e}", p.display()))?;
     }
     r
 }
 
-fn run_loop(domain: &str, imp: Imperfections, errors: &mut Errors) -> Result<(), Err> {
+/// The ports every mode uses.
+struct Ports<'a> {
+    node: &'a iceoryx2::node::Node<iceoryx2::service::ipc::Service>,
+    control: iceoryx2::port::subscriber::Subscriber<iceoryx2::service::ipc::Service, ControlV1, ()>,
+    poses: Vec<iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, PoseV1, ()>>,
+    wake_agents: Vec<iceoryx2::port::notifier::Notifier<iceoryx2::service::ipc::Service>>,
+    run: u64,
+}
+
+impl Ports<'_> {
+    /// Whether the system asked us to stop (or the node was told to end).
+    fn stopped(&self) -> Result<bool, Err> {
+        if self.node.wait(Duration::ZERO).is_err() {
+            return Ok(true);
+        }
+        while let Some(c) = self.control.receive().or_wire("control")? {
+            if c.version == WIRE_VERSION
+                && c.op == control_op::STOP
+                && (c.run == self.run || c.run == 0)
+            {
+                return Ok(true);
+            }
+        }
+        Ok(false)
+    }
+
+    fn publish(&self, poses: &[PoseV1]) {
+        for (i, p) in poses.iter().enumerate() {
+            let _ = self.poses[i].send_copy(*p);
+            let _ = self.wake_agents[i].notify();
+        }
+    }
+}
+
+fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Err> {
     let domain = Domain::parse(domain)?;
     let node = domain.node("vision")?;
     let Some(pw) = wait_for_plan(&node, Duration::from_secs(30))? else {
@@ -63,7 +194,86 @@ fn run_loop(domain: &str, imp: Imperfections, errors: &mut Errors) -> Result<(),
     };
     let exp = pw.experiment()?;
     let (n, run) = (exp.n, pw.run);
+    let in_step = !matches!(source, Source::Live(..));
+    if in_step && !pw.vision_poses {
+        return Err("the plan's plant publishes the poses itself (run the supervisor with --poses vision-synthetic or vision-replay)".into());
+    }
+    if !in_step && pw.vision_poses {
+        return Err(
+            "the plan expects the camera to follow the plant's truth (--synthetic or --replay)"
+                .into(),
+        );
+    }
     let svc = Services::new(&node, n);
+    let ports = Ports {
+        control: svc
+            .control()?
+            .subscriber_builder()
+            .create()
+            .or_wire("control")?,
+        poses: svc.pose_publishers()?,
+        wake_agents: svc.agent_notifiers()?,
+        run,
+        node: &node,
+    };
+    let mut measurer = match &source {
+        Source::Synthetic { camera, .. } => Measurer::new(
+            "DICT_4X4_50",
+            camera.floor_map(),
+            (0..n).map(|i| (i, mount(i + 1))).collect(),
+            &exp,
+        )?,
+        Source::Replay(_, cal) | Source::Live(_, cal) => Measurer::new(
+            &cal.dictionary,
+            cal.floor_map(),
+            cal.mounts()
+                .into_iter()
+                .filter(|(r, _)| (1..=n).contains(r))
+                .map(|(r, m)| (r - 1, m))
+                .collect(),
+            &exp,
+        )?,
+    };
+    match source {
+        Source::Live(cap, _) => free_run(&ports, cap, &mut measurer, exp.rate_hz),
+        source => in_step_with_plant(&svc, &ports, source, &mut measurer, errors, n),
+    }
+}
+
+/// Free running: every frame of the source is the next sample.
+fn free_run(
+    ports: &Ports<'_>,
+    mut cap: Capture,
+    measurer: &mut Measurer,
+    rate_hz: f64,
+) -> Result<(), Err> {
+    let start = Instant::now();
+    while !ports.stopped()? {
+        let Some(f) = cap.next_frame()? else {
+            eprintln!("vision: {}: end of the file after its frames", cap.name());
+            return Ok(());
+        };
+        let poses = measurer.measure(&f.image, f.index, f.t, ports.run)?;
+        ports.publish(&poses);
+        if !cap.is_live() {
+            // A file plays at the plan's rate, as the camera would have given it.
+            let due = start + Duration::from_secs_f64((f.index + 1) as f64 / rate_hz);
+            std::thread::sleep(due.saturating_duration_since(Instant::now()));
+        }
+    }
+    Ok(())
+}
+
+/// In step with the plant: per sample of ground truth, one frame measured and published.
+fn in_step_with_plant(
+    svc: &Services<'_>,
+    ports: &Ports<'_>,
+    source: Source,
+    measurer: &mut Measurer,
+    errors: &mut Errors,
+    n: usize,
+) -> Result<(), Err> {
+    let run = ports.run;
     let truth = svc
         .truth()?
         .subscriber_builder()
@@ -74,13 +284,6 @@ fn run_loop(domain: &str, imp: Imperfections, errors: &mut Errors) -> Result<(),
         .listener_builder()
         .create()
         .or_wire("wake")?;
-    let control = svc
-        .control()?
-        .subscriber_builder()
-        .create()
-        .or_wire("control")?;
-    let pose_pubs = svc.pose_publishers()?;
-    let wake_agents = svc.agent_notifiers()?;
     // Hello: the plant sends no truth before the camera listens.
     let status = svc
         .status()?
@@ -92,103 +295,149 @@ fn run_loop(domain: &str, imp: Imperfections, errors: &mut Errors) -> Result<(),
     hello.run = run;
     hello.agents = n as u32;
     status.send_copy(hello).or_wire("status send")?;
-    let cam = FloorCamera::paper_lab(0.0);
-    let inv = invert(&cam.floor_to_image);
-    let det = Detector::new("DICT_4X4_50")?;
-    let dt = 1.0 / exp.rate_hz;
-    let mut frame: Vec<Option<TruthV1>> = vec![None; n];
-    let mut track: Vec<Vec<(u64, Pose)>> = vec![Vec::new(); n];
-    let mut seq: Option<u64> = None;
-    let mut listening = false;
-    loop {
-        if node.wait(Duration::ZERO).is_err() {
-            return Ok(());
+
+    let (mut replay, mut synthetic, mut recorder) = (None, None, None);
+    match source {
+        Source::Synthetic {
+            camera,
+            imperfections,
+            record,
+        } => {
+            if let Some(path) = record {
+                let fps = 1.0 / measurer.dt;
+                recorder = Some(Recorder::create(&path, camera.width, camera.height, fps)?);
+                // The exact calibration of the camera that made the frames, for the replay.
+                let cal = Calibration {
+                    width: camera.width,
+                    height: camera.height,
+                    dictionary: "DICT_4X4_50".into(),
+                    image_to_floor: camera.floor_map().image_to_floor,
+                    reprojection_error_m: 0.0,
+                    robot: (1..=n)
+                        .map(|r| {
+                            let m = mount(r);
+                            crate::calib::RobotMarker {
+                                robot: r,
+                                marker: m.id,
+                                side_m: m.side_m,
+                                offset: [m.offset.0, m.offset.1],
+                            }
+                        })
+                        .collect(),
+                    lens: camera.lens().cloned(),
+                };
+                cal.save(&calibration_beside(&path))?;
+            }
+            synthetic = Some((camera, imperfections));
         }
-        while let Some(c) = control.receive().or_wire("control")? {
-            if c.version == WIRE_VERSION && c.op == control_op::STOP && (c.run == run || c.run == 0)
-            {
+        Source::Replay(cap, _) => replay = Some((cap, 0u64)),
+        Source::Live(..) => unreachable!("free running"),
+    }
+    let result = (|| -> Result<(), Err> {
+        let mut frame: Vec<Option<TruthV1>> = vec![None; n];
+        let mut seq: Option<u64> = None;
+        let mut listening = false;
+        let mut warned_end = false;
+        loop {
+            if ports.stopped()? {
                 return Ok(());
             }
-        }
-        while let Some(s) = truth.receive().or_wire("truth")? {
-            let t = *s;
-            if t.version != WIRE_VERSION || t.run != run || t.robot < 1 || t.robot as usize > n {
+            while let Some(s) = truth.receive().or_wire("truth")? {
+                let t = *s;
+                if t.version != WIRE_VERSION || t.run != run || t.robot < 1 || t.robot as usize > n
+                {
+                    continue;
+                }
+                if seq != Some(t.seq) {
+                    seq = Some(t.seq);
+                    frame.iter_mut().for_each(|f| *f = None);
+                }
+                frame[t.robot as usize - 1] = Some(t);
+                listening = true;
+            }
+            let (Some(k), true) = (seq, frame.iter().all(|f| f.is_some())) else {
+                if !listening {
+                    // Until the first truth arrives, repeat the hello (the plant may have
+                    // subscribed after the first one).
+                    let _ = status.send_copy(hello);
+                }
+                let _ = wake.timed_wait(|_| {}, Duration::from_millis(50));
                 continue;
-            }
-            if seq != Some(t.seq) {
-                seq = Some(t.seq);
-                frame.iter_mut().for_each(|f| *f = None);
-            }
-            frame[t.robot as usize - 1] = Some(t);
-            listening = true;
-        }
-        let (Some(k), true) = (seq, frame.iter().all(|f| f.is_some())) else {
-            if !listening {
-                // Until the first truth arrives, repeat the hello (the plant may have
-                // subscribed after the first one).
-                let _ = status.send_copy(hello);
-            }
-            let _ = wake.timed_wait(|_| {}, Duration::from_millis(50));
-            continue;
-        };
-        let robots: Vec<(Pose, MarkerMount)> = frame
-            .iter()
-            .enumerate()
-            .map(|(i, t)| {
-                let t = t.expect("complete frame");
-                (
+            };
+            let truths: Vec<Pose> = frame
+                .iter()
+                .map(|t| {
+                    let t = t.expect("complete frame");
                     Pose {
                         x: t.x,
                         y: t.y,
                         theta: t.theta,
-                    },
-                    mount(i + 1),
-                )
-            })
-            .collect();
-        let img = render(&cam, det.dictionary(), &robots, &imp, k as i32)?;
-        let dets = det.detect(&img)?;
-        for i in 0..n {
-            let m = mount(i + 1);
-            let mut p = zero_pose();
-            p.robot = (i + 1) as u32;
-            p.run = run;
-            p.seq = k;
-            p.capture_seq = k;
-            p.t = k as f64 * dt;
-            if let Some(d) = dets.iter().find(|d| d.id == m.id) {
-                let pose = pose_from_corners(&inv, &d.corners, &m);
-                let truth = &robots[i].0;
-                errors.found += 1;
-                errors.pos_sq += (pose.x - truth.x).powi(2) + (pose.y - truth.y).powi(2);
-                errors.head_sq += crate::wrap(pose.theta - truth.theta).powi(2);
-                let tr = &mut track[i];
-                tr.push((k, pose));
-                if tr.len() > 3 {
-                    tr.remove(0);
-                }
-                let speed = match tr.as_slice() {
-                    [.., (k0, a), _, (k2, c)] if k2 - k0 == 2 => {
-                        along(a, c, pose.theta) / (2.0 * dt)
                     }
-                    [.., (k1, b), (k2, c)] if k2 - k1 == 1 => along(b, c, pose.theta) / dt,
-                    _ => exp.initial[i].speed,
-                };
-                p.seen = 1;
-                p.pos[0] = pose.x;
-                p.pos[1] = pose.y;
-                p.theta = pose.theta;
-                p.speed = speed;
+                })
+                .collect();
+            let t = k as f64 * measurer.dt;
+            let poses = if let Some((camera, imp)) = &synthetic {
+                let robots: Vec<(Pose, MarkerMount)> = truths
+                    .iter()
+                    .enumerate()
+                    .map(|(i, p)| (*p, mount(i + 1)))
+                    .collect();
+                let img = render(camera, measurer.det.dictionary(), &robots, imp, k as i32)?;
+                if let Some(r) = recorder.as_mut() {
+                    r.write(&img)?;
+                }
+                measurer.measure(&img, k, t, run)?
+            } else {
+                let (cap, next) = replay.as_mut().expect("replay source");
+                // The recording's frame k is sample k (skip what came before this run's
+                // first sample).
+                let mut img = None;
+                while *next <= k {
+                    match cap.next_frame()? {
+                        Some(f) => {
+                            *next = f.index + 1;
+                            if f.index == k {
+                                img = Some(f.image);
+                            }
+                        }
+                        None => break,
+                    }
+                }
+                match img {
+                    Some(img) => measurer.measure(&img, k, t, run)?,
+                    None => {
+                        if !warned_end {
+                            eprintln!("vision: {}: no frame for sample {k}: the robots are reported unseen", cap.name());
+                            warned_end = true;
+                        }
+                        let empty = Mat::new_rows_cols_with_default(
+                            8,
+                            8,
+                            opencv::core::CV_8UC1,
+                            opencv::core::Scalar::all(0.0),
+                        )?;
+                        measurer.measure(&empty, k, t, run)?
+                    }
+                }
+            };
+            for (p, truth) in poses.iter().zip(&truths) {
+                if p.seen == 1 {
+                    errors.found += 1;
+                    errors.pos_sq += (p.pos[0] - truth.x).powi(2) + (p.pos[1] - truth.y).powi(2);
+                    errors.head_sq += crate::wrap(p.theta - truth.theta).powi(2);
+                } else {
+                    errors.missed += 1;
+                }
             }
-            if p.seen == 0 {
-                errors.missed += 1;
-            }
-            let _ = pose_pubs[i].send_copy(p);
-            let _ = wake_agents[i].notify();
+            ports.publish(&poses);
+            frame.iter_mut().for_each(|f| *f = None);
+            seq = None;
         }
-        frame.iter_mut().for_each(|f| *f = None);
-        seq = None;
+    })();
+    if let Some(r) = recorder {
+        r.finish()?;
     }
+    result
 }
 
 /// The displacement from `a` to `b` along the heading `theta`.

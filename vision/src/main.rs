@@ -1,5 +1,5 @@
-//! `vision`: the overhead camera as a process. This slice: the synthetic camera benchmark
-//! (`vision bench --synthetic`). Publishing poses over the wire is the next slice.
+//! `vision`: the overhead camera as a process (`run`), its calibration (`calibrate`), the
+//! replay of recorded frames to poses (`poses`) and the detection benchmark (`bench`).
 
 use clap::{Parser, Subcommand};
 use rand_chacha::rand_core::{Rng, SeedableRng};
@@ -32,9 +32,9 @@ enum Cmd {
         #[arg(long)]
         out: std::path::PathBuf,
     },
-    /// Measure a recorded image sequence (replay): one CSV row per frame and robot
+    /// Measure a recorded image sequence or video (replay): one CSV row per frame and robot
     Poses {
-        /// printf pattern of the frames, e.g. frames/%05d.png
+        /// printf pattern of the frames (e.g. frames/%05d.png), or a video file
         #[arg(long)]
         input: String,
         #[arg(long)]
@@ -43,20 +43,49 @@ enum Cmd {
         #[arg(long)]
         out: Option<std::path::PathBuf>,
     },
-    /// The camera in the loop: render the plant's ground truth, detect, publish the poses
+    /// The camera as the system's pose source: in step with the plant (`--synthetic`,
+    /// `--replay`) or free running (`--camera`, `--video`, `--input`)
     Run {
-        /// Render frames from the plant's ground truth (the only source of this slice)
-        #[arg(long)]
+        /// Render frames from the plant's ground truth (camera in the loop)
+        #[arg(long, group = "source")]
         synthetic: bool,
+        /// Replay a recorded run's frames (video or printf pattern), frame k for sample k
+        #[arg(long, group = "source")]
+        replay: Option<String>,
+        /// A V4L2 camera, free running (e.g. /dev/video0)
+        #[arg(long, group = "source")]
+        camera: Option<String>,
+        /// A video file, free running at the plan's rate
+        #[arg(long, group = "source")]
+        video: Option<String>,
+        /// An image sequence (printf pattern, e.g. frames/%05d.png), free running
+        #[arg(long, group = "source")]
+        input: Option<String>,
+        /// Calibration file (TOML) for --replay / --camera / --video / --input (default for
+        /// --replay: the one recorded beside the frames)
+        #[arg(long)]
+        calibration: Option<std::path::PathBuf>,
         #[arg(long, default_value = "main")]
         domain: String,
         /// Exit when the parent process dies (set by `supervisor run` in lockstep mode)
         #[arg(long)]
         die_with_parent: bool,
+        /// (synthetic) blur sigma, pixels
         #[arg(long, default_value_t = 0.8)]
         blur: f64,
+        /// (synthetic) noise sigma, grey levels
         #[arg(long, default_value_t = 3.0)]
         noise: f64,
+        /// (synthetic) through a typical webcam lens
+        #[arg(long)]
+        lens: bool,
+        /// (synthetic) perspective: scale change per metre along x
+        #[arg(long, default_value_t = 0.0)]
+        tilt: f64,
+        /// (synthetic) record the frames: a lossless video (.mkv/.avi, FFV1) or a printf
+        /// pattern of PNG files; the camera's calibration is written beside them
+        #[arg(long)]
+        record: Option<String>,
         /// Write the pose error against ground truth here (JSON) at the end
         #[arg(long)]
         report: Option<std::path::PathBuf>,
@@ -82,6 +111,13 @@ enum Cmd {
         noise: f64,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Render through a typical webcam lens (barrel distortion, 70 degree field of view)
+        /// and undo it in the measurement
+        #[arg(long)]
+        lens: bool,
+        /// Perspective: scale change per metre along x (a camera not quite vertical)
+        #[arg(long, default_value_t = 0.0)]
+        tilt: f64,
         /// Use OpenCV's default detector settings instead of ours (for comparison)
         #[arg(long)]
         opencv_defaults: bool,
@@ -116,6 +152,19 @@ fn random_robots(rng: &mut ChaCha8Rng, side: f64) -> Vec<(Pose, MarkerMount)> {
         }
     }
     out
+}
+
+/// The paper's lab camera, optionally through a typical webcam lens and tilted.
+fn synthetic_camera(lens: bool, tilt: f64) -> Result<FloorCamera> {
+    if !tilt.is_finite() || tilt.abs() > 0.2 {
+        return Err(format!("--tilt {tilt}: expected a number in [-0.2, 0.2] (1/m)").into());
+    }
+    let cam = FloorCamera::paper_lab(tilt);
+    if lens {
+        cam.with_lens(Lens::typical_webcam())
+    } else {
+        Ok(cam)
+    }
 }
 
 fn percentile(v: &mut [f64], q: f64) -> f64 {
@@ -166,26 +215,63 @@ fn run(cli: Cli) -> Result<()> {
         }
         Cmd::Run {
             synthetic,
+            replay,
+            camera,
+            video,
+            input,
+            calibration,
             domain,
             die_with_parent,
             blur,
             noise,
+            lens,
+            tilt,
+            record,
             report,
         } => {
-            if !synthetic {
-                return Err("run needs --synthetic (camera sources come in a later slice)".into());
+            use vision::capture::{calibration_beside, Capture};
+            use vision::live::Source;
+            let cal = |default: Option<std::path::PathBuf>| -> Result<vision::calib::Calibration> {
+                let p = calibration
+                    .clone()
+                    .or(default)
+                    .ok_or("--calibration FILE is needed with --camera, --video and --input")?;
+                vision::calib::Calibration::load(&p)
+            };
+            if record.is_some() && !synthetic {
+                return Err("--record is for --synthetic (a camera's own frames: record them with its tools)".into());
             }
+            // The source is opened before anything else: a missing camera or file is an error
+            // at once, and the running system never hears of this process.
+            let source = if synthetic {
+                Source::Synthetic {
+                    camera: synthetic_camera(lens, tilt)?,
+                    imperfections: Imperfections {
+                        blur_sigma_px: blur,
+                        noise_sigma: noise,
+                    },
+                    record,
+                }
+            } else if let Some(r) = replay {
+                let cap = Capture::file(&r)?;
+                Source::Replay(cap, cal(Some(calibration_beside(&r)))?)
+            } else if let Some(dev) = camera {
+                let c = cal(None)?;
+                let cap = Capture::camera(&dev, c.width, c.height, 30.0)?;
+                Source::Live(cap, c)
+            } else if let Some(f) = video.or(input) {
+                let c = cal(None)?;
+                Source::Live(Capture::file(&f)?, c)
+            } else {
+                return Err(
+                    "run needs a source: --synthetic, --replay, --camera, --video or --input"
+                        .into(),
+                );
+            };
             if die_with_parent {
                 wire::die_with_parent();
             }
-            vision::live::run(
-                &domain,
-                Imperfections {
-                    blur_sigma_px: blur,
-                    noise_sigma: noise,
-                },
-                report.as_deref(),
-            )?;
+            vision::live::run(&domain, source, report.as_deref())?;
         }
         Cmd::Bench {
             synthetic,
@@ -195,14 +281,16 @@ fn run(cli: Cli) -> Result<()> {
             blur,
             noise,
             seed,
+            lens,
+            tilt,
             opencv_defaults,
             json,
         } => {
             if !synthetic {
                 return Err("bench needs --synthetic (rendered frames with known poses)".into());
             }
-            let cam = FloorCamera::paper_lab(0.0);
-            let inv = invert(&cam.floor_to_image);
+            let cam = synthetic_camera(lens, tilt)?;
+            let map = cam.floor_map();
             let det = if opencv_defaults {
                 Detector::with_opencv_defaults(&dictionary)?
             } else {
@@ -226,15 +314,12 @@ fn run(cli: Cli) -> Result<()> {
                 )?;
                 let t0 = Instant::now();
                 let dets = det.detect(&img)?;
-                let poses: Vec<(i32, Pose)> = dets
-                    .iter()
-                    .filter_map(|d| {
-                        robots
-                            .iter()
-                            .find(|(_, m)| m.id == d.id)
-                            .map(|(_, m)| (d.id, pose_from_corners(&inv, &d.corners, m)))
-                    })
-                    .collect();
+                let mut poses: Vec<(i32, Pose)> = Vec::with_capacity(dets.len());
+                for d in &dets {
+                    if let Some((_, m)) = robots.iter().find(|(_, m)| m.id == d.id) {
+                        poses.push((d.id, map.pose(&d.corners, m)?));
+                    }
+                }
                 times.push(t0.elapsed().as_secs_f64() * 1e3);
                 false_ += dets
                     .iter()
@@ -256,7 +341,11 @@ fn run(cli: Cli) -> Result<()> {
             let head_rms = (head_sq / n).sqrt().to_degrees();
             let p50 = percentile(&mut times, 0.5);
             let p99 = percentile(&mut times, 0.99);
-            println!("{frames} synthetic 1280x720 frames, 4 markers each ({dictionary}, {marker_side} m, blur {blur} px, noise {noise}):");
+            let optics = match (lens, tilt) {
+                (false, 0.0) => String::new(),
+                (l, t) => format!(", lens {}, tilt {t}/m", if l { "webcam" } else { "none" }),
+            };
+            println!("{frames} synthetic 1280x720 frames, 4 markers each ({dictionary}, {marker_side} m, blur {blur} px, noise {noise}{optics}):");
             println!("  detection + pose: p50 {p50:.2} ms, p99 {p99:.2} ms");
             println!(
                 "  position RMS {:.3} mm, heading RMS {:.3} deg",

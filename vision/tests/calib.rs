@@ -8,10 +8,13 @@ use vision::*;
 const ROBOTS: &str = "[[robot]]\nrobot = 1\nmarker = 1\nside_m = 0.1\noffset = [0.02, 0.0]\n\n[[robot]]\nrobot = 2\nmarker = 2\nside_m = 0.1\noffset = [0.02, 0.0]\n";
 
 fn write_frame(path: &Path, robots: &[(Pose, MarkerMount)], seed: i32) {
-    let cam = FloorCamera::paper_lab(0.0);
+    write_frame_with(&FloorCamera::paper_lab(0.0), path, robots, seed)
+}
+
+fn write_frame_with(cam: &FloorCamera, path: &Path, robots: &[(Pose, MarkerMount)], seed: i32) {
     let det = Detector::new("DICT_4X4_50").unwrap();
     let img = render(
-        &cam,
+        cam,
         det.dictionary(),
         robots,
         &Imperfections {
@@ -46,6 +49,10 @@ fn refs() -> Vec<(i32, (f64, f64))> {
 }
 
 fn calibrate_in(dir: &Path) {
+    calibrate_with(&FloorCamera::paper_lab(0.0), dir)
+}
+
+fn calibrate_with(cam: &FloorCamera, dir: &Path) {
     let robots: Vec<(Pose, MarkerMount)> = refs()
         .iter()
         .map(|&(id, (x, y))| {
@@ -59,8 +66,14 @@ fn calibrate_in(dir: &Path) {
             )
         })
         .collect();
-    write_frame(&dir.join("ref.png"), &robots, 1);
+    write_frame_with(cam, &dir.join("ref.png"), &robots, 1);
     let mut r = String::from("dictionary = \"DICT_4X4_50\"\n\n");
+    if let Some(l) = cam.lens() {
+        r.push_str(&format!(
+            "[lens]\ncamera_matrix = {:?}\ndistortion = {:?}\n\n",
+            l.camera_matrix, l.distortion
+        ));
+    }
     for (id, (x, y)) in refs() {
         r.push_str(&format!(
             "[[reference]]\nmarker = {id}\nfloor = [{x}, {y}]\n\n"
@@ -100,6 +113,33 @@ fn calibration_from_reference_markers_recovers_the_camera_map() {
         assert!(
             (a.0 - b.0).hypot(a.1 - b.1) < 2e-3,
             "pixel ({u}, {v}): {a:?} vs {b:?}"
+        );
+    }
+}
+
+/// Truth: the map of a camera with a webcam lens and perspective. Given the lens (as
+/// OpenCV's calibrateCamera reports it), calibration undoes it on the reference markers and
+/// finds the ideal-pixel homography; the file keeps the lens for the measurement.
+#[test]
+fn calibration_through_a_lens_recovers_the_ideal_camera_map() {
+    let dir = tempfile::tempdir().unwrap();
+    let cam = FloorCamera::paper_lab(2e-2)
+        .with_lens(Lens::typical_webcam())
+        .unwrap();
+    calibrate_with(&cam, dir.path());
+    let cal = calib::Calibration::load(&dir.path().join("calib.toml")).unwrap();
+    assert_eq!(cal.lens.as_ref(), cam.lens());
+    assert!(
+        cal.reprojection_error_m < 1e-3,
+        "{}",
+        cal.reprojection_error_m
+    );
+    let truth = cam.floor_map().image_to_floor;
+    for &(u, v) in &[(100.0, 100.0), (640.0, 360.0), (1200.0, 650.0)] {
+        let (a, b) = (apply(&cal.image_to_floor, (u, v)), apply(&truth, (u, v)));
+        assert!(
+            (a.0 - b.0).hypot(a.1 - b.1) < 2e-3,
+            "ideal pixel ({u}, {v}): {a:?} vs {b:?}"
         );
     }
 }
