@@ -234,3 +234,137 @@ fn bad_camera_sources_are_clear_errors_and_the_agents_carry_on() {
     );
     assert!(shm_files(&d).is_empty(), "{:?}", shm_files(&d));
 }
+
+/// Free running from an image sequence: `vision run --input` publishes, per frame, the same
+/// pose messages the plant would (robot, run, sample = frame number, time = frame over the
+/// rate), and what it publishes is what `vision poses` measures of the same frames (truth:
+/// the offline replay, a separate code path over the same files).
+#[test]
+fn a_free_running_image_sequence_publishes_what_vision_poses_measures() {
+    use std::time::{Duration, Instant};
+    use wire::*;
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    std::fs::create_dir(p.join("fr")).unwrap();
+    let (d1, d2) = (domain("frames"), domain("free"));
+    let o = supervisor(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--duration",
+            "1",
+            "--poses",
+            "vision-synthetic",
+            "--record-frames",
+            "fr/%05d.png",
+            "--domain",
+            &d1,
+            "--out",
+            "a",
+        ],
+        p,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let o = vision(
+        &[
+            "poses",
+            "--input",
+            "fr/%05d.png",
+            "--calibration",
+            "fr/calibration.toml",
+        ],
+        p,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let expected: Vec<Vec<String>> = String::from_utf8(o.stdout)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    // A plan of our own in a fresh domain: the camera is the pose source, nobody else.
+    let o = supervisor(&["simulate", "-e", "set1", "--print-config"], p);
+    assert!(o.status.success(), "{}", text(&o));
+    let plan = PlanWire {
+        run: 77,
+        experiment_toml: String::from_utf8(o.stdout).unwrap(),
+        lockstep: false,
+        deadline_us: 20_000,
+        vision_poses: false,
+    }
+    .encode()
+    .unwrap();
+    let node = Domain::parse(&d2).unwrap().node("test").unwrap();
+    let plan_pub = Services::plan(&node)
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    plan_pub.send_copy(plan).unwrap();
+    let svc = Services::new(&node, 4);
+    let subs: Vec<_> = (1..=4)
+        .map(|i| svc.pose(i).unwrap().subscriber_builder().create().unwrap())
+        .collect();
+    let mut cam = std::process::Command::new(bin("vision"))
+        .args([
+            "run",
+            "--input",
+            "fr/%05d.png",
+            "--calibration",
+            "fr/calibration.toml",
+            "--domain",
+            &d2,
+        ])
+        .current_dir(p)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut got: Vec<PoseV1> = Vec::new();
+    let t0 = Instant::now();
+    let status = loop {
+        // As the supervisor does: late subscribers get the plan at the next send.
+        plan_pub.send_copy(plan).unwrap();
+        for s in &subs {
+            while let Some(m) = s.receive().unwrap() {
+                got.push(*m);
+            }
+        }
+        if let Some(st) = cam.try_wait().unwrap() {
+            break st;
+        }
+        if t0.elapsed() > Duration::from_secs(20) {
+            let _ = cam.kill();
+            let o = cam.wait_with_output().unwrap();
+            panic!(
+                "vision did not end ({} poses received): {}",
+                got.len(),
+                String::from_utf8_lossy(&o.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    for s in &subs {
+        while let Some(m) = s.receive().unwrap() {
+            got.push(*m);
+        }
+    }
+    assert!(status.success(), "vision exited {status}");
+    assert_eq!(got.len(), expected.len(), "one message per frame and robot");
+    for row in &expected {
+        let (k, robot): (u64, u32) = (row[0].parse().unwrap(), row[1].parse().unwrap());
+        let m = got
+            .iter()
+            .find(|m| m.seq == k && m.robot == robot)
+            .unwrap_or_else(|| panic!("no pose of robot {robot} for frame {k}"));
+        assert_eq!((m.version, m.run, m.seen), (WIRE_VERSION, 77, 1));
+        assert_eq!(m.t, k as f64 / 30.0);
+        let num = |i: usize| row[i].parse::<f64>().unwrap();
+        assert_eq!((m.pos[0], m.pos[1], m.theta), (num(3), num(4), num(5)));
+    }
+    drop((subs, plan_pub, svc));
+    drop(node);
+    cleanup(&d2);
+    assert!(shm_files(&d1).is_empty());
+}

@@ -12,6 +12,8 @@ pub struct Capture {
     cap: videoio::VideoCapture,
     name: String,
     live: bool,
+    /// an image sequence: OpenCV reports 1 fps for these, which means nothing
+    sequence: bool,
     frames: u64,
     buf: Mat,
 }
@@ -48,6 +50,7 @@ impl Capture {
             cap,
             name: device.to_string(),
             live: true,
+            sequence: false,
             frames: 0,
             buf: Mat::default(),
         };
@@ -94,6 +97,7 @@ impl Capture {
             cap,
             name: path.to_string(),
             live: false,
+            sequence: is_pattern(path),
             frames: 0,
             buf: Mat::default(),
         })
@@ -108,8 +112,11 @@ impl Capture {
         self.live
     }
 
-    /// The source's frame rate, if it states one.
+    /// The source's frame rate, if it states one (an image sequence does not).
     pub fn fps(&self) -> Option<f64> {
+        if self.sequence {
+            return None;
+        }
         let f = self.cap.get(videoio::CAP_PROP_FPS).ok()?;
         (f.is_finite() && f > 0.0).then_some(f)
     }

@@ -253,7 +253,13 @@ fn free_run(
             eprintln!("vision: {}: end of the file after its frames", cap.name());
             return Ok(());
         };
-        let poses = measurer.measure(&f.image, f.index, f.t, ports.run)?;
+        // A camera stamps its frames; a file's frame k is at k over its rate (the plan's,
+        // if the file states none: an image sequence).
+        let t = match cap.is_live() {
+            true => f.t,
+            false => f.index as f64 / cap.fps().unwrap_or(rate_hz),
+        };
+        let poses = measurer.measure(&f.image, f.index, t, ports.run)?;
         ports.publish(&poses);
         if !cap.is_live() {
             // A file plays at the plan's rate, as the camera would have given it.
