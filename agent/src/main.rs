@@ -240,6 +240,8 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
     let mut prev: Option<Command<f64>> = None;
     let mut last_seq: Option<u64> = None;
     let mut last_status = Instant::now();
+    // Where the CPU time goes, per phase (wire::phase); counted from the first frame on.
+    let mut c_last = 0u64;
     loop {
         if node.wait(Duration::ZERO).is_err() {
             break;
@@ -263,6 +265,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         let Some(pose) = frame else {
             // Between samples: block until woken.
             let _ = wake.timed_wait(|_| {}, Duration::from_millis(50));
+            stats.wakes += 1;
             if last_status.elapsed() > Duration::from_millis(500) {
                 send_status(&mut stats, false);
                 last_status = Instant::now();
@@ -275,8 +278,11 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             break;
         }
         let k = pose.seq;
+        let c_pose = cpu_ns();
         if cpu0.get().is_none() {
-            cpu0.set(Some(cpu_ns()));
+            cpu0.set(Some(c_pose));
+        } else {
+            stats.phase_cpu_ns[phase::POSE] += c_pose - c_last;
         }
         last_seq = Some(k);
         stats.poses += 1;
@@ -317,12 +323,26 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             state.u_prev = prev_cmd.u;
         }
         state_pub.send_copy(state).or_wire("state send")?;
+        // Wake only the listeners that may be blocked waiting for this state. A listener that
+        // is also a neighbour and has not published sample k yet is not waiting: it looks
+        // for our state (published above) after publishing its own, before it blocks. Every
+        // wake-up of a sleeping process costs both sides microseconds of kernel time here.
+        take_states(&mut neighbours, run, n, &mut stats);
         for j in &listeners {
+            let not_yet_waiting = neighbours
+                .get(j)
+                .is_some_and(|nb| nb.latest.is_none_or(|l| l.seq < k));
+            if not_yet_waiting {
+                continue;
+            }
             if let Some(w) = wake_others.get(j) {
                 let _ = w.notify();
             }
         }
 
+        let c_state = cpu_ns();
+        stats.phase_cpu_ns[phase::STATE] += c_state - c_pose;
+        let mut c_heard = c_state;
         let mut cmd = zero_command();
         cmd.robot = me as u32;
         cmd.run = run;
@@ -331,19 +351,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             // Collect the neighbours' states of sample k.
             let until = Instant::now() + deadline;
             loop {
-                for (j, nb) in neighbours.iter_mut() {
-                    while let Ok(Some(s)) = nb.sub.receive() {
-                        let st = *s;
-                        if st.validate(run, n).is_err() || st.robot as usize != j + 1 {
-                            stats.malformed += 1;
-                            continue;
-                        }
-                        nb.live = true;
-                        if nb.latest.is_none_or(|l| st.seq >= l.seq) {
-                            nb.latest = Some(st);
-                        }
-                    }
-                }
+                take_states(&mut neighbours, run, n, &mut stats);
                 let waiting = in_nb.iter().any(|(j, _)| {
                     neighbours
                         .get(j)
@@ -364,7 +372,10 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
                     break;
                 }
                 let _ = wake.timed_wait(|_| {}, (until - now).min(Duration::from_millis(5)));
+                stats.wakes += 1;
             }
+            c_heard = cpu_ns();
+            stats.phase_cpu_ns[phase::NEIGHBOURS] += c_heard - c_state;
             let mut missing = 0u32;
             let mut heard: Vec<(f64, &StateV1)> = Vec::with_capacity(in_nb.len());
             for &(j, w) in &in_nb {
@@ -407,6 +418,8 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         cmd_pub.send_copy(cmd).or_wire("command send")?;
         stats.commands += 1;
         let _ = wake_plant.notify();
+        c_last = cpu_ns();
+        stats.phase_cpu_ns[phase::COMMAND] += c_last - c_heard;
 
         // Subscribe now to the neighbours of the next two samples.
         subscribe(&mut neighbours, &upcoming(&mut topo, k + 1))?;
@@ -421,6 +434,29 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
 }
 
 /// Applies control messages: topology switches; returns true on stop.
+/// Takes every state the neighbours published (valid ones kept, by sequence number; the rest
+/// counted as malformed). A neighbour that speaks is live again.
+fn take_states(
+    neighbours: &mut BTreeMap<usize, Neighbour>,
+    run: u64,
+    n: usize,
+    stats: &mut StatusV1,
+) {
+    for (j, nb) in neighbours.iter_mut() {
+        while let Ok(Some(s)) = nb.sub.receive() {
+            let st = *s;
+            if st.validate(run, n).is_err() || st.robot as usize != j + 1 {
+                stats.malformed += 1;
+                continue;
+            }
+            nb.live = true;
+            if nb.latest.is_none_or(|l| st.seq >= l.seq) {
+                nb.latest = Some(st);
+            }
+        }
+    }
+}
+
 fn drain_control(
     sub: &Subscriber<Ipc, ControlV1, ()>,
     run: u64,

@@ -105,6 +105,19 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
     let cpu_mean = cpu.iter().sum::<f64>() / cpu.len().max(1) as f64;
     let cpu_max = cpu.iter().cloned().fold(0.0, f64::max);
 
+    let phases: [f64; 4] = {
+        let k = rep.agent_phase_ns_per_sample.len().max(1) as f64;
+        let mut m = [0.0; 4];
+        for ph in &rep.agent_phase_ns_per_sample {
+            for (a, b) in m.iter_mut().zip(ph) {
+                *a += b / 1e3 / k;
+            }
+        }
+        m
+    };
+    let wakes: f64 = rep.agent_wakes_per_sample.iter().sum();
+    let hop = wake_hop_us()?;
+
     let udp_ns = udp_pattern(&file.validate()?, args.samples, args.rate)?;
     let udp = figures(&udp_ns[warm.min(udp_ns.len() / 4)..]);
     let _ = std::fs::remove_dir_all(&out);
@@ -135,8 +148,18 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         100.0 * cpu_mean / period_us,
         period_us
     );
+    println!(
+        "  where an agent's CPU goes per sample: {:.1} us waking for its pose, {:.1} us errors + state out + listeners notified, {:.1} us waiting for neighbours, {:.1} us law + command out",
+        phases[0], phases[1], phases[2], phases[3]
+    );
+    println!(
+        "  wake-ups: {wakes:.1} blocking waits returned per sample over all agents (plus the plant's, one per command); one wake-up of a sleeping thread costs {hop:.1} us on this machine (median of a UDP ping-pong, one way)"
+    );
     if args.json {
         let v = json!({
+            "agent_phase_cpu_us": {"pose": phases[0], "state": phases[1], "neighbours": phases[2], "command": phases[3]},
+            "agent_wakes_per_sample": wakes,
+            "wake_hop_us": hop,
             "agents": args.agents, "topology": args.topology, "samples": rep.samples, "rate_hz": args.rate,
             "iceoryx2_us": {"p50": ours.p50, "p99": ours.p99, "p999": ours.p999, "max": ours.max},
             "udp_us": {"p50": udp.p50, "p99": udp.p99, "p999": udp.p999, "max": udp.max},
@@ -148,6 +171,41 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         println!("{}", serde_json::to_string_pretty(&v)?);
     }
     Ok(())
+}
+
+/// What one wake-up costs here: two threads bounce a byte over UDP on 127.0.0.1, each
+/// blocked in `recv` until the other sends; the median of half a round trip, us.
+fn wake_hop_us() -> Result<f64, Box<dyn std::error::Error>> {
+    let (a, b) = (
+        UdpSocket::bind("127.0.0.1:0")?,
+        UdpSocket::bind("127.0.0.1:0")?,
+    );
+    a.connect(b.local_addr()?)?;
+    b.connect(a.local_addr()?)?;
+    a.set_read_timeout(Some(Duration::from_secs(2)))?;
+    b.set_read_timeout(Some(Duration::from_secs(2)))?;
+    const N: usize = 2000;
+    let echo = std::thread::spawn(move || -> std::io::Result<()> {
+        let mut buf = [0u8; 1];
+        for _ in 0..N {
+            b.recv(&mut buf)?;
+            b.send(&buf)?;
+        }
+        Ok(())
+    });
+    let mut rt = Vec::with_capacity(N);
+    let mut buf = [0u8; 1];
+    for _ in 0..N {
+        // A pause, so that the echo thread is asleep when the byte comes (as agents are).
+        std::thread::sleep(Duration::from_micros(200));
+        let t = Instant::now();
+        a.send(&buf)?;
+        a.recv(&mut buf)?;
+        rt.push(t.elapsed().as_nanos() as u64);
+    }
+    echo.join().map_err(|_| "ping-pong thread panicked")??;
+    rt.sort_unstable();
+    Ok(rt[N / 2] as f64 / 2e3)
 }
 
 /// The same tick pattern over UDP: a plant thread sends each agent its pose, agents exchange

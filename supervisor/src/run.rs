@@ -93,6 +93,10 @@ pub struct RunReport {
     pub missing_neighbour_samples: u64,
     /// per agent: CPU time of its control loop per sample, ns
     pub agent_cpu_ns_per_sample: Vec<f64>,
+    /// per agent: that CPU time per phase of the sample (`wire::phase`), ns
+    pub agent_phase_ns_per_sample: Vec<[f64; 4]>,
+    /// per agent: blocking waits that returned, per sample
+    pub agent_wakes_per_sample: Vec<f64>,
     pub samples: usize,
 }
 
@@ -169,12 +173,13 @@ struct Counts {
     missing: u64,
 }
 
-/// Keeps the malformed-message count of every agent incarnation (pid) and the plant's.
+/// Keeps the last status of every agent incarnation (pid: malformed messages dropped, CPU
+/// time) and the plant's malformed count.
 fn note_status(
     st: &StatusV1,
     run: u64,
     n: usize,
-    incarnation: &mut [BTreeMap<u32, (u64, u64)>],
+    incarnation: &mut [BTreeMap<u32, StatusV1>],
     malformed: &mut [u64],
     plant: &mut u64,
 ) {
@@ -185,8 +190,8 @@ fn note_status(
         *plant = (*plant).max(st.malformed);
     } else if st.kind == status_kind::AGENT && st.robot >= 1 && st.robot as usize <= n {
         let i = st.robot as usize - 1;
-        incarnation[i].insert(st.pid, (st.malformed, st.cpu_ns));
-        malformed[i] = incarnation[i].values().map(|v| v.0).sum();
+        incarnation[i].insert(st.pid, *st);
+        malformed[i] = incarnation[i].values().map(|v| v.malformed).sum();
     }
 }
 
@@ -349,7 +354,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     let mut stopped = vec![false; n];
     let mut switches: Vec<(u64, formation::topology::Topology)> = Vec::new();
     let mut counts = vec![Counts::default(); n];
-    let mut incarnation: Vec<BTreeMap<u32, (u64, u64)>> = vec![BTreeMap::new(); n];
+    let mut incarnation: Vec<BTreeMap<u32, StatusV1>> = vec![BTreeMap::new(); n];
     let mut malformed = vec![0u64; n];
     let mut plant_malformed = 0u64;
     let mut loop_ns: Vec<u64> = Vec::with_capacity(exp.samples);
@@ -675,7 +680,23 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         missing_neighbour_samples: counts.iter().map(|c| c.missing).sum(),
         agent_cpu_ns_per_sample: incarnation
             .iter()
-            .map(|m| m.values().map(|v| v.1).sum::<u64>() as f64 / k_done as f64)
+            .map(|m| m.values().map(|v| v.cpu_ns).sum::<u64>() as f64 / k_done as f64)
+            .collect(),
+        agent_phase_ns_per_sample: incarnation
+            .iter()
+            .map(|m| {
+                let mut ph = [0.0; 4];
+                for v in m.values() {
+                    for (p, x) in ph.iter_mut().zip(v.phase_cpu_ns) {
+                        *p += x as f64 / k_done as f64;
+                    }
+                }
+                ph
+            })
+            .collect(),
+        agent_wakes_per_sample: incarnation
+            .iter()
+            .map(|m| m.values().map(|v| v.wakes).sum::<u64>() as f64 / k_done as f64)
             .collect(),
         samples: k_done,
     };

@@ -213,6 +213,24 @@ pub struct StatusV1 {
     pub error_norm: f64,
     /// CPU time spent so far, ns
     pub cpu_ns: u64,
+    /// (agents) where that CPU time went, summed over the samples, ns: [`phase`]
+    pub phase_cpu_ns: [u64; 4],
+    /// (agents) blocking waits that returned, so far: each one a wake-up by another process
+    /// or a timeout
+    pub wakes: u64,
+}
+
+/// The phases of an agent's sample, as [`StatusV1::phase_cpu_ns`] counts them.
+pub mod phase {
+    /// from the end of the last sample to holding this sample's pose (waiting, waking,
+    /// control, subscriptions)
+    pub const POSE: usize = 0;
+    /// own errors, state published, listeners notified
+    pub const STATE: usize = 1;
+    /// waiting for the neighbours' states
+    pub const NEIGHBOURS: usize = 2;
+    /// control law, dynamic extension, command published, plant notified
+    pub const COMMAND: usize = 3;
 }
 
 /// Operations of [`ControlV1`].
@@ -821,6 +839,8 @@ pub fn zero_status() -> StatusV1 {
         commands: 0,
         error_norm: 0.0,
         cpu_ns: 0,
+        phase_cpu_ns: [0; 4],
+        wakes: 0,
     }
 }
 

@@ -1,0 +1,52 @@
+//! `supervisor bench` runs the real processes and accounts for its figures: the invariants of
+//! what it prints (no timing is asserted: speed is for the benchmark, not for tests).
+
+use system_tests::*;
+
+#[test]
+fn bench_reports_consistent_figures() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let o = supervisor(
+        &["bench", "--agents", "4", "--samples", "90", "--json"],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let out = String::from_utf8(o.stdout).unwrap();
+    let json = &out[out.find("\n{").expect("a JSON object") + 1..];
+    let v: serde_json::Value = serde_json::from_str(json).unwrap();
+    for k in ["iceoryx2_us", "udp_us"] {
+        let f = |q: &str| v[k][q].as_f64().unwrap();
+        assert!(f("p50") > 0.0, "{k}: {v}");
+        assert!(
+            f("p50") <= f("p99") && f("p99") <= f("p999") && f("p999") <= f("max"),
+            "{k}: {v}"
+        );
+    }
+    // The phases are a partition of the agent's CPU time per sample (what is left: the
+    // first sample's start-up, and the clock reads themselves).
+    let cpu: Vec<f64> = v["agent_cpu_us_per_sample"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert_eq!(cpu.len(), 4);
+    let mean = cpu.iter().sum::<f64>() / 4.0;
+    let ph = &v["agent_phase_cpu_us"];
+    let sum: f64 = ["pose", "state", "neighbours", "command"]
+        .iter()
+        .map(|k| ph[k].as_f64().unwrap())
+        .sum();
+    assert!(
+        sum <= mean * 1.02 && sum >= mean * 0.8,
+        "phases {sum} us vs CPU {mean} us per sample"
+    );
+    // Every agent blocks at least once per sample (between samples: waiting for its pose).
+    assert!(
+        v["agent_wakes_per_sample"].as_f64().unwrap() >= 4.0 * 0.9,
+        "{v}"
+    );
+    assert!(v["wake_hop_us"].as_f64().unwrap() > 0.0);
+    assert!(v["late_samples"].as_u64().is_some(), "{v}");
+}
