@@ -5,7 +5,10 @@
 //! until all answered or a deadline; real time: the same within one 30 Hz period), applies
 //! them, publishes the ground-truth record, and moves the robots. A robot whose agent is
 //! silent for more than 200 ms of sample time is stopped (wheels at zero) until it speaks.
-//! All the physics is `formation::sim`'s.
+//! All the physics is `formation::sim`'s. With a live camera (see `bridge`), it simulates
+//! nothing and is the robots' side of the wire.
+
+mod bridge;
 
 use clap::Parser;
 use formation::experiment::PlantKind;
@@ -81,6 +84,10 @@ fn run(args: &Args) -> Result<(), Err> {
     let plan = Plan::new(&exp);
     let (n, run) = (plan.n, pw.run);
     let svc = Services::new(&node, n);
+    if pw.camera_poses {
+        // Real robots under a live camera: nothing to simulate.
+        return bridge::run(&node, &pw, &plan, &svc);
+    }
 
     let pose_pubs = svc.pose_publishers()?;
     let wake_agents = svc.agent_notifiers()?;

@@ -91,6 +91,10 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         camera_lens: false,
         record_frames: None,
         replay: None,
+        camera: None,
+        video: None,
+        input: None,
+        calibration: None,
         quiet: true,
     };
     let rep = run::run(&ra)?;

@@ -33,6 +33,8 @@ pub enum PoseSource {
     Plant,
     VisionSynthetic,
     VisionReplay,
+    /// a live camera, a video or an image sequence (`--camera`, `--video`, `--input`)
+    Camera,
 }
 
 #[derive(Args, Debug, Clone)]
@@ -78,6 +80,18 @@ pub struct RunArgs {
     /// (vision-replay) the recorded frames to replay
     #[arg(long)]
     pub replay: Option<String>,
+    /// (camera) a V4L2 camera, e.g. /dev/video0
+    #[arg(long)]
+    pub camera: Option<String>,
+    /// (camera) a video file played as the camera, at the plan's rate
+    #[arg(long)]
+    pub video: Option<String>,
+    /// (camera) an image sequence (printf pattern) played as the camera
+    #[arg(long)]
+    pub input: Option<String>,
+    /// (camera) the calibration file (TOML: image -> floor map, markers, lens)
+    #[arg(long)]
+    pub calibration: Option<String>,
     /// (for `bench`) print nothing
     #[arg(skip)]
     pub quiet: bool,
@@ -219,7 +233,32 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         .as_nanos() as u64)
         ^ ((std::process::id() as u64) << 40)
         | 1;
-    let vision_poses = args.poses != PoseSource::Plant;
+    let camera_poses = args.poses == PoseSource::Camera;
+    let vision_poses = matches!(
+        args.poses,
+        PoseSource::VisionSynthetic | PoseSource::VisionReplay
+    );
+    let live_sources = [&args.camera, &args.video, &args.input]
+        .iter()
+        .filter(|s| s.is_some())
+        .count();
+    if camera_poses {
+        if !args.realtime {
+            return Err(Box::new(InputError(
+                "--poses camera runs in real time (a camera does not wait): add --realtime".into(),
+            )));
+        }
+        if live_sources != 1 || args.calibration.is_none() {
+            return Err(Box::new(InputError(
+                "--poses camera needs one of --camera, --video, --input and --calibration FILE"
+                    .into(),
+            )));
+        }
+    } else if live_sources > 0 || args.calibration.is_some() {
+        return Err(Box::new(InputError(
+            "--camera, --video, --input and --calibration are for --poses camera".into(),
+        )));
+    }
     match (
         args.poses,
         &args.replay,
@@ -236,13 +275,13 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
                 "--replay is for --poses vision-replay".into(),
             )))
         }
-        (PoseSource::VisionReplay | PoseSource::Plant, _, Some(_), _)
-        | (PoseSource::VisionReplay | PoseSource::Plant, _, _, true) => {
+        (PoseSource::VisionReplay | PoseSource::Plant | PoseSource::Camera, _, Some(_), _)
+        | (PoseSource::VisionReplay | PoseSource::Plant | PoseSource::Camera, _, _, true) => {
             return Err(Box::new(InputError(
                 "--record-frames and --camera-lens are for --poses vision-synthetic".into(),
             )))
         }
-        (PoseSource::Plant, Some(_), _, _) => {
+        (PoseSource::Plant | PoseSource::Camera, Some(_), _, _) => {
             return Err(Box::new(InputError(
                 "--replay is for --poses vision-replay".into(),
             )))
@@ -255,6 +294,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         lockstep,
         deadline_us,
         vision_poses,
+        camera_poses,
     };
     let plan_msg = plan_wire
         .encode()
@@ -310,15 +350,29 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         v
     };
     let mut plant = Some(spawn("plant-sim", &common(&[]), &logs)?);
-    let mut vision = if vision_poses {
+    let mut vision = if vision_poses || camera_poses {
         let mut a = vec![
             "run".to_string(),
             "--report".to_string(),
             dir.join("vision.json").to_string_lossy().into_owned(),
         ];
-        match &args.replay {
-            Some(r) => a.extend(["--replay".to_string(), absolute(r)]),
-            None => a.push("--synthetic".into()),
+        let live = [
+            ("--camera", &args.camera),
+            ("--video", &args.video),
+            ("--input", &args.input),
+        ];
+        match (&args.replay, live.iter().find(|(_, v)| v.is_some())) {
+            (Some(r), _) => a.extend(["--replay".to_string(), absolute(r)]),
+            (None, Some((flag, Some(src)))) => {
+                let src = if *flag == "--camera" {
+                    src.clone()
+                } else {
+                    absolute(src)
+                };
+                let cal = absolute(args.calibration.as_deref().unwrap_or_default());
+                a.extend([flag.to_string(), src, "--calibration".into(), cal]);
+            }
+            _ => a.push("--synthetic".into()),
         }
         if let Some(r) = &args.record_frames {
             a.extend(["--record".to_string(), absolute(r)]);
@@ -530,6 +584,9 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             // The camera is the only pose source: without it the run cannot go on.
             if let Some(st) = v.child.try_wait()? {
                 vision = None;
+                if camera_poses && st.success() {
+                    break; // the video or image sequence ended: so does the run
+                }
                 vision_failed = Some(format!(
                     "vision exited ({st}) at sample time {t:.2} s: {}",
                     last_line(&logs.join("vision.log"))
@@ -644,8 +701,9 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     extra.insert("samples_recorded".into(), json!(k_done));
     extra.insert("late_agent_samples".into(), json!(late_total));
     extra.insert("wall_s".into(), json!(wall_s));
-    if vision_poses {
-        // The camera's pose error against the ground truth it rendered.
+    if vision_poses || camera_poses {
+        // The camera's pose error against the ground truth it rendered (null with a live
+        // camera: there is none), markers found and missed.
         let v = std::fs::read(dir.join("vision.json"))
             .ok()
             .and_then(|b| serde_json::from_slice::<Value>(&b).ok());

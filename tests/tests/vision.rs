@@ -215,6 +215,31 @@ fn bad_camera_sources_are_clear_errors_and_the_agents_carry_on() {
             "run",
             "-e",
             "set1",
+            "--realtime",
+            "--poses",
+            "camera",
+            "--camera",
+            "/dev/video99",
+            "--calibration",
+            "cal.toml",
+            "--domain",
+            &d,
+            "--out",
+            "c",
+        ],
+        p,
+    );
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("/dev/video99") && err.contains("no such device"),
+        "{err}"
+    );
+    let o = supervisor(
+        &[
+            "run",
+            "-e",
+            "set1",
             "--poses",
             "vision-replay",
             "--replay",
@@ -293,6 +318,7 @@ fn a_free_running_image_sequence_publishes_what_vision_poses_measures() {
         lockstep: false,
         deadline_us: 20_000,
         vision_poses: false,
+        camera_poses: true,
     }
     .encode()
     .unwrap();
@@ -323,9 +349,16 @@ fn a_free_running_image_sequence_publishes_what_vision_poses_measures() {
         .unwrap();
     let mut got: Vec<PoseV1> = Vec::new();
     let t0 = Instant::now();
+    // The robots' side says it is up (as plant-sim does): the camera starts on it.
+    let status_pub = svc.status().unwrap().publisher_builder().create().unwrap();
+    let mut ready = zero_status();
+    ready.kind = status_kind::PLANT;
+    ready.run = 77;
+    ready.agents = 4;
     let status = loop {
         // As the supervisor does: late subscribers get the plan at the next send.
         plan_pub.send_copy(plan).unwrap();
+        status_pub.send_copy(ready).unwrap();
         for s in &subs {
             while let Some(m) = s.receive().unwrap() {
                 got.push(*m);
@@ -363,8 +396,106 @@ fn a_free_running_image_sequence_publishes_what_vision_poses_measures() {
         let num = |i: usize| row[i].parse::<f64>().unwrap();
         assert_eq!((m.pos[0], m.pos[1], m.theta), (num(3), num(4), num(5)));
     }
-    drop((subs, plan_pub, svc));
+    drop((subs, plan_pub, status_pub, svc));
     drop(node);
     cleanup(&d2);
     assert!(shm_files(&d1).is_empty());
+}
+
+/// A video played as the camera of a real-time run (`--poses camera --video`): no plant, the
+/// robots' side records what the camera measured with the agents' commands. Truth: the
+/// offline replay of the same video (`vision poses`): the recording holds exactly its poses,
+/// every frame, and the agents answered (nearly) every one.
+#[test]
+fn a_video_plays_as_the_live_camera_of_a_real_time_run() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let (d1, d2) = (domain("vid-rec"), domain("vid-live"));
+    let o = supervisor(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--duration",
+            "2",
+            "--poses",
+            "vision-synthetic",
+            "--record-frames",
+            "cam.mkv",
+            "--domain",
+            &d1,
+            "--out",
+            "a",
+        ],
+        p,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let o = supervisor(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--realtime",
+            "--poses",
+            "camera",
+            "--video",
+            "cam.mkv",
+            "--calibration",
+            "cam.toml",
+            "--domain",
+            &d2,
+            "--out",
+            "live",
+        ],
+        p,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&p.join("live"));
+    let frames = summary(&p.join("a"))["samples_recorded"].as_u64().unwrap();
+    assert_eq!(
+        s["samples_recorded"].as_u64().unwrap(),
+        frames,
+        "every frame recorded"
+    );
+    assert_eq!(s["vision"]["found"].as_u64().unwrap(), 4 * frames);
+    assert!(
+        s["vision"]["position_rms_m"].is_null(),
+        "no ground truth with a camera"
+    );
+    for m in s["messages"].as_array().unwrap() {
+        assert!(m["commands"].as_u64().unwrap() * 10 >= frames * 9, "{m}");
+    }
+    let o = vision(
+        &["poses", "--input", "cam.mkv", "--calibration", "cam.toml"],
+        p,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let poses: Vec<Vec<String>> = String::from_utf8(o.stdout)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    let csv = std::fs::read_to_string(p.join("live/samples.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), poses.len());
+    for (rec, meas) in rows.iter().zip(&poses) {
+        // samples.csv: t,robot,x,y,theta,...; vision poses: frame,robot,seen,x,y,theta
+        assert_eq!(rec[1], meas[1]);
+        for (a, b) in [(2, 3), (3, 4), (4, 5)] {
+            assert_eq!(
+                rec[a].parse::<f64>().unwrap(),
+                meas[b].parse::<f64>().unwrap(),
+                "frame {} robot {}",
+                meas[0],
+                meas[1]
+            );
+        }
+    }
+    assert!(shm_files(&d1).is_empty() && shm_files(&d2).is_empty());
 }

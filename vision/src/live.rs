@@ -56,15 +56,21 @@ struct Errors {
     head_sq: f64,
     found: u64,
     missed: u64,
+    /// false when free running: no ground truth, so no error (null in the report)
+    against_truth: bool,
 }
 
 impl Errors {
     fn json(&self) -> String {
         let n = self.found.max(1) as f64;
+        let rms = |sq: f64, f: fn(f64) -> f64| match self.against_truth {
+            true => format!("{}", f((sq / n).sqrt())),
+            false => "null".into(),
+        };
         format!(
             "{{\"position_rms_m\": {}, \"heading_rms_deg\": {}, \"found\": {}, \"missed\": {}}}\n",
-            (self.pos_sq / n).sqrt(),
-            (self.head_sq / n).sqrt().to_degrees(),
+            rms(self.pos_sq, |x| x),
+            rms(self.head_sq, f64::to_degrees),
             self.found,
             self.missed
         )
@@ -196,13 +202,10 @@ fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Err
     let (n, run) = (exp.n, pw.run);
     let in_step = !matches!(source, Source::Live(..));
     if in_step && !pw.vision_poses {
-        return Err("the plan's plant publishes the poses itself (run the supervisor with --poses vision-synthetic or vision-replay)".into());
+        return Err("the plan does not take the poses from a camera following the plant (run the supervisor with --poses vision-synthetic or vision-replay)".into());
     }
-    if !in_step && pw.vision_poses {
-        return Err(
-            "the plan expects the camera to follow the plant's truth (--synthetic or --replay)"
-                .into(),
-        );
+    if !in_step && !pw.camera_poses {
+        return Err("the plan does not take the poses from a live camera (run the supervisor with --realtime --poses camera)".into());
     }
     let svc = Services::new(&node, n);
     let ports = Ports {
@@ -235,8 +238,40 @@ fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Err
         )?,
     };
     match source {
-        Source::Live(cap, _) => free_run(&ports, cap, &mut measurer, exp.rate_hz),
-        source => in_step_with_plant(&svc, &ports, source, &mut measurer, errors, n),
+        Source::Live(cap, _) => {
+            // Start when the robots' side is up (agents subscribed): a file's first frames
+            // would go to nobody otherwise. A camera would lose them as well.
+            let status = svc
+                .status()?
+                .subscriber_builder()
+                .create()
+                .or_wire("status")?;
+            let t0 = Instant::now();
+            'ready: loop {
+                if ports.stopped()? {
+                    return Ok(());
+                }
+                while let Some(s) = status.receive().or_wire("status")? {
+                    if s.version == WIRE_VERSION && s.run == run && s.kind == status_kind::PLANT {
+                        break 'ready;
+                    }
+                }
+                if t0.elapsed() > Duration::from_secs(30) {
+                    return Err("the robots' side (plant-sim) did not come up in 30 s".into());
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            let wake_plant = svc
+                .wake_plant()?
+                .notifier_builder()
+                .create()
+                .or_wire("wake")?;
+            free_run(&ports, cap, &mut measurer, exp.rate_hz, &wake_plant, errors)
+        }
+        source => {
+            errors.against_truth = true;
+            in_step_with_plant(&svc, &ports, source, &mut measurer, errors, n)
+        }
     }
 }
 
@@ -246,6 +281,8 @@ fn free_run(
     mut cap: Capture,
     measurer: &mut Measurer,
     rate_hz: f64,
+    wake_plant: &iceoryx2::port::notifier::Notifier<iceoryx2::service::ipc::Service>,
+    errors: &mut Errors,
 ) -> Result<(), Err> {
     let start = Instant::now();
     while !ports.stopped()? {
@@ -260,7 +297,15 @@ fn free_run(
             false => f.index as f64 / cap.fps().unwrap_or(rate_hz),
         };
         let poses = measurer.measure(&f.image, f.index, t, ports.run)?;
+        for p in &poses {
+            match p.seen {
+                1 => errors.found += 1,
+                _ => errors.missed += 1,
+            }
+        }
         ports.publish(&poses);
+        // The robots' side (plant-sim as the bridge) records what was measured.
+        let _ = wake_plant.notify();
         if !cap.is_live() {
             // A file plays at the plan's rate, as the camera would have given it.
             let due = start + Duration::from_secs_f64((f.index + 1) as f64 / rate_hz);

@@ -299,6 +299,10 @@ pub struct PlanWire {
     /// who publishes the poses agents read: the plant (`false`) or `vision --synthetic`
     /// rendering the plant's ground truth (`true`)
     pub vision_poses: bool,
+    /// the poses come from a live camera (`vision` free running: a V4L2 camera, a video, an
+    /// image sequence) and there is nothing to simulate: `plant-sim` is the robots' side of
+    /// the wire (holds and records the commands with what the camera measured)
+    pub camera_poses: bool,
 }
 
 /// An error decoding or validating something that came over the wire.
@@ -954,6 +958,7 @@ mod tests {
             lockstep: true,
             deadline_us: 50_000,
             vision_poses: true,
+            camera_poses: false,
         };
         let msg = p.encode().unwrap();
         assert_eq!(PlanWire::decode(&msg).unwrap(), p);
