@@ -124,6 +124,36 @@ fn parse_fault(s: &str) -> Result<(usize, f64), String> {
     Ok((k, t))
 }
 
+/// The options each pose source takes, checked before anything starts.
+fn check_pose_options(a: &RunArgs) -> Result<(), InputError> {
+    let bad = |m: &str| Err(InputError(m.to_string()));
+    let live = [&a.camera, &a.video, &a.input]
+        .iter()
+        .filter(|s| s.is_some())
+        .count();
+    if (a.record_frames.is_some() || a.camera_lens) && a.poses != PoseSource::VisionSynthetic {
+        return bad("--record-frames and --camera-lens are for --poses vision-synthetic");
+    }
+    if a.replay.is_some() != (a.poses == PoseSource::VisionReplay) {
+        return bad("--poses vision-replay takes --replay FRAMES (and only it does)");
+    }
+    if a.poses == PoseSource::Camera {
+        if !a.realtime {
+            return bad(
+                "--poses camera runs in real time (a camera does not wait): add --realtime",
+            );
+        }
+        if live != 1 || a.calibration.is_none() {
+            return bad(
+                "--poses camera needs one of --camera, --video, --input and --calibration FILE",
+            );
+        }
+    } else if live > 0 || a.calibration.is_some() {
+        return bad("--camera, --video, --input and --calibration are for --poses camera");
+    }
+    Ok(())
+}
+
 /// The last line a child wrote to its log (its error, when it failed).
 fn last_line(log: &Path) -> String {
     std::fs::read_to_string(log)
@@ -238,56 +268,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         args.poses,
         PoseSource::VisionSynthetic | PoseSource::VisionReplay
     );
-    let live_sources = [&args.camera, &args.video, &args.input]
-        .iter()
-        .filter(|s| s.is_some())
-        .count();
-    if camera_poses {
-        if !args.realtime {
-            return Err(Box::new(InputError(
-                "--poses camera runs in real time (a camera does not wait): add --realtime".into(),
-            )));
-        }
-        if live_sources != 1 || args.calibration.is_none() {
-            return Err(Box::new(InputError(
-                "--poses camera needs one of --camera, --video, --input and --calibration FILE"
-                    .into(),
-            )));
-        }
-    } else if live_sources > 0 || args.calibration.is_some() {
-        return Err(Box::new(InputError(
-            "--camera, --video, --input and --calibration are for --poses camera".into(),
-        )));
-    }
-    match (
-        args.poses,
-        &args.replay,
-        &args.record_frames,
-        args.camera_lens,
-    ) {
-        (PoseSource::VisionReplay, None, _, _) => {
-            return Err(Box::new(InputError(
-                "--poses vision-replay needs --replay FRAMES".into(),
-            )))
-        }
-        (PoseSource::VisionSynthetic, Some(_), _, _) => {
-            return Err(Box::new(InputError(
-                "--replay is for --poses vision-replay".into(),
-            )))
-        }
-        (PoseSource::VisionReplay | PoseSource::Plant | PoseSource::Camera, _, Some(_), _)
-        | (PoseSource::VisionReplay | PoseSource::Plant | PoseSource::Camera, _, _, true) => {
-            return Err(Box::new(InputError(
-                "--record-frames and --camera-lens are for --poses vision-synthetic".into(),
-            )))
-        }
-        (PoseSource::Plant | PoseSource::Camera, Some(_), _, _) => {
-            return Err(Box::new(InputError(
-                "--replay is for --poses vision-replay".into(),
-            )))
-        }
-        _ => {}
-    }
+    check_pose_options(args)?;
     let plan_wire = PlanWire {
         run: run_id,
         experiment_toml: formation::experiment::to_toml(&file),

@@ -232,6 +232,34 @@ fn bad_input_is_reported_with_file_key_and_reason() {
         let o = supervisor(&[cmd, "-e", file.to_str().unwrap()], dir.path());
         assert_eq!(o.status.code(), Some(2), "{cmd}");
     }
+    // Options of the pose sources that do not go together: refused before anything starts.
+    let cases: [(&[&str], &str); 5] = [
+        (
+            &[
+                "--poses",
+                "camera",
+                "--video",
+                "v.mkv",
+                "--calibration",
+                "c.toml",
+            ],
+            "--realtime",
+        ),
+        (
+            &["--realtime", "--poses", "camera", "--video", "v.mkv"],
+            "--calibration",
+        ),
+        (&["--replay", "v.mkv"], "--poses vision-replay"),
+        (&["--poses", "vision-replay"], "--replay FRAMES"),
+        (&["--camera-lens"], "--poses vision-synthetic"),
+    ];
+    for (args, needle) in cases {
+        let a = [&["run", "-e", "set1", "--out", "r"][..], args].concat();
+        let o = supervisor(&a, dir.path());
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
+        assert!(!dir.path().join("r").exists(), "{args:?}: output written");
+    }
 }
 
 #[test]

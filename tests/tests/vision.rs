@@ -126,6 +126,35 @@ fn a_recorded_run_replays_from_its_video_to_the_same_run() {
     assert_eq!(a["vision"], b["vision"]);
     assert_eq!(a["vision"]["missed"], 0);
     assert!(a["vision"]["position_rms_m"].as_f64().unwrap() < 1.5e-3);
+    // A replay longer than the recording: the samples without a frame have the robots
+    // unseen (reported missing, never invented), and the run completes.
+    let longer = [
+        &common[..3],
+        &[
+            "--duration",
+            "3",
+            "--noise",
+            "off",
+            "--poses",
+            "vision-replay",
+            "--replay",
+            "cam.mkv",
+            "--domain",
+            &d2,
+            "--out",
+            "c",
+        ],
+    ]
+    .concat();
+    let o = supervisor(&longer, dir.path());
+    assert!(o.status.success(), "{}", text(&o));
+    let c = summary(&dir.path().join("c"));
+    let recorded = a["samples_recorded"].as_u64().unwrap();
+    assert_eq!(c["vision"]["found"].as_u64().unwrap(), 4 * recorded);
+    assert_eq!(
+        c["vision"]["missed"].as_u64().unwrap(),
+        4 * (c["samples_recorded"].as_u64().unwrap() - recorded)
+    );
     let o = vision(
         &["poses", "--input", "cam.mkv", "--calibration", "cam.toml"],
         dir.path(),

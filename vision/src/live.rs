@@ -106,6 +106,21 @@ impl Measurer {
         })
     }
 
+    /// Every robot unseen at sample `k` (no frame for it).
+    fn unseen(&self, k: u64, t: f64, run: u64) -> Vec<PoseV1> {
+        (0..self.track.len())
+            .map(|i| {
+                let mut p = zero_pose();
+                p.robot = (i + 1) as u32;
+                p.run = run;
+                p.seq = k;
+                p.capture_seq = k;
+                p.t = t;
+                p
+            })
+            .collect()
+    }
+
     /// One pose message per robot for sample `k` captured at `t` (unseen where no marker).
     fn measure(&mut self, img: &Mat, k: u64, t: f64, run: u64) -> Result<Vec<PoseV1>, Err> {
         let n = self.track.len();
@@ -461,13 +476,7 @@ fn in_step_with_plant(
                             eprintln!("vision: {}: no frame for sample {k}: the robots are reported unseen", cap.name());
                             warned_end = true;
                         }
-                        let empty = Mat::new_rows_cols_with_default(
-                            8,
-                            8,
-                            opencv::core::CV_8UC1,
-                            opencv::core::Scalar::all(0.0),
-                        )?;
-                        measurer.measure(&empty, k, t, run)?
+                        measurer.unseen(k, t, run)
                     }
                 }
             };
