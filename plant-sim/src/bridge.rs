@@ -6,8 +6,8 @@
 //! measured pose (the only truth there is) with the command. The lab's link to the robots
 //! reads the commands from `fm/commands`, or takes this module's place.
 
-use crate::{drain_control, drain_status, Robot, SILENCE_S, STARTUP};
-use formation::sim::{record_sample, Command, Plan, PlantRobot};
+use crate::{drain_control, drain_status, Answer, Loop, Robot, SILENCE_S, STARTUP};
+use formation::sim::Plan;
 use std::time::{Duration, Instant};
 use wire::*;
 
@@ -46,19 +46,9 @@ pub fn run(node: &Node, pw: &PlanWire, plan: &Plan, svc: &Services<'_>) -> Resul
         .or_wire("wake")?;
     let wake_agents = svc.agent_notifiers()?;
 
-    let mut robots: Vec<Robot> = (0..n)
-        .map(|i| Robot {
-            state: PlantRobot::initial(plan, i),
-            last_heard: None,
-            live: true,
-            stopped: false,
-            rejoined: false,
-            hello: false,
-            expecting: false,
-        })
-        .collect();
+    let mut robots: Vec<Robot> = (0..n).map(|i| Robot::new(plan, i)).collect();
     let (mut malformed, mut stop, mut vision_ready) = (0u64, false, true);
-    let silence_samples = (SILENCE_S * plan.rate_hz).floor() as u64;
+    let silence_samples = (SILENCE_S * plan.rate_hz).floor() as usize;
     let deadline = Duration::from_micros(pw.deadline_us);
     let send_status = |seq: u64, exiting: bool, malformed: u64| {
         let mut s = zero_status();
@@ -202,40 +192,7 @@ pub fn run(node: &Node, pw: &PlanWire, plan: &Plan, svc: &Services<'_>) -> Resul
 
         for i in 0..n {
             let r = &mut robots[i];
-            if answered[i] {
-                r.expecting = false;
-                if r.stopped {
-                    r.stopped = false;
-                    r.rejoined = true;
-                }
-                r.last_heard = Some(k as usize);
-            } else if r.live {
-                r.live = false;
-            }
-            if let Some(c) = new_cmd[i] {
-                r.state.cmd = Command {
-                    u: c.u,
-                    v_cmd: c.v_cmd,
-                    omega: c.omega,
-                    wl: c.wl,
-                    wr: c.wr,
-                    saturated: c.saturated != 0,
-                };
-            }
-            let silent = match r.last_heard {
-                Some(h) => k - h as u64 > silence_samples,
-                None => k > silence_samples,
-            };
-            if silent {
-                r.stopped = true;
-            }
-            if r.stopped {
-                r.state.cmd.wl = 0.0;
-                r.state.cmd.wr = 0.0;
-                r.state.cmd.v_cmd = 0.0;
-                r.state.cmd.u = [0.0; formation::reference::MAX_DIMS];
-                r.state.cmd.saturated = false;
-            }
+            r.settle(plan, k as usize, answered[i], new_cmd[i], silence_samples);
             // What the camera measured is the robot's pose; unseen, the last one stands.
             let p = frame[i].expect("complete frame");
             if p.seen == 1 {
@@ -245,48 +202,23 @@ pub fn run(node: &Node, pw: &PlanWire, plan: &Plan, svc: &Services<'_>) -> Resul
                 let (sn, cs) = p.theta.sin_cos();
                 r.state.vel = [p.speed * cs, p.speed * sn, 0.0, 0.0];
             }
-            let s = record_sample(plan, k as usize, i, &r.state, p.seen == 1);
-            let mut flags = 0;
-            if s.seen {
-                flags |= record_flag::SEEN;
-            }
-            if new_cmd[i].is_some() {
-                flags |= record_flag::NEW_COMMAND;
-            }
-            if answered[i] {
-                flags |= record_flag::ANSWERED;
-            }
-            if r.stopped {
-                flags |= record_flag::STOPPED;
-            }
-            if r.rejoined {
-                flags |= record_flag::REJOINED;
-                r.rejoined = false;
-            }
-            let rec = RecordV1 {
-                version: WIRE_VERSION,
-                robot: (i + 1) as u32,
-                run,
-                seq: k,
-                flags,
-                saturated: (s.saturated != 0.0) as u32,
-                pos: s.pos,
-                vel: s.vel,
-                theta: s.th,
-                v: s.v,
-                err: s.err,
-                derr: s.derr,
-                err_norm: s.err_norm,
-                u: s.u,
-                omega: s.omega,
-                wl: s.wl,
-                wr: s.wr,
-                loop_ns,
-                late_agents: late,
-                malformed: malformed as u32,
-                missing_neighbours: missing_nb[i],
-                _pad: 0,
-            };
+            let rec = r.record(
+                plan,
+                k as usize,
+                i,
+                p.seen == 1,
+                Answer {
+                    answered: answered[i],
+                    new_command: new_cmd[i].is_some(),
+                    missing_neighbours: missing_nb[i],
+                },
+                Loop {
+                    run,
+                    loop_ns,
+                    late,
+                    malformed,
+                },
+            );
             record_pub.send_copy(rec).or_wire("record send")?;
         }
         let _ = wake_sup.notify();

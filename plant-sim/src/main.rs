@@ -61,6 +61,7 @@ fn main() -> std::process::ExitCode {
     }
 }
 
+/// The plant's view of one robot: its state and what it knows of its agent.
 struct Robot {
     state: PlantRobot<f64>,
     /// sample of the last message (command or hold) from its agent
@@ -72,6 +73,139 @@ struct Robot {
     hello: bool,
     /// being (re)started: waited for with the start-up patience
     expecting: bool,
+}
+
+/// What an agent did in a sample.
+struct Answer {
+    answered: bool,
+    new_command: bool,
+    missing_neighbours: u32,
+}
+
+/// What the plant measured of a sample, for the records.
+struct Loop {
+    run: u64,
+    loop_ns: u64,
+    late: u32,
+    malformed: u64,
+}
+
+impl Robot {
+    fn new(plan: &Plan, i: usize) -> Robot {
+        Robot {
+            state: PlantRobot::initial(plan, i),
+            last_heard: None,
+            live: true,
+            stopped: false,
+            rejoined: false,
+            hello: false,
+            expecting: false,
+        }
+    }
+
+    /// The answers of sample k: a robot that answered is heard (and rejoins if it was
+    /// stopped); a live one that did not is not waited for again until it speaks (returns
+    /// true: late); a new command is held; a robot silent for more than `silence` samples is
+    /// stopped, wheels at zero, never left driving.
+    fn settle(
+        &mut self,
+        plan: &Plan,
+        k: usize,
+        answered: bool,
+        new_cmd: Option<CommandV1>,
+        silence: usize,
+    ) -> bool {
+        let mut late = false;
+        if answered {
+            self.expecting = false;
+            if self.stopped {
+                self.stopped = false;
+                self.rejoined = true;
+            }
+            self.last_heard = Some(k);
+        } else if self.live {
+            late = true;
+            self.live = false; // not waited for again until it speaks
+        }
+        if let Some(c) = new_cmd {
+            self.state.cmd = Command {
+                u: c.u,
+                v_cmd: c.v_cmd,
+                omega: c.omega,
+                wl: c.wl,
+                wr: c.wr,
+                saturated: c.saturated != 0,
+            };
+        }
+        let silent = match self.last_heard {
+            Some(h) => k - h > silence,
+            None => k > silence,
+        };
+        if silent {
+            self.stopped = true;
+        }
+        if self.stopped {
+            self.state.cmd.wl = 0.0;
+            self.state.cmd.wr = 0.0;
+            self.state.cmd.v_cmd = 0.0;
+            self.state.cmd.u = [0.0; formation::reference::MAX_DIMS];
+            self.state.cmd.saturated = false;
+            if plan.plant == PlantKind::DoubleIntegrator {
+                self.state.vel = [0.0; formation::reference::MAX_DIMS];
+            }
+        }
+        late
+    }
+
+    /// The record of robot i at sample k (what `samples.csv` holds); clears `rejoined`.
+    fn record(
+        &mut self,
+        plan: &Plan,
+        k: usize,
+        i: usize,
+        seen: bool,
+        a: Answer,
+        l: Loop,
+    ) -> RecordV1 {
+        let s = record_sample(plan, k, i, &self.state, seen);
+        let mut flags = 0;
+        for (on, f) in [
+            (s.seen, record_flag::SEEN),
+            (a.new_command, record_flag::NEW_COMMAND),
+            (a.answered, record_flag::ANSWERED),
+            (self.stopped, record_flag::STOPPED),
+            (self.rejoined, record_flag::REJOINED),
+        ] {
+            if on {
+                flags |= f;
+            }
+        }
+        self.rejoined = false;
+        RecordV1 {
+            version: WIRE_VERSION,
+            robot: (i + 1) as u32,
+            run: l.run,
+            seq: k as u64,
+            flags,
+            saturated: (s.saturated != 0.0) as u32,
+            pos: s.pos,
+            vel: s.vel,
+            theta: s.th,
+            v: s.v,
+            err: s.err,
+            derr: s.derr,
+            err_norm: s.err_norm,
+            u: s.u,
+            omega: s.omega,
+            wl: s.wl,
+            wr: s.wr,
+            loop_ns: l.loop_ns,
+            late_agents: l.late,
+            malformed: l.malformed as u32,
+            missing_neighbours: a.missing_neighbours,
+            _pad: 0,
+        }
+    }
 }
 
 fn run(args: &Args) -> Result<(), Err> {
@@ -136,17 +270,7 @@ fn run(args: &Args) -> Result<(), Err> {
         .create()
         .or_wire("wake")?;
 
-    let mut robots: Vec<Robot> = (0..n)
-        .map(|i| Robot {
-            state: PlantRobot::initial(&plan, i),
-            last_heard: None,
-            live: true,
-            stopped: false,
-            rejoined: false,
-            hello: false,
-            expecting: false,
-        })
-        .collect();
+    let mut robots: Vec<Robot> = (0..n).map(|i| Robot::new(&plan, i)).collect();
     let ring = plan.latency + 1;
     let mut history: Vec<PlantRobot<f64>> = robots
         .iter()
@@ -346,92 +470,29 @@ fn run(args: &Args) -> Result<(), Err> {
         let loop_ns = now_ns() - t_pub;
         let mut late = 0u32;
         for i in 0..n {
-            let r = &mut robots[i];
-            if answered[i] {
-                r.expecting = false;
-                if r.stopped {
-                    r.stopped = false;
-                    r.rejoined = true;
-                }
-                r.last_heard = Some(k);
-            } else if r.live {
-                late += 1;
-                r.live = false; // not waited for again until it speaks
-            }
-            if let Some(c) = new_cmd[i] {
-                r.state.cmd = Command {
-                    u: c.u,
-                    v_cmd: c.v_cmd,
-                    omega: c.omega,
-                    wl: c.wl,
-                    wr: c.wr,
-                    saturated: c.saturated != 0,
-                };
-            }
-            let silent = match r.last_heard {
-                Some(h) => k - h > silence_samples,
-                None => k > silence_samples,
-            };
-            if silent && !r.stopped {
-                r.stopped = true;
-            }
-            if r.stopped {
-                r.state.cmd.wl = 0.0;
-                r.state.cmd.wr = 0.0;
-                r.state.cmd.v_cmd = 0.0;
-                r.state.cmd.u = [0.0; formation::reference::MAX_DIMS];
-                r.state.cmd.saturated = false;
-                if plan.plant == PlantKind::DoubleIntegrator {
-                    r.state.vel = [0.0; formation::reference::MAX_DIMS];
-                }
-            }
+            late += robots[i].settle(&plan, k, answered[i], new_cmd[i], silence_samples) as u32;
         }
 
         // 3. the ground truth of this sample, for the recording
         for i in 0..n {
-            let r = &mut robots[i];
-            let s = record_sample(&plan, k, i, &r.state, plan.seen(k, i));
-            let mut flags = 0;
-            if s.seen {
-                flags |= record_flag::SEEN;
-            }
-            if new_cmd[i].is_some() {
-                flags |= record_flag::NEW_COMMAND;
-            }
-            if answered[i] {
-                flags |= record_flag::ANSWERED;
-            }
-            if r.stopped {
-                flags |= record_flag::STOPPED;
-            }
-            if r.rejoined {
-                flags |= record_flag::REJOINED;
-                r.rejoined = false;
-            }
-            let rec = RecordV1 {
-                version: WIRE_VERSION,
-                robot: (i + 1) as u32,
-                run,
-                seq: k as u64,
-                flags,
-                saturated: (s.saturated != 0.0) as u32,
-                pos: s.pos,
-                vel: s.vel,
-                theta: s.th,
-                v: s.v,
-                err: s.err,
-                derr: s.derr,
-                err_norm: s.err_norm,
-                u: s.u,
-                omega: s.omega,
-                wl: s.wl,
-                wr: s.wr,
-                loop_ns,
-                late_agents: late,
-                malformed: malformed as u32,
-                missing_neighbours: missing_nb[i],
-                _pad: 0,
-            };
+            let seen = plan.seen(k, i);
+            let rec = robots[i].record(
+                &plan,
+                k,
+                i,
+                seen,
+                Answer {
+                    answered: answered[i],
+                    new_command: new_cmd[i].is_some(),
+                    missing_neighbours: missing_nb[i],
+                },
+                Loop {
+                    run,
+                    loop_ns,
+                    late,
+                    malformed,
+                },
+            );
             record_pub.send_copy(rec).or_wire("record send")?;
         }
         let _ = wake_sup.notify();
