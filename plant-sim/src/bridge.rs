@@ -6,7 +6,8 @@
 //! measured pose (the only truth there is) with the command. The lab's link to the robots
 //! reads the commands from `fm/commands`, or takes this module's place.
 
-use crate::{drain_control, drain_status, Answer, Loop, Robot, SILENCE_S, STARTUP};
+use crate::side::Side;
+use crate::{Robot, SILENCE_S};
 use formation::sim::Plan;
 use std::time::{Duration, Instant};
 use wire::*;
@@ -18,80 +19,12 @@ pub fn run(node: &Node, pw: &PlanWire, plan: &Plan, svc: &Services<'_>) -> Resul
     let poses: Vec<_> = (1..=n)
         .map(|i| svc.pose(i)?.subscriber_builder().create().or_wire("pose"))
         .collect::<Result<_, _>>()?;
-    let commands = svc
-        .commands()?
-        .subscriber_builder()
-        .create()
-        .or_wire("commands")?;
-    let status_svc = svc.status()?;
-    let status_pub = status_svc.publisher_builder().create().or_wire("status")?;
-    let status_sub = status_svc.subscriber_builder().create().or_wire("status")?;
-    let record_pub = svc
-        .record()?
-        .publisher_builder()
-        .create()
-        .or_wire("record")?;
-    let control = svc.control()?;
-    let control_sub = control.subscriber_builder().create().or_wire("control")?;
-    let control_pub = control.publisher_builder().create().or_wire("control")?;
-    let wake = svc
-        .wake_plant()?
-        .listener_builder()
-        .create()
-        .or_wire("wake")?;
-    let wake_sup = svc
-        .wake_supervisor()?
-        .notifier_builder()
-        .create()
-        .or_wire("wake")?;
-    let wake_agents = svc.agent_notifiers()?;
-
+    let mut side = Side::open(svc, pw, n)?;
     let mut robots: Vec<Robot> = (0..n).map(|i| Robot::new(plan, i)).collect();
-    let (mut malformed, mut stop, mut vision_ready) = (0u64, false, true);
     let silence_samples = (SILENCE_S * plan.rate_hz).floor() as usize;
-    let deadline = Duration::from_micros(pw.deadline_us);
-    let send_status = |seq: u64, exiting: bool, malformed: u64| {
-        let mut s = zero_status();
-        s.kind = status_kind::PLANT;
-        s.run = run;
-        s.agents = n as u32;
-        s.seq = seq;
-        s.exiting = exiting as u32;
-        s.malformed = malformed;
-        s.cpu_ns = cpu_ns();
-        let _ = status_pub.send_copy(s);
-        let _ = wake_sup.notify();
-    };
-    let t_start = Instant::now();
-    while !robots.iter().all(|r| r.hello) && t_start.elapsed() < STARTUP {
-        if node.wait(Duration::from_millis(2)).is_err() {
-            return Ok(());
-        }
-        drain_status(
-            &status_sub,
-            run,
-            n,
-            &mut robots,
-            &mut malformed,
-            &mut vision_ready,
-        );
-        if drain_control(
-            &control_sub,
-            run,
-            n,
-            &mut robots,
-            &mut stop,
-            None,
-            &control_pub,
-            &wake_agents,
-        ) {
-            return Ok(());
-        }
+    if !side.startup(node, &mut robots) {
+        return Ok(());
     }
-    for r in robots.iter_mut() {
-        r.live = r.hello;
-    }
-    send_status(0, false, malformed);
 
     // The frame being assembled: every robot's pose of sample `seq` (the camera publishes
     // them all, seen or not, one frame at a time).
@@ -100,34 +33,17 @@ pub fn run(node: &Node, pw: &PlanWire, plan: &Plan, svc: &Services<'_>) -> Resul
     let mut done: u64 = 0;
     let mut last_ready = Instant::now();
     while done < plan.samples as u64 {
-        if node.wait(Duration::ZERO).is_err() || stop {
+        if node.wait(Duration::ZERO).is_err() || side.stop {
             break;
         }
-        drain_status(
-            &status_sub,
-            run,
-            n,
-            &mut robots,
-            &mut malformed,
-            &mut vision_ready,
-        );
-        if drain_control(
-            &control_sub,
-            run,
-            n,
-            &mut robots,
-            &mut stop,
-            seq.map(|k| k as usize),
-            &control_pub,
-            &wake_agents,
-        ) {
+        if side.drain(&mut robots, seq.map(|k| k as usize)) {
             break;
         }
         for (i, sub) in poses.iter().enumerate() {
             while let Some(s) = sub.receive().or_wire("pose")? {
                 let p = *s;
                 if p.validate(run, n).is_err() || p.robot as usize != i + 1 {
-                    malformed += 1;
+                    side.malformed += 1;
                     continue;
                 }
                 if seq.is_none_or(|k| p.seq > k) {
@@ -143,10 +59,10 @@ pub fn run(node: &Node, pw: &PlanWire, plan: &Plan, svc: &Services<'_>) -> Resul
             // Between frames; until the first, say that the robots' side is ready (the
             // camera starts a file when it hears it).
             if done == 0 && last_ready.elapsed() > Duration::from_millis(100) {
-                send_status(0, false, malformed);
+                side.status(0, false);
                 last_ready = Instant::now();
             }
-            let _ = wake.timed_wait(|_| {}, Duration::from_millis(5));
+            let _ = side.wake.timed_wait(|_| {}, Duration::from_millis(5));
             continue;
         };
         if k >= plan.samples as u64 {
@@ -154,45 +70,18 @@ pub fn run(node: &Node, pw: &PlanWire, plan: &Plan, svc: &Services<'_>) -> Resul
         }
 
         // The live agents' commands for this frame.
-        let mut answered = vec![false; n];
-        let mut missing_nb = vec![0u32; n];
-        let mut new_cmd: Vec<Option<CommandV1>> = vec![None; n];
-        let patience = if robots.iter().any(|r| r.expecting) {
-            STARTUP
-        } else {
-            deadline
-        };
-        let until = Instant::now() + patience;
-        let t_pub = now_ns();
-        loop {
-            while let Some(s) = commands.receive().or_wire("commands")? {
-                let c = *s;
-                if c.validate(run, n, plan.robot.max_wheel_speed).is_err() || c.seq > k {
-                    malformed += 1;
-                    continue;
-                }
-                let i = c.robot as usize - 1;
-                robots[i].live = true;
-                if c.seq == k {
-                    answered[i] = true;
-                    missing_nb[i] = c.missing_neighbours;
-                    if c.kind == command_kind::NEW {
-                        new_cmd[i] = Some(c);
-                    }
-                }
-            }
-            let now = Instant::now();
-            if !(0..n).any(|i| robots[i].live && !answered[i]) || now >= until {
-                break;
-            }
-            let _ = wake.timed_wait(|_| {}, (until - now).min(Duration::from_millis(5)));
-        }
-        let loop_ns = now_ns().saturating_sub(t_pub);
-        let late = (0..n).filter(|&i| robots[i].live && !answered[i]).count() as u32;
+        let a = side.collect(node, plan, k as usize, &mut robots, now_ns(), || false)?;
+        let late = (0..n).filter(|&i| robots[i].live && !a.answered[i]).count() as u32;
 
         for i in 0..n {
             let r = &mut robots[i];
-            r.settle(plan, k as usize, answered[i], new_cmd[i], silence_samples);
+            r.settle(
+                plan,
+                k as usize,
+                a.answered[i],
+                a.new_cmd[i],
+                silence_samples,
+            );
             // What the camera measured is the robot's pose; unseen, the last one stands.
             let p = frame[i].expect("complete frame");
             if p.seen == 1 {
@@ -202,32 +91,15 @@ pub fn run(node: &Node, pw: &PlanWire, plan: &Plan, svc: &Services<'_>) -> Resul
                 let (sn, cs) = p.theta.sin_cos();
                 r.state.vel = [p.speed * cs, p.speed * sn, 0.0, 0.0];
             }
-            let rec = r.record(
-                plan,
-                k as usize,
-                i,
-                p.seen == 1,
-                Answer {
-                    answered: answered[i],
-                    new_command: new_cmd[i].is_some(),
-                    missing_neighbours: missing_nb[i],
-                },
-                Loop {
-                    run,
-                    loop_ns,
-                    late,
-                    malformed,
-                },
-            );
-            record_pub.send_copy(rec).or_wire("record send")?;
+            side.record(plan, k as usize, i, r, p.seen == 1, &a, late)?;
         }
-        let _ = wake_sup.notify();
+        let _ = side.wake_sup.notify();
         done = k + 1;
         frame.iter_mut().for_each(|f| *f = None);
         if k % 30 == 29 {
-            send_status(k, false, malformed);
+            side.status(k, false);
         }
     }
-    send_status(done, true, malformed);
+    side.status(done, true);
     Ok(())
 }

@@ -9,6 +9,7 @@
 //! nothing and is the robots' side of the wire.
 
 mod bridge;
+mod side;
 
 use clap::Parser;
 use formation::experiment::PlantKind;
@@ -16,7 +17,6 @@ use formation::sim::{
     measure, plant_advance, record_sample, sample_time, Command, Plan, PlantRobot,
 };
 use iceoryx2::port::update_connections::UpdateConnections;
-use iceoryx2::prelude::BackpressureStrategy;
 use std::time::Duration;
 use wire::*;
 
@@ -224,33 +224,7 @@ fn run(args: &Args) -> Result<(), Err> {
     }
 
     let pose_pubs = svc.pose_publishers()?;
-    let wake_agents = svc.agent_notifiers()?;
-    let commands = svc
-        .commands()?
-        .subscriber_builder()
-        .create()
-        .or_wire("commands")?;
-    let status_svc = svc.status()?;
-    let status_pub = status_svc.publisher_builder().create().or_wire("status")?;
-    let status_sub = status_svc.subscriber_builder().create().or_wire("status")?;
-    let record_pub = svc
-        .record()?
-        .publisher_builder()
-        .backpressure_strategy(if pw.lockstep {
-            BackpressureStrategy::RetryUntilDelivered
-        } else {
-            BackpressureStrategy::DiscardData
-        })
-        .create()
-        .or_wire("record")?;
-    let control = svc.control()?;
-    let control_sub = control.subscriber_builder().create().or_wire("control")?;
-    let control_pub = control.publisher_builder().create().or_wire("control")?;
-    let wake = svc
-        .wake_plant()?
-        .listener_builder()
-        .create()
-        .or_wire("wake")?;
+    let mut side = side::Side::open(&svc, &pw, n)?;
     let truth_pub = match pw.vision_poses {
         true => Some(svc.truth()?.publisher_builder().create().or_wire("truth")?),
         false => None,
@@ -264,11 +238,6 @@ fn run(args: &Args) -> Result<(), Err> {
         ),
         false => None,
     };
-    let wake_sup = svc
-        .wake_supervisor()?
-        .notifier_builder()
-        .create()
-        .or_wire("wake")?;
 
     let mut robots: Vec<Robot> = (0..n).map(|i| Robot::new(&plan, i)).collect();
     let ring = plan.latency + 1;
@@ -278,94 +247,33 @@ fn run(args: &Args) -> Result<(), Err> {
         .cycle()
         .take(n * ring)
         .collect();
-    let mut malformed: u64 = 0;
     let silence_samples = (SILENCE_S * plan.rate_hz).floor() as usize;
-    let deadline = Duration::from_micros(pw.deadline_us);
     let period = Duration::from_secs_f64(plan.dt);
-    let mut stop = false;
-
-    let send_status = |seq: u64, exiting: bool, malformed: u64| {
-        let mut s = zero_status();
-        s.kind = status_kind::PLANT;
-        s.run = run;
-        s.agents = n as u32;
-        s.seq = seq;
-        s.exiting = exiting as u32;
-        s.malformed = malformed;
-        s.cpu_ns = cpu_ns();
-        let _ = status_pub.send_copy(s);
-        let _ = wake_sup.notify();
-    };
-
-    // Start-up: every agent says hello once it is subscribed; until then no frame is sent.
-    let t_start = std::time::Instant::now();
-    // With the synthetic camera, it too must be listening before the first truth goes out.
-    let mut vision_ready = !pw.vision_poses;
-    while !(robots.iter().all(|r| r.hello) && vision_ready) && t_start.elapsed() < STARTUP {
-        if node.wait(Duration::from_millis(2)).is_err() {
-            return Ok(());
-        }
-        drain_status(
-            &status_sub,
-            run,
-            n,
-            &mut robots,
-            &mut malformed,
-            &mut vision_ready,
-        );
-        if drain_control(
-            &control_sub,
-            run,
-            n,
-            &mut robots,
-            &mut stop,
-            None,
-            &control_pub,
-            &wake_agents,
-        ) {
-            break;
-        }
+    // Start-up: every agent (and the synthetic camera) says hello; until then no frame.
+    if !side.startup(&node, &mut robots) {
+        return Ok(());
     }
-    for r in robots.iter_mut() {
-        r.live = r.hello;
-    }
-    send_status(0, false, malformed);
 
     let clock0 = std::time::Instant::now();
     for k in 0..plan.samples {
-        if node.wait(Duration::ZERO).is_err() || stop {
+        if node.wait(Duration::ZERO).is_err() || side.stop {
             break;
         }
         // Control (and, in real time, the wait until sample k is due: clock0 + k * period).
-        drain_status(
-            &status_sub,
-            run,
-            n,
-            &mut robots,
-            &mut malformed,
-            &mut vision_ready,
-        );
         let due = period * k as u32;
         loop {
-            if drain_control(
-                &control_sub,
-                run,
-                n,
-                &mut robots,
-                &mut stop,
-                Some(k),
-                &control_pub,
-                &wake_agents,
-            ) {
+            if side.drain(&mut robots, Some(k)) {
                 break;
             }
             let left = due.saturating_sub(clock0.elapsed());
             if pw.lockstep || left.is_zero() {
                 break;
             }
-            let _ = wake.timed_wait(|_| {}, left.min(Duration::from_millis(5)));
+            let _ = side
+                .wake
+                .timed_wait(|_| {}, left.min(Duration::from_millis(5)));
         }
-        if stop {
+        if side.stop {
             break;
         }
 
@@ -417,85 +325,25 @@ fn run(args: &Args) -> Result<(), Err> {
                 p.t = sample_time(p.capture_seq as usize, plan.rate_hz);
             }
             pose_pubs[i].send_copy(p).or_wire("pose send")?;
-            let _ = wake_agents[i].notify();
+            let _ = side.wake_agents[i].notify();
         }
 
         // 2. the live agents' commands for this sample
-        let mut answered = vec![false; n];
-        let mut missing_nb = vec![0u32; n];
-        let mut new_cmd: Vec<Option<CommandV1>> = vec![None; n];
-        let patience = if robots.iter().any(|r| r.expecting) {
-            STARTUP
-        } else {
-            deadline
-        };
-        let wait_until = std::time::Instant::now() + patience;
-        loop {
-            while let Some(s) = commands.receive().or_wire("commands")? {
-                let c = *s;
-                if c.validate(run, n, plan.robot.max_wheel_speed).is_err() || c.seq > k as u64 {
-                    malformed += 1;
-                    continue;
-                }
-                let i = c.robot as usize - 1;
-                let r = &mut robots[i];
-                if !r.live {
-                    r.live = true; // it speaks again: wait for it from now on
-                }
-                if c.seq == k as u64 {
-                    answered[i] = true;
-                    missing_nb[i] = c.missing_neighbours;
-                    if c.kind == command_kind::NEW {
-                        new_cmd[i] = Some(c);
-                    }
-                }
-            }
-            let pending = (0..n).any(|i| robots[i].live && !answered[i]);
-            if !pending {
-                break;
-            }
-            let now = std::time::Instant::now();
-            if now >= wait_until {
-                break;
-            }
-            if !pw.lockstep && clock0.elapsed() >= period * (k as u32 + 1) {
-                break; // real time: the next frame is due
-            }
-            let _ = wake.timed_wait(|_| {}, (wait_until - now).min(Duration::from_millis(5)));
-            if node.wait(Duration::ZERO).is_err() {
-                stop = true;
-                break;
-            }
-        }
-        let loop_ns = now_ns() - t_pub;
+        let lockstep = pw.lockstep;
+        let next_due = period * (k as u32 + 1);
+        let a = side.collect(&node, &plan, k, &mut robots, t_pub, || {
+            !lockstep && clock0.elapsed() >= next_due // real time: the next frame is due
+        })?;
         let mut late = 0u32;
-        for i in 0..n {
-            late += robots[i].settle(&plan, k, answered[i], new_cmd[i], silence_samples) as u32;
+        for (i, r) in robots.iter_mut().enumerate() {
+            late += r.settle(&plan, k, a.answered[i], a.new_cmd[i], silence_samples) as u32;
         }
 
         // 3. the ground truth of this sample, for the recording
-        for i in 0..n {
-            let seen = plan.seen(k, i);
-            let rec = robots[i].record(
-                &plan,
-                k,
-                i,
-                seen,
-                Answer {
-                    answered: answered[i],
-                    new_command: new_cmd[i].is_some(),
-                    missing_neighbours: missing_nb[i],
-                },
-                Loop {
-                    run,
-                    loop_ns,
-                    late,
-                    malformed,
-                },
-            );
-            record_pub.send_copy(rec).or_wire("record send")?;
+        for (i, r) in robots.iter_mut().enumerate() {
+            side.record(&plan, k, i, r, plan.seen(k, i), &a, late)?;
         }
-        let _ = wake_sup.notify();
+        let _ = side.wake_sup.notify();
 
         // 4. the robots move under the commands in force
         for (i, r) in robots.iter_mut().enumerate() {
@@ -503,7 +351,7 @@ fn run(args: &Args) -> Result<(), Err> {
             plant_advance(&plan, &mut r.state, held);
         }
         if k % 30 == 29 {
-            send_status(k as u64, false, malformed);
+            side.status(k as u64, false);
             if robots.iter().any(|r| !r.live) {
                 for p in &pose_pubs {
                     let _ = p.update_connections();
@@ -511,7 +359,7 @@ fn run(args: &Args) -> Result<(), Err> {
             }
         }
     }
-    send_status(plan.samples as u64, true, malformed);
+    side.status(plan.samples as u64, true);
     Ok(())
 }
 

@@ -1,0 +1,239 @@
+//! The robots' side of the wire, as both the simulated plant and the bridge of a live camera
+//! run it: the ports, the start-up wait for every agent, control and status, and the
+//! collection of one sample's commands.
+
+use crate::{drain_control, drain_status, Answer, Loop, Robot, STARTUP};
+use formation::sim::Plan;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::{listener::Listener, notifier::Notifier, publisher::Publisher};
+use iceoryx2::prelude::BackpressureStrategy;
+use std::time::{Duration, Instant};
+use wire::*;
+
+pub struct Side {
+    pub run: u64,
+    pub n: usize,
+    /// how long a live agent's command is waited for
+    deadline: Duration,
+    commands: Subscriber<Ipc, CommandV1, ()>,
+    status_pub: Publisher<Ipc, StatusV1, ()>,
+    status_sub: Subscriber<Ipc, StatusV1, ()>,
+    pub record: Publisher<Ipc, RecordV1, ()>,
+    control_sub: Subscriber<Ipc, ControlV1, ()>,
+    control_pub: Publisher<Ipc, ControlV1, ()>,
+    pub wake: Listener<Ipc>,
+    pub wake_sup: Notifier<Ipc>,
+    pub wake_agents: Vec<Notifier<Ipc>>,
+    /// messages dropped so far (wrong version, run, robot, non-finite values)
+    pub malformed: u64,
+    /// the synthetic camera said hello (or none is expected)
+    pub vision_ready: bool,
+    /// a stop was asked for
+    pub stop: bool,
+}
+
+/// What the agents answered in one sample.
+pub struct Answers {
+    pub answered: Vec<bool>,
+    pub missing_neighbours: Vec<u32>,
+    pub new_cmd: Vec<Option<CommandV1>>,
+    /// wall time from the poses out to the last answer (or the give-up), ns
+    pub loop_ns: u64,
+}
+
+impl Side {
+    /// Records block in lockstep (the recording never loses a sample) and are dropped on a
+    /// full buffer in real time.
+    pub fn open(svc: &Services<'_>, pw: &PlanWire, n: usize) -> Result<Side, Err> {
+        let status = svc.status()?;
+        let control = svc.control()?;
+        Ok(Side {
+            run: pw.run,
+            n,
+            deadline: Duration::from_micros(pw.deadline_us),
+            commands: svc
+                .commands()?
+                .subscriber_builder()
+                .create()
+                .or_wire("commands")?,
+            status_pub: status.publisher_builder().create().or_wire("status")?,
+            status_sub: status.subscriber_builder().create().or_wire("status")?,
+            record: svc
+                .record()?
+                .publisher_builder()
+                .backpressure_strategy(if pw.lockstep {
+                    BackpressureStrategy::RetryUntilDelivered
+                } else {
+                    BackpressureStrategy::DiscardData
+                })
+                .create()
+                .or_wire("record")?,
+            control_sub: control.subscriber_builder().create().or_wire("control")?,
+            control_pub: control.publisher_builder().create().or_wire("control")?,
+            wake: svc
+                .wake_plant()?
+                .listener_builder()
+                .create()
+                .or_wire("wake")?,
+            wake_sup: svc
+                .wake_supervisor()?
+                .notifier_builder()
+                .create()
+                .or_wire("wake")?,
+            wake_agents: svc.agent_notifiers()?,
+            malformed: 0,
+            vision_ready: !pw.vision_poses,
+            stop: false,
+        })
+    }
+
+    /// The plant's status (for the supervisor and, once up, for a free-running camera).
+    pub fn status(&self, seq: u64, exiting: bool) {
+        let mut s = zero_status();
+        s.kind = status_kind::PLANT;
+        s.run = self.run;
+        s.agents = self.n as u32;
+        s.seq = seq;
+        s.exiting = exiting as u32;
+        s.malformed = self.malformed;
+        s.cpu_ns = cpu_ns();
+        let _ = self.status_pub.send_copy(s);
+        let _ = self.wake_sup.notify();
+    }
+
+    /// Status and control so far; true when asked to stop. `k`: the sample a topology
+    /// request gets assigned from (two on).
+    pub fn drain(&mut self, robots: &mut [Robot], k: Option<usize>) -> bool {
+        let (run, n) = (self.run, self.n);
+        drain_status(
+            &self.status_sub,
+            run,
+            n,
+            robots,
+            &mut self.malformed,
+            &mut self.vision_ready,
+        );
+        drain_control(
+            &self.control_sub,
+            run,
+            n,
+            robots,
+            &mut self.stop,
+            k,
+            &self.control_pub,
+            &self.wake_agents,
+        )
+    }
+
+    /// Start-up: every agent says hello once it is subscribed (and the synthetic camera,
+    /// if any); until then no sample is sent. Returns false if the node was told to end.
+    pub fn startup(&mut self, node: &iceoryx2::node::Node<Ipc>, robots: &mut [Robot]) -> bool {
+        let t_start = Instant::now();
+        while !(robots.iter().all(|r| r.hello) && self.vision_ready) && t_start.elapsed() < STARTUP
+        {
+            if node.wait(Duration::from_millis(2)).is_err() {
+                return false;
+            }
+            if self.drain(robots, None) {
+                break;
+            }
+        }
+        for r in robots.iter_mut() {
+            r.live = r.hello;
+        }
+        self.status(0, false);
+        true
+    }
+
+    /// Publishes robot i's record of sample k (what `samples.csv` holds).
+    #[allow(clippy::too_many_arguments)]
+    pub fn record(
+        &mut self,
+        plan: &Plan,
+        k: usize,
+        i: usize,
+        robot: &mut Robot,
+        seen: bool,
+        a: &Answers,
+        late: u32,
+    ) -> Result<(), Err> {
+        let rec = robot.record(
+            plan,
+            k,
+            i,
+            seen,
+            Answer {
+                answered: a.answered[i],
+                new_command: a.new_cmd[i].is_some(),
+                missing_neighbours: a.missing_neighbours[i],
+            },
+            Loop {
+                run: self.run,
+                loop_ns: a.loop_ns,
+                late,
+                malformed: self.malformed,
+            },
+        );
+        self.record.send_copy(rec).or_wire("record send")?;
+        Ok(())
+    }
+
+    /// The live agents' commands for sample k: until every live agent answered, the
+    /// deadline (the start-up patience while an agent is being restarted) passed, or
+    /// `give_up` says so (real time: the next sample is due).
+    pub fn collect(
+        &mut self,
+        node: &iceoryx2::node::Node<Ipc>,
+        plan: &Plan,
+        k: usize,
+        robots: &mut [Robot],
+        t_pub: u64,
+        give_up: impl Fn() -> bool,
+    ) -> Result<Answers, Err> {
+        let (run, n) = (self.run, self.n);
+        let mut a = Answers {
+            answered: vec![false; n],
+            missing_neighbours: vec![0; n],
+            new_cmd: vec![None; n],
+            loop_ns: 0,
+        };
+        let patience = if robots.iter().any(|r| r.expecting) {
+            STARTUP
+        } else {
+            self.deadline
+        };
+        let until = Instant::now() + patience;
+        loop {
+            while let Some(s) = self.commands.receive().or_wire("commands")? {
+                let c = *s;
+                if c.validate(run, n, plan.robot.max_wheel_speed).is_err() || c.seq > k as u64 {
+                    self.malformed += 1;
+                    continue;
+                }
+                let i = c.robot as usize - 1;
+                robots[i].live = true; // it speaks again: wait for it from now on
+                if c.seq == k as u64 {
+                    a.answered[i] = true;
+                    a.missing_neighbours[i] = c.missing_neighbours;
+                    if c.kind == command_kind::NEW {
+                        a.new_cmd[i] = Some(c);
+                    }
+                }
+            }
+            let pending = (0..n).any(|i| robots[i].live && !a.answered[i]);
+            let now = Instant::now();
+            if !pending || now >= until || give_up() {
+                break;
+            }
+            let _ = self
+                .wake
+                .timed_wait(|_| {}, (until - now).min(Duration::from_millis(5)));
+            if node.wait(Duration::ZERO).is_err() {
+                self.stop = true;
+                break;
+            }
+        }
+        a.loop_ns = now_ns().saturating_sub(t_pub);
+        Ok(a)
+    }
+}
