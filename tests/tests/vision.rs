@@ -62,6 +62,21 @@ fn set1_through_the_synthetic_camera_stays_within_2_mm() {
     assert!(shm_files(&d).is_empty());
 }
 
+/// `vision poses` of a recording: its rows (frame, robot, seen, x, y, theta), as text.
+fn measured_poses(input: &str, calibration: &str, cwd: &std::path::Path) -> Vec<Vec<String>> {
+    let o = vision(
+        &["poses", "--input", input, "--calibration", calibration],
+        cwd,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    String::from_utf8(o.stdout)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect()
+}
+
 fn vision(args: &[&str], cwd: &std::path::Path) -> std::process::Output {
     std::process::Command::new(bin("vision"))
         .args(args)
@@ -155,16 +170,13 @@ fn a_recorded_run_replays_from_its_video_to_the_same_run() {
         c["vision"]["missed"].as_u64().unwrap(),
         4 * (c["samples_recorded"].as_u64().unwrap() - recorded)
     );
-    let o = vision(
-        &["poses", "--input", "cam.mkv", "--calibration", "cam.toml"],
-        dir.path(),
-    );
-    assert!(o.status.success(), "{}", text(&o));
-    let csv = String::from_utf8(o.stdout).unwrap();
-    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    let rows = measured_poses("cam.mkv", "cam.toml", dir.path());
     let frames = a["samples_recorded"].as_u64().unwrap() as usize;
     assert_eq!(rows.len(), 4 * frames, "4 robots x {frames} frames");
-    assert!(rows.iter().all(|r| r.split(',').nth(2) == Some("1")));
+    assert!(
+        rows.iter().all(|r| r[2] == "1"),
+        "every marker in every frame"
+    );
     assert!(shm_files(&d1).is_empty() && shm_files(&d2).is_empty());
 }
 
@@ -321,23 +333,7 @@ fn a_free_running_image_sequence_publishes_what_vision_poses_measures() {
         p,
     );
     assert!(o.status.success(), "{}", text(&o));
-    let o = vision(
-        &[
-            "poses",
-            "--input",
-            "fr/%05d.png",
-            "--calibration",
-            "fr/calibration.toml",
-        ],
-        p,
-    );
-    assert!(o.status.success(), "{}", text(&o));
-    let expected: Vec<Vec<String>> = String::from_utf8(o.stdout)
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(str::to_string).collect())
-        .collect();
+    let expected = measured_poses("fr/%05d.png", "fr/calibration.toml", p);
     // A plan of our own in a fresh domain: the camera is the pose source, nobody else.
     let o = supervisor(&["simulate", "-e", "set1", "--print-config"], p);
     assert!(o.status.success(), "{}", text(&o));
@@ -495,17 +491,7 @@ fn a_video_plays_as_the_live_camera_of_a_real_time_run() {
     for m in s["messages"].as_array().unwrap() {
         assert!(m["commands"].as_u64().unwrap() * 10 >= frames * 9, "{m}");
     }
-    let o = vision(
-        &["poses", "--input", "cam.mkv", "--calibration", "cam.toml"],
-        p,
-    );
-    assert!(o.status.success(), "{}", text(&o));
-    let poses: Vec<Vec<String>> = String::from_utf8(o.stdout)
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(str::to_string).collect())
-        .collect();
+    let poses = measured_poses("cam.mkv", "cam.toml", p);
     let csv = std::fs::read_to_string(p.join("live/samples.csv")).unwrap();
     let rows: Vec<Vec<&str>> = csv
         .lines()

@@ -109,15 +109,7 @@ impl Measurer {
     /// Every robot unseen at sample `k` (no frame for it).
     fn unseen(&self, k: u64, t: f64, run: u64) -> Vec<PoseV1> {
         (0..self.track.len())
-            .map(|i| {
-                let mut p = zero_pose();
-                p.robot = (i + 1) as u32;
-                p.run = run;
-                p.seq = k;
-                p.capture_seq = k;
-                p.t = t;
-                p
-            })
+            .map(|i| unseen_pose(i, k, t, run))
             .collect()
     }
 
@@ -127,12 +119,7 @@ impl Measurer {
         let dets = self.det.detect(img)?;
         let mut out = Vec::with_capacity(n);
         for i in 0..n {
-            let mut p = zero_pose();
-            p.robot = (i + 1) as u32;
-            p.run = run;
-            p.seq = k;
-            p.capture_seq = k;
-            p.t = t;
+            let mut p = unseen_pose(i, k, t, run);
             let m = self.mounts.iter().find(|(r, _)| *r == i).map(|(_, m)| *m);
             if let Some((m, d)) = m.and_then(|m| dets.iter().find(|d| d.id == m.id).map(|d| (m, d)))
             {
@@ -498,6 +485,17 @@ fn in_step_with_plant(
         r.finish()?;
     }
     result
+}
+
+/// Robot i's pose message of sample `k`, captured at `t`, before anything is seen.
+fn unseen_pose(i: usize, k: u64, t: f64, run: u64) -> PoseV1 {
+    let mut p = zero_pose();
+    p.robot = (i + 1) as u32;
+    p.run = run;
+    p.seq = k;
+    p.capture_seq = k;
+    p.t = t;
+    p
 }
 
 /// The displacement from `a` to `b` along the heading `theta`.
