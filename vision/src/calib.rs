@@ -45,12 +45,26 @@ pub struct ReferencePoint {
     pub floor: [f64; 2],
 }
 
-/// What `vision calibrate` reads: reference markers at known floor positions, and the robots.
+/// A floor point picked in the frame by hand: where it is in the image and on the floor.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PickedPoint {
+    /// pixels, in the frame as the camera gives it (the lens, if any, is undone)
+    pub pixel: [f64; 2],
+    /// metres
+    pub floor: [f64; 2],
+}
+
+/// What `vision calibrate` reads: reference markers at known floor positions and/or floor
+/// points picked in the frame (four or more in all), and the robots.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Reference {
     pub dictionary: String,
+    #[serde(default)]
     pub reference: Vec<ReferencePoint>,
+    #[serde(default)]
+    pub point: Vec<PickedPoint>,
     pub robot: Vec<RobotMarker>,
     /// Optional intrinsics and distortion: the reference points are undistorted before the fit
     #[serde(default)]
@@ -141,13 +155,22 @@ impl Calibration {
 /// Fits the image -> floor map from a frame showing the reference markers.
 pub fn calibrate(frame: &Path, reference: &Path) -> crate::Result<Calibration> {
     let r: Reference = read_toml(reference)?;
-    if r.reference.len() < 4 {
+    if r.reference.len() + r.point.len() < 4 {
         return Err(format!(
-            "{}: key `reference`: needs at least 4 points, got {}",
+            "{}: keys `reference` and `point`: needs at least 4 points in all, got {}",
             reference.display(),
-            r.reference.len()
+            r.reference.len() + r.point.len()
         )
         .into());
+    }
+    for (k, p) in r.point.iter().enumerate() {
+        if !p.pixel.iter().chain(&p.floor).all(|x| x.is_finite()) {
+            return Err(format!(
+                "{}: key `point[{k}]`: pixel and floor must be finite numbers",
+                reference.display()
+            )
+            .into());
+        }
     }
     if let Some(l) = &r.lens {
         l.check()
@@ -175,9 +198,16 @@ pub fn calibrate(frame: &Path, reference: &Path) -> crate::Result<Calibration> {
             None => missing.push(p.marker),
         }
     }
+    let picked: Vec<(f64, f64)> = r.point.iter().map(|p| (p.pixel[0], p.pixel[1])).collect();
+    let picked = match &r.lens {
+        Some(l) => l.undistort(&picked)?,
+        None => picked,
+    };
+    image_pts.extend(picked);
+    floor_pts.extend(r.point.iter().map(|p| (p.floor[0], p.floor[1])));
     if image_pts.len() < 4 {
         return Err(format!(
-            "{}: reference markers {missing:?} not found; at least 4 are needed",
+            "{}: reference markers {missing:?} not found; at least 4 points (markers found and points picked) are needed",
             frame.display()
         )
         .into());

@@ -25,7 +25,8 @@ enum Cmd {
         /// The frame (an image file)
         #[arg(long)]
         frame: std::path::PathBuf,
-        /// TOML: `dictionary`, `[[reference]] marker, floor = [x, y]` (>= 4), `[[robot]]`
+        /// TOML: `dictionary`, `[[reference]] marker, floor = [x, y]` and/or `[[point]] pixel =
+        /// [u, v], floor = [x, y]` (>= 4 in all), `[[robot]]`, optional `[lens]`
         #[arg(long)]
         reference: std::path::PathBuf,
         /// Where to write the calibration

@@ -144,6 +144,84 @@ fn calibration_through_a_lens_recovers_the_ideal_camera_map() {
     }
 }
 
+/// Truth: the synthetic camera's map. Floor points picked by hand (their pixels computed
+/// through that map) calibrate it without any marker in the frame.
+#[test]
+fn calibration_from_picked_floor_points_recovers_the_camera_map() {
+    let dir = tempfile::tempdir().unwrap();
+    write_frame(&dir.path().join("empty.png"), &[], 2);
+    let cam = FloorCamera::paper_lab(1e-2);
+    let mut r = String::from("dictionary = \"DICT_4X4_50\"\n\n");
+    for &(x, y) in &[
+        (-1.8, -1.0),
+        (1.8, -1.0),
+        (1.8, 1.0),
+        (-1.8, 1.0),
+        (0.3, 0.2),
+    ] {
+        let (u, v) = apply(&cam.floor_to_image, (x, y));
+        r.push_str(&format!(
+            "[[point]]\npixel = [{u}, {v}]\nfloor = [{x}, {y}]\n\n"
+        ));
+    }
+    r.push_str(ROBOTS);
+    std::fs::write(dir.path().join("points.toml"), r).unwrap();
+    let o = vision(
+        &[
+            "calibrate",
+            "--frame",
+            "empty.png",
+            "--reference",
+            "points.toml",
+            "--out",
+            "calib.toml",
+        ],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cal = calib::Calibration::load(&dir.path().join("calib.toml")).unwrap();
+    assert!(
+        cal.reprojection_error_m < 1e-4,
+        "{}",
+        cal.reprojection_error_m
+    );
+    let truth = cam.floor_map().image_to_floor;
+    for &(u, v) in &[(100.0, 100.0), (640.0, 360.0), (1200.0, 650.0)] {
+        let (a, b) = (apply(&cal.image_to_floor, (u, v)), apply(&truth, (u, v)));
+        assert!(
+            (a.0 - b.0).hypot(a.1 - b.1) < 1e-4,
+            "({u}, {v}): {a:?} vs {b:?}"
+        );
+    }
+    // Three points are not enough.
+    let text = std::fs::read_to_string(dir.path().join("points.toml")).unwrap();
+    let three: String = text
+        .split("[[point]]")
+        .take(4)
+        .collect::<Vec<_>>()
+        .join("[[point]]");
+    std::fs::write(dir.path().join("three.toml"), format!("{three}\n{ROBOTS}")).unwrap();
+    let o = vision(
+        &[
+            "calibrate",
+            "--frame",
+            "empty.png",
+            "--reference",
+            "three.toml",
+            "--out",
+            "x.toml",
+        ],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("three.toml") && err.contains("at least 4"),
+        "{err}"
+    );
+    assert!(!dir.path().join("x.toml").exists());
+}
+
 /// Replaying a recorded sequence gives the same poses every time, and they are the rendered
 /// ones (truth) to within the accuracy of detection.
 #[test]
