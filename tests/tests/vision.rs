@@ -512,5 +512,51 @@ fn a_video_plays_as_the_live_camera_of_a_real_time_run() {
             );
         }
     }
+    // With real robots the safety rule is the same: an agent killed mid-run has its robot
+    // stopped (wheels at zero in every later record) within 200 ms of sample time.
+    let o = supervisor(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--realtime",
+            "--poses",
+            "camera",
+            "--video",
+            "cam.mkv",
+            "--calibration",
+            "cam.toml",
+            "--kill",
+            "2@0.5",
+            "--domain",
+            &d2,
+            "--out",
+            "kill",
+        ],
+        p,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&p.join("kill"));
+    let stopped = events(&s, "robot-stopped");
+    assert_eq!(stopped.len(), 1, "{}", s["events"]);
+    assert_eq!(stopped[0]["robot"], 2);
+    let t_stop = stopped[0]["t"].as_f64().unwrap();
+    assert!(
+        t_stop > 0.5 && t_stop <= 0.5 + 0.2 + 2.0 / 30.0,
+        "stopped at {t_stop} s"
+    );
+    let csv = std::fs::read_to_string(p.join("kill/samples.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (ct, cr, cwl, cwr) = (col("t"), col("robot"), col("wl"), col("wr"));
+    let mut after = 0;
+    for l in csv.lines().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        if f[cr] == "2" && f[ct].parse::<f64>().unwrap() >= t_stop {
+            after += 1;
+            assert_eq!((f[cwl], f[cwr]), ("0", "0"), "robot 2 still driving: {l}");
+        }
+    }
+    assert!(after > 20, "{after} samples after the stop");
     assert!(shm_files(&d1).is_empty() && shm_files(&d2).is_empty());
 }
