@@ -14,7 +14,6 @@ use formation::sim::{
     agent_command, agent_errors, control_law, Command, LaneGains, Measurement, NeighbourState, Plan,
 };
 use formation::topology::Topology;
-use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::subscriber::Subscriber;
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
@@ -167,22 +166,9 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         .subscriber_builder()
         .create()
         .or_wire("control")?;
-    let wake = svc
-        .wake_agent(me)?
-        .listener_builder()
-        .create()
-        .or_wire("wake")?;
-    let wake_plant = svc
-        .wake_plant()?
-        .notifier_builder()
-        .create()
-        .or_wire("wake")?;
-    let wake_sup = svc
-        .wake_supervisor()?
-        .notifier_builder()
-        .create()
-        .or_wire("wake")?;
-    let mut wake_others: BTreeMap<usize, Notifier<Ipc>> = BTreeMap::new();
+    // Wake-ups: my bell (poses, neighbours' states, control), and everyone else's.
+    let bells = Doorbells::open(domain)?;
+    let mut wake = bells.bell(Who::Agent(me));
     let mut neighbours: BTreeMap<usize, Neighbour> = BTreeMap::new();
     let mut topo = Topologies {
         exp: &exp,
@@ -222,8 +208,8 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         stats.exiting = exiting as u32;
         stats.cpu_ns = cpu0.get().map_or(0, |c| cpu_ns() - c);
         let _ = status_pub.send_copy(*stats);
-        let _ = wake_sup.notify();
-        let _ = wake_plant.notify();
+        bells.ring(Who::Supervisor);
+        bells.ring(Who::Plant);
     };
 
     // Ready for sample 0: subscribed to its neighbours; then hello.
@@ -264,7 +250,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         }
         let Some(pose) = frame else {
             // Between samples: block until woken.
-            let _ = wake.timed_wait(|_| {}, Duration::from_millis(50));
+            wake.wait(Duration::from_millis(50));
             stats.wakes += 1;
             if last_status.elapsed() > Duration::from_millis(500) {
                 send_status(&mut stats, false);
@@ -289,15 +275,6 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         stats.seq = k;
         let (in_nb, listeners) = topo.at(k, i).clone();
         subscribe(&mut neighbours, &upcoming(&mut topo, k))?;
-        for &j in &listeners {
-            if let std::collections::btree_map::Entry::Vacant(v) = wake_others.entry(j) {
-                if let Ok(f) = svc.wake_agent(j + 1) {
-                    if let Ok(nf) = f.notifier_builder().create() {
-                        v.insert(nf);
-                    }
-                }
-            }
-        }
         // (Re)start: continue from the command the robot executes, if the source knows it.
         let mut prev_cmd = prev.unwrap_or_else(|| start_command(&plan, i, &pose));
 
@@ -335,9 +312,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             if not_yet_waiting {
                 continue;
             }
-            if let Some(w) = wake_others.get(j) {
-                let _ = w.notify();
-            }
+            bells.ring(Who::Agent(j + 1));
         }
 
         let c_state = cpu_ns();
@@ -371,7 +346,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
                     }
                     break;
                 }
-                let _ = wake.timed_wait(|_| {}, (until - now).min(Duration::from_millis(5)));
+                wake.wait((until - now).min(Duration::from_millis(5)));
                 stats.wakes += 1;
             }
             c_heard = cpu_ns();
@@ -417,7 +392,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         prev = Some(prev_cmd);
         cmd_pub.send_copy(cmd).or_wire("command send")?;
         stats.commands += 1;
-        let _ = wake_plant.notify();
+        bells.ring(Who::Plant);
         c_last = cpu_ns();
         stats.phase_cpu_ns[phase::COMMAND] += c_last - c_heard;
 

@@ -14,12 +14,19 @@ use wire::*;
 
 type Node = iceoryx2::node::Node<Ipc>;
 
-pub fn run(node: &Node, pw: &PlanWire, plan: &Plan, svc: &Services<'_>) -> Result<(), Err> {
+pub fn run(
+    node: &Node,
+    domain: &Domain,
+    pw: &PlanWire,
+    plan: &Plan,
+    svc: &Services<'_>,
+) -> Result<(), Err> {
     let (n, run) = (plan.n, pw.run);
     let poses: Vec<_> = (1..=n)
         .map(|i| svc.pose(i)?.subscriber_builder().create().or_wire("pose"))
         .collect::<Result<_, _>>()?;
-    let mut side = Side::open(svc, pw, n)?;
+    let bells = Doorbells::open(domain)?;
+    let mut side = Side::open(svc, &bells, pw, n)?;
     let mut robots: Vec<Robot> = (0..n).map(|i| Robot::new(plan, i)).collect();
     let silence_samples = (SILENCE_S * plan.rate_hz).floor() as usize;
     if !side.startup(node, &mut robots) {
@@ -62,7 +69,7 @@ pub fn run(node: &Node, pw: &PlanWire, plan: &Plan, svc: &Services<'_>) -> Resul
                 side.status(0, false);
                 last_ready = Instant::now();
             }
-            let _ = side.wake.timed_wait(|_| {}, Duration::from_millis(5));
+            side.wake.wait(Duration::from_millis(5));
             continue;
         };
         if k >= plan.samples as u64 {
@@ -93,7 +100,7 @@ pub fn run(node: &Node, pw: &PlanWire, plan: &Plan, svc: &Services<'_>) -> Resul
             }
             side.record(plan, k as usize, i, r, p.seen == 1, &a, late)?;
         }
-        let _ = side.wake_sup.notify();
+        bells.ring(Who::Supervisor);
         done = k + 1;
         frame.iter_mut().for_each(|f| *f = None);
         if k % 30 == 29 {

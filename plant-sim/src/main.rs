@@ -220,22 +220,14 @@ fn run(args: &Args) -> Result<(), Err> {
     let svc = Services::new(&node, n);
     if pw.camera_poses {
         // Real robots under a live camera: nothing to simulate.
-        return bridge::run(&node, &pw, &plan, &svc);
+        return bridge::run(&node, &domain, &pw, &plan, &svc);
     }
 
     let pose_pubs = svc.pose_publishers()?;
-    let mut side = side::Side::open(&svc, &pw, n)?;
+    let bells = Doorbells::open(&domain)?;
+    let mut side = side::Side::open(&svc, &bells, &pw, n)?;
     let truth_pub = match pw.vision_poses {
         true => Some(svc.truth()?.publisher_builder().create().or_wire("truth")?),
-        false => None,
-    };
-    let wake_vision = match pw.vision_poses {
-        true => Some(
-            svc.wake_vision()?
-                .notifier_builder()
-                .create()
-                .or_wire("wake")?,
-        ),
         false => None,
     };
 
@@ -269,9 +261,7 @@ fn run(args: &Args) -> Result<(), Err> {
             if pw.lockstep || left.is_zero() {
                 break;
             }
-            let _ = side
-                .wake
-                .timed_wait(|_| {}, left.min(Duration::from_millis(5)));
+            side.wake.wait(left.min(Duration::from_millis(5)));
         }
         if side.stop {
             break;
@@ -284,7 +274,7 @@ fn run(args: &Args) -> Result<(), Err> {
             .for_each(|(h, r)| *h = r.state);
         let kc = k.wrapping_sub(plan.latency);
         let t_pub = now_ns();
-        if let (Some(tp), Some(wv)) = (&truth_pub, &wake_vision) {
+        if let Some(tp) = &truth_pub {
             // The camera is `vision --synthetic`: it gets the truth and publishes the poses.
             for (i, r) in robots.iter().enumerate() {
                 let t = TruthV1 {
@@ -298,7 +288,7 @@ fn run(args: &Args) -> Result<(), Err> {
                 };
                 tp.send_copy(t).or_wire("truth send")?;
             }
-            let _ = wv.notify();
+            bells.ring(Who::Vision);
         }
         for i in 0..n {
             if truth_pub.is_some() {
@@ -325,7 +315,7 @@ fn run(args: &Args) -> Result<(), Err> {
                 p.t = sample_time(p.capture_seq as usize, plan.rate_hz);
             }
             pose_pubs[i].send_copy(p).or_wire("pose send")?;
-            let _ = side.wake_agents[i].notify();
+            bells.ring(Who::Agent(i + 1));
         }
 
         // 2. the live agents' commands for this sample
@@ -343,7 +333,7 @@ fn run(args: &Args) -> Result<(), Err> {
         for (i, r) in robots.iter_mut().enumerate() {
             side.record(&plan, k, i, r, plan.seen(k, i), &a, late)?;
         }
-        let _ = side.wake_sup.notify();
+        bells.ring(Who::Supervisor);
 
         // 4. the robots move under the commands in force
         for (i, r) in robots.iter_mut().enumerate() {
@@ -393,7 +383,6 @@ fn drain_status(
 type Subscriber = iceoryx2::port::subscriber::Subscriber<Ipc, StatusV1, ()>;
 type ControlSub = iceoryx2::port::subscriber::Subscriber<Ipc, ControlV1, ()>;
 type ControlPub = iceoryx2::port::publisher::Publisher<Ipc, ControlV1, ()>;
-type Notifier = iceoryx2::port::notifier::Notifier<Ipc>;
 
 /// Handles control messages; returns true when asked to stop. As the pose source, the plant
 /// sequences topology requests: it assigns them a sample and republishes them.
@@ -406,7 +395,7 @@ fn drain_control(
     stop: &mut bool,
     k: Option<usize>,
     publ: &ControlPub,
-    wake_agents: &[Notifier],
+    bells: &Doorbells,
 ) -> bool {
     while let Ok(Some(s)) = sub.receive() {
         let c = *s;
@@ -429,8 +418,8 @@ fn drain_control(
                 // subscribes to its new neighbours a sample before it needs them.
                 a.from_seq = k.map_or(0, |k| k as u64 + 2);
                 let _ = publ.send_copy(a);
-                for w in wake_agents {
-                    let _ = w.notify();
+                for i in 1..=n {
+                    bells.ring(Who::Agent(i));
                 }
             }
             _ => {}

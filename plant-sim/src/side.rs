@@ -4,8 +4,8 @@
 
 use crate::{drain_control, drain_status, Answer, Loop, Robot, STARTUP};
 use formation::sim::Plan;
+use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::port::{listener::Listener, notifier::Notifier, publisher::Publisher};
 use iceoryx2::prelude::BackpressureStrategy;
 use std::time::{Duration, Instant};
 use wire::*;
@@ -21,9 +21,9 @@ pub struct Side {
     pub record: Publisher<Ipc, RecordV1, ()>,
     control_sub: Subscriber<Ipc, ControlV1, ()>,
     control_pub: Publisher<Ipc, ControlV1, ()>,
-    pub wake: Listener<Ipc>,
-    pub wake_sup: Notifier<Ipc>,
-    pub wake_agents: Vec<Notifier<Ipc>>,
+    /// the plant's bell (commands, status, control), and everyone's
+    pub wake: Bell,
+    pub bells: Doorbells,
     /// messages dropped so far (wrong version, run, robot, non-finite values)
     pub malformed: u64,
     /// the synthetic camera said hello (or none is expected)
@@ -44,7 +44,12 @@ pub struct Answers {
 impl Side {
     /// Records block in lockstep (the recording never loses a sample) and are dropped on a
     /// full buffer in real time.
-    pub fn open(svc: &Services<'_>, pw: &PlanWire, n: usize) -> Result<Side, Err> {
+    pub fn open(
+        svc: &Services<'_>,
+        bells: &Doorbells,
+        pw: &PlanWire,
+        n: usize,
+    ) -> Result<Side, Err> {
         let status = svc.status()?;
         let control = svc.control()?;
         Ok(Side {
@@ -70,17 +75,8 @@ impl Side {
                 .or_wire("record")?,
             control_sub: control.subscriber_builder().create().or_wire("control")?,
             control_pub: control.publisher_builder().create().or_wire("control")?,
-            wake: svc
-                .wake_plant()?
-                .listener_builder()
-                .create()
-                .or_wire("wake")?,
-            wake_sup: svc
-                .wake_supervisor()?
-                .notifier_builder()
-                .create()
-                .or_wire("wake")?,
-            wake_agents: svc.agent_notifiers()?,
+            wake: bells.bell(Who::Plant),
+            bells: bells.clone(),
             malformed: 0,
             vision_ready: !pw.vision_poses,
             stop: false,
@@ -98,7 +94,7 @@ impl Side {
         s.malformed = self.malformed;
         s.cpu_ns = cpu_ns();
         let _ = self.status_pub.send_copy(s);
-        let _ = self.wake_sup.notify();
+        self.bells.ring(Who::Supervisor);
     }
 
     /// Status and control so far; true when asked to stop. `k`: the sample a topology
@@ -121,7 +117,7 @@ impl Side {
             &mut self.stop,
             k,
             &self.control_pub,
-            &self.wake_agents,
+            &self.bells,
         )
     }
 
@@ -225,9 +221,7 @@ impl Side {
             if !pending || now >= until || give_up() {
                 break;
             }
-            let _ = self
-                .wake
-                .timed_wait(|_| {}, (until - now).min(Duration::from_millis(5)));
+            self.wake.wait((until - now).min(Duration::from_millis(5)));
             if node.wait(Duration::ZERO).is_err() {
                 self.stop = true;
                 break;

@@ -166,11 +166,7 @@ fn talk(domain: &Domain, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Err
             c.op = control_op::TOPOLOGY_REQUEST;
             c.request = (std::process::id() as u64) << 32 | (now_ns() & 0xffff_ffff);
             publ.send_copy(c).or_wire("control send")?;
-            if let Ok(w) = ex.event("fm/wake/plant") {
-                if let Ok(nf) = w.notifier_builder().create() {
-                    let _ = nf.notify();
-                }
-            }
+            Doorbells::open(domain)?.ring(Who::Plant);
             let t0 = Instant::now();
             while t0.elapsed() < Duration::from_secs(3) {
                 while let Ok(Some(s)) = sub.receive() {
@@ -192,17 +188,12 @@ fn talk(domain: &Domain, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Err
             c.op = control_op::STOP;
             c.run = seen.values().map(|s| s.run).max().unwrap_or(0);
             publ.send_copy(c).or_wire("control send")?;
-            let mut names = vec![
-                "fm/wake/plant".to_string(),
-                "fm/wake/supervisor".to_string(),
-            ];
-            names.extend((1..=n.max(1)).map(|i| format!("fm/wake/agent/{i}")));
-            for name in names {
-                if let Ok(w) = ex.event(&name) {
-                    if let Ok(nf) = w.notifier_builder().create() {
-                        let _ = nf.notify();
-                    }
-                }
+            let bells = Doorbells::open(domain)?;
+            for who in [Who::Plant, Who::Vision, Who::Supervisor] {
+                bells.ring(who);
+            }
+            for k in 1..=n.clamp(1, MAX_AGENTS) {
+                bells.ring(Who::Agent(k));
             }
             // Keep the message available a moment for processes that poll.
             std::thread::sleep(Duration::from_millis(300));

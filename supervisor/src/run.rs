@@ -310,17 +310,8 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     let control = svc.control()?;
     let control_sub = control.subscriber_builder().create().or_wire("control")?;
     let control_pub = control.publisher_builder().create().or_wire("control")?;
-    let wake = svc
-        .wake_supervisor()?
-        .listener_builder()
-        .create()
-        .or_wire("wake")?;
-    let wake_plant = svc
-        .wake_plant()?
-        .notifier_builder()
-        .create()
-        .or_wire("wake")?;
-    let wake_agents = svc.agent_notifiers()?;
+    let bells = Doorbells::open(&domain)?;
+    let mut wake = bells.bell(Who::Supervisor);
 
     let common = |extra: &[String]| -> Vec<String> {
         let mut v = vec!["--domain".to_string(), domain.0.clone()];
@@ -412,7 +403,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             interrupted = true;
             break;
         }
-        let _ = wake.timed_wait(|_| {}, Duration::from_millis(20));
+        wake.wait(Duration::from_millis(20));
         // Records, in order; a sample is complete when all n robots are in.
         while let Some(s) = record_sub.receive().or_wire("record")? {
             let r = *s;
@@ -532,7 +523,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
                         &common,
                         &logs,
                         &control_pub,
-                        &wake_plant,
+                        &bells,
                         &mut request,
                     )?);
                 }
@@ -547,7 +538,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
                         &common,
                         &logs,
                         &control_pub,
-                        &wake_plant,
+                        &bells,
                         &mut request,
                     )?);
                 }
@@ -592,9 +583,10 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     stop.op = control_op::STOP;
     stop.run = run_id;
     let _ = control_pub.send_copy(stop);
-    let _ = wake_plant.notify();
-    for w in &wake_agents {
-        let _ = w.notify();
+    bells.ring(Who::Plant);
+    bells.ring(Who::Vision);
+    for k in 1..=n {
+        bells.ring(Who::Agent(k));
     }
     let mut procs: Vec<Proc> = agents
         .into_iter()
@@ -698,8 +690,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         control_pub,
         control,
         wake,
-        wake_plant,
-        wake_agents,
+        bells,
     ));
     drop(node);
     remove_domain_leftovers(&domain);
@@ -773,7 +764,7 @@ fn restart_agent(
     common: &dyn Fn(&[String]) -> Vec<String>,
     logs: &Path,
     control: &iceoryx2::port::publisher::Publisher<Ipc, ControlV1, ()>,
-    wake_plant: &iceoryx2::port::notifier::Notifier<Ipc>,
+    bells: &Doorbells,
     request: &mut u64,
 ) -> Result<Proc, Box<dyn std::error::Error>> {
     // Tell the plant to wait for it (in lockstep the run would otherwise race ahead).
@@ -784,7 +775,7 @@ fn restart_agent(
     c.request = *request;
     c.robot = (i + 1) as u32;
     let _ = control.send_copy(c);
-    let _ = wake_plant.notify();
+    bells.ring(Who::Plant);
     spawn(
         &format!("agent-{}", i + 1),
         &common(&["--id".into(), (i + 1).to_string()]),

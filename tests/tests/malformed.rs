@@ -17,7 +17,7 @@ fn malformed_messages_are_dropped_and_counted() {
             "-e",
             "set1",
             "--duration",
-            "150",
+            "600",
             "--domain",
             &d,
             "--out",
@@ -43,21 +43,8 @@ fn malformed_messages_are_dropped_and_counted() {
         .unwrap();
     let control = svc.control().unwrap().publisher_builder().create().unwrap();
     let status = svc.status().unwrap().publisher_builder().create().unwrap();
-    let wake: Vec<_> = (1..=n)
-        .map(|i| {
-            svc.wake_agent(i)
-                .unwrap()
-                .notifier_builder()
-                .create()
-                .unwrap()
-        })
-        .collect();
-    let wake_plant = svc
-        .wake_plant()
-        .unwrap()
-        .notifier_builder()
-        .create()
-        .unwrap();
+    // The processes' doorbells: every injection wakes them, so they look at it at once.
+    let bells = Doorbells::open(&dom).unwrap();
 
     let t0 = Instant::now();
     let mut sent = 0;
@@ -112,14 +99,14 @@ fn malformed_messages_are_dropped_and_counted() {
         let mut st = zero_status();
         st.version = 5;
         status.send_copy(st).unwrap();
-        for w in &wake {
-            let _ = w.notify();
+        for i in 1..=n {
+            bells.ring(Who::Agent(i));
         }
-        let _ = wake_plant.notify();
+        bells.ring(Who::Plant);
         sent += 1;
         std::thread::sleep(Duration::from_millis(2));
     }
-    drop((pose, state, cmds, control, status, wake, wake_plant));
+    drop((pose, state, cmds, control, status, bells));
     let o = run.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
     assert!(sent > 100);
@@ -143,7 +130,7 @@ fn malformed_messages_are_dropped_and_counted() {
             "-e",
             "set1",
             "--duration",
-            "150",
+            "600",
             "--out",
             "sim",
         ],

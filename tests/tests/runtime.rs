@@ -211,7 +211,7 @@ fn topology_switch_by_ctl_applies_at_the_assigned_sample() {
             "--topology",
             "tree",
             "--duration",
-            "400",
+            "2000",
             "--domain",
             &d,
             "--out",
@@ -221,7 +221,10 @@ fn topology_switch_by_ctl_applies_at_the_assigned_sample() {
     );
     std::thread::sleep(Duration::from_millis(1500));
     let o = supervisor(&["ctl", "--domain", &d, "topology", "ring"], dir.path());
-    assert!(o.status.success(), "{}", text(&o));
+    if !o.status.success() {
+        let r = run.wait_with_output().unwrap();
+        panic!("ctl: {}\nrun: {}", text(&o), text(&r));
+    }
     let out = String::from_utf8_lossy(&o.stdout).to_string();
     let from: u64 = out
         .split("from sample ")
@@ -247,7 +250,7 @@ fn topology_switch_by_ctl_applies_at_the_assigned_sample() {
             "--topology",
             "tree",
             "--duration",
-            "400",
+            "2000",
             "--print-config",
         ],
         dir.path(),
@@ -285,7 +288,7 @@ fn agent_started_by_hand_joins() {
             "-e",
             "set1",
             "--duration",
-            "900",
+            "2000",
             "--deadline-ms",
             "100",
             "--domain",

@@ -165,7 +165,7 @@ struct Ports<'a> {
     node: &'a iceoryx2::node::Node<iceoryx2::service::ipc::Service>,
     control: iceoryx2::port::subscriber::Subscriber<iceoryx2::service::ipc::Service, ControlV1, ()>,
     poses: Vec<iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, PoseV1, ()>>,
-    wake_agents: Vec<iceoryx2::port::notifier::Notifier<iceoryx2::service::ipc::Service>>,
+    bells: Doorbells,
     run: u64,
 }
 
@@ -189,7 +189,7 @@ impl Ports<'_> {
     fn publish(&self, poses: &[PoseV1]) {
         for (i, p) in poses.iter().enumerate() {
             let _ = self.poses[i].send_copy(*p);
-            let _ = self.wake_agents[i].notify();
+            self.bells.ring(Who::Agent(i + 1));
         }
     }
 }
@@ -217,7 +217,7 @@ fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Err
             .create()
             .or_wire("control")?,
         poses: svc.pose_publishers()?,
-        wake_agents: svc.agent_notifiers()?,
+        bells: Doorbells::open(&domain)?,
         run,
         node: &node,
     };
@@ -263,12 +263,7 @@ fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Err
                 }
                 std::thread::sleep(Duration::from_millis(10));
             }
-            let wake_plant = svc
-                .wake_plant()?
-                .notifier_builder()
-                .create()
-                .or_wire("wake")?;
-            free_run(&ports, cap, &mut measurer, exp.rate_hz, &wake_plant, errors)
+            free_run(&ports, cap, &mut measurer, exp.rate_hz, errors)
         }
         source => {
             errors.against_truth = true;
@@ -283,7 +278,6 @@ fn free_run(
     mut cap: Capture,
     measurer: &mut Measurer,
     rate_hz: f64,
-    wake_plant: &iceoryx2::port::notifier::Notifier<iceoryx2::service::ipc::Service>,
     errors: &mut Errors,
 ) -> Result<(), Err> {
     let start = Instant::now();
@@ -307,7 +301,7 @@ fn free_run(
         }
         ports.publish(&poses);
         // The robots' side (plant-sim as the bridge) records what was measured.
-        let _ = wake_plant.notify();
+        ports.bells.ring(Who::Plant);
         if !cap.is_live() {
             // A file plays at the plan's rate, as the camera would have given it.
             let due = start + Duration::from_secs_f64((f.index + 1) as f64 / rate_hz);
@@ -332,11 +326,7 @@ fn in_step_with_plant(
         .subscriber_builder()
         .create()
         .or_wire("truth")?;
-    let wake = svc
-        .wake_vision()?
-        .listener_builder()
-        .create()
-        .or_wire("wake")?;
+    let mut wake = ports.bells.bell(Who::Vision);
     // Hello: the plant sends no truth before the camera listens.
     let status = svc
         .status()?
@@ -414,7 +404,7 @@ fn in_step_with_plant(
                     // subscribed after the first one).
                     let _ = status.send_copy(hello);
                 }
-                let _ = wake.timed_wait(|_| {}, Duration::from_millis(50));
+                wake.wait(Duration::from_millis(50));
                 continue;
             };
             let truths: Vec<Pose> = frame

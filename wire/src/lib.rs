@@ -17,13 +17,14 @@
 //! | `fm/commands` | pub/sub | [`CommandV1`] | every agent | plant-sim |
 //! | `fm/record` | pub/sub | [`RecordV1`] | plant-sim | supervisor |
 //! | `fm/status` | pub/sub | [`StatusV1`] | agents, plant-sim | supervisor, ctl |
-//! | `fm/wake/agent/<i>` | event | | plant, neighbours, ctl | agent i |
-//! | `fm/wake/plant` | event | | agents, ctl | plant-sim |
-//! | `fm/wake/supervisor` | event | | plant-sim, agents | supervisor, ctl |
+//! | `fm/truth` | pub/sub | [`TruthV1`] | plant-sim (camera in the loop) | vision |
+//!
+//! Wake-ups do not use iceoryx2 events: every process has a doorbell (a futex word) in the
+//! domain's `/dev/shm/fm_<domain>_doorbells` ([`Doorbells`]); a publisher rings the bells of
+//! the processes that read what it published.
 
 use formation::reference::MAX_DIMS;
 use iceoryx2::prelude::*;
-use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use serde::{Deserialize, Serialize};
 use std::fmt::Debug;
@@ -34,6 +35,9 @@ pub const WIRE_VERSION: u32 = 1;
 
 /// Largest system the runtime sizes its services for.
 pub const MAX_AGENTS: usize = 64;
+
+mod doorbell;
+pub use doorbell::{doorbell_path, Bell, Doorbells, Who};
 
 /// Largest encoded plan (the experiment file as TOML plus the run's settings).
 pub const PLAN_BYTES: usize = 64 * 1024;
@@ -576,22 +580,6 @@ impl<'a> Services<'a> {
             .map_err(e(name))
     }
 
-    fn event(
-        &self,
-        name: &str,
-        notifiers: usize,
-        listeners: usize,
-    ) -> Result<EventFactory<Ipc>, Err> {
-        self.node
-            .service_builder(&service_name(name))
-            .event()
-            .max_notifiers(notifiers)
-            .max_listeners(listeners)
-            .max_nodes(self.limits.nodes())
-            .open_or_create()
-            .map_err(e(name))
-    }
-
     /// The plan: independent of n (it is how a process learns n).
     pub fn plan(node: &Node<Ipc>) -> Result<PubSubFactory<Ipc, PlanV1, ()>, Err> {
         node.service_builder(&service_name("fm/plan"))
@@ -631,26 +619,6 @@ impl<'a> Services<'a> {
         let n = self.limits.n;
         self.pubsub("fm/status", 2 * n + 4, 4, 8 * n + 8, 0, true)
     }
-    pub fn wake_agent(&self, robot: usize) -> Result<EventFactory<Ipc>, Err> {
-        let n = self.limits.n;
-        self.event(&format!("fm/wake/agent/{robot}"), 2 * n + 8, 4)
-    }
-    pub fn wake_plant(&self) -> Result<EventFactory<Ipc>, Err> {
-        let n = self.limits.n;
-        self.event("fm/wake/plant", 2 * n + 8, 4)
-    }
-    /// A notifier for every agent's wake-up event (robot i at index i - 1).
-    pub fn agent_notifiers(&self) -> Result<Vec<iceoryx2::port::notifier::Notifier<Ipc>>, Err> {
-        (1..=self.limits.n)
-            .map(|i| {
-                self.wake_agent(i)?
-                    .notifier_builder()
-                    .create()
-                    .or_wire("wake notifier")
-            })
-            .collect()
-    }
-
     /// A publisher on every robot's pose service (robot i at index i - 1).
     pub fn pose_publishers(
         &self,
@@ -668,14 +636,6 @@ impl<'a> Services<'a> {
     pub fn truth(&self) -> Result<PubSubFactory<Ipc, TruthV1, ()>, Err> {
         let n = self.limits.n;
         self.pubsub("fm/truth", 2, 4, 8 * n + 8, 0, true)
-    }
-    pub fn wake_vision(&self) -> Result<EventFactory<Ipc>, Err> {
-        let n = self.limits.n;
-        self.event("fm/wake/vision", 2 * n + 8, 4)
-    }
-    pub fn wake_supervisor(&self) -> Result<EventFactory<Ipc>, Err> {
-        let n = self.limits.n;
-        self.event("fm/wake/supervisor", 2 * n + 8, 4)
     }
 }
 
@@ -708,16 +668,6 @@ impl Existing<'_> {
     pub fn status(&self) -> Result<PubSubFactory<Ipc, StatusV1, ()>, Err> {
         self.pubsub("fm/status")
     }
-    pub fn event(&self, name: &str) -> Result<EventFactory<Ipc>, Err> {
-        self.node
-            .service_builder(&service_name(name))
-            .event()
-            .max_notifiers(1)
-            .max_listeners(1)
-            .max_nodes(1)
-            .open()
-            .map_err(e(name))
-    }
 }
 
 /// Once no process of the domain is alive: removes dead nodes' stale resources and the
@@ -742,6 +692,7 @@ pub fn remove_domain_leftovers(domain: &Domain) -> bool {
     if alive > 0 {
         return false;
     }
+    let _ = std::fs::remove_file(doorbell_path(domain));
     // SAFETY: no process of this domain is alive (checked just above), which is the
     // function's precondition.
     unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Ipc>(&cfg) }.is_ok()
