@@ -48,6 +48,17 @@ fn refs() -> Vec<(i32, (f64, f64))> {
     ]
 }
 
+/// Two image -> floor maps agree (to `tol` metres) across the frame: corner, centre, corner.
+fn assert_same_map(fit: &H3, truth: &H3, tol: f64) {
+    for &(u, v) in &[(100.0, 100.0), (640.0, 360.0), (1200.0, 650.0)] {
+        let (a, b) = (apply(fit, (u, v)), apply(truth, (u, v)));
+        assert!(
+            (a.0 - b.0).hypot(a.1 - b.1) < tol,
+            "pixel ({u}, {v}): {a:?} vs {b:?}"
+        );
+    }
+}
+
 fn calibrate_in(dir: &Path) {
     calibrate_with(&FloorCamera::paper_lab(0.0), dir)
 }
@@ -108,13 +119,7 @@ fn calibration_from_reference_markers_recovers_the_camera_map() {
         cal.reprojection_error_m
     );
     let truth = invert(&FloorCamera::paper_lab(0.0).floor_to_image);
-    for &(u, v) in &[(100.0, 100.0), (640.0, 360.0), (1200.0, 650.0)] {
-        let (a, b) = (apply(&cal.image_to_floor, (u, v)), apply(&truth, (u, v)));
-        assert!(
-            (a.0 - b.0).hypot(a.1 - b.1) < 2e-3,
-            "pixel ({u}, {v}): {a:?} vs {b:?}"
-        );
-    }
+    assert_same_map(&cal.image_to_floor, &truth, 2e-3);
 }
 
 /// Truth: the map of a camera with a webcam lens and perspective. Given the lens (as
@@ -134,14 +139,7 @@ fn calibration_through_a_lens_recovers_the_ideal_camera_map() {
         "{}",
         cal.reprojection_error_m
     );
-    let truth = cam.floor_map().image_to_floor;
-    for &(u, v) in &[(100.0, 100.0), (640.0, 360.0), (1200.0, 650.0)] {
-        let (a, b) = (apply(&cal.image_to_floor, (u, v)), apply(&truth, (u, v)));
-        assert!(
-            (a.0 - b.0).hypot(a.1 - b.1) < 2e-3,
-            "ideal pixel ({u}, {v}): {a:?} vs {b:?}"
-        );
-    }
+    assert_same_map(&cal.image_to_floor, &cam.floor_map().image_to_floor, 2e-3);
 }
 
 /// Truth: the synthetic camera's map. Floor points picked by hand (their pixels computed
@@ -185,14 +183,7 @@ fn calibration_from_picked_floor_points_recovers_the_camera_map() {
         "{}",
         cal.reprojection_error_m
     );
-    let truth = cam.floor_map().image_to_floor;
-    for &(u, v) in &[(100.0, 100.0), (640.0, 360.0), (1200.0, 650.0)] {
-        let (a, b) = (apply(&cal.image_to_floor, (u, v)), apply(&truth, (u, v)));
-        assert!(
-            (a.0 - b.0).hypot(a.1 - b.1) < 1e-4,
-            "({u}, {v}): {a:?} vs {b:?}"
-        );
-    }
+    assert_same_map(&cal.image_to_floor, &cam.floor_map().image_to_floor, 1e-4);
     // Three points are not enough.
     let text = std::fs::read_to_string(dir.path().join("points.toml")).unwrap();
     let three: String = text
