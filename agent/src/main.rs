@@ -122,6 +122,13 @@ struct Neighbour {
     live: bool,
 }
 
+impl Neighbour {
+    /// Whether its state of sample k (or a later one) is in.
+    fn has(&self, k: u64) -> bool {
+        self.latest.is_some_and(|l| l.seq >= k)
+    }
+}
+
 fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
     let me = args.id;
     let node = domain.node(&format!("agent-{me}"))?;
@@ -300,18 +307,9 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             state.u_prev = prev_cmd.u;
         }
         state_pub.send_copy(state).or_wire("state send")?;
-        // Wake only the listeners that may be blocked waiting for this state. A listener that
-        // is also a neighbour and has not published sample k yet is not waiting: it looks
-        // for our state (published above) after publishing its own, before it blocks. Every
-        // wake-up of a sleeping process costs both sides microseconds of kernel time here.
-        take_states(&mut neighbours, run, n, &mut stats);
+        // Wake the agents that read my state: a ring at a process that is not waiting is one
+        // atomic add (the doorbell), so there is nothing to gain by guessing who waits.
         for j in &listeners {
-            let not_yet_waiting = neighbours
-                .get(j)
-                .is_some_and(|nb| nb.latest.is_none_or(|l| l.seq < k));
-            if not_yet_waiting {
-                continue;
-            }
             bells.ring(Who::Agent(j + 1));
         }
 
@@ -327,11 +325,9 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             let until = Instant::now() + deadline;
             loop {
                 take_states(&mut neighbours, run, n, &mut stats);
-                let waiting = in_nb.iter().any(|(j, _)| {
-                    neighbours
-                        .get(j)
-                        .is_some_and(|nb| nb.live && nb.latest.is_none_or(|l| l.seq < k))
-                });
+                let waiting = in_nb
+                    .iter()
+                    .any(|(j, _)| neighbours.get(j).is_some_and(|nb| nb.live && !nb.has(k)));
                 if !waiting {
                     break;
                 }
@@ -339,7 +335,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
                 if now >= until {
                     for (j, _) in &in_nb {
                         if let Some(nb) = neighbours.get_mut(j) {
-                            if nb.latest.is_none_or(|l| l.seq < k) {
+                            if !nb.has(k) {
                                 nb.live = false;
                             }
                         }
@@ -408,7 +404,6 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
     Ok(())
 }
 
-/// Applies control messages: topology switches; returns true on stop.
 /// Takes every state the neighbours published (valid ones kept, by sequence number; the rest
 /// counted as malformed). A neighbour that speaks is live again.
 fn take_states(
@@ -432,6 +427,7 @@ fn take_states(
     }
 }
 
+/// Applies control messages: topology switches; returns true on stop.
 fn drain_control(
     sub: &Subscriber<Ipc, ControlV1, ()>,
     run: u64,
