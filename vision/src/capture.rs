@@ -18,12 +18,12 @@ pub struct Capture {
     buf: Mat,
 }
 
-/// One frame: the image, its number in the source (from 0) and its capture time in seconds
-/// (the camera's timestamp; for files the frame number over the file's rate).
+/// One frame: the image, its number in the source (from 0) and, from a camera, its capture
+/// time in seconds (the driver's timestamp; a file's frames have only their number).
 pub struct Frame {
     pub image: Mat,
     pub index: u64,
-    pub t: f64,
+    pub t: Option<f64>,
 }
 
 fn is_pattern(s: &str) -> bool {
@@ -141,10 +141,9 @@ impl Capture {
             }
             c => return Err(format!("{}: frames with {c} channels", self.name).into()),
         };
-        let t = if self.live {
-            self.cap.get(videoio::CAP_PROP_POS_MSEC)? * 1e-3
-        } else {
-            index as f64 / self.fps().unwrap_or(30.0)
+        let t = match self.live {
+            true => Some(self.cap.get(videoio::CAP_PROP_POS_MSEC)? * 1e-3),
+            false => None,
         };
         Ok(Some(Frame { image, index, t }))
     }

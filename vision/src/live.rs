@@ -162,9 +162,9 @@ pub fn run(domain: &str, source: Source, report: Option<&std::path::Path>) -> Re
 
 /// The ports every mode uses.
 struct Ports<'a> {
-    node: &'a iceoryx2::node::Node<iceoryx2::service::ipc::Service>,
-    control: iceoryx2::port::subscriber::Subscriber<iceoryx2::service::ipc::Service, ControlV1, ()>,
-    poses: Vec<iceoryx2::port::publisher::Publisher<iceoryx2::service::ipc::Service, PoseV1, ()>>,
+    node: &'a iceoryx2::node::Node<Ipc>,
+    control: iceoryx2::port::subscriber::Subscriber<Ipc, ControlV1, ()>,
+    poses: Vec<iceoryx2::port::publisher::Publisher<Ipc, PoseV1, ()>>,
     bells: Doorbells,
     run: u64,
 }
@@ -288,10 +288,8 @@ fn free_run(
         };
         // A camera stamps its frames; a file's frame k is at k over its rate (the plan's,
         // if the file states none: an image sequence).
-        let t = match cap.is_live() {
-            true => f.t,
-            false => f.index as f64 / cap.fps().unwrap_or(rate_hz),
-        };
+        let t =
+            f.t.unwrap_or_else(|| f.index as f64 / cap.fps().unwrap_or(rate_hz));
         let poses = measurer.measure(&f.image, f.index, t, ports.run)?;
         for p in &poses {
             match p.seen {
