@@ -15,6 +15,7 @@ use formation::sim::{
 };
 use formation::topology::Topology;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 use wire::*;
@@ -173,8 +174,10 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         .subscriber_builder()
         .create()
         .or_wire("control")?;
-    // Wake-ups: my bell (poses, neighbours' states, control), and everyone else's.
+    // Wake-ups: the agents' bell (a sample's frames are out; control), my own (my
+    // neighbours' states; control), and everyone else's.
     let bells = Doorbells::open(domain)?;
+    let mut frames = bells.bell(Who::Agents);
     let mut wake = bells.bell(Who::Agent(me));
     let mut neighbours: BTreeMap<usize, Neighbour> = BTreeMap::new();
     let mut topo = Topologies {
@@ -235,12 +238,13 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
     let mut last_status = Instant::now();
     // Where the CPU time goes, per phase (wire::phase); counted from the first frame on.
     let mut c_last = 0u64;
+    // Real time: wake once `warm_up` before the next frame is due (a period after this one
+    // came) and touch the ports the frame will need, so that it finds them in the caches.
+    let warm_up = (!pw.lockstep && pw.warm_up_us > 0).then(|| Duration::from_micros(pw.warm_up_us));
+    let period = Duration::from_secs_f64(1.0 / exp.rate_hz);
+    let mut warm_at: Option<Instant> = None;
     loop {
         if node.wait(Duration::ZERO).is_err() {
-            break;
-        }
-        // Control first: a topology switch is always announced before the frame it applies to.
-        if drain_control(&control_sub, run, n, &mut topo, &mut stats)? {
             break;
         }
         // The newest valid frame of my robot.
@@ -255,9 +259,26 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
                 frame = Some(p);
             }
         }
+        // Control after the frame: the pose source publishes a topology switch before the
+        // frame it applies to, so none slips past the frame read here.
+        if drain_control(&control_sub, run, n, &mut topo, &mut stats)? {
+            break;
+        }
         let Some(pose) = frame else {
-            // Between samples: block until woken.
-            wake.wait(Duration::from_millis(50));
+            // Between samples: block until the frames are out (or it is time to warm up).
+            let mut limit = Duration::from_millis(50);
+            if let Some(at) = warm_at {
+                let now = Instant::now();
+                if at <= now {
+                    warm_at = None;
+                    take_states(&mut neighbours, run, n, &mut stats);
+                    let _ = state_pub.update_connections();
+                    let _ = cmd_pub.update_connections();
+                    continue; // and the frame, control and the node, at the top
+                }
+                limit = limit.min(at - now);
+            }
+            frames.wait(limit);
             stats.wakes += 1;
             if last_status.elapsed() > Duration::from_millis(500) {
                 send_status(&mut stats, false);
@@ -265,11 +286,8 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             }
             continue;
         };
-        // The pose source published any switch for this frame before the frame itself: read
-        // control again now that the frame is here, so that no switch slips past it.
-        if drain_control(&control_sub, run, n, &mut topo, &mut stats)? {
-            break;
-        }
+        let t_frame = now_ns();
+        warm_at = warm_up.map(|w| Instant::now() + period.saturating_sub(w));
         let k = pose.seq;
         let c_pose = cpu_ns();
         if cpu0.get().is_none() {
@@ -320,6 +338,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         cmd.robot = me as u32;
         cmd.run = run;
         cmd.seq = k;
+        cmd.t_ns = [t_frame, now_ns(), 0];
         if let Some(own) = own {
             // Collect the neighbours' states of sample k.
             let until = Instant::now() + deadline;
@@ -327,8 +346,9 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
                 take_states(&mut neighbours, run, n, &mut stats);
                 let waiting = in_nb
                     .iter()
-                    .any(|(j, _)| neighbours.get(j).is_some_and(|nb| nb.live && !nb.has(k)));
-                if !waiting {
+                    .filter(|(j, _)| neighbours.get(j).is_some_and(|nb| nb.live && !nb.has(k)))
+                    .count();
+                if waiting == 0 {
                     break;
                 }
                 let now = Instant::now();
@@ -342,7 +362,8 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
                     }
                     break;
                 }
-                wake.wait((until - now).min(Duration::from_millis(5)));
+                // Woken once, by the last of them to ring (or by anything else that rings).
+                wake.wait_for(waiting as u32, (until - now).min(Duration::from_millis(5)));
                 stats.wakes += 1;
             }
             c_heard = cpu_ns();
@@ -386,6 +407,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             cmd.kind = command_kind::HOLD;
         }
         prev = Some(prev_cmd);
+        cmd.t_ns[2] = now_ns();
         cmd_pub.send_copy(cmd).or_wire("command send")?;
         stats.commands += 1;
         bells.ring(Who::Plant);

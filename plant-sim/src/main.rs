@@ -80,6 +80,7 @@ struct Answer {
     answered: bool,
     new_command: bool,
     missing_neighbours: u32,
+    hop_ns: [u64; 3],
 }
 
 /// What the plant measured of a sample, for the records.
@@ -204,6 +205,7 @@ impl Robot {
             malformed: l.malformed as u32,
             missing_neighbours: a.missing_neighbours,
             _pad: 0,
+            hop_ns: a.hop_ns,
         }
     }
 }
@@ -315,7 +317,10 @@ fn run(args: &Args) -> Result<(), Err> {
                 p.t = sample_time(p.capture_seq as usize, plan.rate_hz);
             }
             pose_pubs[i].send_copy(p).or_wire("pose send")?;
-            bells.ring(Who::Agent(i + 1));
+        }
+        if truth_pub.is_none() {
+            // One ring for every agent, after the last frame: one wake-up syscall.
+            bells.ring(Who::Agents);
         }
 
         // 2. the live agents' commands for this sample
@@ -418,9 +423,7 @@ fn drain_control(
                 // subscribes to its new neighbours a sample before it needs them.
                 a.from_seq = k.map_or(0, |k| k as u64 + 2);
                 let _ = publ.send_copy(a);
-                for i in 1..=n {
-                    bells.ring(Who::Agent(i));
-                }
+                bells.ring_all_agents(n);
             }
             _ => {}
         }

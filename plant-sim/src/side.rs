@@ -39,6 +39,9 @@ pub struct Answers {
     pub new_cmd: Vec<Option<CommandV1>>,
     /// wall time from the poses out to the last answer (or the give-up), ns
     pub loop_ns: u64,
+    /// per robot: wall time from the poses out to its agent having the frame, having sent
+    /// its state, having sent its command (from the command's times), ns
+    pub hop_ns: Vec<[u64; 3]>,
 }
 
 impl Side {
@@ -162,6 +165,7 @@ impl Side {
                 answered: a.answered[i],
                 new_command: a.new_cmd[i].is_some(),
                 missing_neighbours: a.missing_neighbours[i],
+                hop_ns: a.hop_ns[i],
             },
             Loop {
                 run: self.run,
@@ -192,6 +196,7 @@ impl Side {
             missing_neighbours: vec![0; n],
             new_cmd: vec![None; n],
             loop_ns: 0,
+            hop_ns: vec![[0; 3]; n],
         };
         let patience = if robots.iter().any(|r| r.expecting) {
             STARTUP
@@ -211,17 +216,20 @@ impl Side {
                 if c.seq == k as u64 {
                     a.answered[i] = true;
                     a.missing_neighbours[i] = c.missing_neighbours;
+                    a.hop_ns[i] = c.t_ns.map(|t| t.saturating_sub(t_pub));
                     if c.kind == command_kind::NEW {
                         a.new_cmd[i] = Some(c);
                     }
                 }
             }
-            let pending = (0..n).any(|i| robots[i].live && !a.answered[i]);
+            let pending = (0..n).filter(|&i| robots[i].live && !a.answered[i]).count();
             let now = Instant::now();
-            if !pending || now >= until || give_up() {
+            if pending == 0 || now >= until || give_up() {
                 break;
             }
-            self.wake.wait((until - now).min(Duration::from_millis(5)));
+            // Woken once, by the last of the answers (or by anything else that rings).
+            self.wake
+                .wait_for(pending as u32, (until - now).min(Duration::from_millis(5)));
             if node.wait(Duration::ZERO).is_err() {
                 self.stop = true;
                 break;

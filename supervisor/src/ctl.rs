@@ -192,9 +192,7 @@ fn talk(domain: &Domain, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Err
             for who in [Who::Plant, Who::Vision, Who::Supervisor] {
                 bells.ring(who);
             }
-            for k in 1..=n.clamp(1, MAX_AGENTS) {
-                bells.ring(Who::Agent(k));
-            }
+            bells.ring_all_agents(n);
             // Keep the message available a moment for processes that poll.
             std::thread::sleep(Duration::from_millis(300));
             println!("stop sent to domain {}", domain.0);

@@ -84,7 +84,7 @@ enum Command {
     },
     /// Run an experiment as one process per robot over iceoryx2 (plant-sim + n agents),
     /// recording it; writes what `simulate` writes plus events and message counts
-    Run(run::RunArgs),
+    Run(Box<run::RunArgs>),
     /// Talk to a running system: status, topology switch, stop
     Ctl {
         /// iceoryx2 domain of the system

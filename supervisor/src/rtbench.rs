@@ -32,6 +32,9 @@ pub struct RtBenchArgs {
     /// Sample rate, Hz
     #[arg(long, default_value_t = 30.0)]
     pub rate: f64,
+    /// Agents' warm-up before each frame, microseconds (default: as `run`'s)
+    #[arg(long)]
+    pub warm_up_us: Option<u64>,
     /// Print JSON
     #[arg(long)]
     pub json: bool,
@@ -87,6 +90,7 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         restart: vec![],
         restart_policy: RestartPolicy::Never,
         deadline_ms: None,
+        warm_up_us: args.warm_up_us,
         poses: run::PoseSource::Plant,
         camera_lens: false,
         record_frames: None,
@@ -120,7 +124,20 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         m
     };
     let wakes: f64 = rep.agent_wakes_per_sample.iter().sum();
-    let hop = wake_hop_us()?;
+    // The timeline of a sample (wall time after the poses are out), over the measured ones.
+    let timeline: Vec<Figures> = (0..4)
+        .map(|j| {
+            let v: Vec<u64> = rep.hops_ns[warm.min(rep.hops_ns.len())..]
+                .iter()
+                .flatten()
+                .map(|h| h[j])
+                .collect();
+            figures(&v)
+        })
+        .collect();
+    let hop = wake_hop_us(Duration::from_micros(200), 2000)?;
+    // A thread asleep for a whole period, as an agent is between samples.
+    let cold = wake_hop_us(Duration::from_secs_f64(1.0 / args.rate), 60)?;
 
     let udp_ns = udp_pattern(&file.validate()?, args.samples, args.rate)?;
     let udp = figures(&udp_ns[warm.min(udp_ns.len() / 4)..]);
@@ -157,13 +174,26 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         phases[0], phases[1], phases[2], phases[3]
     );
     println!(
-        "  wake-ups: {wakes:.1} blocking waits returned per sample over all agents (plus the plant's, one per command); one wake-up of a sleeping thread costs {hop:.1} us on this machine (median of a UDP ping-pong, one way)"
+        "  a sample's timeline, p50 / p99 us after the poses are out: first agent has its frame {:.0} / {:.0}, the last {:.0} / {:.0}; last state out {:.0} / {:.0}; last command out {:.0} / {:.0}; the plant holds them all {:.0} / {:.0}",
+        timeline[0].p50, timeline[0].p99, timeline[1].p50, timeline[1].p99,
+        timeline[2].p50, timeline[2].p99, timeline[3].p50, timeline[3].p99, ours.p50, ours.p99
+    );
+    println!(
+        "  wake-ups: {wakes:.1} blocking waits returned per sample over all agents (the plant: one, at the last command); one wake-up of a thread costs here {:.1} us after 200 us asleep, {:.1} us (p99 {:.1}) after a whole period asleep (UDP ping-pong, one way)",
+        hop.0, cold.0, cold.1
     );
     if args.json {
         let v = json!({
             "agent_phase_cpu_us": {"pose": phases[0], "state": phases[1], "neighbours": phases[2], "command": phases[3]},
             "agent_wakes_per_sample": wakes,
-            "wake_hop_us": hop,
+            "wake_hop_us": hop.0,
+            "wake_hop_after_period_us": {"p50": cold.0, "p99": cold.1},
+            "timeline_us": {
+                "first_frame_in": {"p50": timeline[0].p50, "p99": timeline[0].p99},
+                "last_frame_in": {"p50": timeline[1].p50, "p99": timeline[1].p99},
+                "last_state_out": {"p50": timeline[2].p50, "p99": timeline[2].p99},
+                "last_command_out": {"p50": timeline[3].p50, "p99": timeline[3].p99},
+            },
             "agents": args.agents, "topology": args.topology, "samples": rep.samples, "rate_hz": args.rate,
             "iceoryx2_us": {"p50": ours.p50, "p99": ours.p99, "p999": ours.p999, "max": ours.max},
             "udp_us": {"p50": udp.p50, "p99": udp.p99, "p999": udp.p999, "max": udp.max},
@@ -178,8 +208,9 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
 }
 
 /// What one wake-up costs here: two threads bounce a byte over UDP on 127.0.0.1, each
-/// blocked in `recv` until the other sends; the median of half a round trip, us.
-fn wake_hop_us() -> Result<f64, Box<dyn std::error::Error>> {
+/// blocked in `recv` until the other sends, after `pause` asleep; the median and the 99th
+/// percentile of half a round trip, us.
+fn wake_hop_us(pause: Duration, n: usize) -> Result<(f64, f64), Box<dyn std::error::Error>> {
     let (a, b) = (
         UdpSocket::bind("127.0.0.1:0")?,
         UdpSocket::bind("127.0.0.1:0")?,
@@ -188,20 +219,19 @@ fn wake_hop_us() -> Result<f64, Box<dyn std::error::Error>> {
     b.connect(a.local_addr()?)?;
     a.set_read_timeout(Some(Duration::from_secs(2)))?;
     b.set_read_timeout(Some(Duration::from_secs(2)))?;
-    const N: usize = 2000;
     let echo = std::thread::spawn(move || -> std::io::Result<()> {
         let mut buf = [0u8; 1];
-        for _ in 0..N {
+        for _ in 0..n {
             b.recv(&mut buf)?;
             b.send(&buf)?;
         }
         Ok(())
     });
-    let mut rt = Vec::with_capacity(N);
+    let mut rt = Vec::with_capacity(n);
     let mut buf = [0u8; 1];
-    for _ in 0..N {
+    for _ in 0..n {
         // A pause, so that the echo thread is asleep when the byte comes (as agents are).
-        std::thread::sleep(Duration::from_micros(200));
+        std::thread::sleep(pause);
         let t = Instant::now();
         a.send(&buf)?;
         a.recv(&mut buf)?;
@@ -209,7 +239,7 @@ fn wake_hop_us() -> Result<f64, Box<dyn std::error::Error>> {
     }
     echo.join().map_err(|_| "ping-pong thread panicked")??;
     rt.sort_unstable();
-    Ok(rt[N / 2] as f64 / 2e3)
+    Ok((rt[n / 2] as f64 / 2e3, rt[n * 99 / 100] as f64 / 2e3))
 }
 
 /// The same tick pattern over UDP: a plant thread sends each agent its pose, agents exchange

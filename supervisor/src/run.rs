@@ -64,6 +64,10 @@ pub struct RunArgs {
     /// 20 in real time)
     #[arg(long)]
     pub deadline_ms: Option<u64>,
+    /// Real time: each agent wakes this long before its next frame is due to touch what the
+    /// frame will need, microseconds; 0: never (default: 1000 up to 16 agents, else 0)
+    #[arg(long)]
+    pub warm_up_us: Option<u64>,
     /// Who measures the robots: the plant's own camera model (`plant`); `vision-synthetic`:
     /// the vision process renders the plant's ground truth as the overhead camera would see
     /// it and detects the markers (the closed loop through real detection); `vision-replay`:
@@ -111,6 +115,10 @@ pub struct RunReport {
     pub agent_phase_ns_per_sample: Vec<[f64; 4]>,
     /// per agent: blocking waits that returned, per sample
     pub agent_wakes_per_sample: Vec<f64>,
+    /// per sample, over the agents that answered it: wall time from publishing the poses to
+    /// the first agent having its frame, the last having its frame, the last having sent its
+    /// state, the last having sent its command, ns (`None`: nobody answered)
+    pub hops_ns: Vec<Option<[u64; 4]>>,
     pub samples: usize,
 }
 
@@ -276,6 +284,9 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         deadline_us,
         vision_poses,
         camera_poses,
+        warm_up_us: args
+            .warm_up_us
+            .unwrap_or_else(|| default_warm_up_us(exp.n, lockstep)),
     };
     let plan_msg = plan_wire
         .encode()
@@ -384,6 +395,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     let mut malformed = vec![0u64; n];
     let mut plant_malformed = 0u64;
     let mut loop_ns: Vec<u64> = Vec::with_capacity(exp.samples);
+    let mut hops_ns: Vec<Option<[u64; 4]>> = vec![None; exp.samples];
     let mut late_total = 0u64;
     let mut kills: Vec<(usize, f64, bool)> =
         args.kill.iter().map(|&(k, t)| (k, t, false)).collect();
@@ -439,6 +451,18 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             if r.flags & record_flag::REJOINED != 0 {
                 stopped[i] = false;
                 events.push(json!({"t": t, "kind": "agent-rejoined", "robot": i + 1}));
+            }
+            if let Some(h) = hops_ns.get_mut(r.seq as usize) {
+                let [frame, state, command] = r.hop_ns;
+                if r.flags & record_flag::ANSWERED != 0 && frame > 0 {
+                    let h = h.get_or_insert([u64::MAX, 0, 0, 0]);
+                    *h = [
+                        h[0].min(frame),
+                        h[1].max(frame),
+                        h[2].max(state),
+                        h[3].max(command),
+                    ];
+                }
             }
             if i == 0 {
                 loop_ns.push(r.loop_ns);
@@ -585,9 +609,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     let _ = control_pub.send_copy(stop);
     bells.ring(Who::Plant);
     bells.ring(Who::Vision);
-    for k in 1..=n {
-        bells.ring(Who::Agent(k));
-    }
+    bells.ring_all_agents(n);
     let mut procs: Vec<Proc> = agents
         .into_iter()
         .flatten()
@@ -704,8 +726,10 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     let m = metrics::compute(&exp_out, &rec);
     output::write_run(&dir, &exp_out, &rec, &m, Some(extra), true)
         .map_err(|err| format!("{}: cannot write outputs: {err}", dir.display()))?;
+    hops_ns.truncate(k_done);
     let report = RunReport {
         loop_ns: loop_ns.clone(),
+        hops_ns,
         late_samples: late_total,
         missing_neighbour_samples: counts.iter().map(|c| c.missing).sum(),
         agent_cpu_ns_per_sample: incarnation

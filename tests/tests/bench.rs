@@ -48,5 +48,27 @@ fn bench_reports_consistent_figures() {
         "{v}"
     );
     assert!(v["wake_hop_us"].as_f64().unwrap() > 0.0);
+    let cold = &v["wake_hop_after_period_us"];
+    assert!(cold["p50"].as_f64().unwrap() > 0.0, "{v}");
+    assert!(cold["p50"].as_f64() <= cold["p99"].as_f64(), "{v}");
+    // The timeline: in every sample the first frame is in before the last, an agent sends its
+    // state after it has its frame and its command after its state, and the plant holds the
+    // commands after they are sent; an order that holds sample by sample holds for every
+    // percentile (up to the histogram's 3 significant digits).
+    let tl = &v["timeline_us"];
+    for q in ["p50", "p99"] {
+        let at = |k: &str| tl[k][q].as_f64().unwrap();
+        let chain = [
+            at("first_frame_in"),
+            at("last_frame_in"),
+            at("last_state_out"),
+            at("last_command_out"),
+            v["iceoryx2_us"][q].as_f64().unwrap(),
+        ];
+        assert!(chain[0] > 0.0, "{v}");
+        for w in chain.windows(2) {
+            assert!(w[0] <= w[1] * 1.002, "{q}: {chain:?}");
+        }
+    }
     assert!(v["late_samples"].as_u64().is_some(), "{v}");
 }

@@ -99,9 +99,7 @@ fn malformed_messages_are_dropped_and_counted() {
         let mut st = zero_status();
         st.version = 5;
         status.send_copy(st).unwrap();
-        for i in 1..=n {
-            bells.ring(Who::Agent(i));
-        }
+        bells.ring_all_agents(n);
         bells.ring(Who::Plant);
         sent += 1;
         std::thread::sleep(Duration::from_millis(2));

@@ -344,6 +344,7 @@ fn a_free_running_image_sequence_publishes_what_vision_poses_measures() {
         deadline_us: 20_000,
         vision_poses: false,
         camera_poses: true,
+        warm_up_us: 0,
     }
     .encode()
     .unwrap();

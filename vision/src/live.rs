@@ -189,8 +189,9 @@ impl Ports<'_> {
     fn publish(&self, poses: &[PoseV1]) {
         for (i, p) in poses.iter().enumerate() {
             let _ = self.poses[i].send_copy(*p);
-            self.bells.ring(Who::Agent(i + 1));
         }
+        // one ring for every agent, after the last frame
+        self.bells.ring(Who::Agents);
     }
 }
 

@@ -22,8 +22,12 @@ use std::time::Duration;
 /// Who a doorbell belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Who {
-    /// robot k's agent, k from 1
+    /// robot k's agent, k from 1: its neighbours' states
     Agent(usize),
+    /// every agent: a sample's frames (or control) are out. The pose source rings it once per
+    /// sample, after the last frame, and one `futex` wake reaches every waiting agent (a bell
+    /// per agent cost the pose source a wake-up syscall per agent, 3-20 us each here).
+    Agents,
     Plant,
     Vision,
     Supervisor,
@@ -39,18 +43,24 @@ impl Who {
             Who::Plant => MAX_AGENTS,
             Who::Vision => MAX_AGENTS + 1,
             Who::Supervisor => MAX_AGENTS + 2,
+            Who::Agents => MAX_AGENTS + 3,
         }
     }
 }
 
-#[repr(C)]
+/// One process's bell, alone on its cache line: a ring on one bell does not move another's
+/// line between the cores.
+#[repr(C, align(64))]
 struct Slot {
     rung: AtomicU32,
     waiting: AtomicU32,
+    /// 0, or the count at which the (single) waiter wants to be woken: rings before it are
+    /// counted without a wake-up syscall. See [`Bell::wait_for`].
+    want: AtomicU32,
 }
 
 const SLOTS: usize = MAX_AGENTS + 8;
-const BYTES: usize = 4096;
+const BYTES: usize = 8192;
 const _: () = assert!(SLOTS * std::mem::size_of::<Slot>() <= BYTES);
 
 struct Map {
@@ -130,11 +140,16 @@ impl Doorbells {
         unsafe { &*self.map.base.add(who.slot()) }
     }
 
-    /// Rings `who`'s bell: one atomic add, and a `futex` wake only if it waits.
+    /// Rings `who`'s bell: one atomic add, and a `futex` wake only if it waits (and, if it
+    /// waits for several rings, only at the last of them).
     pub fn ring(&self, who: Who) {
         let s = self.slot(who);
-        s.rung.fetch_add(1, SeqCst);
-        if s.waiting.load(SeqCst) != 0 {
+        let now = s.rung.fetch_add(1, SeqCst).wrapping_add(1);
+        if s.waiting.load(SeqCst) == 0 {
+            return;
+        }
+        let want = s.want.load(SeqCst);
+        if want == 0 || now.wrapping_sub(want) as i32 >= 0 {
             // SAFETY: FUTEX_WAKE on a valid, aligned u32 in shared memory.
             unsafe {
                 libc::syscall(
@@ -145,6 +160,16 @@ impl Doorbells {
                     std::ptr::null::<libc::timespec>(),
                 );
             }
+        }
+    }
+
+    /// Control for every agent (a stop, a topology switch): the shared bell and each agent's
+    /// own, so that it reaches an agent between samples as well as one waiting for its
+    /// neighbours.
+    pub fn ring_all_agents(&self, n: usize) {
+        self.ring(Who::Agents);
+        for k in 1..=n.clamp(1, MAX_AGENTS) {
+            self.ring(Who::Agent(k));
         }
     }
 
@@ -170,12 +195,31 @@ impl Bell {
     /// Waits until the bell rings (or rang since the last wait returned), at most `timeout`;
     /// true if it rang.
     pub fn wait(&mut self, timeout: Duration) -> bool {
+        self.wait_for(1, timeout)
+    }
+
+    /// Waits until the bell has rung `rings` times since the last wait returned (or at
+    /// least once, if someone else also waits at it), at most `timeout`; true if it rang.
+    ///
+    /// For a waiter that knows how many messages it still expects (the plant: one command
+    /// per agent; an agent: one state per neighbour): each message is rung once after it is
+    /// published, so the rings still to come for them are all counted after `last`, and the
+    /// count reaches `last + rings` at the latest when the last of them is out. Other rings
+    /// may end the wait earlier; the caller looks again and waits again, as after any wake.
+    pub fn wait_for(&mut self, rings: u32, timeout: Duration) -> bool {
         let s = self.bells.slot(self.who);
         let now = s.rung.load(SeqCst);
         if now != self.last {
             self.last = now;
             return true;
         }
+        let want = match self.who {
+            // a bell of many waiters wakes them all at every ring
+            Who::Agents => 0,
+            _ => self.last.wrapping_add(rings.max(1)),
+        };
+        // (a sum that wraps to 0 means "any ring": an early wake, which is harmless)
+        s.want.store(want, SeqCst);
         s.waiting.fetch_add(1, SeqCst);
         let ts = libc::timespec {
             tv_sec: timeout.as_secs() as libc::time_t,
@@ -236,6 +280,55 @@ mod tests {
             "woken, not timed out"
         );
         h.join().unwrap();
+        std::fs::remove_file(doorbell_path(&d)).unwrap();
+    }
+
+    /// Truth: the counting protocol. A waiter that expects three rings is not woken by the
+    /// first two (the ringers make no wake-up call: it is still asleep 150 ms later) and is
+    /// woken at once by the third; every waiter at the agents' shared bell is woken by one
+    /// ring.
+    #[test]
+    fn a_counted_wait_wakes_at_its_last_ring_and_the_shared_bell_wakes_everyone() {
+        use std::sync::atomic::AtomicBool;
+        let d = domain("count");
+        let bells = Doorbells::open(&d).unwrap();
+        let woke = Arc::new(AtomicBool::new(false));
+        let (mut bell, w) = (bells.bell(Who::Plant), woke.clone());
+        let h = std::thread::spawn(move || {
+            let t0 = Instant::now();
+            let rang = bell.wait_for(3, Duration::from_secs(10));
+            w.store(true, SeqCst);
+            (rang, t0.elapsed())
+        });
+        std::thread::sleep(Duration::from_millis(50));
+        bells.ring(Who::Plant);
+        bells.ring(Who::Plant);
+        std::thread::sleep(Duration::from_millis(150));
+        assert!(!woke.load(SeqCst), "two rings of three woke the waiter");
+        bells.ring(Who::Plant);
+        let (rang, took) = h.join().unwrap();
+        assert!(rang);
+        assert!(
+            took < Duration::from_secs(5),
+            "woken by the third ring, not the timeout"
+        );
+
+        let waiters: Vec<_> = (0..3)
+            .map(|_| {
+                let mut bell = bells.bell(Who::Agents);
+                std::thread::spawn(move || bell.wait(Duration::from_secs(10)))
+            })
+            .collect();
+        std::thread::sleep(Duration::from_millis(100));
+        let t0 = Instant::now();
+        bells.ring(Who::Agents);
+        for w in waiters {
+            assert!(w.join().unwrap());
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(5),
+            "one ring woke all three"
+        );
         std::fs::remove_file(doorbell_path(&d)).unwrap();
     }
 }

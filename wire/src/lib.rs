@@ -136,6 +136,10 @@ pub struct CommandV1 {
     /// how many neighbours' states were missing (deadline) for this sample
     pub missing_neighbours: u32,
     pub _pad: u32,
+    /// when the agent had this sample's frame, had sent its state, and sent this command
+    /// ([`now_ns`]: the machine's monotonic clock); for the latency figures only, never read
+    /// by the control
+    pub t_ns: [u64; 3],
 }
 
 /// Flags of [`RecordV1`].
@@ -183,6 +187,9 @@ pub struct RecordV1 {
     /// neighbours whose state the agent missed for this sample (from its command)
     pub missing_neighbours: u32,
     pub _pad: u32,
+    /// wall time from publishing this sample's poses to the agent having its frame, having
+    /// sent its state, and having sent its command, ns (0: no answer); latency figures only
+    pub hop_ns: [u64; 3],
 }
 
 /// Who sends a [`StatusV1`].
@@ -307,6 +314,26 @@ pub struct PlanWire {
     /// image sequence) and there is nothing to simulate: `plant-sim` is the robots' side of
     /// the wire (holds and records the commands with what the camera measured)
     pub camera_poses: bool,
+    /// real time: how long before its next frame is due an agent wakes once to touch what
+    /// the frame will need (its ports, its neighbours' queues), so that the frame finds it
+    /// warm; 0: never. See [`default_warm_up_us`].
+    pub warm_up_us: u64,
+}
+
+/// The warm-up an agent does before each frame in real time (see [`PlanWire::warm_up_us`]).
+///
+/// Measured here (`supervisor bench`, 2 vCPUs): a process woken after a whole 33 ms period
+/// asleep needs ~15 us of CPU more than one woken after 0.3 ms, and the loop's p50 fell from
+/// ~340 to ~245 us with 4 agents and from ~700 to ~500 us with 16 when each agent woke 1 ms
+/// ahead. With 64 agents it rose (~1.6-2.0 to ~1.9-2.7 ms): 64 warm-ups are 1-2 ms of CPU
+/// of their own, and the working sets of 64 processes do not stay in the caches until the
+/// frame. Hence: 1 ms ahead for up to 16 agents, none above.
+pub fn default_warm_up_us(n: usize, lockstep: bool) -> u64 {
+    if lockstep || n > 16 {
+        0
+    } else {
+        1000
+    }
 }
 
 /// An error decoding or validating something that came over the wire.
@@ -774,6 +801,7 @@ pub fn zero_command() -> CommandV1 {
         wr: 0.0,
         missing_neighbours: 0,
         _pad: 0,
+        t_ns: [0; 3],
     }
 }
 
@@ -878,12 +906,17 @@ pub fn die_with_parent() {
     }
 }
 
-/// Monotonic wall clock in ns (only for latency figures and deadlines, never for the
-/// control law, whose time comes from the samples).
+/// The machine's monotonic clock (`CLOCK_MONOTONIC`), ns: the same clock in every process,
+/// so that times taken by two processes subtract. Only for latency figures and deadlines,
+/// never for the control law, whose time comes from the samples.
 pub fn now_ns() -> u64 {
-    use std::sync::OnceLock;
-    static T0: OnceLock<std::time::Instant> = OnceLock::new();
-    T0.get_or_init(std::time::Instant::now).elapsed().as_nanos() as u64
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime only writes the timespec we pass it.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 /// CPU time of this process so far, ns.
@@ -910,6 +943,7 @@ mod tests {
             deadline_us: 50_000,
             vision_poses: true,
             camera_poses: false,
+            warm_up_us: 1000,
         };
         let msg = p.encode().unwrap();
         assert_eq!(PlanWire::decode(&msg).unwrap(), p);
