@@ -95,6 +95,11 @@ impl<'a> Topologies<'a> {
         (seg, sw)
     }
 
+    /// Identifies the topologies of samples k and k + 1 (and the switches known so far).
+    fn pair(&self, k: u64) -> (usize, (usize, usize), (usize, usize)) {
+        (self.switches.len(), self.key(k), self.key(k + 1))
+    }
+
     /// In-neighbours (j, a_ij) of robot i, ascending, and the robots that listen to i.
     fn at(&mut self, k: u64, i: usize) -> &Links {
         let key = self.key(k);
@@ -230,6 +235,9 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         v
     };
     subscribe(&mut neighbours, &upcoming(&mut topo, 0))?;
+    // The topologies (of a sample and the next) the subscriptions are for: they change only
+    // when the topology does.
+    let mut subscribed = topo.pair(0);
     stats.neighbours = first.len() as u32;
     send_status(&mut stats, false);
 
@@ -244,7 +252,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
     let period = Duration::from_secs_f64(1.0 / exp.rate_hz);
     let mut warm_at: Option<Instant> = None;
     loop {
-        if node.wait(Duration::ZERO).is_err() {
+        if termination_requested() {
             break;
         }
         // The newest valid frame of my robot.
@@ -271,7 +279,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
                 let now = Instant::now();
                 if at <= now {
                     warm_at = None;
-                    take_states(&mut neighbours, run, n, &mut stats);
+                    take_states(&mut neighbours, None, run, n, &mut stats);
                     let _ = state_pub.update_connections();
                     let _ = cmd_pub.update_connections();
                     continue; // and the frame, control and the node, at the top
@@ -299,7 +307,10 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         stats.poses += 1;
         stats.seq = k;
         let (in_nb, listeners) = topo.at(k, i).clone();
-        subscribe(&mut neighbours, &upcoming(&mut topo, k))?;
+        if subscribed != topo.pair(k) {
+            subscribe(&mut neighbours, &upcoming(&mut topo, k))?;
+            subscribed = topo.pair(k);
+        }
         // (Re)start: continue from the command the robot executes, if the source knows it.
         let mut prev_cmd = prev.unwrap_or_else(|| start_command(&plan, i, &pose));
 
@@ -343,7 +354,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             // Collect the neighbours' states of sample k.
             let until = Instant::now() + deadline;
             loop {
-                take_states(&mut neighbours, run, n, &mut stats);
+                take_states(&mut neighbours, Some(k), run, n, &mut stats);
                 let waiting = in_nb
                     .iter()
                     .filter(|(j, _)| neighbours.get(j).is_some_and(|nb| nb.live && !nb.has(k)))
@@ -415,7 +426,10 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         stats.phase_cpu_ns[phase::COMMAND] += c_last - c_heard;
 
         // Subscribe now to the neighbours of the next two samples.
-        subscribe(&mut neighbours, &upcoming(&mut topo, k + 1))?;
+        if subscribed != topo.pair(k + 1) {
+            subscribe(&mut neighbours, &upcoming(&mut topo, k + 1))?;
+            subscribed = topo.pair(k + 1);
+        }
         stats.neighbours = topo.at(k + 1, i).0.len() as u32;
         if k % 30 == 0 || last_status.elapsed() > Duration::from_millis(500) {
             send_status(&mut stats, false);
@@ -427,14 +441,20 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
 }
 
 /// Takes every state the neighbours published (valid ones kept, by sequence number; the rest
-/// counted as malformed). A neighbour that speaks is live again.
+/// counted as malformed), or, with `missing_for: Some(k)`, those of the neighbours whose
+/// state of sample k is not in yet (the others' queues wait for the next call). A neighbour
+/// that speaks is live again.
 fn take_states(
     neighbours: &mut BTreeMap<usize, Neighbour>,
+    missing_for: Option<u64>,
     run: u64,
     n: usize,
     stats: &mut StatusV1,
 ) {
     for (j, nb) in neighbours.iter_mut() {
+        if missing_for.is_some_and(|k| nb.has(k)) {
+            continue;
+        }
         while let Ok(Some(s)) = nb.sub.receive() {
             let st = *s;
             if st.validate(run, n).is_err() || st.robot as usize != j + 1 {

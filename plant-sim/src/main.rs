@@ -250,7 +250,7 @@ fn run(args: &Args) -> Result<(), Err> {
 
     let clock0 = std::time::Instant::now();
     for k in 0..plan.samples {
-        if node.wait(Duration::ZERO).is_err() || side.stop {
+        if termination_requested() || side.stop {
             break;
         }
         // Control (and, in real time, the wait until sample k is due: clock0 + k * period).
@@ -326,7 +326,7 @@ fn run(args: &Args) -> Result<(), Err> {
         // 2. the live agents' commands for this sample
         let lockstep = pw.lockstep;
         let next_due = period * (k as u32 + 1);
-        let a = side.collect(&node, &plan, k, &mut robots, t_pub, || {
+        let a = side.collect(&plan, k, &mut robots, t_pub, || {
             !lockstep && clock0.elapsed() >= next_due // real time: the next frame is due
         })?;
         let mut late = 0u32;

@@ -183,7 +183,6 @@ impl Side {
     /// `give_up` says so (real time: the next sample is due).
     pub fn collect(
         &mut self,
-        node: &iceoryx2::node::Node<Ipc>,
         plan: &Plan,
         k: usize,
         robots: &mut [Robot],
@@ -230,7 +229,7 @@ impl Side {
             // Woken once, by the last of the answers (or by anything else that rings).
             self.wake
                 .wait_for(pending as u32, (until - now).min(Duration::from_millis(5)));
-            if node.wait(Duration::ZERO).is_err() {
+            if termination_requested() {
                 self.stop = true;
                 break;
             }

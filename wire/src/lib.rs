@@ -919,6 +919,13 @@ pub fn now_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// Whether this process was asked to end (SIGINT or SIGTERM, caught by the handler its
+/// iceoryx2 node installed): what `Node::wait` checks, without the `nanosleep` system call
+/// that `Node::wait(Duration::ZERO)` makes. For loops that check it at every wake-up.
+pub fn termination_requested() -> bool {
+    iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+}
+
 /// CPU time of this process so far, ns.
 pub fn cpu_ns() -> u64 {
     let mut ts = libc::timespec {
