@@ -219,12 +219,17 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
     stats.agents = n as u32;
     // CPU time is counted from the first frame on: the control loop's cost, not start-up's.
     let cpu0 = std::cell::Cell::new(None::<u64>);
-    let send_status = |stats: &mut StatusV1, exiting: bool| {
+    // The hello and the goodbye wake the plant and the supervisor (the plant waits for the
+    // one and stops waiting for this agent at the other); the periodic ones are read when
+    // they next look, so that they never wake a process in the middle of a sample.
+    let send_status = |stats: &mut StatusV1, exiting: bool, ring: bool| {
         stats.exiting = exiting as u32;
         stats.cpu_ns = cpu0.get().map_or(0, |c| cpu_ns() - c);
         let _ = status_pub.send_copy(*stats);
-        bells.ring(Who::Supervisor);
-        bells.ring(Who::Plant);
+        if ring {
+            bells.ring(Who::Supervisor);
+            bells.ring(Who::Plant);
+        }
     };
 
     // Ready for sample 0: subscribed to its neighbours; then hello.
@@ -239,7 +244,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
     // when the topology does.
     let mut subscribed = topo.pair(0);
     stats.neighbours = first.len() as u32;
-    send_status(&mut stats, false);
+    send_status(&mut stats, false, true);
 
     let mut prev: Option<Command<f64>> = None;
     let mut last_seq: Option<u64> = None;
@@ -289,7 +294,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             frames.wait(limit);
             stats.wakes += 1;
             if last_status.elapsed() > Duration::from_millis(500) {
-                send_status(&mut stats, false);
+                send_status(&mut stats, false, false);
                 last_status = Instant::now();
             }
             continue;
@@ -431,12 +436,14 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             subscribed = topo.pair(k + 1);
         }
         stats.neighbours = topo.at(k + 1, i).0.len() as u32;
-        if k % 30 == 0 || last_status.elapsed() > Duration::from_millis(500) {
-            send_status(&mut stats, false);
+        // Once a second at the plan's rate, the agents in turn (not all in the same sample).
+        let every = exp.rate_hz.round().max(1.0) as u64;
+        if k % every == me as u64 % every || last_status.elapsed() > Duration::from_millis(500) {
+            send_status(&mut stats, false, false);
             last_status = Instant::now();
         }
     }
-    send_status(&mut stats, true);
+    send_status(&mut stats, true, true);
     Ok(())
 }
 
