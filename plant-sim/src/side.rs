@@ -215,7 +215,13 @@ impl Side {
                 if c.seq == k as u64 {
                     a.answered[i] = true;
                     a.missing_neighbours[i] = c.missing_neighbours;
-                    a.hop_ns[i] = c.t_ns.map(|t| t.saturating_sub(t_pub));
+                    // (times from another process: one before the poses went out or a
+                    // minute after is not a time of this sample, and counts as unknown)
+                    a.hop_ns[i] = c.t_ns.map(|t| {
+                        t.checked_sub(t_pub)
+                            .filter(|&d| d < 60_000_000_000)
+                            .unwrap_or(0)
+                    });
                     if c.kind == command_kind::NEW {
                         a.new_cmd[i] = Some(c);
                     }

@@ -145,8 +145,11 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
     let _ = std::fs::remove_file(&toml_path);
 
     let period_us = 1e6 / args.rate;
+    let warm_up_us = args
+        .warm_up_us
+        .unwrap_or_else(|| wire::default_warm_up_us(args.agents, false));
     println!(
-        "control loop, {} agents, {} topology, {} samples at {} Hz (real time, separate processes)",
+        "control loop, {} agents, {} topology, {} samples at {} Hz (real time, separate processes; agents warm up {warm_up_us} us before their frame)",
         args.agents, args.topology, rep.samples, args.rate
     );
     println!("                 p50        p99        p99.9      max       (us, pose published -> all commands held)");
@@ -194,6 +197,7 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
                 "last_state_out": {"p50": timeline[2].p50, "p99": timeline[2].p99},
                 "last_command_out": {"p50": timeline[3].p50, "p99": timeline[3].p99},
             },
+            "warm_up_us": warm_up_us,
             "agents": args.agents, "topology": args.topology, "samples": rep.samples, "rate_hz": args.rate,
             "iceoryx2_us": {"p50": ours.p50, "p99": ours.p99, "p999": ours.p999, "max": ours.max},
             "udp_us": {"p50": udp.p50, "p99": udp.p99, "p999": udp.p999, "max": udp.max},

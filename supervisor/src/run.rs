@@ -277,6 +277,13 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         PoseSource::VisionSynthetic | PoseSource::VisionReplay
     );
     check_pose_options(args)?;
+    let period_us = 1e6 / exp.rate_hz;
+    if let Some(w) = args.warm_up_us.filter(|&w| w as f64 >= period_us) {
+        return Err(InputError(format!(
+            "--warm-up-us {w}: must be shorter than the sample period ({period_us:.0} us)"
+        ))
+        .into());
+    }
     let plan_wire = PlanWire {
         run: run_id,
         experiment_toml: formation::experiment::to_toml(&file),

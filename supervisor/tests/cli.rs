@@ -233,7 +233,7 @@ fn bad_input_is_reported_with_file_key_and_reason() {
         assert_eq!(o.status.code(), Some(2), "{cmd}");
     }
     // Options of the pose sources that do not go together: refused before anything starts.
-    let cases: [(&[&str], &str); 5] = [
+    let cases: [(&[&str], &str); 6] = [
         (
             &[
                 "--poses",
@@ -252,6 +252,11 @@ fn bad_input_is_reported_with_file_key_and_reason() {
         (&["--replay", "v.mkv"], "--poses vision-replay"),
         (&["--poses", "vision-replay"], "--replay FRAMES"),
         (&["--camera-lens"], "--poses vision-synthetic"),
+        // a warm-up as long as the 33 ms period would be no warm-up
+        (
+            &["--realtime", "--warm-up-us", "40000"],
+            "--warm-up-us 40000",
+        ),
     ];
     for (args, needle) in cases {
         let a = [&["run", "-e", "set1", "--out", "r"][..], args].concat();
