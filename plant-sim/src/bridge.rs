@@ -77,7 +77,7 @@ pub fn run(
         }
 
         // The live agents' commands for this frame.
-        let a = side.collect(plan, k as usize, &mut robots, now_ns(), || false)?;
+        let a = side.collect(plan, k as usize, &mut robots, now_ns(), || false, |_| {})?;
         let late = (0..n).filter(|&i| robots[i].live && !a.answered[i]).count() as u32;
 
         for i in 0..n {

@@ -113,7 +113,7 @@ impl Robot {
         plan: &Plan,
         k: usize,
         answered: bool,
-        new_cmd: Option<CommandV1>,
+        new_cmd: Option<CommandV2>,
         silence: usize,
     ) -> bool {
         let mut late = false;
@@ -167,7 +167,7 @@ impl Robot {
         seen: bool,
         a: Answer,
         l: Loop,
-    ) -> RecordV1 {
+    ) -> RecordV2 {
         let s = record_sample(plan, k, i, &self.state, seen);
         let mut flags = 0;
         for (on, f) in [
@@ -182,7 +182,7 @@ impl Robot {
             }
         }
         self.rejoined = false;
-        RecordV1 {
+        RecordV2 {
             version: WIRE_VERSION,
             robot: (i + 1) as u32,
             run: l.run,
@@ -326,9 +326,22 @@ fn run(args: &Args) -> Result<(), Err> {
         // 2. the live agents' commands for this sample
         let lockstep = pw.lockstep;
         let next_due = period * (k as u32 + 1);
-        let a = side.collect(&plan, k, &mut robots, t_pub, || {
-            !lockstep && clock0.elapsed() >= next_due // real time: the next frame is due
-        })?;
+        let camera_in_the_loop = truth_pub.is_some();
+        let a = side.collect(
+            &plan,
+            k,
+            &mut robots,
+            t_pub,
+            || !lockstep && clock0.elapsed() >= next_due, // real time: the next frame is due
+            |i| {
+                // A new subscriber gets the last frame from the publisher's history when the
+                // publisher looks at its connections (`vision` does the same for its own).
+                if !camera_in_the_loop {
+                    let _ = pose_pubs[i].update_connections();
+                    bells.ring(Who::Agents);
+                }
+            },
+        )?;
         let mut late = 0u32;
         for (i, r) in robots.iter_mut().enumerate() {
             late += r.settle(&plan, k, a.answered[i], a.new_cmd[i], silence_samples) as u32;

@@ -15,10 +15,10 @@ pub struct Side {
     pub n: usize,
     /// how long a live agent's command is waited for
     deadline: Duration,
-    commands: Subscriber<Ipc, CommandV1, ()>,
+    commands: Subscriber<Ipc, CommandV2, ()>,
     status_pub: Publisher<Ipc, StatusV1, ()>,
     status_sub: Subscriber<Ipc, StatusV1, ()>,
-    pub record: Publisher<Ipc, RecordV1, ()>,
+    pub record: Publisher<Ipc, RecordV2, ()>,
     control_sub: Subscriber<Ipc, ControlV1, ()>,
     control_pub: Publisher<Ipc, ControlV1, ()>,
     /// the plant's bell (commands, status, control), and everyone's
@@ -36,7 +36,7 @@ pub struct Side {
 pub struct Answers {
     pub answered: Vec<bool>,
     pub missing_neighbours: Vec<u32>,
-    pub new_cmd: Vec<Option<CommandV1>>,
+    pub new_cmd: Vec<Option<CommandV2>>,
     /// wall time from the poses out to the last answer (or the give-up), ns
     pub loop_ns: u64,
     /// per robot: wall time from the poses out to its agent having the frame, having sent
@@ -180,7 +180,9 @@ impl Side {
 
     /// The live agents' commands for sample k: until every live agent answered, the
     /// deadline (the start-up patience while an agent is being restarted) passed, or
-    /// `give_up` says so (real time: the next sample is due).
+    /// `give_up` says so (real time: the next sample is due). While a restarted agent has
+    /// not answered, `offer_again(i)` hands robot i's frame to it again every few ms (it may
+    /// have subscribed after the frame went out).
     pub fn collect(
         &mut self,
         plan: &Plan,
@@ -188,6 +190,7 @@ impl Side {
         robots: &mut [Robot],
         t_pub: u64,
         give_up: impl Fn() -> bool,
+        offer_again: impl Fn(usize),
     ) -> Result<Answers, Err> {
         let (run, n) = (self.run, self.n);
         let mut a = Answers {
@@ -238,6 +241,11 @@ impl Side {
             if termination_requested() {
                 self.stop = true;
                 break;
+            }
+            for (i, r) in robots.iter().enumerate() {
+                if r.expecting && !a.answered[i] {
+                    offer_again(i);
+                }
             }
         }
         a.loop_ns = now_ns().saturating_sub(t_pub);

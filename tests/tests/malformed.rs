@@ -85,7 +85,7 @@ fn malformed_messages_are_dropped_and_counted() {
         c.kind = 77;
         cmds.send_copy(c).unwrap();
         c.kind = command_kind::NEW;
-        c.version = 2;
+        c.version = 7;
         cmds.send_copy(c).unwrap();
         // control: a stop of another version and of another run must not stop anything
         let mut k = zero_control();

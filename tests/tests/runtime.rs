@@ -168,6 +168,7 @@ fn restarted_agent_rejoins() {
     assert!(m3["commands"].as_u64().unwrap() >= 1885 - 6, "{m3}");
 
     let d2 = domain("restart2");
+    let t0 = std::time::Instant::now();
     run_ok(
         &[
             "run",
@@ -185,6 +186,13 @@ fn restarted_agent_rejoins() {
             "b",
         ],
         dir.path(),
+    );
+    // The plant waits up to 20 s for a restarted agent; one that subscribed after its frame
+    // went out is handed the frame again, not waited out (this run took 21 s when it was).
+    assert!(
+        t0.elapsed() < std::time::Duration::from_secs(10),
+        "the restart stalled the run: {:?}",
+        t0.elapsed()
     );
     let s = summary(&dir.path().join("b"));
     let stopped = events(&s, "robot-stopped");

@@ -20,6 +20,7 @@
 use crate::calib::Calibration;
 use crate::capture::{calibration_beside, Capture, Recorder};
 use crate::{render, Detector, FloorCamera, FloorMap, Imperfections, MarkerMount, Pose};
+use iceoryx2::port::update_connections::UpdateConnections;
 use opencv::prelude::*;
 use std::time::{Duration, Instant};
 use wire::*;
@@ -184,6 +185,16 @@ impl Ports<'_> {
             }
         }
         Ok(false)
+    }
+
+    /// Hands the last frame again to agents that subscribed after it went out (a restarted
+    /// agent the plant waits for): a publisher gives its history to a new subscriber when it
+    /// looks at its connections.
+    fn offer_again(&self) {
+        for p in &self.poses {
+            let _ = p.update_connections();
+        }
+        self.bells.ring(Who::Agents);
     }
 
     fn publish(&self, poses: &[PoseV1]) {
@@ -403,7 +414,11 @@ fn in_step_with_plant(
                     // subscribed after the first one).
                     let _ = status.send_copy(hello);
                 }
-                wake.wait(Duration::from_millis(50));
+                if !wake.wait(Duration::from_millis(50)) && listening {
+                    // 50 ms without a truth: the plant may be waiting for a restarted agent
+                    // that missed its frame.
+                    ports.offer_again();
+                }
                 continue;
             };
             let truths: Vec<Pose> = frame

@@ -14,14 +14,15 @@
 //! | `fm/control` | pub/sub, history 4 | [`ControlV1`] | ctl, supervisor, the pose source (sequenced) | agents, plant, supervisor |
 //! | `fm/pose/<i>` | pub/sub | [`PoseV1`] | plant-sim or vision | agent i, supervisor |
 //! | `fm/state/<i>` | pub/sub | [`StateV1`] | agent i | agent i's current neighbours |
-//! | `fm/commands` | pub/sub | [`CommandV1`] | every agent | plant-sim |
-//! | `fm/record` | pub/sub | [`RecordV1`] | plant-sim | supervisor |
+//! | `fm/commands` | pub/sub | [`CommandV2`] | every agent | plant-sim |
+//! | `fm/record` | pub/sub | [`RecordV2`] | plant-sim | supervisor |
 //! | `fm/status` | pub/sub | [`StatusV1`] | agents, plant-sim | supervisor, ctl |
 //! | `fm/truth` | pub/sub | [`TruthV1`] | plant-sim (camera in the loop) | vision |
 //!
 //! Wake-ups do not use iceoryx2 events: every process has a doorbell (a futex word) in the
-//! domain's `/dev/shm/fm_<domain>_doorbells` ([`Doorbells`]); a publisher rings the bells of
-//! the processes that read what it published.
+//! domain's `/dev/shm/fm_<domain>_doorbells` ([`Doorbells`]), and the agents share one more
+//! for their frames; a publisher rings the bells of the processes that read what it
+//! published.
 
 use formation::reference::MAX_DIMS;
 use iceoryx2::prelude::*;
@@ -30,8 +31,9 @@ use serde::{Deserialize, Serialize};
 use std::fmt::Debug;
 
 /// The version every payload carries in its `version` field; a message with another version
-/// is dropped and counted.
-pub const WIRE_VERSION: u32 = 1;
+/// is dropped and counted. 2: commands carry the agent's times and records the loop's
+/// timeline (`CommandV2`, `RecordV2`), the plan the agents' warm-up.
+pub const WIRE_VERSION: u32 = 2;
 
 /// Largest system the runtime sizes its services for.
 pub const MAX_AGENTS: usize = 64;
@@ -94,7 +96,7 @@ pub struct StateV1 {
     pub u_prev: Vec4,
 }
 
-/// Kinds of [`CommandV1`].
+/// Kinds of [`CommandV2`].
 pub mod command_kind {
     /// a new command computed from the frame of `seq`
     pub const NEW: u32 = 1;
@@ -119,9 +121,9 @@ pub struct TruthV1 {
 
 /// Agent i's wheel command for sample `seq`, echoing the pose's sequence number.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("fm::CommandV1")]
+#[type_name("fm::CommandV2")]
 #[repr(C)]
-pub struct CommandV1 {
+pub struct CommandV2 {
     pub version: u32,
     pub robot: u32,
     pub run: u64,
@@ -142,7 +144,7 @@ pub struct CommandV1 {
     pub t_ns: [u64; 3],
 }
 
-/// Flags of [`RecordV1`].
+/// Flags of [`RecordV2`].
 pub mod record_flag {
     /// the robot's agent was silent too long: wheels at zero
     pub const STOPPED: u32 = 1;
@@ -158,9 +160,9 @@ pub mod record_flag {
 
 /// The plant's ground-truth record of robot i at sample `seq` (what `samples.csv` holds).
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("fm::RecordV1")]
+#[type_name("fm::RecordV2")]
 #[repr(C)]
-pub struct RecordV1 {
+pub struct RecordV2 {
     pub version: u32,
     pub robot: u32,
     pub run: u64,
@@ -466,7 +468,7 @@ impl StateV1 {
     }
 }
 
-impl CommandV1 {
+impl CommandV2 {
     pub fn validate(&self, run: u64, n: usize, max_wheel_speed: f64) -> Result<(), Malformed> {
         check_header("command", self.version, self.run, self.robot, run, n)?;
         match self.kind {
@@ -633,12 +635,12 @@ impl<'a> Services<'a> {
         let n = self.limits.n;
         self.pubsub(&format!("fm/state/{robot}"), 4, n + 4, 8, 0, true)
     }
-    pub fn commands(&self) -> Result<PubSubFactory<Ipc, CommandV1, ()>, Err> {
+    pub fn commands(&self) -> Result<PubSubFactory<Ipc, CommandV2, ()>, Err> {
         let n = self.limits.n;
         self.pubsub("fm/commands", 2 * n + 4, 4, 8 * n + 8, 0, true)
     }
     /// Records are never dropped in lockstep (the plant's publisher blocks on a full buffer).
-    pub fn record(&self) -> Result<PubSubFactory<Ipc, RecordV1, ()>, Err> {
+    pub fn record(&self) -> Result<PubSubFactory<Ipc, RecordV2, ()>, Err> {
         let n = self.limits.n;
         self.pubsub("fm/record", 2, 2, 256 * n, 0, false)
     }
@@ -786,8 +788,8 @@ pub fn zero_state() -> StateV1 {
     }
 }
 
-pub fn zero_command() -> CommandV1 {
-    CommandV1 {
+pub fn zero_command() -> CommandV2 {
+    CommandV2 {
         version: WIRE_VERSION,
         robot: 0,
         run: 0,
