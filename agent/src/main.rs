@@ -222,7 +222,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
     // The hello and the goodbye wake the plant and the supervisor (the plant waits for the
     // one and stops waiting for this agent at the other); the periodic ones are read when
     // they next look, so that they never wake a process in the middle of a sample.
-    let send_status = |stats: &mut StatusV1, exiting: bool, ring: bool| {
+    let send_status = |stats: &mut StatusV2, exiting: bool, ring: bool| {
         stats.exiting = exiting as u32;
         stats.cpu_ns = cpu0.get().map_or(0, |c| cpu_ns() - c);
         let _ = status_pub.send_copy(*stats);
@@ -256,6 +256,8 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
     let warm_up = (!pw.lockstep && pw.warm_up_us > 0).then(|| Duration::from_micros(pw.warm_up_us));
     let period = Duration::from_secs_f64(1.0 / exp.rate_hz);
     let mut warm_at: Option<Instant> = None;
+    // Status once a second at the plan's rate, the agents in turn (not all in one sample).
+    let every = exp.rate_hz.round().max(1.0) as u64;
     loop {
         if termination_requested() {
             break;
@@ -287,7 +289,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
                     take_states(&mut neighbours, None, run, n, &mut stats);
                     let _ = state_pub.update_connections();
                     let _ = cmd_pub.update_connections();
-                    continue; // and the frame, control and the node, at the top
+                    continue; // and the frame and control, at the top
                 }
                 limit = limit.min(at - now);
             }
@@ -299,8 +301,8 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             }
             continue;
         };
-        let t_frame = now_ns();
-        warm_at = warm_up.map(|w| Instant::now() + period.saturating_sub(w));
+        let (t_frame, frame_at) = (now_ns(), Instant::now());
+        warm_at = warm_up.map(|w| frame_at + period.saturating_sub(w));
         let k = pose.seq;
         let c_pose = cpu_ns();
         if cpu0.get().is_none() {
@@ -312,9 +314,10 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         stats.poses += 1;
         stats.seq = k;
         let (in_nb, listeners) = topo.at(k, i).clone();
-        if subscribed != topo.pair(k) {
+        let pair = topo.pair(k);
+        if subscribed != pair {
             subscribe(&mut neighbours, &upcoming(&mut topo, k))?;
-            subscribed = topo.pair(k);
+            subscribed = pair;
         }
         // (Re)start: continue from the command the robot executes, if the source knows it.
         let mut prev_cmd = prev.unwrap_or_else(|| start_command(&plan, i, &pose));
@@ -431,13 +434,12 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         stats.phase_cpu_ns[phase::COMMAND] += c_last - c_heard;
 
         // Subscribe now to the neighbours of the next two samples.
-        if subscribed != topo.pair(k + 1) {
+        let pair = topo.pair(k + 1);
+        if subscribed != pair {
             subscribe(&mut neighbours, &upcoming(&mut topo, k + 1))?;
-            subscribed = topo.pair(k + 1);
+            subscribed = pair;
         }
         stats.neighbours = topo.at(k + 1, i).0.len() as u32;
-        // Once a second at the plan's rate, the agents in turn (not all in the same sample).
-        let every = exp.rate_hz.round().max(1.0) as u64;
         if k % every == me as u64 % every || last_status.elapsed() > Duration::from_millis(500) {
             send_status(&mut stats, false, false);
             last_status = Instant::now();
@@ -456,7 +458,7 @@ fn take_states(
     missing_for: Option<u64>,
     run: u64,
     n: usize,
-    stats: &mut StatusV1,
+    stats: &mut StatusV2,
 ) {
     for (j, nb) in neighbours.iter_mut() {
         if missing_for.is_some_and(|k| nb.has(k)) {
@@ -482,7 +484,7 @@ fn drain_control(
     run: u64,
     n: usize,
     topo: &mut Topologies<'_>,
-    stats: &mut StatusV1,
+    stats: &mut StatusV2,
 ) -> Result<bool, Err> {
     while let Some(s) = sub.receive().or_wire("control")? {
         let c = *s;

@@ -398,7 +398,7 @@ fn drain_status(
     }
 }
 
-type Subscriber = iceoryx2::port::subscriber::Subscriber<Ipc, StatusV1, ()>;
+type Subscriber = iceoryx2::port::subscriber::Subscriber<Ipc, StatusV2, ()>;
 type ControlSub = iceoryx2::port::subscriber::Subscriber<Ipc, ControlV1, ()>;
 type ControlPub = iceoryx2::port::publisher::Publisher<Ipc, ControlV1, ()>;
 

@@ -16,8 +16,8 @@ pub struct Side {
     /// how long a live agent's command is waited for
     deadline: Duration,
     commands: Subscriber<Ipc, CommandV2, ()>,
-    status_pub: Publisher<Ipc, StatusV1, ()>,
-    status_sub: Subscriber<Ipc, StatusV1, ()>,
+    status_pub: Publisher<Ipc, StatusV2, ()>,
+    status_sub: Subscriber<Ipc, StatusV2, ()>,
     pub record: Publisher<Ipc, RecordV2, ()>,
     control_sub: Subscriber<Ipc, ControlV1, ()>,
     control_pub: Publisher<Ipc, ControlV1, ()>,

@@ -23,14 +23,14 @@ pub enum CtlCommand {
 fn statuses(
     node: &iceoryx2::node::Node<Ipc>,
     wait: Duration,
-) -> Result<BTreeMap<(u32, u32), StatusV1>, Err> {
+) -> Result<BTreeMap<(u32, u32), StatusV2>, Err> {
     let ex = Existing { node };
     let sub = ex
         .status()?
         .subscriber_builder()
         .create()
         .or_wire("status")?;
-    let mut seen: BTreeMap<(u32, u32), StatusV1> = BTreeMap::new();
+    let mut seen: BTreeMap<(u32, u32), StatusV2> = BTreeMap::new();
     let t0 = Instant::now();
     while t0.elapsed() < wait {
         while let Ok(Some(s)) = sub.receive() {
@@ -188,11 +188,7 @@ fn talk(domain: &Domain, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Err
             c.op = control_op::STOP;
             c.run = seen.values().map(|s| s.run).max().unwrap_or(0);
             publ.send_copy(c).or_wire("control send")?;
-            let bells = Doorbells::open(domain)?;
-            for who in [Who::Plant, Who::Vision, Who::Supervisor] {
-                bells.ring(who);
-            }
-            bells.ring_all_agents(n);
+            Doorbells::open(domain)?.ring_everyone(n);
             // Keep the message available a moment for processes that poll.
             std::thread::sleep(Duration::from_millis(300));
             println!("stop sent to domain {}", domain.0);

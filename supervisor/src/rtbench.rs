@@ -145,9 +145,7 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
     let _ = std::fs::remove_file(&toml_path);
 
     let period_us = 1e6 / args.rate;
-    let warm_up_us = args
-        .warm_up_us
-        .unwrap_or_else(|| wire::default_warm_up_us(args.agents, false));
+    let warm_up_us = rep.warm_up_us;
     println!(
         "control loop, {} agents, {} topology, {} samples at {} Hz (real time, separate processes; agents warm up {warm_up_us} us before their frame)",
         args.agents, args.topology, rep.samples, args.rate

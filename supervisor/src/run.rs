@@ -119,6 +119,8 @@ pub struct RunReport {
     /// the first agent having its frame, the last having its frame, the last having sent its
     /// state, the last having sent its command, ns (`None`: nobody answered)
     pub hops_ns: Vec<Option<[u64; 4]>>,
+    /// the agents' warm-up before each frame the run used (`PlanWire::warm_up_us`), us
+    pub warm_up_us: u64,
     pub samples: usize,
 }
 
@@ -228,10 +230,10 @@ struct Counts {
 /// Keeps the last status of every agent incarnation (pid: malformed messages dropped, CPU
 /// time) and the plant's malformed count.
 fn note_status(
-    st: &StatusV1,
+    st: &StatusV2,
     run: u64,
     n: usize,
-    incarnation: &mut [BTreeMap<u32, StatusV1>],
+    incarnation: &mut [BTreeMap<u32, StatusV2>],
     malformed: &mut [u64],
     plant: &mut u64,
 ) {
@@ -398,7 +400,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     let mut stopped = vec![false; n];
     let mut switches: Vec<(u64, formation::topology::Topology)> = Vec::new();
     let mut counts = vec![Counts::default(); n];
-    let mut incarnation: Vec<BTreeMap<u32, StatusV1>> = vec![BTreeMap::new(); n];
+    let mut incarnation: Vec<BTreeMap<u32, StatusV2>> = vec![BTreeMap::new(); n];
     let mut malformed = vec![0u64; n];
     let mut plant_malformed = 0u64;
     let mut loop_ns: Vec<u64> = Vec::with_capacity(exp.samples);
@@ -614,9 +616,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     stop.op = control_op::STOP;
     stop.run = run_id;
     let _ = control_pub.send_copy(stop);
-    bells.ring(Who::Plant);
-    bells.ring(Who::Vision);
-    bells.ring_all_agents(n);
+    bells.ring_everyone(n);
     let mut procs: Vec<Proc> = agents
         .into_iter()
         .flatten()
@@ -737,6 +737,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     let report = RunReport {
         loop_ns: loop_ns.clone(),
         hops_ns,
+        warm_up_us: plan_wire.warm_up_us,
         late_samples: late_total,
         missing_neighbour_samples: counts.iter().map(|c| c.missing).sum(),
         agent_cpu_ns_per_sample: incarnation

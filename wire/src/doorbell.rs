@@ -173,6 +173,15 @@ impl Doorbells {
         }
     }
 
+    /// A stop for the whole domain: every bell (the agents', the plant's, the camera's, the
+    /// supervisor's).
+    pub fn ring_everyone(&self, n: usize) {
+        for who in [Who::Plant, Who::Vision, Who::Supervisor] {
+            self.ring(who);
+        }
+        self.ring_all_agents(n);
+    }
+
     /// `who`'s own bell, to wait at.
     pub fn bell(&self, who: Who) -> Bell {
         let last = self.slot(who).rung.load(SeqCst);

@@ -16,7 +16,7 @@
 //! | `fm/state/<i>` | pub/sub | [`StateV1`] | agent i | agent i's current neighbours |
 //! | `fm/commands` | pub/sub | [`CommandV2`] | every agent | plant-sim |
 //! | `fm/record` | pub/sub | [`RecordV2`] | plant-sim | supervisor |
-//! | `fm/status` | pub/sub | [`StatusV1`] | agents, plant-sim | supervisor, ctl |
+//! | `fm/status` | pub/sub | [`StatusV2`] | agents, plant-sim | supervisor, ctl |
 //! | `fm/truth` | pub/sub | [`TruthV1`] | plant-sim (camera in the loop) | vision |
 //!
 //! Wake-ups do not use iceoryx2 events: every process has a doorbell (a futex word) in the
@@ -32,7 +32,8 @@ use std::fmt::Debug;
 
 /// The version every payload carries in its `version` field; a message with another version
 /// is dropped and counted. 2: commands carry the agent's times and records the loop's
-/// timeline (`CommandV2`, `RecordV2`), the plan the agents' warm-up.
+/// timeline (`CommandV2`, `RecordV2`), an agent's status where its CPU time goes
+/// (`StatusV2`), the plan the agents' warm-up.
 pub const WIRE_VERSION: u32 = 2;
 
 /// Largest system the runtime sizes its services for.
@@ -194,7 +195,7 @@ pub struct RecordV2 {
     pub hop_ns: [u64; 3],
 }
 
-/// Who sends a [`StatusV1`].
+/// Who sends a [`StatusV2`].
 pub mod status_kind {
     pub const AGENT: u32 = 1;
     pub const PLANT: u32 = 2;
@@ -204,9 +205,9 @@ pub mod status_kind {
 
 /// Periodic status of a process (and its final one, with `exiting = 1`).
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("fm::StatusV1")]
+#[type_name("fm::StatusV2")]
 #[repr(C)]
-pub struct StatusV1 {
+pub struct StatusV2 {
     pub version: u32,
     pub kind: u32,
     pub robot: u32,
@@ -233,7 +234,7 @@ pub struct StatusV1 {
     pub wakes: u64,
 }
 
-/// The phases of an agent's sample, as [`StatusV1::phase_cpu_ns`] counts them.
+/// The phases of an agent's sample, as [`StatusV2::phase_cpu_ns`] counts them.
 pub mod phase {
     /// from the end of the last sample to holding this sample's pose (waiting, waking,
     /// control, subscriptions)
@@ -324,8 +325,8 @@ pub struct PlanWire {
 
 /// The warm-up an agent does before each frame in real time (see [`PlanWire::warm_up_us`]).
 ///
-/// Measured here (`supervisor bench`, 2 vCPUs): a process woken after a whole 33 ms period
-/// asleep needs ~15 us of CPU more than one woken after 0.3 ms, and the loop's p50 fell from
+/// Measured here (`supervisor bench`, 2 vCPUs): a thread woken after a whole 33 ms period
+/// asleep takes 26-35 us to run, one woken after 200 us 3-4 us, and the loop's p50 fell from
 /// ~340 to ~245 us with 4 agents and from ~700 to ~500 us with 16 when each agent woke 1 ms
 /// ahead. With 64 agents it rose (~1.6-2.0 to ~1.9-2.7 ms): 64 warm-ups are 1-2 ms of CPU
 /// of their own, and the working sets of 64 processes do not stay in the caches until the
@@ -644,7 +645,7 @@ impl<'a> Services<'a> {
         let n = self.limits.n;
         self.pubsub("fm/record", 2, 2, 256 * n, 0, false)
     }
-    pub fn status(&self) -> Result<PubSubFactory<Ipc, StatusV1, ()>, Err> {
+    pub fn status(&self) -> Result<PubSubFactory<Ipc, StatusV2, ()>, Err> {
         let n = self.limits.n;
         self.pubsub("fm/status", 2 * n + 4, 4, 8 * n + 8, 0, true)
     }
@@ -694,7 +695,7 @@ impl Existing<'_> {
     pub fn control(&self) -> Result<PubSubFactory<Ipc, ControlV1, ()>, Err> {
         self.pubsub("fm/control")
     }
-    pub fn status(&self) -> Result<PubSubFactory<Ipc, StatusV1, ()>, Err> {
+    pub fn status(&self) -> Result<PubSubFactory<Ipc, StatusV2, ()>, Err> {
         self.pubsub("fm/status")
     }
 }
@@ -807,8 +808,8 @@ pub fn zero_command() -> CommandV2 {
     }
 }
 
-pub fn zero_status() -> StatusV1 {
-    StatusV1 {
+pub fn zero_status() -> StatusV2 {
+    StatusV2 {
         version: WIRE_VERSION,
         kind: 0,
         robot: 0,
