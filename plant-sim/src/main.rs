@@ -108,6 +108,13 @@ impl Robot {
     /// stopped); a live one that did not is not waited for again until it speaks (returns
     /// true: late); a new command is held; a robot silent for more than `silence` samples is
     /// stopped, wheels at zero, never left driving.
+    /// Its agent is being (re)started: wait for it, with the start-up patience.
+    fn expect(&mut self) {
+        self.live = true;
+        self.expecting = true;
+        self.hello = true;
+    }
+
     fn settle(
         &mut self,
         plan: &Plan,
@@ -252,6 +259,14 @@ fn run(args: &Args) -> Result<(), Err> {
     for k in 0..plan.samples {
         if termination_requested() || side.stop {
             break;
+        }
+        for &(robot, _) in pw.expect.iter().filter(|e| e.1 == k as u64) {
+            if let Some(r) = (robot as usize)
+                .checked_sub(1)
+                .and_then(|i| robots.get_mut(i))
+            {
+                r.expect();
+            }
         }
         // Control (and, in real time, the wait until sample k is due: clock0 + k * period).
         let due = period * k as u32;
@@ -424,9 +439,7 @@ fn drain_control(
             control_op::STOP => *stop = true,
             control_op::EXPECT if c.robot >= 1 && c.robot as usize <= n => {
                 let r = &mut robots[c.robot as usize - 1];
-                r.live = true;
-                r.expecting = true;
-                r.hello = true;
+                r.expect();
             }
             control_op::TOPOLOGY_REQUEST if control_topology(&c).is_ok() && c.n as usize == n => {
                 let mut a = c;

@@ -296,6 +296,12 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         warm_up_us: args
             .warm_up_us
             .unwrap_or_else(|| default_warm_up_us(exp.n, lockstep)),
+        // the sample the supervisor starts the agent at: the first whose time is >= T
+        expect: args
+            .restart
+            .iter()
+            .map(|&(k, t)| (k as u32, (t * exp.rate_hz - 1e-9).ceil().max(0.0) as u64))
+            .collect(),
     };
     let plan_msg = plan_wire
         .encode()

@@ -321,6 +321,10 @@ pub struct PlanWire {
     /// the frame will need (its ports, its neighbours' queues), so that the frame finds it
     /// warm; 0: never. See [`default_warm_up_us`].
     pub warm_up_us: u64,
+    /// scripted restarts (`--restart K@T`): (robot, sample) at which the plant expects the
+    /// restarted agent, so that in lockstep it holds that very sample for it, however far
+    /// behind the supervisor's recording (which starts the agent) runs
+    pub expect: Vec<(u32, u64)>,
 }
 
 /// The warm-up an agent does before each frame in real time (see [`PlanWire::warm_up_us`]).
@@ -954,6 +958,7 @@ mod tests {
             vision_poses: true,
             camera_poses: false,
             warm_up_us: 1000,
+            expect: vec![(2, 450)],
         };
         let msg = p.encode().unwrap();
         assert_eq!(PlanWire::decode(&msg).unwrap(), p);
