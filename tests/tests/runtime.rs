@@ -60,8 +60,8 @@ fn lockstep_run_reproduces_simulate_exactly() {
     }
 }
 
-/// Killing agent 2 at 20 s: the run completes, robot 2 is stopped within 200 ms of sample
-/// time, its neighbours (ring: 1 and 3) drop the link and keep converging.
+/// Killing agent 2 at 20 s: the run completes, robot 2 is stopped once its agent has been
+/// silent for more than 200 ms of sample time, its neighbours (ring: 1 and 3) drop the link and keep converging.
 #[test]
 fn killed_agent_stops_its_robot_and_neighbours_carry_on() {
     let _serial = serial();
@@ -81,7 +81,7 @@ fn killed_agent_stops_its_robot_and_neighbours_carry_on() {
             "--kill",
             "2@20",
             "--deadline-ms",
-            "300",
+            "1000",
             "--out",
             "k",
         ],
@@ -93,16 +93,24 @@ fn killed_agent_stops_its_robot_and_neighbours_carry_on() {
     assert_eq!(lost[0]["robot"], 2);
     let stopped = events(&s, "robot-stopped");
     assert_eq!(stopped.len(), 1, "{}", s["events"]);
-    let dt = stopped[0]["t"].as_f64().unwrap() - lost[0]["t"].as_f64().unwrap();
+    // Truth: the plant stops a robot at the first sample its agent has been silent for more
+    // than 200 ms, i.e. floor(0.2 * 30) + 1 = 7 samples after the last one it answered. In
+    // lockstep agent 2 answered samples 0, 1, ..., commands - 1 (one command each). (The
+    // agent-lost time is when the supervisor saw the exit, by its recording, which may lag
+    // the plant by a sample or more: not the reference.)
+    let rate = s["rate_hz"].as_f64().unwrap();
+    let answered = s["messages"][1]["commands"].as_u64().unwrap();
+    let last_heard = (answered - 1) as f64 / rate;
+    let t_stop = stopped[0]["t"].as_f64().unwrap();
     assert!(
-        dt <= 0.2 + 1e-9,
-        "robot stopped {dt} s after its agent was lost"
+        ((t_stop - last_heard) * rate - 7.0).abs() < 1e-6,
+        "robot stopped at {t_stop} s, its agent last answered at {last_heard} s"
     );
+    assert!(t_stop >= lost[0]["t"].as_f64().unwrap());
     // From then on its wheels are at zero.
     let csv = std::fs::read_to_string(dir.path().join("k/samples.csv")).unwrap();
     let h: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let col = |c: &str| h.iter().position(|x| *x == c).unwrap();
-    let t_stop = stopped[0]["t"].as_f64().unwrap();
     let mut after = 0;
     for l in csv.lines().skip(1) {
         let f: Vec<&str> = l.split(',').collect();
@@ -181,7 +189,7 @@ fn restarted_agent_rejoins() {
             "--restart",
             "2@15",
             "--deadline-ms",
-            "300",
+            "1000",
             "--out",
             "b",
         ],
@@ -288,17 +296,18 @@ fn agent_started_by_hand_joins() {
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let d = domain("hand");
-    // A short deadline: the run goes on soon after the kill, and the robot is stopped long
-    // before the hand-started agent arrives (the run takes several seconds of wall time).
+    // The plant gives the killed agent one deadline (1 s of wall time: long enough that no
+    // stall of a loaded host stops a live robot, which a 100 ms deadline did in CI), then
+    // stops its robot; the hand-started agent arrives after that, while the run goes on.
     let run = spawn_supervisor(
         &[
             "run",
             "-e",
             "set1",
             "--duration",
-            "2000",
+            "3000",
             "--deadline-ms",
-            "100",
+            "1000",
             "--domain",
             &d,
             "--kill",
@@ -308,7 +317,19 @@ fn agent_started_by_hand_joins() {
         ],
         dir.path(),
     );
-    std::thread::sleep(Duration::from_millis(2500));
+    // The robot is stopped at the latest at 5.2 s of sample time, and lockstep holds the
+    // sample meanwhile: once the recording (flushed every 0.5 s) is past 10 s, it is stopped.
+    let csv = dir.path().join("h/samples.csv");
+    let recorded_to = || -> f64 {
+        let t = std::fs::read_to_string(&csv).unwrap_or_default();
+        t.lines()
+            .filter_map(|l| l.split(',').next()?.parse::<f64>().ok())
+            .fold(0.0, f64::max)
+    };
+    assert!(
+        eventually(Duration::from_secs(30), || recorded_to() > 10.0),
+        "the run did not get past the kill"
+    );
     let mut agent = Command::new(bin("agent"))
         .args(["--id", "3", "--domain", &d])
         .spawn()
