@@ -403,6 +403,9 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     let mut sat = vec![0.0f64; n];
     let mut any_sat = 0.0f64;
     let mut events: Vec<Value> = Vec::new();
+    // An agent-lost event waiting for its time: the first sample its robot's record shows
+    // unanswered (the supervisor sees the exit by its recording, which may lag the plant).
+    let mut lost_pending: Vec<Option<usize>> = vec![None; n];
     let mut stopped = vec![false; n];
     let mut switches: Vec<(u64, formation::topology::Topology)> = Vec::new();
     let mut counts = vec![Counts::default(); n];
@@ -458,6 +461,11 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             let t = sample_time(r.seq as usize, exp.rate_hz);
             counts[i].poses += 1;
             counts[i].commands += (r.flags & record_flag::ANSWERED != 0) as u64;
+            if r.flags & record_flag::ANSWERED == 0 {
+                if let Some(e) = lost_pending[i].take() {
+                    events[e]["t"] = json!(t);
+                }
+            }
             counts[i].missing += (r.missing_neighbours > 0) as u64;
             if r.flags & record_flag::STOPPED != 0 && !stopped[i] {
                 stopped[i] = true;
@@ -553,6 +561,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             };
             if let Some((st, _)) = exited {
                 agents[i] = None;
+                lost_pending[i] = Some(events.len());
                 events.push(
                     json!({"t": t, "kind": "agent-lost", "robot": i + 1, "exit": format!("{st}")}),
                 );

@@ -94,19 +94,22 @@ fn killed_agent_stops_its_robot_and_neighbours_carry_on() {
     let stopped = events(&s, "robot-stopped");
     assert_eq!(stopped.len(), 1, "{}", s["events"]);
     // Truth: the plant stops a robot at the first sample its agent has been silent for more
-    // than 200 ms, i.e. floor(0.2 * 30) + 1 = 7 samples after the last one it answered. In
-    // lockstep agent 2 answered samples 0, 1, ..., commands - 1 (one command each). (The
-    // agent-lost time is when the supervisor saw the exit, by its recording, which may lag
-    // the plant by a sample or more: not the reference.)
+    // than 200 ms, i.e. floor(0.2 * 30) + 1 = 7 samples after the last one it answered; in
+    // lockstep agent 2 answered samples 0, 1, ..., commands - 1 (one command each). The
+    // agent is lost at the first sample it did not answer, so the stop is 6 samples later.
     let rate = s["rate_hz"].as_f64().unwrap();
     let answered = s["messages"][1]["commands"].as_u64().unwrap();
     let last_heard = (answered - 1) as f64 / rate;
     let t_stop = stopped[0]["t"].as_f64().unwrap();
+    let t_lost = lost[0]["t"].as_f64().unwrap();
     assert!(
         ((t_stop - last_heard) * rate - 7.0).abs() < 1e-6,
         "robot stopped at {t_stop} s, its agent last answered at {last_heard} s"
     );
-    assert!(t_stop >= lost[0]["t"].as_f64().unwrap());
+    assert!(
+        ((t_lost - last_heard) * rate - 1.0).abs() < 1e-6,
+        "agent lost at {t_lost} s, it last answered at {last_heard} s"
+    );
     // From then on its wheels are at zero.
     let csv = std::fs::read_to_string(dir.path().join("k/samples.csv")).unwrap();
     let h: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
