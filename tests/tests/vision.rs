@@ -515,7 +515,7 @@ fn a_video_plays_as_the_live_camera_of_a_real_time_run() {
         }
     }
     // With real robots the safety rule is the same: an agent killed mid-run has its robot
-    // stopped (wheels at zero in every later record) within 200 ms of sample time.
+    // stopped (wheels at zero in every later record) 200 ms of sample time after it is lost.
     let o = supervisor(
         &[
             "run",
@@ -543,9 +543,16 @@ fn a_video_plays_as_the_live_camera_of_a_real_time_run() {
     assert_eq!(stopped.len(), 1, "{}", s["events"]);
     assert_eq!(stopped[0]["robot"], 2);
     let t_stop = stopped[0]["t"].as_f64().unwrap();
+    // Truth: the agent is lost at the first frame it did not answer (at or after the kill at
+    // 0.5 s) and the bridge stops the robot at the first frame with more than 200 ms of
+    // silence since its last answer: floor(0.2 * 30) = 6 frames after it was lost.
+    let lost = events(&s, "agent-lost");
+    assert_eq!(lost.len(), 1, "{}", s["events"]);
+    let t_lost = lost[0]["t"].as_f64().unwrap();
+    assert!(t_lost >= 0.5 - 1e-9, "lost at {t_lost} s");
     assert!(
-        t_stop > 0.5 && t_stop <= 0.5 + 0.2 + 2.0 / 30.0,
-        "stopped at {t_stop} s"
+        ((t_stop - t_lost) * 30.0 - 6.0).abs() < 1e-6,
+        "lost at {t_lost} s, stopped at {t_stop} s"
     );
     let csv = std::fs::read_to_string(p.join("kill/samples.csv")).unwrap();
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
