@@ -42,6 +42,10 @@ struct Args {
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
+    if args.id == 0 {
+        eprintln!("agent: --id 0: robots are numbered from 1");
+        return std::process::ExitCode::from(2);
+    }
     if args.die_with_parent {
         die_with_parent();
     }

@@ -25,12 +25,11 @@ fn statuses(
     wait: Duration,
 ) -> Result<BTreeMap<(u32, u32), StatusV2>, Err> {
     let ex = Existing { node };
-    let sub = ex
-        .status()?
-        .subscriber_builder()
-        .create()
-        .or_wire("status")?;
     let mut seen: BTreeMap<(u32, u32), StatusV2> = BTreeMap::new();
+    let Some(status) = ex.status()? else {
+        return Ok(seen); // no system in the domain
+    };
+    let sub = status.subscriber_builder().create().or_wire("status")?;
     let t0 = Instant::now();
     while t0.elapsed() < wait {
         while let Ok(Some(s)) = sub.receive() {
@@ -159,7 +158,7 @@ fn talk(domain: &Domain, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Err
                     ))));
                 }
             }
-            let control = ex.control()?;
+            let control = ex.control()?.ok_or_else(missing)?;
             let sub = control.subscriber_builder().create().or_wire("control")?;
             let publ = control.publisher_builder().create().or_wire("control")?;
             let mut c = topology_control(&t, n);
@@ -182,7 +181,7 @@ fn talk(domain: &Domain, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Err
         CtlCommand::Stop => {
             let seen = statuses(&node, Duration::from_millis(600))?;
             let n = seen.values().map(|s| s.agents).max().unwrap_or(0) as usize;
-            let control = ex.control().map_err(|_| missing())?;
+            let control = ex.control()?.ok_or_else(missing)?;
             let publ = control.publisher_builder().create().or_wire("control")?;
             let mut c = zero_control();
             c.op = control_op::STOP;

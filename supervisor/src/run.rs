@@ -59,9 +59,9 @@ pub struct RunArgs {
     /// What to do when an agent dies
     #[arg(long, value_enum, default_value = "never")]
     pub restart_policy: RestartPolicy,
-    /// Wall-time deadline for a live agent's command and a live neighbour's state, ms
-    /// (default: 5000 in lockstep, where exactness must not depend on the machine's load;
-    /// 20 in real time)
+    /// Wall-time deadline for a live agent's command, ms; an agent waits half of it for a
+    /// neighbour's state (default: 5000 in lockstep, where exactness must not depend on the
+    /// machine's load; 20 in real time, where it must be shorter than the sample period)
     #[arg(long)]
     pub deadline_ms: Option<u64>,
     /// Real time: each agent wakes this long before its next frame is due to touch what the
@@ -280,6 +280,21 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     );
     check_pose_options(args)?;
     let period_us = 1e6 / exp.rate_hz;
+    if args.deadline_ms == Some(0) {
+        return Err(InputError("--deadline-ms 0: must be at least 1 ms".into()).into());
+    }
+    // Real time: the plant stops collecting when the next frame is due, so a longer deadline
+    // would silently be the period.
+    if let Some(d) = args
+        .deadline_ms
+        .filter(|&d| !lockstep && d as f64 * 1e3 >= period_us)
+    {
+        return Err(InputError(format!(
+            "--deadline-ms {d}: in real time it must be shorter than the sample period ({:.1} ms)",
+            period_us / 1e3
+        ))
+        .into());
+    }
     if let Some(w) = args.warm_up_us.filter(|&w| w as f64 >= period_us) {
         return Err(InputError(format!(
             "--warm-up-us {w}: must be shorter than the sample period ({period_us:.0} us)"

@@ -233,7 +233,7 @@ fn bad_input_is_reported_with_file_key_and_reason() {
         assert_eq!(o.status.code(), Some(2), "{cmd}");
     }
     // Options of the pose sources that do not go together: refused before anything starts.
-    let cases: [(&[&str], &str); 6] = [
+    let cases: [(&[&str], &str); 8] = [
         (
             &[
                 "--poses",
@@ -257,6 +257,9 @@ fn bad_input_is_reported_with_file_key_and_reason() {
             &["--realtime", "--warm-up-us", "40000"],
             "--warm-up-us 40000",
         ),
+        // no deadline at all; a real-time deadline past the next frame (33 ms)
+        (&["--deadline-ms", "0"], "--deadline-ms 0"),
+        (&["--realtime", "--deadline-ms", "50"], "--deadline-ms 50"),
     ];
     for (args, needle) in cases {
         let a = [&["run", "-e", "set1", "--out", "r"][..], args].concat();
@@ -264,6 +267,17 @@ fn bad_input_is_reported_with_file_key_and_reason() {
         assert_eq!(o.status.code(), Some(2), "{args:?}");
         assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
         assert!(!dir.path().join("r").exists(), "{args:?}: output written");
+    }
+    // `ctl` where nothing runs says so, for each command.
+    for cmd in [&["status"][..], &["topology", "ring"], &["stop"]] {
+        let a = [&["ctl", "--domain", "cli-test-nothing-here"][..], cmd].concat();
+        let o = supervisor(&a, dir.path());
+        assert_eq!(o.status.code(), Some(2), "{cmd:?}");
+        assert!(
+            stderr(&o).contains("no running system in domain `cli-test-nothing-here`"),
+            "{cmd:?}: {}",
+            stderr(&o)
+        );
     }
 }
 

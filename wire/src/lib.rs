@@ -26,6 +26,7 @@
 
 use formation::reference::MAX_DIMS;
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use serde::{Deserialize, Serialize};
 use std::fmt::Debug;
@@ -680,11 +681,13 @@ pub struct Existing<'a> {
 }
 
 impl Existing<'_> {
+    /// `Ok(None)`: no such service, i.e. no system is running in the domain.
     fn pubsub<T: Debug + ZeroCopySend>(
         &self,
         name: &str,
-    ) -> Result<PubSubFactory<Ipc, T, ()>, Err> {
-        self.node
+    ) -> Result<Option<PubSubFactory<Ipc, T, ()>>, Err> {
+        let r = self
+            .node
             .service_builder(&service_name(name))
             .publish_subscribe::<T>()
             .max_publishers(1)
@@ -693,13 +696,17 @@ impl Existing<'_> {
             .history_size(0)
             .subscriber_max_borrowed_samples(1)
             .max_nodes(1)
-            .open()
-            .map_err(e(name))
+            .open();
+        match r {
+            Ok(f) => Ok(Some(f)),
+            Err(PublishSubscribeOpenError::DoesNotExist) => Ok(None),
+            Err(err) => Err(e(name)(err)),
+        }
     }
-    pub fn control(&self) -> Result<PubSubFactory<Ipc, ControlV1, ()>, Err> {
+    pub fn control(&self) -> Result<Option<PubSubFactory<Ipc, ControlV1, ()>>, Err> {
         self.pubsub("fm/control")
     }
-    pub fn status(&self) -> Result<PubSubFactory<Ipc, StatusV2, ()>, Err> {
+    pub fn status(&self) -> Result<Option<PubSubFactory<Ipc, StatusV2, ()>>, Err> {
         self.pubsub("fm/status")
     }
 }
