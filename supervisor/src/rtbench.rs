@@ -5,7 +5,7 @@
 //! sends them to its neighbours, waits for theirs, computes its command and sends it; the
 //! loop ends when the plant holds every robot's command. Measured by the plant's clock.
 
-use crate::load::ExperimentArgs;
+use crate::load::{ExperimentArgs, InputError};
 use crate::run::{self, RestartPolicy, RunArgs};
 use clap::Args;
 use formation::sim::{
@@ -62,6 +62,22 @@ fn figures(ns: &[u64]) -> Figures {
 }
 
 pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
+    // The bench writes its experiment to a temporary file: name the option, not that file.
+    if args.agents == 0 || args.agents > wire::MAX_AGENTS {
+        let e = format!(
+            "--agents {}: must be 1 to {}",
+            args.agents,
+            wire::MAX_AGENTS
+        );
+        return Err(InputError(e).into());
+    }
+    if args.samples == 0 {
+        return Err(InputError("--samples 0: must be at least 1".into()).into());
+    }
+    if !(args.rate.is_finite() && args.rate > 0.0) {
+        let e = format!("--rate {}: must be a finite number > 0 Hz", args.rate);
+        return Err(InputError(e).into());
+    }
     let duration = args.samples as f64 / args.rate;
     let out = std::env::temp_dir().join(format!("fm-bench-{}", std::process::id()));
     let exp_args = ExperimentArgs {

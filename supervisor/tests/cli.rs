@@ -268,6 +268,17 @@ fn bad_input_is_reported_with_file_key_and_reason() {
         assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
         assert!(!dir.path().join("r").exists(), "{args:?}: output written");
     }
+    // The bench's options are named, not the experiment file it writes for itself.
+    for (args, needle) in [
+        (&["--agents", "0"][..], "--agents 0"),
+        (&["--agents", "65"], "--agents 65: must be 1 to 64"),
+        (&["--samples", "0"], "--samples 0"),
+        (&["--rate", "0"], "--rate 0"),
+    ] {
+        let o = supervisor(&[&["bench"][..], args].concat(), dir.path());
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
+    }
     // `ctl` where nothing runs says so, for each command.
     for cmd in [&["status"][..], &["topology", "ring"], &["stop"]] {
         let a = [&["ctl", "--domain", "cli-test-nothing-here"][..], cmd].concat();
