@@ -436,6 +436,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         args.restart.iter().map(|&(k, t)| (k, t, false)).collect();
     let mut last_plan = Instant::now();
     let mut interrupted = false;
+    let mut stopping = false;
     let mut vision_failed: Option<String> = None;
     let mut plant_done_at: Option<Instant> = None;
     let t_wall = Instant::now();
@@ -546,6 +547,11 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         // Topology switches the pose source assigned.
         while let Some(s) = control_sub.receive().or_wire("control")? {
             let c = *s;
+            let ours = c.version == WIRE_VERSION && (c.run == run_id || c.run == 0);
+            if ours && c.op == control_op::STOP {
+                // `ctl stop`: the processes exit as asked; none of them is lost.
+                stopping = true;
+            }
             if c.version == WIRE_VERSION && c.op == control_op::TOPOLOGY && c.run == run_id {
                 if let Ok(t) = control_topology(&c) {
                     events.push(json!({
@@ -576,6 +582,9 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             };
             if let Some((st, _)) = exited {
                 agents[i] = None;
+                if stopping && st.success() {
+                    continue; // it exited on the stop, as asked
+                }
                 lost_pending[i] = Some(events.len());
                 events.push(
                     json!({"t": t, "kind": "agent-lost", "robot": i + 1, "exit": format!("{st}")}),
@@ -693,15 +702,22 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             topology: t.clone(),
         });
     }
+    // The scheduled switches that happened: before the run ended, and not replaced by a
+    // switch from `ctl` (which replaces the schedule from its sample on).
+    for (k, s) in exp.schedule.segments.iter().enumerate().skip(1) {
+        let replaced = switches
+            .iter()
+            .any(|(from, _)| (*from as f64 / exp.rate_hz) <= s.start_s);
+        if !replaced && s.start_s < exp_out.duration_s {
+            events.push(json!({"t": s.start_s, "kind": "topology-switch", "robot": null, "topology": s.topology.name(), "scheduled": k}));
+        }
+    }
     events.sort_by(|a, b| {
         a["t"]
             .as_f64()
             .partial_cmp(&b["t"].as_f64())
             .unwrap_or(std::cmp::Ordering::Equal)
     });
-    for (k, s) in exp.schedule.segments.iter().enumerate().skip(1) {
-        events.push(json!({"t": s.start_s, "kind": "topology-switch", "robot": null, "topology": s.topology.name(), "scheduled": k}));
-    }
     let rec = Record {
         n,
         dims: exp.dims,

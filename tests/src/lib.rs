@@ -134,6 +134,14 @@ pub fn eventually(timeout: Duration, mut f: impl FnMut() -> bool) -> bool {
     f()
 }
 
+/// Waits until the supervisor, the plant and `agents` agents of domain `d` are running.
+pub fn all_up(d: &str, agents: usize) -> bool {
+    let needle = format!("--domain {d}");
+    eventually(Duration::from_secs(10), || {
+        pids_with(&needle).len() == 2 + agents
+    })
+}
+
 pub fn sigkill(pid: u32) {
     // SAFETY: kill(2) with a pid and a signal number.
     unsafe {

@@ -293,6 +293,48 @@ fn topology_switch_by_ctl_applies_at_the_assigned_sample() {
     );
 }
 
+/// Real time, set3 (tree, then ring at 20.94 s): `ctl topology star` replaces the schedule
+/// from its sample on and `ctl stop` ends the run early. The events say what happened: one
+/// switch (star; the scheduled ring never came), and no agent lost (they exited as asked).
+#[test]
+fn ctl_switch_and_stop_in_real_time_leave_true_events() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("ctl-rt");
+    let run = spawn_supervisor(
+        &[
+            "run",
+            "-e",
+            "set3",
+            "--realtime",
+            "--domain",
+            &d,
+            "--out",
+            "r",
+        ],
+        dir.path(),
+    );
+    assert!(all_up(&d, 4));
+    std::thread::sleep(Duration::from_millis(1000));
+    let o = supervisor(&["ctl", "--domain", &d, "topology", "star"], dir.path());
+    assert!(o.status.success(), "{}", text(&o));
+    std::thread::sleep(Duration::from_millis(1000));
+    let o = supervisor(&["ctl", "--domain", &d, "stop"], dir.path());
+    assert!(o.status.success(), "{}", text(&o));
+    let o = run.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&dir.path().join("r"));
+    let sw = events(&s, "topology-switch");
+    assert_eq!(sw.len(), 1, "{}", s["events"]);
+    assert_eq!(sw[0]["topology"], "star");
+    assert!(events(&s, "agent-lost").is_empty(), "{}", s["events"]);
+    assert!(events(&s, "robot-stopped").is_empty(), "{}", s["events"]);
+    let segs = s["segments"].as_array().unwrap();
+    assert_eq!(segs.len(), 2, "{segs:?}");
+    assert!(s["duration_s"].as_f64().unwrap() < 20.0);
+    cleanup(&d);
+}
+
 /// An agent started by hand joins a running system.
 #[test]
 fn agent_started_by_hand_joins() {
@@ -416,9 +458,7 @@ fn supervisor_killed() {
         dir.path(),
     );
     let needle = format!("--domain {d}");
-    assert!(eventually(Duration::from_secs(5), || pids_with(&needle)
-        .len()
-        == 6));
+    assert!(all_up(&d, 4));
     std::thread::sleep(Duration::from_millis(300));
     sigkill(run.id());
     let mut run = run;
@@ -448,10 +488,7 @@ fn ctrl_c_stops_everything_and_cleans_up() {
         dir.path(),
     );
     let needle = format!("--domain {d}");
-    // the supervisor, the plant and 4 agents
-    assert!(eventually(Duration::from_secs(5), || pids_with(&needle)
-        .len()
-        == 6));
+    assert!(all_up(&d, 4));
     let csv = dir.path().join("c/samples.csv");
     let rows = || std::fs::read_to_string(&csv).map_or(0, |t| t.lines().count());
     assert!(
