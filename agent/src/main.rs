@@ -56,6 +56,14 @@ fn main() -> std::process::ExitCode {
             return std::process::ExitCode::from(2);
         }
     };
+    // One robot, one controller: two agents would both command its wheels.
+    if let Some(pid) = alive_nodes_named(&domain, &format!("agent-{}", args.id)).first() {
+        eprintln!(
+            "agent {}: robot {} already has an agent in domain {} (pid {pid})",
+            args.id, args.id, domain.0
+        );
+        return std::process::ExitCode::from(2);
+    }
     let result = run(&args, &domain);
     // The last process of a domain to leave removes its files from /dev/shm.
     remove_domain_leftovers(&domain);

@@ -335,7 +335,8 @@ fn ctl_switch_and_stop_in_real_time_leave_true_events() {
     cleanup(&d);
 }
 
-/// An agent started by hand joins a running system.
+/// An agent started by hand joins a running system; a second one for a robot that has one
+/// is refused.
 #[test]
 fn agent_started_by_hand_joins() {
     let _serial = serial();
@@ -374,6 +375,17 @@ fn agent_started_by_hand_joins() {
     assert!(
         eventually(Duration::from_secs(30), || recorded_to() > 10.0),
         "the run did not get past the kill"
+    );
+    // One robot, one controller: a second agent for robot 2 (whose agent runs) is refused.
+    let o = Command::new(bin("agent"))
+        .args(["--id", "2", "--domain", &d])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("robot 2 already has an agent"),
+        "{}",
+        text(&o)
     );
     let mut agent = Command::new(bin("agent"))
         .args(["--id", "3", "--domain", &d])

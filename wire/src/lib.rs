@@ -25,6 +25,7 @@
 //! published.
 
 use formation::reference::MAX_DIMS;
+use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
@@ -709,6 +710,25 @@ impl Existing<'_> {
     pub fn status(&self) -> Result<Option<PubSubFactory<Ipc, StatusV2, ()>>, Err> {
         self.pubsub("fm/status")
     }
+}
+
+/// The processes of the domain whose iceoryx2 node named `name` is alive (an agent's node is
+/// `agent-K`: one robot, one controller).
+pub fn alive_nodes_named(domain: &Domain, name: &str) -> Vec<i32> {
+    let mut pids = Vec::new();
+    let _ = Node::<Ipc>::list(&domain.config(), |s| {
+        if let NodeState::Alive(view) = s {
+            let named = view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().as_str() == name);
+            if let (true, Ok(pid)) = (named, view.id().pid::<Ipc>()) {
+                pids.push(pid.value());
+            }
+        }
+        CallbackProgression::Continue
+    });
+    pids
 }
 
 /// Once no process of the domain is alive: removes dead nodes' stale resources and the
