@@ -94,6 +94,17 @@ struct Topologies<'a> {
 }
 
 impl<'a> Topologies<'a> {
+    /// Takes a switch in force from sample `from` on (from a control message or the plan; the
+    /// same switch may come by both): kept in order of `from`, once.
+    fn learn(&mut self, from: u64, t: Topology) {
+        if self.switches.iter().any(|(s, _)| *s == from) {
+            return;
+        }
+        self.switches.push((from, t));
+        self.switches.sort_by_key(|s| s.0);
+        self.cache.clear();
+    }
+
     /// Identifies the topology in force at sample k: (schedule segment, number of switches).
     fn key(&self, k: u64) -> (usize, usize) {
         let sw = self.switches.iter().filter(|(s, _)| *s <= k).count();
@@ -191,6 +202,10 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         .subscriber_builder()
         .create()
         .or_wire("control")?;
+    let plan_sub = Services::plan(&node)?
+        .subscriber_builder()
+        .create()
+        .or_wire("plan")?;
     // Wake-ups: the agents' bell (a sample's frames are out; control), my own (my
     // neighbours' states; control), and everyone else's.
     let bells = Doorbells::open(domain)?;
@@ -229,6 +244,10 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
     stats.robot = me as u32;
     stats.run = run;
     stats.agents = n as u32;
+    // The switches made before I started (a restarted agent must not use the schedule's
+    // topology where `ctl` replaced it); a later plan brings any I missed on control (one
+    // made while I was subscribing).
+    learn_switches(&pw, n, &mut topo, &mut stats);
     // CPU time is counted from the first frame on: the control loop's cost, not start-up's.
     let cpu0 = std::cell::Cell::new(None::<u64>);
     // The hello and the goodbye wake the plant and the supervisor (the plant waits for the
@@ -445,6 +464,15 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         c_last = cpu_ns();
         stats.phase_cpu_ns[phase::COMMAND] += c_last - c_heard;
 
+        // The plan (republished every 200 ms), off the sample's path: it brings a switch I
+        // missed on control, which happens only to an agent subscribing during a switch.
+        while let Some(m) = plan_sub.receive().or_wire("plan")? {
+            match PlanWire::decode(&m) {
+                Ok(p) if p.run == run => learn_switches(&p, n, &mut topo, &mut stats),
+                Ok(_) => {} // another run's plan: not for me
+                Err(_) => stats.malformed += 1,
+            }
+        }
         // Subscribe now to the neighbours of the next two samples.
         let pair = topo.pair(k + 1);
         if subscribed != pair {
@@ -490,6 +518,16 @@ fn take_states(
     }
 }
 
+/// Takes the topology switches a plan carries (see [`PlanWire::switches`]).
+fn learn_switches(pw: &PlanWire, n: usize, topo: &mut Topologies<'_>, stats: &mut StatusV2) {
+    for sw in &pw.switches {
+        match sw.topology() {
+            Ok(t) if sw.n as usize == n => topo.learn(sw.from_seq, t),
+            _ => stats.malformed += 1,
+        }
+    }
+}
+
 /// Applies control messages: topology switches; returns true on stop.
 fn drain_control(
     sub: &Subscriber<Ipc, ControlV1, ()>,
@@ -507,11 +545,7 @@ fn drain_control(
         match c.op {
             control_op::STOP => return Ok(true),
             control_op::TOPOLOGY => match control_topology(&c) {
-                Ok(t) if c.n as usize == n => {
-                    topo.switches.push((c.from_seq, t));
-                    topo.switches.sort_by_key(|s| s.0);
-                    topo.cache.clear();
-                }
+                Ok(t) if c.n as usize == n => topo.learn(c.from_seq, t),
                 _ => stats.malformed += 1,
             },
             _ => {}

@@ -301,7 +301,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         ))
         .into());
     }
-    let plan_wire = PlanWire {
+    let mut plan_wire = PlanWire {
         run: run_id,
         experiment_toml: formation::experiment::to_toml(&file),
         lockstep,
@@ -317,8 +317,9 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             .iter()
             .map(|&(k, t)| (k as u32, (t * exp.rate_hz - 1e-9).ceil().max(0.0) as u64))
             .collect(),
+        switches: Vec::new(),
     };
-    let plan_msg = plan_wire
+    let mut plan_msg = plan_wire
         .encode()
         .map_err(|e| InputError(format!("{}: {e}", args.exp.source())))?;
 
@@ -561,6 +562,18 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
                         "topology": t.name(),
                     }));
                     switches.push((c.from_seq, t));
+                    // The plan carries it from now on: an agent (re)started later uses it.
+                    match plan_wire.with_switch(&c) {
+                        Ok(m) => {
+                            plan_msg = m;
+                            let _ = plan_pub.send_copy(plan_msg);
+                        }
+                        Err(e) => eprintln!(
+                            "warning: the topology switch at sample {} does not fit the plan \
+                             ({e}); an agent started from now on uses the schedule",
+                            c.from_seq
+                        ),
+                    }
                 }
             }
         }

@@ -293,6 +293,21 @@ fn topology_switch_by_ctl_applies_at_the_assigned_sample() {
     );
 }
 
+/// `supervisor ctl --domain d ARGS`, which must succeed; its standard output.
+fn ctl(d: &str, args: &[&str], cwd: &Path) -> String {
+    let o = supervisor(&[&["ctl", "--domain", d][..], args].concat(), cwd);
+    assert!(o.status.success(), "ctl {args:?}: {}", text(&o));
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// `supervisor run ARGS --realtime --domain d --out r`, once all its 4 agents are up.
+fn start_realtime(d: &str, args: &[&str], cwd: &Path) -> std::process::Child {
+    let tail = ["--realtime", "--domain", d, "--out", "r"];
+    let run = spawn_supervisor(&[&["run"][..], args, &tail].concat(), cwd);
+    assert!(all_up(d, 4));
+    run
+}
+
 /// Real time, set3 (tree, then ring at 20.94 s): `ctl topology star` replaces the schedule
 /// from its sample on and `ctl stop` ends the run early. The events say what happened: one
 /// switch (star; the scheduled ring never came), and no agent lost (they exited as asked).
@@ -301,26 +316,11 @@ fn ctl_switch_and_stop_in_real_time_leave_true_events() {
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let d = domain("ctl-rt");
-    let run = spawn_supervisor(
-        &[
-            "run",
-            "-e",
-            "set3",
-            "--realtime",
-            "--domain",
-            &d,
-            "--out",
-            "r",
-        ],
-        dir.path(),
-    );
-    assert!(all_up(&d, 4));
+    let run = start_realtime(&d, &["-e", "set3"], dir.path());
     std::thread::sleep(Duration::from_millis(1000));
-    let o = supervisor(&["ctl", "--domain", &d, "topology", "star"], dir.path());
-    assert!(o.status.success(), "{}", text(&o));
+    ctl(&d, &["topology", "star"], dir.path());
     std::thread::sleep(Duration::from_millis(1000));
-    let o = supervisor(&["ctl", "--domain", &d, "stop"], dir.path());
-    assert!(o.status.success(), "{}", text(&o));
+    ctl(&d, &["stop"], dir.path());
     let o = run.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
     let s = summary(&dir.path().join("r"));
@@ -333,6 +333,56 @@ fn ctl_switch_and_stop_in_real_time_leave_true_events() {
     assert_eq!(segs.len(), 2, "{segs:?}");
     assert!(s["duration_s"].as_f64().unwrap() < 20.0);
     cleanup(&d);
+}
+
+/// Real time, set1 (full topology): after `ctl topology ring`, an agent killed and started
+/// again by hand uses the ring too (the plan carries the switch), not the plan's schedule:
+/// in the ring every robot has 2 neighbours, in the full topology 3.
+#[test]
+fn an_agent_started_after_a_ctl_switch_uses_the_switched_topology() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("ctl-restart");
+    let run = start_realtime(&d, &["-e", "set1", "--duration", "30"], dir.path());
+    ctl(&d, &["topology", "ring"], dir.path());
+    let old = pids_with(&format!("--domain {d} --id 2"));
+    assert_eq!(old.len(), 1, "{old:?}");
+    sigkill(old[0]);
+    assert!(eventually(Duration::from_secs(5), || pids_with(&format!(
+        "--domain {d} --id 2"
+    ))
+    .is_empty()));
+    let mut agent = Command::new(bin("agent"))
+        .args(["--id", "2", "--domain", &d])
+        .spawn()
+        .unwrap();
+    // robot -> neighbours, from `ctl status` (robot pid sample |e| nbrs ...)
+    let nbrs = || -> Vec<(String, String, String)> {
+        ctl(&d, &["status"], dir.path())
+            .lines()
+            .filter(|l| l.chars().next().is_some_and(|c| c.is_ascii_digit()))
+            .map(|l| {
+                let f: Vec<&str> = l.split_whitespace().collect();
+                let field = |k: usize| f.get(k).unwrap_or(&"?").to_string();
+                (field(0), field(1), field(4))
+            })
+            .collect()
+    };
+    let new_pid = agent.id().to_string();
+    let mut seen = Vec::new();
+    let ok = eventually(Duration::from_secs(10), || {
+        seen = nbrs();
+        seen.iter().any(|(r, pid, _)| r == "2" && *pid == new_pid)
+    });
+    let _ = supervisor(&["ctl", "--domain", &d, "stop"], dir.path());
+    let _ = run.wait_with_output();
+    let _ = agent.wait();
+    cleanup(&d);
+    assert!(ok, "the new agent did not report: {seen:?}");
+    assert_eq!(seen.len(), 4, "{seen:?}");
+    for (robot, _, nb) in &seen {
+        assert_eq!(nb, "2", "robot {robot} has {nb} neighbours: {seen:?}");
+    }
 }
 
 /// An agent started by hand joins a running system; a second one for a robot that has one

@@ -346,6 +346,7 @@ fn a_free_running_image_sequence_publishes_what_vision_poses_measures() {
         camera_poses: true,
         warm_up_us: 0,
         expect: vec![],
+        switches: vec![],
     }
     .encode()
     .unwrap();

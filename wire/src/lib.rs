@@ -36,7 +36,7 @@ use std::fmt::Debug;
 /// is dropped and counted. 2: commands carry the agent's times and records the loop's
 /// timeline (`CommandV2`, `RecordV2`), an agent's status where its CPU time goes
 /// (`StatusV2`), the plan the agents' warm-up.
-pub const WIRE_VERSION: u32 = 2;
+pub const WIRE_VERSION: u32 = 3;
 
 /// Largest system the runtime sizes its services for.
 pub const MAX_AGENTS: usize = 64;
@@ -327,6 +327,59 @@ pub struct PlanWire {
     /// restarted agent, so that in lockstep it holds that very sample for it, however far
     /// behind the supervisor's recording (which starts the agent) runs
     pub expect: Vec<(u32, u64)>,
+    /// the topology switches `ctl` asked for so far, as the pose source assigned them (each
+    /// replaces the schedule from its sample on), so that an agent (re)started after a switch
+    /// uses the topology in force, not the schedule's; the most recent ones if they would
+    /// not all fit the plan
+    pub switches: Vec<SwitchWire>,
+}
+
+/// A topology switch in force from sample `from_seq` on: a [`ControlV1`] `TOPOLOGY` in the
+/// plan's encoding (`adjacency`: n x n, row-major, for `CUSTOM` only).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SwitchWire {
+    pub from_seq: u64,
+    pub n: u32,
+    pub kind: u32,
+    pub adjacency: Vec<f64>,
+}
+
+impl SwitchWire {
+    pub fn of(c: &ControlV1) -> SwitchWire {
+        let n = (c.n as usize).min(MAX_AGENTS);
+        let adjacency = if c.kind == topology_kind::CUSTOM {
+            c.adjacency[..n]
+                .iter()
+                .flat_map(|r| r[..n].to_vec())
+                .collect()
+        } else {
+            Vec::new()
+        };
+        SwitchWire {
+            from_seq: c.from_seq,
+            n: c.n,
+            kind: c.kind,
+            adjacency,
+        }
+    }
+
+    /// The topology, checked as a control message is ([`control_topology`]).
+    pub fn topology(&self) -> Result<formation::topology::Topology, Malformed> {
+        let n = self.n as usize;
+        if n > MAX_AGENTS || (self.kind == topology_kind::CUSTOM && self.adjacency.len() != n * n) {
+            return Err(Malformed(format!(
+                "plan: switch at sample {}",
+                self.from_seq
+            )));
+        }
+        let mut c = zero_control();
+        c.n = self.n;
+        c.kind = self.kind;
+        for (k, &w) in self.adjacency.iter().enumerate() {
+            c.adjacency[k / n][k % n] = w;
+        }
+        control_topology(&c)
+    }
 }
 
 /// The warm-up an agent does before each frame in real time (see [`PlanWire::warm_up_us`]).
@@ -358,6 +411,26 @@ impl std::fmt::Display for Malformed {
 impl std::error::Error for Malformed {}
 
 impl PlanWire {
+    /// Adds a switch the pose source assigned (a `TOPOLOGY` control message) and encodes the
+    /// plan again; the oldest switches go if they no longer fit (only the latest one in force
+    /// matters to an agent that starts now). Err, and the switch not kept, if it alone does
+    /// not fit.
+    pub fn with_switch(&mut self, c: &ControlV1) -> Result<PlanV1, Malformed> {
+        self.switches.push(SwitchWire::of(c));
+        loop {
+            match self.encode() {
+                Ok(m) => return Ok(m),
+                Err(e) if self.switches.len() <= 1 => {
+                    self.switches.clear();
+                    return Err(e);
+                }
+                Err(_) => {
+                    self.switches.remove(0);
+                }
+            }
+        }
+    }
+
     pub fn encode(&self) -> Result<PlanV1, Malformed> {
         let bytes = postcard::to_stdvec(self).map_err(|e| Malformed(format!("plan: {e}")))?;
         if bytes.len() > PLAN_BYTES {
@@ -548,6 +621,10 @@ impl Domain {
 
     /// A node of this domain.
     pub fn node(&self, name: &str) -> Result<Node<Ipc>, String> {
+        // iceoryx2 warns each time it cleans up after a dead process (a killed agent, which
+        // here is a test of the system, not a fault), in one line of several kB: errors only,
+        // unless IOX2_LOG_LEVEL says otherwise.
+        set_log_level_from_env_or(LogLevel::Error);
         let node_name = NodeName::new(name).map_err(|e| format!("node name {name}: {e:?}"))?;
         NodeBuilder::new()
             .name(&node_name)
@@ -986,6 +1063,7 @@ mod tests {
             camera_poses: false,
             warm_up_us: 1000,
             expect: vec![(2, 450)],
+            switches: vec![],
         };
         let msg = p.encode().unwrap();
         assert_eq!(PlanWire::decode(&msg).unwrap(), p);
@@ -998,6 +1076,63 @@ mod tests {
         let mut bad = msg;
         bad.run = 8;
         assert!(PlanWire::decode(&bad).is_err());
+    }
+
+    /// Truth: the topologies themselves. A named and a custom (directed, weighted) switch come
+    /// back from the plan's bytes as they went in; with 64 robots one custom adjacency is
+    /// 4096 f64 (32 KiB), so a second does not fit beside it in the 64 KiB plan and the older
+    /// is dropped, the newer kept.
+    #[test]
+    fn switches_ride_in_the_plan_and_the_oldest_make_room() {
+        use formation::topology::Topology;
+        let mut p = PlanWire {
+            run: 1,
+            experiment_toml: "agents = 4\n".into(),
+            lockstep: false,
+            deadline_us: 20_000,
+            vision_poses: false,
+            camera_poses: false,
+            warm_up_us: 0,
+            expect: vec![],
+            switches: vec![],
+        };
+        let custom = |n: usize, w: f64| {
+            Topology::Custom(
+                (0..n)
+                    .map(|i| {
+                        (0..n)
+                            .map(|j| if j == (i + 1) % n { w } else { 0.0 })
+                            .collect()
+                    })
+                    .collect(),
+            )
+        };
+        let switch = |t: &Topology, n: usize, from: u64| {
+            let mut c = topology_control(t, n);
+            c.op = control_op::TOPOLOGY;
+            c.from_seq = from;
+            c
+        };
+        p.with_switch(&switch(&Topology::Star, 4, 100)).unwrap();
+        let msg = p.with_switch(&switch(&custom(4, 0.5), 4, 200)).unwrap();
+        let back = PlanWire::decode(&msg).unwrap();
+        assert_eq!(back.switches.len(), 2);
+        assert_eq!(back.switches[0].from_seq, 100);
+        assert_eq!(back.switches[0].topology().unwrap(), Topology::Star);
+        assert_eq!(back.switches[1].from_seq, 200);
+        assert_eq!(back.switches[1].topology().unwrap(), custom(4, 0.5));
+
+        p.switches.clear();
+        p.with_switch(&switch(&custom(64, 1.0), 64, 300)).unwrap();
+        let msg = p.with_switch(&switch(&custom(64, 2.0), 64, 400)).unwrap();
+        let back = PlanWire::decode(&msg).unwrap();
+        assert_eq!(back.switches.len(), 1);
+        assert_eq!(back.switches[0].from_seq, 400);
+        assert_eq!(back.switches[0].topology().unwrap(), custom(64, 2.0));
+        // a malformed one (adjacency of the wrong size) is refused, not guessed
+        let mut bad = back.switches[0].clone();
+        bad.adjacency.pop();
+        assert!(bad.topology().is_err());
     }
 
     #[test]
