@@ -57,7 +57,8 @@ fn main() -> std::process::ExitCode {
         }
     };
     // One robot, one controller: two agents would both command its wheels.
-    if let Some(pid) = alive_nodes_named(&domain, &format!("agent-{}", args.id)).first() {
+    let mine = format!("agent-{}", args.id);
+    if let Some((_, pid)) = alive_nodes(&domain).iter().find(|(name, _)| *name == mine) {
         eprintln!(
             "agent {}: robot {} already has an agent in domain {} (pid {pid})",
             args.id, args.id, domain.0

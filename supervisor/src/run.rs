@@ -323,6 +323,24 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         .encode()
         .map_err(|e| InputError(format!("{}: {e}", args.exp.source())))?;
 
+    // One system per domain: a second one would read and drive the first one's robots.
+    let live = alive_nodes(&domain);
+    if !live.is_empty() {
+        let who: Vec<String> = live
+            .iter()
+            .take(6)
+            .map(|(name, pid)| format!("{name} (pid {pid})"))
+            .collect();
+        return Err(InputError(format!(
+            "--domain {}: a system is running there ({}{}); stop it with `supervisor ctl \
+             --domain {} stop` or choose another domain",
+            domain.0,
+            who.join(", "),
+            if live.len() > 6 { ", ..." } else { "" },
+            domain.0
+        ))
+        .into());
+    }
     let dir = args
         .out
         .clone()

@@ -95,10 +95,15 @@ pub fn shm_files(domain: &str) -> Vec<String> {
 }
 
 /// Removes what a test's processes left in the domain (after SIGKILLs, stale resources).
-pub fn cleanup(domain: &str) {
-    if let Ok(d) = wire::Domain::parse(domain) {
-        wire::remove_domain_leftovers(&d);
-    }
+/// A process that is being torn down after a SIGKILL still holds its node for a moment (its
+/// command line is already gone): tries again for up to 3 s; true if nothing is left.
+pub fn cleanup(domain: &str) -> bool {
+    let Ok(d) = wire::Domain::parse(domain) else {
+        return false;
+    };
+    eventually(Duration::from_secs(3), || {
+        wire::remove_domain_leftovers(&d) && shm_files(domain).is_empty()
+    })
 }
 
 /// Pids of live processes whose command line mentions `needle`.

@@ -311,12 +311,25 @@ fn start_realtime(d: &str, args: &[&str], cwd: &Path) -> std::process::Child {
 /// Real time, set3 (tree, then ring at 20.94 s): `ctl topology star` replaces the schedule
 /// from its sample on and `ctl stop` ends the run early. The events say what happened: one
 /// switch (star; the scheduled ring never came), and no agent lost (they exited as asked).
+/// A second run in the same domain meanwhile is refused.
 #[test]
 fn ctl_switch_and_stop_in_real_time_leave_true_events() {
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let d = domain("ctl-rt");
     let run = start_realtime(&d, &["-e", "set3"], dir.path());
+    // One system per domain: a second run there is refused before it writes anything.
+    let o = supervisor(
+        &["run", "-e", "set1", "--domain", &d, "--out", "second"],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("a system is running there"),
+        "{}",
+        text(&o)
+    );
+    assert!(!dir.path().join("second").exists());
     std::thread::sleep(Duration::from_millis(1000));
     ctl(&d, &["topology", "star"], dir.path());
     std::thread::sleep(Duration::from_millis(1000));
@@ -499,7 +512,8 @@ fn supervisor_killed() {
         "{:?}",
         pids_with(&needle)
     );
-    cleanup(&d);
+    // (the supervisor's files too: whoever leaves last cleans up after the dead)
+    assert!(cleanup(&d), "left in /dev/shm: {:?}", shm_files(&d));
     // The recording up to the kill is on disk.
     let csv = std::fs::read_to_string(dir.path().join("rt/samples.csv")).unwrap();
     assert!(csv.lines().count() > 4 * 10);
@@ -526,8 +540,9 @@ fn supervisor_killed() {
     let mut run = run;
     let _ = run.wait();
     let gone = eventually(Duration::from_secs(1), || pids_with(&needle).is_empty());
-    cleanup(&d);
+    let clean = cleanup(&d);
     assert!(gone, "orphans: {:?}", pids_with(&needle));
+    assert!(clean, "left in /dev/shm: {:?}", shm_files(&d));
 }
 
 /// Ctrl-C on the supervisor stops every child, keeps the recording, leaves no shared memory.

@@ -789,23 +789,20 @@ impl Existing<'_> {
     }
 }
 
-/// The processes of the domain whose iceoryx2 node named `name` is alive (an agent's node is
-/// `agent-K`: one robot, one controller).
-pub fn alive_nodes_named(domain: &Domain, name: &str) -> Vec<i32> {
-    let mut pids = Vec::new();
+/// The live iceoryx2 nodes of the domain: (node name, pid). An agent's node is `agent-K`
+/// (one robot, one controller), the supervisor's `supervisor`.
+pub fn alive_nodes(domain: &Domain) -> Vec<(String, i32)> {
+    let mut nodes = Vec::new();
     let _ = Node::<Ipc>::list(&domain.config(), |s| {
         if let NodeState::Alive(view) = s {
-            let named = view
-                .details()
-                .as_ref()
-                .is_some_and(|d| d.name().as_str() == name);
-            if let (true, Ok(pid)) = (named, view.id().pid::<Ipc>()) {
-                pids.push(pid.value());
+            if let (Some(d), Ok(pid)) = (view.details().as_ref(), view.id().pid::<Ipc>()) {
+                nodes.push((d.name().as_str().to_string(), pid.value()));
             }
         }
         CallbackProgression::Continue
     });
-    pids
+    nodes.sort();
+    nodes
 }
 
 /// Once no process of the domain is alive: removes dead nodes' stale resources and the
