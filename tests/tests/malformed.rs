@@ -26,6 +26,8 @@ fn malformed_messages_are_dropped_and_counted() {
         dir.path(),
     );
 
+    // Joins once the run is up (a run refuses a domain where another process lives).
+    assert!(all_up(&d, 4));
     let dom = Domain::parse(&d).unwrap();
     let node = dom.node("injector").unwrap();
     let plan = wait_for_plan(&node, Duration::from_secs(10))
