@@ -456,7 +456,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     let mut last_plan = Instant::now();
     let mut interrupted = false;
     let mut stopping = false;
-    let mut vision_failed: Option<String> = None;
+    let mut child_failed: Option<String> = None;
     let mut plant_done_at: Option<Instant> = None;
     let t_wall = Instant::now();
     let mut request = 0u64;
@@ -662,7 +662,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
                 if camera_poses && st.success() {
                     break; // the video or image sequence ended: so does the run
                 }
-                vision_failed = Some(format!(
+                child_failed = Some(format!(
                     "vision exited ({st}) at sample time {t:.2} s: {}",
                     last_line(&logs.join("vision.log"))
                 ));
@@ -670,9 +670,17 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             }
         }
         if let Some(p) = plant.as_mut() {
-            if p.child.try_wait()?.is_some() {
+            if let Some(st) = p.child.try_wait()? {
                 plant = None;
                 plant_done_at = Some(Instant::now());
+                // It exits 0 at the end of the run and on a stop; anything else is a failure
+                // the user must see (what it sent is still recorded).
+                if !st.success() {
+                    child_failed = Some(format!(
+                        "plant-sim exited ({st}) at sample time {t:.2} s: {}",
+                        last_line(&logs.join("plant-sim.log"))
+                    ));
+                }
             }
         }
         if plant_done_at.is_some_and(|t| t.elapsed() > Duration::from_millis(500)) {
@@ -801,7 +809,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     drop(node);
     remove_domain_leftovers(&domain);
     if k_done == 0 {
-        return Err(match vision_failed {
+        return Err(match child_failed {
             Some(v) => v,
             None => format!("no sample was recorded (see {}/)", logs.display()),
         }
@@ -862,7 +870,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     if interrupted {
         return Err("interrupted: stopped every process and wrote what was recorded".into());
     }
-    if let Some(v) = vision_failed {
+    if let Some(v) = child_failed {
         return Err(format!("{v} (wrote what was recorded)").into());
     }
     Ok(report)

@@ -398,6 +398,34 @@ fn an_agent_started_after_a_ctl_switch_uses_the_switched_topology() {
     }
 }
 
+/// Real time: the plant SIGKILLed mid-run ends the run with an error that names it (exit 1,
+/// not a quiet success), what was recorded written, every process gone, /dev/shm clean.
+#[test]
+fn a_killed_plant_is_an_error_and_the_recording_is_kept() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("plant-kill");
+    let run = start_realtime(&d, &["-e", "set1", "--duration", "30"], dir.path());
+    std::thread::sleep(Duration::from_millis(1000));
+    let plant = pids_with(&format!("plant-sim --domain {d}"));
+    assert_eq!(plant.len(), 1, "{plant:?}");
+    sigkill(plant[0]);
+    let o = run.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(
+        text(&o).contains("plant-sim exited (signal: 9"),
+        "{}",
+        text(&o)
+    );
+    let s = summary(&dir.path().join("r"));
+    assert!(s["samples_recorded"].as_u64().unwrap() > 10, "{s}");
+    assert!(eventually(Duration::from_secs(3), || pids_with(&format!(
+        "--domain {d}"
+    ))
+    .is_empty()));
+    assert!(cleanup(&d), "left in /dev/shm: {:?}", shm_files(&d));
+}
+
 /// An agent started by hand joins a running system; a second one for a robot that has one
 /// is refused.
 #[test]
