@@ -406,7 +406,10 @@ fn a_killed_plant_is_an_error_and_the_recording_is_kept() {
     let dir = tempfile::tempdir().unwrap();
     let d = domain("plant-kill");
     let run = start_realtime(&d, &["-e", "set1", "--duration", "30"], dir.path());
-    std::thread::sleep(Duration::from_millis(1000));
+    // once 10 samples are on disk (flushed every 0.5 s)
+    let csv = dir.path().join("r/samples.csv");
+    let rows = || std::fs::read_to_string(&csv).map_or(0, |t| t.lines().count());
+    assert!(eventually(Duration::from_secs(20), || rows() > 4 * 10));
     let plant = pids_with(&format!("plant-sim --domain {d}"));
     assert_eq!(plant.len(), 1, "{plant:?}");
     sigkill(plant[0]);
@@ -418,7 +421,7 @@ fn a_killed_plant_is_an_error_and_the_recording_is_kept() {
         text(&o)
     );
     let s = summary(&dir.path().join("r"));
-    assert!(s["samples_recorded"].as_u64().unwrap() > 10, "{s}");
+    assert!(s["samples_recorded"].as_u64().unwrap() >= 10, "{s}");
     assert!(eventually(Duration::from_secs(3), || pids_with(&format!(
         "--domain {d}"
     ))
