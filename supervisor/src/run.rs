@@ -566,12 +566,14 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         // Topology switches the pose source assigned.
         while let Some(s) = control_sub.receive().or_wire("control")? {
             let c = *s;
-            let ours = c.version == WIRE_VERSION && (c.run == run_id || c.run == 0);
-            if ours && c.op == control_op::STOP {
+            if c.version != WIRE_VERSION {
+                continue;
+            }
+            if c.op == control_op::STOP && (c.run == run_id || c.run == 0) {
                 // `ctl stop`: the processes exit as asked; none of them is lost.
                 stopping = true;
             }
-            if c.version == WIRE_VERSION && c.op == control_op::TOPOLOGY && c.run == run_id {
+            if c.op == control_op::TOPOLOGY && c.run == run_id {
                 if let Ok(t) = control_topology(&c) {
                     events.push(json!({
                         "t": sample_time(c.from_seq as usize, exp.rate_hz),
@@ -733,21 +735,19 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         exp_out.samples = k_done;
         exp_out.duration_s = k_done as f64 / exp.rate_hz;
     }
+    // A `ctl` switch replaces the schedule from its sample on: the scheduled segments that
+    // start before the first one stay; those that started before the run ended are events.
+    let first_ctl = switches.first().map(|(from, _)| *from as f64 / exp.rate_hz);
+    let scheduled_kept = |s: &Segment| first_ctl.is_none_or(|f| s.start_s < f);
+    exp_out.schedule.segments.retain(scheduled_kept);
     for (from, t) in &switches {
-        let start = *from as f64 / exp.rate_hz;
-        exp_out.schedule.segments.retain(|s| s.start_s < start);
         exp_out.schedule.segments.push(Segment {
-            start_s: start,
+            start_s: *from as f64 / exp.rate_hz,
             topology: t.clone(),
         });
     }
-    // The scheduled switches that happened: before the run ended, and not replaced by a
-    // switch from `ctl` (which replaces the schedule from its sample on).
     for (k, s) in exp.schedule.segments.iter().enumerate().skip(1) {
-        let replaced = switches
-            .iter()
-            .any(|(from, _)| (*from as f64 / exp.rate_hz) <= s.start_s);
-        if !replaced && s.start_s < exp_out.duration_s {
+        if scheduled_kept(s) && s.start_s < exp_out.duration_s {
             events.push(json!({"t": s.start_s, "kind": "topology-switch", "robot": null, "topology": s.topology.name(), "scheduled": k}));
         }
     }

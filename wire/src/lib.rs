@@ -35,7 +35,8 @@ use std::fmt::Debug;
 /// The version every payload carries in its `version` field; a message with another version
 /// is dropped and counted. 2: commands carry the agent's times and records the loop's
 /// timeline (`CommandV2`, `RecordV2`), an agent's status where its CPU time goes
-/// (`StatusV2`), the plan the agents' warm-up.
+/// (`StatusV2`), the plan the agents' warm-up. 3: the plan carries the `ctl` topology
+/// switches made so far (`PlanWire::switches`).
 pub const WIRE_VERSION: u32 = 3;
 
 /// Largest system the runtime sizes its services for.
