@@ -56,9 +56,15 @@ fn main() -> std::process::ExitCode {
             return std::process::ExitCode::from(2);
         }
     };
-    // One robot, one controller: two agents would both command its wheels.
-    let mine = format!("agent-{}", args.id);
-    if let Some((_, pid)) = alive_nodes(&domain).iter().find(|(name, _)| *name == mine) {
+    // One robot, one controller: two agents would both command its wheels. The claim is
+    // atomic (of two agents started at once for one robot, one gets it) and held for life.
+    let mine = role::agent(args.id);
+    let claimed = claim(&domain, &mine);
+    let holder = alive_nodes(&domain)
+        .into_iter()
+        .find(|(name, _)| *name == mine);
+    if let (Err(_), _) | (_, Some(_)) = (&claimed, &holder) {
+        let pid = holder.map_or("unknown".into(), |(_, pid)| pid.to_string());
         eprintln!(
             "agent {}: robot {} already has an agent in domain {} (pid {pid})",
             args.id, args.id, domain.0
@@ -66,6 +72,7 @@ fn main() -> std::process::ExitCode {
         return std::process::ExitCode::from(2);
     }
     let result = run(&args, &domain);
+    drop(claimed);
     // The last process of a domain to leave removes its files from /dev/shm.
     remove_domain_leftovers(&domain);
     match result {
@@ -82,6 +89,10 @@ fn main() -> std::process::ExitCode {
     }
 }
 
+/// The most topology switches one run takes (a `ctl` switch is a person's command; the plan
+/// carries fewer).
+const MAX_SWITCHES: usize = 4096;
+
 /// Robot i's in-neighbours (j, a_ij), ascending, and the robots that listen to it.
 type Links = (Vec<(usize, f64)>, Vec<usize>);
 
@@ -97,13 +108,18 @@ struct Topologies<'a> {
 impl<'a> Topologies<'a> {
     /// Takes a switch in force from sample `from` on (from a control message or the plan; the
     /// same switch may come by both): kept in order of `from`, once.
-    fn learn(&mut self, from: u64, t: Topology) {
+    /// Returns false for a switch no real system sends: past the plan's end, or one too many.
+    fn learn(&mut self, from: u64, t: Topology) -> bool {
+        if from >= self.exp.samples as u64 || self.switches.len() >= MAX_SWITCHES {
+            return false;
+        }
         if self.switches.iter().any(|(s, _)| *s == from) {
-            return;
+            return true;
         }
         self.switches.push((from, t));
         self.switches.sort_by_key(|s| s.0);
         self.cache.clear();
+        true
     }
 
     /// Identifies the topology in force at sample k: (schedule segment, number of switches).
@@ -209,7 +225,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         .or_wire("plan")?;
     // Wake-ups: the agents' bell (a sample's frames are out; control), my own (my
     // neighbours' states; control), and everyone else's.
-    let bells = Doorbells::open(domain)?;
+    let (bells, _) = Doorbells::open(domain)?;
     let mut frames = bells.bell(Who::Agents);
     let mut wake = bells.bell(Who::Agent(me));
     let mut neighbours: BTreeMap<usize, Neighbour> = BTreeMap::new();
@@ -279,7 +295,16 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
     send_status(&mut stats, false, true);
 
     let mut prev: Option<Command<f64>> = None;
-    let mut last_seq: Option<u64> = None;
+    // a live agent is served at most one sample per period (real time) or per deadline
+    // (lockstep: the plant waits that long for it)
+    let step = if pw.lockstep {
+        Duration::from_micros(pw.deadline_us).min(Duration::from_secs_f64(1.0 / exp.rate_hz))
+    } else {
+        Duration::from_secs_f64(1.0 / exp.rate_hz)
+    };
+    let mut gate = gate::FrameGate::new(step);
+    let mut last_frame_at: Option<Instant> = None;
+    let samples = exp.samples as u64;
     let mut last_status = Instant::now();
     // Where the CPU time goes, per phase (wire::phase); counted from the first frame on.
     let mut c_last = 0u64;
@@ -294,16 +319,18 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         if termination_requested() {
             break;
         }
-        // The newest valid frame of my robot.
+        // The newest valid frame of my robot within reach of the last (`wire::gate`).
         let mut frame: Option<PoseV1> = None;
         while let Some(s) = pose_sub.receive().or_wire("pose")? {
             let p = *s;
-            if p.validate(run, n).is_err() || p.robot as usize != me {
+            if p.validate(run, n, samples).is_err() || p.robot as usize != me {
                 stats.malformed += 1;
                 continue;
             }
-            if last_seq.is_none_or(|l| p.seq > l) && frame.is_none_or(|f| p.seq > f.seq) {
-                frame = Some(p);
+            match gate.judge(p.seq, Instant::now()) {
+                gate::Verdict::Take if frame.is_none_or(|f| p.seq > f.seq) => frame = Some(p),
+                gate::Verdict::Refused => stats.malformed += 1,
+                _ => {}
             }
         }
         // Control after the frame: the pose source publishes a topology switch before the
@@ -318,7 +345,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
                 let now = Instant::now();
                 if at <= now {
                     warm_at = None;
-                    take_states(&mut neighbours, None, run, n, &mut stats);
+                    take_states(&mut neighbours, None, (run, n, samples), &mut stats);
                     let _ = state_pub.update_connections();
                     let _ = cmd_pub.update_connections();
                     continue; // and the frame and control, at the top
@@ -327,6 +354,9 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             }
             frames.wait(limit);
             stats.wakes += 1;
+            if plant_gone(domain, &mut last_frame_at) {
+                break; // the plan is done (or its plant died) and nobody stopped me
+            }
             if last_status.elapsed() > Duration::from_millis(500) {
                 send_status(&mut stats, false, false);
                 last_status = Instant::now();
@@ -334,6 +364,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             continue;
         };
         let (t_frame, frame_at) = (now_ns(), Instant::now());
+        last_frame_at = Some(frame_at);
         warm_at = warm_up.map(|w| frame_at + period.saturating_sub(w));
         let k = pose.seq;
         let c_pose = cpu_ns();
@@ -342,7 +373,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
         } else {
             stats.phase_cpu_ns[phase::POSE] += c_pose - c_last;
         }
-        last_seq = Some(k);
+        gate.took(k, frame_at);
         stats.poses += 1;
         stats.seq = k;
         let (in_nb, listeners) = topo.at(k, i).clone();
@@ -394,7 +425,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
             // Collect the neighbours' states of sample k.
             let until = Instant::now() + deadline;
             loop {
-                take_states(&mut neighbours, Some(k), run, n, &mut stats);
+                take_states(&mut neighbours, Some(k), (run, n, samples), &mut stats);
                 let waiting = in_nb
                     .iter()
                     .filter(|(j, _)| neighbours.get(j).is_some_and(|nb| nb.live && !nb.has(k)))
@@ -497,8 +528,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Err> {
 fn take_states(
     neighbours: &mut BTreeMap<usize, Neighbour>,
     missing_for: Option<u64>,
-    run: u64,
-    n: usize,
+    (run, n, samples): (u64, usize, u64),
     stats: &mut StatusV2,
 ) {
     for (j, nb) in neighbours.iter_mut() {
@@ -507,7 +537,7 @@ fn take_states(
         }
         while let Ok(Some(s)) = nb.sub.receive() {
             let st = *s;
-            if st.validate(run, n).is_err() || st.robot as usize != j + 1 {
+            if st.validate(run, n, samples).is_err() || st.robot as usize != j + 1 {
                 stats.malformed += 1;
                 continue;
             }
@@ -519,11 +549,34 @@ fn take_states(
     }
 }
 
+/// How long an agent waits without a frame before it looks whether its plant still runs.
+const QUIET: Duration = Duration::from_secs(1);
+
+/// Whether the plant that served my frames has left the domain (checked once a second of
+/// quiet after a frame, since it lists the domain's nodes): when no supervisor is left to
+/// stop me, the end of the plan ends me too.
+fn plant_gone(domain: &Domain, last_frame_at: &mut Option<Instant>) -> bool {
+    let Some(at) = *last_frame_at else {
+        return false;
+    };
+    if at.elapsed() < QUIET {
+        return false;
+    }
+    *last_frame_at = Some(Instant::now()); // look again a second later
+    !alive_nodes(domain)
+        .iter()
+        .any(|(name, _)| name == "plant-sim")
+}
+
 /// Takes the topology switches a plan carries (see [`PlanWire::switches`]).
 fn learn_switches(pw: &PlanWire, n: usize, topo: &mut Topologies<'_>, stats: &mut StatusV2) {
     for sw in &pw.switches {
         match sw.topology() {
-            Ok(t) if sw.n as usize == n => topo.learn(sw.from_seq, t),
+            Ok(t) if sw.n as usize == n => {
+                if !topo.learn(sw.from_seq, t) {
+                    stats.malformed += 1;
+                }
+            }
             _ => stats.malformed += 1,
         }
     }
@@ -546,7 +599,11 @@ fn drain_control(
         match c.op {
             control_op::STOP => return Ok(true),
             control_op::TOPOLOGY => match control_topology(&c) {
-                Ok(t) if c.n as usize == n => topo.learn(c.from_seq, t),
+                Ok(t) if c.n as usize == n => {
+                    if !topo.learn(c.from_seq, t) {
+                        stats.malformed += 1;
+                    }
+                }
                 _ => stats.malformed += 1,
             },
             _ => {}

@@ -1,6 +1,7 @@
 //! The experiment description (a TOML file, or a built-in preset of the paper's sets), and
 //! its validation into the plain data the simulator runs.
 
+use crate::limits;
 use crate::plant::RobotParams;
 use crate::reference::{default_slots, CentrePath, NaturalSpline, Reference, MAX_DIMS};
 use crate::sensing::NoiseParams;
@@ -259,28 +260,9 @@ pub struct Experiment {
     pub seed: u64,
 }
 
-fn finite(key: &str, x: f64) -> Result<f64, ConfigError> {
-    if x.is_finite() {
-        Ok(x)
-    } else {
-        err(key, format!("must be a finite number, got {x}"))
-    }
-}
-
-fn positive(key: &str, x: f64) -> Result<f64, ConfigError> {
-    if x.is_finite() && x > 0.0 {
-        Ok(x)
-    } else {
-        err(key, format!("must be a finite number > 0, got {x}"))
-    }
-}
-
-fn non_negative(key: &str, x: f64) -> Result<f64, ConfigError> {
-    if x.is_finite() && x >= 0.0 {
-        Ok(x)
-    } else {
-        err(key, format!("must be a finite number >= 0, got {x}"))
-    }
+/// `x` if it lies within the bound `b` (see [`crate::limits`]); else the error at `key`.
+fn within(b: &limits::Bound, key: &str, x: f64) -> Result<f64, ConfigError> {
+    b.check(x).or_else(|reason| err(key, reason))
 }
 
 impl ExperimentFile {
@@ -303,8 +285,8 @@ impl ExperimentFile {
                 format!("a differential-drive robot moves in 2 dimensions, got {dims}"),
             );
         }
-        let duration_s = positive("duration_s", self.duration_s)?;
-        let rate_hz = positive("rate_hz", self.rate_hz)?;
+        let duration_s = within(&limits::DURATION_S, "duration_s", self.duration_s)?;
+        let rate_hz = within(&limits::RATE_HZ, "rate_hz", self.rate_hz)?;
         let samples = (duration_s * rate_hz).round() as usize;
         if !(1..=50_000_000).contains(&samples) {
             return err(
@@ -313,10 +295,10 @@ impl ExperimentFile {
             );
         }
         let g = self.gains;
-        positive("gains.alpha", g.alpha)?;
-        positive("gains.beta", g.beta)?;
-        non_negative("gains.gamma", g.gamma)?;
-        non_negative("gains.delta", g.delta)?;
+        within(&limits::ALPHA, "gains.alpha", g.alpha)?;
+        within(&limits::BETA, "gains.beta", g.beta)?;
+        within(&limits::GAMMA, "gains.gamma", g.gamma)?;
+        within(&limits::DELTA, "gains.delta", g.delta)?;
         let gains = if self.controller == ControllerKind::Tracking {
             Gains {
                 gamma: 0.0,
@@ -332,9 +314,18 @@ impl ExperimentFile {
             reference_gain: None,
         });
         let ren = RenParams {
-            gamma0: non_negative("ren.gamma0", ren_file.gamma0.unwrap_or(g.alpha))?,
-            gamma1: non_negative("ren.gamma1", ren_file.gamma1.unwrap_or(g.beta))?,
-            reference_gain: non_negative(
+            gamma0: within(
+                &limits::REN_GAMMA0,
+                "ren.gamma0",
+                ren_file.gamma0.unwrap_or(g.alpha),
+            )?,
+            gamma1: within(
+                &limits::REN_GAMMA1,
+                "ren.gamma1",
+                ren_file.gamma1.unwrap_or(g.beta),
+            )?,
+            reference_gain: within(
+                &limits::REN_REFERENCE_GAIN,
                 "ren.reference_gain",
                 ren_file.reference_gain.unwrap_or(1.0),
             )?,
@@ -342,26 +333,39 @@ impl ExperimentFile {
         let reference = self.trajectory_reference(n, dims)?;
         let schedule = self.schedule(n, duration_s)?;
         let robot = self.robot;
-        positive("robot.wheel_radius", robot.wheel_radius)?;
-        positive("robot.axle_length", robot.axle_length)?;
-        positive("robot.max_wheel_speed", robot.max_wheel_speed)?;
-        positive("robot.min_speed", robot.min_speed)?;
+        within(
+            &limits::WHEEL_RADIUS,
+            "robot.wheel_radius",
+            robot.wheel_radius,
+        )?;
+        within(&limits::AXLE_LENGTH, "robot.axle_length", robot.axle_length)?;
+        within(
+            &limits::MAX_WHEEL_SPEED,
+            "robot.max_wheel_speed",
+            robot.max_wheel_speed,
+        )?;
+        within(&limits::MIN_SPEED, "robot.min_speed", robot.min_speed)?;
         let noise = self.noise;
-        non_negative("noise.position_sigma_m", noise.position_sigma_m)?;
-        non_negative("noise.heading_sigma_deg", noise.heading_sigma_deg)?;
-        let p = non_negative("noise.drop_probability", noise.drop_probability)?;
-        if p >= 1.0 {
-            return err(
-                "noise.drop_probability",
-                format!("must be below 1, got {p}"),
-            );
-        }
-        if noise.latency_frames > 1000 {
-            return err(
-                "noise.latency_frames",
-                format!("must be at most 1000, got {}", noise.latency_frames),
-            );
-        }
+        within(
+            &limits::POSITION_SIGMA,
+            "noise.position_sigma_m",
+            noise.position_sigma_m,
+        )?;
+        within(
+            &limits::HEADING_SIGMA,
+            "noise.heading_sigma_deg",
+            noise.heading_sigma_deg,
+        )?;
+        within(
+            &limits::DROP_PROBABILITY,
+            "noise.drop_probability",
+            noise.drop_probability,
+        )?;
+        within(
+            &limits::LATENCY_FRAMES,
+            "noise.latency_frames",
+            noise.latency_frames as f64,
+        )?;
         let mut perturbations = Vec::new();
         for (k, p) in self.perturbation.iter().enumerate() {
             let key = |f: &str| format!("perturbation[{k}].{f}");
@@ -371,8 +375,8 @@ impl ExperimentFile {
                     format!("robots are numbered 1..={n}, got {}", p.robot),
                 );
             }
-            finite(&key("start_s"), p.start_s)?;
-            finite(&key("end_s"), p.end_s)?;
+            within(&limits::PERTURBATION_T, &key("start_s"), p.start_s)?;
+            within(&limits::PERTURBATION_T, &key("end_s"), p.end_s)?;
             if p.end_s <= p.start_s {
                 return err(
                     key("end_s"),
@@ -386,8 +390,10 @@ impl ExperimentFile {
             });
         }
         let initial = self.initial_states(n, dims, &reference)?;
+        let name = self.name.clone().unwrap_or_else(|| "experiment".into());
+        limits::check_name(&name).or_else(|reason| err("name", reason))?;
         Ok(Experiment {
-            name: self.name.clone().unwrap_or_else(|| "experiment".into()),
+            name,
             n,
             dims,
             duration_s,
@@ -430,8 +436,10 @@ impl ExperimentFile {
                             format!("must be [t, {} coordinates], got {} numbers", dims, r.len()),
                         );
                     }
-                    for &x in r {
-                        finite(&format!("trajectory.waypoints[{k}]"), x)?;
+                    let key = format!("trajectory.waypoints[{k}]");
+                    within(&limits::WAYPOINT_T, &key, r[0])?;
+                    for &x in &r[1..] {
+                        within(&limits::WAYPOINT_X, &key, x)?;
                     }
                     if k > 0 && r[0] <= rows[k - 1][0] {
                         return err(
@@ -474,14 +482,18 @@ impl ExperimentFile {
                         );
                     }
                     for (k, &x) in v.iter().enumerate() {
-                        c[k] = finite("trajectory.centre", x)?;
+                        c[k] = within(&limits::CENTRE, "trajectory.centre", x)?;
                     }
                 }
                 CentrePath::Circle {
                     centre: c,
-                    radius: non_negative("trajectory.centre_radius", radius)?,
-                    rate: finite("trajectory.centre_rate", rate)?,
-                    phase: finite("trajectory.centre_phase", tr.centre_phase.unwrap_or(0.0))?,
+                    radius: within(&limits::CENTRE_RADIUS, "trajectory.centre_radius", radius)?,
+                    rate: within(&limits::CENTRE_RATE, "trajectory.centre_rate", rate)?,
+                    phase: within(
+                        &limits::CENTRE_PHASE,
+                        "trajectory.centre_phase",
+                        tr.centre_phase.unwrap_or(0.0),
+                    )?,
                 }
             }
         };
@@ -494,7 +506,7 @@ impl ExperimentFile {
             }
             Some(s) => {
                 for &x in s {
-                    finite("trajectory.slots", x)?;
+                    within(&limits::SLOTS, "trajectory.slots", x)?;
                 }
                 s[..n].to_vec()
             }
@@ -503,11 +515,19 @@ impl ExperimentFile {
         Ok(Reference {
             centre,
             dims,
-            theta0: finite("trajectory.theta0", tr.theta0)?,
-            theta_rate: finite("trajectory.theta_rate", tr.theta_rate)?,
-            radius: finite("trajectory.radius", tr.radius)?,
-            radius_amplitude: finite("trajectory.radius_amplitude", tr.radius_amplitude)?,
-            radius_rate: finite("trajectory.radius_rate", tr.radius_rate)?,
+            theta0: within(&limits::THETA0, "trajectory.theta0", tr.theta0)?,
+            theta_rate: within(&limits::THETA_RATE, "trajectory.theta_rate", tr.theta_rate)?,
+            radius: within(&limits::RADIUS, "trajectory.radius", tr.radius)?,
+            radius_amplitude: within(
+                &limits::RADIUS_AMPLITUDE,
+                "trajectory.radius_amplitude",
+                tr.radius_amplitude,
+            )?,
+            radius_rate: within(
+                &limits::RADIUS_RATE,
+                "trajectory.radius_rate",
+                tr.radius_rate,
+            )?,
             slots,
         })
     }
@@ -519,7 +539,7 @@ impl ExperimentFile {
         let mut segments = Vec::new();
         for (k, s) in self.topology.iter().enumerate() {
             let key = |f: &str| format!("topology[{k}].{f}");
-            let start = finite(&key("start_s"), s.start_s)?;
+            let start = within(&limits::TOPOLOGY_START, &key("start_s"), s.start_s)?;
             if k == 0 && start != 0.0 {
                 return err(
                     key("start_s"),
@@ -555,7 +575,7 @@ impl ExperimentFile {
                         }
                         for (j, &w) in row.iter().enumerate() {
                             let kk = format!("topology[{k}].adjacency[{i}][{j}]");
-                            non_negative(&kk, w)?;
+                            within(&limits::ADJACENCY, &kk, w)?;
                             if i == j && w != 0.0 {
                                 return err(
                                     kk,
@@ -629,7 +649,7 @@ impl ExperimentFile {
                         );
                     }
                     for (k, &x) in f.position.iter().enumerate() {
-                        st.position[k] = finite(&key("position"), x)?;
+                        st.position[k] = within(&limits::INITIAL_POSITION, &key("position"), x)?;
                     }
                     if let Some(v) = &f.velocity {
                         if self.plant == PlantKind::Ddr {
@@ -645,7 +665,8 @@ impl ExperimentFile {
                             );
                         }
                         for (k, &x) in v.iter().enumerate() {
-                            st.velocity[k] = finite(&key("velocity"), x)?;
+                            st.velocity[k] =
+                                within(&limits::INITIAL_VELOCITY, &key("velocity"), x)?;
                         }
                     }
                     if self.plant == PlantKind::DoubleIntegrator
@@ -657,10 +678,10 @@ impl ExperimentFile {
                         );
                     }
                     if let Some(h) = f.heading {
-                        st.heading = finite(&key("heading"), h)?;
+                        st.heading = within(&limits::INITIAL_HEADING, &key("heading"), h)?;
                     }
                     if let Some(s) = f.speed {
-                        st.speed = finite(&key("speed"), s)?;
+                        st.speed = within(&limits::INITIAL_SPEED, &key("speed"), s)?;
                     }
                 }
                 None => {

@@ -19,6 +19,7 @@
 
 pub mod experiment;
 pub mod lane;
+pub mod limits;
 pub mod metrics;
 pub mod plant;
 pub mod reference;

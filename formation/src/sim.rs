@@ -57,6 +57,17 @@ pub struct Plan {
 }
 
 impl Plan {
+    /// The bytes a `Plan` of `exp` holds (its per-sample tables), for refusing an
+    /// experiment that cannot fit before anything starts.
+    pub fn bytes_for(exp: &Experiment) -> u64 {
+        let pairs = exp.n as u64 * exp.samples as u64;
+        let per_pair = std::mem::size_of::<Desired>()
+            + std::mem::size_of::<FrameNoise>()
+            + std::mem::size_of::<bool>();
+        let per_sample = std::mem::size_of::<(Vector, Vector)>() + std::mem::size_of::<u32>();
+        pairs * per_pair as u64 + exp.samples as u64 * per_sample as u64
+    }
+
     pub fn new(exp: &Experiment) -> Plan {
         let (n, k_max) = (exp.n, exp.samples);
         let dt = 1.0 / exp.rate_hz;
@@ -627,6 +638,11 @@ pub struct Record {
 }
 
 impl Record {
+    /// The bytes the recording of `exp` holds (one `RobotSample` per robot and sample).
+    pub fn bytes_for(exp: &Experiment) -> u64 {
+        exp.n as u64 * exp.samples as u64 * std::mem::size_of::<RobotSample<f64>>() as u64
+    }
+
     pub fn time(&self, k: usize) -> f64 {
         sample_time(k, self.rate_hz)
     }

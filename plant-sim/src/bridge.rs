@@ -25,7 +25,7 @@ pub fn run(
     let poses: Vec<_> = (1..=n)
         .map(|i| svc.pose(i)?.subscriber_builder().create().or_wire("pose"))
         .collect::<Result<_, _>>()?;
-    let bells = Doorbells::open(domain)?;
+    let (bells, _) = Doorbells::open(domain)?;
     let mut side = Side::open(svc, &bells, pw, n)?;
     let mut robots: Vec<Robot> = (0..n).map(|i| Robot::new(plan, i)).collect();
     let silence_samples = (SILENCE_S * plan.rate_hz).floor() as usize;
@@ -38,6 +38,8 @@ pub fn run(
     let mut frame: Vec<Option<PoseV1>> = vec![None; n];
     let mut seq: Option<u64> = None;
     let mut done: u64 = 0;
+    // a frame far beyond the last one used is forged, not the camera's (see `wire::gate`)
+    let mut gate = gate::FrameGate::new(Duration::from_secs_f64(plan.dt));
     let mut last_ready = Instant::now();
     while done < plan.samples as u64 {
         if node.wait(Duration::ZERO).is_err() || side.stop {
@@ -49,11 +51,15 @@ pub fn run(
         for (i, sub) in poses.iter().enumerate() {
             while let Some(s) = sub.receive().or_wire("pose")? {
                 let p = *s;
-                if p.validate(run, n).is_err() || p.robot as usize != i + 1 {
+                if p.validate(run, n, plan.samples as u64).is_err() || p.robot as usize != i + 1 {
                     side.malformed += 1;
                     continue;
                 }
                 if seq.is_none_or(|k| p.seq > k) {
+                    if gate.judge(p.seq, Instant::now()) == gate::Verdict::Refused {
+                        side.malformed += 1;
+                        continue;
+                    }
                     seq = Some(p.seq);
                     frame.iter_mut().for_each(|f| *f = None);
                 }
@@ -101,6 +107,7 @@ pub fn run(
             side.record(plan, k as usize, i, r, p.seen == 1, &a, late)?;
         }
         bells.ring(Who::Supervisor);
+        gate.took(k, Instant::now());
         done = k + 1;
         frame.iter_mut().for_each(|f| *f = None);
         if k % 30 == 29 {

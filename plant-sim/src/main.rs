@@ -47,7 +47,21 @@ fn main() -> std::process::ExitCode {
     if args.die_with_parent {
         die_with_parent();
     }
+    // One plant per domain: a second would publish frames to the same agents and take
+    // their commands (the claim is atomic and held for the process's life).
+    let claimed = match Domain::parse(&args.domain).map(|d| claim(&d, role::PLANT)) {
+        Ok(Ok(c)) => c,
+        Ok(Err(e)) => {
+            eprintln!("plant-sim: {e}: one plant per domain");
+            return std::process::ExitCode::from(2);
+        }
+        Err(e) => {
+            eprintln!("plant-sim: --domain: {e}");
+            return std::process::ExitCode::from(2);
+        }
+    };
     let result = run(&args);
+    drop(claimed);
     // The last process of a domain to leave removes its files from /dev/shm.
     if let Ok(d) = Domain::parse(&args.domain) {
         remove_domain_leftovers(&d);
@@ -71,6 +85,10 @@ struct Robot {
     stopped: bool,
     rejoined: bool,
     hello: bool,
+    /// the pid of its agent's last hello
+    agent_pid: Option<u32>,
+    /// a new agent said hello since the robot was last answered: its first answer is a rejoin
+    reincarnated: bool,
     /// being (re)started: waited for with the start-up patience
     expecting: bool,
 }
@@ -100,6 +118,8 @@ impl Robot {
             stopped: false,
             rejoined: false,
             hello: false,
+            agent_pid: None,
+            reincarnated: false,
             expecting: false,
         }
     }
@@ -126,8 +146,11 @@ impl Robot {
         let mut late = false;
         if answered {
             self.expecting = false;
-            if self.stopped {
+            // back after a stop, or a new agent (one that came back before its robot was
+            // stopped is a rejoin too)
+            if self.stopped || self.reincarnated {
                 self.stopped = false;
+                self.reincarnated = false;
                 self.rejoined = true;
             }
             self.last_heard = Some(k);
@@ -233,7 +256,7 @@ fn run(args: &Args) -> Result<(), Err> {
     }
 
     let pose_pubs = svc.pose_publishers()?;
-    let bells = Doorbells::open(&domain)?;
+    let (bells, _) = Doorbells::open(&domain)?;
     let mut side = side::Side::open(&svc, &bells, &pw, n)?;
     let truth_pub = match pw.vision_poses {
         true => Some(svc.truth()?.publisher_builder().create().or_wire("truth")?),
@@ -406,6 +429,10 @@ fn drain_status(
         if st.kind == status_kind::AGENT && st.robot >= 1 && st.robot as usize <= n {
             let r = &mut robots[st.robot as usize - 1];
             r.hello = true;
+            if r.agent_pid.is_some_and(|p| p != st.pid) {
+                r.reincarnated = true;
+            }
+            r.agent_pid = Some(st.pid);
             if st.exiting == 0 && !r.live && r.last_heard.is_some() {
                 r.live = true;
             }

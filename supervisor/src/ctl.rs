@@ -165,7 +165,7 @@ fn talk(domain: &Domain, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Err
             c.op = control_op::TOPOLOGY_REQUEST;
             c.request = (std::process::id() as u64) << 32 | (now_ns() & 0xffff_ffff);
             publ.send_copy(c).or_wire("control send")?;
-            Doorbells::open(domain)?.ring(Who::Plant);
+            Doorbells::open(domain)?.0.ring(Who::Plant);
             let t0 = Instant::now();
             while t0.elapsed() < Duration::from_secs(3) {
                 while let Ok(Some(s)) = sub.receive() {
@@ -187,7 +187,7 @@ fn talk(domain: &Domain, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Err
             c.op = control_op::STOP;
             c.run = seen.values().map(|s| s.run).max().unwrap_or(0);
             publ.send_copy(c).or_wire("control send")?;
-            Doorbells::open(domain)?.ring_everyone(n);
+            Doorbells::open(domain)?.0.ring_everyone(n);
             // Keep the message available a moment for processes that poll.
             std::thread::sleep(Duration::from_millis(300));
             println!("stop sent to domain {}", domain.0);

@@ -19,6 +19,71 @@ impl fmt::Display for InputError {
 
 impl std::error::Error for InputError {}
 
+/// The longest experiment file read, bytes (a preset is about 2 kB).
+pub const MAX_EXPERIMENT_BYTES: u64 = 1 << 20;
+
+/// A user's string as an error message shows it: at most 120 characters.
+pub fn shown(s: &str) -> String {
+    const MAX: usize = 120;
+    if s.chars().count() <= MAX {
+        s.to_string()
+    } else {
+        let head: String = s.chars().take(MAX).collect();
+        format!("{head}... ({} bytes)", s.len())
+    }
+}
+
+/// The text of an experiment file: a regular file of at most [`MAX_EXPERIMENT_BYTES`] (a
+/// device such as /dev/zero or a fifo would be read forever or block).
+fn read_experiment_file(path: &std::path::Path) -> Result<String, InputError> {
+    let bad = |why: String| InputError(format!("{}: {why}", shown(&path.display().to_string())));
+    let meta = std::fs::metadata(path).map_err(|e| bad(format!("cannot read: {e}")))?;
+    if !meta.is_file() {
+        return Err(bad("not a regular file".into()));
+    }
+    if meta.len() > MAX_EXPERIMENT_BYTES {
+        return Err(bad(format!(
+            "{} bytes: an experiment file is at most {MAX_EXPERIMENT_BYTES} bytes",
+            meta.len()
+        )));
+    }
+    let mut text = String::new();
+    use std::io::Read;
+    std::fs::File::open(path)
+        .and_then(|f| f.take(MAX_EXPERIMENT_BYTES + 1).read_to_string(&mut text))
+        .map_err(|e| bad(format!("cannot read: {e}")))?;
+    Ok(text)
+}
+
+/// Memory this machine has for a run, bytes (`MemAvailable`), if it says.
+fn available_memory() -> Option<u64> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    kb.checked_mul(1024)
+}
+
+/// Refuses an experiment whose tables would not fit in memory, before anything starts:
+/// `plans` processes each hold the plan, one holds the recording.
+pub fn check_memory(source: &str, exp: &Experiment, plans: u64) -> Result<(), InputError> {
+    use formation::sim::{Plan, Record};
+    let need = Plan::bytes_for(exp)
+        .saturating_mul(plans)
+        .saturating_add(Record::bytes_for(exp));
+    // Half of what is free: the rest is the machine's (and the plots', the CSV's buffers).
+    let have = available_memory().unwrap_or(u64::MAX) / 2;
+    if need > have {
+        return Err(InputError(format!(
+            "{source}: {} robots x {} samples need about {:.1} GB of memory; this machine has              {:.1} GB to spare (half of what is available): use fewer robots, a shorter              duration_s or a lower rate_hz",
+            exp.n,
+            exp.samples,
+            need as f64 / 1e9,
+            have as f64 / 1e9
+        )));
+    }
+    Ok(())
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum NoiseArg {
     /// perfect camera: no noise, no drops, no latency
@@ -67,7 +132,7 @@ impl ExperimentArgs {
         if experiment::preset(&self.experiment).is_some() {
             format!("preset {}", self.experiment)
         } else {
-            self.experiment.clone()
+            shown(&self.experiment)
         }
     }
 
@@ -81,16 +146,17 @@ impl ExperimentArgs {
                     let names: Vec<&str> = PRESETS.iter().map(|p| p.0).collect();
                     return Err(InputError(format!(
                         "{}: no such preset or file (presets: {})",
-                        self.experiment,
+                        shown(&self.experiment),
                         names.join(", ")
                     )));
                 }
-                let text = std::fs::read_to_string(&path)
-                    .map_err(|e| InputError(format!("{}: cannot read: {e}", path.display())))?;
+                let text = read_experiment_file(&path)?;
                 let mut f = experiment::parse(&text)
-                    .map_err(|e| InputError(format!("{}: {e}", path.display())))?;
+                    .map_err(|e| InputError(format!("{}: {e}", shown(&self.experiment))))?;
                 if f.name.is_none() {
-                    f.name = path.file_stem().map(|s| s.to_string_lossy().into_owned());
+                    f.name = path
+                        .file_stem()
+                        .map(|s| formation::limits::name_from_stem(&s.to_string_lossy()));
                 }
                 f
             }
@@ -98,7 +164,8 @@ impl ExperimentArgs {
         if let Some(t) = &self.topology {
             if formation::topology::Topology::from_kind(t).is_none() {
                 return Err(InputError(format!(
-                    "--topology: unknown topology `{t}`; expected full, ring, tree, star or none"
+                    "--topology: unknown topology `{}`; expected full, ring, tree, star or none",
+                    shown(t)
                 )));
             }
             f.set_topology(t);

@@ -128,9 +128,11 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 print!("{}", experiment::to_toml(&file));
                 return Ok(());
             }
+            let dir = out.unwrap_or_else(|| default_out(&e.name, ""));
+            output::check_out_dir(&dir).map_err(InputError)?;
+            load::check_memory(&exp.source(), &e, 1)?;
             let rec = simulate(&e);
             let m = metrics::compute(&e, &rec);
-            let dir = out.unwrap_or_else(|| default_out(&e.name, ""));
             output::write_run(&dir, &e, &rec, &m, None, false)
                 .map_err(|err| format!("{}: cannot write outputs: {err}", dir.display()))?;
             output::print_table(&e, &m);
@@ -200,6 +202,8 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         } => {
             let (_, e) = exp.load()?;
             sweep::check(&e)?;
+            let dir = out.unwrap_or_else(|| default_out(&e.name, "-sweep"));
+            output::check_out_dir(&dir).map_err(InputError)?;
             if values == 0 || values > 200 {
                 return Err(Box::new(InputError(format!(
                     "--values: must be between 1 and 200, got {values}"
@@ -218,7 +222,6 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             };
             let r = sweep::run(&e, &cfg, &cancel);
             sweep::print(&r);
-            let dir = out.unwrap_or_else(|| default_out(&e.name, "-sweep"));
             std::fs::create_dir_all(&dir).map_err(|err| format!("{}: {err}", dir.display()))?;
             let p = output::write_atomic(&dir, "sweep.csv", sweep::csv(&r).as_bytes())
                 .map_err(|err| format!("{}: {err}", dir.display()))?;

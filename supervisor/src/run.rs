@@ -164,6 +164,58 @@ fn check_pose_options(a: &RunArgs) -> Result<(), InputError> {
     Ok(())
 }
 
+/// The longest deadline a user may ask for, ms.
+const MAX_DEADLINE_MS: u64 = 3_600_000;
+
+/// The default output folder: the experiment's name, then `-run`.
+fn default_out(exp: &Experiment, _args: &RunArgs) -> PathBuf {
+    PathBuf::from("out").join(format!("{}-run", exp.name))
+}
+
+/// The files a pose source reads exist, checked before anything starts (a replay that
+/// is not there must not cost a started system and an output folder). A camera device is
+/// opened by `vision` itself, before it joins the domain.
+fn check_pose_files(a: &RunArgs) -> Result<(), InputError> {
+    let shown = crate::load::shown;
+    let file = |flag: &str, p: &str| -> Result<(), InputError> {
+        // an image sequence (printf pattern): its folder must exist
+        let at = if p.contains('%') {
+            Path::new(p)
+                .parent()
+                .filter(|d| !d.as_os_str().is_empty())
+                .unwrap_or(Path::new("."))
+                .to_path_buf()
+        } else {
+            PathBuf::from(p)
+        };
+        match std::fs::metadata(&at) {
+            Ok(_) => Ok(()),
+            Err(e) => Err(InputError(format!("{flag} {}: {e}", shown(p)))),
+        }
+    };
+    for (flag, v) in [
+        ("--replay", &a.replay),
+        ("--video", &a.video),
+        ("--input", &a.input),
+        ("--calibration", &a.calibration),
+    ] {
+        if let Some(p) = v {
+            file(flag, p)?;
+        }
+    }
+    if let Some(r) = &a.record_frames {
+        let parent = Path::new(r).parent().filter(|d| !d.as_os_str().is_empty());
+        if let Some(d) = parent.filter(|d| !d.is_dir()) {
+            return Err(InputError(format!(
+                "--record-frames {}: {} is not a directory",
+                shown(r),
+                d.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// The last line a child wrote to its log (its error, when it failed).
 fn last_line(log: &Path) -> String {
     std::fs::read_to_string(log)
@@ -267,7 +319,14 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     }
     let domain = Domain::parse(&args.domain).map_err(|e| InputError(format!("--domain: {e}")))?;
     let lockstep = !args.realtime;
-    let deadline_us = 1000 * args.deadline_ms.unwrap_or(if lockstep { 5000 } else { 20 });
+    let deadline_ms = args.deadline_ms.unwrap_or(if lockstep { 5000 } else { 20 });
+    if deadline_ms > MAX_DEADLINE_MS {
+        return Err(InputError(format!(
+            "--deadline-ms {deadline_ms}: at most {MAX_DEADLINE_MS} (an hour)"
+        ))
+        .into());
+    }
+    let deadline_us = deadline_ms * 1000; // <= 3.6e9: no overflow
     let run_id = (std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)?
         .as_nanos() as u64)
@@ -279,6 +338,11 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         PoseSource::VisionSynthetic | PoseSource::VisionReplay
     );
     check_pose_options(args)?;
+    check_pose_files(args)?;
+    let dir = args.out.clone().unwrap_or_else(|| default_out(&exp, args));
+    output::check_out_dir(&dir).map_err(InputError)?;
+    // the plant and every agent hold the plan; the supervisor holds the recording
+    crate::load::check_memory(&args.exp.source(), &exp, n as u64 + 1)?;
     let period_us = 1e6 / exp.rate_hz;
     if args.deadline_ms == Some(0) {
         return Err(InputError("--deadline-ms 0: must be at least 1 ms".into()).into());
@@ -295,7 +359,10 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         ))
         .into());
     }
-    if let Some(w) = args.warm_up_us.filter(|&w| w as f64 >= period_us) {
+    if let Some(w) = args
+        .warm_up_us
+        .filter(|&w| w as f64 >= period_us || w > u32::MAX as u64)
+    {
         return Err(InputError(format!(
             "--warm-up-us {w}: must be shorter than the sample period ({period_us:.0} us)"
         ))
@@ -323,7 +390,16 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         .encode()
         .map_err(|e| InputError(format!("{}: {e}", args.exp.source())))?;
 
-    // One system per domain: a second one would read and drive the first one's robots.
+    // One system per domain: a second one would read and drive the first one's robots. The
+    // supervisor's claim makes the admission atomic (of two runs started at once, one gets
+    // it); the live nodes are those of a system whose supervisor died.
+    let _claim = claim(&domain, role::SUPERVISOR).map_err(|e| {
+        InputError(format!(
+            "--domain {}: {e}: a system is running there; stop it with `supervisor ctl \
+             --domain {} stop` or choose another domain",
+            domain.0, domain.0
+        ))
+    })?;
     let live = alive_nodes(&domain);
     if !live.is_empty() {
         let who: Vec<String> = live
@@ -341,12 +417,10 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         ))
         .into());
     }
-    let dir = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("out").join(format!("{}-run", exp.name)));
     let logs = dir.join("logs");
-    std::fs::create_dir_all(&logs).map_err(|e| format!("{}: {e}", logs.display()))?;
+    std::fs::create_dir_all(&logs).map_err(|e| InputError(format!("{}: {e}", logs.display())))?;
+    // Before the plan is out: every process that reads the plan finds the doorbells.
+    let bells = Doorbells::create(&domain, n)?;
 
     // The node's creation removes the resources of dead nodes of this domain.
     let node = domain.node("supervisor")?;
@@ -370,7 +444,6 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     let control = svc.control()?;
     let control_sub = control.subscriber_builder().create().or_wire("control")?;
     let control_pub = control.publisher_builder().create().or_wire("control")?;
-    let bells = Doorbells::open(&domain)?;
     let mut wake = bells.bell(Who::Supervisor);
 
     let common = |extra: &[String]| -> Vec<String> {
@@ -441,6 +514,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     // unanswered (the supervisor sees the exit by its recording, which may lag the plant).
     let mut lost_pending: Vec<Option<usize>> = vec![None; n];
     let mut stopped = vec![false; n];
+    let mut awaiting_rejoin = vec![false; n];
     let mut switches: Vec<(u64, formation::topology::Topology)> = Vec::new();
     let mut counts = vec![Counts::default(); n];
     let mut incarnation: Vec<BTreeMap<u32, StatusV2>> = vec![BTreeMap::new(); n];
@@ -472,7 +546,12 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         // Records, in order; a sample is complete when all n robots are in.
         while let Some(s) = record_sub.receive().or_wire("record")? {
             let r = *s;
-            if r.version != WIRE_VERSION || r.run != run_id || r.robot < 1 || r.robot as usize > n {
+            if r.version != WIRE_VERSION
+                || r.run != run_id
+                || r.robot < 1
+                || r.robot as usize > n
+                || r.seq >= exp.samples as u64
+            {
                 plant_malformed += 1;
                 continue;
             }
@@ -506,8 +585,16 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
                 stopped[i] = true;
                 events.push(json!({"t": t, "kind": "robot-stopped", "robot": i + 1}));
             }
-            if r.flags & record_flag::REJOINED != 0 {
+            // (the plant flags a rejoin after a stop and at a new agent's first answer, which
+            // may be the same one: one event)
+            if r.flags & record_flag::REJOINED != 0 && (stopped[i] || awaiting_rejoin[i]) {
                 stopped[i] = false;
+                awaiting_rejoin[i] = false;
+                // lost without missing a sample (restarted within the plant's deadline)
+                if let Some(e) = lost_pending[i].take() {
+                    let lost_t = events[e]["t"].as_f64().unwrap_or(t);
+                    events[e]["t"] = json!(lost_t.min(t));
+                }
                 events.push(json!({"t": t, "kind": "agent-rejoined", "robot": i + 1}));
             }
             if let Some(h) = hops_ns.get_mut(r.seq as usize) {
@@ -619,6 +706,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
                     continue; // it exited on the stop, as asked
                 }
                 lost_pending[i] = Some(events.len());
+                awaiting_rejoin[i] = true;
                 events.push(
                     json!({"t": t, "kind": "agent-lost", "robot": i + 1, "exit": format!("{st}")}),
                 );
@@ -703,15 +791,10 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         .chain(plant)
         .chain(vision)
         .collect();
-    let t_stop = Instant::now();
-    while !procs.is_empty() && t_stop.elapsed() < Duration::from_secs(3) {
-        procs.retain_mut(|p| matches!(p.child.try_wait(), Ok(None)));
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    for p in procs.iter_mut() {
-        let _ = p.child.kill();
-        let _ = p.child.wait();
-    }
+    stop_children(
+        &mut procs,
+        || while let Ok(Some(_)) = record_sub.receive() {},
+    );
     // Drain what the agents said on their way out.
     std::thread::sleep(Duration::from_millis(50));
     while let Ok(Some(s)) = status_sub.receive() {
@@ -874,6 +957,35 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         return Err(format!("{v} (wrote what was recorded)").into());
     }
     Ok(report)
+}
+
+/// How long a child has to stop once asked before it is killed (the camera: to close its
+/// recording of the frames, which a kill would cut short).
+const STOP_GRACE: Duration = Duration::from_millis(500);
+const CAMERA_STOP_GRACE: Duration = Duration::from_secs(10);
+
+/// Stops the children: they have been sent the domain's stop; each is also sent SIGTERM
+/// (which ends any wait of theirs) and, if still running after [`STOP_GRACE`], SIGKILL.
+/// `drain` empties the record queue meanwhile (a lockstep plant blocks on a full one).
+fn stop_children(procs: &mut Vec<Proc>, drain: impl Fn()) {
+    for p in procs.iter() {
+        // SAFETY: kill(2) on the pid of a child not yet reaped (so not reused).
+        unsafe { libc::kill(p.child.id() as libc::pid_t, libc::SIGTERM) };
+    }
+    let t_stop = Instant::now();
+    let grace = |p: &Proc| match p.name.as_str() {
+        "vision" => CAMERA_STOP_GRACE,
+        _ => STOP_GRACE,
+    };
+    while procs.iter().any(|p| t_stop.elapsed() < grace(p)) {
+        procs.retain_mut(|p| matches!(p.child.try_wait(), Ok(None)));
+        drain();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    for p in procs.iter_mut() {
+        let _ = p.child.kill();
+        let _ = p.child.wait();
+    }
 }
 
 fn restart_agent(

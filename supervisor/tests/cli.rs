@@ -149,6 +149,137 @@ fn same_seed_same_bytes() {
     assert!(a != c, "another seed gives another camera");
 }
 
+/// Values that parse but no robot or lab has (they hung the plotting or gave NaN), names
+/// that leave the output folder, files that are not experiment files, out-of-range numbers
+/// of the command line, places that cannot hold the outputs: each is exit 2, with the key
+/// (or flag) and reason named, a short message, and nothing written.
+#[test]
+fn absurd_but_valid_input_is_refused_before_anything_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = print_config("set1", dir.path());
+    let cases: Vec<(&str, String, &[&str])> = vec![
+        (
+            "radius",
+            base.replace("\nradius = 0.2", "\nradius = 1e308"),
+            &["trajectory.radius", "10000 m"],
+        ),
+        (
+            "wheel",
+            base.replace("wheel_radius = 0.05", "wheel_radius = 1e-320"),
+            &["robot.wheel_radius", "0.0001 to 10 m"],
+        ),
+        (
+            "rate",
+            base.replace("centre_rate = 0.1", "centre_rate = 1e300"),
+            &["trajectory.centre_rate", "rad/s"],
+        ),
+        (
+            "escape",
+            base.replace("name = \"set1\"", "name = \"../../x\""),
+            &["key `name`", "plain file name"],
+        ),
+        (
+            "absolute",
+            base.replace("name = \"set1\"", "name = \"/tmp/x\""),
+            &["key `name`"],
+        ),
+        (
+            "longname",
+            base.replace(
+                "name = \"set1\"",
+                &format!("name = \"{}\"", "n".repeat(100_000)),
+            ),
+            &["key `name`", "1 to 64 characters"],
+        ),
+        (
+            "memory",
+            base.replace("agents = 4", "agents = 4096")
+                .replace("duration_s = 62.83185307179586", "duration_s = 6000"),
+            &["GB of memory"],
+        ),
+    ];
+    for (name, text, needles) in cases {
+        assert_ne!(text, base, "{name}: the case changed nothing");
+        let file = dir.path().join(format!("{name}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let o = supervisor(&["simulate", "-e", file.to_str().unwrap()], dir.path());
+        let msg = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{name}: {msg}");
+        assert!(msg.len() < 1000, "{name}: a {} byte message", msg.len());
+        for n in needles {
+            assert!(msg.contains(n), "{name}: `{n}` not in: {msg}");
+        }
+        assert!(!dir.path().join("out").exists(), "{name}: output written");
+        assert!(!dir.path().join("x").exists() && !Path::new("/tmp/x").exists());
+    }
+    // Not experiment files: a device, a fifo, a huge file; a 1 MB preset name.
+    let fifo = dir.path().join("fifo");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: mkfifo(3) on a NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    let big = dir.path().join("big.toml");
+    std::fs::write(&big, vec![b'#'; 2 << 20]).unwrap();
+    let long = "x".repeat(100_000); // (one argument is at most 128 kB)
+    for (e, needle) in [
+        ("/dev/zero", "not a regular file"),
+        (fifo.to_str().unwrap(), "not a regular file"),
+        (big.to_str().unwrap(), "at most 1048576 bytes"),
+        (&long, "no such preset"),
+    ] {
+        let o = supervisor(&["simulate", "-e", e], dir.path());
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(stderr(&o).contains(needle), "{}", stderr(&o));
+        assert!(
+            stderr(&o).len() < 1000,
+            "a {} byte message",
+            stderr(&o).len()
+        );
+    }
+    // Where the outputs cannot go.
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, "").unwrap();
+    for out in [
+        "/dev/null",
+        file.to_str().unwrap(),
+        &format!("{}/sub", file.display()),
+    ] {
+        for cmd in ["simulate", "run"] {
+            let o = supervisor(
+                &[cmd, "-e", "set1", "--duration", "1", "--out", out],
+                dir.path(),
+            );
+            assert_eq!(
+                o.status.code(),
+                Some(2),
+                "{cmd} --out {out}: {}",
+                stderr(&o)
+            );
+            assert!(stderr(&o).contains("not a directory"), "{}", stderr(&o));
+        }
+    }
+    // A deadline that would overflow into a short one; a replay that is not there.
+    for (args, needle) in [
+        (
+            &["--deadline-ms", "18446744073709552"][..],
+            "--deadline-ms 18446744073709552",
+        ),
+        (
+            &["--poses", "vision-replay", "--replay", "/missing.mkv"],
+            "--replay /missing.mkv",
+        ),
+        (
+            &["--poses", "vision-replay", "--replay", "/missing/%05d.png"],
+            "--replay /missing/%05d.png",
+        ),
+    ] {
+        let a = [&["run", "-e", "set1", "--out", "r"][..], args].concat();
+        let o = supervisor(&a, dir.path());
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
+        assert!(!dir.path().join("r").exists(), "{args:?}: output written");
+    }
+}
+
 /// Each bad input: exit code 2, a message naming the file, the key and the reason, and no
 /// output directory created.
 #[test]
@@ -169,17 +300,17 @@ fn bad_input_is_reported_with_file_key_and_reason() {
         (
             "negative",
             base.replace("beta = 0.782", "beta = -0.5"),
-            &["gains.beta", "> 0"],
+            &["gains.beta", "must be a number from"],
         ),
         (
             "nan",
             base.replace("gamma = 0.172", "gamma = nan"),
-            &["gains.gamma", "finite"],
+            &["gains.gamma", "got NaN"],
         ),
         (
             "rate",
             base.replace("rate_hz = 30.0", "rate_hz = 0.0"),
-            &["rate_hz", "> 0"],
+            &["rate_hz", "from 0.1"],
         ),
         (
             "nonsquare",

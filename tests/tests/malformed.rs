@@ -46,7 +46,7 @@ fn malformed_messages_are_dropped_and_counted() {
     let control = svc.control().unwrap().publisher_builder().create().unwrap();
     let status = svc.status().unwrap().publisher_builder().create().unwrap();
     // The processes' doorbells: every injection wakes them, so they look at it at once.
-    let bells = Doorbells::open(&dom).unwrap();
+    let (bells, _) = Doorbells::open(&dom).unwrap();
 
     let t0 = Instant::now();
     let mut sent = 0;

@@ -292,12 +292,14 @@ fn bad_camera_sources_are_clear_errors_and_the_agents_carry_on() {
         ],
         p,
     );
-    assert!(!o.status.success());
+    // A missing replay is the user's mistake, seen before anything starts: exit 2, no output.
+    assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("missing.mkv") && err.contains("no such file"),
+        err.contains("--replay missing.mkv") && err.contains("No such file"),
         "{err}"
     );
+    assert!(!p.join("m").exists(), "output written");
     assert!(shm_files(&d).is_empty(), "{:?}", shm_files(&d));
 }
 
@@ -350,7 +352,9 @@ fn a_free_running_image_sequence_publishes_what_vision_poses_measures() {
     }
     .encode()
     .unwrap();
-    let node = Domain::parse(&d2).unwrap().node("test").unwrap();
+    // This test is the supervisor: its node, and the doorbells it creates before the plan.
+    let node = Domain::parse(&d2).unwrap().node("supervisor").unwrap();
+    let _bells = Doorbells::create(&Domain::parse(&d2).unwrap(), 4).unwrap();
     let plan_pub = Services::plan(&node)
         .unwrap()
         .publisher_builder()

@@ -208,6 +208,8 @@ impl Ports<'_> {
 
 fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Err> {
     let domain = Domain::parse(domain)?;
+    // One camera per domain (atomic, held for the process's life).
+    let _claim = claim(&domain, role::CAMERA).map_err(|e| format!("{e}: one camera per domain"))?;
     let node = domain.node("vision")?;
     let Some(pw) = wait_for_plan(&node, Duration::from_secs(30))? else {
         return Err("no plan arrived (is the supervisor running in this domain?)".into());
@@ -229,7 +231,7 @@ fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Err
             .create()
             .or_wire("control")?,
         poses: svc.pose_publishers()?,
-        bells: Doorbells::open(&domain)?,
+        bells: Doorbells::open(&domain)?.0,
         run,
         node: &node,
     };

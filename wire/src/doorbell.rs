@@ -61,20 +61,40 @@ struct Slot {
 
 const SLOTS: usize = MAX_AGENTS + 8;
 const BYTES: usize = 8192;
-const _: () = assert!(SLOTS * std::mem::size_of::<Slot>() <= BYTES);
+/// The header's bytes, before the first slot (one cache line).
+const HEADER: usize = 64;
+const _: () = assert!(HEADER + SLOTS * std::mem::size_of::<Slot>() <= BYTES);
 
-struct Map {
-    base: *mut Slot,
+/// "fmbells\0": what a doorbell file starts with.
+const MAGIC: u64 = u64::from_le_bytes(*b"fmbells\0");
+/// The layout of the slots after the header; a file of another layout is refused.
+const LAYOUT: u32 = 1;
+
+/// The file's first bytes: whose file it is and how it is laid out. Written once, by the
+/// process that creates the file (before any other can know it exists), and checked by every
+/// process that opens it.
+#[repr(C)]
+struct Header {
+    magic: u64,
+    layout: u32,
+    slots: u32,
+    /// the agents of the system that created it
+    agents: u32,
 }
 
-// SAFETY: the mapping is shared memory accessed only through atomics.
+struct Map {
+    base: *mut u8,
+}
+
+// SAFETY: the mapping is shared memory accessed only through atomics (the header is written
+// before the file is published and only read after).
 unsafe impl Send for Map {}
 // SAFETY: as above.
 unsafe impl Sync for Map {}
 
 impl Drop for Map {
     fn drop(&mut self) {
-        // SAFETY: base is the start of a BYTES mapping made in `open`, unmapped once.
+        // SAFETY: base is the start of a BYTES mapping made in `map`, unmapped once.
         unsafe { libc::munmap(self.base.cast(), BYTES) };
     }
 }
@@ -90,54 +110,115 @@ pub fn doorbell_path(domain: &Domain) -> std::path::PathBuf {
     std::path::Path::new("/dev/shm").join(format!("{}doorbells", domain.prefix()))
 }
 
+fn map(f: &std::fs::File, path: &std::path::Path) -> Result<Map, String> {
+    use std::os::unix::io::AsRawFd;
+    // SAFETY: mapping BYTES of a file that is BYTES long (checked or set by the caller),
+    // shared, read-write.
+    let p = unsafe {
+        libc::mmap(
+            std::ptr::null_mut(),
+            BYTES,
+            libc::PROT_READ | libc::PROT_WRITE,
+            libc::MAP_SHARED,
+            f.as_raw_fd(),
+            0,
+        )
+    };
+    if p == libc::MAP_FAILED {
+        return Err(format!(
+            "{}: cannot map it: {}",
+            path.display(),
+            std::io::Error::last_os_error()
+        ));
+    }
+    Ok(Map { base: p.cast() })
+}
+
 impl Doorbells {
-    /// Opens (or creates) the domain's doorbells.
-    pub fn open(domain: &Domain) -> Result<Doorbells, String> {
-        use std::os::unix::io::AsRawFd;
+    /// Creates the domain's doorbells for a system of `agents` robots: a new file, never one
+    /// that exists (a stale one is removed first; call this only while holding the domain's
+    /// supervisor role, with no live process in the domain), never through a symlink,
+    /// readable and writable by this user only.
+    pub fn create(domain: &Domain, agents: usize) -> Result<Doorbells, String> {
+        use std::os::unix::fs::OpenOptionsExt;
         let path = doorbell_path(domain);
+        let fail = |e: std::io::Error| format!("{}: {e}", path.display());
+        match std::fs::remove_file(&path) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(fail(e)),
+        }
         let f = std::fs::OpenOptions::new()
             .read(true)
             .write(true)
-            .create(true)
-            .truncate(false)
+            .create_new(true)
+            .mode(0o600)
+            .custom_flags(libc::O_NOFOLLOW)
             .open(&path)
-            .map_err(|e| format!("{}: {e}", path.display()))?;
-        let len = f
-            .metadata()
-            .map_err(|e| format!("{}: {e}", path.display()))?
-            .len();
-        if len < BYTES as u64 {
-            // Zero-filled: every counter starts at 0, nobody waiting.
-            f.set_len(BYTES as u64)
-                .map_err(|e| format!("{}: {e}", path.display()))?;
-        }
-        // SAFETY: mapping BYTES of a file that is at least BYTES long, shared, read-write.
-        let p = unsafe {
-            libc::mmap(
-                std::ptr::null_mut(),
-                BYTES,
-                libc::PROT_READ | libc::PROT_WRITE,
-                libc::MAP_SHARED,
-                f.as_raw_fd(),
-                0,
-            )
+            .map_err(|e| {
+                format!(
+                    "{}: cannot create it anew ({e}): another process made it just now",
+                    path.display()
+                )
+            })?;
+        // Zero-filled: every counter starts at 0, nobody waiting.
+        f.set_len(BYTES as u64).map_err(fail)?;
+        let m = map(&f, &path)?;
+        // SAFETY: the header fits in the first HEADER bytes of the mapping; nobody else has
+        // the file yet.
+        unsafe {
+            m.base.cast::<Header>().write(Header {
+                magic: MAGIC,
+                layout: LAYOUT,
+                slots: SLOTS as u32,
+                agents: agents as u32,
+            })
         };
-        if p == libc::MAP_FAILED {
-            return Err(format!(
-                "{}: cannot map it: {}",
-                path.display(),
-                std::io::Error::last_os_error()
-            ));
+        Ok(Doorbells { map: Arc::new(m) })
+    }
+
+    /// Opens the domain's doorbells, which the supervisor created: a regular file of this
+    /// user (not a symlink), of the right size and header. Returns them and the number of
+    /// agents they were made for.
+    pub fn open(domain: &Domain) -> Result<(Doorbells, usize), String> {
+        use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
+        let path = doorbell_path(domain);
+        let bad = |why: String| format!("{}: {why}", path.display());
+        let f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .custom_flags(libc::O_NOFOLLOW)
+            .open(&path)
+            .map_err(|e| bad(format!("{e} (is the supervisor running in this domain?)")))?;
+        let meta = f.metadata().map_err(|e| bad(e.to_string()))?;
+        // SAFETY: geteuid cannot fail.
+        let me = unsafe { libc::geteuid() };
+        if !meta.is_file() || meta.uid() != me || meta.len() != BYTES as u64 {
+            return Err(bad(format!(
+                "not a doorbell file of this user (a regular file of {BYTES} bytes owned by \
+                 uid {me}): refusing it"
+            )));
         }
-        Ok(Doorbells {
-            map: Arc::new(Map { base: p.cast() }),
-        })
+        let m = map(&f, &path)?;
+        // SAFETY: the header lies in the mapping; it is plain data.
+        let h = unsafe { m.base.cast::<Header>().read() };
+        if h.magic != MAGIC || h.layout != LAYOUT || h.slots != SLOTS as u32 {
+            return Err(bad(format!(
+                "not a doorbell file of layout {LAYOUT} (header {:#x}, layout {}, {} slots): \
+                 refusing it",
+                h.magic, h.layout, h.slots
+            )));
+        }
+        if h.agents as usize > MAX_AGENTS {
+            return Err(bad(format!("made for {} agents: refusing it", h.agents)));
+        }
+        Ok((Doorbells { map: Arc::new(m) }, h.agents as usize))
     }
 
     fn slot(&self, who: Who) -> &Slot {
-        // SAFETY: slot() < SLOTS and SLOTS slots fit in the mapping, which lives as long as
-        // self; Slot is two atomics, valid for any bit pattern.
-        unsafe { &*self.map.base.add(who.slot()) }
+        // SAFETY: slot() < SLOTS and SLOTS slots fit in the mapping after the header, which
+        // lives as long as self; Slot is three atomics, valid for any bit pattern.
+        unsafe { &*self.map.base.add(HEADER).cast::<Slot>().add(who.slot()) }
     }
 
     /// Rings `who`'s bell: one atomic add, and a `futex` wake only if it waits (and, if it
@@ -267,7 +348,7 @@ mod tests {
     #[test]
     fn a_ring_is_never_lost_and_a_silent_bell_times_out() {
         let d = domain("bell");
-        let bells = Doorbells::open(&d).unwrap();
+        let bells = Doorbells::create(&d, 4).unwrap();
         let mut bell = bells.bell(Who::Agent(3));
         bells.ring(Who::Agent(3));
         assert!(bell.wait(Duration::from_secs(5)), "rung before the wait");
@@ -277,7 +358,8 @@ mod tests {
         // Another bell's ring is not ours.
         bells.ring(Who::Plant);
         assert!(!bell.wait(Duration::from_millis(10)));
-        let other = Doorbells::open(&d).unwrap(); // as another process would
+        let (other, agents) = Doorbells::open(&d).unwrap(); // as another process would
+        assert_eq!(agents, 4);
         let h = std::thread::spawn(move || {
             std::thread::sleep(Duration::from_millis(50));
             other.ring(Who::Agent(3));
@@ -300,7 +382,7 @@ mod tests {
     fn a_counted_wait_wakes_at_its_last_ring_and_the_shared_bell_wakes_everyone() {
         use std::sync::atomic::AtomicBool;
         let d = domain("count");
-        let bells = Doorbells::open(&d).unwrap();
+        let bells = Doorbells::create(&d, 4).unwrap();
         let woke = Arc::new(AtomicBool::new(false));
         let (mut bell, w) = (bells.bell(Who::Plant), woke.clone());
         let h = std::thread::spawn(move || {

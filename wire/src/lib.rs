@@ -42,7 +42,10 @@ pub const WIRE_VERSION: u32 = 3;
 /// Largest system the runtime sizes its services for.
 pub const MAX_AGENTS: usize = 64;
 
+mod claim;
 mod doorbell;
+pub mod gate;
+pub use claim::{claim, role, Claim, Taken};
 pub use doorbell::{doorbell_path, Bell, Doorbells, Who};
 
 /// Largest encoded plan (the experiment file as TOML plus the run's settings).
@@ -515,11 +518,32 @@ fn check_header(
     Ok(())
 }
 
+/// The most frames between a capture and its use (the experiment's `noise.latency_frames`
+/// is at most this).
+pub const MAX_LATENCY_FRAMES: u64 = 1000;
+
+/// A sample number from the wire: inside the plan's `samples` (it indexes the plan's tables).
+fn check_seq(what: &str, seq: u64, samples: u64) -> Result<(), Malformed> {
+    if seq >= samples {
+        return Err(Malformed(format!(
+            "{what}: sample {seq} is past the plan's {samples}"
+        )));
+    }
+    Ok(())
+}
+
 impl PoseV1 {
-    pub fn validate(&self, run: u64, n: usize) -> Result<(), Malformed> {
+    /// `samples`: the plan's number of samples (every sample number indexes its tables).
+    pub fn validate(&self, run: u64, n: usize, samples: u64) -> Result<(), Malformed> {
         check_header("pose", self.version, self.run, self.robot, run, n)?;
-        if self.capture_seq > self.seq || self.seen > 1 {
-            return Err(Malformed("pose: capture after use, or bad flag".into()));
+        check_seq("pose", self.seq, samples)?;
+        if self.capture_seq > self.seq
+            || self.seq - self.capture_seq > MAX_LATENCY_FRAMES
+            || self.seen > 1
+        {
+            return Err(Malformed(
+                "pose: captured after its use or too long before, or bad flag".into(),
+            ));
         }
         if self.seen == 1
             && !(finite(&self.pos)
@@ -535,8 +559,9 @@ impl PoseV1 {
 }
 
 impl StateV1 {
-    pub fn validate(&self, run: u64, n: usize) -> Result<(), Malformed> {
+    pub fn validate(&self, run: u64, n: usize, samples: u64) -> Result<(), Malformed> {
         check_header("state", self.version, self.run, self.robot, run, n)?;
+        check_seq("state", self.seq, samples)?;
         if self.valid > 1 {
             return Err(Malformed("state: bad flag".into()));
         }
@@ -834,7 +859,23 @@ pub fn remove_domain_leftovers(domain: &Domain) -> bool {
     unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Ipc>(&cfg) }.is_ok()
 }
 
-/// Reads the plan of a domain, waiting up to `timeout`.
+/// Whether a supervisor lives in the domain of `node`.
+fn supervisor_alive(node: &Node<Ipc>) -> bool {
+    let mut alive = false;
+    let _ = Node::<Ipc>::list(node.config(), |s| {
+        if let NodeState::Alive(view) = s {
+            alive |= view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().as_str() == "supervisor");
+        }
+        CallbackProgression::Continue
+    });
+    alive
+}
+
+/// Reads the plan of a domain, waiting up to `timeout`, or until no supervisor is left to
+/// publish it (its plan dies with it: a process it started must not wait for nothing).
 pub fn wait_for_plan(
     node: &Node<Ipc>,
     timeout: std::time::Duration,
@@ -845,6 +886,7 @@ pub fn wait_for_plan(
         .create()
         .map_err(e("fm/plan subscriber"))?;
     let t0 = std::time::Instant::now();
+    let mut looked = t0;
     loop {
         while let Some(s) = sub.receive().map_err(e("fm/plan receive"))? {
             if let Ok(p) = PlanWire::decode(&s) {
@@ -853,6 +895,12 @@ pub fn wait_for_plan(
         }
         if t0.elapsed() > timeout {
             return Ok(None);
+        }
+        if looked.elapsed() > std::time::Duration::from_millis(500) {
+            if !supervisor_alive(node) {
+                return Ok(None);
+            }
+            looked = std::time::Instant::now();
         }
         if node.wait(std::time::Duration::from_millis(10)).is_err() {
             return Ok(None);
@@ -892,6 +940,35 @@ pub fn zero_state() -> StateV1 {
         de: [0.0; MAX_DIMS],
         vm: [0.0; MAX_DIMS],
         u_prev: [0.0; MAX_DIMS],
+    }
+}
+
+/// A record with every number zero.
+pub fn zero_record() -> RecordV2 {
+    RecordV2 {
+        version: WIRE_VERSION,
+        robot: 0,
+        run: 0,
+        seq: 0,
+        flags: 0,
+        saturated: 0,
+        pos: [0.0; MAX_DIMS],
+        vel: [0.0; MAX_DIMS],
+        theta: 0.0,
+        v: 0.0,
+        err: [0.0; MAX_DIMS],
+        derr: [0.0; MAX_DIMS],
+        err_norm: 0.0,
+        u: [0.0; MAX_DIMS],
+        omega: 0.0,
+        wl: 0.0,
+        wr: 0.0,
+        loop_ns: 0,
+        late_agents: 0,
+        malformed: 0,
+        missing_neighbours: 0,
+        _pad: 0,
+        hop_ns: [0; 3],
     }
 }
 
@@ -967,7 +1044,8 @@ pub fn control_topology(c: &ControlV1) -> Result<formation::topology::Topology, 
             let rows: Vec<Vec<f64>> = (0..n).map(|i| c.adjacency[i][..n].to_vec()).collect();
             for (i, r) in rows.iter().enumerate() {
                 for (j, &w) in r.iter().enumerate() {
-                    if !(w.is_finite() && w >= 0.0) || (i == j && w != 0.0) {
+                    let weight = formation::limits::ADJACENCY.check(w);
+                    if weight.is_err() || (i == j && w != 0.0) {
                         return Err(Malformed(format!("control: adjacency[{i}][{j}] = {w}")));
                     }
                 }
@@ -1139,10 +1217,37 @@ mod tests {
         p.robot = 2;
         p.run = 5;
         p.seen = 1;
-        assert!(p.validate(5, 4).is_ok());
-        assert!(p.validate(6, 4).is_err());
+        assert!(p.validate(5, 4, 100).is_ok());
+        assert!(p.validate(6, 4, 100).is_err());
+        // Truth: sample numbers index the plan's tables of 100 samples: 99 is the last.
+        p.seq = 99;
+        p.capture_seq = 98;
+        assert!(p.validate(5, 4, 100).is_ok());
+        p.seq = 100;
+        assert!(p.validate(5, 4, 100).is_err(), "past the plan");
+        p.seq = u64::MAX;
+        assert!(
+            p.validate(5, 4, u64::MAX).is_err(),
+            "capture too long before"
+        );
+        p.capture_seq = u64::MAX - 1;
+        assert!(
+            p.validate(5, 4, u64::MAX).is_err(),
+            "past a plan of u64::MAX"
+        );
+        p.seq = 50;
+        p.capture_seq = 51;
+        assert!(p.validate(5, 4, 100).is_err(), "captured after its use");
+        p.capture_seq = 50;
         p.pos[0] = f64::NAN;
-        assert!(p.validate(5, 4).is_err());
+        assert!(p.validate(5, 4, 100).is_err());
+        let mut st = zero_state();
+        st.robot = 1;
+        st.run = 5;
+        st.seq = 99;
+        assert!(st.validate(5, 4, 100).is_ok());
+        st.seq = 100;
+        assert!(st.validate(5, 4, 100).is_err());
         let mut c = zero_command();
         c.robot = 4;
         c.run = 5;

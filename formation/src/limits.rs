@@ -1,0 +1,229 @@
+//! The physical bounds of every number an experiment file gives, in one table: a value
+//! outside them is refused by name (`experiment::ExperimentFile::validate`), so that nothing
+//! accepted can overflow, underflow to zero or hang a computation downstream (a 1e308 m
+//! radius, a 1e-320 m wheel).
+//!
+//! The bounds are wide (a lab's robots sit well inside them) but finite: positions within
+//! 10 km, rates within 1,000 rad/s, gains within 1e6, a wheel radius of 0.1 mm to 10 m.
+
+/// A closed interval `[lo, hi]` with the unit of the quantity, for the error message.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bound {
+    /// the key as it stands in the file (`[k]` for an index)
+    pub key: &'static str,
+    pub lo: f64,
+    pub hi: f64,
+    pub unit: &'static str,
+}
+
+const fn b(key: &'static str, lo: f64, hi: f64, unit: &'static str) -> Bound {
+    Bound { key, lo, hi, unit }
+}
+
+/// Farthest distance from the origin anything may be given at, metres.
+pub const MAX_DISTANCE_M: f64 = 1e4;
+/// Fastest rotation or rate of change, rad/s.
+pub const MAX_RATE: f64 = 1e3;
+/// Largest gain.
+pub const MAX_GAIN: f64 = 1e6;
+/// Largest angle given directly (phases, headings, slots), radians.
+pub const MAX_ANGLE: f64 = 1e6;
+/// Largest time given in the file (waypoints, perturbations), seconds.
+pub const MAX_TIME_S: f64 = 1e7;
+
+pub const RATE_HZ: Bound = b("rate_hz", 0.1, 1e5, "Hz");
+pub const DURATION_S: Bound = b("duration_s", 1e-3, MAX_TIME_S, "s");
+pub const ALPHA: Bound = b("gains.alpha", 1e-9, MAX_GAIN, "1/s^2");
+pub const BETA: Bound = b("gains.beta", 1e-9, MAX_GAIN, "1/s");
+pub const GAMMA: Bound = b("gains.gamma", 0.0, MAX_GAIN, "1/s^2");
+pub const DELTA: Bound = b("gains.delta", 0.0, MAX_GAIN, "1/s");
+pub const REN_GAMMA0: Bound = b("ren.gamma0", 0.0, MAX_GAIN, "1/s^2");
+pub const REN_GAMMA1: Bound = b("ren.gamma1", 0.0, MAX_GAIN, "1/s");
+pub const REN_REFERENCE_GAIN: Bound = b("ren.reference_gain", 0.0, MAX_GAIN, "");
+pub const CENTRE: Bound = b("trajectory.centre", -MAX_DISTANCE_M, MAX_DISTANCE_M, "m");
+pub const CENTRE_RADIUS: Bound = b("trajectory.centre_radius", 0.0, MAX_DISTANCE_M, "m");
+pub const CENTRE_RATE: Bound = b("trajectory.centre_rate", -MAX_RATE, MAX_RATE, "rad/s");
+pub const CENTRE_PHASE: Bound = b("trajectory.centre_phase", -MAX_ANGLE, MAX_ANGLE, "rad");
+pub const WAYPOINT_T: Bound = b("trajectory.waypoints[k][0]", -MAX_TIME_S, MAX_TIME_S, "s");
+pub const WAYPOINT_X: Bound = b(
+    "trajectory.waypoints[k][1..]",
+    -MAX_DISTANCE_M,
+    MAX_DISTANCE_M,
+    "m",
+);
+pub const THETA0: Bound = b("trajectory.theta0", -MAX_ANGLE, MAX_ANGLE, "rad");
+pub const THETA_RATE: Bound = b("trajectory.theta_rate", -MAX_RATE, MAX_RATE, "rad/s");
+pub const RADIUS: Bound = b("trajectory.radius", -MAX_DISTANCE_M, MAX_DISTANCE_M, "m");
+pub const RADIUS_AMPLITUDE: Bound = b(
+    "trajectory.radius_amplitude",
+    -MAX_DISTANCE_M,
+    MAX_DISTANCE_M,
+    "m",
+);
+pub const RADIUS_RATE: Bound = b("trajectory.radius_rate", -MAX_RATE, MAX_RATE, "rad/s");
+pub const SLOTS: Bound = b("trajectory.slots", -MAX_ANGLE, MAX_ANGLE, "rad");
+pub const TOPOLOGY_START: Bound = b("topology[k].start_s", 0.0, MAX_TIME_S, "s");
+pub const ADJACENCY: Bound = b("topology[k].adjacency", 0.0, MAX_GAIN, "");
+pub const INITIAL_POSITION: Bound = b("initial[k].position", -MAX_DISTANCE_M, MAX_DISTANCE_M, "m");
+pub const INITIAL_VELOCITY: Bound = b("initial[k].velocity", -1e3, 1e3, "m/s");
+pub const INITIAL_HEADING: Bound = b("initial[k].heading", -MAX_ANGLE, MAX_ANGLE, "rad");
+pub const INITIAL_SPEED: Bound = b("initial[k].speed", -1e3, 1e3, "m/s");
+pub const WHEEL_RADIUS: Bound = b("robot.wheel_radius", 1e-4, 10.0, "m");
+pub const AXLE_LENGTH: Bound = b("robot.axle_length", 1e-3, 100.0, "m");
+pub const MAX_WHEEL_SPEED: Bound = b("robot.max_wheel_speed", 1e-3, 1e5, "rad/s");
+pub const MIN_SPEED: Bound = b("robot.min_speed", 1e-9, 1.0, "m/s");
+pub const POSITION_SIGMA: Bound = b("noise.position_sigma_m", 0.0, 10.0, "m");
+pub const HEADING_SIGMA: Bound = b("noise.heading_sigma_deg", 0.0, 360.0, "deg");
+/// (below 1: a camera that never sees a robot is no camera)
+pub const DROP_PROBABILITY: Bound = b("noise.drop_probability", 0.0, 0.999, "");
+pub const LATENCY_FRAMES: Bound = b("noise.latency_frames", 0.0, 1000.0, "frames");
+pub const PERTURBATION_T: Bound = b(
+    "perturbation[k].start_s/end_s",
+    -MAX_TIME_S,
+    MAX_TIME_S,
+    "s",
+);
+
+/// Every bound, for the documentation and the tests.
+pub const ALL: &[Bound] = &[
+    RATE_HZ,
+    DURATION_S,
+    ALPHA,
+    BETA,
+    GAMMA,
+    DELTA,
+    REN_GAMMA0,
+    REN_GAMMA1,
+    REN_REFERENCE_GAIN,
+    CENTRE,
+    CENTRE_RADIUS,
+    CENTRE_RATE,
+    CENTRE_PHASE,
+    WAYPOINT_T,
+    WAYPOINT_X,
+    THETA0,
+    THETA_RATE,
+    RADIUS,
+    RADIUS_AMPLITUDE,
+    RADIUS_RATE,
+    SLOTS,
+    TOPOLOGY_START,
+    ADJACENCY,
+    INITIAL_POSITION,
+    INITIAL_VELOCITY,
+    INITIAL_HEADING,
+    INITIAL_SPEED,
+    WHEEL_RADIUS,
+    AXLE_LENGTH,
+    MAX_WHEEL_SPEED,
+    MIN_SPEED,
+    POSITION_SIGMA,
+    HEADING_SIGMA,
+    DROP_PROBABILITY,
+    LATENCY_FRAMES,
+    PERTURBATION_T,
+];
+
+impl Bound {
+    /// `x` if it is a number inside the bound; else the reason, naming the bound and unit.
+    pub fn check(&self, x: f64) -> Result<f64, String> {
+        if x.is_finite() && x >= self.lo && x <= self.hi {
+            Ok(x)
+        } else {
+            let unit = if self.unit.is_empty() {
+                String::new()
+            } else {
+                format!(" {}", self.unit)
+            };
+            Err(format!(
+                "must be a number from {} to {}{unit}, got {x}",
+                self.lo, self.hi
+            ))
+        }
+    }
+}
+
+/// The longest experiment name, in bytes.
+pub const MAX_NAME_LEN: usize = 64;
+
+/// An experiment's name names its output folder: a plain file name (letters, digits, `-`,
+/// `_`, `.`, `+`; not starting with `.`), so that it cannot leave the output directory.
+pub fn check_name(name: &str) -> Result<(), String> {
+    let ok_char = |c: char| c.is_ascii_alphanumeric() || "-_.+".contains(c);
+    if name.is_empty() || name.len() > MAX_NAME_LEN {
+        return Err(format!(
+            "must be 1 to {MAX_NAME_LEN} characters, got {}",
+            name.len()
+        ));
+    }
+    if name.starts_with('.') || !name.chars().all(ok_char) {
+        let shown: String = name.chars().take(MAX_NAME_LEN).collect();
+        return Err(format!(
+            "`{}` is not a plain file name: use letters, digits, '-', '_', '.', '+', not \
+             starting with '.'",
+            shown.escape_debug()
+        ));
+    }
+    Ok(())
+}
+
+/// A name made from a file's stem: the characters a name may not hold become `_`.
+pub fn name_from_stem(stem: &str) -> String {
+    let s: String = stem
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || "-_.+".contains(c) {
+                c
+            } else {
+                '_'
+            }
+        })
+        .take(MAX_NAME_LEN)
+        .collect();
+    let s = s.trim_start_matches('.').to_string();
+    if s.is_empty() {
+        "experiment".into()
+    } else {
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Truth: the bound is closed, refuses non-numbers, and says the interval.
+    #[test]
+    fn a_bound_is_a_closed_interval_of_numbers() {
+        assert_eq!(WHEEL_RADIUS.check(1e-4), Ok(1e-4));
+        assert_eq!(WHEEL_RADIUS.check(10.0), Ok(10.0));
+        for bad in [1e-320, 0.0, -1.0, 10.000001, f64::NAN, f64::INFINITY] {
+            let e = WHEEL_RADIUS.check(bad).unwrap_err();
+            assert!(e.contains("0.0001 to 10 m"), "{e}");
+        }
+        for bound in ALL {
+            assert!(bound.lo <= bound.hi && bound.lo.is_finite() && bound.hi.is_finite());
+        }
+    }
+
+    /// Truth: a name that could leave the output folder is refused; a stem is made safe.
+    #[test]
+    fn names_are_plain_file_names() {
+        for ok in ["set1", "set3-full-ring", "my_exp.v2", "a+b"] {
+            assert_eq!(check_name(ok), Ok(()), "{ok}");
+        }
+        let long = "x".repeat(1_000_000);
+        for bad in [
+            "", "../../x", "/abs", "a/b", ".hidden", "..", "a b", "é", &long,
+        ] {
+            let e = check_name(bad).unwrap_err();
+            assert!(e.len() < 200, "the error stays short: {} bytes", e.len());
+        }
+        assert_eq!(name_from_stem("my exp"), "my_exp");
+        assert_eq!(name_from_stem("..x"), "x");
+        assert_eq!(name_from_stem("///"), "___");
+        assert_eq!(name_from_stem(""), "experiment");
+        assert_eq!(name_from_stem(&long).len(), MAX_NAME_LEN);
+        assert_eq!(check_name(&name_from_stem("a/../b c")), Ok(()));
+    }
+}

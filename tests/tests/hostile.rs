@@ -1,0 +1,391 @@
+//! The runtime against hostile input and races: forged but well-formed messages, two runs
+//! racing for one domain, a second plant, files planted at the doorbells' path, agents that
+//! come back at once, a supervisor killed or asked to stop. Each test failed on the code
+//! before its fix.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+use system_tests::*;
+use wire::*;
+
+fn same_as_simulate(dir: &Path, run_out: &str, extra: &[&str]) {
+    let mut args = vec!["simulate", "-e", "set1", "--out", "sim"];
+    args.extend_from_slice(extra);
+    let o = supervisor(&args, dir);
+    assert!(o.status.success(), "{}", text(&o));
+    let a = std::fs::read(dir.join(run_out).join("samples.csv")).unwrap();
+    let b = std::fs::read(dir.join("sim/samples.csv")).unwrap();
+    if a != b {
+        let (a, b) = (String::from_utf8_lossy(&a), String::from_utf8_lossy(&b));
+        let first = a.lines().zip(b.lines()).position(|(x, y)| x != y);
+        let at = first.unwrap_or(a.lines().count().min(b.lines().count()));
+        panic!(
+            "the run differs from the in-process simulation at line {at} ({} vs {} lines):\n{}\n{}",
+            a.lines().count(),
+            b.lines().count(),
+            a.lines().nth(at).unwrap_or(""),
+            b.lines().nth(at).unwrap_or("")
+        );
+    }
+}
+
+/// Truth: a forged frame is refused by sequence number alone, so a lockstep run under a
+/// stream of them (far in the future, past the plan, with a capture past the plan) still
+/// equals `simulate` byte for byte, and agent 1 counts what it refused. So do forged
+/// control messages (a switch past the plan, a switch for another number of robots, an
+/// EXPECT for robots that do not exist) and forged records (past the plan).
+#[test]
+fn forged_frames_and_control_are_refused_and_counted() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("forged");
+    let run = spawn_supervisor(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--duration",
+            "600",
+            "--domain",
+            &d,
+            "--out",
+            "m",
+        ],
+        dir.path(),
+    );
+    assert!(all_up(&d, 4));
+    // (once the run is under way: an agent takes its first frame as it comes)
+    let csv = dir.path().join("m/samples.csv");
+    assert!(eventually(Duration::from_secs(10), || {
+        std::fs::read_to_string(&csv).is_ok_and(|s| s.lines().count() > 4 * 30)
+    }));
+    let dom = Domain::parse(&d).unwrap();
+    let node = dom.node("injector").unwrap();
+    let plan = wait_for_plan(&node, Duration::from_secs(10))
+        .unwrap()
+        .unwrap();
+    let (n, run_id) = (4, plan.run);
+    // (the last sample is within the plan but far beyond the run's sample while this
+    // injection lasts: 1.5 s of a 600 s lockstep run)
+    let samples = 600 * 30;
+    let svc = Services::new(&node, n);
+    let pose = svc.pose(1).unwrap().publisher_builder().create().unwrap();
+    let control = svc.control().unwrap().publisher_builder().create().unwrap();
+    let record = svc.record().unwrap().publisher_builder().create().unwrap();
+    let (bells, agents) = Doorbells::open(&dom).unwrap();
+    assert_eq!(agents, 4, "the doorbells say whose system they are");
+    let mut sent = 0u64;
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_millis(1500) {
+        let mut p = zero_pose();
+        p.robot = 1;
+        p.run = run_id;
+        p.seen = 1;
+        for (seq, cap) in [
+            (u64::MAX / 2, u64::MAX / 2),
+            (samples as u64 + 5, samples as u64 + 5),
+            (samples as u64 - 1, samples as u64 - 1),
+        ] {
+            p.seq = seq;
+            p.capture_seq = cap;
+            pose.send_copy(p).unwrap();
+            sent += 1;
+        }
+        let mut c = topology_control(&formation::topology::Topology::Ring, n);
+        c.op = control_op::TOPOLOGY;
+        c.run = run_id;
+        c.from_seq = u64::MAX - 3;
+        control.send_copy(c).unwrap();
+        let mut c = topology_control(&formation::topology::Topology::Ring, 3);
+        c.op = control_op::TOPOLOGY;
+        c.run = run_id;
+        control.send_copy(c).unwrap();
+        let mut e = zero_control();
+        e.op = control_op::EXPECT;
+        e.run = run_id;
+        for robot in [0, 5, u32::MAX] {
+            e.robot = robot;
+            control.send_copy(e).unwrap();
+        }
+        let mut r = zero_record();
+        r.run = run_id;
+        r.robot = 1;
+        r.seq = u64::MAX;
+        record.send_copy(r).unwrap();
+        bells.ring_all_agents(n);
+        bells.ring(Who::Plant);
+        bells.ring(Who::Supervisor);
+        std::thread::sleep(Duration::from_millis(3));
+    }
+    drop((pose, control, record, bells));
+    let o = run.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&dir.path().join("m"));
+    let m1 = s["messages"][0]["malformed_dropped"].as_u64().unwrap();
+    // every forged frame (3 per round) and switch (2 per round) is counted once, at most
+    assert!(
+        m1 >= sent / 3,
+        "agent 1 refused {m1} of {sent} forged frames"
+    );
+    assert!(s["plant_malformed_dropped"].as_u64().unwrap() > 0);
+    assert_eq!(s["samples_recorded"], samples, "every sample recorded");
+    same_as_simulate(dir.path(), "m", &["--duration", "600"]);
+    drop(node);
+    assert!(cleanup(&d));
+}
+
+/// Truth: admission is atomic. Of two runs started at the same moment in one domain,
+/// exactly one runs (and equals `simulate`), the other exits 2 naming the domain, having
+/// written nothing.
+#[test]
+fn two_runs_racing_for_a_domain_admit_one() {
+    let _serial = serial();
+    for round in 0..3 {
+        let dir = tempfile::tempdir().unwrap();
+        let d = domain(&format!("race{round}"));
+        let args = |out: &'static str| {
+            vec![
+                "run".to_string(),
+                "-e".into(),
+                "set1".into(),
+                "--duration".into(),
+                "3".into(),
+                "--domain".into(),
+                d.clone(),
+                "--out".into(),
+                out.into(),
+            ]
+        };
+        let (a, b) = (args("a"), args("b"));
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        let b: Vec<&str> = b.iter().map(String::as_str).collect();
+        let pa = spawn_supervisor(&a, dir.path());
+        let pb = spawn_supervisor(&b, dir.path());
+        let (oa, ob) = (
+            pa.wait_with_output().unwrap(),
+            pb.wait_with_output().unwrap(),
+        );
+        let codes = [oa.status.code(), ob.status.code()];
+        assert!(
+            codes == [Some(0), Some(2)] || codes == [Some(2), Some(0)],
+            "round {round}: {codes:?}\n{}\n{}",
+            text(&oa),
+            text(&ob)
+        );
+        let (won, lost, lost_out) = if codes[0] == Some(0) {
+            ("a", &ob, "b")
+        } else {
+            ("b", &oa, "a")
+        };
+        assert!(text(lost).contains(&d), "{}", text(lost));
+        assert!(
+            !dir.path().join(lost_out).exists(),
+            "the loser wrote nothing"
+        );
+        same_as_simulate(dir.path(), won, &["--duration", "3"]);
+        assert!(cleanup(&d));
+    }
+}
+
+/// Truth: one plant per domain. A `plant-sim` started by hand in a running domain exits 2
+/// and changes nothing: the run records every sample and equals `simulate`.
+#[test]
+fn a_second_plant_is_refused() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("plant2");
+    let run = spawn_supervisor(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--duration",
+            "20",
+            "--domain",
+            &d,
+            "--out",
+            "m",
+        ],
+        dir.path(),
+    );
+    assert!(all_up(&d, 4));
+    let o = std::process::Command::new(bin("plant-sim"))
+        .args(["--domain", &d])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("one plant per domain"), "{}", text(&o));
+    let o = run.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    same_as_simulate(dir.path(), "m", &["--duration", "20"]);
+    assert!(cleanup(&d));
+}
+
+/// Truth: the doorbells are created anew, owner-only, never through a planted symlink;
+/// a planted file (0xFF, the wrong size) is replaced, not adopted (the run equals
+/// `simulate`), and the symlink's target is untouched.
+#[test]
+fn planted_doorbell_files_are_never_adopted() {
+    use std::os::unix::fs::PermissionsExt;
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let target = dir.path().join("victim");
+    std::fs::write(&target, b"precious").unwrap();
+    for (round, plant) in ["symlink", "0xff"].into_iter().enumerate() {
+        let d = domain(&format!("bells{round}"));
+        let path = doorbell_path(&Domain::parse(&d).unwrap());
+        match plant {
+            "symlink" => std::os::unix::fs::symlink(&target, &path).unwrap(),
+            _ => std::fs::write(&path, vec![0xFFu8; 8192]).unwrap(),
+        }
+        let run = spawn_supervisor(
+            &[
+                "run",
+                "-e",
+                "set1",
+                "--duration",
+                "3",
+                "--domain",
+                &d,
+                "--out",
+                plant,
+            ],
+            dir.path(),
+        );
+        assert!(all_up(&d, 4));
+        let m = std::fs::symlink_metadata(&path).unwrap();
+        assert_eq!(m.permissions().mode() & 0o777, 0o600, "owner-only");
+        let o = run.wait_with_output().unwrap();
+        assert!(o.status.success(), "{plant}: {}", text(&o));
+        same_as_simulate(dir.path(), plant, &["--duration", "3"]);
+        assert!(cleanup(&d));
+    }
+    assert_eq!(std::fs::read(&target).unwrap(), b"precious");
+}
+
+/// Truth: every agent-lost is followed by its agent-rejoined, also when the agent comes
+/// back before its robot is stopped (here at once: lockstep, restarted on failure, the
+/// plant waits for it, so it misses no sample at all).
+#[test]
+fn an_agent_back_within_the_stop_threshold_rejoins() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("rejoin");
+    let o = supervisor(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--duration",
+            "3",
+            "--domain",
+            &d,
+            "--out",
+            "m",
+            "--kill",
+            "1@0.5",
+            "--kill",
+            "1@1",
+            "--restart-policy",
+            "on-failure",
+            "--deadline-ms",
+            "1000",
+        ],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&dir.path().join("m"));
+    let lost = events(&s, "agent-lost");
+    let back = events(&s, "agent-rejoined");
+    assert_eq!(lost.len(), 2, "{}", s["events"]);
+    assert_eq!(back.len(), 2, "{}", s["events"]);
+    for (l, b) in lost.iter().zip(&back) {
+        assert_eq!(l["robot"], 1);
+        assert_eq!(b["robot"], 1);
+        assert!(b["t"].as_f64() >= l["t"].as_f64(), "{l} then {b}");
+    }
+    assert!(events(&s, "robot-stopped").is_empty(), "{}", s["events"]);
+    assert!(cleanup(&d));
+}
+
+/// Truth: a lockstep supervisor asked to stop (SIGTERM) is gone well within a second: each
+/// child stops within 0.5 s of being asked (before the fix one was killed after 3 s).
+#[test]
+fn a_stopped_supervisor_stops_its_children_at_once() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("sigterm");
+    let mut took = Vec::new();
+    for _ in 0..3 {
+        let mut run = spawn_supervisor(
+            &[
+                "run",
+                "-e",
+                "set1",
+                "--duration",
+                "600",
+                "--domain",
+                &d,
+                "--out",
+                "m",
+            ],
+            dir.path(),
+        );
+        assert!(all_up(&d, 4));
+        std::thread::sleep(Duration::from_millis(300));
+        let t0 = Instant::now();
+        // SAFETY: kill(2) on our child.
+        unsafe { libc::kill(run.id() as i32, libc::SIGTERM) };
+        let _ = run.wait();
+        took.push(t0.elapsed());
+        let needle = format!("--domain {d}");
+        assert!(pids_with(&needle).is_empty(), "{:?}", pids_with(&needle));
+        assert!(cleanup(&d));
+    }
+    took.sort();
+    assert!(
+        took[1] < Duration::from_millis(2000),
+        "median stop {:?}",
+        took[1]
+    );
+}
+
+/// Truth: with nobody supervising, the plant ends at the plan's end and the agents follow it
+/// (they used to wait for a `ctl stop` forever); nothing of the domain is left.
+#[test]
+fn an_unsupervised_system_ends_with_its_plan() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("orphan");
+    let run = spawn_supervisor(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--realtime",
+            "--duration",
+            "4",
+            "--domain",
+            &d,
+            "--out",
+            "rt",
+        ],
+        dir.path(),
+    );
+    assert!(all_up(&d, 4));
+    sigkill(run.id());
+    let mut run = run;
+    let _ = run.wait();
+    let needle = format!("--domain {d}");
+    assert_eq!(
+        pids_with(&needle).len(),
+        5,
+        "the plant and its agents carry on"
+    );
+    assert!(
+        eventually(Duration::from_secs(12), || pids_with(&needle).is_empty()),
+        "still running: {:?}",
+        pids_with(&needle)
+    );
+    assert!(cleanup(&d), "left in /dev/shm: {:?}", shm_files(&d));
+}

@@ -1,0 +1,110 @@
+//! Property tests of every payload's validation: arbitrary well-typed values never panic, and
+//! anything accepted is a message a real system could have sent (right version, run, robot,
+//! a sample inside the plan, finite numbers, wheels within the limit).
+
+use proptest::prelude::*;
+use wire::*;
+
+const RUN: u64 = 77;
+const N: usize = 4;
+const SAMPLES: u64 = 1000;
+
+fn small_or_any() -> impl Strategy<Value = u64> {
+    prop_oneof![0..SAMPLES + 10, any::<u64>()]
+}
+
+fn num() -> impl Strategy<Value = f64> {
+    prop_oneof![any::<f64>(), -10.0..10.0f64]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(512))]
+
+    #[test]
+    fn poses(version in prop_oneof![Just(WIRE_VERSION), any::<u32>()],
+             run in prop_oneof![Just(RUN), any::<u64>()],
+             robot in prop_oneof![0u32..6, any::<u32>()],
+             seq in small_or_any(), capture in small_or_any(), seen in 0u32..3,
+             x in num(), theta in num(), t in num()) {
+        let mut p = zero_pose();
+        (p.version, p.run, p.robot, p.seq, p.capture_seq, p.seen) =
+            (version, run, robot, seq, capture, seen);
+        p.pos[0] = x;
+        p.theta = theta;
+        p.t = t;
+        if p.validate(RUN, N, SAMPLES).is_ok() {
+            prop_assert_eq!(p.version, WIRE_VERSION);
+            prop_assert_eq!(p.run, RUN);
+            prop_assert!((1..=N as u32).contains(&p.robot));
+            prop_assert!(p.seq < SAMPLES && p.capture_seq <= p.seq);
+            prop_assert!(p.seen <= 1);
+            prop_assert!(p.seen == 0 || (x.is_finite() && theta.is_finite() && t.is_finite()));
+        }
+    }
+
+    #[test]
+    fn states(robot in prop_oneof![0u32..6, any::<u32>()], seq in small_or_any(),
+              valid in 0u32..3, e in num()) {
+        let mut s = zero_state();
+        (s.run, s.robot, s.seq, s.valid) = (RUN, robot, seq, valid);
+        s.e[1] = e;
+        if s.validate(RUN, N, SAMPLES).is_ok() {
+            prop_assert!((1..=N as u32).contains(&s.robot) && s.seq < SAMPLES && s.valid <= 1);
+            prop_assert!(s.valid == 0 || e.is_finite());
+        }
+    }
+
+    #[test]
+    fn commands(robot in prop_oneof![0u32..6, any::<u32>()], kind in 0u32..4,
+                wl in num(), wr in num(), v in num()) {
+        let mut c = zero_command();
+        (c.run, c.robot, c.kind, c.wl, c.wr, c.v_cmd) = (RUN, robot, kind, wl, wr, v);
+        if c.validate(RUN, N, 6.9).is_ok() {
+            prop_assert!((1..=N as u32).contains(&c.robot));
+            prop_assert!(c.kind == command_kind::NEW || c.kind == command_kind::HOLD);
+            if c.kind == command_kind::NEW {
+                prop_assert!(wl.abs() <= 6.9 && wr.abs() <= 6.9 && v.is_finite());
+            }
+        }
+    }
+
+    /// Truth: a plan of arbitrary bytes and length never decodes to a panic, and a decoded
+    /// plan carries the header's run.
+    #[test]
+    fn plans(len in prop_oneof![0u32..64, any::<u32>()], run in any::<u64>(),
+             bytes in proptest::collection::vec(any::<u8>(), 0..256)) {
+        let mut m = PlanWire {
+            run,
+            experiment_toml: String::new(),
+            lockstep: true,
+            deadline_us: 1,
+            vision_poses: false,
+            camera_poses: false,
+            warm_up_us: 0,
+            expect: vec![],
+            switches: vec![],
+        }
+        .encode()
+        .unwrap();
+        m.len = len;
+        m.bytes[..bytes.len()].copy_from_slice(&bytes);
+        if let Ok(p) = PlanWire::decode(&m) {
+            prop_assert_eq!(p.run, m.run);
+        }
+    }
+
+    /// Truth: a topology in a control message decodes to a topology of its own n robots,
+    /// or is refused, for any bytes.
+    #[test]
+    fn topologies(kind in any::<u32>(), n in any::<u32>(), w in num()) {
+        let mut c = zero_control();
+        c.op = control_op::TOPOLOGY;
+        c.kind = kind;
+        c.n = n;
+        c.adjacency[1][0] = w;
+        if let Ok(t) = control_topology(&c) {
+            let a = t.adjacency(c.n as usize);
+            prop_assert!(a.iter().all(|x| x.is_finite() && *x >= 0.0 && *x <= 1e6));
+        }
+    }
+}
