@@ -72,6 +72,11 @@ fn forged_frames_and_control_are_refused_and_counted() {
     let pose = svc.pose(1).unwrap().publisher_builder().create().unwrap();
     let control = svc.control().unwrap().publisher_builder().create().unwrap();
     let record = svc.record().unwrap().publisher_builder().create().unwrap();
+    let plans = Services::plan(&node)
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
     let (bells, agents) = Doorbells::open(&dom).unwrap();
     assert_eq!(agents, 4, "the doorbells say whose system they are");
     let mut sent = 0u64;
@@ -112,12 +117,19 @@ fn forged_frames_and_control_are_refused_and_counted() {
         r.robot = 1;
         r.seq = u64::MAX;
         record.send_copy(r).unwrap();
+        // plans: undecodable bytes of this run; a plan of another run
+        let mut bad = plan.encode().unwrap();
+        bad.bytes[..8].copy_from_slice(&[0xFF; 8]);
+        plans.send_copy(bad).unwrap();
+        let mut other = plan.clone();
+        other.run ^= 1;
+        plans.send_copy(other.encode().unwrap()).unwrap();
         bells.ring_all_agents(n);
         bells.ring(Who::Plant);
         bells.ring(Who::Supervisor);
         std::thread::sleep(Duration::from_millis(3));
     }
-    drop((pose, control, record, bells));
+    drop((pose, control, record, plans, bells));
     let o = run.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
     let s = summary(&dir.path().join("m"));
@@ -388,4 +400,99 @@ fn an_unsupervised_system_ends_with_its_plan() {
         pids_with(&needle)
     );
     assert!(cleanup(&d), "left in /dev/shm: {:?}", shm_files(&d));
+}
+
+/// Truth: agents killed while they create their node (at start-up) leave node files that
+/// iceoryx2 does not clean (it finds no details in them); the next process of the domain to
+/// leave (here `ctl`) removes them with the domain's other stale resources.
+#[test]
+fn agents_killed_at_start_up_leave_nothing_behind() {
+    let _serial = serial();
+    let d = domain("startkill");
+    let node_files = || {
+        let prefix = format!("fm_{d}_");
+        std::fs::read_dir("/tmp/iceoryx2/nodes")
+            .map(|r| {
+                r.flatten()
+                    .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+                    .count()
+            })
+            .unwrap_or(0)
+    };
+    for i in 0..30u64 {
+        let mut a = std::process::Command::new(bin("agent"))
+            .args(["--id", "1", "--domain", &d])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_micros(500 + 300 * (i % 10)));
+        let _ = a.kill();
+        let _ = a.wait();
+    }
+    let left = node_files();
+    std::thread::sleep(Duration::from_millis(1100)); // (fresh files may be a joining process's)
+    let dir = tempfile::tempdir().unwrap();
+    let o = supervisor(&["ctl", "--domain", &d, "stop"], dir.path());
+    assert_eq!(o.status.code(), Some(2), "nothing runs there: {}", text(&o));
+    assert_eq!(node_files(), 0, "{left} node files before, some still left");
+    assert!(shm_files(&d).is_empty(), "{:?}", shm_files(&d));
+}
+
+/// Truth: in real time too, forged frames (far ahead, past the plan) are refused: agent 1
+/// answers (nearly) every sample, its robot is never stopped, and it counts what it refused.
+#[test]
+fn forged_frames_in_real_time_change_nothing() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("forged-rt");
+    let run = spawn_supervisor(
+        &[
+            "run",
+            "-e",
+            "set1",
+            "--realtime",
+            "--duration",
+            "6",
+            "--domain",
+            &d,
+            "--out",
+            "m",
+        ],
+        dir.path(),
+    );
+    assert!(all_up(&d, 4));
+    let csv = dir.path().join("m/samples.csv");
+    assert!(eventually(Duration::from_secs(10), || {
+        std::fs::read_to_string(&csv).is_ok_and(|s| s.lines().count() > 4 * 30)
+    }));
+    let dom = Domain::parse(&d).unwrap();
+    let node = dom.node("injector").unwrap();
+    let plan = wait_for_plan(&node, Duration::from_secs(10))
+        .unwrap()
+        .unwrap();
+    let svc = Services::new(&node, 4);
+    let pose = svc.pose(1).unwrap().publisher_builder().create().unwrap();
+    let (bells, _) = Doorbells::open(&dom).unwrap();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(3) {
+        let mut p = zero_pose();
+        (p.robot, p.run, p.seen) = (1, plan.run, 1);
+        for seq in [u64::MAX / 2, 6 * 30 + 3, 6 * 30 - 1] {
+            (p.seq, p.capture_seq) = (seq, seq);
+            pose.send_copy(p).unwrap();
+        }
+        bells.ring(Who::Agents);
+        std::thread::sleep(Duration::from_millis(7));
+    }
+    drop((pose, bells));
+    let o = run.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&dir.path().join("m"));
+    let m = &s["messages"][0];
+    assert!(m["malformed_dropped"].as_u64().unwrap() > 100, "{m}");
+    assert!(m["commands"].as_u64().unwrap() >= 6 * 30 * 9 / 10, "{m}");
+    assert!(events(&s, "robot-stopped").is_empty(), "{}", s["events"]);
+    drop(node);
+    assert!(cleanup(&d));
 }

@@ -839,20 +839,55 @@ pub fn remove_domain_leftovers(domain: &Domain) -> bool {
     let cfg = domain.config();
     let mut alive = 0;
     let mut dead = Vec::new();
+    let mut undefined = Vec::new();
     let _ = Node::<Ipc>::list(&cfg, |s| {
         match s {
             NodeState::Alive(_) => alive += 1,
             NodeState::Dead(view) => dead.push(view),
-            _ => {}
+            NodeState::Undefined(id) => undefined.push(id),
+            NodeState::Inaccessible(_) => {}
         }
         CallbackProgression::Continue
     });
+    // A node whose process was killed while it created (or removed) it has only some of its
+    // files (no details: iceoryx2 finds nothing to clean and leaves them, or calls the node
+    // undefined). A live process may be creating one right now: only a dead process's are
+    // removed.
     for view in dead {
-        let _ = view.try_remove_stale_resources();
+        let id = *view.id();
+        if view.try_remove_stale_resources().is_err() {
+            undefined.push(id);
+        }
+    }
+    let creating = |id: &iceoryx2::identifiers::UniqueNodeId| {
+        // SAFETY: kill(2) with signal 0 only checks that the process exists.
+        id.pid::<Ipc>()
+            .is_ok_and(|pid| unsafe { libc::kill(pid.value(), 0) } == 0)
+    };
+    if undefined.iter().any(creating) {
+        return false;
+    }
+    let node_dir = std::path::PathBuf::from(cfg.global.node_dir().to_string());
+    for id in &undefined {
+        let stem = format!("{}{}.", domain.prefix(), id.value());
+        remove_node_files(&node_dir, |name| name.starts_with(&stem));
     }
     if alive > 0 {
         return false;
     }
+    // Some of a node's files without the rest are not even listed: with nobody left in the
+    // domain, remove those too (not fresh ones, which a process joining now is writing).
+    let prefix = domain.prefix();
+    remove_node_files(&node_dir, |name| {
+        name.strip_prefix(&prefix)
+            .is_some_and(|rest| node_file_of_this_domain(rest))
+            && std::fs::metadata(node_dir.join(name))
+                .and_then(|m| m.modified())
+                .is_ok_and(|t| {
+                    t.elapsed()
+                        .is_ok_and(|a| a > std::time::Duration::from_secs(1))
+                })
+    });
     let _ = std::fs::remove_file(doorbell_path(domain));
     // SAFETY: no process of this domain is alive (checked just above), which is the
     // function's precondition.
@@ -872,6 +907,25 @@ fn supervisor_alive(node: &Node<Ipc>) -> bool {
         CallbackProgression::Continue
     });
     alive
+}
+
+/// Whether a node file name, after the domain's prefix, is this domain's (`<decimal id>.<kind>`)
+/// and not one of a domain whose name extends it (`fm_a_` is also how `fm_a_1_...` starts).
+fn node_file_of_this_domain(rest: &str) -> bool {
+    rest.split_once('.')
+        .is_some_and(|(id, _)| !id.is_empty() && id.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// Removes the files of a node directory whose names `pick` picks.
+fn remove_node_files(dir: &std::path::Path, pick: impl Fn(&str) -> bool) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        if pick(&e.file_name().to_string_lossy()) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
 }
 
 /// Reads the plan of a domain, waiting up to `timeout`, or until no supervisor is left to
@@ -1274,6 +1328,20 @@ mod tests {
             let c = topology_control(&t, 3);
             assert_eq!(control_topology(&c).unwrap(), t);
         }
+    }
+
+    /// Truth: the names iceoryx2 gives node files (`<prefix><decimal id>.<kind>`); a domain
+    /// `a` must not take the files of a domain `a_1`.
+    #[test]
+    fn node_files_are_told_apart_by_domain() {
+        assert!(node_file_of_this_domain(
+            "792282016604996326687959418643.node_monitor"
+        ));
+        assert!(!node_file_of_this_domain(
+            "1_792282016604996326687959418643.node_monitor"
+        ));
+        assert!(!node_file_of_this_domain("doorbells"));
+        assert!(!node_file_of_this_domain(".x"));
     }
 
     #[test]
