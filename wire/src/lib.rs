@@ -880,7 +880,7 @@ pub fn remove_domain_leftovers(domain: &Domain) -> bool {
     let prefix = domain.prefix();
     remove_node_files(&node_dir, |name| {
         name.strip_prefix(&prefix)
-            .is_some_and(|rest| node_file_of_this_domain(rest))
+            .is_some_and(node_file_of_this_domain)
             && std::fs::metadata(node_dir.join(name))
                 .and_then(|m| m.modified())
                 .is_ok_and(|t| {
