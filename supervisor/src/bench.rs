@@ -80,6 +80,18 @@ fn run_peer(args: &BenchArgs) -> Result<(f64, String), String> {
     Ok((rate, text))
 }
 
+/// A line of the text report: on stdout, or on stderr with `--json` (whose stdout is one
+/// JSON document and nothing else).
+macro_rules! say {
+    ($json:expr, $($t:tt)*) => {
+        if $json {
+            eprintln!($($t)*)
+        } else {
+            println!($($t)*)
+        }
+    };
+}
+
 pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
     let mut report = serde_json::Map::new();
     let never = AtomicBool::new(false);
@@ -104,11 +116,14 @@ pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
     }
     let ours = median(rates);
     let last = last.expect("at least one repeat");
-    println!(
+    say!(
+        args.json,
         "gain search, set1 ring, {}^4 = {} combinations:",
-        args.values, last.combinations
+        args.values,
+        last.combinations
     );
-    println!(
+    say!(
+        args.json,
         "  ours: {ours:.0} simulations/s (median of {})",
         args.repeats
     );
@@ -127,15 +142,18 @@ pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
                 peer_line = line;
             }
             Err(e) => {
-                println!("  peer: not run ({e})");
+                say!(args.json, "  peer: not run ({e})");
                 break;
             }
         }
     }
     if !peer_rates.is_empty() {
         let p = median(peer_rates);
-        println!("  peer (numpy): {p:.0} simulations/s -- {peer_line}");
-        println!("  ratio ours/peer: {:.1}x", ours / p);
+        say!(
+            args.json,
+            "  peer (numpy): {p:.0} simulations/s -- {peer_line}"
+        );
+        say!(args.json, "  ratio ours/peer: {:.1}x", ours / p);
         report.insert("peer_sims_per_s".into(), json!(p));
         report.insert("ratio".into(), json!(ours / p));
     }
@@ -149,7 +167,12 @@ pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
             progress: false,
         };
         let r = driver::run(&exp, &cfg, &never);
-        println!("full grid 30^4 = {}: {:.2} s", r.combinations, r.seconds);
+        say!(
+            args.json,
+            "full grid 30^4 = {}: {:.2} s",
+            r.combinations,
+            r.seconds
+        );
         driver::print(&r);
         report.insert("sweep_full_seconds".into(), json!(r.seconds));
     }
@@ -165,7 +188,8 @@ pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         times.push(t.elapsed().as_secs_f64());
     }
     let set2_ms = median(times) * 1e3;
-    println!(
+    say!(
+        args.json,
         "one set2 run (4 DDRs, {} samples, camera noise on): {set2_ms:.3} ms (median of {reps})",
         e2.samples
     );
@@ -187,7 +211,10 @@ pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         rates.push(plan.samples as f64 / t.elapsed().as_secs_f64());
     }
     let steps = median(rates);
-    println!("50 robots, ring, 30 Hz: {steps:.0} closed-loop steps/s (Robotarium rps: 333)");
+    say!(
+        args.json,
+        "50 robots, ring, 30 Hz: {steps:.0} closed-loop steps/s (Robotarium rps: 333)"
+    );
     report.insert("ring50_steps_per_s".into(), json!(steps));
 
     if args.json {

@@ -11,7 +11,11 @@ use wire::*;
 #[derive(Subcommand, Debug, Clone)]
 pub enum CtlCommand {
     /// Each agent's latest status (sample, error norm, neighbours, message counts)
-    Status,
+    Status {
+        /// Print the statuses as JSON
+        #[arg(long)]
+        json: bool,
+    },
     /// Switch the topology (two samples on): full, ring, tree, star, none, or a TOML file
     /// with `kind = "custom"` and `adjacency = [[...], ...]`
     Topology { topology: String },
@@ -98,6 +102,32 @@ fn parse_topology(s: &str) -> Result<Topology, InputError> {
     }
 }
 
+/// The statuses as JSON: the plant's and each agent's, with their units in the names.
+fn status_json(seen: &BTreeMap<(u32, u32), StatusV2>) -> serde_json::Value {
+    let agents: Vec<_> = seen
+        .iter()
+        .filter(|((kind, _), _)| *kind == status_kind::AGENT)
+        .map(|((_, robot), s)| {
+            serde_json::json!({
+                "robot": robot,
+                "pid": s.pid,
+                "sample": s.seq,
+                "error_norm_m": s.error_norm,
+                "neighbours": s.neighbours,
+                "poses": s.poses,
+                "commands": s.commands,
+                "samples_missing_neighbours": s.samples_missing_neighbours,
+                "malformed_dropped": s.malformed,
+                "exited": s.exiting == 1,
+            })
+        })
+        .collect();
+    let plant = seen.get(&(status_kind::PLANT, 0)).map(
+        |p| serde_json::json!({"pid": p.pid, "sample": p.seq, "malformed_dropped": p.malformed}),
+    );
+    serde_json::json!({"agents": agents, "plant": plant})
+}
+
 pub fn run(domain: &str, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Error>> {
     let domain = Domain::parse(domain).map_err(|e| InputError(format!("--domain: {e}")))?;
     let result = talk(&domain, cmd);
@@ -111,10 +141,14 @@ fn talk(domain: &Domain, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Err
     let ex = Existing { node: &node };
     let missing = || InputError(format!("no running system in domain `{}`", domain.0));
     match cmd {
-        CtlCommand::Status => {
+        CtlCommand::Status { json } => {
             let seen = statuses(&node, Duration::from_millis(1500))?;
             if seen.is_empty() {
                 return Err(Box::new(missing()));
+            }
+            if *json {
+                println!("{}", serde_json::to_string_pretty(&status_json(&seen))?);
+                return Ok(());
             }
             println!(
                 "robot  pid      sample   |e| (mm)  nbrs  poses   commands  missing  malformed"

@@ -88,7 +88,8 @@ pub fn check_memory(source: &str, exp: &Experiment, plans: u64) -> Result<(), In
 pub enum NoiseArg {
     /// perfect camera: no noise, no drops, no latency
     Off,
-    /// the camera model of `formation::sensing::NoiseParams::PAPER`
+    /// the paper's camera: 1 mm position and 0.5 deg heading noise (standard deviations), 1%
+    /// of robots missing from a frame, one frame of latency
     Paper,
 }
 
@@ -199,6 +200,29 @@ impl ExperimentArgs {
             };
         }
         Ok(f)
+    }
+
+    /// The default output folder, `out/<name>` and what the command line changed of the
+    /// experiment (topology, controller, noise, agents), so that variants do not overwrite
+    /// each other: `simulate -e set1 --topology ring` writes to `out/set1-ring`.
+    pub fn default_out(&self, exp: &Experiment, suffix: &str) -> PathBuf {
+        let mut name = exp.name.clone();
+        if let Some(t) = &self.topology {
+            name.push_str(&format!("-{t}"));
+        }
+        if self.controller.is_some() {
+            name.push_str(&format!("-{}", exp.controller.name()));
+        }
+        if let Some(nz) = self.noise {
+            name.push_str(match nz {
+                NoiseArg::Off => "-noise-off",
+                NoiseArg::Paper => "-noise-paper",
+            });
+        }
+        if let Some(n) = self.agents {
+            name.push_str(&format!("-n{n}"));
+        }
+        PathBuf::from("out").join(format!("{name}{suffix}"))
     }
 
     pub fn load(&self) -> Result<(ExperimentFile, Experiment), InputError> {

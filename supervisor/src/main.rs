@@ -51,6 +51,9 @@ enum Command {
         /// Print the experiment (after overrides) as TOML and exit
         #[arg(long)]
         print_config: bool,
+        /// Print summary.json on stdout instead of the table
+        #[arg(long)]
+        json: bool,
     },
     /// Eigenvalues of the closed-loop error matrix E (eq. 11) and of the Laplacian for each
     /// topology segment; stable iff every eigenvalue of E has a negative real part
@@ -81,6 +84,9 @@ enum Command {
         /// Output directory for sweep.csv (default out/<experiment>-sweep)
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Print the result as JSON on stdout (the progress bar stays on stderr)
+        #[arg(long)]
+        json: bool,
     },
     /// Run an experiment as one process per robot over iceoryx2 (plant-sim + n agents),
     /// recording it; writes what `simulate` writes plus events and message counts
@@ -88,13 +94,17 @@ enum Command {
     /// Talk to a running system: status, topology switch, stop
     Ctl {
         /// iceoryx2 domain of the system
-        #[arg(long, default_value = "main")]
+        #[arg(long, default_value = "main", global = true)]
         domain: String,
         #[command(subcommand)]
         command: ctl::CtlCommand,
     },
     /// List the built-in presets (the paper's experiment sets)
-    Presets,
+    Presets {
+        /// Print them as JSON
+        #[arg(long)]
+        json: bool,
+    },
     /// Latency of the process runtime's control loop (real time), against UDP on 127.0.0.1
     Bench(rtbench::RtBenchArgs),
     /// Speed of the in-process simulator: the gain search against the numpy peer, one set2
@@ -112,8 +122,35 @@ fn parse_range(s: &str) -> Result<(f64, f64), String> {
     Ok((lo, hi))
 }
 
-fn default_out(name: &str, suffix: &str) -> PathBuf {
-    PathBuf::from("out").join(format!("{name}{suffix}"))
+/// `simulate`: the closed loop in process, its outputs, and the table (or summary.json).
+fn simulate_command(
+    exp: &ExperimentArgs,
+    out: Option<PathBuf>,
+    print_config: bool,
+    json: bool,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let (file, e) = exp.load()?;
+    if print_config {
+        print!("{}", experiment::to_toml(&file));
+        return Ok(());
+    }
+    let dir = out.unwrap_or_else(|| exp.default_out(&e, ""));
+    output::check_out_dir(&dir).map_err(InputError)?;
+    load::check_memory(&exp.source(), &e, 1)?;
+    let rec = simulate(&e);
+    let m = metrics::compute(&e, &rec);
+    let summary = output::write_run(&dir, &e, &rec, &m, None, false)
+        .map_err(|err| format!("{}: cannot write outputs: {err}", dir.display()))?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+        return Ok(());
+    }
+    output::print_table(&e, &m);
+    println!(
+        "  wrote {}/{{summary.json, samples.csv, trajectories.png, error.png}}",
+        dir.display()
+    );
+    Ok(())
 }
 
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
@@ -122,25 +159,8 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             exp,
             out,
             print_config,
-        } => {
-            let (file, e) = exp.load()?;
-            if print_config {
-                print!("{}", experiment::to_toml(&file));
-                return Ok(());
-            }
-            let dir = out.unwrap_or_else(|| default_out(&e.name, ""));
-            output::check_out_dir(&dir).map_err(InputError)?;
-            load::check_memory(&exp.source(), &e, 1)?;
-            let rec = simulate(&e);
-            let m = metrics::compute(&e, &rec);
-            output::write_run(&dir, &e, &rec, &m, None, false)
-                .map_err(|err| format!("{}: cannot write outputs: {err}", dir.display()))?;
-            output::print_table(&e, &m);
-            println!(
-                "  wrote {}/{{summary.json, samples.csv, trajectories.png, error.png}}",
-                dir.display()
-            );
-        }
+            json,
+        } => simulate_command(&exp, out, print_config, json)?,
         Command::Stability { exp, json } => {
             let (_, e) = exp.load()?;
             let mut segs = Vec::new();
@@ -199,10 +219,11 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             top,
             saturation_limit,
             out,
+            json,
         } => {
             let (_, e) = exp.load()?;
             sweep::check(&e)?;
-            let dir = out.unwrap_or_else(|| default_out(&e.name, "-sweep"));
+            let dir = out.unwrap_or_else(|| exp.default_out(&e, "-sweep"));
             output::check_out_dir(&dir).map_err(InputError)?;
             if values == 0 || values > 200 {
                 return Err(Box::new(InputError(format!(
@@ -221,18 +242,38 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 progress: true,
             };
             let r = sweep::run(&e, &cfg, &cancel);
-            sweep::print(&r);
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&sweep::json(&r, &cfg.values))?
+                );
+            } else {
+                sweep::print(&r);
+            }
+            for w in sweep::edge_warnings(&r, &cfg.values) {
+                eprintln!("{w}");
+            }
             std::fs::create_dir_all(&dir).map_err(|err| format!("{}: {err}", dir.display()))?;
             let p = output::write_atomic(&dir, "sweep.csv", sweep::csv(&r).as_bytes())
                 .map_err(|err| format!("{}: {err}", dir.display()))?;
-            println!("  wrote {}", p.display());
+            if !json {
+                println!("  wrote {}", p.display());
+            }
             if r.cancelled {
                 return Err("cancelled".into());
             }
         }
-        Command::Presets => {
-            for (name, what) in PRESETS {
-                println!("{name:<20} {what}");
+        Command::Presets { json } => {
+            if json {
+                let v: Vec<_> = PRESETS
+                    .iter()
+                    .map(|(name, what)| json!({"name": name, "reproduces": what}))
+                    .collect();
+                println!("{}", serde_json::to_string_pretty(&v)?);
+            } else {
+                for (name, what) in PRESETS {
+                    println!("{name:<20} {what}");
+                }
             }
         }
         Command::Bench(args) => rtbench::run(&args)?,

@@ -63,6 +63,34 @@ pub fn check_out_dir(dir: &Path) -> Result<(), String> {
     Ok(())
 }
 
+#[cfg(test)]
+mod tests {
+    /// Truth: every float reads back to the same bits, and tiny ones carry an exponent.
+    #[test]
+    fn csv_numbers_round_trip_without_noise() {
+        for x in [
+            0.0,
+            -0.0,
+            1.0,
+            0.1,
+            1e-4,
+            9.99e-5,
+            5.510910595846148e-18,
+            -3.3e20,
+            123.456,
+        ] {
+            let mut s = String::new();
+            super::put(&mut s, x);
+            let back: f64 = s[1..].parse().unwrap();
+            assert_eq!(back.to_bits(), x.to_bits(), "{s}");
+            assert!(s.len() < 26, "{s}");
+        }
+        let mut s = String::new();
+        super::put(&mut s, 5.510910595846148e-18);
+        assert_eq!(s, ",5.510910595846148e-18");
+    }
+}
+
 /// The summary object (summary.json).
 pub fn summary(exp: &Experiment, m: &Metrics) -> Value {
     json!({
@@ -112,6 +140,17 @@ pub fn csv_header(exp: &Experiment) -> String {
     h
 }
 
+/// `,x` in the shortest form that reads back as the same f64: positional from 1e-4 to
+/// 1e15, else with an exponent (`5.5109105958461485e-18`, not 0.0000000000000000055...).
+fn put(s: &mut String, x: f64) {
+    let a = x.abs();
+    if a == 0.0 || (1e-4..1e15).contains(&a) || !x.is_finite() {
+        let _ = write!(s, ",{x}");
+    } else {
+        let _ = write!(s, ",{x:e}");
+    }
+}
+
 /// The rows of sample k (one per robot, robots numbered from 1).
 pub fn csv_rows(s: &mut String, exp: &Experiment, k: usize, robots: &[RobotSample<f64>]) {
     let dims = exp.dims;
@@ -121,26 +160,30 @@ pub fn csv_rows(s: &mut String, exp: &Experiment, k: usize, robots: &[RobotSampl
         let des = exp.reference.desired(i, t);
         let _ = write!(s, "{t},{}", i + 1);
         for d in 0..dims {
-            let _ = write!(s, ",{}", r.pos[d]);
+            put(s, r.pos[d]);
         }
         if ddr {
-            let _ = write!(s, ",{},{}", r.th, r.v);
+            put(s, r.th);
+            put(s, r.v);
         } else {
             s.push_str(",,");
         }
         for d in 0..dims {
-            let _ = write!(s, ",{}", des.pos[d]);
+            put(s, des.pos[d]);
         }
         for d in 0..dims {
-            let _ = write!(s, ",{}", des.vel[d]);
+            put(s, des.vel[d]);
         }
         for v in [&r.err, &r.derr, &r.u] {
-            for x in v.iter().take(dims) {
-                let _ = write!(s, ",{x}");
+            for &x in v.iter().take(dims) {
+                put(s, x);
             }
         }
         if ddr {
-            let _ = write!(s, ",{},{},{},{}", r.omega, r.wl, r.wr, r.saturated as u8);
+            for x in [r.omega, r.wl, r.wr] {
+                put(s, x);
+            }
+            let _ = write!(s, ",{}", r.saturated as u8);
         } else {
             s.push_str(",,,,0");
         }
@@ -167,7 +210,7 @@ pub fn write_run(
     m: &Metrics,
     extra: Option<serde_json::Map<String, Value>>,
     csv_written: bool,
-) -> std::io::Result<()> {
+) -> std::io::Result<Value> {
     std::fs::create_dir_all(dir)?;
     let mut v = summary(exp, m);
     if let (Some(obj), Some(extra)) = (v.as_object_mut(), extra) {
@@ -181,7 +224,7 @@ pub fn write_run(
     crate::plot::trajectories(dir, exp, rec)?;
     crate::plot::error(dir, exp, rec)?;
     write_atomic(dir, "summary.json", sum.as_bytes())?;
-    Ok(())
+    Ok(v)
 }
 
 /// The short table printed after a run, with the paper's figure where it gives one.

@@ -61,6 +61,18 @@ fn figures(ns: &[u64]) -> Figures {
     }
 }
 
+/// A line of the text report: on stdout, or on stderr with `--json` (whose stdout is one
+/// JSON document and nothing else).
+macro_rules! say {
+    ($json:expr, $($t:tt)*) => {
+        if $json {
+            eprintln!($($t)*)
+        } else {
+            println!($($t)*)
+        }
+    };
+}
+
 pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
     // The bench writes its experiment to a temporary file: name the option, not that file.
     if args.agents == 0 || args.agents > wire::MAX_AGENTS {
@@ -116,6 +128,7 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         input: None,
         calibration: None,
         quiet: true,
+        json: false,
     };
     let rep = run::run(&ra)?;
     // The first samples include the processes' first touches of their pages: drop 1 s.
@@ -162,40 +175,45 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
 
     let period_us = 1e6 / args.rate;
     let warm_up_us = rep.warm_up_us;
-    println!(
+    say!(args.json,
         "control loop, {} agents, {} topology, {} samples at {} Hz (real time, separate processes; agents warm up {warm_up_us} us before their frame)",
         args.agents, args.topology, rep.samples, args.rate
     );
-    println!("                 p50        p99        p99.9      max       (us, pose published -> all commands held)");
-    println!(
+    say!(args.json, "                 p50        p99        p99.9      max       (us, pose published -> all commands held)");
+    say!(
+        args.json,
         "  iceoryx2  {:>9.1}  {:>9.1}  {:>9.1}  {:>9.1}",
-        ours.p50, ours.p99, ours.p999, ours.max
+        ours.p50,
+        ours.p99,
+        ours.p999,
+        ours.max
     );
-    println!("  UDP       {:>9.1}  {:>9.1}  {:>9.1}  {:>9.1}   (127.0.0.1, blocking sockets, one thread per agent)", udp.p50, udp.p99, udp.p999, udp.max);
-    println!(
+    say!(args.json, "  UDP       {:>9.1}  {:>9.1}  {:>9.1}  {:>9.1}   (127.0.0.1, blocking sockets, one thread per agent)", udp.p50, udp.p99, udp.p999, udp.max);
+    say!(
+        args.json,
         "  ratio UDP/iceoryx2: p50 {:.2}x, p99 {:.2}x",
         udp.p50 / ours.p50,
         udp.p99 / ours.p99
     );
-    println!(
+    say!(args.json,
         "  deadline misses: {} samples with a late agent, {} agent-samples with a missing neighbour",
         rep.late_samples, rep.missing_neighbour_samples
     );
-    println!(
+    say!(args.json,
         "  agent CPU per sample: mean {cpu_mean:.1} us, max {cpu_max:.1} us ({:.3}% of the {:.0} us period: idle between samples)",
         100.0 * cpu_mean / period_us,
         period_us
     );
-    println!(
+    say!(args.json,
         "  where an agent's CPU goes per sample: {:.1} us waking for its pose, {:.1} us errors + state out + listeners notified, {:.1} us waiting for neighbours, {:.1} us law + command out",
         phases[0], phases[1], phases[2], phases[3]
     );
-    println!(
+    say!(args.json,
         "  a sample's timeline, p50 / p99 us after the poses are out: first agent has its frame {:.0} / {:.0}, the last {:.0} / {:.0}; last state out {:.0} / {:.0}; last command out {:.0} / {:.0}; the plant holds them all {:.0} / {:.0}",
         timeline[0].p50, timeline[0].p99, timeline[1].p50, timeline[1].p99,
         timeline[2].p50, timeline[2].p99, timeline[3].p50, timeline[3].p99, ours.p50, ours.p99
     );
-    println!(
+    say!(args.json,
         "  wake-ups: {wakes:.1} blocking waits returned per sample over all agents (the plant: one, at the last command); one wake-up of a thread costs here {:.1} us after 200 us asleep, {:.1} us (p99 {:.1}) after a whole period asleep (UDP ping-pong, one way)",
         hop.0, cold.0, cold.1
     );

@@ -96,6 +96,9 @@ pub struct RunArgs {
     /// (camera) the calibration file (TOML: image -> floor map, markers, lens)
     #[arg(long)]
     pub calibration: Option<String>,
+    /// Print summary.json on stdout instead of the table
+    #[arg(long)]
+    pub json: bool,
     /// (for `bench`) print nothing
     #[arg(skip)]
     pub quiet: bool,
@@ -167,11 +170,6 @@ fn check_pose_options(a: &RunArgs) -> Result<(), InputError> {
 /// The longest deadline a user may ask for, ms.
 const MAX_DEADLINE_MS: u64 = 3_600_000;
 
-/// The default output folder: the experiment's name, then `-run`.
-fn default_out(exp: &Experiment, _args: &RunArgs) -> PathBuf {
-    PathBuf::from("out").join(format!("{}-run", exp.name))
-}
-
 /// The files a pose source reads exist, checked before anything starts (a replay that
 /// is not there must not cost a started system and an output folder). A camera device is
 /// opened by `vision` itself, before it joins the domain.
@@ -237,10 +235,27 @@ fn absolute(p: &str) -> String {
     }
 }
 
-/// Where the other binaries are: beside this one.
-fn bin(name: &str) -> PathBuf {
-    let me = std::env::current_exe().expect("current exe");
-    me.parent().expect("exe dir").join(name)
+/// Where the other binaries are: beside this one (a build's target/release, or the folder
+/// `cargo install` put them in), else on the PATH.
+fn bin(name: &str) -> Result<PathBuf, InputError> {
+    let beside = std::env::current_exe()
+        .ok()
+        .and_then(|me| me.parent().map(|d| d.join(name)));
+    let on_path = std::env::var_os("PATH")
+        .into_iter()
+        .flat_map(|p| std::env::split_paths(&p).collect::<Vec<_>>())
+        .map(|d| d.join(name));
+    beside
+        .into_iter()
+        .chain(on_path)
+        .find(|p| p.is_file())
+        .ok_or_else(|| {
+            InputError(format!(
+                "cannot find `{name}` beside this supervisor or on the PATH: build every binary \
+                 with `cargo build --release --workspace` (or install each with `cargo install \
+                 --path {name}`)"
+            ))
+        })
 }
 
 struct Proc {
@@ -250,9 +265,9 @@ struct Proc {
 
 fn spawn(name: &str, args: &[String], logs: &Path) -> Result<Proc, Box<dyn std::error::Error>> {
     let exe = match name {
-        "plant-sim" => bin("plant-sim"),
-        "vision" => bin("vision"),
-        _ => bin("agent"),
+        "plant-sim" => bin("plant-sim")?,
+        "vision" => bin("vision")?,
+        _ => bin("agent")?,
     };
     let log = std::fs::OpenOptions::new()
         .create(true)
@@ -339,7 +354,16 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     );
     check_pose_options(args)?;
     check_pose_files(args)?;
-    let dir = args.out.clone().unwrap_or_else(|| default_out(&exp, args));
+    // the children's binaries, found before anything starts
+    bin("plant-sim")?;
+    bin("agent")?;
+    if vision_poses || camera_poses {
+        bin("vision")?;
+    }
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| args.exp.default_out(&exp, "-run"));
     output::check_out_dir(&dir).map_err(InputError)?;
     // the plant and every agent hold the plan; the supervisor holds the recording
     crate::load::check_memory(&args.exp.source(), &exp, n as u64 + 1)?;
@@ -899,8 +923,12 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         .into());
     }
     let m = metrics::compute(&exp_out, &rec);
-    output::write_run(&dir, &exp_out, &rec, &m, Some(extra), true)
+    let summary = output::write_run(&dir, &exp_out, &rec, &m, Some(extra), true)
         .map_err(|err| format!("{}: cannot write outputs: {err}", dir.display()))?;
+    if args.json && !args.quiet {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    }
+    let quiet = args.quiet || args.json;
     hops_ns.truncate(k_done);
     let report = RunReport {
         loop_ns: loop_ns.clone(),
@@ -932,10 +960,10 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     };
     let mut sorted = loop_ns.clone();
     sorted.sort_unstable();
-    if !args.quiet {
+    if !quiet {
         output::print_table(&exp_out, &m);
     }
-    if !sorted.is_empty() && !args.quiet {
+    if !sorted.is_empty() && !quiet {
         println!(
             "  {} samples in {:.2} s wall ({}), loop p50 {:.1} us",
             k_done,
@@ -944,7 +972,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             sorted[sorted.len() / 2] as f64 / 1e3
         );
     }
-    if !args.quiet {
+    if !quiet {
         println!(
             "  wrote {}/{{summary.json, samples.csv, trajectories.png, error.png, logs/}}",
             dir.display()

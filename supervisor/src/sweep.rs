@@ -174,6 +174,60 @@ pub fn csv(r: &SweepResult) -> String {
     s
 }
 
+/// Where the best combination sits on the edge of the searched grid: the optimum may lie
+/// beyond it. One line per gain, naming a wider `--range`.
+pub fn edge_warnings(r: &SweepResult, values: &[f64]) -> Vec<String> {
+    let (Some(b), Some(&lo), Some(&hi)) = (r.best.first(), values.first(), values.last()) else {
+        return Vec::new();
+    };
+    let g = b.gains;
+    let mut out = Vec::new();
+    for (name, x) in [
+        ("alpha", g.alpha),
+        ("beta", g.beta),
+        ("gamma", g.gamma),
+        ("delta", g.delta),
+    ] {
+        let (edge, wider) = if x == hi {
+            ("largest", format!("{:.3},{:.3}", lo.min(0.0), 2.0 * hi))
+        } else if x == lo && values.len() > 1 {
+            ("smallest", format!("0,{hi:.3}"))
+        } else {
+            continue;
+        };
+        if edge == "smallest" && lo <= values[1] / 2.0 {
+            continue; // at the bottom of a range that starts near 0: nothing below to search
+        }
+        out.push(format!(
+            "warning: the best {name} = {x:.4} is the {edge} value searched: the optimum may \
+             lie beyond it; try a wider --range (e.g. --range {wider})"
+        ));
+    }
+    out
+}
+
+/// The sweep's result as JSON: counts, timing, the best combinations, edge warnings.
+pub fn json(r: &SweepResult, values: &[f64]) -> serde_json::Value {
+    serde_json::json!({
+        "combinations": r.combinations,
+        "evaluated": r.evaluated,
+        "kept": r.kept,
+        "saturated": r.saturated,
+        "outranked": r.outranked,
+        "diverged": r.diverged,
+        "work_fraction": r.work_fraction,
+        "seconds": r.seconds,
+        "cancelled": r.cancelled,
+        "best": r.best.iter().map(|o| serde_json::json!({
+            "gains": o.gains,
+            "summed_error_norm": o.summed_error_norm,
+            "mean_error_norm_m": o.mean_error_norm_m,
+            "saturation_s": o.saturation_s,
+        })).collect::<Vec<_>>(),
+        "warnings": edge_warnings(r, values),
+    })
+}
+
 pub fn print(r: &SweepResult) {
     println!(
         "{} of {} combinations in {:.2} s ({:.0} simulations/s){}",

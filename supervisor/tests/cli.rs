@@ -539,3 +539,120 @@ fn sweep_cancelled_with_sigint_prints_the_best_so_far() {
     let csv = std::fs::read_to_string(dir.path().join("sw/sweep.csv")).unwrap();
     assert!(csv.lines().count() > 1);
 }
+
+/// Truth: the contract of `--json` (stdout parses as one JSON document, nothing else) and of
+/// the default output folders (variants of one experiment do not overwrite each other);
+/// `--domain` of `ctl` goes before or after its command.
+#[test]
+fn json_is_one_document_and_variants_get_their_own_folders() {
+    let dir = tempfile::tempdir().unwrap();
+    let one_doc = |args: &[&str]| -> serde_json::Value {
+        let o = supervisor(args, dir.path());
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+        serde_json::from_slice(&o.stdout)
+            .unwrap_or_else(|e| panic!("{args:?}: stdout is not one JSON document: {e}"))
+    };
+    for topology in ["full", "tree"] {
+        let v = one_doc(&[
+            "simulate",
+            "-e",
+            "set1",
+            "--duration",
+            "2",
+            "--topology",
+            topology,
+            "--json",
+        ]);
+        assert_eq!(v["samples"], 60);
+        let folder = dir.path().join(format!("out/set1-{topology}"));
+        let on_disk: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(folder.join("summary.json")).unwrap()).unwrap();
+        assert_eq!(on_disk, v, "stdout is summary.json");
+    }
+    let o = supervisor(
+        &[
+            "simulate",
+            "-e",
+            "set1",
+            "--duration",
+            "2",
+            "--noise",
+            "off",
+            "--agents",
+            "5",
+        ],
+        dir.path(),
+    );
+    assert!(o.status.success());
+    assert!(dir
+        .path()
+        .join("out/set1-noise-off-n5/summary.json")
+        .exists());
+    let presets = one_doc(&["presets", "--json"]);
+    assert!(presets
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|p| p["name"] == "set3-full-ring"));
+    let sweep = one_doc(&[
+        "sweep",
+        "-e",
+        "set1",
+        "--duration",
+        "2",
+        "--values",
+        "2",
+        "--range",
+        "0.1,0.9",
+        "--json",
+    ]);
+    assert_eq!(sweep["combinations"], 16);
+    assert!(sweep["best"].as_array().is_some_and(|b| !b.is_empty()));
+    // `ctl`'s --domain after the command: parsed (the domain is empty, which it says)
+    let o = supervisor(
+        &["ctl", "status", "--domain", "cli-json-nothing", "--json"],
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("no running system in domain `cli-json-nothing`"));
+}
+
+/// Truth: a grid whose best value is its largest is on the edge of the search: the sweep says
+/// so and names a wider range (here every gain's best is 0.9, the top of a 0.1..0.9 grid of 2
+/// values, for some gain).
+#[test]
+fn a_best_gain_on_the_edge_of_the_grid_is_warned_about() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = supervisor(
+        &[
+            "sweep",
+            "-e",
+            "set1",
+            "--duration",
+            "5",
+            "--values",
+            "2",
+            "--range",
+            "0.01,0.2",
+        ],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(dir.path().join("out/set1-sweep/sweep.csv")).unwrap();
+    let best: Vec<f64> = csv
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .skip(1)
+        .take(4)
+        .map(|x| x.parse().unwrap())
+        .collect();
+    let grid = [0.01 + 0.19 / 3.0, 0.01 + 2.0 * 0.19 / 3.0];
+    let top = best.iter().filter(|&&g| (g - grid[1]).abs() < 1e-6).count();
+    let warned = stderr(&o).matches("is the largest value searched").count();
+    assert_eq!(warned, top, "{best:?}: {}", stderr(&o));
+    if top > 0 {
+        assert!(stderr(&o).contains("--range"), "{}", stderr(&o));
+    }
+}

@@ -12,9 +12,9 @@ fn bench_reports_consistent_figures() {
         dir.path(),
     );
     assert!(o.status.success(), "{}", text(&o));
+    // With --json, stdout is one JSON document and nothing else (the report is on stderr).
     let out = String::from_utf8(o.stdout).unwrap();
-    let json = &out[out.find("\n{").expect("a JSON object") + 1..];
-    let v: serde_json::Value = serde_json::from_str(json).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&out).expect("stdout is one JSON document");
     for k in ["iceoryx2_us", "udp_us"] {
         let f = |q: &str| v[k][q].as_f64().unwrap();
         assert!(f("p50") > 0.0, "{k}: {v}");

@@ -410,14 +410,23 @@ fn agents_killed_at_start_up_leave_nothing_behind() {
     let _serial = serial();
     let d = domain("startkill");
     let node_files = || {
+        // the node files, and the per-node folders holding this domain's service tags
         let prefix = format!("fm_{d}_");
-        std::fs::read_dir("/tmp/iceoryx2/nodes")
-            .map(|r| {
-                r.flatten()
-                    .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
-                    .count()
-            })
-            .unwrap_or(0)
+        let ours = |p: &Path| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with(&prefix))
+        };
+        let mut count = 0;
+        for e in std::fs::read_dir("/tmp/iceoryx2/nodes").unwrap().flatten() {
+            let p = e.path();
+            count += ours(&p) as usize;
+            if p.is_dir() {
+                for f in std::fs::read_dir(&p).unwrap().flatten() {
+                    count += ours(&f.path()) as usize;
+                }
+            }
+        }
+        count
     };
     for i in 0..30u64 {
         let mut a = std::process::Command::new(bin("agent"))

@@ -174,6 +174,18 @@ fn percentile(v: &mut [f64], q: f64) -> f64 {
     v[k]
 }
 
+/// A line of the text report: on stdout, or on stderr with `--json` (whose stdout is one
+/// JSON document and nothing else).
+macro_rules! say {
+    ($json:expr, $($t:tt)*) => {
+        if $json {
+            eprintln!($($t)*)
+        } else {
+            println!($($t)*)
+        }
+    };
+}
+
 fn main() -> std::process::ExitCode {
     match run(Cli::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -346,14 +358,18 @@ fn run(cli: Cli) -> Result<()> {
                 (false, 0.0) => String::new(),
                 (l, t) => format!(", lens {}, tilt {t}/m", if l { "webcam" } else { "none" }),
             };
-            println!("{frames} synthetic 1280x720 frames, 4 markers each ({dictionary}, {marker_side} m, blur {blur} px, noise {noise}{optics}):");
-            println!("  detection + pose: p50 {p50:.2} ms, p99 {p99:.2} ms");
-            println!(
+            say!(json, "{frames} synthetic 1280x720 frames, 4 markers each ({dictionary}, {marker_side} m, blur {blur} px, noise {noise}{optics}):");
+            say!(json, "  detection + pose: p50 {p50:.2} ms, p99 {p99:.2} ms");
+            say!(
+                json,
                 "  position RMS {:.3} mm, heading RMS {:.3} deg",
                 pos_rms * 1e3,
                 head_rms
             );
-            println!("  markers found {found}, missed {missed}, false {false_}");
+            say!(
+                json,
+                "  markers found {found}, missed {missed}, false {false_}"
+            );
             if json {
                 println!(
                     "{}",

@@ -652,12 +652,25 @@ impl Domain {
         // unless IOX2_LOG_LEVEL says otherwise.
         set_log_level_from_env_or(LogLevel::Error);
         let node_name = NodeName::new(name).map_err(|e| format!("node name {name}: {e:?}"))?;
-        NodeBuilder::new()
-            .name(&node_name)
-            .config(&self.config())
-            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
-            .create::<Ipc>()
-            .map_err(|e| format!("cannot create an iceoryx2 node in domain {}: {e:?}", self.0))
+        let create = || {
+            NodeBuilder::new()
+                .name(&node_name)
+                .config(&self.config())
+                .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+                .create::<Ipc>()
+        };
+        match create() {
+            // A process killed while it set up the domain's node counter leaves it unusable:
+            // with nobody left in the domain it is removed (with the other leftovers) and
+            // made anew.
+            Err(iceoryx2::node::NodeCreationFailure::UnableToGenerateUniqueNodeId)
+                if remove_domain_leftovers(self) =>
+            {
+                create()
+            }
+            r => r,
+        }
+        .map_err(|e| format!("cannot create an iceoryx2 node in domain {}: {e:?}", self.0))
     }
 }
 
@@ -878,6 +891,7 @@ pub fn remove_domain_leftovers(domain: &Domain) -> bool {
     // Some of a node's files without the rest are not even listed: with nobody left in the
     // domain, remove those too (not fresh ones, which a process joining now is writing).
     let prefix = domain.prefix();
+    remove_node_dirs_of(&node_dir, &prefix);
     remove_node_files(&node_dir, |name| {
         name.strip_prefix(&prefix)
             .is_some_and(node_file_of_this_domain)
@@ -914,6 +928,43 @@ fn supervisor_alive(node: &Node<Ipc>) -> bool {
 fn node_file_of_this_domain(rest: &str) -> bool {
     rest.split_once('.')
         .is_some_and(|(id, _)| !id.is_empty() && id.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// Removes the per-node folders (`<node dir>/<id>/`) that hold only files of this domain
+/// (the node's details, `fm_<domain>_node.details`, and its services' tags,
+/// `fm_<domain>_<hash>.service_tag`) and are not fresh.
+fn remove_node_dirs_of(dir: &std::path::Path, prefix: &str) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let ours = |name: &str| {
+        name.strip_prefix(prefix).is_some_and(|rest| {
+            rest == "node.details"
+                || rest
+                    .split_once('.')
+                    .is_some_and(|(h, _)| h.len() == 40 && h.bytes().all(|b| b.is_ascii_hexdigit()))
+        })
+    };
+    for e in entries.flatten() {
+        let path = e.path();
+        let old = e.metadata().and_then(|m| m.modified()).is_ok_and(|t| {
+            t.elapsed()
+                .is_ok_and(|a| a > std::time::Duration::from_secs(1))
+        });
+        if !old || !path.is_dir() {
+            continue;
+        }
+        let names: Vec<String> = std::fs::read_dir(&path)
+            .map(|r| {
+                r.flatten()
+                    .map(|f| f.file_name().to_string_lossy().into_owned())
+                    .collect()
+            })
+            .unwrap_or_default();
+        if !names.is_empty() && names.iter().all(|n| ours(n)) {
+            let _ = std::fs::remove_dir_all(&path);
+        }
+    }
 }
 
 /// Removes the files of a node directory whose names `pick` picks.
