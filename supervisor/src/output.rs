@@ -63,34 +63,6 @@ pub fn check_out_dir(dir: &Path) -> Result<(), String> {
     Ok(())
 }
 
-#[cfg(test)]
-mod tests {
-    /// Truth: every float reads back to the same bits, and tiny ones carry an exponent.
-    #[test]
-    fn csv_numbers_round_trip_without_noise() {
-        for x in [
-            0.0,
-            -0.0,
-            1.0,
-            0.1,
-            1e-4,
-            9.99e-5,
-            5.510910595846148e-18,
-            -3.3e20,
-            123.456,
-        ] {
-            let mut s = String::new();
-            super::put(&mut s, x);
-            let back: f64 = s[1..].parse().unwrap();
-            assert_eq!(back.to_bits(), x.to_bits(), "{s}");
-            assert!(s.len() < 26, "{s}");
-        }
-        let mut s = String::new();
-        super::put(&mut s, 5.510910595846148e-18);
-        assert_eq!(s, ",5.510910595846148e-18");
-    }
-}
-
 /// The summary object (summary.json).
 pub fn summary(exp: &Experiment, m: &Metrics) -> Value {
     json!({
@@ -268,5 +240,33 @@ pub fn print_table(exp: &Experiment, m: &Metrics) {
             println!("  recovery                  not within the run")
         }
         _ => {}
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// Truth: every float reads back to the same bits, and tiny ones carry an exponent.
+    #[test]
+    fn csv_numbers_round_trip_without_noise() {
+        for x in [
+            0.0,
+            -0.0,
+            1.0,
+            0.1,
+            1e-4,
+            9.99e-5,
+            5.510910595846148e-18,
+            -3.3e20,
+            123.456,
+        ] {
+            let mut s = String::new();
+            super::put(&mut s, x);
+            let back: f64 = s[1..].parse().unwrap();
+            assert_eq!(back.to_bits(), x.to_bits(), "{s}");
+            assert!(s.len() < 26, "{s}");
+        }
+        let mut s = String::new();
+        super::put(&mut s, 5.510910595846148e-18);
+        assert_eq!(s, ",5.510910595846148e-18");
     }
 }
