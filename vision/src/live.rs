@@ -168,6 +168,8 @@ struct Ports<'a> {
     poses: Vec<iceoryx2::port::publisher::Publisher<Ipc, PoseV1, ()>>,
     bells: Doorbells,
     run: u64,
+    /// the plan's number of samples
+    samples: u64,
 }
 
 impl Ports<'_> {
@@ -233,6 +235,7 @@ fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Err
         poses: svc.pose_publishers()?,
         bells: Doorbells::open(&domain)?.0,
         run,
+        samples: exp.samples as u64,
         node: &node,
     };
     let mut measurer = match &source {
@@ -399,8 +402,7 @@ fn in_step_with_plant(
             }
             while let Some(s) = truth.receive().or_wire("truth")? {
                 let t = *s;
-                if t.version != WIRE_VERSION || t.run != run || t.robot < 1 || t.robot as usize > n
-                {
+                if t.validate(run, n, ports.samples).is_err() {
                     continue;
                 }
                 if seq != Some(t.seq) {

@@ -558,6 +558,20 @@ impl PoseV1 {
     }
 }
 
+impl TruthV1 {
+    /// A ground truth a plant could have sent: of this run and plan, finite, on the floor
+    /// (within `formation::limits::MAX_DISTANCE_M` of the origin, where a camera can draw it).
+    pub fn validate(&self, run: u64, n: usize, samples: u64) -> Result<(), Malformed> {
+        check_header("truth", self.version, self.run, self.robot, run, n)?;
+        check_seq("truth", self.seq, samples)?;
+        let far = formation::limits::MAX_DISTANCE_M;
+        if !(self.x.abs() <= far && self.y.abs() <= far && self.theta.is_finite()) {
+            return Err(Malformed("truth: off the floor, or non-finite".into()));
+        }
+        Ok(())
+    }
+}
+
 impl StateV1 {
     pub fn validate(&self, run: u64, n: usize, samples: u64) -> Result<(), Malformed> {
         check_header("state", self.version, self.run, self.robot, run, n)?;
@@ -1346,6 +1360,23 @@ mod tests {
         p.capture_seq = 50;
         p.pos[0] = f64::NAN;
         assert!(p.validate(5, 4, 100).is_err());
+        let mut tr = TruthV1 {
+            version: WIRE_VERSION,
+            robot: 4,
+            run: 5,
+            seq: 99,
+            x: 1e4,
+            y: -1e4,
+            theta: 3.0,
+        };
+        assert!(tr.validate(5, 4, 100).is_ok());
+        for bad in [1e308, f64::NAN, 10_000.001] {
+            tr.x = bad;
+            assert!(tr.validate(5, 4, 100).is_err(), "x = {bad}");
+        }
+        tr.x = 0.0;
+        tr.seq = 100;
+        assert!(tr.validate(5, 4, 100).is_err());
         let mut st = zero_state();
         st.robot = 1;
         st.run = 5;
