@@ -3,6 +3,8 @@
 use formation::experiment::Experiment;
 use formation::metrics::mean_error_series;
 use formation::sim::Record;
+use plotters::coord::ranged1d::ValueFormatter;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -21,6 +23,29 @@ fn colour(i: usize) -> RGBColor {
         RGBColor(127, 127, 127),
     ];
     P[i % P.len()]
+}
+
+/// A tick label: at most three decimals, trailing zeros dropped, never "-0".
+fn tick(v: &f64) -> String {
+    let s = format!("{:.3}", v);
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    match s {
+        "-0" | "" => "0".into(),
+        s => s.into(),
+    }
+}
+
+/// The ranges that show the box [lo, hi] at one scale on both axes in a plotting area of
+/// `w` x `h` pixels (metres per pixel equal), centred, with a 4% margin on the tighter axis.
+pub fn equal_aspect(lo: [f64; 2], hi: [f64; 2], w: u32, h: u32) -> [(f64, f64); 2] {
+    let (w, h) = (w.max(1) as f64, h.max(1) as f64);
+    let span = [(hi[0] - lo[0]).max(1e-3), (hi[1] - lo[1]).max(1e-3)];
+    let per_px = (span[0] / w).max(span[1] / h) * 1.08;
+    let c = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
+    [
+        (c[0] - per_px * w / 2.0, c[0] + per_px * w / 2.0),
+        (c[1] - per_px * h / 2.0, c[1] + per_px * h / 2.0),
+    ]
 }
 
 fn io_err<E: std::fmt::Display>(e: E) -> std::io::Error {
@@ -84,28 +109,51 @@ pub fn trajectories(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Resu
     for p in desired.iter().flatten() {
         grow(p.0, p.1);
     }
-    // Equal scale on both axes, with a margin.
-    let span = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(1e-3) * 1.08;
-    let cx = (lo[0] + hi[0]) / 2.0;
-    let cy = (lo[1] + hi[1]) / 2.0;
     let title = format!("{}: paths ({} controller)", exp.name, exp.controller.name());
     render(dir, "trajectories.png", |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, ("sans-serif", 26))
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(60)
-            .build_cartesian_2d(
-                cx - span / 2.0..cx + span / 2.0,
-                cy - span / 2.0..cy + span / 2.0,
-            )
+        let builder = || {
+            let mut b = ChartBuilder::on(root);
+            b.caption(&title, ("sans-serif", 26))
+                .margin(15)
+                .x_label_area_size(45)
+                .y_label_area_size(60);
+            b
+        };
+        // Equal scale on both axes: the ranges follow the plotting area's pixels.
+        let (w, h) = builder()
+            .build_cartesian_2d(0.0..1.0, 0.0..1.0)
+            .map_err(|e| e.to_string())?
+            .plotting_area()
+            .dim_in_pixel();
+        let [xr, yr] = equal_aspect(lo, hi, w, h);
+        let mut chart = builder()
+            .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
             .map_err(|e| e.to_string())?;
         chart
             .configure_mesh()
             .x_desc("x (m)")
             .y_desc("y (m)")
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
             .draw()
             .map_err(|e| e.to_string())?;
+        // What the marks mean (the robots' colours follow).
+        let grey = BLACK.mix(0.6);
+        chart
+            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+            .map_err(|e| e.to_string())?
+            .label("desired path (dashed)")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 8, y)], grey.stroke_width(1)));
+        chart
+            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+            .map_err(|e| e.to_string())?
+            .label("start (open circle)")
+            .legend(move |(x, y)| Circle::new((x + 10, y), 5, grey.stroke_width(2)));
+        chart
+            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+            .map_err(|e| e.to_string())?
+            .label("end (filled circle)")
+            .legend(move |(x, y)| Circle::new((x + 10, y), 6, grey.filled()));
         for (i, want) in desired.iter().enumerate() {
             let c = colour(i);
             let path: Vec<(f64, f64)> = (0..kk)
@@ -145,64 +193,133 @@ pub fn trajectories(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Resu
     })
 }
 
-/// Figure (B): each robot's error norm and their mean over time (mm); topology switches as
-/// grey vertical lines, perturbations as red bands.
+/// Figure (B): each robot's error norm and their mean over time (mm), on a linear scale
+/// (the convergence) above a logarithmic one (the steady state, which is invisible next to
+/// the start on the linear one); topology switches as grey vertical lines, perturbations as
+/// red bands.
 pub fn error(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Result<()> {
-    let n = rec.n;
     let kk = rec.len();
     let series = mean_error_series(rec);
     let mut ymax = 1e-6f64;
+    let mut ymin = f64::INFINITY;
     for k in 0..kk {
         for r in rec.at(k) {
             if r.err_norm.is_finite() {
                 ymax = ymax.max(r.err_norm * 1e3);
+                if r.err_norm > 0.0 {
+                    ymin = ymin.min(r.err_norm * 1e3);
+                }
             }
         }
     }
     let ymax = ymax * 1.05;
-    let tmax = exp.duration_s;
-    let title = format!("{}: error norm (mean {:.3} mm)", exp.name, {
-        let mut s = 0.0;
-        for x in &series {
-            s += x;
-        }
-        s / kk as f64 * 1e3
-    });
+    // (the log panel's floor: the smallest error, but not below a nanometre)
+    let ymin = if ymin.is_finite() {
+        (ymin * 0.8).max(1e-6)
+    } else {
+        ymax / 1e3
+    };
+    let mean = series.iter().sum::<f64>() / kk as f64 * 1e3;
+    let title = format!("{}: error norm (mean {mean:.3} mm)", exp.name);
     render(dir, "error.png", |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, ("sans-serif", 26))
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..tmax, 0.0..ymax)
-            .map_err(|e| e.to_string())?;
+        let (top, bottom) = root.split_vertically(H / 2);
+        let panel = Panel {
+            exp,
+            rec,
+            series: &series,
+            tmax: exp.duration_s,
+        };
+        panel.draw(&top, Some(&title), 0.0..ymax, false)?;
+        panel.draw(&bottom, None, ymin..ymax, true)
+    })
+}
+
+/// One panel of figure (B).
+struct Panel<'a> {
+    exp: &'a Experiment,
+    rec: &'a Record,
+    series: &'a [f64],
+    tmax: f64,
+}
+
+impl Panel<'_> {
+    fn draw(
+        &self,
+        area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+        title: Option<&str>,
+        y: std::ops::Range<f64>,
+        log: bool,
+    ) -> Result<(), String> {
+        let mut b = ChartBuilder::on(area);
+        if let Some(t) = title {
+            b.caption(t, ("sans-serif", 26));
+        }
+        b.margin(15).x_label_area_size(40).y_label_area_size(70);
+        if log {
+            let chart = b
+                .build_cartesian_2d(0.0..self.tmax, y.log_scale())
+                .map_err(|e| e.to_string())?;
+            self.fill(chart, "||e_i|| (mm, log scale)")
+        } else {
+            let chart = b
+                .build_cartesian_2d(0.0..self.tmax, y)
+                .map_err(|e| e.to_string())?;
+            self.fill(chart, "||xi_i - xi_iD|| (mm)")
+        }
+    }
+
+    fn fill<'b, Y>(
+        &self,
+        mut chart: ChartContext<'b, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, Y>>,
+        y_desc: &str,
+    ) -> Result<(), String>
+    where
+        Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    {
+        let (exp, rec) = (self.exp, self.rec);
+        let (lo, hi) = {
+            let r = chart.y_range();
+            (r.start, r.end)
+        };
         chart
             .configure_mesh()
             .x_desc("t (s)")
-            .y_desc("||xi_i - xi_iD|| (mm)")
+            .y_desc(y_desc)
+            .x_label_formatter(&tick)
             .draw()
             .map_err(|e| e.to_string())?;
-        for p in &exp.perturbations {
-            chart
+        for (k, p) in exp.perturbations.iter().enumerate() {
+            let s = chart
                 .draw_series([Rectangle::new(
-                    [(p.start_s, 0.0), (p.end_s, ymax)],
+                    [(p.start_s, lo), (p.end_s, hi)],
                     RED.mix(0.15).filled(),
                 )])
                 .map_err(|e| e.to_string())?;
+            if k == 0 {
+                s.label("perturbation (robot held still)").legend(|(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 20, y + 5)], RED.mix(0.3).filled())
+                });
+            }
         }
-        for s in exp.schedule.segments.iter().skip(1) {
-            chart
+        for (k, s) in exp.schedule.segments.iter().skip(1).enumerate() {
+            let d = chart
                 .draw_series(LineSeries::new(
-                    [(s.start_s, 0.0), (s.start_s, ymax)],
+                    [(s.start_s, lo), (s.start_s, hi)],
                     BLACK.mix(0.5).stroke_width(2),
                 ))
                 .map_err(|e| e.to_string())?;
+            if k == 0 {
+                d.label("topology switch").legend(|(x, y)| {
+                    PathElement::new(vec![(x + 10, y - 6), (x + 10, y + 6)], BLACK.mix(0.5))
+                });
+            }
         }
-        for i in 0..n.min(64) {
+        let floor = lo;
+        for i in 0..rec.n.min(64) {
             let c = colour(i);
             chart
                 .draw_series(LineSeries::new(
-                    (0..kk).map(|k| (rec.time(k), rec.at(k)[i].err_norm * 1e3)),
+                    (0..rec.len()).map(|k| (rec.time(k), (rec.at(k)[i].err_norm * 1e3).max(floor))),
                     c.mix(0.8).stroke_width(1),
                 ))
                 .map_err(|e| e.to_string())?
@@ -213,7 +330,7 @@ pub fn error(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Result<()> 
         }
         chart
             .draw_series(LineSeries::new(
-                (0..kk).map(|k| (rec.time(k), series[k] * 1e3)),
+                (0..rec.len()).map(|k| (rec.time(k), (self.series[k] * 1e3).max(floor))),
                 BLACK.stroke_width(3),
             ))
             .map_err(|e| e.to_string())?
@@ -224,7 +341,30 @@ pub fn error(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Result<()> 
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .draw()
-            .map_err(|e| e.to_string())?;
-        Ok(())
-    })
+            .map_err(|e| e.to_string())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Truth: equal metres per pixel on both axes, the box inside, centred.
+    #[test]
+    fn the_paths_are_drawn_at_one_scale() {
+        let [x, y] = equal_aspect([-1.0, -0.5], [1.0, 0.5], 870, 690);
+        let (sx, sy) = ((x.1 - x.0) / 870.0, (y.1 - y.0) / 690.0);
+        assert!((sx - sy).abs() < 1e-12 * sx, "{sx} vs {sy} m/px");
+        assert!(x.0 < -1.0 && x.1 > 1.0 && y.0 < -0.5 && y.1 > 0.5);
+        assert!((x.0 + x.1).abs() < 1e-12 && (y.0 + y.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn ticks_never_say_minus_zero() {
+        assert_eq!(tick(&-0.0), "0");
+        assert_eq!(tick(&-0.0001), "0");
+        assert_eq!(tick(&0.25), "0.25");
+        assert_eq!(tick(&-1.5), "-1.5");
+        assert_eq!(tick(&2.0), "2");
+    }
 }
