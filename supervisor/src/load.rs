@@ -74,7 +74,9 @@ pub fn check_memory(source: &str, exp: &Experiment, plans: u64) -> Result<(), In
     let have = available_memory().unwrap_or(u64::MAX) / 2;
     if need > have {
         return Err(InputError(format!(
-            "{source}: {} robots x {} samples need about {:.1} GB of memory; this machine has              {:.1} GB to spare (half of what is available): use fewer robots, a shorter              duration_s or a lower rate_hz",
+            "{source}: {} robots x {} samples need about {:.1} GB of memory; this machine has \
+             {:.1} GB to spare (half of what is available): use fewer robots, a shorter \
+             duration_s or a lower rate_hz",
             exp.n,
             exp.samples,
             need as f64 / 1e9,
@@ -100,9 +102,9 @@ pub enum ControllerArg {
     Ren,
 }
 
-/// The experiment and the overrides every experiment-running command takes.
+/// The experiment and the overrides of its model: what `stability` reads.
 #[derive(Args, Debug, Clone)]
-pub struct ExperimentArgs {
+pub struct ModelArgs {
     /// A preset (set1, set2, set3, set3-full-ring, ..., set4, set4-scaling, set5,
     /// set5-perturbation; see `supervisor presets`) or a TOML experiment file
     #[arg(long, short = 'e')]
@@ -116,6 +118,13 @@ pub struct ExperimentArgs {
     /// Number of robots (slots respaced evenly; extra robots start 4 cm off their slot)
     #[arg(long)]
     pub agents: Option<usize>,
+}
+
+/// The experiment and the overrides every experiment-running command takes.
+#[derive(Args, Debug, Clone)]
+pub struct ExperimentArgs {
+    #[command(flatten)]
+    pub model: ModelArgs,
     /// Length of the run in seconds (one revolution of the paper's centre: 62.83)
     #[arg(long)]
     pub duration: Option<f64>,
@@ -127,7 +136,7 @@ pub struct ExperimentArgs {
     pub noise: Option<NoiseArg>,
 }
 
-impl ExperimentArgs {
+impl ModelArgs {
     /// Where the experiment comes from, for error messages.
     pub fn source(&self) -> String {
         if experiment::preset(&self.experiment).is_some() {
@@ -181,6 +190,23 @@ impl ExperimentArgs {
         if let Some(n) = self.agents {
             f.set_agents(n);
         }
+        Ok(f)
+    }
+
+    pub fn load(&self) -> Result<(ExperimentFile, Experiment), InputError> {
+        validated(self.source(), self.file()?)
+    }
+}
+
+impl ExperimentArgs {
+    /// Where the experiment comes from, for error messages.
+    pub fn source(&self) -> String {
+        self.model.source()
+    }
+
+    /// The experiment file with the command line's overrides applied (not yet validated).
+    pub fn file(&self) -> Result<ExperimentFile, InputError> {
+        let mut f = self.model.file()?;
         if let Some(d) = self.duration {
             f.duration_s = d;
             // Segments that would start after the new end are dropped.
@@ -207,10 +233,10 @@ impl ExperimentArgs {
     /// each other: `simulate -e set1 --topology ring` writes to `out/set1-ring`.
     pub fn default_out(&self, exp: &Experiment, suffix: &str) -> PathBuf {
         let mut name = exp.name.clone();
-        if let Some(t) = &self.topology {
+        if let Some(t) = &self.model.topology {
             name.push_str(&format!("-{t}"));
         }
-        if self.controller.is_some() {
+        if self.model.controller.is_some() {
             name.push_str(&format!("-{}", exp.controller.name()));
         }
         if let Some(nz) = self.noise {
@@ -219,17 +245,24 @@ impl ExperimentArgs {
                 NoiseArg::Paper => "-noise-paper",
             });
         }
-        if let Some(n) = self.agents {
+        if let Some(n) = self.model.agents {
             name.push_str(&format!("-n{n}"));
         }
         PathBuf::from("out").join(format!("{name}{suffix}"))
     }
 
     pub fn load(&self) -> Result<(ExperimentFile, Experiment), InputError> {
-        let f = self.file()?;
-        let e = f
-            .validate()
-            .map_err(|e| InputError(format!("{}: {e}", self.source())))?;
-        Ok((f, e))
+        validated(self.source(), self.file()?)
     }
+}
+
+/// The file and the experiment it validates to, errors naming where it came from.
+fn validated(
+    source: String,
+    f: ExperimentFile,
+) -> Result<(ExperimentFile, Experiment), InputError> {
+    let e = f
+        .validate()
+        .map_err(|e| InputError(format!("{source}: {e}")))?;
+    Ok((f, e))
 }

@@ -59,7 +59,7 @@ enum Command {
     /// topology segment; stable iff every eigenvalue of E has a negative real part
     Stability {
         #[command(flatten)]
-        exp: ExperimentArgs,
+        exp: load::ModelArgs,
         /// Print JSON instead of a table
         #[arg(long)]
         json: bool,

@@ -5,7 +5,7 @@
 //! sends them to its neighbours, waits for theirs, computes its command and sends it; the
 //! loop ends when the plant holds every robot's command. Measured by the plant's clock.
 
-use crate::load::{ExperimentArgs, InputError};
+use crate::load::{ExperimentArgs, InputError, ModelArgs};
 use crate::run::{self, RestartPolicy, RunArgs};
 use clap::Args;
 use formation::sim::{
@@ -93,10 +93,12 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
     let duration = args.samples as f64 / args.rate;
     let out = std::env::temp_dir().join(format!("fm-bench-{}", std::process::id()));
     let exp_args = ExperimentArgs {
-        experiment: "set1".into(),
-        topology: Some(args.topology.clone()),
-        controller: None,
-        agents: Some(args.agents),
+        model: ModelArgs {
+            experiment: "set1".into(),
+            topology: Some(args.topology.clone()),
+            controller: None,
+            agents: Some(args.agents),
+        },
         duration: Some(duration),
         seed: None,
         noise: None,
@@ -108,7 +110,10 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
     std::fs::write(&toml_path, formation::experiment::to_toml(&file))?;
     let ra = RunArgs {
         exp: ExperimentArgs {
-            experiment: toml_path.to_string_lossy().into_owned(),
+            model: ModelArgs {
+                experiment: toml_path.to_string_lossy().into_owned(),
+                ..exp_args.model.clone()
+            },
             ..exp_args.clone()
         },
         out: Some(out.clone()),

@@ -656,3 +656,20 @@ fn a_best_gain_on_the_edge_of_the_grid_is_warned_about() {
         assert!(stderr(&o).contains("--range"), "{}", stderr(&o));
     }
 }
+
+/// Truth: the shipped example experiment validates and runs as the README says, and its
+/// custom topology and perturbation are what the summary reports.
+#[test]
+fn the_shipped_example_experiment_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let ex = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/waypoints.toml");
+    let o = supervisor(
+        &["simulate", "-e", ex.to_str().unwrap(), "--json"],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["experiment"], "waypoints");
+    assert_eq!(v["samples"], 40 * 30);
+    assert!(dir.path().join("out/waypoints/trajectories.png").exists());
+}

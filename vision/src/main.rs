@@ -93,9 +93,11 @@ enum Cmd {
     },
     /// Detection time and pose accuracy on rendered frames of 4 robots at random poses
     Bench {
-        /// Render the frames (the only source of this benchmark)
+        /// Render the frames (the only source of this benchmark, and the default: accepted
+        /// for the scripts that name it)
         #[arg(long)]
         synthetic: bool,
+        /// How many frames to render and measure
         #[arg(long, default_value_t = 200)]
         frames: usize,
         /// ArUco dictionary
@@ -110,6 +112,7 @@ enum Cmd {
         /// Noise sigma, grey levels
         #[arg(long, default_value_t = 3.0)]
         noise: f64,
+        /// Seed of the robots' random poses and of the sensor noise
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// Render through a typical webcam lens (barrel distortion, 70 degree field of view)
@@ -122,6 +125,7 @@ enum Cmd {
         /// Use OpenCV's default detector settings instead of ours (for comparison)
         #[arg(long)]
         opencv_defaults: bool,
+        /// Print the figures as one JSON document on stdout (the report goes to stderr)
         #[arg(long)]
         json: bool,
     },
@@ -299,9 +303,7 @@ fn run(cli: Cli) -> Result<()> {
             opencv_defaults,
             json,
         } => {
-            if !synthetic {
-                return Err("bench needs --synthetic (rendered frames with known poses)".into());
-            }
+            let _ = synthetic; // rendered frames with known poses: the only source
             let cam = synthetic_camera(lens, tilt)?;
             let map = cam.floor_map();
             let det = if opencv_defaults {

@@ -357,3 +357,32 @@ fn bad_inputs_are_clear_errors() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("missing.png"));
     assert!(!dir.path().join("x.toml").exists());
 }
+
+/// Truth: the paper's lab camera that drew the shipped example frame (310 px/m, no lens):
+/// `examples/calibration` calibrates to its map within 2 mm across the frame.
+#[test]
+fn the_shipped_example_calibrates_to_the_camera_that_drew_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let ex = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/calibration");
+    let o = vision(
+        &[
+            "calibrate",
+            "--frame",
+            ex.join("reference.png").to_str().unwrap(),
+            "--reference",
+            ex.join("reference.toml").to_str().unwrap(),
+            "--out",
+            "calib.toml",
+        ],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cal = calib::Calibration::load(&dir.path().join("calib.toml")).unwrap();
+    assert!(
+        cal.reprojection_error_m < 1e-3,
+        "{}",
+        cal.reprojection_error_m
+    );
+    let truth = invert(&FloorCamera::paper_lab(0.0).floor_to_image);
+    assert_same_map(&cal.image_to_floor, &truth, 2e-3);
+}
