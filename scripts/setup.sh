@@ -3,8 +3,9 @@
 #   pkg-config, fontconfig and freetype headers  -> plotters' text rendering (font-kit)
 #   fonts-dejavu-core                             -> a sans-serif font for the plots' labels
 #   libopencv-dev, clang, libclang-dev            -> the vision process (OpenCV 4.6 ArUco via the opencv crate)
+#   python3-numpy                                 -> the numpy peer of `supervisor bench-sim` (bench/peers)
 set -euo pipefail
-pkgs=(pkg-config libfontconfig1-dev libfreetype-dev fonts-dejavu-core libopencv-dev clang libclang-dev)
+pkgs=(pkg-config libfontconfig1-dev libfreetype-dev fonts-dejavu-core libopencv-dev clang libclang-dev python3-numpy)
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")

@@ -25,10 +25,11 @@ pub struct BenchArgs {
     /// Repetitions for medians
     #[arg(long, default_value_t = 5)]
     pub repeats: usize,
-    /// The peer script
-    #[arg(long, default_value = "../shared/peers/sweep_numpy.py")]
+    /// The peer script (the repository's numpy gain search)
+    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../bench/peers/sweep_numpy.py"))]
     pub peer: PathBuf,
-    /// Python with numpy for the peer (skipped with a note when it cannot run)
+    /// Python with numpy for the peer (`apt-get install python3-numpy`; skipped with a note
+    /// when it cannot run)
     #[arg(long, default_value = "python3")]
     pub python: String,
     /// Print JSON
@@ -127,8 +128,16 @@ pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         "  ours: {ours:.0} simulations/s (median of {})",
         args.repeats
     );
-    driver::print(&last);
+    for l in driver::lines(&last) {
+        say!(args.json, "{l}");
+    }
     report.insert("sweep_reduced_sims_per_s".into(), json!(ours));
+    if let Some(b) = last.best.first() {
+        report.insert(
+            "sweep_best".into(),
+            json!({"gains": b.gains, "summed_error_norm": b.summed_error_norm}),
+        );
+    }
     report.insert(
         "sweep_reduced_combinations".into(),
         json!(last.combinations),
@@ -155,6 +164,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         );
         say!(args.json, "  ratio ours/peer: {:.1}x", ours / p);
         report.insert("peer_sims_per_s".into(), json!(p));
+        report.insert("peer_line".into(), json!(peer_line));
         report.insert("ratio".into(), json!(ours / p));
     }
 
@@ -173,7 +183,9 @@ pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
             r.combinations,
             r.seconds
         );
-        driver::print(&r);
+        for l in driver::lines(&r) {
+            say!(args.json, "{l}");
+        }
         report.insert("sweep_full_seconds".into(), json!(r.seconds));
     }
 

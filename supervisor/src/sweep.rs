@@ -228,29 +228,32 @@ pub fn json(r: &SweepResult, values: &[f64]) -> serde_json::Value {
     })
 }
 
-pub fn print(r: &SweepResult) {
-    println!(
-        "{} of {} combinations in {:.2} s ({:.0} simulations/s){}",
-        r.evaluated,
-        r.combinations,
-        r.seconds,
-        r.evaluated as f64 / r.seconds,
-        if r.cancelled {
-            " -- cancelled, best so far:"
-        } else {
-            ""
-        }
-    );
-    println!(
-        "  kept {}  saturated {}  outranked {}  diverged {}  (simulated {:.1}% of all samples)",
-        r.kept,
-        r.saturated,
-        r.outranked,
-        r.diverged,
-        r.work_fraction * 100.0
-    );
-    match r.best.first() {
-        Some(b) => println!(
+/// The sweep's report, line by line.
+pub fn lines(r: &SweepResult) -> Vec<String> {
+    let mut out = vec![
+        format!(
+            "{} of {} combinations in {:.2} s ({:.0} simulations/s){}",
+            r.evaluated,
+            r.combinations,
+            r.seconds,
+            r.evaluated as f64 / r.seconds,
+            if r.cancelled {
+                " -- cancelled, best so far:"
+            } else {
+                ""
+            }
+        ),
+        format!(
+            "  kept {}  saturated {}  outranked {}  diverged {}  (simulated {:.1}% of all samples)",
+            r.kept,
+            r.saturated,
+            r.outranked,
+            r.diverged,
+            r.work_fraction * 100.0
+        ),
+    ];
+    out.push(match r.best.first() {
+        Some(b) => format!(
             "  best: alpha = {:.4}, beta = {:.4}, gamma = {:.4}, delta = {:.4}: summed error norm {:.6} m, mean {:.3} mm, saturation {:.2} s",
             b.gains.alpha,
             b.gains.beta,
@@ -260,6 +263,13 @@ pub fn print(r: &SweepResult) {
             b.mean_error_norm_m * 1e3,
             b.saturation_s
         ),
-        None => println!("  no combination stayed below the saturation limit"),
+        None => "  no combination stayed below the saturation limit".into(),
+    });
+    out
+}
+
+pub fn print(r: &SweepResult) {
+    for l in lines(r) {
+        println!("{l}");
     }
 }

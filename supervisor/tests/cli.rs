@@ -673,3 +673,62 @@ fn the_shipped_example_experiment_runs() {
     assert_eq!(v["samples"], 40 * 30);
     assert!(dir.path().join("out/waypoints/trajectories.png").exists());
 }
+
+/// Truth: an independently written peer, the numpy gain search in `bench/peers` (its own
+/// loop over the same equations). On the same reduced grid it finds the same best gains and
+/// the same summed error norm as our kernel, and `bench-sim --json` is one JSON document.
+#[test]
+fn the_gain_search_agrees_with_the_numpy_peer() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = supervisor(
+        &[
+            "bench-sim",
+            "--values",
+            "4",
+            "--repeats",
+            "1",
+            "--python",
+            "/usr/bin/python3",
+            "--json",
+        ],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON document");
+    let line = v["peer_line"]
+        .as_str()
+        .unwrap_or_else(|| panic!("the peer did not run: {}", stderr(&o)));
+    let ours = &v["sweep_best"];
+    let g = &ours["gains"];
+    let want = format!(
+        "best alpha, beta, gamma, delta = [{}, {}, {}, {}]",
+        round4(g["alpha"].as_f64().unwrap()),
+        round4(g["beta"].as_f64().unwrap()),
+        round4(g["gamma"].as_f64().unwrap()),
+        round4(g["delta"].as_f64().unwrap())
+    );
+    assert!(line.contains(&want), "ours {want}; peer: {line}");
+    let peer_sum: f64 = line
+        .split("summed error norm ")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .unwrap()
+        .parse()
+        .unwrap();
+    let our_sum = ours["summed_error_norm"].as_f64().unwrap();
+    assert!(
+        (peer_sum - our_sum).abs() < 2e-6,
+        "peer {peer_sum} vs ours {our_sum}"
+    );
+}
+
+/// numpy's `round(x, 4)` as Python prints it.
+fn round4(x: f64) -> String {
+    let r = (x * 1e4).round() / 1e4;
+    let s = format!("{r}");
+    if s.contains('.') {
+        s
+    } else {
+        format!("{s}.0")
+    }
+}
