@@ -558,6 +558,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     let mut plant_done_at: Option<Instant> = None;
     let t_wall = Instant::now();
     let mut request = 0u64;
+    let mut pace = Pace::default();
 
     let now_t = |samples: &Vec<RobotSample<f64>>| sample_time(samples.len() / n, exp.rate_hz);
 
@@ -658,6 +659,9 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             output::csv_rows(&mut row, &exp, k, &rs);
             csv.write_all(row.as_bytes())?;
             samples.extend(rs);
+            if !lockstep {
+                pace.sample(k, exp.rate_hz, Instant::now());
+            }
         }
         if last_flush.elapsed() > Duration::from_millis(500) {
             csv.flush()?;
@@ -895,6 +899,13 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     extra.insert("samples_recorded".into(), json!(k_done));
     extra.insert("late_agent_samples".into(), json!(late_total));
     extra.insert("wall_s".into(), json!(wall_s));
+    if !lockstep {
+        // how far the recording fell behind the plan's clock (0: it kept up)
+        extra.insert("realtime_lag_s".into(), json!(pace.lag_s));
+        if pace.lag_s > LAG_WARNING_S && !args.quiet {
+            eprintln!("{}", pace.summary());
+        }
+    }
     if vision_poses || camera_poses {
         // The camera's pose error against the ground truth it rendered (null with a live
         // camera: there is none), markers found and missed.
@@ -987,6 +998,46 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     Ok(report)
 }
 
+/// How far behind the plan's clock a real-time run may fall before it is said, s.
+const LAG_WARNING_S: f64 = 0.5;
+
+/// Whether a real-time run keeps up with its clock: the wall time from the first sample
+/// recorded to sample k against k periods.
+#[derive(Default)]
+struct Pace {
+    first: Option<(usize, Instant)>,
+    last_k: usize,
+    /// the largest lag seen, s
+    lag_s: f64,
+    warned: bool,
+}
+
+impl Pace {
+    /// Sample k was recorded at `now`.
+    fn sample(&mut self, k: usize, rate_hz: f64, now: Instant) {
+        let (k0, t0) = *self.first.get_or_insert((k, now));
+        let lag = (now - t0).as_secs_f64() - (k - k0) as f64 / rate_hz;
+        self.lag_s = self.lag_s.max(lag);
+        self.last_k = k;
+        if self.lag_s > 2.0 * LAG_WARNING_S && !self.warned {
+            self.warned = true;
+            eprintln!(
+                "warning: the run is {:.1} s behind real time at sample {k}: the camera (or \
+                 the machine) cannot keep {rate_hz} Hz",
+                self.lag_s
+            );
+        }
+    }
+
+    fn summary(&self) -> String {
+        format!(
+            "warning: the run fell behind real time by up to {:.2} s (by sample {}): what was \
+             recorded is right, but the robots were driven late",
+            self.lag_s, self.last_k
+        )
+    }
+}
+
 /// How long a child has to stop once asked before it is killed (the camera: to close its
 /// recording of the frames, which a kill would cut short).
 const STOP_GRACE: Duration = Duration::from_millis(500);
@@ -1038,4 +1089,26 @@ fn restart_agent(
         &common(&["--id".into(), (i + 1).to_string()]),
         logs,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Truth: samples recorded every 50 ms of a 30 Hz plan fall behind by k (50 - 33.3) ms
+    /// at sample k; a run on time has no lag.
+    #[test]
+    fn the_lag_of_a_slow_run_is_its_wall_time_less_its_sample_time() {
+        let t0 = Instant::now();
+        let (mut slow, mut on_time) = (Pace::default(), Pace::default());
+        for k in 0..=90 {
+            slow.sample(k, 30.0, t0 + Duration::from_millis(50 * k as u64));
+            on_time.sample(k, 30.0, t0 + Duration::from_secs_f64(k as f64 / 30.0));
+        }
+        let want = 90.0 * (0.050 - 1.0 / 30.0);
+        assert!((slow.lag_s - want).abs() < 1e-9, "{} vs {want}", slow.lag_s);
+        assert!(slow.warned, "1 s behind: said during the run");
+        assert!(on_time.lag_s.abs() < 1e-9 && !on_time.warned);
+        assert!(slow.summary().contains("behind real time by up to 1.50 s"));
+    }
 }

@@ -215,6 +215,70 @@ impl Recorder {
     }
 }
 
+/// Frames the recording thread may hold before the camera waits for it (about 3 s at 30 Hz,
+/// 80 MB of 720p grey).
+pub const RECORD_QUEUE: usize = 90;
+
+/// A [`Recorder`] on a thread of its own: the camera hands it each frame and goes on (encoding
+/// a noisy 720p frame losslessly takes longer than a 30 Hz period here). Every frame is
+/// written, in order: when the queue is full the camera waits, and that is counted.
+pub struct BackgroundRecorder {
+    tx: Option<std::sync::mpsc::SyncSender<Mat>>,
+    thread: Option<std::thread::JoinHandle<Result<(), String>>>,
+    /// frames the camera had to wait for the recorder, and how long in all
+    pub waited: u64,
+    pub waited_s: f64,
+}
+
+impl BackgroundRecorder {
+    pub fn start(rec: Recorder) -> BackgroundRecorder {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Mat>(RECORD_QUEUE);
+        let thread = std::thread::spawn(move || -> Result<(), String> {
+            let mut rec = rec;
+            for img in rx {
+                rec.write(&img).map_err(|e| e.to_string())?;
+            }
+            rec.finish().map_err(|e| e.to_string())
+        });
+        BackgroundRecorder {
+            tx: Some(tx),
+            thread: Some(thread),
+            waited: 0,
+            waited_s: 0.0,
+        }
+    }
+
+    /// Queues a copy of the frame (waiting if the queue is full); an error if the recording
+    /// thread stopped (its error comes with `finish`).
+    pub fn write(&mut self, img: &Mat) -> crate::Result<()> {
+        let copy = img.try_clone()?;
+        let tx = self.tx.as_ref().expect("not finished");
+        match tx.try_send(copy) {
+            Ok(()) => Ok(()),
+            Err(std::sync::mpsc::TrySendError::Full(copy)) => {
+                let t0 = std::time::Instant::now();
+                tx.send(copy).map_err(|_| "the recording stopped")?;
+                self.waited += 1;
+                self.waited_s += t0.elapsed().as_secs_f64();
+                Ok(())
+            }
+            Err(std::sync::mpsc::TrySendError::Disconnected(_)) => {
+                Err("the recording stopped".into())
+            }
+        }
+    }
+
+    /// Writes what is queued and closes the recording.
+    pub fn finish(mut self) -> crate::Result<()> {
+        drop(self.tx.take());
+        match self.thread.take().map(|t| t.join()) {
+            Some(Ok(r)) => r.map_err(Into::into),
+            Some(Err(_)) => Err("the recording thread panicked".into()),
+            None => Ok(()),
+        }
+    }
+}
+
 /// Where a recording's calibration goes, beside it: `run.mkv` -> `run.toml`; an image sequence
 /// `frames/%05d.png` -> `frames/calibration.toml`.
 pub fn calibration_beside(record: &str) -> PathBuf {

@@ -18,7 +18,7 @@
 //! frame the plan's initial speed. A robot not detected is published as not seen.
 
 use crate::calib::Calibration;
-use crate::capture::{calibration_beside, Capture, Recorder};
+use crate::capture::{calibration_beside, BackgroundRecorder, Capture, Recorder};
 use crate::{render, Detector, FloorCamera, FloorMap, Imperfections, MarkerMount, Pose};
 use iceoryx2::port::update_connections::UpdateConnections;
 use opencv::prelude::*;
@@ -59,6 +59,8 @@ struct Errors {
     missed: u64,
     /// false when free running: no ground truth, so no error (null in the report)
     against_truth: bool,
+    /// frames at which the camera waited for its recorder
+    recorder_waits: u64,
 }
 
 impl Errors {
@@ -69,11 +71,12 @@ impl Errors {
             false => "null".into(),
         };
         format!(
-            "{{\"position_rms_m\": {}, \"heading_rms_deg\": {}, \"found\": {}, \"missed\": {}}}\n",
+            "{{\"position_rms_m\": {}, \"heading_rms_deg\": {}, \"found\": {}, \"missed\": {}, \"recorder_waits\": {}}}\n",
             rms(self.pos_sq, |x| x),
             rms(self.head_sq, f64::to_degrees),
             self.found,
-            self.missed
+            self.missed,
+            self.recorder_waits
         )
     }
 }
@@ -363,7 +366,12 @@ fn in_step_with_plant(
         } => {
             if let Some(path) = record {
                 let fps = 1.0 / measurer.dt;
-                recorder = Some(Recorder::create(&path, camera.width, camera.height, fps)?);
+                recorder = Some(BackgroundRecorder::start(Recorder::create(
+                    &path,
+                    camera.width,
+                    camera.height,
+                    fps,
+                )?));
                 // The exact calibration of the camera that made the frames, for the replay.
                 let cal = Calibration {
                     width: camera.width,
@@ -490,6 +498,15 @@ fn in_step_with_plant(
         }
     })();
     if let Some(r) = recorder {
+        if r.waited > 0 {
+            eprintln!(
+                "vision: warning: the recorder could not keep up: the camera waited for it at \
+                 {} frames, {:.1} s in all (a lossless 720p frame takes longer to encode than \
+                 a period here; the recording is complete)",
+                r.waited, r.waited_s
+            );
+        }
+        errors.recorder_waits = r.waited;
         r.finish()?;
     }
     result
