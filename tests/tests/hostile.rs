@@ -8,6 +8,21 @@ use std::time::{Duration, Instant};
 use system_tests::*;
 use wire::*;
 
+/// Joins the domain as an injector once its run is up and a second of it is recorded (an
+/// agent takes its first frame as it comes: forging before it would be another test).
+fn inject_once_under_way(d: &str, csv: &Path) -> (Domain, iceoryx2::node::Node<Ipc>, PlanWire) {
+    assert!(all_up(d, 4));
+    assert!(eventually(Duration::from_secs(10), || {
+        std::fs::read_to_string(csv).is_ok_and(|s| s.lines().count() > 4 * 30)
+    }));
+    let dom = Domain::parse(d).unwrap();
+    let node = dom.node("injector").unwrap();
+    let plan = wait_for_plan(&node, Duration::from_secs(10))
+        .unwrap()
+        .unwrap();
+    (dom, node, plan)
+}
+
 fn same_as_simulate(dir: &Path, run_out: &str, extra: &[&str]) {
     let mut args = vec!["simulate", "-e", "set1", "--out", "sim"];
     args.extend_from_slice(extra);
@@ -53,17 +68,7 @@ fn forged_frames_and_control_are_refused_and_counted() {
         ],
         dir.path(),
     );
-    assert!(all_up(&d, 4));
-    // (once the run is under way: an agent takes its first frame as it comes)
-    let csv = dir.path().join("m/samples.csv");
-    assert!(eventually(Duration::from_secs(10), || {
-        std::fs::read_to_string(&csv).is_ok_and(|s| s.lines().count() > 4 * 30)
-    }));
-    let dom = Domain::parse(&d).unwrap();
-    let node = dom.node("injector").unwrap();
-    let plan = wait_for_plan(&node, Duration::from_secs(10))
-        .unwrap()
-        .unwrap();
+    let (dom, node, plan) = inject_once_under_way(&d, &dir.path().join("m/samples.csv"));
     let (n, run_id) = (4, plan.run);
     // (the last sample is within the plan but far beyond the run's sample while this
     // injection lasts: 1.5 s of a 600 s lockstep run)
@@ -470,16 +475,7 @@ fn forged_frames_in_real_time_change_nothing() {
         ],
         dir.path(),
     );
-    assert!(all_up(&d, 4));
-    let csv = dir.path().join("m/samples.csv");
-    assert!(eventually(Duration::from_secs(10), || {
-        std::fs::read_to_string(&csv).is_ok_and(|s| s.lines().count() > 4 * 30)
-    }));
-    let dom = Domain::parse(&d).unwrap();
-    let node = dom.node("injector").unwrap();
-    let plan = wait_for_plan(&node, Duration::from_secs(10))
-        .unwrap()
-        .unwrap();
+    let (dom, node, plan) = inject_once_under_way(&d, &dir.path().join("m/samples.csv"));
     let svc = Services::new(&node, 4);
     let pose = svc.pose(1).unwrap().publisher_builder().create().unwrap();
     let (bells, _) = Doorbells::open(&dom).unwrap();
