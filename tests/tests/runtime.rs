@@ -645,3 +645,49 @@ fn two_domains_in_parallel() {
         assert!(p == q, "{x} differs from its simulation");
     }
 }
+
+/// Truth: `supervisor run` finds `agent` and `plant-sim` beside it or on the PATH (as after
+/// `cargo install`), and says how to build them when it finds neither, before anything is
+/// written; `run --json` prints summary.json and nothing else.
+#[test]
+fn the_children_are_found_beside_or_on_the_path() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let alone = dir.path().join("alone");
+    std::fs::create_dir(&alone).unwrap();
+    std::fs::copy(bin("supervisor"), alone.join("supervisor")).unwrap();
+    let d = domain("path");
+    let args = [
+        "run",
+        "-e",
+        "set1",
+        "--duration",
+        "1",
+        "--domain",
+        &d,
+        "--out",
+        "p",
+        "--json",
+    ];
+    let run = |path: &str| {
+        std::process::Command::new(alone.join("supervisor"))
+            .args(args)
+            .current_dir(dir.path())
+            .env("PATH", path)
+            .output()
+            .unwrap()
+    };
+    let o = run("/usr/bin:/bin");
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("cargo build --release --workspace"),
+        "{}",
+        text(&o)
+    );
+    assert!(!dir.path().join("p").exists(), "nothing written");
+    let o = run(&format!("{}:/usr/bin:/bin", bin_dir().display()));
+    assert!(o.status.success(), "{}", text(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON document");
+    assert_eq!(v["samples_recorded"], 30);
+    assert!(cleanup(&d));
+}

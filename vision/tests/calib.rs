@@ -386,3 +386,17 @@ fn the_shipped_example_calibrates_to_the_camera_that_drew_it() {
     let truth = invert(&FloorCamera::paper_lab(0.0).floor_to_image);
     assert_same_map(&cal.image_to_floor, &truth, 2e-3);
 }
+
+/// Truth: the `--json` contract: stdout is one JSON document (the text report is on stderr),
+/// and `--synthetic` is the default source of the benchmark; every marker of an easy frame is
+/// found.
+#[test]
+fn bench_json_is_one_document() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = vision(&["bench", "--frames", "5", "--json"], dir.path());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON document");
+    assert_eq!(v["found"], 20, "{v}");
+    assert_eq!(v["false"], 0, "{v}");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("detection + pose"));
+}
