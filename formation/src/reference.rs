@@ -321,4 +321,37 @@ mod tests {
         // Natural ends: curvature 0, so the linear continuation is C2.
         assert!(sp.eval(0.0).d2.abs() < 1e-12 && sp.eval(22.0).d2.abs() < 1e-12);
     }
+
+    /// Truth: a natural spline through points of a line is that line, inside and beyond its
+    /// ends; through any points it continues beyond the ends as the straight line of its end
+    /// value and slope (zero curvature, by the natural end condition).
+    #[test]
+    fn the_spline_is_exact_on_a_line_and_linear_beyond_its_ends() {
+        let t = [0.0, 2.0, 3.0, 7.0];
+        let line = NaturalSpline::new(&t, &t.map(|x| 0.5 - 1.5 * x));
+        for x in [-4.0, 0.0, 1.0, 2.5, 5.0, 7.0, 11.0] {
+            let j = line.eval(x);
+            assert!(
+                (j.value - (0.5 - 1.5 * x)).abs() < 1e-12,
+                "x = {x}: {}",
+                j.value
+            );
+            assert!((j.d1 + 1.5).abs() < 1e-12 && j.d2.abs() < 1e-12, "x = {x}");
+        }
+        let sp = NaturalSpline::new(&t, &[0.0, 1.0, -1.0, 2.0]);
+        for (end, dir) in [(0.0, -1.0), (7.0, 1.0)] {
+            let at = sp.eval(end);
+            for s in [0.5, 3.0] {
+                let x = end + dir * s;
+                let j = sp.eval(x);
+                let want = at.value + at.d1 * (x - end);
+                assert!(
+                    (j.value - want).abs() < 1e-12,
+                    "x = {x}: {} vs {want}",
+                    j.value
+                );
+                assert!((j.d1 - at.d1).abs() < 1e-12 && j.d2 == 0.0, "x = {x}");
+            }
+        }
+    }
 }
