@@ -1,0 +1,125 @@
+//! The experiment file's rules that a plausible bug would break silently: names the file
+//! format uses, the presets the paper defines (Table 3's six switch pairs, not more), the
+//! per-robot lists that must have one entry per robot, and which start state a plant takes.
+//! The truth is the paper's experiment list and the file format README documents.
+
+use formation::experiment::{parse, preset, to_toml, ControllerKind, InitialFile, PlantKind};
+use formation::topology::Topology;
+
+/// Truth: the names are the file format's (what `controller = "..."` and `plant = "..."`
+/// take), and each reads back as itself.
+#[test]
+fn kinds_are_named_as_the_file_writes_them() {
+    for (c, name) in [
+        (ControllerKind::Proposed, "proposed"),
+        (ControllerKind::Tracking, "tracking"),
+        (ControllerKind::Ren, "ren"),
+    ] {
+        assert_eq!(c.name(), name);
+        let mut f = preset("set1").unwrap();
+        f.controller = c;
+        let text = to_toml(&f);
+        assert!(text.contains(&format!("controller = \"{name}\"")), "{text}");
+        assert_eq!(parse(&text).unwrap().controller, c);
+    }
+    for (p, name) in [
+        (PlantKind::Ddr, "ddr"),
+        (PlantKind::DoubleIntegrator, "double-integrator"),
+    ] {
+        assert_eq!(p.name(), name);
+    }
+}
+
+/// Truth: Table 3 has the six ordered pairs of distinct topologies among full, ring, tree,
+/// each switching at 30 s with robot 1 held still over (29.5, 30.5); nothing else is a preset.
+#[test]
+fn the_switch_presets_are_table_3s_six_pairs() {
+    let kinds = ["full", "ring", "tree"];
+    for a in kinds {
+        for b in kinds {
+            let name = format!("set3-{a}-{b}");
+            let Some(f) = preset(&name) else {
+                assert_eq!(a, b, "{name} missing");
+                continue;
+            };
+            assert_ne!(a, b, "{name} should not exist");
+            let e = f.validate().unwrap();
+            let seg = &e.schedule.segments;
+            assert_eq!(seg.len(), 2, "{name}");
+            assert_eq!((seg[0].start_s, seg[1].start_s), (0.0, 30.0), "{name}");
+            assert_eq!(seg[0].topology, Topology::from_kind(a).unwrap(), "{name}");
+            assert_eq!(seg[1].topology, Topology::from_kind(b).unwrap(), "{name}");
+            let p = &e.perturbations;
+            assert_eq!(p.len(), 1);
+            assert_eq!(
+                (p[0].robot, p[0].start_s, p[0].end_s),
+                (0, 29.5, 30.5),
+                "{name}"
+            );
+        }
+    }
+    for bad in [
+        "set3-full-star",
+        "set3-mesh-ring",
+        "set3-full",
+        "set3-",
+        "set6",
+        "Set1",
+    ] {
+        assert!(preset(bad).is_none(), "{bad}");
+    }
+    // set3 itself: Table 2's tree -> ring -> full
+    let e = preset("set3").unwrap().validate().unwrap();
+    let kinds: Vec<_> = e
+        .schedule
+        .segments
+        .iter()
+        .map(|s| (s.start_s, s.topology.name()))
+        .collect();
+    assert_eq!(kinds, [(0.0, "tree"), (20.94, "ring"), (41.88, "full")]);
+}
+
+/// Truth: `trajectory.slots` needs one angle per robot: n are taken as given, n - 1 are
+/// refused by key, extra ones are ignored.
+#[test]
+fn slots_need_one_angle_per_robot() {
+    let mut f = preset("set1").unwrap();
+    let n = f.agents;
+    f.trajectory.slots = Some(vec![0.1, 0.2, 0.3, 0.4]);
+    let e = f.validate().unwrap();
+    assert_eq!(e.reference.slots, [0.1, 0.2, 0.3, 0.4]);
+    f.trajectory.slots = Some(vec![0.1; n - 1]);
+    assert_eq!(f.validate().unwrap_err().key, "trajectory.slots");
+    f.trajectory.slots = Some(vec![0.5; n + 2]);
+    assert_eq!(f.validate().unwrap().reference.slots, vec![0.5; n]);
+}
+
+/// Truth: a DDR starts from heading and speed, a double integrator from velocity; giving one
+/// the other's start is refused by key, not ignored.
+#[test]
+fn each_plant_takes_its_own_start_state() {
+    let mut f = preset("set1").unwrap();
+    f.initial = vec![InitialFile {
+        position: vec![0.9, 0.0],
+        velocity: None,
+        heading: None,
+        speed: Some(0.05),
+    }];
+    let e = f.validate().unwrap();
+    assert_eq!(e.initial[0].speed, 0.05);
+    assert!((e.initial[0].velocity[0] - 0.05 * e.initial[0].heading.cos()).abs() < 1e-15);
+    f.plant = PlantKind::DoubleIntegrator;
+    assert_eq!(f.validate().unwrap_err().key, "initial[0].heading");
+    f.initial[0].speed = None;
+    f.initial[0].heading = Some(1.0);
+    assert_eq!(f.validate().unwrap_err().key, "initial[0].heading");
+    f.initial[0].heading = None;
+    f.initial[0].velocity = Some(vec![0.01, 0.02]);
+    let e = f.validate().unwrap();
+    assert_eq!(
+        (e.initial[0].velocity[0], e.initial[0].velocity[1]),
+        (0.01, 0.02)
+    );
+    f.plant = PlantKind::Ddr;
+    assert_eq!(f.validate().unwrap_err().key, "initial[0].velocity");
+}
