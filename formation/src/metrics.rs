@@ -186,4 +186,51 @@ mod tests {
         assert_eq!(at, Some(12.1));
         assert!((rt.unwrap() - 7.1).abs() < 1e-12);
     }
+
+    /// A series at `pre` for the 5 s before a perturbation at 5-6 s, then `after`.
+    fn series(pre: f64, after: f64) -> Vec<f64> {
+        (0..300)
+            .map(|k| {
+                if k < 50 {
+                    pre
+                } else if k < 60 {
+                    1.0
+                } else {
+                    after
+                }
+            })
+            .collect()
+    }
+
+    /// Truth: the rule's threshold is max(2 x the pre-perturbation mean, 1 mm), exactly: just
+    /// below it is calm at once (recovered at the end of the perturbation), just above it is
+    /// never calm.
+    #[test]
+    fn recovery_threshold_is_twice_the_calm_mean_with_a_1_mm_floor() {
+        let r = |pre, after| recovery(&series(pre, after), 10.0, 5.0, 6.0);
+        assert_eq!(r(0.004, 0.0079), (Some(1.0), Some(6.0)));
+        assert_eq!(r(0.004, 0.0081), (None, None), "never recovers");
+        // 2 x 0.1 mm is below the floor: the threshold is 1 mm
+        assert_eq!(r(0.0001, 0.00099), (Some(1.0), Some(6.0)));
+        assert_eq!(r(0.0001, 0.00101), (None, None));
+        // the mean of the 5 s before (one spike raises it: (49 x 0.004 + 0.2) / 50 = 0.00792,
+        // threshold 0.01584), not a typical value of them (0.004: threshold 0.008)
+        let mut s = series(0.004, 0.0081);
+        s[49] = 0.2;
+        assert_eq!(recovery(&s, 10.0, 5.0, 6.0), (Some(1.0), Some(6.0)));
+    }
+
+    /// Truth: calm means 2 s of samples below the threshold, both ends included (21 samples at
+    /// 10 Hz): a calm of 20 samples, then a blip, does not count; 21 do.
+    #[test]
+    fn recovery_needs_two_whole_seconds_of_calm() {
+        let mut s = series(0.004, 0.001);
+        s[80] = 1.0; // calm 60..=79: 20 samples
+        let (_, at) = recovery(&s, 10.0, 5.0, 6.0);
+        assert_eq!(at, Some(8.1));
+        let mut s = series(0.004, 0.001);
+        s[81] = 1.0; // calm 60..=80: 21 samples
+        let (_, at) = recovery(&s, 10.0, 5.0, 6.0);
+        assert_eq!(at, Some(6.0));
+    }
 }

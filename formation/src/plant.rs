@@ -198,7 +198,19 @@ mod tests {
     #[test]
     fn wheels_round_trip_and_limit() {
         let p = RobotParams::default();
+        // Truth, eq. 35 by hand with R = 0.05 m, L = 0.20 m (the full axle, not its half):
+        // w_r = (v + omega L / 2) / R = (0.2 + 0.05) / 0.05 = 5, w_l = (0.2 - 0.05) / 0.05 = 3.
         let (wl, wr) = wheel_speeds(0.2, 0.5, &p);
+        assert!(
+            (wl - 3.0).abs() < 1e-12 && (wr - 5.0).abs() < 1e-12,
+            "{wl} {wr}"
+        );
+        // and back: v = R (w_r + w_l) / 2 = 0.2, omega = R (w_r - w_l) / L = 0.5
+        let (v, w) = body_speeds(3.0, 5.0, &p);
+        assert!(
+            (v - 0.2).abs() < 1e-15 && (w - 0.5).abs() < 1e-15,
+            "{v} {w}"
+        );
         let (v, w) = body_speeds(wl, wr, &p);
         assert!((v - 0.2).abs() < 1e-15 && (w - 0.5).abs() < 1e-15);
         let (l, r, sat) = limit_wheels(8.0, -1.0, &p);

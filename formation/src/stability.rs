@@ -193,10 +193,21 @@ mod tests {
 
     #[test]
     fn gershgorin_discs_are_tangent_to_the_imaginary_axis() {
+        // Truth: -L of the ring of 4 has -2 on its diagonal and two 1s off it in each row:
+        // every disc is centred at -2 with radius 2 (tangent at 0, not degenerate there).
         let l = laplacian(&Topology::Ring.adjacency(4));
         for d in gershgorin_discs_neg_laplacian(&l) {
-            assert_eq!(d.centre + d.radius, 0.0);
+            assert_eq!((d.centre, d.radius), (-2.0, 2.0));
         }
+        // a weighted directed graph: row i's disc is (-sum_j a_ij, sum_j a_ij)
+        let c = Topology::Custom(vec![
+            vec![0.0, 0.5, 0.0],
+            vec![0.0, 0.0, 2.0],
+            vec![1.0, 3.0, 0.0],
+        ]);
+        let discs = gershgorin_discs_neg_laplacian(&laplacian(&c.adjacency(3)));
+        let got: Vec<_> = discs.iter().map(|d| (d.centre, d.radius)).collect();
+        assert_eq!(got, [(-0.5, 0.5), (-2.0, 2.0), (-4.0, 4.0)]);
     }
 
     /// Truth: with alpha > 0 and beta > 0 but no consensus, each e_i obeys

@@ -174,6 +174,37 @@ mod tests {
         assert_eq!(deg(Topology::Tree), vec![1.0, 2.0, 2.0, 2.0, 1.0]);
         assert_eq!(deg(Topology::Star), vec![4.0, 1.0, 1.0, 1.0, 1.0]);
         assert_eq!(deg(Topology::None), vec![0.0; 5]);
+        // Truth: the edges themselves, not only the degrees (a ring and a random 2-regular
+        // graph have the same ones): a_ij by hand for n = 4, robot 1 the star's centre,
+        // the tree the path 1-2-3-4.
+        let rows = |t: Topology| -> Vec<Vec<f64>> {
+            let a = t.adjacency(4);
+            (0..4)
+                .map(|i| (0..4).map(|j| a[(i, j)]).collect())
+                .collect()
+        };
+        let m = |r: [[u8; 4]; 4]| -> Vec<Vec<f64>> {
+            r.iter()
+                .map(|row| row.iter().map(|&x| x as f64).collect())
+                .collect()
+        };
+        assert_eq!(
+            rows(Topology::Ring),
+            m([[0, 1, 0, 1], [1, 0, 1, 0], [0, 1, 0, 1], [1, 0, 1, 0]])
+        );
+        assert_eq!(
+            rows(Topology::Tree),
+            m([[0, 1, 0, 0], [1, 0, 1, 0], [0, 1, 0, 1], [0, 0, 1, 0]])
+        );
+        assert_eq!(
+            rows(Topology::Star),
+            m([[0, 1, 1, 1], [1, 0, 0, 0], [1, 0, 0, 0], [1, 0, 0, 0]])
+        );
+        assert_eq!(
+            rows(Topology::Full),
+            m([[0, 1, 1, 1], [1, 0, 1, 1], [1, 1, 0, 1], [1, 1, 1, 0]])
+        );
+        assert_eq!(rows(Topology::None), m([[0; 4]; 4]));
         // Laplacian rows sum to zero (L 1 = 0) for any graph, directed included.
         let c = Topology::Custom(vec![
             vec![0.0, 0.5, 0.0],
