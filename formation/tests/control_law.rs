@@ -78,9 +78,10 @@ fn the_proposed_law_is_eq_3_plus_eq_4() {
     assert!((u[1] - want_y).abs() < 1e-15, "{} vs {want_y}", u[1]);
 }
 
-/// Eq. 43 with g_ir = 1: u_i = [sum_j a_ij (a_j - g0 (e_i - e_j) - g1 (v_i - v_j))
-///   + g_ir (dv_r - g0 e_i - g1 (v_i - v_r))] / (sum_j a_ij + g_ir), with a_j the
-/// neighbour's acceleration of the previous sample and v_r, dv_r the centre's motion.
+/// Eq. 43 with g_ir = 1:
+/// u_i = [sum_j a_ij (a_j - g0 (e_i - e_j) - g1 (v_i - v_j)) + g_ir (dv_r - g0 e_i - g1 (v_i -
+/// v_r))] / (sum_j a_ij + g_ir), with a_j the neighbour's acceleration of the previous sample
+/// and v_r, dv_r the centre's motion.
 #[test]
 fn rens_law_is_eq_43_with_the_previous_accelerations() {
     let p = plan(ControllerKind::Ren);
