@@ -48,9 +48,16 @@ fn malformed_messages_are_dropped_and_counted() {
     // The processes' doorbells: every injection wakes them, so they look at it at once.
     let (bells, _) = Doorbells::open(&dom).unwrap();
 
+    // The commands are forged for the sample the plant is collecting now (a command of
+    // another sample would be ignored anyway): robot 2's frames say which.
+    let now = svc.pose(2).unwrap().subscriber_builder().create().unwrap();
+    let mut k_now = 0u64;
     let t0 = Instant::now();
     let mut sent = 0;
     while t0.elapsed() < Duration::from_millis(1500) {
+        while let Some(p) = now.receive().unwrap() {
+            k_now = k_now.max(p.seq);
+        }
         // pose: wrong version; right run but NaN; robot number of another robot
         let mut p = zero_pose();
         p.robot = 1;
@@ -81,6 +88,7 @@ fn malformed_messages_are_dropped_and_counted() {
         c.robot = 1;
         c.run = run_id;
         c.kind = command_kind::NEW;
+        c.seq = k_now;
         c.wl = 1e9;
         cmds.send_copy(c).unwrap();
         c.wl = 0.0;
@@ -112,7 +120,22 @@ fn malformed_messages_are_dropped_and_counted() {
     assert!(sent > 100);
 
     let s = summary(&dir.path().join("m"));
+    assert!(k_now > 0, "the run was under way during the injection");
     let msgs = s["messages"].as_array().unwrap();
+    // Each count is bounded by what was sent a round: every agent 2 bad controls; those
+    // that listen to robot 2 (all but itself, full topology) 2 bad states; agent 1 also 3
+    // bad poses. The plant: 3 bad commands and a bad status. None is missed: at least one
+    // a round each.
+    let sent = sent as u64;
+    for (m, most) in msgs.iter().zip([7, 2, 4, 4]) {
+        let c = m["malformed_dropped"].as_u64().unwrap();
+        assert!(c >= sent && c <= most * sent, "{m}: {c} for {sent} rounds");
+    }
+    let plant = s["plant_malformed_dropped"].as_u64().unwrap();
+    assert!(
+        plant >= sent && plant <= 4 * sent,
+        "plant: {plant} for {sent} rounds"
+    );
     assert!(
         msgs[0]["malformed_dropped"].as_u64().unwrap() > 0,
         "agent 1 saw bad poses: {}",

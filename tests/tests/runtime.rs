@@ -421,12 +421,21 @@ fn a_killed_plant_is_an_error_and_the_recording_is_kept() {
         text(&o)
     );
     let s = summary(&dir.path().join("r"));
-    assert!(s["samples_recorded"].as_u64().unwrap() >= 10, "{s}");
+    let recorded = s["samples_recorded"].as_u64().unwrap() as usize;
+    assert!(recorded >= 10, "{s}");
+    // every recorded sample is in the CSV: a header and one row per robot
+    assert_eq!(rows(), 1 + 4 * recorded, "samples.csv against summary.json");
     assert!(eventually(Duration::from_secs(3), || pids_with(&format!(
         "--domain {d}"
     ))
     .is_empty()));
-    assert!(cleanup(&d), "left in /dev/shm: {:?}", shm_files(&d));
+    // the system itself leaves nothing (checked before the test's own clean-up)
+    assert!(
+        eventually(Duration::from_secs(3), || shm_files(&d).is_empty()),
+        "left in /dev/shm: {:?}",
+        shm_files(&d)
+    );
+    assert!(cleanup(&d));
 }
 
 /// An agent started by hand joins a running system; a second one for a robot that has one
@@ -543,8 +552,14 @@ fn supervisor_killed() {
         "{:?}",
         pids_with(&needle)
     );
-    // (the supervisor's files too: whoever leaves last cleans up after the dead)
-    assert!(cleanup(&d), "left in /dev/shm: {:?}", shm_files(&d));
+    // (the supervisor's files too: whoever leaves last cleans up after the dead; checked
+    // before the test's own clean-up)
+    assert!(
+        eventually(Duration::from_secs(3), || shm_files(&d).is_empty()),
+        "left in /dev/shm: {:?}",
+        shm_files(&d)
+    );
+    assert!(cleanup(&d));
     // The recording up to the kill is on disk.
     let csv = std::fs::read_to_string(dir.path().join("rt/samples.csv")).unwrap();
     assert!(csv.lines().count() > 4 * 10);
