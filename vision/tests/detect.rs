@@ -182,3 +182,30 @@ fn unknown_dictionary_is_an_error() {
     let e = Detector::new("DICT_9X9_7").err().expect("an error");
     assert!(e.to_string().contains("DICT_9X9_7"));
 }
+
+/// Truth by hand, independent of the corner function `render` uses: with the identity map
+/// (pixels are floor metres), a 0.1 m marker mounted 0.02 m ahead of and 0.01 m left of the
+/// axle's centre of a robot at (1, 2): its corners, in ArUco's order (the marker's top-left,
+/// top-right, bottom-right, bottom-left, its x axis pointing right and y axis up), written
+/// out below for heading 0 and heading 90 deg.
+#[test]
+fn pose_from_hand_written_corners() {
+    let id: H3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let m = MarkerMount {
+        id: 1,
+        side_m: 0.1,
+        offset: (0.02, 0.01),
+    };
+    // heading 0: marker centre (1.02, 2.01)
+    let east = [(0.97, 2.06), (1.07, 2.06), (1.07, 1.96), (0.97, 1.96)];
+    // heading 90 deg: marker centre (0.99, 2.02), its x axis along +y
+    let north = [(0.94, 1.97), (0.94, 2.07), (1.04, 2.07), (1.04, 1.97)];
+    for (corners, theta) in [(east, 0.0), (north, std::f64::consts::FRAC_PI_2)] {
+        let p = pose_from_corners(&id, &corners, &m);
+        assert!(
+            (p.x - 1.0).abs() < 1e-12 && (p.y - 2.0).abs() < 1e-12,
+            "{p:?}"
+        );
+        assert!(wrap(p.theta - theta).abs() < 1e-12, "{p:?} vs {theta}");
+    }
+}
