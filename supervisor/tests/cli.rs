@@ -538,6 +538,19 @@ fn sweep_cancelled_with_sigint_prints_the_best_so_far() {
     assert!(out.contains("best: alpha"), "{out}");
     let csv = std::fs::read_to_string(dir.path().join("sw/sweep.csv")).unwrap();
     assert!(csv.lines().count() > 1);
+    // Truth: the printed best is the best row the file holds (rank 1), to the printed digits.
+    let row: Vec<f64> = csv
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .map(|x| x.parse().unwrap())
+        .collect();
+    let printed = format!(
+        "best: alpha = {:.4}, beta = {:.4}, gamma = {:.4}, delta = {:.4}: summed error norm {:.6} m",
+        row[1], row[2], row[3], row[4], row[5]
+    );
+    assert!(out.contains(&printed), "{printed} not in: {out}");
 }
 
 /// Truth: the contract of `--json` (stdout parses as one JSON document, nothing else) and of

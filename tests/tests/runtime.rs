@@ -238,7 +238,12 @@ fn topology_switch_by_ctl_applies_at_the_assigned_sample() {
         ],
         dir.path(),
     );
-    std::thread::sleep(Duration::from_millis(1500));
+    // once the system is up and recording (not after a guessed time)
+    assert!(all_up(&d, 4));
+    let csv = dir.path().join("r/samples.csv");
+    assert!(eventually(Duration::from_secs(20), || {
+        std::fs::read_to_string(&csv).is_ok_and(|t| t.lines().count() > 4 * 30)
+    }));
     let o = supervisor(&["ctl", "--domain", &d, "topology", "ring"], dir.path());
     if !o.status.success() {
         let r = run.wait_with_output().unwrap();
@@ -522,7 +527,12 @@ fn supervisor_killed() {
         ],
         dir.path(),
     );
-    std::thread::sleep(Duration::from_millis(1500));
+    // once the system is up and recording (not after a guessed time)
+    assert!(all_up(&d, 4));
+    let csv = dir.path().join("rt/samples.csv");
+    assert!(eventually(Duration::from_secs(20), || {
+        std::fs::read_to_string(&csv).is_ok_and(|t| t.lines().count() > 4 * 10)
+    }));
     sigkill(run.id());
     let mut run = run;
     let _ = run.wait();

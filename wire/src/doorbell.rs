@@ -391,7 +391,13 @@ mod tests {
             w.store(true, SeqCst);
             (rang, t0.elapsed())
         });
-        std::thread::sleep(Duration::from_millis(50));
+        // (the waiter is asleep in the futex before the rings, or the test proves nothing)
+        let waiting = |who| bells.slot(who).waiting.load(SeqCst) > 0;
+        let t_wait = Instant::now();
+        while !waiting(Who::Plant) && t_wait.elapsed() < Duration::from_secs(5) {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        assert!(waiting(Who::Plant), "the waiter never waited");
         bells.ring(Who::Plant);
         bells.ring(Who::Plant);
         std::thread::sleep(Duration::from_millis(150));
