@@ -745,3 +745,44 @@ fn round4(x: f64) -> String {
         format!("{s}.0")
     }
 }
+
+/// Truth: README's table of the paper's experiments is what the code computes: each row's
+/// command, run with the camera model (`--noise paper`) and with a perfect camera (`--noise
+/// off`), gives the mean error norm (eq. 39) printed there, to the digits printed. A change
+/// that moves a figure fails here until README says the new one.
+#[test]
+fn the_readme_results_table_is_what_the_code_computes() {
+    let dir = tempfile::tempdir().unwrap();
+    let readme =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../README.md"))
+            .unwrap();
+    let mut checked = 0;
+    for line in readme.lines().filter(|l| l.starts_with("| set ")) {
+        let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+        let Some(cmd) = cells[2]
+            .strip_prefix("`supervisor simulate ")
+            .and_then(|c| c.strip_suffix('`'))
+        else {
+            continue;
+        };
+        for (cell, noise) in [(cells[4], "paper"), (cells[5], "off")] {
+            let Some(figure) = cell.strip_suffix(" mm") else {
+                continue; // (the rows whose figures are per segment or recovery times)
+            };
+            let decimals = figure.split('.').nth(1).map_or(0, str::len);
+            let mut args: Vec<&str> = vec!["simulate"];
+            args.extend(cmd.split_whitespace());
+            args.extend(["--noise", noise, "--json", "--out", "t"]);
+            let o = supervisor(&args, dir.path());
+            assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+            let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+            let mm = v["mean_error_norm_m"].as_f64().unwrap() * 1e3;
+            assert_eq!(format!("{mm:.decimals$}"), figure, "{args:?}");
+            checked += 1;
+        }
+    }
+    assert_eq!(
+        checked, 20,
+        "the table's 10 rows with figures, two columns each"
+    );
+}
