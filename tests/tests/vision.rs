@@ -41,9 +41,23 @@ fn set1_through_the_synthetic_camera_stays_within_2_mm() {
         v["mean_error_norm_m"].as_f64().unwrap(),
         s["mean_error_norm_m"].as_f64().unwrap(),
     );
+    // Bounds at 1.5x what this camera measures (a regression of 2x fails): the camera adds
+    // 0.33 mm to the mean error norm of perfect poses, and its steady state (the last 10 s)
+    // is 0.65 mm where perfect poses give 85 nm.
     assert!(
-        (ev - es).abs() < 2e-3,
+        (ev - es).abs() < 0.5e-3,
         "through the camera {ev} m vs plant poses {es} m"
+    );
+    let last10 = |x: &serde_json::Value| {
+        x["segments"][0]["last10s_mean_error_norm_m"]
+            .as_f64()
+            .unwrap()
+    };
+    assert!(last10(&s) < 1e-6, "perfect poses: {}", last10(&s));
+    assert!(
+        last10(&v) < 1.0e-3,
+        "steady state through the camera: {} m",
+        last10(&v)
     );
     assert_eq!(v["samples_recorded"], 1885);
     for m in v["messages"].as_array().unwrap() {
@@ -55,8 +69,9 @@ fn set1_through_the_synthetic_camera_stays_within_2_mm() {
     assert_eq!(unseen, 0, "{unseen} robot-samples without a detection");
     // The recording has the camera's pose error against the ground truth it rendered.
     let cam = &v["vision"];
-    assert!(cam["position_rms_m"].as_f64().unwrap() < 1.5e-3, "{cam}");
-    assert!(cam["heading_rms_deg"].as_f64().unwrap() < 0.5, "{cam}");
+    // (measured: 0.23 mm, 0.30 deg)
+    assert!(cam["position_rms_m"].as_f64().unwrap() < 0.35e-3, "{cam}");
+    assert!(cam["heading_rms_deg"].as_f64().unwrap() < 0.45, "{cam}");
     assert_eq!(cam["missed"], 0);
     assert_eq!(cam["found"], 4 * 1885);
     assert!(shm_files(&d).is_empty());
