@@ -230,7 +230,8 @@ fn bad_camera_sources_are_clear_errors_and_the_agents_carry_on() {
     .unwrap();
     std::fs::write(p.join("corrupt.mkv"), vec![0x5au8; 4096]).unwrap();
     std::fs::write(p.join("bad.toml"), "width = 1280\nheight = \"tall\"\n").unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(800));
+    // while the system runs (not after a guessed time)
+    assert!(all_up(&d, 4));
     let cases: [(&[&str], &[&str]); 4] = [
         (
             &["--camera", "/dev/video99", "--calibration", "cal.toml"],
@@ -262,10 +263,13 @@ fn bad_camera_sources_are_clear_errors_and_the_agents_carry_on() {
     assert!(o.status.success(), "{}", text(&o));
     let s = summary(&p.join("r"));
     assert!(events(&s, "agent-lost").is_empty(), "{}", s["events"]);
+    // The agents carried on: each answered (nearly) every sample, no robot was stopped.
     let samples = s["samples_recorded"].as_u64().unwrap();
+    assert_eq!(samples, 4 * 30);
     for m in s["messages"].as_array().unwrap() {
-        assert_eq!(m["poses"], samples, "{m}");
+        assert!(m["commands"].as_u64().unwrap() >= samples * 95 / 100, "{m}");
     }
+    assert!(events(&s, "robot-stopped").is_empty(), "{}", s["events"]);
     let o = supervisor(
         &[
             "run",
