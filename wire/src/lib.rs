@@ -959,23 +959,29 @@ fn remove_node_dirs_of(dir: &std::path::Path, prefix: &str) {
                     .is_some_and(|(h, _)| h.len() == 40 && h.bytes().all(|b| b.is_ascii_hexdigit()))
         })
     };
+    // (age by the files inside: removing a file, as the clean-up of a dead node just did,
+    // freshens its folder's own time)
+    let old = |p: &std::path::Path| {
+        std::fs::metadata(p)
+            .and_then(|m| m.modified())
+            .is_ok_and(|t| {
+                t.elapsed()
+                    .is_ok_and(|a| a > std::time::Duration::from_secs(1))
+            })
+    };
     for e in entries.flatten() {
         let path = e.path();
-        let old = e.metadata().and_then(|m| m.modified()).is_ok_and(|t| {
-            t.elapsed()
-                .is_ok_and(|a| a > std::time::Duration::from_secs(1))
-        });
-        if !old || !path.is_dir() {
+        if !path.is_dir() {
             continue;
         }
-        let names: Vec<String> = std::fs::read_dir(&path)
+        let files: Vec<(String, std::path::PathBuf)> = std::fs::read_dir(&path)
             .map(|r| {
                 r.flatten()
-                    .map(|f| f.file_name().to_string_lossy().into_owned())
+                    .map(|f| (f.file_name().to_string_lossy().into_owned(), f.path()))
                     .collect()
             })
             .unwrap_or_default();
-        if !names.is_empty() && names.iter().all(|n| ours(n)) {
+        if !files.is_empty() && files.iter().all(|(n, p)| ours(n) && old(p)) {
             let _ = std::fs::remove_dir_all(&path);
         }
     }
