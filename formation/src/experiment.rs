@@ -29,7 +29,8 @@ pub enum ControllerKind {
     Proposed,
     /// Tracking only (eq. 3): gamma = delta = 0 whatever the file says.
     Tracking,
-    /// Ren's second-order model-reference consensus (eq. 43; SPEC.md section 1).
+    /// Ren's second-order model-reference consensus (eq. 43, with the paper's gaps settled as
+    /// `sim::control_law` says).
     Ren,
 }
 
@@ -703,7 +704,7 @@ impl ExperimentFile {
 }
 
 // ---------------------------------------------------------------------------------------
-// The paper's experiments (SPEC.md section 2)
+// The paper's experiments (sets 1-5 of its section 5)
 
 /// Names of the built-in presets, with what each reproduces.
 pub const PRESETS: &[(&str, &str)] = &[
@@ -741,8 +742,8 @@ pub const PRESETS: &[(&str, &str)] = &[
 ];
 
 fn set1_file() -> ExperimentFile {
-    // Start offsets from the slots: the same as ../shared/peers/sweep_numpy.py, so that its
-    // gain search and ours simulate the same runs.
+    // Start offsets from the slots: the same as the numpy peer's (bench/peers/sweep_numpy.py),
+    // so that its gain search and ours simulate the same runs.
     let off = [[0.06, -0.02], [0.01, 0.04], [-0.03, -0.05], [0.02, 0.03]];
     let traj = TrajectoryFile {
         centre: None,

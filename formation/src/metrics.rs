@@ -1,4 +1,4 @@
-//! The figures the paper reports, computed from a recorded run (SPEC.md section 2).
+//! The figures the paper reports (its section 5), computed from a recorded run.
 //! All of them use the true positions (the simulator knows them; the paper's camera was its
 //! truth) against the reference at the sample's time.
 

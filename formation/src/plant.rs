@@ -4,7 +4,8 @@
 
 use crate::lane::{sinc, Lane};
 
-/// Physical parameters of one DDR. The paper does not give them (SPEC.md section 1).
+/// Physical parameters of one DDR. The paper gives only the wheel limit (6.9 rad/s); the
+/// defaults R = 0.05 m and L = 0.20 m are a choice (ARCHITECTURE.md's table).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotParams {
@@ -50,7 +51,7 @@ impl Default for RobotParams {
     }
 }
 
-/// Eq. 34 (the paper's (31)-(33) carry sign typos; SPEC.md section 1): the acceleration
+/// Eq. 34 (the paper's (31)-(33) carry sign typos, settled here): the acceleration
 /// along the heading and the turn rate that realise the planar acceleration (ux, uy):
 /// a = ux cos th + uy sin th, omega = (uy cos th - ux sin th) / v, with v guarded by v_min.
 #[inline(always)]

@@ -15,7 +15,7 @@ pub struct Desired {
     pub pos: Vector,
     /// zeta_iD (eq. 37)
     pub vel: Vector,
-    /// dzeta_iD, the derivative of eq. 37 (the paper omits it; SPEC.md section 1)
+    /// dzeta_iD, the derivative of eq. 37 (the paper omits it)
     pub acc: Vector,
 }
 
@@ -207,7 +207,7 @@ impl Reference {
 
     /// Agent i's (0-based) desired position, velocity, acceleration at time t.
     ///
-    /// With a = theta + phi_i, u = [cos a, sin a], n = [-sin a, cos a] (SPEC.md section 1):
+    /// With a = theta + phi_i, u = [cos a, sin a], n = [-sin a, cos a]:
     /// xi_iD = c + r u (eq. 36); zeta_iD = dc + dr u + r dtheta n (eq. 37);
     /// dzeta_iD = ddc + (ddr - r dtheta^2) u + (2 dr dtheta + r ddtheta) n.
     pub fn desired(&self, i: usize, t: f64) -> Desired {

@@ -314,7 +314,7 @@ where
             }
         }
         ControllerKind::Ren => {
-            // eq. 43 as in SPEC.md: with xi_iD = c + delta_i, (q_i - delta_i) - q_r = e_i and
+            // eq. 43 written in the errors: with xi_iD = c + delta_i, (q_i - delta_i) - q_r = e_i and
             // (q_i - delta_i) - (q_j - delta_j) = e_i - e_j. a_j is neighbour j's acceleration
             // of the previous sample (the latest it can have broadcast).
             let ren = plan.ren;

@@ -11,7 +11,7 @@ pub enum Topology {
     /// Undirected cycle 1-2-...-n-1.
     Ring,
     /// Undirected path 1-2-...-n: the default spanning tree (the paper's Figure 7 is not in
-    /// the text; SPEC.md section 2).
+    /// the text).
     Tree,
     /// Undirected star with robot 1 at the hub.
     Star,
