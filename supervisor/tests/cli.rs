@@ -664,10 +664,10 @@ fn a_best_gain_on_the_edge_of_the_grid_is_warned_about() {
     let grid = [0.01 + 0.19 / 3.0, 0.01 + 2.0 * 0.19 / 3.0];
     let top = best.iter().filter(|&&g| (g - grid[1]).abs() < 1e-6).count();
     let warned = stderr(&o).matches("is the largest value searched").count();
+    // (on this low grid the best gains are its top values: the case is not vacuous)
+    assert!(top > 0, "{best:?}");
     assert_eq!(warned, top, "{best:?}: {}", stderr(&o));
-    if top > 0 {
-        assert!(stderr(&o).contains("--range"), "{}", stderr(&o));
-    }
+    assert!(stderr(&o).contains("--range"), "{}", stderr(&o));
 }
 
 /// Truth: the shipped example experiment validates and runs as the README says, and its
