@@ -1,4 +1,4 @@
-//! With a live camera (`PlanWire::camera_poses`) there is nothing to simulate: the robots are
+//! With a live camera (`PoseSource::Camera`) there is nothing to simulate: the robots are
 //! real and `vision` publishes what the camera measured. `plant-sim` is then the robots' side
 //! of the wire: per camera frame it collects the live agents' commands (within the deadline),
 //! holds each robot's command in force, stops a robot whose agent has been silent for more
@@ -6,11 +6,14 @@
 //! measured pose (the only truth there is) with the command. The lab's link to the robots
 //! reads the commands from `fm/commands`, or takes this module's place.
 
+use crate::robot::{Robot, SILENCE_S};
 use crate::side::Side;
-use crate::{Robot, SILENCE_S};
 use formation::sim::Plan;
 use std::time::{Duration, Instant};
-use wire::*;
+use wire::{
+    gate, now_ns, termination_requested, Domain, Doorbells, Error, Ipc, OrWire, PlanWire, PoseV1,
+    Services, Who,
+};
 
 type Node = iceoryx2::node::Node<Ipc>;
 
@@ -20,7 +23,7 @@ pub fn run(
     pw: &PlanWire,
     plan: &Plan,
     svc: &Services<'_>,
-) -> Result<(), Err> {
+) -> Result<(), Error> {
     let (n, run) = (plan.n, pw.run);
     let poses: Vec<_> = (1..=n)
         .map(|i| svc.pose(i)?.subscriber_builder().create().or_wire("pose"))
@@ -42,7 +45,7 @@ pub fn run(
     let mut gate = gate::FrameGate::new(Duration::from_secs_f64(plan.dt));
     let mut last_ready = Instant::now();
     while done < plan.samples as u64 {
-        if node.wait(Duration::ZERO).is_err() || side.stop {
+        if termination_requested() || side.stop {
             break;
         }
         if side.drain(&mut robots, seq.map(|k| k as usize)) {

@@ -2,13 +2,21 @@
 //! run it: the ports, the start-up wait for every agent, control and status, and the
 //! collection of one sample's commands.
 
-use crate::{drain_control, drain_status, Answer, Loop, Robot, STARTUP};
+use crate::robot::{Answer, Loop, Robot};
 use formation::sim::Plan;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::BackpressureStrategy;
 use std::time::{Duration, Instant};
-use wire::*;
+
+use wire::{
+    command_kind, control_op, cpu_ns, now_ns, status_kind, termination_requested, topology_control,
+    zero_status, Bell, CommandV2, Control, ControlReader, ControlV1, Doorbells, Error, Ipc, OrWire,
+    PlanWire, PoseSource, RecordV2, Services, StatusV2, Who, WIRE_VERSION,
+};
+
+/// How long to wait at start for every agent's hello, and for a restarting agent.
+const STARTUP: Duration = Duration::from_secs(20);
 
 pub struct Side {
     pub run: u64,
@@ -19,7 +27,7 @@ pub struct Side {
     status_pub: Publisher<Ipc, StatusV2, ()>,
     status_sub: Subscriber<Ipc, StatusV2, ()>,
     pub record: Publisher<Ipc, RecordV2, ()>,
-    control_sub: Subscriber<Ipc, ControlV1, ()>,
+    control: ControlReader,
     control_pub: Publisher<Ipc, ControlV1, ()>,
     /// the plant's bell (commands, status, control), and everyone's
     pub wake: Bell,
@@ -52,7 +60,7 @@ impl Side {
         bells: &Doorbells,
         pw: &PlanWire,
         n: usize,
-    ) -> Result<Side, Err> {
+    ) -> Result<Side, Error> {
         let status = svc.status()?;
         let control = svc.control()?;
         Ok(Side {
@@ -76,12 +84,16 @@ impl Side {
                 })
                 .create()
                 .or_wire("record")?,
-            control_sub: control.subscriber_builder().create().or_wire("control")?,
+            control: ControlReader {
+                sub: control.subscriber_builder().create().or_wire("control")?,
+                run: pw.run,
+                n,
+            },
             control_pub: control.publisher_builder().create().or_wire("control")?,
             wake: bells.bell(Who::Plant),
             bells: bells.clone(),
             malformed: 0,
-            vision_ready: !pw.vision_poses,
+            vision_ready: pw.poses != PoseSource::Vision,
             stop: false,
         })
     }
@@ -103,25 +115,59 @@ impl Side {
     /// Status and control so far; true when asked to stop. `k`: the sample a topology
     /// request gets assigned from (two on).
     pub fn drain(&mut self, robots: &mut [Robot], k: Option<usize>) -> bool {
+        self.drain_status(robots);
+        self.drain_control(robots, k);
+        self.stop
+    }
+
+    /// Hellos and status: who is up (an agent with a new pid is a new incarnation), and who
+    /// speaks again after it was given up on.
+    fn drain_status(&mut self, robots: &mut [Robot]) {
         let (run, n) = (self.run, self.n);
-        drain_status(
-            &self.status_sub,
-            run,
-            n,
-            robots,
-            &mut self.malformed,
-            &mut self.vision_ready,
-        );
-        drain_control(
-            &self.control_sub,
-            run,
-            n,
-            robots,
-            &mut self.stop,
-            k,
-            &self.control_pub,
-            &self.bells,
-        )
+        while let Ok(Some(s)) = self.status_sub.receive() {
+            let st = *s;
+            if st.version != WIRE_VERSION || st.run != run {
+                self.malformed += 1;
+                continue;
+            }
+            if st.kind == status_kind::VISION {
+                self.vision_ready = true;
+            }
+            if st.kind == status_kind::AGENT && st.robot >= 1 && st.robot as usize <= n {
+                let r = &mut robots[st.robot as usize - 1];
+                r.hello = true;
+                if r.agent_pid.is_some_and(|p| p != st.pid) {
+                    r.reincarnated = true;
+                }
+                r.agent_pid = Some(st.pid);
+                if st.exiting == 0 && !r.live && r.last_heard.is_some() {
+                    r.live = true;
+                }
+            }
+        }
+    }
+
+    /// Control: a stop, an agent being (re)started; as the pose source, the plant sequences
+    /// topology requests: it assigns each a sample and republishes it as the switch.
+    fn drain_control(&mut self, robots: &mut [Robot], k: Option<usize>) {
+        while let Ok(Some(c)) = self.control.next() {
+            match c {
+                Ok(Control::Stop) => self.stop = true,
+                Ok(Control::Expect { robot }) => robots[robot - 1].expect(),
+                Ok(Control::TopologyRequest { request, topology }) => {
+                    let mut a = topology_control(&topology, self.n);
+                    a.op = control_op::TOPOLOGY;
+                    a.run = self.run;
+                    a.request = request;
+                    // Two samples ahead: every agent learns of it with this sample's frame
+                    // and subscribes to its new neighbours a sample before it needs them.
+                    a.from_seq = k.map_or(0, |k| k as u64 + 2);
+                    let _ = self.control_pub.send_copy(a);
+                    self.bells.ring_all_agents(self.n);
+                }
+                Ok(_) | Err(_) => {}
+            }
+        }
     }
 
     /// Start-up: every agent says hello once it is subscribed (and the synthetic camera,
@@ -155,7 +201,7 @@ impl Side {
         seen: bool,
         a: &Answers,
         late: u32,
-    ) -> Result<(), Err> {
+    ) -> Result<(), Error> {
         let rec = robot.record(
             plan,
             k,
@@ -191,7 +237,7 @@ impl Side {
         t_pub: u64,
         give_up: impl Fn() -> bool,
         offer_again: impl Fn(usize),
-    ) -> Result<Answers, Err> {
+    ) -> Result<Answers, Error> {
         let (run, n) = (self.run, self.n);
         let mut a = Answers {
             answered: vec![false; n],

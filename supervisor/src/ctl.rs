@@ -6,7 +6,10 @@ use clap::Subcommand;
 use formation::topology::Topology;
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
-use wire::*;
+use wire::{
+    control_op, now_ns, remove_domain_leftovers, status_kind, topology_control, zero_control,
+    Domain, Doorbells, Error, Existing, Ipc, OrWire, StatusV2, Who, WIRE_VERSION,
+};
 
 #[derive(Subcommand, Debug, Clone)]
 pub enum CtlCommand {
@@ -27,7 +30,7 @@ pub enum CtlCommand {
 fn statuses(
     node: &iceoryx2::node::Node<Ipc>,
     wait: Duration,
-) -> Result<BTreeMap<(u32, u32), StatusV2>, Err> {
+) -> Result<BTreeMap<(u32, u32), StatusV2>, Error> {
     let ex = Existing { node };
     let mut seen: BTreeMap<(u32, u32), StatusV2> = BTreeMap::new();
     let Some(status) = ex.status()? else {

@@ -124,7 +124,7 @@ pub fn run(args: &RtBenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         restart_policy: RestartPolicy::Never,
         deadline_ms: None,
         warm_up_us: args.warm_up_us,
-        poses: run::PoseSource::Plant,
+        poses: run::Poses::Plant,
         camera_lens: false,
         record_frames: None,
         replay: None,

@@ -18,7 +18,11 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-use wire::*;
+use wire::{
+    alive_nodes, claim, control_op, control_topology, record_flag, remove_domain_leftovers, role,
+    status_kind, termination_requested, zero_control, ControlV1, Domain, Doorbells, Ipc, OrWire,
+    PlanWire, PoseSource, Services, StatusV2, Who, MAX_AGENTS, WIRE_VERSION,
+};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum RestartPolicy {
@@ -29,12 +33,23 @@ pub enum RestartPolicy {
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum PoseSource {
+pub enum Poses {
     Plant,
     VisionSynthetic,
     VisionReplay,
     /// a live camera, a video or an image sequence (`--camera`, `--video`, `--input`)
     Camera,
+}
+
+impl Poses {
+    /// Who publishes the poses, as the plan tells the processes.
+    pub fn source(self) -> PoseSource {
+        match self {
+            Poses::Plant => PoseSource::Plant,
+            Poses::VisionSynthetic | Poses::VisionReplay => PoseSource::Vision,
+            Poses::Camera => PoseSource::Camera,
+        }
+    }
 }
 
 #[derive(Args, Debug, Clone)]
@@ -73,7 +88,7 @@ pub struct RunArgs {
     /// it and detects the markers (the closed loop through real detection); `vision-replay`:
     /// the vision process detects the frames of a recorded run (--replay)
     #[arg(long, value_enum, default_value = "plant")]
-    pub poses: PoseSource,
+    pub poses: Poses,
     /// (vision-synthetic) see the floor through a typical webcam lens, tilted 2e-2/m
     #[arg(long)]
     pub camera_lens: bool,
@@ -144,13 +159,13 @@ fn check_pose_options(a: &RunArgs) -> Result<(), InputError> {
         .iter()
         .filter(|s| s.is_some())
         .count();
-    if (a.record_frames.is_some() || a.camera_lens) && a.poses != PoseSource::VisionSynthetic {
+    if (a.record_frames.is_some() || a.camera_lens) && a.poses != Poses::VisionSynthetic {
         return bad("--record-frames and --camera-lens are for --poses vision-synthetic");
     }
-    if a.replay.is_some() != (a.poses == PoseSource::VisionReplay) {
+    if a.replay.is_some() != (a.poses == Poses::VisionReplay) {
         return bad("--poses vision-replay takes --replay FRAMES (and only it does)");
     }
-    if a.poses == PoseSource::Camera {
+    if a.poses == Poses::Camera {
         if !a.realtime {
             return bad(
                 "--poses camera runs in real time (a camera does not wait): add --realtime",
@@ -165,6 +180,20 @@ fn check_pose_options(a: &RunArgs) -> Result<(), InputError> {
         return bad("--camera, --video, --input and --calibration are for --poses camera");
     }
     Ok(())
+}
+
+/// The warm-up an agent does before each frame in real time (`PlanWire::warm_up_us`).
+///
+/// A thread woken after a whole period asleep runs late and finds cold caches; one woken
+/// shortly before its frame does not. With many agents the warm-ups themselves cost more
+/// CPU than they save (README, Speed): 1 ms ahead for up to 16 agents, none above; none in
+/// lockstep, where nothing is timed.
+pub fn default_warm_up_us(n: usize, lockstep: bool) -> u64 {
+    if lockstep || n > 16 {
+        0
+    } else {
+        1000
+    }
 }
 
 /// The longest deadline a user may ask for, ms.
@@ -347,17 +376,13 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         .as_nanos() as u64)
         ^ ((std::process::id() as u64) << 40)
         | 1;
-    let camera_poses = args.poses == PoseSource::Camera;
-    let vision_poses = matches!(
-        args.poses,
-        PoseSource::VisionSynthetic | PoseSource::VisionReplay
-    );
+    let poses = args.poses.source();
     check_pose_options(args)?;
     check_pose_files(args)?;
     // the children's binaries, found before anything starts
     bin("plant-sim")?;
     bin("agent")?;
-    if vision_poses || camera_poses {
+    if poses != PoseSource::Plant {
         bin("vision")?;
     }
     let dir = args
@@ -397,8 +422,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         experiment_toml: formation::experiment::to_toml(&file),
         lockstep,
         deadline_us,
-        vision_poses,
-        camera_poses,
+        poses,
         warm_up_us: args
             .warm_up_us
             .unwrap_or_else(|| default_warm_up_us(exp.n, lockstep)),
@@ -479,7 +503,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
         v
     };
     let mut plant = Some(spawn("plant-sim", &common(&[]), &logs)?);
-    let mut vision = if vision_poses || camera_poses {
+    let mut vision = if poses != PoseSource::Plant {
         let mut a = vec![
             "run".to_string(),
             "--report".to_string(),
@@ -563,7 +587,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
     let now_t = |samples: &Vec<RobotSample<f64>>| sample_time(samples.len() / n, exp.rate_hz);
 
     loop {
-        if node.wait(Duration::ZERO).is_err() {
+        if termination_requested() {
             interrupted = true;
             break;
         }
@@ -777,7 +801,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             // The camera is the only pose source: without it the run cannot go on.
             if let Some(st) = v.child.try_wait()? {
                 vision = None;
-                if camera_poses && st.success() {
+                if poses == PoseSource::Camera && st.success() {
                     break; // the video or image sequence ended: so does the run
                 }
                 child_failed = Some(format!(
@@ -906,7 +930,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Box<dyn std::error::Error>> {
             eprintln!("{}", pace.summary());
         }
     }
-    if vision_poses || camera_poses {
+    if poses != PoseSource::Plant {
         // The camera's pose error against the ground truth it rendered (null with a live
         // camera: there is none), markers found and missed.
         let v = std::fs::read(dir.join("vision.json"))

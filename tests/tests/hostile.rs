@@ -6,7 +6,10 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 use system_tests::*;
-use wire::*;
+use wire::{
+    control_op, doorbell_path, topology_control, wait_for_plan, zero_control, zero_pose,
+    zero_record, Domain, Doorbells, Ipc, PlanWire, Services, Who,
+};
 
 /// Joins the domain as an injector once its run is up and a second of it is recorded (an
 /// agent takes its first frame as it comes: forging before it would be another test).

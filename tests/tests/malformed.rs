@@ -4,7 +4,10 @@
 
 use std::time::{Duration, Instant};
 use system_tests::*;
-use wire::*;
+use wire::{
+    command_kind, control_op, wait_for_plan, zero_command, zero_control, zero_pose, zero_state,
+    zero_status, Domain, Doorbells, Services, Who, WIRE_VERSION,
+};
 
 #[test]
 fn malformed_messages_are_dropped_and_counted() {

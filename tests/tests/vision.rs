@@ -329,7 +329,9 @@ fn bad_camera_sources_are_clear_errors_and_the_agents_carry_on() {
 #[test]
 fn a_free_running_image_sequence_publishes_what_vision_poses_measures() {
     use std::time::{Duration, Instant};
-    use wire::*;
+    use wire::{
+        status_kind, zero_status, Domain, Doorbells, PlanWire, PoseV1, Services, WIRE_VERSION,
+    };
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path();
@@ -363,8 +365,7 @@ fn a_free_running_image_sequence_publishes_what_vision_poses_measures() {
         experiment_toml: String::from_utf8(o.stdout).unwrap(),
         lockstep: false,
         deadline_us: 20_000,
-        vision_poses: false,
-        camera_poses: true,
+        poses: wire::PoseSource::Camera,
         warm_up_us: 0,
         expect: vec![],
         switches: vec![],

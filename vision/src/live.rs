@@ -23,7 +23,11 @@ use crate::{render, Detector, FloorCamera, FloorMap, Imperfections, MarkerMount,
 use iceoryx2::port::update_connections::UpdateConnections;
 use opencv::prelude::*;
 use std::time::{Duration, Instant};
-use wire::*;
+use wire::{
+    claim, role, status_kind, termination_requested, wait_for_plan, zero_pose, zero_status,
+    Control, ControlReader, Domain, Doorbells, Error, Ipc, OrWire, PoseSource, PoseV1, Services,
+    TruthV1, Who, WIRE_VERSION,
+};
 
 /// The mount of robot i's marker in the synthetic camera: id i (from 1), 0.10 m, 2 cm ahead
 /// of the wheel axis.
@@ -98,7 +102,7 @@ impl Measurer {
         map: FloorMap,
         mounts: Vec<(usize, MarkerMount)>,
         exp: &formation::experiment::Experiment,
-    ) -> Result<Measurer, Err> {
+    ) -> Result<Measurer, Error> {
         let n = exp.n;
         Ok(Measurer {
             det: Detector::new(dictionary)?,
@@ -118,7 +122,7 @@ impl Measurer {
     }
 
     /// One pose message per robot for sample `k` captured at `t` (unseen where no marker).
-    fn measure(&mut self, img: &Mat, k: u64, t: f64, run: u64) -> Result<Vec<PoseV1>, Err> {
+    fn measure(&mut self, img: &Mat, k: u64, t: f64, run: u64) -> Result<Vec<PoseV1>, Error> {
         let n = self.track.len();
         let dets = self.det.detect(img)?;
         let mut out = Vec::with_capacity(n);
@@ -155,7 +159,7 @@ impl Measurer {
 
 /// Runs the camera; with `report`, writes the pose error against ground truth there (JSON)
 /// when the run ends (in step with the plant only: free running has no truth).
-pub fn run(domain: &str, source: Source, report: Option<&std::path::Path>) -> Result<(), Err> {
+pub fn run(domain: &str, source: Source, report: Option<&std::path::Path>) -> Result<(), Error> {
     let mut errors = Errors::default();
     let r = run_loop(domain, source, &mut errors);
     if let Some(p) = report {
@@ -165,9 +169,8 @@ pub fn run(domain: &str, source: Source, report: Option<&std::path::Path>) -> Re
 }
 
 /// The ports every mode uses.
-struct Ports<'a> {
-    node: &'a iceoryx2::node::Node<Ipc>,
-    control: iceoryx2::port::subscriber::Subscriber<Ipc, ControlV1, ()>,
+struct Ports {
+    control: ControlReader,
     poses: Vec<iceoryx2::port::publisher::Publisher<Ipc, PoseV1, ()>>,
     bells: Doorbells,
     run: u64,
@@ -175,17 +178,14 @@ struct Ports<'a> {
     samples: u64,
 }
 
-impl Ports<'_> {
+impl Ports {
     /// Whether the system asked us to stop (or the node was told to end).
-    fn stopped(&self) -> Result<bool, Err> {
-        if self.node.wait(Duration::ZERO).is_err() {
+    fn stopped(&self) -> Result<bool, Error> {
+        if termination_requested() {
             return Ok(true);
         }
-        while let Some(c) = self.control.receive().or_wire("control")? {
-            if c.version == WIRE_VERSION
-                && c.op == control_op::STOP
-                && (c.run == self.run || c.run == 0)
-            {
+        while let Some(c) = self.control.next()? {
+            if c == Ok(Control::Stop) {
                 return Ok(true);
             }
         }
@@ -211,7 +211,7 @@ impl Ports<'_> {
     }
 }
 
-fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Err> {
+fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Error> {
     let domain = Domain::parse(domain)?;
     // One camera per domain (atomic, held for the process's life).
     let _claim = claim(&domain, role::CAMERA).map_err(|e| format!("{e}: one camera per domain"))?;
@@ -222,24 +222,27 @@ fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Err
     let exp = pw.experiment()?;
     let (n, run) = (exp.n, pw.run);
     let in_step = !matches!(source, Source::Live(..));
-    if in_step && !pw.vision_poses {
+    if in_step && pw.poses != PoseSource::Vision {
         return Err("the plan does not take the poses from a camera following the plant (run the supervisor with --poses vision-synthetic or vision-replay)".into());
     }
-    if !in_step && !pw.camera_poses {
+    if !in_step && pw.poses != PoseSource::Camera {
         return Err("the plan does not take the poses from a live camera (run the supervisor with --realtime --poses camera)".into());
     }
     let svc = Services::new(&node, n);
     let ports = Ports {
-        control: svc
-            .control()?
-            .subscriber_builder()
-            .create()
-            .or_wire("control")?,
+        control: ControlReader {
+            sub: svc
+                .control()?
+                .subscriber_builder()
+                .create()
+                .or_wire("control")?,
+            run,
+            n,
+        },
         poses: svc.pose_publishers()?,
         bells: Doorbells::open(&domain)?.0,
         run,
         samples: exp.samples as u64,
-        node: &node,
     };
     let mut measurer = match &source {
         Source::Synthetic { camera, .. } => Measurer::new(
@@ -294,12 +297,12 @@ fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Err
 
 /// Free running: every frame of the source is the next sample.
 fn free_run(
-    ports: &Ports<'_>,
+    ports: &Ports,
     mut cap: Capture,
     measurer: &mut Measurer,
     rate_hz: f64,
     errors: &mut Errors,
-) -> Result<(), Err> {
+) -> Result<(), Error> {
     let start = Instant::now();
     while !ports.stopped()? {
         let Some(f) = cap.next_frame()? else {
@@ -332,12 +335,12 @@ fn free_run(
 /// In step with the plant: per sample of ground truth, one frame measured and published.
 fn in_step_with_plant(
     svc: &Services<'_>,
-    ports: &Ports<'_>,
+    ports: &Ports,
     source: Source,
     measurer: &mut Measurer,
     errors: &mut Errors,
     n: usize,
-) -> Result<(), Err> {
+) -> Result<(), Error> {
     let run = ports.run;
     let truth = svc
         .truth()?
@@ -399,7 +402,7 @@ fn in_step_with_plant(
         Source::Replay(cap, _) => replay = Some((cap, 0u64)),
         Source::Live(..) => unreachable!("free running"),
     }
-    let result = (|| -> Result<(), Err> {
+    let result = (|| -> Result<(), Error> {
         let mut frame: Vec<Option<TruthV1>> = vec![None; n];
         let mut seq: Option<u64> = None;
         let mut listening = false;

@@ -1,0 +1,559 @@
+//! The payloads: fixed-size `#[repr(C)]` messages with explicit, versioned type names, their
+//! validation (one header check shared by all), and zero-valued constructors for building
+//! them field by field.
+
+use crate::{Vec4, MAX_AGENTS, WIRE_VERSION};
+use formation::reference::MAX_DIMS;
+use iceoryx2::prelude::*;
+
+/// A frame of the camera (or of the plant simulator standing in for it) for one robot.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("fm::PoseV1")]
+#[repr(C)]
+pub struct PoseV1 {
+    pub version: u32,
+    /// robot number, from 1
+    pub robot: u32,
+    pub run: u64,
+    /// the sample this frame serves (k)
+    pub seq: u64,
+    /// the sample at which it was captured (k - latency)
+    pub capture_seq: u64,
+    /// capture time, seconds: the agent's only clock
+    pub t: f64,
+    /// 0: the robot is not in this frame (dropped): the agent sends no new command
+    pub seen: u32,
+    pub _pad: u32,
+    pub pos: Vec4,
+    pub theta: f64,
+    /// encoder speed (plant-sim) or speed estimated from the track (vision)
+    pub speed: f64,
+    /// velocity (double integrator)
+    pub vel: Vec4,
+    /// the command the robot executes now (NaN when unknown, as from a camera): lets an agent
+    /// that (re)starts continue from it
+    pub hint_v_cmd: f64,
+    pub hint_u: Vec4,
+}
+
+/// What agent i tells its neighbours about sample `seq` (eq. 5, 6).
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("fm::StateV1")]
+#[repr(C)]
+pub struct StateV1 {
+    pub version: u32,
+    pub robot: u32,
+    pub run: u64,
+    pub seq: u64,
+    /// 0: no frame this sample; neighbours drop the link at once
+    pub valid: u32,
+    pub _pad: u32,
+    pub e: Vec4,
+    pub de: Vec4,
+    pub vm: Vec4,
+    /// the agent's last acceleration (Ren's a_j)
+    pub u_prev: Vec4,
+}
+
+/// Kinds of [`CommandV2`].
+pub mod command_kind {
+    /// a new command computed from the frame of `seq`
+    pub const NEW: u32 = 1;
+    /// no frame this sample: keep executing the previous command
+    pub const HOLD: u32 = 2;
+}
+
+/// Ground truth of robot i at the capture of sample `seq`, from the plant to a synthetic
+/// camera (`vision --synthetic`), which renders and measures it.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("fm::TruthV1")]
+#[repr(C)]
+pub struct TruthV1 {
+    pub version: u32,
+    pub robot: u32,
+    pub run: u64,
+    pub seq: u64,
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+}
+
+/// Agent i's wheel command for sample `seq`, echoing the pose's sequence number.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("fm::CommandV2")]
+#[repr(C)]
+pub struct CommandV2 {
+    pub version: u32,
+    pub robot: u32,
+    pub run: u64,
+    pub seq: u64,
+    pub kind: u32,
+    pub saturated: u32,
+    pub u: Vec4,
+    pub v_cmd: f64,
+    pub omega: f64,
+    pub wl: f64,
+    pub wr: f64,
+    /// how many neighbours' states were missing (deadline) for this sample
+    pub missing_neighbours: u32,
+    pub _pad: u32,
+    /// when the agent had this sample's frame, had sent its state, and sent this command
+    /// ([`now_ns`]: the machine's monotonic clock); for the latency figures only, never read
+    /// by the control
+    pub t_ns: [u64; 3],
+}
+
+/// Flags of [`RecordV2`].
+pub mod record_flag {
+    /// the robot's agent was silent too long: wheels at zero
+    pub const STOPPED: u32 = 1;
+    /// a command arrived again after the robot was stopped
+    pub const REJOINED: u32 = 2;
+    /// the robot was in this sample's frame
+    pub const SEEN: u32 = 4;
+    /// a new command (not a held one) is in force for this sample
+    pub const NEW_COMMAND: u32 = 8;
+    /// the robot's agent answered this sample (a new command or a hold)
+    pub const ANSWERED: u32 = 16;
+}
+
+/// The plant's ground-truth record of robot i at sample `seq` (what `samples.csv` holds).
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("fm::RecordV2")]
+#[repr(C)]
+pub struct RecordV2 {
+    pub version: u32,
+    pub robot: u32,
+    pub run: u64,
+    pub seq: u64,
+    pub flags: u32,
+    pub saturated: u32,
+    pub pos: Vec4,
+    pub vel: Vec4,
+    pub theta: f64,
+    pub v: f64,
+    pub err: Vec4,
+    pub derr: Vec4,
+    pub err_norm: f64,
+    pub u: Vec4,
+    pub omega: f64,
+    pub wl: f64,
+    pub wr: f64,
+    /// wall time from publishing this sample's poses to holding every live agent's command
+    pub loop_ns: u64,
+    /// live agents that missed the deadline of this sample
+    pub late_agents: u32,
+    /// malformed messages the plant dropped so far
+    pub malformed: u32,
+    /// neighbours whose state the agent missed for this sample (from its command)
+    pub missing_neighbours: u32,
+    pub _pad: u32,
+    /// wall time from publishing this sample's poses to the agent having its frame, having
+    /// sent its state, and having sent its command, ns (0: no answer); latency figures only
+    pub hop_ns: [u64; 3],
+}
+
+/// Who sends a [`StatusV2`].
+pub mod status_kind {
+    pub const AGENT: u32 = 1;
+    pub const PLANT: u32 = 2;
+    /// the synthetic camera, once it listens to the ground truth
+    pub const VISION: u32 = 3;
+}
+
+/// Periodic status of a process (and its final one, with `exiting = 1`).
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("fm::StatusV2")]
+#[repr(C)]
+pub struct StatusV2 {
+    pub version: u32,
+    pub kind: u32,
+    pub robot: u32,
+    pub exiting: u32,
+    pub run: u64,
+    pub seq: u64,
+    pub pid: u32,
+    /// number of robots in the system (so that a tool can learn n from any status)
+    pub agents: u32,
+    pub neighbours: u32,
+    /// samples with a neighbour missing, so far
+    pub samples_missing_neighbours: u64,
+    pub malformed: u64,
+    pub poses: u64,
+    pub commands: u64,
+    /// |e_i| of the last sample
+    pub error_norm: f64,
+    /// CPU time spent so far, ns
+    pub cpu_ns: u64,
+    /// (agents) where that CPU time went, summed over the samples, ns: [`phase`]
+    pub phase_cpu_ns: [u64; 4],
+    /// (agents) blocking waits that returned, so far: each one a wake-up by another process
+    /// or a timeout
+    pub wakes: u64,
+}
+
+/// The phases of an agent's sample, as [`StatusV2::phase_cpu_ns`] counts them.
+pub mod phase {
+    /// from the end of the last sample to holding this sample's pose (waiting, waking,
+    /// control, subscriptions)
+    pub const POSE: usize = 0;
+    /// own errors, state published, listeners notified
+    pub const STATE: usize = 1;
+    /// waiting for the neighbours' states
+    pub const NEIGHBOURS: usize = 2;
+    /// control law, dynamic extension, command published, plant notified
+    pub const COMMAND: usize = 3;
+}
+
+/// Operations of [`ControlV1`].
+pub mod control_op {
+    /// every process of the domain exits
+    pub const STOP: u32 = 1;
+    /// a topology request (from ctl): the pose source assigns it a sample
+    pub const TOPOLOGY_REQUEST: u32 = 2;
+    /// a topology switch in force from `from_seq` on (assigned by the pose source)
+    pub const TOPOLOGY: u32 = 3;
+    /// robot `robot`'s agent is being (re)started: the plant waits for it again
+    pub const EXPECT: u32 = 4;
+}
+
+/// A command to a running system.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("fm::ControlV1")]
+#[repr(C)]
+pub struct ControlV1 {
+    pub version: u32,
+    pub op: u32,
+    pub run: u64,
+    /// a unique id of the request (so a request and its assignment can be matched)
+    pub request: u64,
+    pub from_seq: u64,
+    /// EXPECT: the robot, from 1
+    pub robot: u32,
+    /// number of robots the adjacency below is for
+    pub n: u32,
+    /// topology kind (see [`topology_kind`]); `CUSTOM` uses `adjacency`
+    pub kind: u32,
+    pub adjacency: [[f64; MAX_AGENTS]; MAX_AGENTS],
+}
+
+/// An error decoding or validating something that came over the wire.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Malformed(pub String);
+
+impl std::fmt::Display for Malformed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Malformed {}
+
+fn finite(xs: &[f64]) -> bool {
+    xs.iter().all(|x| x.is_finite())
+}
+
+/// Checks shared by every message: version, run, robot number.
+fn check_header(
+    what: &str,
+    version: u32,
+    run: u64,
+    robot: u32,
+    expect_run: u64,
+    n: usize,
+) -> Result<(), Malformed> {
+    if version != WIRE_VERSION {
+        return Err(Malformed(format!(
+            "{what}: wire version {version} (expected {WIRE_VERSION})"
+        )));
+    }
+    if run != expect_run {
+        return Err(Malformed(format!(
+            "{what}: run {run} is not this run ({expect_run})"
+        )));
+    }
+    if robot < 1 || robot as usize > n {
+        return Err(Malformed(format!("{what}: robot {robot} outside 1..={n}")));
+    }
+    Ok(())
+}
+
+/// The most frames between a capture and its use (the experiment's `noise.latency_frames`
+/// is at most this).
+pub const MAX_LATENCY_FRAMES: u64 = 1000;
+
+/// A sample number from the wire: inside the plan's `samples` (it indexes the plan's tables).
+fn check_seq(what: &str, seq: u64, samples: u64) -> Result<(), Malformed> {
+    if seq >= samples {
+        return Err(Malformed(format!(
+            "{what}: sample {seq} is past the plan's {samples}"
+        )));
+    }
+    Ok(())
+}
+
+impl PoseV1 {
+    /// `samples`: the plan's number of samples (every sample number indexes its tables).
+    pub fn validate(&self, run: u64, n: usize, samples: u64) -> Result<(), Malformed> {
+        check_header("pose", self.version, self.run, self.robot, run, n)?;
+        check_seq("pose", self.seq, samples)?;
+        if self.capture_seq > self.seq
+            || self.seq - self.capture_seq > MAX_LATENCY_FRAMES
+            || self.seen > 1
+        {
+            return Err(Malformed(
+                "pose: captured after its use or too long before, or bad flag".into(),
+            ));
+        }
+        if self.seen == 1
+            && !(finite(&self.pos)
+                && finite(&self.vel)
+                && self.theta.is_finite()
+                && self.speed.is_finite()
+                && self.t.is_finite())
+        {
+            return Err(Malformed("pose: non-finite value".into()));
+        }
+        Ok(())
+    }
+}
+
+impl TruthV1 {
+    /// A ground truth a plant could have sent: of this run and plan, finite, on the floor
+    /// (within `formation::limits::MAX_DISTANCE_M` of the origin, where a camera can draw it).
+    pub fn validate(&self, run: u64, n: usize, samples: u64) -> Result<(), Malformed> {
+        check_header("truth", self.version, self.run, self.robot, run, n)?;
+        check_seq("truth", self.seq, samples)?;
+        let far = formation::limits::MAX_DISTANCE_M;
+        if !(self.x.abs() <= far && self.y.abs() <= far && self.theta.is_finite()) {
+            return Err(Malformed("truth: off the floor, or non-finite".into()));
+        }
+        Ok(())
+    }
+}
+
+impl StateV1 {
+    pub fn validate(&self, run: u64, n: usize, samples: u64) -> Result<(), Malformed> {
+        check_header("state", self.version, self.run, self.robot, run, n)?;
+        check_seq("state", self.seq, samples)?;
+        if self.valid > 1 {
+            return Err(Malformed("state: bad flag".into()));
+        }
+        if self.valid == 1
+            && !(finite(&self.e) && finite(&self.de) && finite(&self.vm) && finite(&self.u_prev))
+        {
+            return Err(Malformed("state: non-finite value".into()));
+        }
+        Ok(())
+    }
+}
+
+impl CommandV2 {
+    pub fn validate(&self, run: u64, n: usize, max_wheel_speed: f64) -> Result<(), Malformed> {
+        check_header("command", self.version, self.run, self.robot, run, n)?;
+        match self.kind {
+            command_kind::HOLD => Ok(()),
+            command_kind::NEW => {
+                if !(finite(&self.u) && finite(&[self.v_cmd, self.omega, self.wl, self.wr])) {
+                    return Err(Malformed("command: non-finite value".into()));
+                }
+                if self.wl.abs() > max_wheel_speed || self.wr.abs() > max_wheel_speed {
+                    return Err(Malformed(
+                        "command: wheel speed beyond the robot's limit".into(),
+                    ));
+                }
+                Ok(())
+            }
+            k => Err(Malformed(format!("command: unknown kind {k}"))),
+        }
+    }
+}
+
+/// A pose with every number zero, for building messages field by field.
+pub fn zero_pose() -> PoseV1 {
+    PoseV1 {
+        version: WIRE_VERSION,
+        robot: 0,
+        run: 0,
+        seq: 0,
+        capture_seq: 0,
+        t: 0.0,
+        seen: 0,
+        _pad: 0,
+        pos: [0.0; MAX_DIMS],
+        theta: 0.0,
+        speed: 0.0,
+        vel: [0.0; MAX_DIMS],
+        hint_v_cmd: f64::NAN,
+        hint_u: [f64::NAN; MAX_DIMS],
+    }
+}
+
+pub fn zero_state() -> StateV1 {
+    StateV1 {
+        version: WIRE_VERSION,
+        robot: 0,
+        run: 0,
+        seq: 0,
+        valid: 0,
+        _pad: 0,
+        e: [0.0; MAX_DIMS],
+        de: [0.0; MAX_DIMS],
+        vm: [0.0; MAX_DIMS],
+        u_prev: [0.0; MAX_DIMS],
+    }
+}
+
+/// A record with every number zero.
+pub fn zero_record() -> RecordV2 {
+    RecordV2 {
+        version: WIRE_VERSION,
+        robot: 0,
+        run: 0,
+        seq: 0,
+        flags: 0,
+        saturated: 0,
+        pos: [0.0; MAX_DIMS],
+        vel: [0.0; MAX_DIMS],
+        theta: 0.0,
+        v: 0.0,
+        err: [0.0; MAX_DIMS],
+        derr: [0.0; MAX_DIMS],
+        err_norm: 0.0,
+        u: [0.0; MAX_DIMS],
+        omega: 0.0,
+        wl: 0.0,
+        wr: 0.0,
+        loop_ns: 0,
+        late_agents: 0,
+        malformed: 0,
+        missing_neighbours: 0,
+        _pad: 0,
+        hop_ns: [0; 3],
+    }
+}
+
+pub fn zero_command() -> CommandV2 {
+    CommandV2 {
+        version: WIRE_VERSION,
+        robot: 0,
+        run: 0,
+        seq: 0,
+        kind: command_kind::HOLD,
+        saturated: 0,
+        u: [0.0; MAX_DIMS],
+        v_cmd: 0.0,
+        omega: 0.0,
+        wl: 0.0,
+        wr: 0.0,
+        missing_neighbours: 0,
+        _pad: 0,
+        t_ns: [0; 3],
+    }
+}
+
+pub fn zero_status() -> StatusV2 {
+    StatusV2 {
+        version: WIRE_VERSION,
+        kind: 0,
+        robot: 0,
+        exiting: 0,
+        run: 0,
+        seq: 0,
+        pid: std::process::id(),
+        agents: 0,
+        neighbours: 0,
+        samples_missing_neighbours: 0,
+        malformed: 0,
+        poses: 0,
+        commands: 0,
+        error_norm: 0.0,
+        cpu_ns: 0,
+        phase_cpu_ns: [0; 4],
+        wakes: 0,
+    }
+}
+
+pub fn zero_control() -> ControlV1 {
+    ControlV1 {
+        version: WIRE_VERSION,
+        op: 0,
+        run: 0,
+        request: 0,
+        from_seq: 0,
+        robot: 0,
+        n: 0,
+        kind: 0,
+        adjacency: [[0.0; MAX_AGENTS]; MAX_AGENTS],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn messages_are_checked() {
+        let mut p = zero_pose();
+        p.robot = 2;
+        p.run = 5;
+        p.seen = 1;
+        assert!(p.validate(5, 4, 100).is_ok());
+        assert!(p.validate(6, 4, 100).is_err());
+        // Truth: sample numbers index the plan's tables of 100 samples: 99 is the last.
+        p.seq = 99;
+        p.capture_seq = 98;
+        assert!(p.validate(5, 4, 100).is_ok());
+        p.seq = 100;
+        assert!(p.validate(5, 4, 100).is_err(), "past the plan");
+        p.seq = u64::MAX;
+        assert!(
+            p.validate(5, 4, u64::MAX).is_err(),
+            "capture too long before"
+        );
+        p.capture_seq = u64::MAX - 1;
+        assert!(
+            p.validate(5, 4, u64::MAX).is_err(),
+            "past a plan of u64::MAX"
+        );
+        p.seq = 50;
+        p.capture_seq = 51;
+        assert!(p.validate(5, 4, 100).is_err(), "captured after its use");
+        p.capture_seq = 50;
+        p.pos[0] = f64::NAN;
+        assert!(p.validate(5, 4, 100).is_err());
+        let mut tr = TruthV1 {
+            version: WIRE_VERSION,
+            robot: 4,
+            run: 5,
+            seq: 99,
+            x: 1e4,
+            y: -1e4,
+            theta: 3.0,
+        };
+        assert!(tr.validate(5, 4, 100).is_ok());
+        for bad in [1e308, f64::NAN, 10_000.001] {
+            tr.x = bad;
+            assert!(tr.validate(5, 4, 100).is_err(), "x = {bad}");
+        }
+        tr.x = 0.0;
+        tr.seq = 100;
+        assert!(tr.validate(5, 4, 100).is_err());
+        let mut st = zero_state();
+        st.robot = 1;
+        st.run = 5;
+        st.seq = 99;
+        assert!(st.validate(5, 4, 100).is_ok());
+        st.seq = 100;
+        assert!(st.validate(5, 4, 100).is_err());
+        let mut c = zero_command();
+        c.robot = 4;
+        c.run = 5;
+        c.kind = command_kind::NEW;
+        assert!(c.validate(5, 4, 6.9).is_ok());
+        c.wl = 7.0;
+        assert!(c.validate(5, 4, 6.9).is_err());
+        c.robot = 5;
+        assert!(c.validate(5, 4, 6.9).is_err());
+    }
+}

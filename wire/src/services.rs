@@ -1,0 +1,183 @@
+//! The services of a domain and their limits, all derived from the number of agents n, so
+//! that every process opens every service with the same settings.
+
+use crate::msg::{CommandV2, ControlV1, PoseV1, RecordV2, StateV1, StatusV2, TruthV1};
+use crate::plan::PlanV1;
+use crate::{Ipc, MAX_AGENTS};
+use iceoryx2::prelude::*;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use std::fmt::Debug;
+
+/// The services' limits, all derived from n here so that every process opens every service
+/// with the same settings (iceoryx2 refuses to open a service asking for more than it was
+/// created with).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    pub n: usize,
+}
+
+impl Limits {
+    pub fn for_agents(n: usize) -> Self {
+        Limits { n }
+    }
+    /// processes that may open any one service: n agents (and their restarts), plant, vision,
+    /// supervisor, ctl, tests
+    pub fn nodes(&self) -> usize {
+        2 * self.n + 8
+    }
+}
+
+pub fn service_name(s: &str) -> ServiceName {
+    ServiceName::new(s).expect("service names here are valid")
+}
+
+pub type Error = Box<dyn std::error::Error>;
+
+/// Turns an iceoryx2 error into this crate's error, naming what failed.
+pub trait OrWire<T> {
+    fn or_wire(self, what: &str) -> Result<T, Error>;
+}
+
+impl<T, E: Debug> OrWire<T> for Result<T, E> {
+    fn or_wire(self, what: &str) -> Result<T, Error> {
+        self.map_err(|err| format!("{what}: {err:?}").into())
+    }
+}
+
+pub(crate) fn e<E: Debug>(what: &str) -> impl FnOnce(E) -> Error + '_ {
+    move |err| format!("{what}: {err:?}").into()
+}
+
+/// Opens (or creates) the services of a domain with the settings for n agents.
+pub struct Services<'a> {
+    pub node: &'a Node<Ipc>,
+    pub limits: Limits,
+}
+
+impl<'a> Services<'a> {
+    pub fn new(node: &'a Node<Ipc>, n: usize) -> Self {
+        Services {
+            node,
+            limits: Limits::for_agents(n),
+        }
+    }
+
+    fn pubsub<T: Debug + ZeroCopySend>(
+        &self,
+        name: &str,
+        publishers: usize,
+        subscribers: usize,
+        buffer: usize,
+        history: usize,
+        safe_overflow: bool,
+    ) -> Result<PubSubFactory<Ipc, T, ()>, Error> {
+        self.node
+            .service_builder(&service_name(name))
+            .publish_subscribe::<T>()
+            .max_publishers(publishers)
+            .max_subscribers(subscribers)
+            .subscriber_max_buffer_size(buffer)
+            .history_size(history)
+            .subscriber_max_borrowed_samples(2)
+            .max_nodes(self.limits.nodes())
+            .enable_safe_overflow(safe_overflow)
+            .open_or_create()
+            .map_err(e(name))
+    }
+
+    /// The plan: independent of n (it is how a process learns n).
+    pub fn plan(node: &Node<Ipc>) -> Result<PubSubFactory<Ipc, PlanV1, ()>, Error> {
+        node.service_builder(&service_name("fm/plan"))
+            .publish_subscribe::<PlanV1>()
+            .max_publishers(2)
+            .max_subscribers(MAX_AGENTS + 8)
+            .subscriber_max_buffer_size(1)
+            .history_size(1)
+            .subscriber_max_borrowed_samples(1)
+            .max_nodes(2 * MAX_AGENTS + 8)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(e("fm/plan"))
+    }
+
+    pub fn control(&self) -> Result<PubSubFactory<Ipc, ControlV1, ()>, Error> {
+        let n = self.limits.n;
+        self.pubsub("fm/control", 8, n + 8, 8, 4, true)
+    }
+    pub fn pose(&self, robot: usize) -> Result<PubSubFactory<Ipc, PoseV1, ()>, Error> {
+        self.pubsub(&format!("fm/pose/{robot}"), 4, 6, 8, 1, true)
+    }
+    pub fn state(&self, robot: usize) -> Result<PubSubFactory<Ipc, StateV1, ()>, Error> {
+        let n = self.limits.n;
+        self.pubsub(&format!("fm/state/{robot}"), 4, n + 4, 8, 0, true)
+    }
+    pub fn commands(&self) -> Result<PubSubFactory<Ipc, CommandV2, ()>, Error> {
+        let n = self.limits.n;
+        self.pubsub("fm/commands", 2 * n + 4, 4, 8 * n + 8, 0, true)
+    }
+    /// Records are never dropped in lockstep (the plant's publisher blocks on a full buffer).
+    pub fn record(&self) -> Result<PubSubFactory<Ipc, RecordV2, ()>, Error> {
+        let n = self.limits.n;
+        self.pubsub("fm/record", 2, 2, 256 * n, 0, false)
+    }
+    pub fn status(&self) -> Result<PubSubFactory<Ipc, StatusV2, ()>, Error> {
+        let n = self.limits.n;
+        self.pubsub("fm/status", 2 * n + 4, 4, 8 * n + 8, 0, true)
+    }
+    /// A publisher on every robot's pose service (robot i at index i - 1).
+    pub fn pose_publishers(
+        &self,
+    ) -> Result<Vec<iceoryx2::port::publisher::Publisher<Ipc, PoseV1, ()>>, Error> {
+        (1..=self.limits.n)
+            .map(|i| {
+                self.pose(i)?
+                    .publisher_builder()
+                    .create()
+                    .or_wire("pose publisher")
+            })
+            .collect()
+    }
+
+    pub fn truth(&self) -> Result<PubSubFactory<Ipc, TruthV1, ()>, Error> {
+        let n = self.limits.n;
+        self.pubsub("fm/truth", 2, 4, 8 * n + 8, 0, true)
+    }
+}
+
+/// Opens existing services whatever n they were created for (a tool that does not know n,
+/// such as `supervisor ctl` after the supervisor died): every limit is asked at its minimum.
+pub struct Existing<'a> {
+    pub node: &'a Node<Ipc>,
+}
+
+impl Existing<'_> {
+    /// `Ok(None)`: no such service, i.e. no system is running in the domain.
+    fn pubsub<T: Debug + ZeroCopySend>(
+        &self,
+        name: &str,
+    ) -> Result<Option<PubSubFactory<Ipc, T, ()>>, Error> {
+        let r = self
+            .node
+            .service_builder(&service_name(name))
+            .publish_subscribe::<T>()
+            .max_publishers(1)
+            .max_subscribers(1)
+            .subscriber_max_buffer_size(1)
+            .history_size(0)
+            .subscriber_max_borrowed_samples(1)
+            .max_nodes(1)
+            .open();
+        match r {
+            Ok(f) => Ok(Some(f)),
+            Err(PublishSubscribeOpenError::DoesNotExist) => Ok(None),
+            Err(err) => Err(e(name)(err)),
+        }
+    }
+    pub fn control(&self) -> Result<Option<PubSubFactory<Ipc, ControlV1, ()>>, Error> {
+        self.pubsub("fm/control")
+    }
+    pub fn status(&self) -> Result<Option<PubSubFactory<Ipc, StatusV2, ()>>, Error> {
+        self.pubsub("fm/status")
+    }
+}
