@@ -556,59 +556,8 @@ impl ExperimentFile {
                     format!("starts after the run ends ({duration_s} s)"),
                 );
             }
-            let topology = match (s.kind.as_str(), &s.adjacency) {
-                ("custom", Some(rows)) => {
-                    if rows.len() != n {
-                        return err(
-                            key("adjacency"),
-                            format!("needs {n} rows (one per robot), got {}", rows.len()),
-                        );
-                    }
-                    for (i, row) in rows.iter().enumerate() {
-                        if row.len() != n {
-                            return err(
-                                format!("topology[{k}].adjacency[{i}]"),
-                                format!(
-                                    "needs {n} entries (the matrix must be square), got {}",
-                                    row.len()
-                                ),
-                            );
-                        }
-                        for (j, &w) in row.iter().enumerate() {
-                            let kk = format!("topology[{k}].adjacency[{i}][{j}]");
-                            within(&limits::ADJACENCY, &kk, w)?;
-                            if i == j && w != 0.0 {
-                                return err(
-                                    kk,
-                                    "a robot does not listen to itself: the diagonal must be 0",
-                                );
-                            }
-                        }
-                    }
-                    Topology::Custom(rows.clone())
-                }
-                ("custom", None) => {
-                    return err(
-                        key("adjacency"),
-                        "missing: kind = \"custom\" needs an adjacency",
-                    )
-                }
-                (kind, adj) => {
-                    let Some(t) = Topology::from_kind(kind) else {
-                        return err(
-                            key("kind"),
-                            format!("unknown topology `{kind}`; expected full, ring, tree, star, none or custom"),
-                        );
-                    };
-                    if adj.is_some() {
-                        return err(
-                            key("adjacency"),
-                            "only kind = \"custom\" takes an adjacency",
-                        );
-                    }
-                    t
-                }
-            };
+            let topology = Topology::from_parts(&s.kind, s.adjacency.as_deref(), Some(n))
+                .or_else(|e| err(format!("topology[{k}].{}", e.at), e.why))?;
             segments.push(Segment {
                 start_s: start,
                 topology,

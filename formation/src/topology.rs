@@ -1,6 +1,7 @@
 //! Communication topologies: adjacency A (row i = whom agent i listens to), Laplacian
 //! L = D - A, and schedules of topologies over time (switching topologies, section 5.1.3).
 
+use crate::limits;
 use nalgebra::DMatrix;
 
 /// A named topology or an explicit weighted, possibly directed adjacency.
@@ -22,6 +23,16 @@ pub enum Topology {
 }
 
 impl Topology {
+    /// The named kinds, in the order they are listed to users. Adding a kind: a variant, its
+    /// name, its place here and its adjacency; the files, `ctl` and the wire follow.
+    pub const NAMED: [Topology; 5] = [
+        Topology::Full,
+        Topology::Ring,
+        Topology::Tree,
+        Topology::Star,
+        Topology::None,
+    ];
+
     pub fn name(&self) -> &'static str {
         match self {
             Topology::Full => "full",
@@ -35,14 +46,80 @@ impl Topology {
 
     /// Parses the kind names used in experiment files and on the command line.
     pub fn from_kind(kind: &str) -> Option<Topology> {
-        Some(match kind {
-            "full" => Topology::Full,
-            "ring" => Topology::Ring,
-            "tree" => Topology::Tree,
-            "star" => Topology::Star,
-            "none" => Topology::None,
-            _ => return None,
-        })
+        Self::NAMED.into_iter().find(|t| t.name() == kind)
+    }
+
+    /// The named kinds as a user reads them: "full, ring, tree, star, none".
+    pub fn kinds() -> String {
+        Self::NAMED.map(|t| t.name()).join(", ")
+    }
+
+    /// A topology as a file or `ctl` gives it: a kind, with an adjacency for `custom` only,
+    /// checked by [`Topology::custom`] (`n`: the robots it must be for, if known).
+    pub fn from_parts(
+        kind: &str,
+        adjacency: Option<&[Vec<f64>]>,
+        n: Option<usize>,
+    ) -> Result<Topology, TopologyError> {
+        let bad = |at: &str, why: String| {
+            Err(TopologyError {
+                at: at.to_string(),
+                why,
+            })
+        };
+        match (kind, adjacency) {
+            ("custom", Some(rows)) => Topology::custom(rows, n),
+            ("custom", None) => bad(
+                "adjacency",
+                "missing: kind = \"custom\" needs an adjacency".into(),
+            ),
+            (kind, adj) => match Topology::from_kind(kind) {
+                None => bad(
+                    "kind",
+                    format!(
+                        "unknown topology `{kind}`; expected {} or custom",
+                        Topology::kinds()
+                    ),
+                ),
+                Some(_) if adj.is_some() => bad(
+                    "adjacency",
+                    "only kind = \"custom\" takes an adjacency".into(),
+                ),
+                Some(t) => Ok(t),
+            },
+        }
+    }
+
+    /// The custom-adjacency rule: n rows of n entries (n: the robots it is for, or the
+    /// number of rows), each a weight a_ij in `limits::ADJACENCY`, 0 on the diagonal (a robot
+    /// does not listen to itself).
+    pub fn custom(rows: &[Vec<f64>], n: Option<usize>) -> Result<Topology, TopologyError> {
+        let n = n.unwrap_or(rows.len());
+        let bad = |at: String, why: String| Err(TopologyError { at, why });
+        if rows.len() != n {
+            let why = format!("needs {n} rows (one per robot), got {}", rows.len());
+            return bad("adjacency".into(), why);
+        }
+        for (i, row) in rows.iter().enumerate() {
+            if row.len() != n {
+                let why = format!(
+                    "needs {n} entries (the matrix must be square), got {}",
+                    row.len()
+                );
+                return bad(format!("adjacency[{i}]"), why);
+            }
+            for (j, &w) in row.iter().enumerate() {
+                let at = format!("adjacency[{i}][{j}]");
+                if let Err(why) = limits::ADJACENCY.check(w) {
+                    return bad(at, why);
+                }
+                if i == j && w != 0.0 {
+                    let why = "a robot does not listen to itself: the diagonal must be 0";
+                    return bad(at, why.into());
+                }
+            }
+        }
+        Ok(Topology::Custom(rows.to_vec()))
     }
 
     /// The n x n adjacency matrix.
@@ -104,6 +181,14 @@ impl Topology {
     }
 }
 
+/// Where a topology breaks the rules (`kind`, `adjacency`, `adjacency[i]`,
+/// `adjacency[i][j]`) and why.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TopologyError {
+    pub at: String,
+    pub why: String,
+}
+
 /// L = D - A with D the diagonal of row sums (in-degrees).
 pub fn laplacian(a: &DMatrix<f64>) -> DMatrix<f64> {
     let n = a.nrows();
@@ -161,6 +246,38 @@ impl Schedule {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Truth: the rule as the experiment-file section states it (square, n x n, weights in
+    /// `limits::ADJACENCY`, zero diagonal), and the names as users type them.
+    #[test]
+    fn kinds_and_the_custom_rule() {
+        assert_eq!(Topology::kinds(), "full, ring, tree, star, none");
+        for t in Topology::NAMED {
+            assert_eq!(Topology::from_kind(t.name()), Some(t.clone()));
+            assert_eq!(Topology::from_parts(t.name(), None, Some(3)), Ok(t));
+        }
+        assert_eq!(Topology::from_kind("custom"), None);
+        let ok = vec![vec![0.0, 1.0], vec![0.5, 0.0]];
+        assert_eq!(
+            Topology::from_parts("custom", Some(&ok), Some(2)),
+            Ok(Topology::Custom(ok.clone()))
+        );
+        let at = |kind: &str, rows: Option<&[Vec<f64>]>, n: Option<usize>| {
+            Topology::from_parts(kind, rows, n).unwrap_err().at
+        };
+        assert_eq!(at("custom", Some(&ok), Some(3)), "adjacency");
+        assert_eq!(at("custom", None, Some(2)), "adjacency");
+        assert_eq!(at("ring", Some(&ok), Some(2)), "adjacency");
+        assert_eq!(at("rign", None, Some(2)), "kind");
+        let ragged = vec![vec![0.0, 1.0], vec![0.5]];
+        assert_eq!(at("custom", Some(&ragged), None), "adjacency[1]");
+        let selfish = vec![vec![0.0, 1.0], vec![0.5, 1.0]];
+        assert_eq!(at("custom", Some(&selfish), None), "adjacency[1][1]");
+        for w in [-1.0, f64::NAN, limits::ADJACENCY.hi * 2.0] {
+            let bad = vec![vec![0.0, w], vec![0.5, 0.0]];
+            assert_eq!(at("custom", Some(&bad), None), "adjacency[0][1]");
+        }
+    }
 
     #[test]
     fn named_topologies_have_expected_degrees() {

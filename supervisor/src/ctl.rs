@@ -19,8 +19,8 @@ pub enum CtlCommand {
         #[arg(long)]
         json: bool,
     },
-    /// Switch the topology (two samples on): full, ring, tree, star, none, or a TOML file
-    /// with `kind = "custom"` and `adjacency = [[...], ...]`
+    /// Switch the topology (two samples on): a named kind (`supervisor ctl topology --help`
+    /// lists them), or a TOML file with `kind = "custom"` and `adjacency = [[...], ...]`
     Topology { topology: String },
     /// Stop every process of the system
     Stop,
@@ -68,7 +68,8 @@ fn parse_topology(s: &str) -> Result<Topology, InputError> {
     }
     let text = std::fs::read_to_string(s).map_err(|e| {
         InputError(format!(
-            "{s}: not a topology kind (full, ring, tree, star, none) nor a readable file: {e}"
+            "{s}: not a topology kind ({}) nor a readable file: {e}",
+            Topology::kinds()
         ))
     })?;
     #[derive(serde::Deserialize)]
@@ -78,31 +79,8 @@ fn parse_topology(s: &str) -> Result<Topology, InputError> {
         adjacency: Option<Vec<Vec<f64>>>,
     }
     let f: F = toml::from_str(&text).map_err(|e| InputError(format!("{s}: {}", e.message())))?;
-    match (f.kind.as_str(), f.adjacency) {
-        ("custom", Some(rows)) => {
-            let n = rows.len();
-            for (i, r) in rows.iter().enumerate() {
-                if r.len() != n {
-                    return Err(InputError(format!(
-                        "{s}: key `adjacency[{i}]`: needs {n} entries (square)"
-                    )));
-                }
-                for (j, &w) in r.iter().enumerate() {
-                    if !(w.is_finite() && w >= 0.0) || (i == j && w != 0.0) {
-                        return Err(InputError(format!(
-                            "{s}: key `adjacency[{i}][{j}]`: must be >= 0, and 0 on the diagonal"
-                        )));
-                    }
-                }
-            }
-            Ok(Topology::Custom(rows))
-        }
-        ("custom", None) => Err(InputError(format!(
-            "{s}: key `adjacency`: missing for kind = \"custom\""
-        ))),
-        (k, _) => Topology::from_kind(k)
-            .ok_or_else(|| InputError(format!("{s}: key `kind`: unknown topology `{k}`"))),
-    }
+    Topology::from_parts(&f.kind, f.adjacency.as_deref(), None)
+        .map_err(|e| InputError(format!("{s}: key `{}`: {}", e.at, e.why)))
 }
 
 /// The statuses as JSON: the plant's and each agent's, with their units in the names.

@@ -4,6 +4,7 @@
 use clap::{Args, ValueEnum};
 use formation::experiment::{self, ControllerKind, Experiment, ExperimentFile, PRESETS};
 use formation::sensing::NoiseParams;
+use formation::topology::Topology;
 use std::fmt;
 use std::path::PathBuf;
 
@@ -21,6 +22,11 @@ impl std::error::Error for InputError {}
 
 /// The longest experiment file read, bytes (a preset is about 2 kB).
 pub const MAX_EXPERIMENT_BYTES: u64 = 1 << 20;
+
+/// The named topology kinds, as a command-line value.
+pub fn topology_kinds() -> clap::builder::PossibleValuesParser {
+    clap::builder::PossibleValuesParser::new(Topology::NAMED.map(|t| t.name()))
+}
 
 /// A user's string as an error message shows it: at most 120 characters.
 pub fn shown(s: &str) -> String {
@@ -109,8 +115,8 @@ pub struct ModelArgs {
     /// set5-perturbation; see `supervisor presets`) or a TOML experiment file
     #[arg(long, short = 'e')]
     pub experiment: String,
-    /// One topology for the whole run: full, ring, tree (path 1-2-..-n), star, none
-    #[arg(long)]
+    /// One topology for the whole run (tree: the path 1-2-..-n; star: robot 1 at the hub)
+    #[arg(long, value_parser = topology_kinds())]
     pub topology: Option<String>,
     /// Control law: proposed (eq. 2-4), tracking (eq. 3 only), ren (eq. 43)
     #[arg(long, value_enum)]
@@ -172,12 +178,6 @@ impl ModelArgs {
             }
         };
         if let Some(t) = &self.topology {
-            if formation::topology::Topology::from_kind(t).is_none() {
-                return Err(InputError(format!(
-                    "--topology: unknown topology `{}`; expected full, ring, tree, star or none",
-                    shown(t)
-                )));
-            }
             f.set_topology(t);
         }
         if let Some(c) = self.controller {

@@ -23,8 +23,8 @@ pub struct RtBenchArgs {
     /// Number of robots (agent processes)
     #[arg(long, default_value_t = 4)]
     pub agents: usize,
-    /// Topology: full, ring, tree, star, none
-    #[arg(long, default_value = "ring")]
+    /// Topology
+    #[arg(long, default_value = "ring", value_parser = crate::load::topology_kinds())]
     pub topology: String,
     /// Samples to measure
     #[arg(long, default_value_t = 900)]
