@@ -24,54 +24,32 @@ pub fn run(
     plan: &Plan,
     svc: &Services<'_>,
 ) -> Result<(), Error> {
-    let (n, run) = (plan.n, pw.run);
+    let n = plan.n;
     let poses: Vec<_> = (1..=n)
         .map(|i| svc.pose(i)?.subscriber_builder().create().or_wire("pose"))
         .collect::<Result<_, _>>()?;
     let (bells, _) = Doorbells::open(domain)?;
     let mut side = Side::open(svc, &bells, pw, n)?;
     let mut robots: Vec<Robot> = (0..n).map(|i| Robot::new(plan, i)).collect();
-    let silence_samples = (SILENCE_S * plan.rate_hz).floor() as usize;
     if !side.startup(node, &mut robots) {
         return Ok(());
     }
-
-    // The frame being assembled: every robot's pose of sample `seq` (the camera publishes
-    // them all, seen or not, one frame at a time).
-    let mut frame: Vec<Option<PoseV1>> = vec![None; n];
-    let mut seq: Option<u64> = None;
+    let mut frame = Frame::new(n, plan);
     let mut done: u64 = 0;
-    // a frame far beyond the last one used is forged, not the camera's (see `wire::gate`)
-    let mut gate = gate::FrameGate::new(Duration::from_secs_f64(plan.dt));
     let mut last_ready = Instant::now();
     while done < plan.samples as u64 {
         if termination_requested() || side.stop {
             break;
         }
-        if side.drain(&mut robots, seq.map(|k| k as usize)) {
+        if side.drain(&mut robots, frame.seq.map(|k| k as usize)) {
             break;
         }
         for (i, sub) in poses.iter().enumerate() {
             while let Some(s) = sub.receive().or_wire("pose")? {
-                let p = *s;
-                if p.validate(run, n, plan.samples as u64).is_err() || p.robot as usize != i + 1 {
-                    side.malformed += 1;
-                    continue;
-                }
-                if seq.is_none_or(|k| p.seq > k) {
-                    if gate.judge(p.seq, Instant::now()) == gate::Verdict::Refused {
-                        side.malformed += 1;
-                        continue;
-                    }
-                    seq = Some(p.seq);
-                    frame.iter_mut().for_each(|f| *f = None);
-                }
-                if seq == Some(p.seq) {
-                    frame[i] = Some(p);
-                }
+                side.malformed += !frame.take(i, &s, pw.run, plan.samples as u64) as u64;
             }
         }
-        let (Some(k), true) = (seq, frame.iter().all(|f| f.is_some())) else {
+        let Some(k) = frame.complete() else {
             // Between frames; until the first, say that the robots' side is ready (the
             // camera starts a file when it hears it).
             if done == 0 && last_ready.elapsed() > Duration::from_millis(100) {
@@ -84,39 +62,93 @@ pub fn run(
         if k >= plan.samples as u64 {
             break;
         }
-
-        // The live agents' commands for this frame.
-        let a = side.collect(plan, k as usize, &mut robots, now_ns(), || false, |_| {})?;
-        let late = (0..n).filter(|&i| robots[i].live && !a.answered[i]).count() as u32;
-
-        for i in 0..n {
-            let r = &mut robots[i];
-            r.settle(
-                plan,
-                k as usize,
-                a.answered[i],
-                a.new_cmd[i],
-                silence_samples,
-            );
-            // What the camera measured is the robot's pose; unseen, the last one stands.
-            let p = frame[i].expect("complete frame");
-            if p.seen == 1 {
-                r.state.pos = p.pos;
-                r.state.th = p.theta;
-                r.state.v = p.speed;
-                let (sn, cs) = p.theta.sin_cos();
-                r.state.vel = [p.speed * cs, p.speed * sn, 0.0, 0.0];
-            }
-            side.record(plan, k as usize, i, r, p.seen == 1, &a, late)?;
-        }
-        bells.ring(Who::Supervisor);
-        gate.took(k, Instant::now());
+        sample(plan, k, &frame, &mut side, &mut robots)?;
+        frame.took(k);
         done = k + 1;
-        frame.iter_mut().for_each(|f| *f = None);
         if k % 30 == 29 {
             side.status(k, false);
         }
     }
     side.status(done, true);
     Ok(())
+}
+
+/// Sample k of the camera's frame: the live agents' commands, the robots' measured poses,
+/// the records.
+fn sample(
+    plan: &Plan,
+    k: u64,
+    frame: &Frame,
+    side: &mut Side,
+    robots: &mut [Robot],
+) -> Result<(), Error> {
+    let n = plan.n;
+    let silence = (SILENCE_S * plan.rate_hz).floor() as usize;
+    let a = side.collect(plan, k as usize, robots, now_ns(), || false, |_| {})?;
+    let late = (0..n).filter(|&i| robots[i].live && !a.answered[i]).count() as u32;
+    for (i, r) in robots.iter_mut().enumerate() {
+        r.settle(plan, k as usize, a.answered[i], a.new_cmd[i], silence);
+        // What the camera measured is the robot's pose; unseen, the last one stands.
+        let p = frame.poses[i].expect("complete frame");
+        if p.seen == 1 {
+            r.state.pos = p.pos;
+            r.state.th = p.theta;
+            r.state.v = p.speed;
+            let (sn, cs) = p.theta.sin_cos();
+            r.state.vel = [p.speed * cs, p.speed * sn, 0.0, 0.0];
+        }
+        side.record(plan, k as usize, i, r, p.seen == 1, &a, late)?;
+    }
+    side.bells.ring(Who::Supervisor);
+    Ok(())
+}
+
+/// The frame being assembled: every robot's pose of sample `seq` (the camera publishes
+/// them all, seen or not, one frame at a time).
+struct Frame {
+    poses: Vec<Option<PoseV1>>,
+    seq: Option<u64>,
+    n: usize,
+    /// a frame far beyond the last one used is forged, not the camera's (see `wire::gate`)
+    gate: gate::FrameGate,
+}
+
+impl Frame {
+    fn new(n: usize, plan: &Plan) -> Frame {
+        Frame {
+            poses: vec![None; n],
+            seq: None,
+            n,
+            gate: gate::FrameGate::new(Duration::from_secs_f64(plan.dt)),
+        }
+    }
+
+    /// Takes robot i's pose (a newer sample starts a new frame); false: malformed or forged.
+    fn take(&mut self, i: usize, p: &PoseV1, run: u64, samples: u64) -> bool {
+        if p.validate(run, self.n, samples).is_err() || p.robot as usize != i + 1 {
+            return false;
+        }
+        if self.seq.is_none_or(|k| p.seq > k) {
+            if self.gate.judge(p.seq, Instant::now()) == gate::Verdict::Refused {
+                return false;
+            }
+            self.seq = Some(p.seq);
+            self.poses.iter_mut().for_each(|f| *f = None);
+        }
+        if self.seq == Some(p.seq) {
+            self.poses[i] = Some(*p);
+        }
+        true
+    }
+
+    /// The frame's sample, once every robot's pose is in.
+    fn complete(&self) -> Option<u64> {
+        self.seq.filter(|_| self.poses.iter().all(|f| f.is_some()))
+    }
+
+    /// Sample k's frame was used.
+    fn took(&mut self, k: u64) {
+        self.gate.took(k, Instant::now());
+        self.poses.iter_mut().for_each(|f| *f = None);
+    }
 }

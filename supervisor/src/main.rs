@@ -5,12 +5,25 @@
 //! `bench`. Every piece of mathematics is in the `formation` crate; this binary parses
 //! arguments, reads and writes files, and reports.
 
+/// A line of the text report: on stdout, or on stderr with `--json` (whose stdout is one
+/// JSON document and nothing else).
+macro_rules! say {
+    ($json:expr, $($t:tt)*) => {
+        if $json {
+            eprintln!($($t)*)
+        } else {
+            println!($($t)*)
+        }
+    };
+}
+
 mod bench;
+mod bench_sim;
 mod ctl;
+mod files;
 mod load;
 mod output;
 mod plot;
-mod rtbench;
 mod run;
 mod sweep;
 
@@ -106,10 +119,10 @@ enum Command {
         json: bool,
     },
     /// Latency of the process runtime's control loop (real time), against UDP on 127.0.0.1
-    Bench(rtbench::RtBenchArgs),
+    Bench(bench::BenchArgs),
     /// Speed of the in-process simulator: the gain search against the numpy peer, one set2
     /// run, 50 robots in a ring
-    BenchSim(bench::BenchArgs),
+    BenchSim(bench_sim::BenchSimArgs),
 }
 
 fn parse_range(s: &str) -> Result<(f64, f64), String> {
@@ -135,7 +148,7 @@ fn simulate_command(
         return Ok(());
     }
     let dir = out.unwrap_or_else(|| exp.default_out(&e, ""));
-    output::check_out_dir(&dir).map_err(InputError)?;
+    files::check_out_dir(&dir).map_err(InputError)?;
     load::check_memory(&exp.source(), &e, 1)?;
     let rec = simulate(&e);
     let m = metrics::compute(&e, &rec);
@@ -153,6 +166,129 @@ fn simulate_command(
     Ok(())
 }
 
+/// `stability`: the eigenvalues of E (eq. 11) and of L per topology segment.
+fn stability_command(exp: &load::ModelArgs, json: bool) -> Result<(), Box<dyn std::error::Error>> {
+    let (_, e) = exp.load()?;
+    let mut segs = Vec::new();
+    for s in &e.schedule.segments {
+        let r = stability::analyse(&e.gains, &s.topology.adjacency(e.n), e.dims);
+        segs.push((s, r));
+    }
+    let pairs = |v: &[nalgebra::Complex<f64>]| v.iter().map(|z| [z.re, z.im]).collect::<Vec<_>>();
+    if json {
+        let v = json!({
+            "experiment": e.name,
+            "gains": e.gains,
+            "agents": e.n,
+            "dimensions": e.dims,
+            "segments": segs.iter().map(|(s, r)| json!({
+                "topology": s.topology.name(),
+                "start_s": s.start_s,
+                "eigenvalues": pairs(&r.eigenvalues),
+                "laplacian_eigenvalues": pairs(&r.laplacian_eigenvalues),
+                "max_real_part": r.max_real_part,
+                "stable": r.stable,
+                "gershgorin_discs_neg_laplacian": r.gershgorin,
+            })).collect::<Vec<_>>(),
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        let g = e.gains;
+        println!(
+            "{}: n = {}, m = {}, alpha = {}, beta = {}, gamma = {}, delta = {}",
+            e.name, e.n, e.dims, g.alpha, g.beta, g.gamma, g.delta
+        );
+        for (s, r) in &segs {
+            println!(
+                "segment from {:.2} s, topology {}: max Re(lambda(E)) = {:.6} -> {}",
+                s.start_s,
+                s.topology.name(),
+                r.max_real_part,
+                if r.stable { "stable" } else { "NOT stable" }
+            );
+            let fmt = |v: &[nalgebra::Complex<f64>]| {
+                v.iter()
+                    .map(|z| format!("{:.5}{:+.5}i", z.re, z.im))
+                    .collect::<Vec<_>>()
+                    .join("  ")
+            };
+            println!("  eig(L): {}", fmt(&r.laplacian_eigenvalues));
+            println!("  eig(E): {}", fmt(&r.eigenvalues));
+        }
+    }
+    Ok(())
+}
+
+/// `sweep`: the paper's gain search, its table (or JSON) and sweep.csv.
+fn sweep_command(
+    exp: &ExperimentArgs,
+    values: usize,
+    range: (f64, f64),
+    top: usize,
+    saturation_limit: f64,
+    out: Option<PathBuf>,
+    json: bool,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let (_, e) = exp.load()?;
+    sweep::check(&e)?;
+    let dir = out.unwrap_or_else(|| exp.default_out(&e, "-sweep"));
+    files::check_out_dir(&dir).map_err(InputError)?;
+    if values == 0 || values > 200 {
+        return Err(Box::new(InputError(format!(
+            "--values: must be between 1 and 200, got {values}"
+        ))));
+    }
+    let cancel = Arc::new(AtomicBool::new(false));
+    {
+        let c = cancel.clone();
+        let _ = ctrlc::set_handler(move || c.store(true, Ordering::Relaxed));
+    }
+    let cfg = sweep::SweepConfig {
+        values: formation::sweep::grid_values(values, range.0, range.1),
+        top,
+        saturation_limit_s: saturation_limit,
+        progress: true,
+    };
+    let r = sweep::run(&e, &cfg, &cancel);
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&sweep::json(&r, &cfg.values))?
+        );
+    } else {
+        sweep::print(&r);
+    }
+    for w in sweep::edge_warnings(&r, &cfg.values) {
+        eprintln!("{w}");
+    }
+    std::fs::create_dir_all(&dir).map_err(|err| format!("{}: {err}", dir.display()))?;
+    let p = files::write_atomic(&dir, "sweep.csv", sweep::csv(&r).as_bytes())
+        .map_err(|err| format!("{}: {err}", dir.display()))?;
+    if !json {
+        println!("  wrote {}", p.display());
+    }
+    if r.cancelled {
+        return Err("cancelled".into());
+    }
+    Ok(())
+}
+
+/// `presets`: the paper's experiments by name.
+fn presets_command(json: bool) -> Result<(), Box<dyn std::error::Error>> {
+    if json {
+        let v: Vec<_> = PRESETS
+            .iter()
+            .map(|(name, what)| json!({"name": name, "reproduces": what}))
+            .collect();
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        for (name, what) in PRESETS {
+            println!("{name:<20} {what}");
+        }
+    }
+    Ok(())
+}
+
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     match cli.command {
         Command::Simulate {
@@ -161,57 +297,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             print_config,
             json,
         } => simulate_command(&exp, out, print_config, json)?,
-        Command::Stability { exp, json } => {
-            let (_, e) = exp.load()?;
-            let mut segs = Vec::new();
-            for s in &e.schedule.segments {
-                let r = stability::analyse(&e.gains, &s.topology.adjacency(e.n), e.dims);
-                segs.push((s, r));
-            }
-            let pairs =
-                |v: &[nalgebra::Complex<f64>]| v.iter().map(|z| [z.re, z.im]).collect::<Vec<_>>();
-            if json {
-                let v = json!({
-                    "experiment": e.name,
-                    "gains": e.gains,
-                    "agents": e.n,
-                    "dimensions": e.dims,
-                    "segments": segs.iter().map(|(s, r)| json!({
-                        "topology": s.topology.name(),
-                        "start_s": s.start_s,
-                        "eigenvalues": pairs(&r.eigenvalues),
-                        "laplacian_eigenvalues": pairs(&r.laplacian_eigenvalues),
-                        "max_real_part": r.max_real_part,
-                        "stable": r.stable,
-                        "gershgorin_discs_neg_laplacian": r.gershgorin,
-                    })).collect::<Vec<_>>(),
-                });
-                println!("{}", serde_json::to_string_pretty(&v)?);
-            } else {
-                let g = e.gains;
-                println!(
-                    "{}: n = {}, m = {}, alpha = {}, beta = {}, gamma = {}, delta = {}",
-                    e.name, e.n, e.dims, g.alpha, g.beta, g.gamma, g.delta
-                );
-                for (s, r) in &segs {
-                    println!(
-                        "segment from {:.2} s, topology {}: max Re(lambda(E)) = {:.6} -> {}",
-                        s.start_s,
-                        s.topology.name(),
-                        r.max_real_part,
-                        if r.stable { "stable" } else { "NOT stable" }
-                    );
-                    let fmt = |v: &[nalgebra::Complex<f64>]| {
-                        v.iter()
-                            .map(|z| format!("{:.5}{:+.5}i", z.re, z.im))
-                            .collect::<Vec<_>>()
-                            .join("  ")
-                    };
-                    println!("  eig(L): {}", fmt(&r.laplacian_eigenvalues));
-                    println!("  eig(E): {}", fmt(&r.eigenvalues));
-                }
-            }
-        }
+        Command::Stability { exp, json } => stability_command(&exp, json)?,
         Command::Sweep {
             exp,
             values,
@@ -220,64 +306,10 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             saturation_limit,
             out,
             json,
-        } => {
-            let (_, e) = exp.load()?;
-            sweep::check(&e)?;
-            let dir = out.unwrap_or_else(|| exp.default_out(&e, "-sweep"));
-            output::check_out_dir(&dir).map_err(InputError)?;
-            if values == 0 || values > 200 {
-                return Err(Box::new(InputError(format!(
-                    "--values: must be between 1 and 200, got {values}"
-                ))));
-            }
-            let cancel = Arc::new(AtomicBool::new(false));
-            {
-                let c = cancel.clone();
-                let _ = ctrlc::set_handler(move || c.store(true, Ordering::Relaxed));
-            }
-            let cfg = sweep::SweepConfig {
-                values: formation::sweep::grid_values(values, range.0, range.1),
-                top,
-                saturation_limit_s: saturation_limit,
-                progress: true,
-            };
-            let r = sweep::run(&e, &cfg, &cancel);
-            if json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&sweep::json(&r, &cfg.values))?
-                );
-            } else {
-                sweep::print(&r);
-            }
-            for w in sweep::edge_warnings(&r, &cfg.values) {
-                eprintln!("{w}");
-            }
-            std::fs::create_dir_all(&dir).map_err(|err| format!("{}: {err}", dir.display()))?;
-            let p = output::write_atomic(&dir, "sweep.csv", sweep::csv(&r).as_bytes())
-                .map_err(|err| format!("{}: {err}", dir.display()))?;
-            if !json {
-                println!("  wrote {}", p.display());
-            }
-            if r.cancelled {
-                return Err("cancelled".into());
-            }
-        }
-        Command::Presets { json } => {
-            if json {
-                let v: Vec<_> = PRESETS
-                    .iter()
-                    .map(|(name, what)| json!({"name": name, "reproduces": what}))
-                    .collect();
-                println!("{}", serde_json::to_string_pretty(&v)?);
-            } else {
-                for (name, what) in PRESETS {
-                    println!("{name:<20} {what}");
-                }
-            }
-        }
-        Command::Bench(args) => rtbench::run(&args)?,
-        Command::BenchSim(args) => bench::run(&args)?,
+        } => sweep_command(&exp, values, range, top, saturation_limit, out, json)?,
+        Command::Presets { json } => presets_command(json)?,
+        Command::Bench(args) => bench::run(&args)?,
+        Command::BenchSim(args) => bench_sim::run(&args)?,
         Command::Run(args) => {
             run::run(&args)?;
         }

@@ -2,66 +2,13 @@
 //! Every file is written under a temporary name and renamed into place, so a reader never
 //! sees half a file and a failed run leaves the previous outputs as they were.
 
+use crate::files::write_atomic;
 use formation::experiment::{Experiment, PlantKind};
 use formation::metrics::Metrics;
 use formation::sim::{Record, RobotSample};
 use serde_json::{json, Value};
 use std::fmt::Write as _;
-use std::io::Write as _;
-use std::path::{Path, PathBuf};
-
-/// Writes `bytes` to `dir/name` atomically (temporary file, fsync, rename).
-pub fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> std::io::Result<PathBuf> {
-    let final_path = dir.join(name);
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    {
-        // Created anew (never through a link or a file planted at the temporary name).
-        let _ = std::fs::remove_file(&tmp);
-        let mut f = std::fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-    }
-    std::fs::rename(&tmp, &final_path)?;
-    Ok(final_path)
-}
-
-/// Checks, before anything is written, that `dir` is (or can be made) a writable
-/// directory: an existing directory, or a path whose nearest existing ancestor is one.
-pub fn check_out_dir(dir: &Path) -> Result<(), String> {
-    let mut at = dir.to_path_buf();
-    loop {
-        match std::fs::metadata(&at) {
-            Ok(m) if m.is_dir() => break,
-            Ok(_) => {
-                return Err(format!(
-                    "--out {}: {} is not a directory",
-                    dir.display(),
-                    at.display()
-                ))
-            }
-            Err(_) if at.pop() && !at.as_os_str().is_empty() => {}
-            Err(_) => {
-                at = PathBuf::from(".");
-                break;
-            }
-        }
-    }
-    let c = std::ffi::CString::new(at.as_os_str().as_encoded_bytes())
-        .map_err(|_| format!("--out {}: not a valid path", dir.display()))?;
-    // SAFETY: access(2) on a NUL-terminated path.
-    if unsafe { libc::access(c.as_ptr(), libc::W_OK | libc::X_OK) } != 0 {
-        return Err(format!(
-            "--out {}: {} is not writable: {}",
-            dir.display(),
-            at.display(),
-            std::io::Error::last_os_error()
-        ));
-    }
-    Ok(())
-}
+use std::path::Path;
 
 /// The summary object (summary.json).
 pub fn summary(exp: &Experiment, m: &Metrics) -> Value {

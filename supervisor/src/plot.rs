@@ -73,7 +73,7 @@ fn render(
         let mut w = enc.write_header().map_err(io_err)?;
         w.write_image_data(&buf).map_err(io_err)?;
     }
-    crate::output::write_atomic(dir, name, &png_bytes)?;
+    crate::files::write_atomic(dir, name, &png_bytes)?;
     Ok(())
 }
 

@@ -2,7 +2,10 @@
 //! sits where on which robot. `vision calibrate` writes it from a frame of reference markers
 //! at known floor positions.
 
-use crate::{fit_homography, Detector, FloorMap, Lens, MarkerMount, H3};
+use crate::detect::{dictionary, Detector};
+use crate::error::Result;
+use crate::geometry::{fit_homography, marker_centre, FloorMap, MarkerMount, H3};
+use crate::lens::Lens;
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -71,7 +74,7 @@ pub struct Reference {
     pub lens: Option<Lens>,
 }
 
-fn read_toml<T: for<'de> Deserialize<'de>>(path: &Path) -> crate::Result<T> {
+fn read_toml<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
     toml::from_str(&text).map_err(|e| {
@@ -84,9 +87,9 @@ fn read_toml<T: for<'de> Deserialize<'de>>(path: &Path) -> crate::Result<T> {
 }
 
 impl Calibration {
-    pub fn load(path: &Path) -> crate::Result<Calibration> {
+    pub fn load(path: &Path) -> Result<Calibration> {
         let c: Calibration = read_toml(path)?;
-        let bad = |k: &str, why: &str| -> crate::Result<Calibration> {
+        let bad = |k: &str, why: &str| -> Result<Calibration> {
             Err(format!("{}: key `{k}`: {why}", path.display()).into())
         };
         if c.width <= 0 || c.height <= 0 {
@@ -111,7 +114,7 @@ impl Calibration {
                 );
             }
         }
-        crate::dictionary(&c.dictionary)
+        dictionary(&c.dictionary)
             .map_err(|e| format!("{}: key `dictionary`: {e}", path.display()))?;
         if let Some(l) = &c.lens {
             l.check()
@@ -120,7 +123,7 @@ impl Calibration {
         Ok(c)
     }
 
-    pub fn save(&self, path: &Path) -> crate::Result<()> {
+    pub fn save(&self, path: &Path) -> Result<()> {
         let text = toml::to_string(self)?;
         let tmp = path.with_extension("toml.tmp");
         std::fs::write(&tmp, text).map_err(|e| format!("{}: {e}", tmp.display()))?;
@@ -153,7 +156,7 @@ impl Calibration {
 }
 
 /// Fits the image -> floor map from a frame showing the reference markers.
-pub fn calibrate(frame: &Path, reference: &Path) -> crate::Result<Calibration> {
+pub fn calibrate(frame: &Path, reference: &Path) -> Result<Calibration> {
     let r: Reference = read_toml(reference)?;
     if r.reference.len() + r.point.len() < 4 {
         return Err(format!(
@@ -190,9 +193,7 @@ pub fn calibrate(frame: &Path, reference: &Path) -> crate::Result<Calibration> {
                     Some(l) => l.undistort(&d.corners)?,
                     None => d.corners.to_vec(),
                 };
-                image_pts.push(crate::marker_centre(&[
-                    ideal[0], ideal[1], ideal[2], ideal[3],
-                ]));
+                image_pts.push(marker_centre(&[ideal[0], ideal[1], ideal[2], ideal[3]]));
                 floor_pts.push((p.floor[0], p.floor[1]));
             }
             None => missing.push(p.marker),
@@ -225,7 +226,7 @@ pub fn calibrate(frame: &Path, reference: &Path) -> crate::Result<Calibration> {
 }
 
 /// Reads one frame as 8-bit grey; an unreadable or undecodable file is an error naming it.
-pub fn read_frame(path: &Path) -> crate::Result<opencv::core::Mat> {
+pub fn read_frame(path: &Path) -> Result<opencv::core::Mat> {
     if !path.exists() {
         return Err(format!("{}: no such frame", path.display()).into());
     }

@@ -2,6 +2,7 @@
 //! sequence (a printf pattern, `frames/%05d.png`) as sources; a lossless video file (FFV1 in
 //! .mkv or .avi) or an image sequence as the recording of what the camera saw.
 
+use crate::error::Result;
 use opencv::core::{Mat, Size};
 use opencv::prelude::*;
 use opencv::{imgproc, videoio};
@@ -34,7 +35,7 @@ impl Capture {
     /// A V4L2 camera (`/dev/video0`), asked for `width` x `height` at `fps`. A missing device,
     /// one that is not a camera, or a camera that will not give the size asked for is an error
     /// naming the device.
-    pub fn camera(device: &str, width: i32, height: i32, fps: f64) -> crate::Result<Capture> {
+    pub fn camera(device: &str, width: i32, height: i32, fps: f64) -> Result<Capture> {
         let p = Path::new(device);
         if !p.exists() {
             return Err(format!("--camera {device}: no such device").into());
@@ -72,10 +73,10 @@ impl Capture {
 
     /// A video file, or an image sequence named by a printf pattern. A missing file or one
     /// OpenCV cannot decode is an error naming it.
-    pub fn file(path: &str) -> crate::Result<Capture> {
+    pub fn file(path: &str) -> Result<Capture> {
         let api = if is_pattern(path) {
             let first = (0..2).any(|k| {
-                crate::frame_path(path, k)
+                frame_path(path, k)
                     .map(|p| Path::new(&p).exists())
                     .unwrap_or(false)
             });
@@ -123,7 +124,7 @@ impl Capture {
 
     /// The next frame as 8-bit grey; `None` at the end of a file. A camera that stops giving
     /// frames is an error.
-    pub fn next_frame(&mut self) -> crate::Result<Option<Frame>> {
+    pub fn next_frame(&mut self) -> Result<Option<Frame>> {
         if !self.cap.read(&mut self.buf)? || self.buf.empty() {
             if self.live {
                 return Err(format!("{}: the camera stopped giving frames", self.name).into());
@@ -158,14 +159,14 @@ pub enum Recorder {
 }
 
 impl Recorder {
-    pub fn create(path: &str, width: i32, height: i32, fps: f64) -> crate::Result<Recorder> {
+    pub fn create(path: &str, width: i32, height: i32, fps: f64) -> Result<Recorder> {
         if let Some(dir) = Path::new(path).parent() {
             if !dir.as_os_str().is_empty() && !dir.is_dir() {
                 return Err(format!("--record {path}: no directory {}", dir.display()).into());
             }
         }
         if is_pattern(path) {
-            crate::frame_path(path, 0)?;
+            frame_path(path, 0)?;
             return Ok(Recorder::Frames(path.to_string(), 0));
         }
         let ext = Path::new(path).extension().and_then(|e| e.to_str());
@@ -190,11 +191,11 @@ impl Recorder {
         Ok(Recorder::Video(w, path.to_string()))
     }
 
-    pub fn write(&mut self, img: &Mat) -> crate::Result<()> {
+    pub fn write(&mut self, img: &Mat) -> Result<()> {
         match self {
             Recorder::Video(w, _) => w.write(img)?,
             Recorder::Frames(pattern, k) => {
-                let p = crate::frame_path(pattern, *k as usize)?;
+                let p = frame_path(pattern, *k as usize)?;
                 let tmp = format!("{p}.tmp.png");
                 if !opencv::imgcodecs::imwrite(&tmp, img, &opencv::core::Vector::new())? {
                     return Err(format!("{tmp}: cannot write the frame").into());
@@ -207,7 +208,7 @@ impl Recorder {
     }
 
     /// Closes a video (writes its index); frames are complete as they are written.
-    pub fn finish(self) -> crate::Result<()> {
+    pub fn finish(self) -> Result<()> {
         if let Recorder::Video(mut w, _) = self {
             w.release()?;
         }
@@ -224,7 +225,7 @@ pub const RECORD_QUEUE: usize = 90;
 /// written, in order: when the queue is full the camera waits, and that is counted.
 pub struct BackgroundRecorder {
     tx: Option<std::sync::mpsc::SyncSender<Mat>>,
-    thread: Option<std::thread::JoinHandle<Result<(), String>>>,
+    thread: Option<std::thread::JoinHandle<std::result::Result<(), String>>>,
     /// frames the camera had to wait for the recorder, and how long in all
     pub waited: u64,
     pub waited_s: f64,
@@ -233,7 +234,7 @@ pub struct BackgroundRecorder {
 impl BackgroundRecorder {
     pub fn start(rec: Recorder) -> BackgroundRecorder {
         let (tx, rx) = std::sync::mpsc::sync_channel::<Mat>(RECORD_QUEUE);
-        let thread = std::thread::spawn(move || -> Result<(), String> {
+        let thread = std::thread::spawn(move || -> std::result::Result<(), String> {
             let mut rec = rec;
             for img in rx {
                 rec.write(&img).map_err(|e| e.to_string())?;
@@ -250,7 +251,7 @@ impl BackgroundRecorder {
 
     /// Queues a copy of the frame (waiting if the queue is full); an error if the recording
     /// thread stopped (its error comes with `finish`).
-    pub fn write(&mut self, img: &Mat) -> crate::Result<()> {
+    pub fn write(&mut self, img: &Mat) -> Result<()> {
         let copy = img.try_clone()?;
         let tx = self.tx.as_ref().expect("not finished");
         match tx.try_send(copy) {
@@ -269,7 +270,7 @@ impl BackgroundRecorder {
     }
 
     /// Writes what is queued and closes the recording.
-    pub fn finish(mut self) -> crate::Result<()> {
+    pub fn finish(mut self) -> Result<()> {
         drop(self.tx.take());
         match self.thread.take().map(|t| t.join()) {
             Some(Ok(r)) => r.map_err(Into::into),
@@ -290,4 +291,30 @@ pub fn calibration_beside(record: &str) -> PathBuf {
     } else {
         p.with_extension("toml")
     }
+}
+
+/// The path of frame k of an image sequence named by a printf pattern (`frames/%05d.png`).
+pub fn frame_path(pattern: &str, k: usize) -> Result<String> {
+    let start = pattern
+        .find('%')
+        .ok_or_else(|| format!("--input {pattern}: needs a %d or %05d for the frame number"))?;
+    let rest = &pattern[start + 1..];
+    let end = rest
+        .find('d')
+        .ok_or_else(|| format!("--input {pattern}: needs a %d or %05d for the frame number"))?;
+    let spec = &rest[..end];
+    let width: usize = if spec.is_empty() {
+        0
+    } else {
+        spec.trim_start_matches('0')
+            .parse()
+            .map_err(|_| format!("--input {pattern}: bad width `{spec}`"))?
+    };
+    Ok(format!(
+        "{}{:0width$}{}",
+        &pattern[..start],
+        k,
+        &rest[end + 1..],
+        width = width
+    ))
 }

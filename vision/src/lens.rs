@@ -3,6 +3,7 @@
 //! measurement undoes it on the detected corners before the image -> floor homography, which
 //! is therefore a map from *ideal* (undistorted) pixels to the floor.
 
+use crate::error::Result;
 use opencv::core::{self, Mat, Point2f, TermCriteria, Vector};
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -29,7 +30,7 @@ impl Lens {
     }
 
     /// The reason this lens is unusable, if it is (for the calibration file's errors).
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> std::result::Result<(), String> {
         let k = &self.camera_matrix;
         if !k
             .iter()
@@ -78,7 +79,7 @@ impl Lens {
         (fx * xd + s * yd + cx, fy * yd + cy)
     }
 
-    fn mats(&self) -> crate::Result<(Mat, Mat)> {
+    fn mats(&self) -> Result<(Mat, Mat)> {
         let k = Mat::from_slice_2d(&self.camera_matrix)?;
         let d = Mat::from_slice(&self.distortion)?.try_clone()?;
         Ok((k, d))
@@ -86,7 +87,7 @@ impl Lens {
 
     /// The ideal pixels of distorted ones (OpenCV's iterative inverse, run to convergence:
     /// its default five iterations leave tenths of a pixel at the corners of a webcam).
-    pub fn undistort(&self, pts: &[(f64, f64)]) -> crate::Result<Vec<(f64, f64)>> {
+    pub fn undistort(&self, pts: &[(f64, f64)]) -> Result<Vec<(f64, f64)>> {
         if pts.is_empty() {
             return Ok(Vec::new());
         }
@@ -111,7 +112,7 @@ impl Lens {
 
     /// The maps `remap` needs to render through this lens: for each pixel of the distorted
     /// `width` x `height` image, where it is in an ideal image offset by `margin` pixels.
-    pub fn render_maps(&self, width: i32, height: i32, margin: f64) -> crate::Result<(Mat, Mat)> {
+    pub fn render_maps(&self, width: i32, height: i32, margin: f64) -> Result<(Mat, Mat)> {
         let mut all = Vec::with_capacity((width * height) as usize);
         for v in 0..height {
             for u in 0..width {

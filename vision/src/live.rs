@@ -19,7 +19,9 @@
 
 use crate::calib::Calibration;
 use crate::capture::{calibration_beside, BackgroundRecorder, Capture, Recorder};
-use crate::{render, Detector, FloorCamera, FloorMap, Imperfections, MarkerMount, Pose};
+use crate::detect::Detector;
+use crate::geometry::{wrap, FloorMap, MarkerMount, Pose};
+use crate::synthetic::{render, FloorCamera, Imperfections};
 use iceoryx2::port::update_connections::UpdateConnections;
 use opencv::prelude::*;
 use std::time::{Duration, Instant};
@@ -68,6 +70,19 @@ struct Errors {
 }
 
 impl Errors {
+    /// Adds a sample's measured poses against the truth they were rendered from.
+    fn add(&mut self, poses: &[PoseV1], truths: &[Pose]) {
+        for (p, truth) in poses.iter().zip(truths) {
+            if p.seen == 1 {
+                self.found += 1;
+                self.pos_sq += (p.pos[0] - truth.x).powi(2) + (p.pos[1] - truth.y).powi(2);
+                self.head_sq += wrap(p.theta - truth.theta).powi(2);
+            } else {
+                self.missed += 1;
+            }
+        }
+    }
+
     fn json(&self) -> String {
         let n = self.found.max(1) as f64;
         let rms = |sq: f64, f: fn(f64) -> f64| match self.against_truth {
@@ -359,148 +374,198 @@ fn in_step_with_plant(
     hello.run = run;
     hello.agents = n as u32;
     status.send_copy(hello).or_wire("status send")?;
-
-    let (mut replay, mut synthetic, mut recorder) = (None, None, None);
-    match source {
-        Source::Synthetic {
-            camera,
-            imperfections,
-            record,
-        } => {
-            if let Some(path) = record {
-                let fps = 1.0 / measurer.dt;
-                recorder = Some(BackgroundRecorder::start(Recorder::create(
-                    &path,
-                    camera.width,
-                    camera.height,
-                    fps,
-                )?));
-                // The exact calibration of the camera that made the frames, for the replay.
-                let cal = Calibration {
-                    width: camera.width,
-                    height: camera.height,
-                    dictionary: "DICT_4X4_50".into(),
-                    image_to_floor: camera.floor_map().image_to_floor,
-                    reprojection_error_m: 0.0,
-                    robot: (1..=n)
-                        .map(|r| {
-                            let m = mount(r);
-                            crate::calib::RobotMarker {
-                                robot: r,
-                                marker: m.id,
-                                side_m: m.side_m,
-                                offset: [m.offset.0, m.offset.1],
-                            }
-                        })
-                        .collect(),
-                    lens: camera.lens().cloned(),
-                };
-                cal.save(&calibration_beside(&path))?;
-            }
-            synthetic = Some((camera, imperfections));
-        }
-        Source::Replay(cap, _) => replay = Some((cap, 0u64)),
-        Source::Live(..) => unreachable!("free running"),
-    }
+    let mut frames = Frames::open(source, measurer, n)?;
+    let mut truths = TruthFrame::new(n);
     let result = (|| -> Result<(), Error> {
-        let mut frame: Vec<Option<TruthV1>> = vec![None; n];
-        let mut seq: Option<u64> = None;
-        let mut listening = false;
-        let mut warned_end = false;
-        loop {
-            if ports.stopped()? {
-                return Ok(());
-            }
+        while !ports.stopped()? {
             while let Some(s) = truth.receive().or_wire("truth")? {
-                let t = *s;
-                if t.validate(run, n, ports.samples).is_err() {
-                    continue;
-                }
-                if seq != Some(t.seq) {
-                    seq = Some(t.seq);
-                    frame.iter_mut().for_each(|f| *f = None);
-                }
-                frame[t.robot as usize - 1] = Some(t);
-                listening = true;
+                truths.take(&s, run, ports.samples);
             }
-            let (Some(k), true) = (seq, frame.iter().all(|f| f.is_some())) else {
-                if !listening {
+            let Some((k, poses_true)) = truths.complete() else {
+                if !truths.listening {
                     // Until the first truth arrives, repeat the hello (the plant may have
                     // subscribed after the first one).
                     let _ = status.send_copy(hello);
                 }
-                if !wake.wait(Duration::from_millis(50)) && listening {
+                if !wake.wait(Duration::from_millis(50)) && truths.listening {
                     // 50 ms without a truth: the plant may be waiting for a restarted agent
                     // that missed its frame.
                     ports.offer_again();
                 }
                 continue;
             };
-            let truths: Vec<Pose> = frame
-                .iter()
-                .map(|t| {
-                    let t = t.expect("complete frame");
-                    Pose {
-                        x: t.x,
-                        y: t.y,
-                        theta: t.theta,
-                    }
-                })
-                .collect();
-            let t = k as f64 * measurer.dt;
-            let poses = if let Some((camera, imp)) = &synthetic {
+            let poses = frames.measure(measurer, k, &poses_true, run)?;
+            errors.add(&poses, &poses_true);
+            ports.publish(&poses);
+        }
+        Ok(())
+    })();
+    frames.finish(errors)?;
+    result
+}
+
+/// One sample's ground truth as it arrives, robot by robot.
+struct TruthFrame {
+    frame: Vec<Option<TruthV1>>,
+    seq: Option<u64>,
+    /// a truth has arrived: the plant hears us
+    listening: bool,
+}
+
+impl TruthFrame {
+    fn new(n: usize) -> TruthFrame {
+        TruthFrame {
+            frame: vec![None; n],
+            seq: None,
+            listening: false,
+        }
+    }
+
+    /// Takes one truth (a newer sample starts a new frame; an invalid truth is ignored).
+    fn take(&mut self, t: &TruthV1, run: u64, samples: u64) {
+        let n = self.frame.len();
+        if t.validate(run, n, samples).is_err() {
+            return;
+        }
+        if self.seq != Some(t.seq) {
+            self.seq = Some(t.seq);
+            self.frame.iter_mut().for_each(|f| *f = None);
+        }
+        self.frame[t.robot as usize - 1] = Some(*t);
+        self.listening = true;
+    }
+
+    /// The sample and every robot's true pose, once all are in (the frame is then cleared).
+    fn complete(&mut self) -> Option<(u64, Vec<Pose>)> {
+        let k = self.seq?;
+        if self.frame.iter().any(|f| f.is_none()) {
+            return None;
+        }
+        let poses = self
+            .frame
+            .iter_mut()
+            .map(|t| {
+                let t = t.take().expect("complete frame");
+                Pose {
+                    x: t.x,
+                    y: t.y,
+                    theta: t.theta,
+                }
+            })
+            .collect();
+        self.seq = None;
+        Some((k, poses))
+    }
+}
+
+/// Where the frames of a sample come from in step with the plant.
+enum Frames {
+    /// rendered from the truth (and recorded, if asked)
+    Synthetic {
+        camera: FloorCamera,
+        imperfections: Imperfections,
+        recorder: Option<BackgroundRecorder>,
+    },
+    /// a recorded run's frame k for sample k; `next`: the frame the capture reads next
+    Replay {
+        cap: Capture,
+        next: u64,
+        warned_end: bool,
+    },
+}
+
+impl Frames {
+    fn open(source: Source, measurer: &Measurer, n: usize) -> Result<Frames, Error> {
+        Ok(match source {
+            Source::Synthetic {
+                camera,
+                imperfections,
+                record,
+            } => {
+                let recorder = match record {
+                    Some(path) => Some(start_recording(&camera, &path, 1.0 / measurer.dt, n)?),
+                    None => None,
+                };
+                Frames::Synthetic {
+                    camera,
+                    imperfections,
+                    recorder,
+                }
+            }
+            Source::Replay(cap, _) => Frames::Replay {
+                cap,
+                next: 0,
+                warned_end: false,
+            },
+            Source::Live(..) => unreachable!("free running"),
+        })
+    }
+
+    /// The poses measured in sample k's frame (robots at `truths`, for the synthetic camera).
+    fn measure(
+        &mut self,
+        measurer: &mut Measurer,
+        k: u64,
+        truths: &[Pose],
+        run: u64,
+    ) -> Result<Vec<PoseV1>, Error> {
+        let t = k as f64 * measurer.dt;
+        match self {
+            Frames::Synthetic {
+                camera,
+                imperfections,
+                recorder,
+            } => {
                 let robots: Vec<(Pose, MarkerMount)> = truths
                     .iter()
                     .enumerate()
                     .map(|(i, p)| (*p, mount(i + 1)))
                     .collect();
-                let img = render(camera, measurer.det.dictionary(), &robots, imp, k as i32)?;
+                let dict = measurer.det.dictionary();
+                let img = render(camera, dict, &robots, imperfections, k as i32)?;
                 if let Some(r) = recorder.as_mut() {
                     r.write(&img)?;
                 }
-                measurer.measure(&img, k, t, run)?
-            } else {
-                let (cap, next) = replay.as_mut().expect("replay source");
+                measurer.measure(&img, k, t, run)
+            }
+            Frames::Replay {
+                cap,
+                next,
+                warned_end,
+            } => {
                 // The recording's frame k is sample k (skip what came before this run's
                 // first sample).
                 let mut img = None;
                 while *next <= k {
-                    match cap.next_frame()? {
-                        Some(f) => {
-                            *next = f.index + 1;
-                            if f.index == k {
-                                img = Some(f.image);
-                            }
-                        }
-                        None => break,
+                    let Some(f) = cap.next_frame()? else { break };
+                    *next = f.index + 1;
+                    if f.index == k {
+                        img = Some(f.image);
                     }
                 }
-                match img {
-                    Some(img) => measurer.measure(&img, k, t, run)?,
-                    None => {
-                        if !warned_end {
-                            eprintln!("vision: {}: no frame for sample {k}: the robots are reported unseen", cap.name());
-                            warned_end = true;
-                        }
-                        measurer.unseen(k, t, run)
-                    }
+                if let Some(img) = img {
+                    return measurer.measure(&img, k, t, run);
                 }
-            };
-            for (p, truth) in poses.iter().zip(&truths) {
-                if p.seen == 1 {
-                    errors.found += 1;
-                    errors.pos_sq += (p.pos[0] - truth.x).powi(2) + (p.pos[1] - truth.y).powi(2);
-                    errors.head_sq += crate::wrap(p.theta - truth.theta).powi(2);
-                } else {
-                    errors.missed += 1;
+                if !*warned_end {
+                    eprintln!(
+                        "vision: {}: no frame for sample {k}: the robots are reported unseen",
+                        cap.name()
+                    );
+                    *warned_end = true;
                 }
+                Ok(measurer.unseen(k, t, run))
             }
-            ports.publish(&poses);
-            frame.iter_mut().for_each(|f| *f = None);
-            seq = None;
         }
-    })();
-    if let Some(r) = recorder {
+    }
+
+    /// Closes the recording, if any (every frame written), and says whether it kept up.
+    fn finish(self, errors: &mut Errors) -> Result<(), Error> {
+        let Frames::Synthetic {
+            recorder: Some(r), ..
+        } = self
+        else {
+            return Ok(());
+        };
         if r.waited > 0 {
             eprintln!(
                 "vision: warning: the recorder could not keep up: the camera waited for it at \
@@ -511,8 +576,40 @@ fn in_step_with_plant(
         }
         errors.recorder_waits = r.waited;
         r.finish()?;
+        Ok(())
     }
-    result
+}
+
+/// Starts recording the synthetic camera's frames at `path`, with the exact calibration of
+/// the camera that made them beside it (for the replay).
+fn start_recording(
+    camera: &FloorCamera,
+    path: &str,
+    fps: f64,
+    n: usize,
+) -> Result<BackgroundRecorder, Error> {
+    let recorder = Recorder::create(path, camera.width, camera.height, fps)?;
+    let cal = Calibration {
+        width: camera.width,
+        height: camera.height,
+        dictionary: "DICT_4X4_50".into(),
+        image_to_floor: camera.floor_map().image_to_floor,
+        reprojection_error_m: 0.0,
+        robot: (1..=n)
+            .map(|r| {
+                let m = mount(r);
+                crate::calib::RobotMarker {
+                    robot: r,
+                    marker: m.id,
+                    side_m: m.side_m,
+                    offset: [m.offset.0, m.offset.1],
+                }
+            })
+            .collect(),
+        lens: camera.lens().cloned(),
+    };
+    cal.save(&calibration_beside(path))?;
+    Ok(BackgroundRecorder::start(recorder))
 }
 
 /// Robot i's pose message of sample `k`, captured at `t`, before anything is seen.

@@ -1,11 +1,17 @@
 //! `vision`: the overhead camera as a process (`run`), its calibration (`calibrate`), the
 //! replay of recorded frames to poses (`poses`) and the detection benchmark (`bench`).
 
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 use rand_chacha::rand_core::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::time::Instant;
-use vision::*;
+use vision::calib::Calibration;
+use vision::capture::{calibration_beside, Capture};
+use vision::live::Source;
+use vision::{
+    measure_sequence, render, wrap, Detector, FloorCamera, FloorMap, Imperfections, Lens,
+    MarkerMount, Pose, Result,
+};
 
 #[derive(Parser)]
 #[command(
@@ -46,89 +52,95 @@ enum Cmd {
     },
     /// The camera as the system's pose source: in step with the plant (`--synthetic`,
     /// `--replay`) or free running (`--camera`, `--video`, `--input`)
-    Run {
-        /// Render frames from the plant's ground truth (camera in the loop)
-        #[arg(long, group = "source")]
-        synthetic: bool,
-        /// Replay a recorded run's frames (video or printf pattern), frame k for sample k
-        #[arg(long, group = "source")]
-        replay: Option<String>,
-        /// A V4L2 camera, free running (e.g. /dev/video0)
-        #[arg(long, group = "source")]
-        camera: Option<String>,
-        /// A video file, free running at the plan's rate
-        #[arg(long, group = "source")]
-        video: Option<String>,
-        /// An image sequence (printf pattern, e.g. frames/%05d.png), free running
-        #[arg(long, group = "source")]
-        input: Option<String>,
-        /// Calibration file (TOML) for --replay / --camera / --video / --input (default for
-        /// --replay: the one recorded beside the frames)
-        #[arg(long)]
-        calibration: Option<std::path::PathBuf>,
-        #[arg(long, default_value = "main")]
-        domain: String,
-        /// Exit when the parent process dies (set by `supervisor run` in lockstep mode)
-        #[arg(long)]
-        die_with_parent: bool,
-        /// (synthetic) blur sigma, pixels
-        #[arg(long, default_value_t = 0.8)]
-        blur: f64,
-        /// (synthetic) noise sigma, grey levels
-        #[arg(long, default_value_t = 3.0)]
-        noise: f64,
-        /// (synthetic) through a typical webcam lens
-        #[arg(long)]
-        lens: bool,
-        /// (synthetic) perspective: scale change per metre along x
-        #[arg(long, default_value_t = 0.0)]
-        tilt: f64,
-        /// (synthetic) record the frames: a lossless video (.mkv/.avi, FFV1) or a printf
-        /// pattern of PNG files; the camera's calibration is written beside them
-        #[arg(long)]
-        record: Option<String>,
-        /// Write the pose error against ground truth here (JSON) at the end
-        #[arg(long)]
-        report: Option<std::path::PathBuf>,
-    },
+    Run(RunArgs),
     /// Detection time and pose accuracy on rendered frames of 4 robots at random poses
-    Bench {
-        /// Render the frames (the only source of this benchmark, and the default: accepted
-        /// for the scripts that name it)
-        #[arg(long)]
-        synthetic: bool,
-        /// How many frames to render and measure
-        #[arg(long, default_value_t = 200)]
-        frames: usize,
-        /// ArUco dictionary
-        #[arg(long, default_value = "DICT_4X4_50")]
-        dictionary: String,
-        /// Marker side (black square), metres
-        #[arg(long, default_value_t = 0.10)]
-        marker_side: f64,
-        /// Blur sigma, pixels
-        #[arg(long, default_value_t = 0.8)]
-        blur: f64,
-        /// Noise sigma, grey levels
-        #[arg(long, default_value_t = 3.0)]
-        noise: f64,
-        /// Seed of the robots' random poses and of the sensor noise
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Render through a typical webcam lens (barrel distortion, 70 degree field of view)
-        /// and undo it in the measurement
-        #[arg(long)]
-        lens: bool,
-        /// Perspective: scale change per metre along x (a camera not quite vertical)
-        #[arg(long, default_value_t = 0.0)]
-        tilt: f64,
-        /// Use OpenCV's default detector settings instead of ours (for comparison)
-        #[arg(long)]
-        opencv_defaults: bool,
-        /// Print the figures as one JSON document on stdout (the report goes to stderr)
-        #[arg(long)]
-        json: bool,
-    },
+    Bench(BenchArgs),
+}
+
+#[derive(Args)]
+struct RunArgs {
+    /// Render frames from the plant's ground truth (camera in the loop)
+    #[arg(long, group = "source")]
+    synthetic: bool,
+    /// Replay a recorded run's frames (video or printf pattern), frame k for sample k
+    #[arg(long, group = "source")]
+    replay: Option<String>,
+    /// A V4L2 camera, free running (e.g. /dev/video0)
+    #[arg(long, group = "source")]
+    camera: Option<String>,
+    /// A video file, free running at the plan's rate
+    #[arg(long, group = "source")]
+    video: Option<String>,
+    /// An image sequence (printf pattern, e.g. frames/%05d.png), free running
+    #[arg(long, group = "source")]
+    input: Option<String>,
+    /// Calibration file (TOML) for --replay / --camera / --video / --input (default for
+    /// --replay: the one recorded beside the frames)
+    #[arg(long)]
+    calibration: Option<std::path::PathBuf>,
+    #[arg(long, default_value = "main")]
+    domain: String,
+    /// Exit when the parent process dies (set by `supervisor run` in lockstep mode)
+    #[arg(long)]
+    die_with_parent: bool,
+    /// (synthetic) blur sigma, pixels
+    #[arg(long, default_value_t = 0.8)]
+    blur: f64,
+    /// (synthetic) noise sigma, grey levels
+    #[arg(long, default_value_t = 3.0)]
+    noise: f64,
+    /// (synthetic) through a typical webcam lens
+    #[arg(long)]
+    lens: bool,
+    /// (synthetic) perspective: scale change per metre along x
+    #[arg(long, default_value_t = 0.0)]
+    tilt: f64,
+    /// (synthetic) record the frames: a lossless video (.mkv/.avi, FFV1) or a printf
+    /// pattern of PNG files; the camera's calibration is written beside them
+    #[arg(long)]
+    record: Option<String>,
+    /// Write the pose error against ground truth here (JSON) at the end
+    #[arg(long)]
+    report: Option<std::path::PathBuf>,
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// Render the frames (the only source of this benchmark, and the default: accepted
+    /// for the scripts that name it)
+    #[arg(long)]
+    synthetic: bool,
+    /// How many frames to render and measure
+    #[arg(long, default_value_t = 200)]
+    frames: usize,
+    /// ArUco dictionary
+    #[arg(long, default_value = "DICT_4X4_50")]
+    dictionary: String,
+    /// Marker side (black square), metres
+    #[arg(long, default_value_t = 0.10)]
+    marker_side: f64,
+    /// Blur sigma, pixels
+    #[arg(long, default_value_t = 0.8)]
+    blur: f64,
+    /// Noise sigma, grey levels
+    #[arg(long, default_value_t = 3.0)]
+    noise: f64,
+    /// Seed of the robots' random poses and of the sensor noise
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Render through a typical webcam lens (barrel distortion, 70 degree field of view)
+    /// and undo it in the measurement
+    #[arg(long)]
+    lens: bool,
+    /// Perspective: scale change per metre along x (a camera not quite vertical)
+    #[arg(long, default_value_t = 0.0)]
+    tilt: f64,
+    /// Use OpenCV's default detector settings instead of ours (for comparison)
+    #[arg(long)]
+    opencv_defaults: bool,
+    /// Print the figures as one JSON document on stdout (the report goes to stderr)
+    #[arg(long)]
+    json: bool,
 }
 
 fn uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
@@ -223,165 +235,170 @@ fn run(cli: Cli) -> Result<()> {
             calibration,
             out,
         } => {
-            let cal = vision::calib::Calibration::load(&calibration)?;
+            let cal = Calibration::load(&calibration)?;
             let csv = measure_sequence(&input, &cal)?;
             match out {
                 Some(p) => std::fs::write(&p, csv).map_err(|e| format!("{}: {e}", p.display()))?,
                 None => print!("{csv}"),
             }
         }
-        Cmd::Run {
-            synthetic,
-            replay,
-            camera,
-            video,
-            input,
-            calibration,
-            domain,
-            die_with_parent,
-            blur,
-            noise,
-            lens,
-            tilt,
-            record,
-            report,
-        } => {
-            use vision::capture::{calibration_beside, Capture};
-            use vision::live::Source;
-            let cal = |default: Option<std::path::PathBuf>| -> Result<vision::calib::Calibration> {
-                let p = calibration
-                    .clone()
-                    .or(default)
-                    .ok_or("--calibration FILE is needed with --camera, --video and --input")?;
-                vision::calib::Calibration::load(&p)
-            };
-            if record.is_some() && !synthetic {
-                return Err("--record is for --synthetic (a camera's own frames: record them with its tools)".into());
-            }
+        Cmd::Run(a) => {
             // The source is opened before anything else: a missing camera or file is an error
             // at once, and the running system never hears of this process.
-            let source = if synthetic {
-                Source::Synthetic {
-                    camera: synthetic_camera(lens, tilt)?,
-                    imperfections: Imperfections {
-                        blur_sigma_px: blur,
-                        noise_sigma: noise,
-                    },
-                    record,
-                }
-            } else if let Some(r) = replay {
-                let cap = Capture::file(&r)?;
-                Source::Replay(cap, cal(Some(calibration_beside(&r)))?)
-            } else if let Some(dev) = camera {
-                let c = cal(None)?;
-                let cap = Capture::camera(&dev, c.width, c.height, 30.0)?;
-                Source::Live(cap, c)
-            } else if let Some(f) = video.or(input) {
-                let c = cal(None)?;
-                Source::Live(Capture::file(&f)?, c)
-            } else {
-                return Err(
-                    "run needs a source: --synthetic, --replay, --camera, --video or --input"
-                        .into(),
-                );
-            };
-            if die_with_parent {
+            let source = open_source(&a)?;
+            if a.die_with_parent {
                 wire::die_with_parent();
             }
-            vision::live::run(&domain, source, report.as_deref())?;
+            vision::live::run(&a.domain, source, a.report.as_deref())?;
         }
-        Cmd::Bench {
-            synthetic,
-            frames,
-            dictionary,
-            marker_side,
-            blur,
-            noise,
-            seed,
-            lens,
-            tilt,
-            opencv_defaults,
-            json,
-        } => {
-            let _ = synthetic; // rendered frames with known poses: the only source
-            let cam = synthetic_camera(lens, tilt)?;
-            let map = cam.floor_map();
-            let det = if opencv_defaults {
-                Detector::with_opencv_defaults(&dictionary)?
-            } else {
-                Detector::new(&dictionary)?
-            };
-            let imp = Imperfections {
-                blur_sigma_px: blur,
-                noise_sigma: noise,
-            };
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let (mut times, mut pos_sq, mut head_sq) = (Vec::new(), 0.0, 0.0);
-            let (mut found, mut missed, mut false_) = (0usize, 0usize, 0usize);
-            for f in 0..frames {
-                let robots = random_robots(&mut rng, marker_side);
-                let img = render(
-                    &cam,
-                    det.dictionary(),
-                    &robots,
-                    &imp,
-                    (seed as i32).wrapping_add(f as i32),
-                )?;
-                let t0 = Instant::now();
-                let dets = det.detect(&img)?;
-                let mut poses: Vec<(i32, Pose)> = Vec::with_capacity(dets.len());
-                for d in &dets {
-                    if let Some((_, m)) = robots.iter().find(|(_, m)| m.id == d.id) {
-                        poses.push((d.id, map.pose(&d.corners, m)?));
-                    }
-                }
-                times.push(t0.elapsed().as_secs_f64() * 1e3);
-                false_ += dets
-                    .iter()
-                    .filter(|d| !robots.iter().any(|(_, m)| m.id == d.id))
-                    .count();
-                for (truth, m) in &robots {
-                    match poses.iter().find(|(id, _)| *id == m.id) {
-                        Some((_, p)) => {
-                            found += 1;
-                            pos_sq += (p.x - truth.x).powi(2) + (p.y - truth.y).powi(2);
-                            head_sq += wrap(p.theta - truth.theta).powi(2);
-                        }
-                        None => missed += 1,
-                    }
-                }
-            }
-            let n = found.max(1) as f64;
-            let pos_rms = (pos_sq / n).sqrt();
-            let head_rms = (head_sq / n).sqrt().to_degrees();
-            let p50 = percentile(&mut times, 0.5);
-            let p99 = percentile(&mut times, 0.99);
-            let optics = match (lens, tilt) {
-                (false, 0.0) => String::new(),
-                (l, t) => format!(", lens {}, tilt {t}/m", if l { "webcam" } else { "none" }),
-            };
-            say!(json, "{frames} synthetic 1280x720 frames, 4 markers each ({dictionary}, {marker_side} m, blur {blur} px, noise {noise}{optics}):");
-            say!(json, "  detection + pose: p50 {p50:.2} ms, p99 {p99:.2} ms");
-            say!(
-                json,
-                "  position RMS {:.3} mm, heading RMS {:.3} deg",
-                pos_rms * 1e3,
-                head_rms
-            );
-            say!(
-                json,
-                "  markers found {found}, missed {missed}, false {false_}"
-            );
-            if json {
-                println!(
-                    "{}",
-                    serde_json::json!({
-                        "detect_ms_p50": p50, "detect_ms_p99": p99, "position_rms_m": pos_rms,
-                        "heading_rms_deg": head_rms, "found": found, "missed": missed, "false": false_
-                    })
-                );
+        Cmd::Bench(a) => bench(&a)?,
+    }
+    Ok(())
+}
+
+/// The camera's source, as `run`'s options name it.
+fn open_source(a: &RunArgs) -> Result<Source> {
+    let cal = |default: Option<std::path::PathBuf>| -> Result<Calibration> {
+        let p = a
+            .calibration
+            .clone()
+            .or(default)
+            .ok_or("--calibration FILE is needed with --camera, --video and --input")?;
+        Calibration::load(&p)
+    };
+    if a.record.is_some() && !a.synthetic {
+        return Err(
+            "--record is for --synthetic (a camera's own frames: record them with its tools)"
+                .into(),
+        );
+    }
+    Ok(if a.synthetic {
+        Source::Synthetic {
+            camera: synthetic_camera(a.lens, a.tilt)?,
+            imperfections: Imperfections {
+                blur_sigma_px: a.blur,
+                noise_sigma: a.noise,
+            },
+            record: a.record.clone(),
+        }
+    } else if let Some(r) = &a.replay {
+        let cap = Capture::file(r)?;
+        Source::Replay(cap, cal(Some(calibration_beside(r)))?)
+    } else if let Some(dev) = &a.camera {
+        let c = cal(None)?;
+        let cap = Capture::camera(dev, c.width, c.height, 30.0)?;
+        Source::Live(cap, c)
+    } else if let Some(f) = a.video.as_ref().or(a.input.as_ref()) {
+        let c = cal(None)?;
+        Source::Live(Capture::file(f)?, c)
+    } else {
+        return Err(
+            "run needs a source: --synthetic, --replay, --camera, --video or --input".into(),
+        );
+    })
+}
+
+/// What `bench` measured over its frames.
+#[derive(Default)]
+struct Tally {
+    /// detection + pose time per frame, ms
+    times: Vec<f64>,
+    pos_sq: f64,
+    head_sq: f64,
+    found: usize,
+    missed: usize,
+    /// detections of markers that are not there
+    false_: usize,
+}
+
+impl Tally {
+    /// Detects and measures one frame of `robots` (truth: their poses).
+    fn frame(
+        &mut self,
+        det: &Detector,
+        map: &FloorMap,
+        img: &opencv::core::Mat,
+        robots: &[(Pose, MarkerMount)],
+    ) -> Result<()> {
+        let t0 = Instant::now();
+        let dets = det.detect(img)?;
+        let mut poses: Vec<(i32, Pose)> = Vec::with_capacity(dets.len());
+        for d in &dets {
+            if let Some((_, m)) = robots.iter().find(|(_, m)| m.id == d.id) {
+                poses.push((d.id, map.pose(&d.corners, m)?));
             }
         }
+        self.times.push(t0.elapsed().as_secs_f64() * 1e3);
+        self.false_ += dets
+            .iter()
+            .filter(|d| !robots.iter().any(|(_, m)| m.id == d.id))
+            .count();
+        for (truth, m) in robots {
+            match poses.iter().find(|(id, _)| *id == m.id) {
+                Some((_, p)) => {
+                    self.found += 1;
+                    self.pos_sq += (p.x - truth.x).powi(2) + (p.y - truth.y).powi(2);
+                    self.head_sq += wrap(p.theta - truth.theta).powi(2);
+                }
+                None => self.missed += 1,
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `vision bench`: detection time and pose accuracy on rendered frames.
+fn bench(a: &BenchArgs) -> Result<()> {
+    let _ = a.synthetic; // rendered frames with known poses: the only source
+    let cam = synthetic_camera(a.lens, a.tilt)?;
+    let map = cam.floor_map();
+    let det = if a.opencv_defaults {
+        Detector::with_opencv_defaults(&a.dictionary)?
+    } else {
+        Detector::new(&a.dictionary)?
+    };
+    let imp = Imperfections {
+        blur_sigma_px: a.blur,
+        noise_sigma: a.noise,
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
+    let mut t = Tally::default();
+    for f in 0..a.frames {
+        let robots = random_robots(&mut rng, a.marker_side);
+        let seed = (a.seed as i32).wrapping_add(f as i32);
+        let img = render(&cam, det.dictionary(), &robots, &imp, seed)?;
+        t.frame(&det, &map, &img, &robots)?;
+    }
+    let n = t.found.max(1) as f64;
+    let pos_rms = (t.pos_sq / n).sqrt();
+    let head_rms = (t.head_sq / n).sqrt().to_degrees();
+    let p50 = percentile(&mut t.times, 0.5);
+    let p99 = percentile(&mut t.times, 0.99);
+    let optics = match (a.lens, a.tilt) {
+        (false, 0.0) => String::new(),
+        (l, t) => format!(", lens {}, tilt {t}/m", if l { "webcam" } else { "none" }),
+    };
+    let (json, frames, (found, missed, false_)) = (a.json, a.frames, (t.found, t.missed, t.false_));
+    say!(json, "{frames} synthetic 1280x720 frames, 4 markers each ({}, {} m, blur {} px, noise {}{optics}):", a.dictionary, a.marker_side, a.blur, a.noise);
+    say!(json, "  detection + pose: p50 {p50:.2} ms, p99 {p99:.2} ms");
+    say!(
+        json,
+        "  position RMS {:.3} mm, heading RMS {:.3} deg",
+        pos_rms * 1e3,
+        head_rms
+    );
+    say!(
+        json,
+        "  markers found {found}, missed {missed}, false {false_}"
+    );
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "detect_ms_p50": p50, "detect_ms_p99": p99, "position_rms_m": pos_rms,
+                "heading_rms_deg": head_rms, "found": found, "missed": missed, "false": false_
+            })
+        );
     }
     Ok(())
 }

@@ -1,11 +1,9 @@
 //! The plan: the experiment and the run's settings, postcard-encoded in one message that
 //! every process reads at start.
 
-use crate::domain::supervisor_alive;
 use crate::msg::{zero_control, ControlV1, Malformed};
-use crate::services::{e, Error, Services};
 use crate::topology::{control_topology, topology_kind};
-use crate::{Ipc, MAX_AGENTS, WIRE_VERSION};
+use crate::{MAX_AGENTS, WIRE_VERSION};
 use iceoryx2::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -185,40 +183,6 @@ impl PlanWire {
             return Err(Malformed("plan: run id of header and body differ".into()));
         }
         Ok(p)
-    }
-}
-
-/// Reads the plan of a domain, waiting up to `timeout`, or until no supervisor is left to
-/// publish it (its plan dies with it: a process it started must not wait for nothing).
-pub fn wait_for_plan(
-    node: &Node<Ipc>,
-    timeout: std::time::Duration,
-) -> Result<Option<PlanWire>, Error> {
-    let plan = Services::plan(node)?;
-    let sub = plan
-        .subscriber_builder()
-        .create()
-        .map_err(e("fm/plan subscriber"))?;
-    let t0 = std::time::Instant::now();
-    let mut looked = t0;
-    loop {
-        while let Some(s) = sub.receive().map_err(e("fm/plan receive"))? {
-            if let Ok(p) = PlanWire::decode(&s) {
-                return Ok(Some(p));
-            }
-        }
-        if t0.elapsed() > timeout {
-            return Ok(None);
-        }
-        if looked.elapsed() > std::time::Duration::from_millis(500) {
-            if !supervisor_alive(node) {
-                return Ok(None);
-            }
-            looked = std::time::Instant::now();
-        }
-        if node.wait(std::time::Duration::from_millis(10)).is_err() {
-            return Ok(None);
-        }
     }
 }
 

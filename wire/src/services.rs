@@ -1,8 +1,9 @@
 //! The services of a domain and their limits, all derived from the number of agents n, so
 //! that every process opens every service with the same settings.
 
+use crate::domain::supervisor_alive;
 use crate::msg::{CommandV2, ControlV1, PoseV1, RecordV2, StateV1, StatusV2, TruthV1};
-use crate::plan::PlanV1;
+use crate::plan::{PlanV1, PlanWire};
 use crate::{Ipc, MAX_AGENTS};
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
@@ -45,7 +46,7 @@ impl<T, E: Debug> OrWire<T> for Result<T, E> {
     }
 }
 
-pub(crate) fn e<E: Debug>(what: &str) -> impl FnOnce(E) -> Error + '_ {
+fn e<E: Debug>(what: &str) -> impl FnOnce(E) -> Error + '_ {
     move |err| format!("{what}: {err:?}").into()
 }
 
@@ -179,5 +180,39 @@ impl Existing<'_> {
     }
     pub fn status(&self) -> Result<Option<PubSubFactory<Ipc, StatusV2, ()>>, Error> {
         self.pubsub("fm/status")
+    }
+}
+
+/// Reads the plan of a domain, waiting up to `timeout`, or until no supervisor is left to
+/// publish it (its plan dies with it: a process it started must not wait for nothing).
+pub fn wait_for_plan(
+    node: &Node<Ipc>,
+    timeout: std::time::Duration,
+) -> Result<Option<PlanWire>, Error> {
+    let plan = Services::plan(node)?;
+    let sub = plan
+        .subscriber_builder()
+        .create()
+        .map_err(e("fm/plan subscriber"))?;
+    let t0 = std::time::Instant::now();
+    let mut looked = t0;
+    loop {
+        while let Some(s) = sub.receive().map_err(e("fm/plan receive"))? {
+            if let Ok(p) = PlanWire::decode(&s) {
+                return Ok(Some(p));
+            }
+        }
+        if t0.elapsed() > timeout {
+            return Ok(None);
+        }
+        if looked.elapsed() > std::time::Duration::from_millis(500) {
+            if !supervisor_alive(node) {
+                return Ok(None);
+            }
+            looked = std::time::Instant::now();
+        }
+        if node.wait(std::time::Duration::from_millis(10)).is_err() {
+            return Ok(None);
+        }
     }
 }

@@ -14,7 +14,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 #[derive(Args, Debug)]
-pub struct BenchArgs {
+pub struct BenchSimArgs {
     /// Values per gain of the reduced grid run by both us and the peer (taken from the
     /// paper's 30-value grid, as the peer does)
     #[arg(long, default_value_t = 8)]
@@ -58,7 +58,7 @@ fn peer_grid(per: usize) -> Vec<f64> {
 }
 
 /// Runs the peer once; returns (simulations/s, its stdout line).
-fn run_peer(args: &BenchArgs) -> Result<(f64, String), String> {
+fn run_peer(args: &BenchSimArgs) -> Result<(f64, String), String> {
     let out = Command::new(&args.python)
         .arg(&args.peer)
         .arg(args.values.to_string())
@@ -81,27 +81,38 @@ fn run_peer(args: &BenchArgs) -> Result<(f64, String), String> {
     Ok((rate, text))
 }
 
-/// A line of the text report: on stdout, or on stderr with `--json` (whose stdout is one
-/// JSON document and nothing else).
-macro_rules! say {
-    ($json:expr, $($t:tt)*) => {
-        if $json {
-            eprintln!($($t)*)
-        } else {
-            println!($($t)*)
-        }
-    };
+type Error = Box<dyn std::error::Error>;
+type Report = serde_json::Map<String, serde_json::Value>;
+
+pub fn run(args: &BenchSimArgs) -> Result<(), Error> {
+    let mut report = Report::new();
+    gain_search(args, &mut report)?;
+    if args.full {
+        full_grid(args, &mut report)?;
+    }
+    one_set2_run(args, &mut report)?;
+    ring_of_50(args, &mut report)?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::Value::Object(report))?
+        );
+    }
+    Ok(())
 }
 
-pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
-    let mut report = serde_json::Map::new();
-    let never = AtomicBool::new(false);
-
-    // 1. The gain search: set1, ring, perfect camera, as the peer.
+/// The experiment of the gain search: set1, ring, perfect camera, as the peer's.
+fn search_experiment() -> Result<formation::experiment::Experiment, Error> {
     let mut f = preset("set1").expect("preset");
     f.set_topology("ring");
     f.noise = NoiseParams::OFF;
-    let exp = f.validate()?;
+    Ok(f.validate()?)
+}
+
+/// The gain search, ours and the peer's rate.
+fn gain_search(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
+    let never = AtomicBool::new(false);
+    let exp = search_experiment()?;
     let cfg = SweepConfig {
         values: peer_grid(args.values),
         top: 10,
@@ -167,29 +178,35 @@ pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         report.insert("peer_line".into(), json!(peer_line));
         report.insert("ratio".into(), json!(ours / p));
     }
+    Ok(())
+}
 
-    // 2. The full paper grid.
-    if args.full {
-        let cfg = SweepConfig {
-            values: grid_values(30, 0.0, 1.0),
-            top: 10,
-            saturation_limit_s: 0.5,
-            progress: false,
-        };
-        let r = driver::run(&exp, &cfg, &never);
-        say!(
-            args.json,
-            "full grid 30^4 = {}: {:.2} s",
-            r.combinations,
-            r.seconds
-        );
-        for l in driver::lines(&r) {
-            say!(args.json, "{l}");
-        }
-        report.insert("sweep_full_seconds".into(), json!(r.seconds));
+/// The full paper grid (30^4).
+fn full_grid(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
+    let exp = search_experiment()?;
+    let cfg = SweepConfig {
+        values: grid_values(30, 0.0, 1.0),
+        top: 10,
+        saturation_limit_s: 0.5,
+        progress: false,
+    };
+    let never = AtomicBool::new(false);
+    let r = driver::run(&exp, &cfg, &never);
+    say!(
+        args.json,
+        "full grid 30^4 = {}: {:.2} s",
+        r.combinations,
+        r.seconds
+    );
+    for l in driver::lines(&r) {
+        say!(args.json, "{l}");
     }
+    report.insert("sweep_full_seconds".into(), json!(r.seconds));
+    Ok(())
+}
 
-    // 3. One set2 run, 4 DDRs, 62.83 s at 30 Hz, recorded (what `simulate` computes).
+/// One set2 run, 4 DDRs, 62.83 s at 30 Hz, recorded (what `simulate` computes).
+fn one_set2_run(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
     let e2 = preset("set2").expect("preset").validate()?;
     let reps = 51;
     let mut times = Vec::with_capacity(reps);
@@ -206,8 +223,11 @@ pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         e2.samples
     );
     report.insert("set2_run_ms".into(), json!(set2_ms));
+    Ok(())
+}
 
-    // 4. 50 robots in a ring at 30 Hz: closed-loop steps per second.
+/// 50 robots in a ring at 30 Hz: closed-loop steps per second.
+fn ring_of_50(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
     let mut f50 = preset("set1").expect("preset");
     f50.set_agents(50);
     f50.set_topology("ring");
@@ -228,12 +248,5 @@ pub fn run(args: &BenchArgs) -> Result<(), Box<dyn std::error::Error>> {
         "50 robots, ring, 30 Hz: {steps:.0} closed-loop steps/s (Robotarium rps: 333)"
     );
     report.insert("ring50_steps_per_s".into(), json!(steps));
-
-    if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&serde_json::Value::Object(report))?
-        );
-    }
     Ok(())
 }

@@ -1,0 +1,284 @@
+//! `supervisor bench`: latency of the control loop of the process runtime, in real time, and
+//! of the same tick pattern over UDP on 127.0.0.1 in the same run.
+//!
+//! One sample's loop: the plant publishes every robot's pose; each agent computes its errors,
+//! sends them to its neighbours, waits for theirs, computes its command and sends it; the
+//! loop ends when the plant holds every robot's command. Measured by the plant's clock.
+
+mod udp;
+
+use crate::load::{ExperimentArgs, InputError, ModelArgs};
+use crate::run::{self, RestartPolicy, RunArgs, RunReport};
+use clap::Args;
+use hdrhistogram::Histogram;
+use serde_json::{json, Value};
+use std::time::Duration;
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// Number of robots (agent processes)
+    #[arg(long, default_value_t = 4)]
+    pub agents: usize,
+    /// Topology
+    #[arg(long, default_value = "ring", value_parser = crate::load::topology_kinds())]
+    pub topology: String,
+    /// Samples to measure
+    #[arg(long, default_value_t = 900)]
+    pub samples: usize,
+    /// Sample rate, Hz
+    #[arg(long, default_value_t = 30.0)]
+    pub rate: f64,
+    /// Agents' warm-up before each frame, microseconds (default: as `run`'s)
+    #[arg(long)]
+    pub warm_up_us: Option<u64>,
+    /// Print JSON
+    #[arg(long)]
+    pub json: bool,
+}
+
+struct Figures {
+    p50: f64,
+    p99: f64,
+    p999: f64,
+    max: f64,
+}
+
+fn figures(ns: &[u64]) -> Figures {
+    let mut h = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("histogram bounds");
+    for &x in ns {
+        let _ = h.record(x.max(1));
+    }
+    let us = |q: f64| h.value_at_quantile(q) as f64 / 1e3;
+    Figures {
+        p50: us(0.5),
+        p99: us(0.99),
+        p999: us(0.999),
+        max: h.max() as f64 / 1e3,
+    }
+}
+
+type Error = Box<dyn std::error::Error>;
+
+pub fn run(args: &BenchArgs) -> Result<(), Error> {
+    check(args)?;
+    let (exp, rep) = run_system(args)?;
+    // The first samples include the processes' first touches of their pages: drop 1 s.
+    let warm = (args.rate as usize).min(rep.loop_ns.len() / 4);
+    let udp_ns = udp::pattern(&exp, args.samples, args.rate)?;
+    let m = Measured {
+        ours: figures(&rep.loop_ns[warm..]),
+        udp: figures(&udp_ns[warm.min(udp_ns.len() / 4)..]),
+        hop: udp::wake_hop_us(Duration::from_micros(200), 2000)?,
+        // A thread asleep for a whole period, as an agent is between samples.
+        cold: udp::wake_hop_us(Duration::from_secs_f64(1.0 / args.rate), 60)?,
+        timeline: (0..4)
+            .map(|j| {
+                let v: Vec<u64> = rep.hops_ns[warm.min(rep.hops_ns.len())..]
+                    .iter()
+                    .flatten()
+                    .map(|h| h[j])
+                    .collect();
+                figures(&v)
+            })
+            .collect(),
+        rep,
+    };
+    print_text(args, &m);
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&m.json(args))?);
+    }
+    Ok(())
+}
+
+/// The options, checked here: the bench writes its experiment to a temporary file, and an
+/// error must name the option, not that file.
+fn check(args: &BenchArgs) -> Result<(), InputError> {
+    if args.agents == 0 || args.agents > wire::MAX_AGENTS {
+        return Err(InputError(format!(
+            "--agents {}: must be 1 to {}",
+            args.agents,
+            wire::MAX_AGENTS
+        )));
+    }
+    if args.samples == 0 {
+        return Err(InputError("--samples 0: must be at least 1".into()));
+    }
+    if !(args.rate.is_finite() && args.rate > 0.0) {
+        let e = format!("--rate {}: must be a finite number > 0 Hz", args.rate);
+        return Err(InputError(e));
+    }
+    Ok(())
+}
+
+/// Runs the system of `args` (set1 with its agents, topology and rate) in real time, in a
+/// domain and folder of its own, removed afterwards; returns the experiment and the run's
+/// figures.
+fn run_system(args: &BenchArgs) -> Result<(formation::experiment::Experiment, RunReport), Error> {
+    let duration = args.samples as f64 / args.rate;
+    let out = std::env::temp_dir().join(format!("fm-bench-{}", std::process::id()));
+    let exp_args = ExperimentArgs {
+        model: ModelArgs {
+            experiment: "set1".into(),
+            topology: Some(args.topology.clone()),
+            controller: None,
+            agents: Some(args.agents),
+        },
+        duration: Some(duration),
+        seed: None,
+        noise: None,
+    };
+    let mut file = exp_args.file()?;
+    file.rate_hz = args.rate;
+    let toml_path = out.with_extension("toml");
+    std::fs::create_dir_all(&out)?;
+    std::fs::write(&toml_path, formation::experiment::to_toml(&file))?;
+    let ra = RunArgs {
+        exp: ExperimentArgs {
+            model: ModelArgs {
+                experiment: toml_path.to_string_lossy().into_owned(),
+                ..exp_args.model.clone()
+            },
+            ..exp_args.clone()
+        },
+        out: Some(out.clone()),
+        realtime: true,
+        domain: format!("bench-{}", std::process::id()),
+        kill: vec![],
+        restart: vec![],
+        restart_policy: RestartPolicy::Never,
+        deadline_ms: None,
+        warm_up_us: args.warm_up_us,
+        poses: run::Poses::Plant,
+        camera_lens: false,
+        record_frames: None,
+        replay: None,
+        camera: None,
+        video: None,
+        input: None,
+        calibration: None,
+        quiet: true,
+        json: false,
+    };
+    let rep = run::run(&ra);
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_file(&toml_path);
+    Ok((file.validate()?, rep?))
+}
+
+/// What the bench measured.
+struct Measured {
+    rep: RunReport,
+    ours: Figures,
+    udp: Figures,
+    /// the timeline of a sample (wall time after the poses are out), over the measured ones
+    timeline: Vec<Figures>,
+    /// a wake-up after 200 us asleep, after a whole period asleep: (p50, p99) us
+    hop: (f64, f64),
+    cold: (f64, f64),
+}
+
+impl Measured {
+    /// Each agent's CPU time per sample, us.
+    fn cpu(&self) -> Vec<f64> {
+        self.rep
+            .agent_cpu_ns_per_sample
+            .iter()
+            .map(|c| c / 1e3)
+            .collect()
+    }
+
+    /// An agent's CPU time per sample in each phase, us, averaged over the agents.
+    fn phases(&self) -> [f64; 4] {
+        let k = self.rep.agent_phase_ns_per_sample.len().max(1) as f64;
+        let mut m = [0.0; 4];
+        for ph in &self.rep.agent_phase_ns_per_sample {
+            for (a, b) in m.iter_mut().zip(ph) {
+                *a += b / 1e3 / k;
+            }
+        }
+        m
+    }
+
+    fn wakes(&self) -> f64 {
+        self.rep.agent_wakes_per_sample.iter().sum()
+    }
+
+    fn json(&self, args: &BenchArgs) -> Value {
+        let (ours, udp, tl, phases) = (&self.ours, &self.udp, &self.timeline, self.phases());
+        let q = |f: &Figures| json!({"p50": f.p50, "p99": f.p99});
+        json!({
+            "agent_phase_cpu_us": {"pose": phases[0], "state": phases[1], "neighbours": phases[2], "command": phases[3]},
+            "agent_wakes_per_sample": self.wakes(),
+            "wake_hop_us": self.hop.0,
+            "wake_hop_after_period_us": {"p50": self.cold.0, "p99": self.cold.1},
+            "timeline_us": {
+                "first_frame_in": q(&tl[0]),
+                "last_frame_in": q(&tl[1]),
+                "last_state_out": q(&tl[2]),
+                "last_command_out": q(&tl[3]),
+            },
+            "warm_up_us": self.rep.warm_up_us,
+            "agents": args.agents, "topology": args.topology, "samples": self.rep.samples, "rate_hz": args.rate,
+            "iceoryx2_us": {"p50": ours.p50, "p99": ours.p99, "p999": ours.p999, "max": ours.max},
+            "udp_us": {"p50": udp.p50, "p99": udp.p99, "p999": udp.p999, "max": udp.max},
+            "ratio_udp_over_iceoryx2_p50": udp.p50 / ours.p50,
+            "late_samples": self.rep.late_samples,
+            "missing_neighbour_samples": self.rep.missing_neighbour_samples,
+            "agent_cpu_us_per_sample": self.cpu(),
+        })
+    }
+}
+
+/// The text report (on stderr with `--json`).
+fn print_text(args: &BenchArgs, m: &Measured) {
+    let (ours, udp, timeline, rep) = (&m.ours, &m.udp, &m.timeline, &m.rep);
+    let cpu = m.cpu();
+    let cpu_mean = cpu.iter().sum::<f64>() / cpu.len().max(1) as f64;
+    let cpu_max = cpu.iter().cloned().fold(0.0, f64::max);
+    let phases = m.phases();
+    let (hop, cold, wakes) = (m.hop, m.cold, m.wakes());
+    let period_us = 1e6 / args.rate;
+    let warm_up_us = rep.warm_up_us;
+    say!(args.json,
+        "control loop, {} agents, {} topology, {} samples at {} Hz (real time, separate processes; agents warm up {warm_up_us} us before their frame)",
+        args.agents, args.topology, rep.samples, args.rate
+    );
+    say!(args.json, "                 p50        p99        p99.9      max       (us, pose published -> all commands held)");
+    say!(
+        args.json,
+        "  iceoryx2  {:>9.1}  {:>9.1}  {:>9.1}  {:>9.1}",
+        ours.p50,
+        ours.p99,
+        ours.p999,
+        ours.max
+    );
+    say!(args.json, "  UDP       {:>9.1}  {:>9.1}  {:>9.1}  {:>9.1}   (127.0.0.1, blocking sockets, one thread per agent)", udp.p50, udp.p99, udp.p999, udp.max);
+    say!(
+        args.json,
+        "  ratio UDP/iceoryx2: p50 {:.2}x, p99 {:.2}x",
+        udp.p50 / ours.p50,
+        udp.p99 / ours.p99
+    );
+    say!(args.json,
+        "  deadline misses: {} samples with a late agent, {} agent-samples with a missing neighbour",
+        rep.late_samples, rep.missing_neighbour_samples
+    );
+    say!(args.json,
+        "  agent CPU per sample: mean {cpu_mean:.1} us, max {cpu_max:.1} us ({:.3}% of the {:.0} us period: idle between samples)",
+        100.0 * cpu_mean / period_us,
+        period_us
+    );
+    say!(args.json,
+        "  where an agent's CPU goes per sample: {:.1} us waking for its pose, {:.1} us errors + state out + listeners notified, {:.1} us waiting for neighbours, {:.1} us law + command out",
+        phases[0], phases[1], phases[2], phases[3]
+    );
+    say!(args.json,
+        "  a sample's timeline, p50 / p99 us after the poses are out: first agent has its frame {:.0} / {:.0}, the last {:.0} / {:.0}; last state out {:.0} / {:.0}; last command out {:.0} / {:.0}; the plant holds them all {:.0} / {:.0}",
+        timeline[0].p50, timeline[0].p99, timeline[1].p50, timeline[1].p99,
+        timeline[2].p50, timeline[2].p99, timeline[3].p50, timeline[3].p99, ours.p50, ours.p99
+    );
+    say!(args.json,
+        "  wake-ups: {wakes:.1} blocking waits returned per sample over all agents (the plant: one, at the last command); one wake-up of a thread costs here {:.1} us after 200 us asleep, {:.1} us (p99 {:.1}) after a whole period asleep (UDP ping-pong, one way)",
+        hop.0, cold.0, cold.1
+    );
+}

@@ -1,0 +1,309 @@
+//! The run's children: finding their binaries, starting `plant-sim`, `vision` and the n
+//! agents with their logs, the scripted kills and restarts, the restart policy, watching
+//! them exit, and stopping them at the end.
+
+use super::args::{RestartPolicy, RunArgs};
+use super::plan::{bin, Prepared};
+use super::recorder::Events;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+use wire::{control_op, zero_control, ControlV1, Doorbells, Ipc, PoseSource, Who};
+
+type Error = Box<dyn std::error::Error>;
+type ControlPub = iceoryx2::port::publisher::Publisher<Ipc, ControlV1, ()>;
+
+/// The last line a child wrote to its log (its error, when it failed).
+pub fn last_line(log: &Path) -> String {
+    std::fs::read_to_string(log)
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .rev()
+                .find(|l| !l.trim().is_empty())
+                .map(str::to_string)
+        })
+        .unwrap_or_else(|| format!("see {}", log.display()))
+}
+
+/// A path as the children (which run elsewhere) must be given it.
+fn absolute(p: &str) -> String {
+    match std::path::absolute(p) {
+        Ok(a) => a.to_string_lossy().into_owned(),
+        Err(_) => p.to_string(),
+    }
+}
+
+pub struct Proc {
+    name: String,
+    child: Child,
+}
+
+fn spawn(name: &str, args: &[String], logs: &Path) -> Result<Proc, Error> {
+    let exe = match name {
+        "plant-sim" => bin("plant-sim")?,
+        "vision" => bin("vision")?,
+        _ => bin("agent")?,
+    };
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(logs.join(format!("{name}.log")))?;
+    let child = Command::new(&exe)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .spawn()
+        .map_err(|e| format!("cannot start {}: {e}", exe.display()))?;
+    Ok(Proc {
+        name: name.to_string(),
+        child,
+    })
+}
+
+/// `vision`'s arguments for the run's pose source.
+fn vision_args(args: &RunArgs, dir: &Path) -> Vec<String> {
+    let mut a = vec![
+        "run".to_string(),
+        "--report".to_string(),
+        dir.join("vision.json").to_string_lossy().into_owned(),
+    ];
+    let live = [
+        ("--camera", &args.camera),
+        ("--video", &args.video),
+        ("--input", &args.input),
+    ];
+    match (&args.replay, live.iter().find(|(_, v)| v.is_some())) {
+        (Some(r), _) => a.extend(["--replay".to_string(), absolute(r)]),
+        (None, Some((flag, Some(src)))) => {
+            let src = if *flag == "--camera" {
+                src.clone()
+            } else {
+                absolute(src)
+            };
+            let cal = absolute(args.calibration.as_deref().unwrap_or_default());
+            a.extend([flag.to_string(), src, "--calibration".into(), cal]);
+        }
+        _ => a.push("--synthetic".into()),
+    }
+    if let Some(r) = &args.record_frames {
+        a.extend(["--record".to_string(), absolute(r)]);
+    }
+    if args.camera_lens {
+        a.extend(["--lens", "--tilt", "0.02"].map(String::from));
+    }
+    a
+}
+
+/// The camera or the plant is gone.
+pub enum Ended {
+    /// the video or image sequence ended (the camera exited cleanly): so does the run
+    CameraDone,
+    /// the camera failed (what it said): the run cannot go on without its poses
+    CameraFailed(String),
+    /// the plant failed (what it said)
+    PlantFailed(String),
+}
+
+pub struct Children {
+    plant: Option<Proc>,
+    vision: Option<Proc>,
+    /// agent i's process (None: dead, not restarted)
+    agents: Vec<Option<Proc>>,
+    /// (robot, sample time, done)
+    kills: Vec<(usize, f64, bool)>,
+    restarts: Vec<(usize, f64, bool)>,
+    policy: RestartPolicy,
+    /// every child's arguments start with these
+    common: Vec<String>,
+    logs: PathBuf,
+    poses: PoseSource,
+    /// the last EXPECT request's number
+    request: u64,
+    /// when the plant exited
+    pub plant_done_at: Option<Instant>,
+}
+
+impl Children {
+    /// Starts the plant, the camera (if the poses are its) and the n agents.
+    pub fn start(args: &RunArgs, p: &Prepared, logs: &Path) -> Result<Children, Error> {
+        let mut common = vec!["--domain".to_string(), p.domain.0.clone()];
+        if p.lockstep {
+            common.push("--die-with-parent".into());
+        }
+        let plant = Some(spawn("plant-sim", &common, logs)?);
+        let vision = match p.poses {
+            PoseSource::Plant => None,
+            _ => {
+                let mut a = vision_args(args, &p.dir);
+                a.extend(common.iter().cloned());
+                Some(spawn("vision", &a, logs)?)
+            }
+        };
+        let mut c = Children {
+            plant,
+            vision,
+            agents: Vec::with_capacity(p.n),
+            kills: args.kill.iter().map(|&(k, t)| (k, t, false)).collect(),
+            restarts: args.restart.iter().map(|&(k, t)| (k, t, false)).collect(),
+            policy: args.restart_policy,
+            common,
+            logs: logs.to_path_buf(),
+            poses: p.poses,
+            request: 0,
+            plant_done_at: None,
+        };
+        for i in 0..p.n {
+            let a = c.spawn_agent(i)?;
+            c.agents.push(Some(a));
+        }
+        Ok(c)
+    }
+
+    fn spawn_agent(&self, i: usize) -> Result<Proc, Error> {
+        let mut a = self.common.clone();
+        a.extend(["--id".into(), (i + 1).to_string()]);
+        spawn(&format!("agent-{}", i + 1), &a, &self.logs)
+    }
+
+    /// Starts agent i again; the plant is told to wait for it first (in lockstep the run
+    /// would otherwise race ahead).
+    fn restart_agent(
+        &mut self,
+        i: usize,
+        control: &ControlPub,
+        bells: &Doorbells,
+    ) -> Result<(), Error> {
+        self.request += 1;
+        let mut c = zero_control();
+        c.op = control_op::EXPECT;
+        c.run = 0;
+        c.request = self.request;
+        c.robot = (i + 1) as u32;
+        let _ = control.send_copy(c);
+        bells.ring(Who::Plant);
+        self.agents[i] = Some(self.spawn_agent(i)?);
+        Ok(())
+    }
+
+    /// At sample time t: the scripted kills, the agents that exited (lost, and restarted by
+    /// the policy), the scripted restarts. `stopping`: a `ctl stop` is under way (an agent
+    /// that exits cleanly on it is not lost).
+    pub fn tend_agents(
+        &mut self,
+        t: f64,
+        stopping: bool,
+        events: &mut Events,
+        control: &ControlPub,
+        bells: &Doorbells,
+    ) -> Result<(), Error> {
+        for (k, at, done) in self.kills.iter_mut() {
+            if !*done && t >= *at {
+                *done = true;
+                if let Some(p) = self.agents[*k - 1].as_mut() {
+                    let _ = p.child.kill();
+                }
+            }
+        }
+        for i in 0..self.agents.len() {
+            let Some(st) = self.agents[i]
+                .as_mut()
+                .map(|p| p.child.try_wait())
+                .transpose()?
+            else {
+                continue;
+            };
+            let Some(st) = st else { continue };
+            self.agents[i] = None;
+            if stopping && st.success() {
+                continue; // it exited on the stop, as asked
+            }
+            events.agent_lost(i, t, &st);
+            if self.policy == RestartPolicy::OnFailure && !st.success() {
+                self.restart_agent(i, control, bells)?;
+            }
+        }
+        for r in 0..self.restarts.len() {
+            let (k, at, done) = self.restarts[r];
+            if !done && t >= at {
+                self.restarts[r].2 = true;
+                if self.agents[k - 1].is_none() {
+                    self.restart_agent(k - 1, control, bells)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether the camera or the plant ended the run at sample time t (the plant's normal
+    /// end is seen by `plant_done_at`).
+    pub fn ended(&mut self, t: f64) -> Result<Option<Ended>, Error> {
+        if let Some(v) = self.vision.as_mut() {
+            // The camera is the only pose source: without it the run cannot go on.
+            if let Some(st) = v.child.try_wait()? {
+                self.vision = None;
+                if self.poses == PoseSource::Camera && st.success() {
+                    return Ok(Some(Ended::CameraDone));
+                }
+                return Ok(Some(Ended::CameraFailed(self.failure("vision", st, t))));
+            }
+        }
+        if let Some(p) = self.plant.as_mut() {
+            if let Some(st) = p.child.try_wait()? {
+                self.plant = None;
+                self.plant_done_at = Some(Instant::now());
+                // It exits 0 at the end of the run and on a stop; anything else is a failure
+                // the user must see (what it sent is still recorded).
+                if !st.success() {
+                    return Ok(Some(Ended::PlantFailed(self.failure("plant-sim", st, t))));
+                }
+            }
+        }
+        Ok(None)
+    }
+
+    fn failure(&self, name: &str, st: ExitStatus, t: f64) -> String {
+        format!(
+            "{name} exited ({st}) at sample time {t:.2} s: {}",
+            last_line(&self.logs.join(format!("{name}.log")))
+        )
+    }
+
+    /// Stops every child still running: they have been sent the domain's stop; each is also
+    /// sent SIGTERM (which ends any wait of theirs) and, if still running after its grace,
+    /// SIGKILL. `drain` empties the record queue meanwhile (a lockstep plant blocks on a full
+    /// one).
+    pub fn stop(self, drain: impl Fn()) {
+        let mut procs: Vec<Proc> = self
+            .agents
+            .into_iter()
+            .flatten()
+            .chain(self.plant)
+            .chain(self.vision)
+            .collect();
+        for p in procs.iter() {
+            // SAFETY: kill(2) on the pid of a child not yet reaped (so not reused).
+            unsafe { libc::kill(p.child.id() as libc::pid_t, libc::SIGTERM) };
+        }
+        let t_stop = Instant::now();
+        let grace = |p: &Proc| match p.name.as_str() {
+            "vision" => CAMERA_STOP_GRACE,
+            _ => STOP_GRACE,
+        };
+        while procs.iter().any(|p| t_stop.elapsed() < grace(p)) {
+            procs.retain_mut(|p| matches!(p.child.try_wait(), Ok(None)));
+            drain();
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        for p in procs.iter_mut() {
+            let _ = p.child.kill();
+            let _ = p.child.wait();
+        }
+    }
+}
+
+/// How long a child has to stop once asked before it is killed (the camera: to close its
+/// recording of the frames, which a kill would cut short).
+const STOP_GRACE: Duration = Duration::from_millis(500);
+const CAMERA_STOP_GRACE: Duration = Duration::from_secs(10);

@@ -1,0 +1,291 @@
+//! `supervisor run`: the system of the design card, one process per robot.
+//!
+//! Publishes the plan, spawns `plant-sim` and the n agents, watches them, records every
+//! sample the plant reports (streamed into samples.csv as it arrives, so a crash loses
+//! nothing recorded), applies scripted faults, and writes the outputs `simulate` writes plus
+//! the run's events and message counts.
+//!
+//! The steps, one room each: `args` (the options and their checks), `plan` (everything
+//! decided before anything starts), `children` (the processes), `recorder` (the recording,
+//! the events, the counts), `summary` (the outputs).
+
+mod args;
+mod children;
+mod plan;
+mod recorder;
+mod summary;
+
+pub use args::{Poses, RestartPolicy, RunArgs};
+
+use crate::load::InputError;
+use children::{Children, Ended};
+use formation::sim::sample_time;
+use formation::topology::Topology;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use plan::Prepared;
+use recorder::Recorder;
+use std::time::{Duration, Instant};
+use wire::{
+    alive_nodes, claim, control_op, remove_domain_leftovers, role, termination_requested,
+    topology_control, zero_control, Bell, Claim, Control, ControlReader, ControlV1, Domain,
+    Doorbells, Ipc, OrWire, PlanV1, RecordV2, Services, StatusV2, Who,
+};
+
+type Error = Box<dyn std::error::Error>;
+
+/// What a run measured of itself, for `bench`.
+pub struct RunReport {
+    /// per sample: wall time from publishing the poses to holding every live agent's command
+    pub loop_ns: Vec<u64>,
+    /// samples in which a live agent missed the plant's deadline
+    pub late_samples: u64,
+    /// samples in which an agent missed a neighbour's state
+    pub missing_neighbour_samples: u64,
+    /// per agent: CPU time of its control loop per sample, ns
+    pub agent_cpu_ns_per_sample: Vec<f64>,
+    /// per agent: that CPU time per phase of the sample (`wire::phase`), ns
+    pub agent_phase_ns_per_sample: Vec<[f64; 4]>,
+    /// per agent: blocking waits that returned, per sample
+    pub agent_wakes_per_sample: Vec<f64>,
+    /// per sample, over the agents that answered it: wall time from publishing the poses to
+    /// the first agent having its frame, the last having its frame, the last having sent its
+    /// state, the last having sent its command, ns (`None`: nobody answered)
+    pub hops_ns: Vec<Option<[u64; 4]>>,
+    /// the agents' warm-up before each frame the run used (`PlanWire::warm_up_us`), us
+    pub warm_up_us: u64,
+    pub samples: usize,
+}
+
+pub fn run(args: &RunArgs) -> Result<RunReport, Error> {
+    let mut p = plan::prepare(args)?;
+    let _claim = admit(&p.domain)?;
+    let logs = p.dir.join("logs");
+    std::fs::create_dir_all(&logs).map_err(|e| InputError(format!("{}: {e}", logs.display())))?;
+    // Before the plan is out: every process that reads the plan finds the doorbells.
+    let bells = Doorbells::create(&p.domain, p.n)?;
+    // The node's creation removes the resources of dead nodes of this domain.
+    let node = p.domain.node("supervisor")?;
+    let _ = node.try_cleanup_dead_nodes();
+    let mut ports = Ports::open(&node, &p, &bells)?;
+    let mut children = Children::start(args, &p, &logs)?;
+    let mut rec = Recorder::create(&p.exp, p.run_id(), p.lockstep, &p.dir)?;
+    let t_wall = Instant::now();
+    let watched = watch(&mut p, &mut ports, &mut children, &mut rec, &bells);
+    let wall_s = t_wall.elapsed().as_secs_f64();
+
+    // Stop every process of the run, politely first.
+    let mut stop = zero_control();
+    stop.op = control_op::STOP;
+    stop.run = p.run_id();
+    let _ = ports.control_pub.send_copy(stop);
+    bells.ring_everyone(p.n);
+    children.stop(|| while let Ok(Some(_)) = ports.record.receive() {});
+    // Drain what the agents said on their way out.
+    std::thread::sleep(Duration::from_millis(50));
+    while let Ok(Some(s)) = ports.status.receive() {
+        rec.statuses.note(&s, p.run_id());
+    }
+    rec.close()?;
+    drop((ports, bells));
+    drop(node);
+    remove_domain_leftovers(&p.domain);
+    let w = watched?;
+    if rec.done() == 0 {
+        return Err(w
+            .failed
+            .unwrap_or_else(|| format!("no sample was recorded (see {}/)", logs.display()))
+            .into());
+    }
+    let report = summary::write(args, &p, rec, &w.switches, wall_s)?;
+    if w.interrupted {
+        return Err("interrupted: stopped every process and wrote what was recorded".into());
+    }
+    match w.failed {
+        Some(v) => Err(format!("{v} (wrote what was recorded)").into()),
+        None => Ok(report),
+    }
+}
+
+/// One system per domain: a second one would read and drive the first one's robots. The
+/// supervisor's claim makes the admission atomic (of two runs started at once, one gets
+/// it); the live nodes are those of a system whose supervisor died.
+fn admit(domain: &Domain) -> Result<Claim, InputError> {
+    let busy = |what: String| {
+        InputError(format!(
+            "--domain {}: {what}; stop it with `supervisor ctl --domain {} stop` or choose \
+             another domain",
+            domain.0, domain.0
+        ))
+    };
+    let claimed = claim(domain, role::SUPERVISOR)
+        .map_err(|e| busy(format!("{e}: a system is running there")))?;
+    let live = alive_nodes(domain);
+    if !live.is_empty() {
+        let who: Vec<String> = live
+            .iter()
+            .take(6)
+            .map(|(name, pid)| format!("{name} (pid {pid})"))
+            .collect();
+        let more = if live.len() > 6 { ", ..." } else { "" };
+        return Err(busy(format!(
+            "a system is running there ({}{more})",
+            who.join(", ")
+        )));
+    }
+    Ok(claimed)
+}
+
+/// The supervisor's ports: the plan out, records and statuses in, control both ways.
+struct Ports {
+    plan: Publisher<Ipc, PlanV1, ()>,
+    record: Subscriber<Ipc, RecordV2, ()>,
+    status: Subscriber<Ipc, StatusV2, ()>,
+    control: ControlReader,
+    control_pub: Publisher<Ipc, ControlV1, ()>,
+    /// the supervisor's bell: records, statuses, control
+    wake: Bell,
+}
+
+impl Ports {
+    /// Opens the ports and publishes the plan.
+    fn open(
+        node: &iceoryx2::node::Node<Ipc>,
+        p: &Prepared,
+        bells: &Doorbells,
+    ) -> Result<Ports, Error> {
+        let svc = Services::new(node, p.n);
+        let plan = Services::plan(node)?
+            .publisher_builder()
+            .create()
+            .or_wire("plan")?;
+        plan.send_copy(p.plan_msg).or_wire("plan send")?;
+        let control = svc.control()?;
+        Ok(Ports {
+            plan,
+            record: svc
+                .record()?
+                .subscriber_builder()
+                .create()
+                .or_wire("record")?,
+            status: svc
+                .status()?
+                .subscriber_builder()
+                .create()
+                .or_wire("status")?,
+            control: ControlReader {
+                sub: control.subscriber_builder().create().or_wire("control")?,
+                run: p.run_id(),
+                n: p.n,
+            },
+            control_pub: control.publisher_builder().create().or_wire("control")?,
+            wake: bells.bell(Who::Supervisor),
+        })
+    }
+}
+
+/// What the watch saw: whether it was interrupted, the failure of a child, and the `ctl`
+/// switches (from_seq, topology) in order.
+struct Watched {
+    interrupted: bool,
+    failed: Option<String>,
+    switches: Vec<(u64, Topology)>,
+}
+
+/// Watches the run until it ends (every sample recorded, the plant done, the camera gone,
+/// or SIGINT/SIGTERM): records, statuses, control, the children.
+fn watch(
+    p: &mut Prepared,
+    ports: &mut Ports,
+    children: &mut Children,
+    rec: &mut Recorder,
+    bells: &Doorbells,
+) -> Result<Watched, Error> {
+    let mut w = Watched {
+        interrupted: false,
+        failed: None,
+        switches: Vec::new(),
+    };
+    let mut last_plan = Instant::now();
+    let mut stopping = false;
+    loop {
+        if termination_requested() {
+            w.interrupted = true;
+            break;
+        }
+        ports.wake.wait(Duration::from_millis(20));
+        // Records, in order; a sample is complete when all n robots are in.
+        while let Some(s) = ports.record.receive().or_wire("record")? {
+            rec.take(&s);
+        }
+        rec.write_complete()?;
+        // Status: malformed messages each agent incarnation dropped.
+        while let Some(s) = ports.status.receive().or_wire("status")? {
+            rec.statuses.note(&s, p.run_id());
+        }
+        stopping |= take_control(p, ports, rec, &mut w.switches)?;
+        let t = rec.now_t();
+        children.tend_agents(t, stopping, &mut rec.events, &ports.control_pub, bells)?;
+        if last_plan.elapsed() > Duration::from_millis(200) {
+            // Republished so that agents started by hand find it.
+            let _ = ports.plan.send_copy(p.plan_msg);
+            last_plan = Instant::now();
+        }
+        if rec.done() >= p.exp.samples {
+            break;
+        }
+        match children.ended(t)? {
+            Some(Ended::CameraDone) => break,
+            Some(Ended::CameraFailed(why)) => {
+                w.failed = Some(why);
+                break;
+            }
+            // what it sent is still recorded: drained below
+            Some(Ended::PlantFailed(why)) => w.failed = Some(why),
+            None => {}
+        }
+        if children
+            .plant_done_at
+            .is_some_and(|t| t.elapsed() > Duration::from_millis(500))
+        {
+            break; // the plant ended; what it sent is in
+        }
+    }
+    Ok(w)
+}
+
+/// Control: a `ctl stop` (returns true: the processes exit as asked, none of them is lost),
+/// and the topology switches the pose source assigned, which the plan carries from now on
+/// (an agent (re)started later uses them).
+fn take_control(
+    p: &mut Prepared,
+    ports: &Ports,
+    rec: &mut Recorder,
+    switches: &mut Vec<(u64, Topology)>,
+) -> Result<bool, Error> {
+    let mut stop = false;
+    while let Some(c) = ports.control.next()? {
+        match c {
+            Ok(Control::Stop) => stop = true,
+            Ok(Control::Topology { from_seq, topology }) => {
+                let t = sample_time(from_seq as usize, p.exp.rate_hz);
+                rec.events.topology_switch(t, topology.name(), None);
+                let mut c = topology_control(&topology, p.n);
+                c.from_seq = from_seq;
+                switches.push((from_seq, topology));
+                match p.plan.with_switch(&c) {
+                    Ok(m) => {
+                        p.plan_msg = m;
+                        let _ = ports.plan.send_copy(p.plan_msg);
+                    }
+                    Err(e) => eprintln!(
+                        "warning: the topology switch at sample {from_seq} does not fit the plan \
+                         ({e}); an agent started from now on uses the schedule"
+                    ),
+                }
+            }
+            Ok(_) | Err(_) => {}
+        }
+    }
+    Ok(stop)
+}

@@ -1,0 +1,175 @@
+//! Everything a run decides before it starts anything: the checked experiment, the options
+//! and files, the output folder, the deadline and warm-up, and the plan every process reads.
+
+use super::args::{check_pose_files, check_pose_options, RunArgs};
+use crate::load::InputError;
+use formation::experiment::Experiment;
+use std::path::PathBuf;
+use wire::{Domain, PlanV1, PlanWire, PoseSource, MAX_AGENTS};
+
+/// The longest deadline a user may ask for, ms.
+const MAX_DEADLINE_MS: u64 = 3_600_000;
+
+/// A run, checked and planned.
+pub struct Prepared {
+    pub exp: Experiment,
+    pub n: usize,
+    pub domain: Domain,
+    pub lockstep: bool,
+    pub poses: PoseSource,
+    /// the output folder
+    pub dir: PathBuf,
+    pub plan: PlanWire,
+    pub plan_msg: PlanV1,
+}
+
+impl Prepared {
+    pub fn run_id(&self) -> u64 {
+        self.plan.run
+    }
+}
+
+/// Checks every input (in the order a user meets them) and encodes the plan; nothing is
+/// started or written.
+pub fn prepare(args: &RunArgs) -> Result<Prepared, Box<dyn std::error::Error>> {
+    let (file, exp) = args.exp.load()?;
+    let n = exp.n;
+    if n > MAX_AGENTS {
+        return Err(Box::new(InputError(format!(
+            "{}: key `agents`: the process runtime carries at most {MAX_AGENTS} robots, got {n}",
+            args.exp.source()
+        ))));
+    }
+    for &(k, t) in args.kill.iter().chain(&args.restart) {
+        if k > n {
+            return Err(Box::new(InputError(format!(
+                "--kill/--restart {k}@{t}: robots are 1..={n}"
+            ))));
+        }
+    }
+    let domain = Domain::parse(&args.domain).map_err(|e| InputError(format!("--domain: {e}")))?;
+    let lockstep = !args.realtime;
+    let deadline_ms = args.deadline_ms.unwrap_or(if lockstep { 5000 } else { 20 });
+    if deadline_ms > MAX_DEADLINE_MS {
+        return Err(InputError(format!(
+            "--deadline-ms {deadline_ms}: at most {MAX_DEADLINE_MS} (an hour)"
+        ))
+        .into());
+    }
+    let run_id = (std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)?
+        .as_nanos() as u64)
+        ^ ((std::process::id() as u64) << 40)
+        | 1;
+    let poses = args.poses.source();
+    check_pose_options(args)?;
+    check_pose_files(args)?;
+    // the children's binaries, found before anything starts
+    bin("plant-sim")?;
+    bin("agent")?;
+    if poses != PoseSource::Plant {
+        bin("vision")?;
+    }
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| args.exp.default_out(&exp, "-run"));
+    crate::files::check_out_dir(&dir).map_err(InputError)?;
+    // the plant and every agent hold the plan; the supervisor holds the recording
+    crate::load::check_memory(&args.exp.source(), &exp, n as u64 + 1)?;
+    check_timing(args, lockstep, 1e6 / exp.rate_hz)?;
+    let plan = PlanWire {
+        run: run_id,
+        experiment_toml: formation::experiment::to_toml(&file),
+        lockstep,
+        deadline_us: deadline_ms * 1000, // <= 3.6e9: no overflow
+        poses,
+        warm_up_us: args
+            .warm_up_us
+            .unwrap_or_else(|| default_warm_up_us(exp.n, lockstep)),
+        // the sample the supervisor starts the agent at: the first whose time is >= T
+        expect: args
+            .restart
+            .iter()
+            .map(|&(k, t)| (k as u32, (t * exp.rate_hz - 1e-9).ceil().max(0.0) as u64))
+            .collect(),
+        switches: Vec::new(),
+    };
+    let plan_msg = plan
+        .encode()
+        .map_err(|e| InputError(format!("{}: {e}", args.exp.source())))?;
+    Ok(Prepared {
+        exp,
+        n,
+        domain,
+        lockstep,
+        poses,
+        dir,
+        plan,
+        plan_msg,
+    })
+}
+
+/// The deadline and the warm-up against the sample period (`period_us`).
+fn check_timing(args: &RunArgs, lockstep: bool, period_us: f64) -> Result<(), InputError> {
+    if args.deadline_ms == Some(0) {
+        return Err(InputError("--deadline-ms 0: must be at least 1 ms".into()));
+    }
+    // Real time: the plant stops collecting when the next frame is due, so a longer deadline
+    // would silently be the period.
+    if let Some(d) = args
+        .deadline_ms
+        .filter(|&d| !lockstep && d as f64 * 1e3 >= period_us)
+    {
+        return Err(InputError(format!(
+            "--deadline-ms {d}: in real time it must be shorter than the sample period ({:.1} ms)",
+            period_us / 1e3
+        )));
+    }
+    if let Some(w) = args
+        .warm_up_us
+        .filter(|&w| w as f64 >= period_us || w > u32::MAX as u64)
+    {
+        return Err(InputError(format!(
+            "--warm-up-us {w}: must be shorter than the sample period ({period_us:.0} us)"
+        )));
+    }
+    Ok(())
+}
+
+/// The warm-up an agent does before each frame in real time (`PlanWire::warm_up_us`).
+///
+/// A thread woken after a whole period asleep runs late and finds cold caches; one woken
+/// shortly before its frame does not. With many agents the warm-ups themselves cost more
+/// CPU than they save (README, Speed): 1 ms ahead for up to 16 agents, none above; none in
+/// lockstep, where nothing is timed.
+pub fn default_warm_up_us(n: usize, lockstep: bool) -> u64 {
+    if lockstep || n > 16 {
+        0
+    } else {
+        1000
+    }
+}
+
+/// Where the other binaries are: beside this one (a build's target/release, or the folder
+/// `cargo install` put them in), else on the PATH.
+pub fn bin(name: &str) -> Result<PathBuf, InputError> {
+    let beside = std::env::current_exe()
+        .ok()
+        .and_then(|me| me.parent().map(|d| d.join(name)));
+    let on_path = std::env::var_os("PATH")
+        .into_iter()
+        .flat_map(|p| std::env::split_paths(&p).collect::<Vec<_>>())
+        .map(|d| d.join(name));
+    beside
+        .into_iter()
+        .chain(on_path)
+        .find(|p| p.is_file())
+        .ok_or_else(|| {
+            InputError(format!(
+                "cannot find `{name}` beside this supervisor or on the PATH: build every binary \
+                 with `cargo build --release --workspace` (or install each with `cargo install \
+                 --path {name}`)"
+            ))
+        })
+}

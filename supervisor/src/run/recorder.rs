@@ -1,0 +1,357 @@
+//! The recording of a run: every record the plant sends, assembled into complete samples and
+//! streamed into samples.csv as they complete (a crash loses nothing recorded); the run's
+//! events; the message counts per robot; the statuses of every agent incarnation; how far a
+//! real-time run fell behind its clock.
+
+use crate::output;
+use formation::experiment::{Experiment, PlantKind};
+use formation::sim::{sample_time, RobotSample};
+use serde_json::{json, Value};
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+use std::process::ExitStatus;
+use std::time::{Duration, Instant};
+use wire::{record_flag, status_kind, RecordV2, StatusV2, WIRE_VERSION};
+
+type Error = Box<dyn std::error::Error>;
+
+/// Per-robot message counts, from the plant's records (so a crash of an agent loses none).
+#[derive(Default, Clone, Copy)]
+pub struct Counts {
+    pub poses: u64,
+    pub commands: u64,
+    pub missing: u64,
+}
+
+/// The run's events (agent lost, robot stopped, agent rejoined, topology switch), each at
+/// the sample time it happened.
+pub struct Events {
+    pub list: Vec<Value>,
+    /// an agent-lost event waiting for its time: the first sample its robot's record shows
+    /// unanswered (the supervisor sees the exit by its recording, which may lag the plant)
+    lost_pending: Vec<Option<usize>>,
+    stopped: Vec<bool>,
+    awaiting_rejoin: Vec<bool>,
+}
+
+impl Events {
+    fn new(n: usize) -> Events {
+        Events {
+            list: Vec::new(),
+            lost_pending: vec![None; n],
+            stopped: vec![false; n],
+            awaiting_rejoin: vec![false; n],
+        }
+    }
+
+    /// Agent i exited (status `st`) when the recording was at sample time t.
+    pub fn agent_lost(&mut self, i: usize, t: f64, st: &ExitStatus) {
+        self.lost_pending[i] = Some(self.list.len());
+        self.awaiting_rejoin[i] = true;
+        self.list
+            .push(json!({"t": t, "kind": "agent-lost", "robot": i + 1, "exit": format!("{st}")}));
+    }
+
+    /// What robot i's record of sample time t says: unanswered (the loss's time), stopped,
+    /// rejoined.
+    fn record(&mut self, i: usize, t: f64, flags: u32) {
+        if flags & record_flag::ANSWERED == 0 {
+            if let Some(e) = self.lost_pending[i].take() {
+                self.list[e]["t"] = json!(t);
+            }
+        }
+        if flags & record_flag::STOPPED != 0 && !self.stopped[i] {
+            self.stopped[i] = true;
+            self.list
+                .push(json!({"t": t, "kind": "robot-stopped", "robot": i + 1}));
+        }
+        // (the plant flags a rejoin after a stop and at a new agent's first answer, which
+        // may be the same one: one event)
+        if flags & record_flag::REJOINED != 0 && (self.stopped[i] || self.awaiting_rejoin[i]) {
+            self.stopped[i] = false;
+            self.awaiting_rejoin[i] = false;
+            // lost without missing a sample (restarted within the plant's deadline)
+            if let Some(e) = self.lost_pending[i].take() {
+                let lost_t = self.list[e]["t"].as_f64().unwrap_or(t);
+                self.list[e]["t"] = json!(lost_t.min(t));
+            }
+            self.list
+                .push(json!({"t": t, "kind": "agent-rejoined", "robot": i + 1}));
+        }
+    }
+
+    /// A topology switch in force from sample time t on (`scheduled`: its segment's index).
+    pub fn topology_switch(&mut self, t: f64, name: &str, scheduled: Option<usize>) {
+        let mut e = json!({"t": t, "kind": "topology-switch", "robot": null, "topology": name});
+        if let Some(k) = scheduled {
+            e["scheduled"] = json!(k);
+        }
+        self.list.push(e);
+    }
+
+    /// The events in order of time.
+    pub fn sorted(mut self) -> Vec<Value> {
+        self.list.sort_by(|a, b| {
+            a["t"]
+                .as_f64()
+                .partial_cmp(&b["t"].as_f64())
+                .unwrap_or(std::cmp::Ordering::Equal)
+        });
+        self.list
+    }
+}
+
+/// The last status of every agent incarnation (pid: malformed messages dropped, CPU time)
+/// and the plant's malformed count.
+pub struct Statuses {
+    pub incarnation: Vec<BTreeMap<u32, StatusV2>>,
+    pub malformed: Vec<u64>,
+    pub plant_malformed: u64,
+}
+
+impl Statuses {
+    fn new(n: usize) -> Statuses {
+        Statuses {
+            incarnation: vec![BTreeMap::new(); n],
+            malformed: vec![0; n],
+            plant_malformed: 0,
+        }
+    }
+
+    pub fn note(&mut self, st: &StatusV2, run: u64) {
+        let n = self.incarnation.len();
+        if st.version != WIRE_VERSION || st.run != run {
+            return;
+        }
+        if st.kind == status_kind::PLANT {
+            self.plant_malformed = self.plant_malformed.max(st.malformed);
+        } else if st.kind == status_kind::AGENT && st.robot >= 1 && st.robot as usize <= n {
+            let i = st.robot as usize - 1;
+            self.incarnation[i].insert(st.pid, *st);
+            self.malformed[i] = self.incarnation[i].values().map(|v| v.malformed).sum();
+        }
+    }
+}
+
+/// (`exp`: the run's experiment, its own copy: the plan changes under the recording)
+pub struct Recorder {
+    exp: Experiment,
+    run: u64,
+    lockstep: bool,
+    csv: BufWriter<File>,
+    last_flush: Instant,
+    row: String,
+    /// the complete samples, robot-major within a sample
+    pub samples: Vec<RobotSample<f64>>,
+    /// samples not yet complete (or not yet next), by sample number
+    pending: BTreeMap<u64, Vec<Option<RobotSample<f64>>>>,
+    pub saturated: Vec<f64>,
+    pub any_saturated: f64,
+    pub events: Events,
+    pub counts: Vec<Counts>,
+    pub statuses: Statuses,
+    /// per sample: the plant's loop time, ns
+    pub loop_ns: Vec<u64>,
+    pub hops_ns: Vec<Option<[u64; 4]>>,
+    pub late_samples: u64,
+    pub pace: Pace,
+}
+
+impl Recorder {
+    pub fn create(exp: &Experiment, run: u64, lockstep: bool, dir: &Path) -> Result<Self, Error> {
+        let n = exp.n;
+        let mut csv = BufWriter::new(File::create(dir.join("samples.csv"))?);
+        csv.write_all(output::csv_header(exp).as_bytes())?;
+        Ok(Recorder {
+            exp: exp.clone(),
+            run,
+            lockstep,
+            csv,
+            last_flush: Instant::now(),
+            row: String::new(),
+            samples: Vec::with_capacity(n * exp.samples),
+            pending: BTreeMap::new(),
+            saturated: vec![0.0; n],
+            any_saturated: 0.0,
+            events: Events::new(n),
+            counts: vec![Counts::default(); n],
+            statuses: Statuses::new(n),
+            loop_ns: Vec::with_capacity(exp.samples),
+            hops_ns: vec![None; exp.samples],
+            late_samples: 0,
+            pace: Pace::default(),
+        })
+    }
+
+    /// Samples complete so far.
+    pub fn done(&self) -> usize {
+        self.samples.len() / self.exp.n
+    }
+
+    /// The sample time the recording has reached.
+    pub fn now_t(&self) -> f64 {
+        sample_time(self.done(), self.exp.rate_hz)
+    }
+
+    /// Takes one record from the plant (one it could not have sent is counted as malformed).
+    pub fn take(&mut self, r: &RecordV2) {
+        let n = self.exp.n;
+        if r.version != WIRE_VERSION
+            || r.run != self.run
+            || r.robot < 1
+            || r.robot as usize > n
+            || r.seq >= self.exp.samples as u64
+        {
+            self.statuses.plant_malformed += 1;
+            return;
+        }
+        let i = r.robot as usize - 1;
+        let slot = self.pending.entry(r.seq).or_insert_with(|| vec![None; n]);
+        slot[i] = Some(robot_sample(r));
+        let t = sample_time(r.seq as usize, self.exp.rate_hz);
+        let answered = r.flags & record_flag::ANSWERED != 0;
+        self.counts[i].poses += 1;
+        self.counts[i].commands += answered as u64;
+        self.counts[i].missing += (r.missing_neighbours > 0) as u64;
+        self.events.record(i, t, r.flags);
+        if let Some(h) = self.hops_ns.get_mut(r.seq as usize) {
+            let [frame, state, command] = r.hop_ns;
+            if answered && frame > 0 {
+                let h = h.get_or_insert([u64::MAX, 0, 0, 0]);
+                *h = [
+                    h[0].min(frame),
+                    h[1].max(frame),
+                    h[2].max(state),
+                    h[3].max(command),
+                ];
+            }
+        }
+        if i == 0 {
+            self.loop_ns.push(r.loop_ns);
+            self.late_samples += (r.late_agents > 0) as u64;
+        }
+        self.statuses.plant_malformed = self.statuses.plant_malformed.max(r.malformed as u64);
+    }
+
+    /// Writes the samples that are complete and next, in order; flushes twice a second.
+    pub fn write_complete(&mut self) -> Result<(), Error> {
+        while let Some((&seq, slot)) = self.pending.iter().next() {
+            if seq as usize != self.done() || slot.iter().any(|s| s.is_none()) {
+                break;
+            }
+            let slot = self.pending.remove(&seq).expect("present");
+            let k = seq as usize;
+            let rs: Vec<RobotSample<f64>> = slot.into_iter().flatten().collect();
+            let mut any = false;
+            if self.exp.plant == PlantKind::Ddr {
+                for (i, r) in rs.iter().enumerate() {
+                    self.saturated[i] += r.saturated;
+                    any |= r.saturated != 0.0;
+                }
+            }
+            self.any_saturated += any as u8 as f64;
+            self.row.clear();
+            output::csv_rows(&mut self.row, &self.exp, k, &rs);
+            self.csv.write_all(self.row.as_bytes())?;
+            self.samples.extend(rs);
+            if !self.lockstep {
+                self.pace.sample(k, self.exp.rate_hz, Instant::now());
+            }
+        }
+        if self.last_flush.elapsed() > Duration::from_millis(500) {
+            self.csv.flush()?;
+            self.last_flush = Instant::now();
+        }
+        Ok(())
+    }
+
+    /// Flushes samples.csv to the disk; the recording is then closed.
+    pub fn close(&mut self) -> Result<(), Error> {
+        self.csv.flush()?;
+        self.csv.get_ref().sync_all()?;
+        Ok(())
+    }
+}
+
+/// A record as the recording keeps it.
+fn robot_sample(r: &RecordV2) -> RobotSample<f64> {
+    RobotSample {
+        pos: r.pos,
+        vel: r.vel,
+        th: r.theta,
+        v: r.v,
+        err: r.err,
+        derr: r.derr,
+        err_norm: r.err_norm,
+        u: r.u,
+        omega: r.omega,
+        wl: r.wl,
+        wr: r.wr,
+        saturated: r.saturated as f64,
+        seen: r.flags & record_flag::SEEN != 0,
+    }
+}
+
+/// How far behind the plan's clock a real-time run may fall before it is said, s.
+pub const LAG_WARNING_S: f64 = 0.5;
+
+/// Whether a real-time run keeps up with its clock: the wall time from the first sample
+/// recorded to sample k against k periods.
+#[derive(Default)]
+pub struct Pace {
+    first: Option<(usize, Instant)>,
+    last_k: usize,
+    /// the largest lag seen, s
+    pub lag_s: f64,
+    warned: bool,
+}
+
+impl Pace {
+    /// Sample k was recorded at `now`.
+    fn sample(&mut self, k: usize, rate_hz: f64, now: Instant) {
+        let (k0, t0) = *self.first.get_or_insert((k, now));
+        let lag = (now - t0).as_secs_f64() - (k - k0) as f64 / rate_hz;
+        self.lag_s = self.lag_s.max(lag);
+        self.last_k = k;
+        if self.lag_s > 2.0 * LAG_WARNING_S && !self.warned {
+            self.warned = true;
+            eprintln!(
+                "warning: the run is {:.1} s behind real time at sample {k}: the camera (or \
+                 the machine) cannot keep {rate_hz} Hz",
+                self.lag_s
+            );
+        }
+    }
+
+    pub fn summary(&self) -> String {
+        format!(
+            "warning: the run fell behind real time by up to {:.2} s (by sample {}): what was \
+             recorded is right, but the robots were driven late",
+            self.lag_s, self.last_k
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Truth: samples recorded every 50 ms of a 30 Hz plan fall behind by k (50 - 33.3) ms
+    /// at sample k; a run on time has no lag.
+    #[test]
+    fn the_lag_of_a_slow_run_is_its_wall_time_less_its_sample_time() {
+        let t0 = Instant::now();
+        let (mut slow, mut on_time) = (Pace::default(), Pace::default());
+        for k in 0..=90 {
+            slow.sample(k, 30.0, t0 + Duration::from_millis(50 * k as u64));
+            on_time.sample(k, 30.0, t0 + Duration::from_secs_f64(k as f64 / 30.0));
+        }
+        let want = 90.0 * (0.050 - 1.0 / 30.0);
+        assert!((slow.lag_s - want).abs() < 1e-9, "{} vs {want}", slow.lag_s);
+        assert!(slow.warned, "1 s behind: said during the run");
+        assert!(on_time.lag_s.abs() < 1e-9 && !on_time.warned);
+        assert!(slow.summary().contains("behind real time by up to 1.50 s"));
+    }
+}
