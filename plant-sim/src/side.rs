@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use wire::{
     command_kind, control_op, cpu_ns, now_ns, status_kind, termination_requested, topology_control,
     zero_status, Bell, CommandV2, Control, ControlReader, ControlV1, Doorbells, Error, Ipc, OrWire,
-    PlanWire, PoseSource, RecordV2, Services, StatusV2, Who, WIRE_VERSION,
+    PlanWire, PoseSource, RecordV2, Services, StatusV2, Who,
 };
 
 /// How long to wait at start for every agent's hello, and for a restarting agent.
@@ -126,7 +126,7 @@ impl Side {
         let (run, n) = (self.run, self.n);
         while let Ok(Some(s)) = self.status_sub.receive() {
             let st = *s;
-            if st.version != WIRE_VERSION || st.run != run {
+            if st.validate(run).is_err() {
                 self.malformed += 1;
                 continue;
             }

@@ -28,7 +28,7 @@ use std::time::{Duration, Instant};
 use wire::{
     claim, role, status_kind, termination_requested, wait_for_plan, zero_pose, zero_status,
     Control, ControlReader, Domain, Doorbells, Error, Ipc, OrWire, PoseSource, PoseV1, Services,
-    TruthV1, Who, WIRE_VERSION,
+    TruthV1, Who,
 };
 
 /// The mount of robot i's marker in the synthetic camera: id i (from 1), 0.10 m, 2 cm ahead
@@ -292,7 +292,7 @@ fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Err
                     return Ok(());
                 }
                 while let Some(s) = status.receive().or_wire("status")? {
-                    if s.version == WIRE_VERSION && s.run == run && s.kind == status_kind::PLANT {
+                    if s.validate(run).is_ok() && s.kind == status_kind::PLANT {
                         break 'ready;
                     }
                 }

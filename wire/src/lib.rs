@@ -41,6 +41,7 @@ mod os;
 mod plan;
 mod services;
 mod topology;
+pub mod wake;
 
 pub use claim::{claim, role, Claim, Taken};
 pub use control::{Control, ControlReader};

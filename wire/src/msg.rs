@@ -253,15 +253,8 @@ fn finite(xs: &[f64]) -> bool {
     xs.iter().all(|x| x.is_finite())
 }
 
-/// Checks shared by every message: version, run, robot number.
-fn check_header(
-    what: &str,
-    version: u32,
-    run: u64,
-    robot: u32,
-    expect_run: u64,
-    n: usize,
-) -> Result<(), Malformed> {
+/// The check every message passes first: its version and its run.
+fn check_version_run(what: &str, version: u32, run: u64, expect_run: u64) -> Result<(), Malformed> {
     if version != WIRE_VERSION {
         return Err(Malformed(format!(
             "{what}: wire version {version} (expected {WIRE_VERSION})"
@@ -272,6 +265,19 @@ fn check_header(
             "{what}: run {run} is not this run ({expect_run})"
         )));
     }
+    Ok(())
+}
+
+/// Checks shared by every message about one robot: version, run, robot number.
+fn check_header(
+    what: &str,
+    version: u32,
+    run: u64,
+    robot: u32,
+    expect_run: u64,
+    n: usize,
+) -> Result<(), Malformed> {
+    check_version_run(what, version, run, expect_run)?;
     if robot < 1 || robot as usize > n {
         return Err(Malformed(format!("{what}: robot {robot} outside 1..={n}")));
     }
@@ -345,6 +351,23 @@ impl StateV1 {
             return Err(Malformed("state: non-finite value".into()));
         }
         Ok(())
+    }
+}
+
+impl RecordV2 {
+    /// A record the plant of this run could have sent: of this run, a robot of the plan, a
+    /// sample of the plan.
+    pub fn validate(&self, run: u64, n: usize, samples: u64) -> Result<(), Malformed> {
+        check_header("record", self.version, self.run, self.robot, run, n)?;
+        check_seq("record", self.seq, samples)
+    }
+}
+
+impl StatusV2 {
+    /// A status of this run (its robot is checked by kind: the plant's and the camera's
+    /// carry none).
+    pub fn validate(&self, run: u64) -> Result<(), Malformed> {
+        check_version_run("status", self.version, self.run, run)
     }
 }
 
@@ -555,5 +578,22 @@ mod tests {
         assert!(c.validate(5, 4, 6.9).is_err());
         c.robot = 5;
         assert!(c.validate(5, 4, 6.9).is_err());
+        // records: of this run, robots 1..=n, samples of the plan
+        let mut r = zero_record();
+        r.robot = 4;
+        r.run = 5;
+        r.seq = 99;
+        assert!(r.validate(5, 4, 100).is_ok());
+        for (robot, run, seq) in [(0, 5, 99), (5, 5, 99), (4, 6, 99), (4, 5, 100)] {
+            (r.robot, r.run, r.seq) = (robot, run, seq);
+            assert!(r.validate(5, 4, 100).is_err(), "{robot} {run} {seq}");
+        }
+        // statuses: of this run and version, whatever their robot
+        let mut s = zero_status();
+        s.run = 5;
+        assert!(s.validate(5).is_ok());
+        assert!(s.validate(6).is_err());
+        s.version += 1;
+        assert!(s.validate(5).is_err());
     }
 }

@@ -3,7 +3,10 @@
 //! a sample inside the plan, finite numbers, wheels within the limit).
 
 use proptest::prelude::*;
-use wire::*;
+use wire::{
+    command_kind, control_op, control_topology, zero_command, zero_control, zero_pose, zero_state,
+    PlanWire, WIRE_VERSION,
+};
 
 const RUN: u64 = 77;
 const N: usize = 4;

@@ -6,6 +6,7 @@
 //! loop ends when the plant holds every robot's command. Measured by the plant's clock.
 
 mod udp;
+mod wake;
 
 use crate::load::{ExperimentArgs, InputError, ModelArgs};
 use crate::run::{self, RestartPolicy, RunArgs, RunReport};
@@ -81,6 +82,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
                 figures(&v)
             })
             .collect(),
+        wakes: wake::compare()?,
         rep,
     };
     print_text(args, &m);
@@ -175,6 +177,8 @@ struct Measured {
     /// a wake-up after 200 us asleep, after a whole period asleep: (p50, p99) us
     hop: (f64, f64),
     cold: (f64, f64),
+    /// the doorbells against iceoryx2's events
+    wakes: Vec<wake::WakeFigures>,
 }
 
 impl Measured {
@@ -225,6 +229,9 @@ impl Measured {
             "late_samples": self.rep.late_samples,
             "missing_neighbour_samples": self.rep.missing_neighbour_samples,
             "agent_cpu_us_per_sample": self.cpu(),
+            "wake_us": self.wakes.iter().map(|w| json!({
+                "kind": w.name, "p50": w.hop_us.0, "p99": w.hop_us.1, "idle_ring_ns": w.idle_ring_ns,
+            })).collect::<Vec<_>>(),
         })
     }
 }
@@ -281,4 +288,18 @@ fn print_text(args: &BenchArgs, m: &Measured) {
         "  wake-ups: {wakes:.1} blocking waits returned per sample over all agents (the plant: one, at the last command); one wake-up of a thread costs here {:.1} us after 200 us asleep, {:.1} us (p99 {:.1}) after a whole period asleep (UDP ping-pong, one way)",
         hop.0, cold.0, cold.1
     );
+    say!(
+        args.json,
+        "  wake-up of a waiting thread after 200 us asleep, p50 / p99 us, and a ring at one that is not waiting:"
+    );
+    for w in &m.wakes {
+        say!(
+            args.json,
+            "    {:<27} {:>6.1} / {:>6.1} us, idle ring {:>6.0} ns",
+            w.name,
+            w.hop_us.0,
+            w.hop_us.1,
+            w.idle_ring_ns
+        );
+    }
 }

@@ -13,7 +13,7 @@ use std::io::{BufWriter, Write};
 use std::path::Path;
 use std::process::ExitStatus;
 use std::time::{Duration, Instant};
-use wire::{record_flag, status_kind, RecordV2, StatusV2, WIRE_VERSION};
+use wire::{record_flag, status_kind, RecordV2, StatusV2};
 
 type Error = Box<dyn std::error::Error>;
 
@@ -122,7 +122,7 @@ impl Statuses {
 
     pub fn note(&mut self, st: &StatusV2, run: u64) {
         let n = self.incarnation.len();
-        if st.version != WIRE_VERSION || st.run != run {
+        if st.validate(run).is_err() {
             return;
         }
         if st.kind == status_kind::PLANT {
@@ -198,12 +198,7 @@ impl Recorder {
     /// Takes one record from the plant (one it could not have sent is counted as malformed).
     pub fn take(&mut self, r: &RecordV2) {
         let n = self.exp.n;
-        if r.version != WIRE_VERSION
-            || r.run != self.run
-            || r.robot < 1
-            || r.robot as usize > n
-            || r.seq >= self.exp.samples as u64
-        {
+        if r.validate(self.run, n, self.exp.samples as u64).is_err() {
             self.statuses.plant_malformed += 1;
             return;
         }
