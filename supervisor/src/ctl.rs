@@ -4,6 +4,7 @@
 use crate::load::InputError;
 use clap::Subcommand;
 use formation::topology::Topology;
+use iceoryx2::node::Node;
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 use wire::{
@@ -117,96 +118,108 @@ pub fn run(domain: &str, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Err
     result
 }
 
-fn talk(domain: &Domain, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Error>> {
+fn missing(domain: &Domain) -> InputError {
+    InputError(format!("no running system in domain `{}`", domain.0))
+}
+
+fn talk(domain: &Domain, cmd: &CtlCommand) -> Result<(), Error> {
     let node = domain.node(&format!("ctl-{}", std::process::id()))?;
-    let ex = Existing { node: &node };
-    let missing = || InputError(format!("no running system in domain `{}`", domain.0));
     match cmd {
-        CtlCommand::Status { json } => {
-            let seen = statuses(&node, Duration::from_millis(1500))?;
-            if seen.is_empty() {
-                return Err(Box::new(missing()));
-            }
-            if *json {
-                println!("{}", serde_json::to_string_pretty(&status_json(&seen))?);
-                return Ok(());
-            }
+        CtlCommand::Status { json } => status(domain, &node, *json),
+        CtlCommand::Topology { topology } => switch(domain, &node, topology),
+        CtlCommand::Stop => stop(domain, &node),
+    }
+}
+
+/// `ctl status`: each agent's latest status, and the plant's.
+fn status(domain: &Domain, node: &Node<Ipc>, json: bool) -> Result<(), Error> {
+    let seen = statuses(node, Duration::from_millis(1500))?;
+    if seen.is_empty() {
+        return Err(Box::new(missing(domain)));
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&status_json(&seen))?);
+        return Ok(());
+    }
+    println!("robot  pid      sample   |e| (mm)  nbrs  poses   commands  missing  malformed");
+    for ((kind, robot), s) in &seen {
+        if *kind == status_kind::AGENT {
             println!(
-                "robot  pid      sample   |e| (mm)  nbrs  poses   commands  missing  malformed"
+                "{:<6} {:<8} {:<8} {:<9.3} {:<5} {:<7} {:<9} {:<8} {}{}",
+                robot,
+                s.pid,
+                s.seq,
+                s.error_norm * 1e3,
+                s.neighbours,
+                s.poses,
+                s.commands,
+                s.samples_missing_neighbours,
+                s.malformed,
+                if s.exiting == 1 { "  (exited)" } else { "" }
             );
-            for ((kind, robot), s) in &seen {
-                if *kind == status_kind::AGENT {
-                    println!(
-                        "{:<6} {:<8} {:<8} {:<9.3} {:<5} {:<7} {:<9} {:<8} {}{}",
-                        robot,
-                        s.pid,
-                        s.seq,
-                        s.error_norm * 1e3,
-                        s.neighbours,
-                        s.poses,
-                        s.commands,
-                        s.samples_missing_neighbours,
-                        s.malformed,
-                        if s.exiting == 1 { "  (exited)" } else { "" }
-                    );
-                }
-            }
-            if let Some(p) = seen.get(&(status_kind::PLANT, 0)) {
-                println!(
-                    "plant  {:<8} {:<8} malformed dropped: {}",
-                    p.pid, p.seq, p.malformed
-                );
-            }
-        }
-        CtlCommand::Topology { topology } => {
-            let t = parse_topology(topology)?;
-            let seen = statuses(&node, Duration::from_millis(1500))?;
-            let n = seen.values().map(|s| s.agents).max().unwrap_or(0) as usize;
-            if n == 0 {
-                return Err(Box::new(missing()));
-            }
-            if let Topology::Custom(rows) = &t {
-                if rows.len() != n {
-                    return Err(Box::new(InputError(format!(
-                        "{topology}: {} rows for a system of {n} robots",
-                        rows.len()
-                    ))));
-                }
-            }
-            let control = ex.control()?.ok_or_else(missing)?;
-            let sub = control.subscriber_builder().create().or_wire("control")?;
-            let publ = control.publisher_builder().create().or_wire("control")?;
-            let mut c = topology_control(&t, n);
-            c.op = control_op::TOPOLOGY_REQUEST;
-            c.request = (std::process::id() as u64) << 32 | (now_ns() & 0xffff_ffff);
-            publ.send_copy(c).or_wire("control send")?;
-            Doorbells::open(domain)?.0.ring(Who::Plant);
-            let t0 = Instant::now();
-            while t0.elapsed() < Duration::from_secs(3) {
-                while let Ok(Some(s)) = sub.receive() {
-                    if s.op == control_op::TOPOLOGY && s.request == c.request {
-                        println!("topology {} in force from sample {}", t.name(), s.from_seq);
-                        return Ok(());
-                    }
-                }
-                std::thread::sleep(Duration::from_millis(5));
-            }
-            return Err("the pose source did not confirm the switch within 3 s".into());
-        }
-        CtlCommand::Stop => {
-            let seen = statuses(&node, Duration::from_millis(600))?;
-            let n = seen.values().map(|s| s.agents).max().unwrap_or(0) as usize;
-            let control = ex.control()?.ok_or_else(missing)?;
-            let publ = control.publisher_builder().create().or_wire("control")?;
-            let mut c = zero_control();
-            c.op = control_op::STOP;
-            c.run = seen.values().map(|s| s.run).max().unwrap_or(0);
-            publ.send_copy(c).or_wire("control send")?;
-            Doorbells::open(domain)?.0.ring_everyone(n);
-            // Keep the message available a moment for processes that poll.
-            std::thread::sleep(Duration::from_millis(300));
-            println!("stop sent to domain {}", domain.0);
         }
     }
+    if let Some(p) = seen.get(&(status_kind::PLANT, 0)) {
+        println!(
+            "plant  {:<8} {:<8} malformed dropped: {}",
+            p.pid, p.seq, p.malformed
+        );
+    }
+    Ok(())
+}
+
+/// `ctl topology`: asks the pose source for a switch and waits for its confirmation.
+fn switch(domain: &Domain, node: &Node<Ipc>, topology: &str) -> Result<(), Error> {
+    let t = parse_topology(topology)?;
+    let seen = statuses(node, Duration::from_millis(1500))?;
+    let n = seen.values().map(|s| s.agents).max().unwrap_or(0) as usize;
+    if n == 0 {
+        return Err(Box::new(missing(domain)));
+    }
+    if let Topology::Custom(rows) = &t {
+        if rows.len() != n {
+            return Err(Box::new(InputError(format!(
+                "{topology}: {} rows for a system of {n} robots",
+                rows.len()
+            ))));
+        }
+    }
+    let ex = Existing { node };
+    let control = ex.control()?.ok_or_else(|| missing(domain))?;
+    let sub = control.subscriber_builder().create().or_wire("control")?;
+    let publ = control.publisher_builder().create().or_wire("control")?;
+    let mut c = topology_control(&t, n);
+    c.op = control_op::TOPOLOGY_REQUEST;
+    c.request = (std::process::id() as u64) << 32 | (now_ns() & 0xffff_ffff);
+    publ.send_copy(c).or_wire("control send")?;
+    Doorbells::open(domain)?.0.ring(Who::Plant);
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(3) {
+        while let Ok(Some(s)) = sub.receive() {
+            if s.op == control_op::TOPOLOGY && s.request == c.request {
+                println!("topology {} in force from sample {}", t.name(), s.from_seq);
+                return Ok(());
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    Err("the pose source did not confirm the switch within 3 s".into())
+}
+
+/// `ctl stop`: every process of the domain exits.
+fn stop(domain: &Domain, node: &Node<Ipc>) -> Result<(), Error> {
+    let seen = statuses(node, Duration::from_millis(600))?;
+    let n = seen.values().map(|s| s.agents).max().unwrap_or(0) as usize;
+    let ex = Existing { node };
+    let control = ex.control()?.ok_or_else(|| missing(domain))?;
+    let publ = control.publisher_builder().create().or_wire("control")?;
+    let mut c = zero_control();
+    c.op = control_op::STOP;
+    c.run = seen.values().map(|s| s.run).max().unwrap_or(0);
+    publ.send_copy(c).or_wire("control send")?;
+    Doorbells::open(domain)?.0.ring_everyone(n);
+    // Keep the message available a moment for processes that poll.
+    std::thread::sleep(Duration::from_millis(300));
+    println!("stop sent to domain {}", domain.0);
     Ok(())
 }

@@ -77,38 +77,93 @@ fn render(
     Ok(())
 }
 
-/// Figure (A): each robot's path (solid), its desired path (dashed), start (circle) and end
-/// (filled circle) positions.
-pub fn trajectories(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Result<()> {
-    let kk = rec.len();
-    let mut lo = [f64::INFINITY; 2];
-    let mut hi = [f64::NEG_INFINITY; 2];
-    let mut grow = |x: f64, y: f64| {
-        lo[0] = lo[0].min(x);
-        lo[1] = lo[1].min(y);
-        hi[0] = hi[0].max(x);
-        hi[1] = hi[1].max(y);
-    };
-    let desired: Vec<Vec<(f64, f64)>> = (0..rec.n)
+/// The chart of a figure: metres on both axes.
+type Chart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// Each robot's desired path, sample by sample.
+fn desired_paths(exp: &Experiment, rec: &Record) -> Vec<Vec<(f64, f64)>> {
+    (0..rec.n)
         .map(|i| {
-            (0..kk)
+            (0..rec.len())
                 .map(|k| {
                     let d = exp.reference.desired(i, rec.time(k));
                     (d.pos[0], d.pos[1])
                 })
                 .collect()
         })
-        .collect();
-    for k in 0..kk {
-        for r in rec.at(k) {
-            if r.pos[0].is_finite() && r.pos[1].is_finite() {
-                grow(r.pos[0], r.pos[1]);
-            }
+        .collect()
+}
+
+/// The box around every finite position recorded and every desired one.
+fn bounds(rec: &Record, desired: &[Vec<(f64, f64)>]) -> ([f64; 2], [f64; 2]) {
+    let mut lo = [f64::INFINITY; 2];
+    let mut hi = [f64::NEG_INFINITY; 2];
+    let recorded = (0..rec.len()).flat_map(|k| rec.at(k).iter().map(|r| (r.pos[0], r.pos[1])));
+    for (x, y) in recorded.chain(desired.iter().flatten().copied()) {
+        if x.is_finite() && y.is_finite() {
+            lo = [lo[0].min(x), lo[1].min(y)];
+            hi = [hi[0].max(x), hi[1].max(y)];
         }
     }
-    for p in desired.iter().flatten() {
-        grow(p.0, p.1);
-    }
+    (lo, hi)
+}
+
+/// What the marks mean, in the legend (the robots' colours follow).
+fn legend_marks(chart: &mut Chart) -> Result<(), String> {
+    let grey = BLACK.mix(0.6);
+    let none = || std::iter::empty::<Circle<(f64, f64), i32>>();
+    chart
+        .draw_series(none())
+        .map_err(|e| e.to_string())?
+        .label("desired path (dashed)")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 8, y)], grey.stroke_width(1)));
+    chart
+        .draw_series(none())
+        .map_err(|e| e.to_string())?
+        .label("start (open circle)")
+        .legend(move |(x, y)| Circle::new((x + 10, y), 5, grey.stroke_width(2)));
+    chart
+        .draw_series(none())
+        .map_err(|e| e.to_string())?
+        .label("end (filled circle)")
+        .legend(move |(x, y)| Circle::new((x + 10, y), 6, grey.filled()));
+    Ok(())
+}
+
+/// Robot i's path (solid), its desired path (dashed), its start and end.
+fn robot_path(
+    chart: &mut Chart,
+    i: usize,
+    want: &[(f64, f64)],
+    rec: &Record,
+) -> Result<(), String> {
+    let c = colour(i);
+    let path: Vec<(f64, f64)> = (0..rec.len())
+        .map(|k| (rec.at(k)[i].pos[0], rec.at(k)[i].pos[1]))
+        .collect();
+    let dashed = DashedLineSeries::new(want.iter().copied(), 6, 5, c.mix(0.45).stroke_width(1));
+    chart.draw_series(dashed).map_err(|e| e.to_string())?;
+    chart
+        .draw_series(LineSeries::new(path.iter().copied(), c.stroke_width(2)))
+        .map_err(|e| e.to_string())?
+        .label(format!("robot {}", i + 1))
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    let (s, e) = (path[0], path[path.len() - 1]);
+    chart
+        .draw_series([
+            Circle::new(s, 5, c.stroke_width(2)),
+            Circle::new(e, 6, c.filled()),
+        ])
+        .map_err(|e| e.to_string())?;
+    Ok(())
+}
+
+/// Figure (A): each robot's path (solid), its desired path (dashed), start (circle) and end
+/// (filled circle) positions.
+pub fn trajectories(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Result<()> {
+    let desired = desired_paths(exp, rec);
+    let (lo, hi) = bounds(rec, &desired);
     let title = format!("{}: paths ({} controller)", exp.name, exp.controller.name());
     render(dir, "trajectories.png", |root| {
         let builder = || {
@@ -137,50 +192,9 @@ pub fn trajectories(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Resu
             .y_label_formatter(&tick)
             .draw()
             .map_err(|e| e.to_string())?;
-        // What the marks mean (the robots' colours follow).
-        let grey = BLACK.mix(0.6);
-        chart
-            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
-            .map_err(|e| e.to_string())?
-            .label("desired path (dashed)")
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 8, y)], grey.stroke_width(1)));
-        chart
-            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
-            .map_err(|e| e.to_string())?
-            .label("start (open circle)")
-            .legend(move |(x, y)| Circle::new((x + 10, y), 5, grey.stroke_width(2)));
-        chart
-            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
-            .map_err(|e| e.to_string())?
-            .label("end (filled circle)")
-            .legend(move |(x, y)| Circle::new((x + 10, y), 6, grey.filled()));
+        legend_marks(&mut chart)?;
         for (i, want) in desired.iter().enumerate() {
-            let c = colour(i);
-            let path: Vec<(f64, f64)> = (0..kk)
-                .map(|k| (rec.at(k)[i].pos[0], rec.at(k)[i].pos[1]))
-                .collect();
-            chart
-                .draw_series(DashedLineSeries::new(
-                    want.iter().copied(),
-                    6,
-                    5,
-                    c.mix(0.45).stroke_width(1),
-                ))
-                .map_err(|e| e.to_string())?;
-            chart
-                .draw_series(LineSeries::new(path.iter().copied(), c.stroke_width(2)))
-                .map_err(|e| e.to_string())?
-                .label(format!("robot {}", i + 1))
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                });
-            let (s, e) = (path[0], path[kk - 1]);
-            chart
-                .draw_series([
-                    Circle::new(s, 5, c.stroke_width(2)),
-                    Circle::new(e, 6, c.filled()),
-                ])
-                .map_err(|e| e.to_string())?;
+            robot_path(&mut chart, i, want, rec)?;
         }
         chart
             .configure_series_labels()

@@ -52,36 +52,36 @@ pub fn check(exp: &Experiment) -> Result<(), InputError> {
     Ok(())
 }
 
-/// Runs the sweep. `cancel` is polled between bundles.
-pub fn run(exp: &Experiment, cfg: &SweepConfig, cancel: &AtomicBool) -> SweepResult {
-    let t0 = Instant::now();
-    let plan = Plan::new(exp);
-    let values = &cfg.values;
-    let v = values.len();
-    let total = v * v * v * v;
-    let top = Mutex::new(TopK::new(cfg.top));
-    let bound_bits = AtomicU64::new(f64::INFINITY.to_bits());
-    let counts: [AtomicUsize; 4] = Default::default();
-    let samples_run = AtomicU64::new(0);
-    let evaluated = AtomicUsize::new(0);
-    let bar = if cfg.progress {
-        let b = ProgressBar::new(total as u64);
-        b.set_style(
-            ProgressStyle::with_template(
-                "{bar:40} {pos}/{len} combinations  {per_sec}  eta {eta}  {msg}",
-            )
-            .expect("valid template"),
-        );
-        b
-    } else {
-        ProgressBar::hidden()
-    };
+/// What the threads of a sweep share: the top K (whose K-th best is the bound that
+/// abandons a combination early) and the counts.
+struct Shared {
+    top: Mutex<TopK>,
+    bound_bits: AtomicU64,
+    /// kept, saturated, outranked, diverged
+    counts: [AtomicUsize; 4],
+    samples_run: AtomicU64,
+    evaluated: AtomicUsize,
+}
 
-    let bound = || f64::from_bits(bound_bits.load(Ordering::Relaxed));
-    let run_bundle = |combos: &[(usize, Gains)]| {
-        let outs = evaluate(&plan, combos, cfg.saturation_limit_s, bound);
+impl Shared {
+    fn new(k: usize) -> Shared {
+        Shared {
+            top: Mutex::new(TopK::new(k)),
+            bound_bits: AtomicU64::new(f64::INFINITY.to_bits()),
+            counts: Default::default(),
+            samples_run: AtomicU64::new(0),
+            evaluated: AtomicUsize::new(0),
+        }
+    }
+
+    fn bound(&self) -> f64 {
+        f64::from_bits(self.bound_bits.load(Ordering::Relaxed))
+    }
+
+    /// Counts a bundle's outcomes and offers its kept ones to the top K.
+    fn take(&self, outs: &[formation::sweep::Outcome], bar: &ProgressBar) {
         let mut ran = 0u64;
-        for o in &outs {
+        for o in outs {
             ran += o.samples_run as u64;
             let slot = match o.status {
                 Status::Kept => 0,
@@ -89,64 +89,95 @@ pub fn run(exp: &Experiment, cfg: &SweepConfig, cancel: &AtomicBool) -> SweepRes
                 Status::Outranked => 2,
                 Status::Diverged => 3,
             };
-            counts[slot].fetch_add(1, Ordering::Relaxed);
+            self.counts[slot].fetch_add(1, Ordering::Relaxed);
         }
-        samples_run.fetch_add(ran, Ordering::Relaxed);
-        evaluated.fetch_add(outs.len(), Ordering::Relaxed);
+        self.samples_run.fetch_add(ran, Ordering::Relaxed);
+        self.evaluated.fetch_add(outs.len(), Ordering::Relaxed);
         if outs
             .iter()
-            .any(|o| o.status == Status::Kept && o.summed_error_norm <= bound())
+            .any(|o| o.status == Status::Kept && o.summed_error_norm <= self.bound())
         {
-            let mut t = top.lock().expect("no panics while holding the lock");
-            for o in &outs {
+            let mut t = self.top.lock().expect("no panics while holding the lock");
+            for o in outs {
                 t.offer(*o);
             }
-            bound_bits.store(t.bound().to_bits(), Ordering::Relaxed);
+            self.bound_bits
+                .store(t.bound().to_bits(), Ordering::Relaxed);
             if let Some(b) = t.items().first() {
                 bar.set_message(format!("best {:.3} mm", b.mean_error_norm_m * 1e3));
             }
         }
         bar.inc(outs.len() as u64);
-    };
+    }
+}
 
-    // Combinations on a coarse sub-grid go first: they find a good K-th best early, so that
-    // the rest are abandoned from their first samples on. Each combination runs once.
-    let picks: Vec<usize> = {
-        let c = v.min(3);
-        (0..c).map(|j| ((2 * j + 1) * v) / (2 * c)).collect()
-    };
+fn progress_bar(show: bool, total: usize) -> ProgressBar {
+    if !show {
+        return ProgressBar::hidden();
+    }
+    let b = ProgressBar::new(total as u64);
+    b.set_style(
+        ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} combinations  {per_sec}  eta {eta}  {msg}",
+        )
+        .expect("valid template"),
+    );
+    b
+}
+
+/// The order of the v^4 combinations: those on a coarse sub-grid first (they find a good
+/// K-th best early, so that the rest are abandoned from their first samples on), then the
+/// rest; each combination once.
+fn coarse_first(v: usize) -> [Vec<usize>; 2] {
+    let total = v * v * v * v;
+    let c = v.min(3);
+    let picks: Vec<usize> = (0..c).map(|j| ((2 * j + 1) * v) / (2 * c)).collect();
     let on_coarse = |i: usize| {
         let (a, b, c, d) = (i / (v * v * v), (i / (v * v)) % v, (i / v) % v, i % v);
         [a, b, c, d].iter().all(|x| picks.contains(x))
     };
-    let first: Vec<usize> = (0..total).filter(|&i| on_coarse(i)).collect();
-    let rest: Vec<usize> = (0..total).filter(|&i| !on_coarse(i)).collect();
-    for order in [first, rest] {
+    let first = (0..total).filter(|&i| on_coarse(i)).collect();
+    let rest = (0..total).filter(|&i| !on_coarse(i)).collect();
+    [first, rest]
+}
+
+/// Runs the sweep. `cancel` is polled between bundles.
+pub fn run(exp: &Experiment, cfg: &SweepConfig, cancel: &AtomicBool) -> SweepResult {
+    let t0 = Instant::now();
+    let plan = Plan::new(exp);
+    let values = &cfg.values;
+    let v = values.len();
+    let total = v * v * v * v;
+    let shared = Shared::new(cfg.top);
+    let bar = progress_bar(cfg.progress, total);
+    for order in coarse_first(v) {
         order.par_chunks(LANES).for_each(|chunk| {
             if cancel.load(Ordering::Relaxed) {
                 return;
             }
             let combos: Vec<(usize, Gains)> =
                 chunk.iter().map(|&i| (i, combination(values, i))).collect();
-            run_bundle(&combos);
+            let outs = evaluate(&plan, &combos, cfg.saturation_limit_s, || shared.bound());
+            shared.take(&outs, &bar);
         });
     }
     bar.finish_and_clear();
-
-    let ev = evaluated.load(Ordering::Relaxed);
+    let ev = shared.evaluated.load(Ordering::Relaxed);
+    let count = |k: usize| shared.counts[k].load(Ordering::Relaxed);
     SweepResult {
-        best: top
+        best: shared
+            .top
             .into_inner()
             .expect("lock not poisoned")
             .items()
             .to_vec(),
         combinations: total,
         evaluated: ev,
-        kept: counts[0].load(Ordering::Relaxed),
-        saturated: counts[1].load(Ordering::Relaxed),
-        outranked: counts[2].load(Ordering::Relaxed),
-        diverged: counts[3].load(Ordering::Relaxed),
-        work_fraction: samples_run.load(Ordering::Relaxed) as f64
+        kept: count(0),
+        saturated: count(1),
+        outranked: count(2),
+        diverged: count(3),
+        work_fraction: shared.samples_run.load(Ordering::Relaxed) as f64
             / (ev.max(1) as f64 * plan.samples as f64),
         seconds: t0.elapsed().as_secs_f64(),
         cancelled: cancel.load(Ordering::Relaxed),

@@ -23,10 +23,9 @@ pub fn dictionary(name: &str) -> Result<core::Ptr<aruco::Dictionary>> {
 }
 
 /// The detector with the settings chosen here: corner refinement CONTOUR, adaptive threshold
-/// constant 10 and one 13 px window (OpenCV's defaults take about 12 ms on a noisy 720p frame
-/// here; these about 1.6 ms, and are more accurate: see `vision bench --opencv-defaults`).
-/// The constant was 15 first; 10 loses no marker in 24,000 through a webcam lens where 15
-/// lost one in 4,000 (a marker near an axis-aligned heading).
+/// constant 10 and one 13 px window: faster than OpenCV's defaults and more accurate on the
+/// lab's frames, and no marker lost through a webcam lens (the figures: ARCHITECTURE.md's
+/// choices, `vision bench --opencv-defaults`).
 pub struct Detector {
     dict: core::Ptr<aruco::Dictionary>,
     params: core::Ptr<aruco::DetectorParameters>,

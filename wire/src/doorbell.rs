@@ -2,10 +2,11 @@
 //! memory file, `/dev/shm/fm_<domain>_doorbells`. The messages themselves travel on iceoryx2;
 //! a doorbell only says "look again".
 //!
-//! Why not iceoryx2's event service: its Linux implementation is a unix datagram socket, so a
-//! notify is a `sendto` even when nobody waits, and a wait about six syscalls (measured: half
-//! of an agent's CPU per sample went there). Here ringing a bell nobody waits at is one
-//! atomic add, and a wait is one `futex` call.
+//! Why not iceoryx2's event service: its default implementation is a unix datagram socket, so
+//! a notify is a `sendto` even when nobody waits, and a wait about six syscalls; its
+//! semaphore-based one is a `sem_post` per notify and a semaphore per listener (no shared
+//! bell for every agent). Here ringing a bell nobody waits at is one atomic add, and a wait
+//! is one `futex` call. `supervisor bench` measures the three (`wire::wake`; README, Speed).
 //!
 //! Protocol (a seqlock-like counter): the ringer publishes its message, then increments the
 //! slot's counter and wakes the waiters if the slot says someone waits. A waiter remembers
@@ -26,7 +27,7 @@ pub enum Who {
     Agent(usize),
     /// every agent: a sample's frames (or control) are out. The pose source rings it once per
     /// sample, after the last frame, and one `futex` wake reaches every waiting agent (a bell
-    /// per agent cost the pose source a wake-up syscall per agent, 3-20 us each here).
+    /// per agent would cost the pose source a wake-up call per agent).
     Agents,
     Plant,
     Vision,
