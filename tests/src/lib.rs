@@ -58,6 +58,14 @@ pub fn spawn_supervisor(args: &[&str], cwd: &Path) -> Child {
         .expect("supervisor starts")
 }
 
+/// Runs `supervisor args` in `cwd`, which must succeed; its output.
+pub fn run_ok(args: &[&str], cwd: &Path) -> String {
+    let o = supervisor(args, cwd);
+    let t = text(&o);
+    assert!(o.status.success(), "supervisor {args:?} failed:\n{t}");
+    t
+}
+
 pub fn text(o: &Output) -> String {
     format!(
         "{}\n{}",

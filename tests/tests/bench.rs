@@ -71,4 +71,28 @@ fn bench_reports_consistent_figures() {
         }
     }
     assert!(v["late_samples"].as_u64().is_some(), "{v}");
+    // The run it measured is the one asked for: every sample recorded, 4 agents.
+    assert_eq!(v["samples"], 90, "{v}");
+    assert_eq!(v["agents"], 4, "{v}");
+    // The wake-ups compared: the three implementations, each measured (a round trip's half
+    // is positive, its p50 below its p99).
+    let kinds: Vec<&str> = v["wake_us"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| {
+            let (p50, p99) = (w["p50"].as_f64().unwrap(), w["p99"].as_f64().unwrap());
+            assert!(p50 > 0.0 && p50 <= p99, "{w}");
+            assert!(w["idle_ring_ns"].as_f64().unwrap() > 0.0, "{w}");
+            w["kind"].as_str().unwrap()
+        })
+        .collect();
+    assert_eq!(
+        kinds,
+        [
+            "doorbell (futex)",
+            "iceoryx2 event, socket",
+            "iceoryx2 event, semaphore"
+        ]
+    );
 }

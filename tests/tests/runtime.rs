@@ -6,13 +6,6 @@ use std::process::Command;
 use std::time::Duration;
 use system_tests::*;
 
-fn run_ok(args: &[&str], cwd: &Path) -> String {
-    let o = supervisor(args, cwd);
-    let t = text(&o);
-    assert!(o.status.success(), "supervisor {args:?} failed:\n{t}");
-    t
-}
-
 /// Truth: the in-process simulator. The processes compute with the same `formation`
 /// functions, and nothing is lost or reordered on the wire, so the recordings are identical
 /// to the byte, camera noise, drops, latency, perturbation and topology switch included.
@@ -179,7 +172,6 @@ fn restarted_agent_rejoins() {
     assert!(m3["commands"].as_u64().unwrap() >= 1885 - 6, "{m3}");
 
     let d2 = domain("restart2");
-    let t0 = std::time::Instant::now();
     run_ok(
         &[
             "run",
@@ -198,20 +190,82 @@ fn restarted_agent_rejoins() {
         ],
         dir.path(),
     );
-    // The plant waits up to 20 s for a restarted agent; one that subscribed after its frame
-    // went out is handed the frame again, not waited out (this run took 21 s when it was).
-    assert!(
-        t0.elapsed() < std::time::Duration::from_secs(10),
-        "the restart stalled the run: {:?}",
-        t0.elapsed()
-    );
+    // The plant waits up to 20 s (its start-up patience) for a restarted agent; one that
+    // subscribed after its frame went out is handed the frame again, not waited out: a run
+    // that waited it out takes more than those 20 s, one that did not a few seconds.
     let s = summary(&dir.path().join("b"));
+    let wall = s["wall_s"].as_f64().unwrap();
+    assert!(wall < 19.0, "the restart stalled the run: {wall} s");
     let stopped = events(&s, "robot-stopped");
     let rejoined = events(&s, "agent-rejoined");
     assert_eq!(stopped.len(), 1, "{}", s["events"]);
     assert_eq!(rejoined.len(), 1, "{}", s["events"]);
     let t = rejoined[0]["t"].as_f64().unwrap();
     assert!((15.0..15.0 + 0.2).contains(&t), "rejoined at {t}");
+}
+
+/// Truth: `simulate`. An agent killed and started again at once (on-failure) continues from
+/// the command in force (the plant hints it in the pose; the agent's only state is its last
+/// command), and in lockstep the plant holds the sample for it. The one difference a kill
+/// makes is the sample it happened in, where the neighbours miss the dead agent's state (a
+/// missing link, a_ij = 0, by design) and the new agent its neighbours' (sent before it
+/// subscribed): one sample's accelerations, which leaves the paths within 0.07 mm and the
+/// speeds within 0.2 mm/s of `simulate`'s (measured; bounds: 1 mm, 2 mm/s). On set2, whose
+/// speeds change along the path, an agent that started from the plan's initial command
+/// instead drives its robot 18 mm and 50 mm/s off (measured with that mutant).
+#[test]
+fn a_restarted_agent_continues_from_the_command_in_force() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("inforce");
+    let args = ["-e", "set2", "--duration", "20"];
+    run_ok(
+        &[
+            &[
+                "run",
+                "--domain",
+                &d,
+                "--kill",
+                "3@10",
+                "--restart-policy",
+                "on-failure",
+            ][..],
+            &args,
+            &["--out", "r"],
+        ]
+        .concat(),
+        dir.path(),
+    );
+    let s = summary(&dir.path().join("r"));
+    assert_eq!(events(&s, "agent-lost").len(), 1, "{}", s["events"]);
+    assert!(events(&s, "robot-stopped").is_empty(), "{}", s["events"]);
+    run_ok(
+        &[&["simulate"][..], &args, &["--out", "s"]].concat(),
+        dir.path(),
+    );
+    let rows = |p: &str| -> Vec<Vec<f64>> {
+        let t = std::fs::read_to_string(dir.path().join(p).join("samples.csv")).unwrap();
+        t.lines()
+            .skip(1)
+            .map(|l| {
+                l.split(',')
+                    .map(|x| x.parse().unwrap_or(f64::NAN))
+                    .collect()
+            })
+            .collect()
+    };
+    let (run, sim) = (rows("r"), rows("s"));
+    assert_eq!(run.len(), sim.len());
+    // columns: t, robot, x, y, theta, v, ...
+    let (mut dp, mut dv) = (0.0f64, 0.0f64);
+    for (a, b) in run.iter().zip(&sim) {
+        assert_eq!((a[0], a[1]), (b[0], b[1]));
+        dp = dp.max((a[2] - b[2]).hypot(a[3] - b[3]));
+        dv = dv.max((a[5] - b[5]).abs());
+    }
+    assert!(dp < 1e-3, "the paths are {dp} m apart");
+    assert!(dv < 2e-3, "the speeds are {dv} m/s apart");
+    assert!(cleanup(&d));
 }
 
 /// Topology switching by schedule (set3) reproduces simulate, shown above; by `ctl`, in
@@ -451,7 +505,7 @@ fn agent_started_by_hand_joins() {
     let dir = tempfile::tempdir().unwrap();
     let d = domain("hand");
     // The plant gives the killed agent one deadline (1 s of wall time: long enough that no
-    // stall of a loaded host stops a live robot, which a 100 ms deadline did in CI), then
+    // stall of a loaded host stops a live robot, as a 100 ms deadline can), then
     // stops its robot; the hand-started agent arrives after that, while the run goes on.
     let run = spawn_supervisor(
         &[
