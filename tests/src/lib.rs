@@ -58,6 +58,18 @@ pub fn spawn_supervisor(args: &[&str], cwd: &Path) -> Child {
         .expect("supervisor starts")
 }
 
+/// The arguments of `supervisor run -e EXP --domain DOMAIN --out OUT EXTRA...`.
+pub fn run_args<'a>(
+    exp: &'a str,
+    domain: &'a str,
+    out: &'a str,
+    extra: &[&'a str],
+) -> Vec<&'a str> {
+    let mut v = vec!["run", "-e", exp, "--domain", domain, "--out", out];
+    v.extend_from_slice(extra);
+    v
+}
+
 /// Runs `supervisor args` in `cwd`, which must succeed; its output.
 pub fn run_ok(args: &[&str], cwd: &Path) -> String {
     let o = supervisor(args, cwd);

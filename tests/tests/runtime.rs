@@ -218,31 +218,20 @@ fn a_restarted_agent_continues_from_the_command_in_force() {
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let d = domain("inforce");
-    let args = ["-e", "set2", "--duration", "20"];
-    run_ok(
-        &[
-            &[
-                "run",
-                "--domain",
-                &d,
-                "--kill",
-                "3@10",
-                "--restart-policy",
-                "on-failure",
-            ][..],
-            &args,
-            &["--out", "r"],
-        ]
-        .concat(),
-        dir.path(),
-    );
+    let faults = [
+        "--kill",
+        "3@10",
+        "--restart-policy",
+        "on-failure",
+        "--duration",
+        "20",
+    ];
+    run_ok(&run_args("set2", &d, "r", &faults), dir.path());
     let s = summary(&dir.path().join("r"));
     assert_eq!(events(&s, "agent-lost").len(), 1, "{}", s["events"]);
     assert!(events(&s, "robot-stopped").is_empty(), "{}", s["events"]);
-    run_ok(
-        &[&["simulate"][..], &args, &["--out", "s"]].concat(),
-        dir.path(),
-    );
+    let sim = ["simulate", "-e", "set2", "--duration", "20", "--out", "s"];
+    run_ok(&sim, dir.path());
     let rows = |p: &str| -> Vec<Vec<f64>> {
         let t = std::fs::read_to_string(dir.path().join(p).join("samples.csv")).unwrap();
         t.lines()

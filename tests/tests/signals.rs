@@ -102,7 +102,7 @@ fn a_crash_while_writing_leaves_each_output_old_or_new() {
             std::fs::copy(old.join(n), at.join(n)).unwrap();
         }
         let mut c = Command::new(bin("supervisor"))
-            .args(&long)
+            .args(long)
             .args(["--out", at.to_str().unwrap()])
             .stdout(Stdio::null())
             .stderr(Stdio::null())
