@@ -202,6 +202,41 @@ fn restarted_agent_rejoins() {
     assert_eq!(rejoined.len(), 1, "{}", s["events"]);
     let t = rejoined[0]["t"].as_f64().unwrap();
     assert!((15.0..15.0 + 0.2).contains(&t), "rejoined at {t}");
+    // Robot 2's wheels were at zero from the stop to the rejoin, and turn again after it.
+    let t_stop = stopped[0]["t"].as_f64().unwrap();
+    let wheels = robot_wheels(&dir.path().join("b/samples.csv"), 2);
+    for &(at, wl, wr) in &wheels {
+        if at >= t_stop && at < t {
+            assert!(
+                wl == 0.0 && wr == 0.0,
+                "robot 2 drove at {at} s while stopped"
+            );
+        }
+    }
+    assert!(
+        wheels
+            .iter()
+            .any(|&(at, wl, wr)| at > t + 1.0 && (wl != 0.0 || wr != 0.0)),
+        "robot 2's wheels did not turn again after the rejoin at {t} s"
+    );
+}
+
+/// Robot k's (t, wl, wr) in a samples.csv.
+fn robot_wheels(csv: &Path, k: usize) -> Vec<(f64, f64, f64)> {
+    let text = std::fs::read_to_string(csv).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
+    let (robot, wl, wr) = (col("robot"), col("wl"), col("wr"));
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .map(|x| x.parse().unwrap())
+                .collect::<Vec<f64>>()
+        })
+        .filter(|r| r[robot] == k as f64)
+        .map(|r| (r[0], r[wl], r[wr]))
+        .collect()
 }
 
 /// Truth: `simulate`. An agent killed and started again at once (on-failure) continues from

@@ -1,0 +1,90 @@
+//! The camera's latency against an independently written closed loop.
+
+use formation::experiment::{preset, PlantKind};
+use formation::sensing::NoiseParams;
+use formation::sim::simulate;
+
+/// Truth: the closed loop written out by hand for double integrators (the exact step
+/// x += v dt + u dt^2 / 2, v += u dt) with the law of eq. 2-4 evaluated on the frame captured
+/// L samples earlier: errors of the state at k - L against the reference at t_{k-L}, the
+/// reference's acceleration at t_{k-L}, the neighbours' errors of the same frame; no command
+/// before the first frame arrives (k < L: the initial command, u = 0, is held). `simulate`
+/// must follow it sample by sample (to 1e-9 m); a latency one frame short leaves it by
+/// 0.3 mm, the reference taken at t_k instead of the capture time by 9 mm (both measured
+/// with those mutants of this loop).
+#[test]
+fn simulate_acts_on_the_frame_captured_latency_samples_before() {
+    let latency = 3;
+    let mut f = preset("set1").unwrap();
+    f.plant = PlantKind::DoubleIntegrator;
+    f.initial.clear(); // the default start: off the slots, at the desired velocity
+    f.set_topology("ring");
+    f.duration_s = 20.0;
+    f.noise = NoiseParams {
+        latency_frames: latency,
+        ..NoiseParams::OFF
+    };
+    let exp = f.validate().unwrap();
+    let rec = simulate(&exp);
+    let (n, dims, rate) = (exp.n, exp.dims, exp.rate_hz);
+    let dt = 1.0 / rate;
+    let g = exp.gains;
+    let nb = exp.schedule.segments[0].topology.neighbours(n);
+    let mut p: Vec<Vec<f64>> = (0..n)
+        .map(|i| exp.initial[i].position[..dims].to_vec())
+        .collect();
+    let mut v: Vec<Vec<f64>> = (0..n)
+        .map(|i| exp.initial[i].velocity[..dims].to_vec())
+        .collect();
+    let mut u = vec![vec![0.0; dims]; n];
+    let mut frames: Vec<(Vec<Vec<f64>>, Vec<Vec<f64>>)> = Vec::new();
+    let mut worst = 0.0f64;
+    for k in 0..rec.len() {
+        for i in 0..n {
+            for d in 0..dims {
+                worst = worst.max((rec.at(k)[i].pos[d] - p[i][d]).abs());
+            }
+        }
+        frames.push((p.clone(), v.clone()));
+        if k >= latency {
+            let kc = k - latency;
+            let t = kc as f64 / rate;
+            let (pc, vc) = &frames[kc];
+            let des: Vec<_> = (0..n).map(|i| exp.reference.desired(i, t)).collect();
+            let e = |i: usize, d: usize| pc[i][d] - des[i].pos[d];
+            let de = |i: usize, d: usize| vc[i][d] - des[i].vel[d];
+            for i in 0..n {
+                for d in 0..dims {
+                    let cons: f64 = nb[i]
+                        .iter()
+                        .map(|&(j, w)| {
+                            w * (g.gamma * (e(i, d) - e(j, d)) + g.delta * (de(i, d) - de(j, d)))
+                        })
+                        .sum();
+                    u[i][d] = des[i].acc[d] - g.beta * de(i, d) - g.alpha * e(i, d) - cons;
+                }
+            }
+        }
+        for i in 0..n {
+            for d in 0..dims {
+                p[i][d] += v[i][d] * dt + 0.5 * u[i][d] * dt * dt;
+                v[i][d] += u[i][d] * dt;
+            }
+        }
+    }
+    assert!(
+        worst < 1e-9,
+        "simulate left the hand-written loop by {worst} m"
+    );
+    // and the latency mattered: the same loop with the frame of sample k is another path
+    let mut f0 = f.clone();
+    f0.noise = NoiseParams::OFF;
+    let rec0 = simulate(&f0.validate().unwrap());
+    let apart = (0..rec.len())
+        .map(|k| (rec.at(k)[0].pos[0] - rec0.at(k)[0].pos[0]).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        apart > 1e-4,
+        "latency {latency} changed robot 1's path by only {apart} m"
+    );
+}
