@@ -373,6 +373,96 @@ mod tests {
         assert!((x.0 + x.1).abs() < 1e-12 && (y.0 + y.1).abs() < 1e-12);
     }
 
+    /// Robot 1 driven along a straight line from `from` to `to` over 30 samples.
+    fn straight(from: (f64, f64), to: (f64, f64)) -> (Experiment, Record) {
+        let mut f = formation::experiment::preset("set1").unwrap();
+        f.set_agents(1);
+        let exp = f.validate().unwrap();
+        let k = 30;
+        let samples = (0..k)
+            .map(|j| {
+                let s = j as f64 / (k - 1) as f64;
+                let mut r = formation::sim::RobotSample::zero();
+                r.pos[0] = from.0 + s * (to.0 - from.0);
+                r.pos[1] = from.1 + s * (to.1 - from.1);
+                r
+            })
+            .collect();
+        let rec = Record {
+            n: 1,
+            dims: 2,
+            rate_hz: 30.0,
+            samples,
+            saturated_samples: vec![0.0],
+            any_saturated_samples: 0.0,
+        };
+        (exp, rec)
+    }
+
+    /// The pixels of robot 1's colour in trajectories.png: (column, row).
+    fn robot_pixels(dir: &Path) -> Vec<(usize, usize)> {
+        let file = std::fs::File::open(dir.join("trajectories.png")).unwrap();
+        let mut reader = png::Decoder::new(std::io::BufReader::new(file))
+            .read_info()
+            .unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        let c = colour(0);
+        let mut out = Vec::new();
+        for (k, px) in buf[..info.buffer_size()].chunks(3).enumerate() {
+            if px == [c.0, c.1, c.2] {
+                out.push((k % info.width as usize, k / info.width as usize));
+            }
+        }
+        out
+    }
+
+    /// Truth: the data drawn. A path straight up is a vertical line of robot 1's colour whose
+    /// filled end circle is at its top (y up on the page), a path to the right a horizontal
+    /// one (x to the right): the longest run of the colour is along the path, hundreds of
+    /// pixels, and the widest row of the vertical one (the end's filled circle, 13 px) lies in
+    /// its upper half. A figure with its axes swapped or flipped, or without the path, fails.
+    #[test]
+    fn a_path_is_drawn_where_it_goes() {
+        let count = |v: &[(usize, usize)], by_row: bool| {
+            let mut m = std::collections::BTreeMap::new();
+            for &(x, y) in v {
+                *m.entry(if by_row { y } else { x }).or_insert(0usize) += 1;
+            }
+            m
+        };
+        for (to, vertical) in [((0.0, 1.0), true), ((1.0, 0.0), false)] {
+            let dir = tempfile::tempdir().unwrap();
+            let (exp, rec) = straight((0.0, 0.0), to);
+            trajectories(dir.path(), &exp, &rec).unwrap();
+            let px = robot_pixels(dir.path());
+            let (along, across) = (count(&px, !vertical), count(&px, vertical));
+            let longest = along.values().copied().max().unwrap_or(0);
+            assert!(longest > 200, "the path is {longest} px long");
+            let widest_across = across.values().copied().max().unwrap_or(0);
+            assert!(
+                longest > 5 * widest_across,
+                "{longest} vs {widest_across} px"
+            );
+            if vertical {
+                // the column of the path, and the rows where the circles widen it
+                let col = *along.iter().max_by_key(|(_, n)| **n).unwrap().0;
+                let near: Vec<(usize, usize)> = px
+                    .iter()
+                    .copied()
+                    .filter(|p| p.0.abs_diff(col) <= 8)
+                    .collect();
+                let rows = count(&near, true);
+                let (lo, hi) = (*rows.keys().next().unwrap(), *rows.keys().last().unwrap());
+                let end = *rows.iter().max_by_key(|(_, n)| **n).unwrap().0;
+                assert!(
+                    end < (lo + hi) / 2,
+                    "the end circle at row {end} of {lo}..{hi}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn ticks_never_say_minus_zero() {
         assert_eq!(tick(&-0.0), "0");
