@@ -147,6 +147,7 @@ mod tests {
             (t.iter().map(|x| (f(x) - m).powi(2)).sum::<f64>() / n).sqrt()
         };
         assert!((sd(&|x| x.dx) / 0.002 - 1.0).abs() < 0.02);
+        assert!((sd(&|x| x.dy) / 0.002 - 1.0).abs() < 0.02);
         assert!((sd(&|x| x.dtheta) / 1f64.to_radians() - 1.0).abs() < 0.02);
         let drops = t.iter().filter(|x| x.dropped).count() as f64 / n;
         assert!((drops - 0.1).abs() < 0.006); // 4 standard errors

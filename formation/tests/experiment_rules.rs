@@ -107,7 +107,18 @@ fn each_plant_takes_its_own_start_state() {
     }];
     let e = f.validate().unwrap();
     assert_eq!(e.initial[0].speed, 0.05);
-    assert!((e.initial[0].velocity[0] - 0.05 * e.initial[0].heading.cos()).abs() < 1e-15);
+    // (a DDR's velocity is its speed along its heading)
+    let (sn, cs) = e.initial[0].heading.sin_cos();
+    assert!((e.initial[0].velocity[0] - 0.05 * cs).abs() < 1e-15);
+    assert!((e.initial[0].velocity[1] - 0.05 * sn).abs() < 1e-15);
+    // and with a heading of its own (the default is tangent: pi/2 here)
+    let mut g = f.clone();
+    g.initial[0].heading = Some(0.7);
+    let e = g.validate().unwrap();
+    let want = [0.05 * 0.7f64.cos(), 0.05 * 0.7f64.sin()];
+    assert_eq!(e.initial[0].heading, 0.7);
+    assert!((e.initial[0].velocity[0] - want[0]).abs() < 1e-15);
+    assert!((e.initial[0].velocity[1] - want[1]).abs() < 1e-15);
     f.plant = PlantKind::DoubleIntegrator;
     assert_eq!(f.validate().unwrap_err().key, "initial[0].heading");
     f.initial[0].speed = None;
@@ -122,4 +133,49 @@ fn each_plant_takes_its_own_start_state() {
     );
     f.plant = PlantKind::Ddr;
     assert_eq!(f.validate().unwrap_err().key, "initial[0].velocity");
+}
+
+/// Truth: README's experiment-file section: a `[robot]` key left out takes its documented
+/// default (wheel radius 0.05 m, axle 0.20 m, wheel limit 6.9 rad/s, v_min 0.001 m/s).
+#[test]
+fn robot_keys_left_out_take_their_documented_defaults() {
+    let full = to_toml(&preset("set1").unwrap());
+    for (key, want) in [
+        ("wheel_radius", 0.05),
+        ("axle_length", 0.20),
+        ("max_wheel_speed", 6.9),
+        ("min_speed", 1e-3),
+    ] {
+        let text: String = full
+            .lines()
+            .filter(|l| !l.trim_start().starts_with(&format!("{key} =")))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        assert_ne!(text.len(), full.len(), "{key} was in the file");
+        let e = parse(&text).unwrap().validate().unwrap();
+        let got = match key {
+            "wheel_radius" => e.robot.wheel_radius,
+            "axle_length" => e.robot.axle_length,
+            "max_wheel_speed" => e.robot.max_wheel_speed,
+            _ => e.robot.min_speed,
+        };
+        assert_eq!(got, want, "{key}");
+    }
+}
+
+/// Truth: README's controllers: `proposed` is eq. 2-4 with the file's four gains; `tracking`
+/// is eq. 3 alone, so its consensus gains are zero whatever the file says.
+#[test]
+fn the_gains_reach_the_experiment_and_tracking_drops_the_consensus() {
+    let mut f = preset("set1").unwrap();
+    f.gains.alpha = 0.11;
+    f.gains.beta = 0.22;
+    f.gains.gamma = 0.33;
+    f.gains.delta = 0.44;
+    let e = f.validate().unwrap();
+    let g = e.gains;
+    assert_eq!((g.alpha, g.beta, g.gamma, g.delta), (0.11, 0.22, 0.33, 0.44));
+    f.controller = ControllerKind::Tracking;
+    let g = f.validate().unwrap().gains;
+    assert_eq!((g.alpha, g.beta, g.gamma, g.delta), (0.11, 0.22, 0.0, 0.0));
 }
