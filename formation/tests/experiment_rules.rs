@@ -174,7 +174,10 @@ fn the_gains_reach_the_experiment_and_tracking_drops_the_consensus() {
     f.gains.delta = 0.44;
     let e = f.validate().unwrap();
     let g = e.gains;
-    assert_eq!((g.alpha, g.beta, g.gamma, g.delta), (0.11, 0.22, 0.33, 0.44));
+    assert_eq!(
+        (g.alpha, g.beta, g.gamma, g.delta),
+        (0.11, 0.22, 0.33, 0.44)
+    );
     f.controller = ControllerKind::Tracking;
     let g = f.validate().unwrap().gains;
     assert_eq!((g.alpha, g.beta, g.gamma, g.delta), (0.11, 0.22, 0.0, 0.0));

@@ -4,6 +4,9 @@ use formation::experiment::{preset, PlantKind};
 use formation::sensing::NoiseParams;
 use formation::sim::simulate;
 
+/// A value per robot and axis.
+type States = Vec<Vec<f64>>;
+
 /// Truth: the closed loop written out by hand for double integrators (the exact step
 /// x += v dt + u dt^2 / 2, v += u dt) with the law of eq. 2-4 evaluated on the frame captured
 /// L samples earlier: errors of the state at k - L against the reference at t_{k-L}, the
@@ -13,6 +16,7 @@ use formation::sim::simulate;
 /// 0.3 mm, the reference taken at t_k instead of the capture time by 9 mm (both measured
 /// with those mutants of this loop).
 #[test]
+#[allow(clippy::needless_range_loop)] // i (robot) and d (axis) index several tables at once
 fn simulate_acts_on_the_frame_captured_latency_samples_before() {
     let latency = 3;
     let mut f = preset("set1").unwrap();
@@ -30,14 +34,15 @@ fn simulate_acts_on_the_frame_captured_latency_samples_before() {
     let dt = 1.0 / rate;
     let g = exp.gains;
     let nb = exp.schedule.segments[0].topology.neighbours(n);
-    let mut p: Vec<Vec<f64>> = (0..n)
+    let mut p: States = (0..n)
         .map(|i| exp.initial[i].position[..dims].to_vec())
         .collect();
-    let mut v: Vec<Vec<f64>> = (0..n)
+    let mut v: States = (0..n)
         .map(|i| exp.initial[i].velocity[..dims].to_vec())
         .collect();
     let mut u = vec![vec![0.0; dims]; n];
-    let mut frames: Vec<(Vec<Vec<f64>>, Vec<Vec<f64>>)> = Vec::new();
+    // every frame captured: (positions, velocities) of every robot
+    let mut frames: Vec<(States, States)> = Vec::new();
     let mut worst = 0.0f64;
     for k in 0..rec.len() {
         for i in 0..n {
