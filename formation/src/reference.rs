@@ -253,6 +253,38 @@ impl Reference {
 mod tests {
     use super::*;
 
+    /// Truth: the definition phi_i = 2 pi (i - 1) / n.
+    #[test]
+    fn default_slots_are_evenly_spread_from_zero() {
+        let want = [0.0, 0.5, 1.0, 1.5].map(|x| x * std::f64::consts::PI);
+        let got = default_slots(4);
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() < 1e-15, "{got:?}");
+        }
+    }
+
+    /// Truth: finite differences and continuity. Beyond its end knots the spline continues as
+    /// the straight line of the end's value and slope (C1 at the knot, no curvature after),
+    /// on knots where the end pieces are curved (their m are not zero inside).
+    #[test]
+    fn the_spline_continues_straight_with_the_end_slope() {
+        let (t, y) = ([0.0, 1.0, 2.5, 4.0], [0.0, 2.0, -1.0, 3.0]);
+        let s = NaturalSpline::new(&t, &y);
+        for (knot, out) in [(0.0, -1.0), (4.0, 1.0)] {
+            let eps = 1e-6;
+            let inside = s.eval(knot - out * eps);
+            let at = s.eval(knot);
+            let beyond = s.eval(knot + out * 0.5);
+            // slope inside by a central difference, against the continuation's
+            let x0 = knot - out * 2.0 * eps;
+            let fd = (s.eval(x0 + eps).value - s.eval(x0 - eps).value) / (2.0 * eps);
+            assert!((fd - beyond.d1).abs() < 1e-4, "slope {fd} vs {}", beyond.d1);
+            assert!((inside.d1 - beyond.d1).abs() < 1e-4);
+            assert!((beyond.value - (at.value + out * 0.5 * beyond.d1)).abs() < 1e-12);
+            assert_eq!(beyond.d2, 0.0);
+        }
+    }
+
     fn set2() -> Reference {
         Reference {
             centre: CentrePath::Circle {

@@ -3,7 +3,9 @@
 //! per-robot lists that must have one entry per robot, and which start state a plant takes.
 //! The truth is the paper's experiment list and the file format README documents.
 
-use formation::experiment::{parse, preset, to_toml, ControllerKind, InitialFile, PlantKind};
+use formation::experiment::{
+    parse, preset, to_toml, ControllerKind, InitialFile, PerturbationFile, PlantKind,
+};
 use formation::topology::Topology;
 
 /// Truth: the names are the file format's (what `controller = "..."` and `plant = "..."`
@@ -181,4 +183,26 @@ fn the_gains_reach_the_experiment_and_tracking_drops_the_consensus() {
     f.controller = ControllerKind::Tracking;
     let g = f.validate().unwrap().gains;
     assert_eq!((g.alpha, g.beta, g.gamma, g.delta), (0.11, 0.22, 0.0, 0.0));
+}
+
+/// Truth: robots are numbered 1..=n: a perturbation of robot n is taken, of robot 0 or n + 1
+/// refused by its key.
+#[test]
+fn a_perturbation_names_a_robot_of_the_experiment() {
+    let mut f = preset("set1").unwrap();
+    let n = f.validate().unwrap().n;
+    for (robot, ok) in [(0, false), (1, true), (n, true), (n + 1, false)] {
+        f.perturbation = vec![PerturbationFile {
+            robot,
+            start_s: 1.0,
+            end_s: 2.0,
+        }];
+        match f.validate() {
+            Ok(e) => assert!(ok, "robot {robot} taken: {:?}", e.n),
+            Err(e) => {
+                assert!(!ok, "robot {robot} refused: {e:?}");
+                assert_eq!(e.key, "perturbation[0].robot");
+            }
+        }
+    }
 }
