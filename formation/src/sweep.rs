@@ -241,6 +241,41 @@ mod tests {
         }
     }
 
+    /// Truth: the check schedule. A bundle looks at its lanes every `CHECK_EVERY` samples and
+    /// at the last: a lane abandoned (outranked under a tight bound, or saturated under a
+    /// tight limit) has run a whole number of check periods, a kept one every sample.
+    #[test]
+    fn lanes_are_abandoned_only_at_the_checks() {
+        let mut f = preset("set1").unwrap();
+        f.duration_s = 20.0;
+        let exp = f.validate().unwrap();
+        let plan = Plan::new(&exp);
+        let v = grid_values(5, 0.0, 1.0);
+        let combos: Vec<(usize, Gains)> =
+            (0..8).map(|i| (i * 70, combination(&v, i * 70))).collect();
+        for (limit, bound, want) in [
+            (1e9, 1e-3, Status::Outranked),
+            (1e-9, f64::INFINITY, Status::Saturated),
+            (1e9, f64::INFINITY, Status::Kept),
+        ] {
+            let outs = evaluate(&plan, &combos, limit, || bound);
+            assert!(outs.iter().any(|o| o.status == want), "{want:?}: {outs:?}");
+            for o in &outs {
+                if o.status == Status::Kept {
+                    assert_eq!(o.samples_run, plan.samples, "{o:?}");
+                } else {
+                    let at_a_check =
+                        o.samples_run % CHECK_EVERY == 0 || o.samples_run == plan.samples;
+                    assert!(
+                        at_a_check,
+                        "abandoned after {} samples: {o:?}",
+                        o.samples_run
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn top_k_keeps_the_lowest_and_reports_its_bound() {
         let mk = |i: usize, c: f64| Outcome {
