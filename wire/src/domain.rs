@@ -51,6 +51,7 @@ impl Domain {
                 .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
                 .create::<Ipc>()
         };
+        remove_unfinished_node_counter(self);
         match create() {
             // A process killed while it set up the domain's node counter leaves it unusable:
             // with nobody left in the domain it is removed (with the other leftovers) and
@@ -63,6 +64,34 @@ impl Domain {
             r => r,
         }
         .map_err(|e| format!("cannot create an iceoryx2 node in domain {}: {e:?}", self.0))
+    }
+}
+
+/// How long a segment may stay unfinished while its creator is alive (it finishes in
+/// microseconds).
+const UNFINISHED_GRACE: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// Removes the domain's node counter (iceoryx2's global management segment) if a process
+/// killed while creating it left it empty: iceoryx2 waits without end to open a segment of
+/// size zero (every later process of the domain would hang in `Node` creation).
+fn remove_unfinished_node_counter(domain: &Domain) {
+    let prefix = domain.prefix();
+    let Ok(dir) = std::fs::read_dir("/dev/shm") else {
+        return;
+    };
+    for e in dir.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if !(name.starts_with(&prefix) && name.ends_with("global_mgmt")) {
+            continue;
+        }
+        let stale = e.metadata().is_ok_and(|m| {
+            m.len() == 0
+                && m.modified()
+                    .is_ok_and(|t| t.elapsed().is_ok_and(|a| a > UNFINISHED_GRACE))
+        });
+        if stale {
+            let _ = std::fs::remove_file(e.path());
+        }
     }
 }
 
@@ -226,6 +255,39 @@ fn remove_node_files(dir: &std::path::Path, pick: impl Fn(&str) -> bool) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Truth: what a process killed between creating the node counter's segment and sizing
+    /// it leaves (an empty, write-only file, as found after `agents_killed_at_start_up`): the
+    /// next node of the domain is created (it used to wait for it without end), and the
+    /// segment is made anew.
+    #[test]
+    fn an_unfinished_node_counter_does_not_hang_the_domain() {
+        use std::os::unix::fs::OpenOptionsExt;
+        let d = Domain(format!("unfinished{}", std::process::id()));
+        let name = format!(
+            "{}9204dd183d1c4d8e1ff592a30766ffa6765aa8b5_node.0_10_0.global_mgmt",
+            d.prefix()
+        );
+        let path = std::path::Path::new("/dev/shm").join(&name);
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o200)
+            .open(&path)
+            .unwrap();
+        let old = std::time::SystemTime::now() - std::time::Duration::from_secs(5);
+        f.set_modified(old).unwrap();
+        drop(f);
+        let (tx, rx) = std::sync::mpsc::channel();
+        let d2 = d.clone();
+        std::thread::spawn(move || {
+            let _ = tx.send(d2.node("t").map(|_| ()));
+        });
+        let got = rx.recv_timeout(std::time::Duration::from_secs(20));
+        assert!(matches!(got, Ok(Ok(()))), "node creation: {got:?}");
+        assert!(std::fs::metadata(&path).map_or(true, |m| m.len() > 0));
+        remove_domain_leftovers(&d);
+    }
 
     /// Truth: the names iceoryx2 gives node files (`<prefix><decimal id>.<kind>`); a domain
     /// `a` must not take the files of a domain `a_1`.
