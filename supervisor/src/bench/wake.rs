@@ -28,9 +28,14 @@ type Make<'a> = &'a (dyn Fn(usize) -> Result<Box<dyn Wake>, Error> + Sync);
 
 /// Half round trips between side 0 and side 1, and the cost of idle rings, for `make`.
 fn measure(name: &'static str, make: Make) -> Result<WakeFigures, Error> {
+    // Both sides have their endpoints before the first ring (a ring before a listener
+    // exists reaches nobody, with either implementation).
+    let ready = std::sync::Barrier::new(2);
     let hops = std::thread::scope(|s| -> Result<Vec<u64>, String> {
         let echo = s.spawn(|| -> Result<(), String> {
-            let mut b = make(1).map_err(|e| e.to_string())?;
+            let b = make(1).map_err(|e| e.to_string());
+            ready.wait();
+            let mut b = b?;
             for _ in 0..ROUNDS {
                 if !b.wait(Duration::from_secs(2)) {
                     return Err("no ring within 2 s".into());
@@ -39,7 +44,9 @@ fn measure(name: &'static str, make: Make) -> Result<WakeFigures, Error> {
             }
             Ok(())
         });
-        let mut a = make(0).map_err(|e| e.to_string())?;
+        let a = make(0).map_err(|e| e.to_string());
+        ready.wait();
+        let mut a = a?;
         let mut rt = Vec::with_capacity(ROUNDS);
         for _ in 0..ROUNDS {
             std::thread::sleep(PAUSE); // the echo side is asleep when the ring comes
