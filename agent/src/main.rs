@@ -68,11 +68,21 @@ fn main() -> std::process::ExitCode {
     // atomic (of two agents started at once for one robot, one gets it) and held for life.
     let mine = role::agent(args.id);
     let claimed = claim(&domain, &mine);
-    let holder = alive_nodes(&domain)
-        .into_iter()
-        .find(|(name, _)| *name == mine);
-    if let (Err(_), _) | (_, Some(_)) = (&claimed, &holder) {
-        let pid = holder.map_or("unknown".into(), |(_, pid)| pid.to_string());
+    let holder = || {
+        alive_nodes(&domain)
+            .into_iter()
+            .find(|(name, _)| *name == mine)
+    };
+    let mut held = holder();
+    // Holding the claim, a node of that name still listed alive is one that is dying (a
+    // killed agent's node outlives it a moment): wait for it, refuse only if it stays.
+    let t0 = std::time::Instant::now();
+    while claimed.is_ok() && held.is_some() && t0.elapsed() < std::time::Duration::from_secs(2) {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        held = holder();
+    }
+    if let (Err(_), _) | (_, Some(_)) = (&claimed, &held) {
+        let pid = held.map_or("unknown".into(), |(_, pid)| pid.to_string());
         eprintln!(
             "agent {}: robot {} already has an agent in domain {} (pid {pid})",
             args.id, args.id, domain.0
