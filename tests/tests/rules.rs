@@ -27,25 +27,28 @@ fn sources() -> Vec<PathBuf> {
 /// Truth: the rules as ARCHITECTURE.md states them; a line breaking one is named.
 #[test]
 fn the_code_keeps_its_grep_rules() {
-    let this = Path::new(file!()).file_name().unwrap();
+    // (each pattern written in two parts, so that this file does not itself break the rule)
     let rules = [
         (
-            ".wait(Duration::ZERO)",
+            concat!(".wait(", "Duration::ZERO)"),
             "check wire::termination_requested instead",
         ),
         (
-            ".wait(std::time::Duration::ZERO)",
+            concat!(".wait(", "std::time::Duration::ZERO)"),
             "check wire::termination_requested instead",
         ),
-        ("use wire::*", "name what the file takes from wire"),
-        ("SPEC.md", "no pointer outside the repository"),
-        ("../shared", "no pointer outside the repository"),
+        (
+            concat!("use wire", "::*"),
+            "name what the file takes from wire",
+        ),
+        (concat!("SPEC", ".md"), "no pointer outside the repository"),
+        (
+            concat!("..", "/shared"),
+            "no pointer outside the repository",
+        ),
     ];
     let mut broken = Vec::new();
     for f in sources() {
-        if f.file_name() == Some(this) {
-            continue;
-        }
         let text = std::fs::read_to_string(&f).unwrap();
         let markdown = f.extension().is_some_and(|e| e == "md");
         for (k, line) in text.lines().enumerate() {
