@@ -49,15 +49,7 @@ impl Ports {
                 .publisher_builder()
                 .create()
                 .or_wire("status")?,
-            control: ControlReader {
-                sub: svc
-                    .control()?
-                    .subscriber_builder()
-                    .create()
-                    .or_wire("control")?,
-                run,
-                n: svc.limits.n,
-            },
+            control: ControlReader::open(svc, run)?,
             plan: Services::plan(svc.node)?
                 .subscriber_builder()
                 .create()

@@ -245,15 +245,7 @@ fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Err
     }
     let svc = Services::new(&node, n);
     let ports = Ports {
-        control: ControlReader {
-            sub: svc
-                .control()?
-                .subscriber_builder()
-                .create()
-                .or_wire("control")?,
-            run,
-            n,
-        },
+        control: ControlReader::open(&svc, run)?,
         poses: svc.pose_publishers()?,
         bells: Doorbells::open(&domain)?.0,
         run,

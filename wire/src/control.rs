@@ -2,7 +2,7 @@
 //! [`ControlV1`] for every process, and a reader that drains a control subscription.
 
 use crate::msg::{control_op, ControlV1, Malformed};
-use crate::services::{Error, OrWire};
+use crate::services::{Error, OrWire, Services};
 use crate::topology::control_topology;
 use crate::{Ipc, WIRE_VERSION};
 use formation::topology::Topology;
@@ -80,6 +80,19 @@ pub struct ControlReader {
 }
 
 impl ControlReader {
+    /// A reader of the domain's control service for a process of run `run`.
+    pub fn open(svc: &Services<'_>, run: u64) -> Result<ControlReader, Error> {
+        Ok(ControlReader {
+            sub: svc
+                .control()?
+                .subscriber_builder()
+                .create()
+                .or_wire("control")?,
+            run,
+            n: svc.limits.n,
+        })
+    }
+
     /// The next message, decoded (`Ok(None)`: none waiting).
     pub fn next(&self) -> Result<Option<Result<Control, Malformed>>, Error> {
         Ok(self
