@@ -180,8 +180,16 @@ fn err<T>(key: impl Into<String>, reason: impl Into<String>) -> Result<T, Config
     })
 }
 
-/// Parses TOML text. Unknown (mistyped) and missing keys are reported with their path.
+/// Parses an experiment file's TOML text. Unknown (mistyped) and missing keys are reported
+/// with their path.
 pub fn parse(text: &str) -> Result<ExperimentFile, ConfigError> {
+    parse_toml(text)
+}
+
+/// Parses TOML text into `T` (every configuration file of the project: the experiment,
+/// robots.toml): a syntax error names its line and column, an unknown or missing key its
+/// dotted path.
+pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, ConfigError> {
     let de = toml::de::Deserializer::parse(text).map_err(|e| {
         let at = e.span().map_or(String::new(), |s| {
             let before = &text[..s.start.min(text.len())];

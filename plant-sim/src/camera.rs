@@ -2,10 +2,10 @@
 //! sensing model's latency, noise and drops, all `formation::sim::measure`'s), or, with
 //! `vision` rendering them, the ground truth it draws.
 
-use crate::robot::Robot;
 use formation::sim::{measure, sample_time, Plan, PlantRobot};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::update_connections::UpdateConnections;
+use robot_link::robot::Robot;
 use wire::{
     zero_pose, Doorbells, Error, Ipc, OrWire, PlanWire, PoseSource, PoseV1, Services, TruthV1, Who,
     WIRE_VERSION,

@@ -5,18 +5,20 @@
 //! until all answered or a deadline; real time: the same within one 30 Hz period), applies
 //! them, publishes the ground-truth record, and moves the robots. A robot whose agent is
 //! silent for more than 200 ms of sample time is stopped (wheels at zero) until it speaks.
-//! All the physics is `formation::sim`'s. With a live camera (see `bridge`), it simulates
-//! nothing and is the robots' side of the wire.
+//! All the physics is `formation::sim`'s. With `--robots` (the plan's robots.toml) the
+//! wheels are not the agents' commands but what emulated robots at the far end of each
+//! serial line do with the frames `robot-link` sends them (`hosted.rs`). With a live
+//! camera there is nothing to simulate: `robot-link` is then the robots' side.
 
-mod bridge;
 mod camera;
-mod robot;
-mod side;
+mod hosted;
 
 use camera::Camera;
 use clap::Parser;
 use formation::sim::{plant_advance, Plan};
-use robot::{Robot, SILENCE_S};
+use hosted::Hosted;
+use robot_link::robot::{Robot, SILENCE_S};
+use robot_link::side;
 use std::time::{Duration, Instant};
 use wire::{
     claim, die_with_parent, now_ns, remove_domain_leftovers, role, termination_requested,
@@ -83,9 +85,9 @@ fn run(args: &Args) -> Result<(), Error> {
     let plan = Plan::new(&exp);
     let svc = Services::new(&node, plan.n);
     if pw.poses == PoseSource::Camera {
-        // Real robots under a live camera: nothing to simulate.
-        return bridge::run(&node, &domain, &pw, &plan, &svc);
+        return Err("with a live camera the robots are real: robot-link is their side".into());
     }
+    let mut hosted = Hosted::open(pw.robots.as_deref(), &plan)?;
     let (bells, _) = Doorbells::open(&domain)?;
     let mut side = side::Side::open(&svc, &bells, &pw, plan.n)?;
     let mut robots: Vec<Robot> = (0..plan.n).map(|i| Robot::new(&plan, i)).collect();
@@ -115,7 +117,15 @@ fn run(args: &Args) -> Result<(), Error> {
         if side.stop {
             break;
         }
-        sample(&plan, k, &mut side, &mut camera, &mut robots, &clock)?;
+        sample(
+            &plan,
+            k,
+            &mut side,
+            &mut camera,
+            &mut robots,
+            &clock,
+            hosted.as_mut(),
+        )?;
         if k % 30 == 29 {
             side.status(k as u64, false);
             if robots.iter().any(|r| !r.live) {
@@ -157,6 +167,7 @@ fn sample(
     camera: &mut Camera,
     robots: &mut [Robot],
     clock: &Clock,
+    hosted: Option<&mut Hosted>,
 ) -> Result<(), Error> {
     // 1. the camera: capture, then every robot's frame for this sample
     let t_pub = now_ns();
@@ -172,15 +183,21 @@ fn sample(
         late += r.settle(plan, k, a.answered[i], a.new_cmd[i], silence) as u32;
     }
 
-    // 3. the ground truth of this sample, for the recording
+    // 3. with emulated robots, their wheels are what they do with the link's frames
+    let hosted_wheels = hosted.is_some();
+    if let Some(h) = hosted {
+        h.drive(plan, k, robots, &give_up);
+    }
+
+    // 4. the ground truth of this sample, for the recording
     for (i, r) in robots.iter_mut().enumerate() {
         side.record(plan, k, i, r, plan.seen(k, i), &a, late)?;
     }
     side.bells.ring(Who::Supervisor);
 
-    // 4. the robots move under the commands in force
+    // 5. the robots move under the commands in force (emulated robots: their own wheels)
     for (i, r) in robots.iter_mut().enumerate() {
-        let held = plan.held[k * plan.n + i] || r.stopped;
+        let held = !hosted_wheels && (plan.held[k * plan.n + i] || r.stopped);
         plant_advance(plan, &mut r.state, held);
     }
     Ok(())

@@ -133,6 +133,11 @@ impl Firmware {
         })
     }
 
+    /// The sequence of the last command accepted.
+    pub fn last_seq(&self) -> Option<u32> {
+        self.last_seq
+    }
+
     /// Frames dropped since the last report.
     pub fn bad_frames(&self) -> u32 {
         self.bad_frames

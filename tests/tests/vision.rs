@@ -369,6 +369,7 @@ fn a_free_running_image_sequence_publishes_what_vision_poses_measures() {
         warm_up_us: 0,
         expect: vec![],
         switches: vec![],
+        robots: None,
     }
     .encode()
     .unwrap();

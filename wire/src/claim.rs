@@ -38,6 +38,8 @@ pub mod role {
     pub const PLANT: &str = "plant";
     /// `vision`: the synthetic camera in the loop, a replay, or the camera of a live run
     pub const CAMERA: &str = "camera";
+    /// `robot-link` beside a simulated plant (with a live camera it claims PLANT)
+    pub const LINK: &str = "link";
 
     /// robot k's controller
     pub fn agent(k: usize) -> String {

@@ -26,7 +26,7 @@
 
 /// The version every payload carries in its `version` field; a message with another version
 /// is dropped and counted. Raised whenever a payload's layout or the plan's encoding changes.
-pub const WIRE_VERSION: u32 = 4;
+pub const WIRE_VERSION: u32 = 5;
 
 /// Largest system the runtime sizes its services for.
 pub const MAX_AGENTS: usize = 64;

@@ -159,6 +159,77 @@ pub mod status_kind {
     pub const PLANT: u32 = 2;
     /// the synthetic camera, once it listens to the ground truth
     pub const VISION: u32 = 3;
+    /// `robot-link` beside a simulated plant (with a live camera it is the plant)
+    pub const LINK: u32 = 4;
+}
+
+/// What `robot-link` sent robot `robot` for sample `seq`, and what the robot last said
+/// (the link's columns of samples.csv).
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("fm::LinkV1")]
+#[repr(C)]
+pub struct LinkV1 {
+    pub version: u32,
+    pub robot: u32,
+    pub run: u64,
+    pub seq: u64,
+    /// [`link_state`]
+    pub state: u32,
+    /// the robot's last report's flags (`robot_proto::flags`)
+    pub robot_flags: u32,
+    /// the wheel speeds sent, rad/s at the robot's wheels, motor signs applied
+    pub sent: [f64; 2],
+    /// the robot's last encoder counts (e-puck2: motor steps)
+    pub counts: [i64; 2],
+    /// the robot's battery (the project's protocol: mV; e-puck2: raw ADC); 0: none
+    pub battery: u32,
+    /// frames from the robot dropped so far (bad CRC, undecodable)
+    pub bad_frames: u32,
+    /// from the command held to its frame written on the port, ns
+    pub write_ns: u64,
+    /// round trip of the last answered frame (written to its echo read), ns; 0: none yet
+    pub echo_ns: u64,
+    /// sample of the command the last report answered
+    pub echo_seq: u64,
+}
+
+/// [`LinkV1::state`].
+pub mod link_state {
+    /// the robot answers
+    pub const UP: u32 = 0;
+    /// no answer within the link's timeout, or its port is gone: told to stop, reconnecting
+    pub const LOST: u32 = 1;
+    /// its agent is silent (or stopped): the robot is sent zero wheel speeds
+    pub const STOPPED: u32 = 2;
+}
+
+impl LinkV1 {
+    pub fn validate(&self, run: u64, n: usize, samples: u64) -> Result<(), Malformed> {
+        check_header("link", self.version, self.run, self.robot, run, n)?;
+        check_seq("link", self.seq, samples)?;
+        if self.state > link_state::STOPPED || !finite(&self.sent) {
+            return Err(Malformed("link: bad state or non-finite speed".into()));
+        }
+        Ok(())
+    }
+}
+
+pub fn zero_link() -> LinkV1 {
+    LinkV1 {
+        version: WIRE_VERSION,
+        robot: 0,
+        run: 0,
+        seq: 0,
+        state: 0,
+        robot_flags: 0,
+        sent: [0.0; 2],
+        counts: [0; 2],
+        battery: 0,
+        bad_frames: 0,
+        write_ns: 0,
+        echo_ns: 0,
+        echo_seq: 0,
+    }
 }
 
 /// Periodic status of a process (and its final one, with `exiting = 1`).

@@ -61,6 +61,10 @@ pub struct PlanWire {
     /// uses the topology in force, not the schedule's; the most recent ones if they would
     /// not all fit the plan
     pub switches: Vec<SwitchWire>,
+    /// `--robots`: robots.toml's text (the serial links to the robots, `robot-link` reads
+    /// it; with the plant's poses, `plant-sim` hosts emulated robots at those ports); None:
+    /// no robot link
+    pub robots: Option<String>,
 }
 
 /// A topology switch in force from sample `from_seq` on: a [`ControlV1`] `TOPOLOGY` in the
@@ -203,6 +207,7 @@ mod tests {
             warm_up_us: 1000,
             expect: vec![(2, 450)],
             switches: vec![],
+            robots: None,
         };
         let msg = p.encode().unwrap();
         assert_eq!(PlanWire::decode(&msg).unwrap(), p);
@@ -233,6 +238,7 @@ mod tests {
             warm_up_us: 0,
             expect: vec![],
             switches: vec![],
+            robots: None,
         };
         let custom = |n: usize, w: f64| {
             Topology::Custom(

@@ -2,7 +2,7 @@
 //! that every process opens every service with the same settings.
 
 use crate::domain::supervisor_alive;
-use crate::msg::{CommandV2, ControlV1, PoseV1, RecordV2, StateV1, StatusV2, TruthV1};
+use crate::msg::{CommandV2, ControlV1, LinkV1, PoseV1, RecordV2, StateV1, StatusV2, TruthV1};
 use crate::plan::{PlanV1, PlanWire};
 use crate::{Ipc, MAX_AGENTS};
 use iceoryx2::prelude::*;
@@ -121,6 +121,11 @@ impl<'a> Services<'a> {
     pub fn record(&self) -> Result<PubSubFactory<Ipc, RecordV2, ()>, Error> {
         let n = self.limits.n;
         self.pubsub("fm/record", 2, 2, 256 * n, 0, false)
+    }
+    /// `robot-link`'s record of what it sent (one publisher; the supervisor reads it).
+    pub fn link(&self) -> Result<PubSubFactory<Ipc, LinkV1, ()>, Error> {
+        let n = self.limits.n;
+        self.pubsub("fm/link", 2, 2, 256 * n, 0, true)
     }
     pub fn status(&self) -> Result<PubSubFactory<Ipc, StatusV2, ()>, Error> {
         let n = self.limits.n;

@@ -85,6 +85,7 @@ proptest! {
             warm_up_us: 0,
             expect: vec![],
             switches: vec![],
+            robots: None,
         }
         .encode()
         .unwrap();

@@ -151,6 +151,7 @@ fn run_system(args: &BenchArgs) -> Result<(formation::experiment::Experiment, Ru
         deadline_ms: None,
         warm_up_us: args.warm_up_us,
         poses: run::Poses::Plant,
+        robots: None,
         camera_lens: false,
         record_frames: None,
         replay: None,

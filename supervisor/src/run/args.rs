@@ -71,6 +71,12 @@ pub struct RunArgs {
     /// the vision process detects the frames of a recorded run (--replay)
     #[arg(long, value_enum, default_value = "plant")]
     pub poses: Poses,
+    /// Drive robots over serial links (robots.toml: each robot's port, protocol and
+    /// wheels): `robot-link` sends them the command in force. With `--poses camera` they
+    /// are the real robots; with `--poses plant` the plant hosts emulated robots at those
+    /// ports (the serial stack in the loop). Needs --realtime
+    #[arg(long)]
+    pub robots: Option<PathBuf>,
     /// (vision-synthetic) see the floor through a typical webcam lens, tilted 2e-2/m
     #[arg(long)]
     pub camera_lens: bool,

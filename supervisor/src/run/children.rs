@@ -41,8 +41,7 @@ pub struct Proc {
 
 fn spawn(name: &str, args: &[String], logs: &Path) -> Result<Proc, Error> {
     let exe = match name {
-        "plant-sim" => bin("plant-sim")?,
-        "vision" => bin("vision")?,
+        "plant-sim" | "vision" | "robot-link" => bin(name)?,
         _ => bin("agent")?,
     };
     let log = std::fs::OpenOptions::new()
@@ -107,7 +106,12 @@ pub enum Ended {
 }
 
 pub struct Children {
+    /// the robots' side: the plant, or `robot-link` with a live camera
     plant: Option<Proc>,
+    /// `robot-link` beside a simulated plant (`--robots` with the plant's poses)
+    link: Option<Proc>,
+    /// `robot-link run`'s arguments, for a restart
+    link_args: Vec<String>,
     vision: Option<Proc>,
     /// agent i's process (None: dead, not restarted)
     agents: Vec<Option<Proc>>,
@@ -132,7 +136,18 @@ impl Children {
         if p.lockstep {
             common.push("--die-with-parent".into());
         }
-        let plant = Some(spawn("plant-sim", &common, logs)?);
+        let side = super::plan::robots_side(p.poses);
+        let mut side_args = common.clone();
+        if side == "robot-link" {
+            side_args.insert(0, "run".into());
+        }
+        let plant = Some(spawn(side, &side_args, logs)?);
+        let mut link_args = common.clone();
+        link_args.insert(0, "run".into());
+        let link = match (p.poses, &p.plan.robots) {
+            (PoseSource::Plant, Some(_)) => Some(spawn("robot-link", &link_args, logs)?),
+            _ => None,
+        };
         let vision = match p.poses {
             PoseSource::Plant => None,
             _ => {
@@ -143,6 +158,8 @@ impl Children {
         };
         let mut c = Children {
             plant,
+            link,
+            link_args,
             vision,
             agents: Vec::with_capacity(p.n),
             kills: args.kill.iter().map(|&(k, t)| (k, t, false)).collect(),
@@ -236,6 +253,26 @@ impl Children {
         Ok(())
     }
 
+    /// The link beside a simulated plant: one that failed is restarted by the policy (the
+    /// emulated robots stop by their watchdog meanwhile). Returns what the log said.
+    pub fn tend_link(&mut self, t: f64) -> Result<Option<String>, Error> {
+        let Some(l) = self.link.as_mut() else {
+            return Ok(None);
+        };
+        let Some(st) = l.child.try_wait()? else {
+            return Ok(None);
+        };
+        self.link = None;
+        if st.success() {
+            return Ok(None);
+        }
+        let why = self.failure("robot-link", st, t);
+        if self.policy == RestartPolicy::OnFailure {
+            self.link = Some(spawn("robot-link", &self.link_args, &self.logs)?);
+        }
+        Ok(Some(why))
+    }
+
     /// Whether the camera or the plant ended the run at sample time t (the plant's normal
     /// end is seen by `plant_done_at`).
     pub fn ended(&mut self, t: f64) -> Result<Option<Ended>, Error> {
@@ -251,12 +288,13 @@ impl Children {
         }
         if let Some(p) = self.plant.as_mut() {
             if let Some(st) = p.child.try_wait()? {
+                let name = std::mem::take(&mut p.name);
                 self.plant = None;
                 self.plant_done_at = Some(Instant::now());
                 // It exits 0 at the end of the run and on a stop; anything else is a failure
                 // the user must see (what it sent is still recorded).
                 if !st.success() {
-                    return Ok(Some(Ended::PlantFailed(self.failure("plant-sim", st, t))));
+                    return Ok(Some(Ended::PlantFailed(self.failure(&name, st, t))));
                 }
             }
         }
@@ -280,6 +318,7 @@ impl Children {
             .into_iter()
             .flatten()
             .chain(self.plant)
+            .chain(self.link)
             .chain(self.vision)
             .collect();
         for p in procs.iter() {

@@ -11,6 +11,7 @@
 
 mod args;
 mod children;
+mod link_log;
 mod plan;
 mod recorder;
 mod summary;
@@ -29,7 +30,7 @@ use std::time::{Duration, Instant};
 use wire::{
     alive_nodes, claim, control_op, remove_domain_leftovers, role, termination_requested,
     topology_control, zero_control, Bell, Claim, Control, ControlReader, ControlV1, Domain,
-    Doorbells, Ipc, OrWire, PlanV1, RecordV2, Services, StatusV2, Who,
+    Doorbells, Ipc, LinkV1, OrWire, PlanV1, RecordV2, Services, StatusV2, Who,
 };
 
 type Error = Box<dyn std::error::Error>;
@@ -70,6 +71,10 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Error> {
     let mut ports = Ports::open(&node, &p, &bells)?;
     let mut children = Children::start(args, &p, &logs)?;
     let mut rec = Recorder::create(&p.exp, p.run_id(), p.lockstep, &p.dir)?;
+    if p.plan.robots.is_some() {
+        let (n, k, hz) = (p.n, p.exp.samples as u64, p.exp.rate_hz);
+        ports.link_log = Some(link_log::LinkLog::create(&p.dir, p.run_id(), n, k, hz)?);
+    }
     let t_wall = Instant::now();
     let watched = watch(&mut p, &mut ports, &mut children, &mut rec, &bells);
     let wall_s = t_wall.elapsed().as_secs_f64();
@@ -85,6 +90,10 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Error> {
     std::thread::sleep(Duration::from_millis(50));
     while let Ok(Some(s)) = ports.status.receive() {
         rec.statuses.note(&s, p.run_id());
+    }
+    drain_link(&mut ports, &mut rec)?;
+    if let Some(l) = ports.link_log.as_mut() {
+        l.close()?;
     }
     rec.close()?;
     drop((ports, bells));
@@ -145,6 +154,19 @@ struct Ports {
     control_pub: Publisher<Ipc, ControlV1, ()>,
     /// the supervisor's bell: records, statuses, control
     wake: Bell,
+    /// what `robot-link` sent (with `--robots`), and its log
+    link: Subscriber<Ipc, LinkV1, ()>,
+    link_log: Option<link_log::LinkLog>,
+}
+
+/// The link's records so far into link.csv.
+fn drain_link(ports: &mut Ports, rec: &mut Recorder) -> Result<(), Error> {
+    while let Some(l) = ports.link.receive().or_wire("link")? {
+        if let Some(log) = ports.link_log.as_mut() {
+            log.take(&l, &mut rec.events)?;
+        }
+    }
+    Ok(())
 }
 
 impl Ports {
@@ -180,6 +202,8 @@ impl Ports {
             },
             control_pub: control.publisher_builder().create().or_wire("control")?,
             wake: bells.bell(Who::Supervisor),
+            link: svc.link()?.subscriber_builder().create().or_wire("link")?,
+            link_log: None,
         })
     }
 }
@@ -219,6 +243,13 @@ fn watch(
             rec.take(&s);
         }
         rec.write_complete()?;
+        drain_link(ports, rec)?;
+        if let Some(why) = children.tend_link(rec.now_t())? {
+            eprintln!("warning: {why}");
+            let t = rec.now_t();
+            rec.events
+                .link(serde_json::json!({"t": t, "kind": "robot-link-failed", "robot": null}));
+        }
         // Status: malformed messages each agent incarnation dropped.
         while let Some(s) = ports.status.receive().or_wire("status")? {
             rec.statuses.note(&s, p.run_id());

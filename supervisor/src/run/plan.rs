@@ -64,9 +64,13 @@ pub fn prepare(args: &RunArgs) -> Result<Prepared, Box<dyn std::error::Error>> {
     let poses = args.poses.source();
     check_pose_options(args)?;
     check_pose_files(args)?;
+    let robots = robots_file(args, &exp, lockstep, poses)?;
     // the children's binaries, found before anything starts
-    bin("plant-sim")?;
+    bin(robots_side(poses))?;
     bin("agent")?;
+    if robots.is_some() {
+        bin("robot-link")?;
+    }
     if poses != PoseSource::Plant {
         bin("vision")?;
     }
@@ -94,6 +98,7 @@ pub fn prepare(args: &RunArgs) -> Result<Prepared, Box<dyn std::error::Error>> {
             .map(|&(k, t)| (k as u32, (t * exp.rate_hz - 1e-9).ceil().max(0.0) as u64))
             .collect(),
         switches: Vec::new(),
+        robots,
     };
     let plan_msg = plan
         .encode()
@@ -108,6 +113,49 @@ pub fn prepare(args: &RunArgs) -> Result<Prepared, Box<dyn std::error::Error>> {
         plan,
         plan_msg,
     })
+}
+
+/// Who is the robots' side of the wire: with a live camera the robots are real and
+/// `robot-link` is; otherwise the plant.
+pub fn robots_side(poses: PoseSource) -> &'static str {
+    match poses {
+        PoseSource::Camera => "robot-link",
+        _ => "plant-sim",
+    }
+}
+
+/// `--robots`: robots.toml read and checked against the experiment (its text goes into the
+/// plan). Serial links run in real time, on differential-drive robots, with the plant's
+/// poses or a live camera's.
+fn robots_file(
+    args: &RunArgs,
+    exp: &Experiment,
+    lockstep: bool,
+    poses: PoseSource,
+) -> Result<Option<String>, InputError> {
+    let Some(path) = &args.robots else {
+        return Ok(None);
+    };
+    let at = path.display();
+    if lockstep {
+        return Err(InputError(format!(
+            "--robots {at}: robots run in real time (--realtime)"
+        )));
+    }
+    if poses == PoseSource::Vision {
+        return Err(InputError(format!(
+            "--robots {at}: with --poses plant (emulated robots) or camera (real ones)"
+        )));
+    }
+    if exp.plant != formation::experiment::PlantKind::Ddr {
+        return Err(InputError(format!(
+            "--robots {at}: the experiment's plant must be \"ddr\" (differential-drive robots)"
+        )));
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| InputError(format!("{at}: {e}")))?;
+    robot_link::config::RobotsFile::parse(&text, Some(exp.n))
+        .map_err(|e| InputError(format!("{at}: {e}")))?;
+    Ok(Some(text))
 }
 
 /// The deadline and the warm-up against the sample period (`period_us`).

@@ -91,6 +91,11 @@ impl Events {
         self.list.push(e);
     }
 
+    /// An event of the robots' links (`link_log`).
+    pub fn link(&mut self, e: Value) {
+        self.list.push(e);
+    }
+
     /// The events in order of time.
     pub fn sorted(mut self) -> Vec<Value> {
         self.list.sort_by(|a, b| {

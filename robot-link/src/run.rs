@@ -1,18 +1,21 @@
-//! With a live camera (`PoseSource::Camera`) there is nothing to simulate: the robots are
-//! real and `vision` publishes what the camera measured. `plant-sim` is then the robots' side
-//! of the wire: per camera frame it collects the live agents' commands (within the deadline),
-//! holds each robot's command in force, stops a robot whose agent has been silent for more
-//! than 200 ms of sample time (wheels at zero), and publishes the record of the sample: the
-//! measured pose (the only truth there is) with the command. The lab's link to the robots
-//! reads the commands from `fm/commands`, or takes this module's place.
+//! `robot-link run`: per frame of poses, the live agents' commands (within the deadline),
+//! each robot's command in force (held; zero once its agent has been silent for more than
+//! 200 ms of sample time), sent to every robot over its serial link, and the record of what
+//! was sent (`fm/link`). With a live camera (`PoseSource::Camera`) the robots are real and
+//! this is the robots' side of the wire: it also publishes the sample's record (the
+//! measured pose, the only truth there is, with the command). Beside a simulated plant
+//! (`--poses plant --robots`), the plant records its truth and hosts emulated robots at
+//! the far end of the lines.
 
-use crate::robot::{Robot, SILENCE_S};
-use crate::side::Side;
+use crate::links::Links;
 use formation::sim::Plan;
+use robot_link::config::RobotsFile;
+use robot_link::robot::{Robot, SILENCE_S};
+use robot_link::side::Side;
 use std::time::{Duration, Instant};
 use wire::{
-    gate, now_ns, termination_requested, Domain, Doorbells, Error, Ipc, OrWire, PlanWire, PoseV1,
-    Services, Who,
+    gate, now_ns, termination_requested, Domain, Doorbells, Error, Ipc, OrWire, PlanWire,
+    PoseSource, PoseV1, Services, Who,
 };
 
 type Node = iceoryx2::node::Node<Ipc>;
@@ -23,6 +26,7 @@ pub fn run(
     pw: &PlanWire,
     plan: &Plan,
     svc: &Services<'_>,
+    file: Option<&RobotsFile>,
 ) -> Result<(), Error> {
     let n = plan.n;
     let poses: Vec<_> = (1..=n)
@@ -30,8 +34,14 @@ pub fn run(
         .collect::<Result<_, _>>()?;
     let (bells, _) = Doorbells::open(domain)?;
     let mut side = Side::open(svc, &bells, pw, n)?;
+    let camera = pw.poses == PoseSource::Camera;
+    if !camera {
+        side = side.beside_plant();
+    }
+    let mut links = Links::open(svc, pw.run, file)?;
     let mut robots: Vec<Robot> = (0..n).map(|i| Robot::new(plan, i)).collect();
     if !side.startup(node, &mut robots) {
+        links.stop_all();
         return Ok(());
     }
     let mut frame = Frame::new(n, plan);
@@ -44,6 +54,7 @@ pub fn run(
         if side.drain(&mut robots, frame.seq.map(|k| k as usize)) {
             break;
         }
+        links.tend(frame.seq.unwrap_or(0));
         for (i, sub) in poses.iter().enumerate() {
             while let Some(s) = sub.receive().or_wire("pose")? {
                 side.malformed += !frame.take(i, &s, pw.run, plan.samples as u64) as u64;
@@ -62,25 +73,28 @@ pub fn run(
         if k >= plan.samples as u64 {
             break;
         }
-        sample(plan, k, &frame, &mut side, &mut robots)?;
+        sample(plan, k, &frame, &mut side, &mut robots, camera)?;
+        links.send(plan, k, &robots)?;
         frame.took(k);
         done = k + 1;
         if k % 30 == 29 {
             side.status(k, false);
         }
     }
+    links.stop_all();
     side.status(done, true);
     Ok(())
 }
 
-/// Sample k of the camera's frame: the live agents' commands, the robots' measured poses,
-/// the records.
+/// Sample k's frame: the live agents' commands, the command in force of each robot; with a
+/// live camera, the robots' measured poses and the records.
 fn sample(
     plan: &Plan,
     k: u64,
     frame: &Frame,
     side: &mut Side,
     robots: &mut [Robot],
+    camera: bool,
 ) -> Result<(), Error> {
     let n = plan.n;
     let silence = (SILENCE_S * plan.rate_hz).floor() as usize;
@@ -88,6 +102,9 @@ fn sample(
     let late = (0..n).filter(|&i| robots[i].live && !a.answered[i]).count() as u32;
     for (i, r) in robots.iter_mut().enumerate() {
         r.settle(plan, k as usize, a.answered[i], a.new_cmd[i], silence);
+        if !camera {
+            continue; // the plant records its truth
+        }
         // What the camera measured is the robot's pose; unseen, the last one stands.
         let p = frame.poses[i].expect("complete frame");
         if p.seen == 1 {
@@ -99,7 +116,9 @@ fn sample(
         }
         side.record(plan, k as usize, i, r, p.seen == 1, &a, late)?;
     }
-    side.bells.ring(Who::Supervisor);
+    if camera {
+        side.bells.ring(Who::Supervisor);
+    }
     Ok(())
 }
 

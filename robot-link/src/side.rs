@@ -1,6 +1,6 @@
-//! The robots' side of the wire, as both the simulated plant and the bridge of a live camera
-//! run it: the ports, the start-up wait for every agent, control and status, and the
-//! collection of one sample's commands.
+//! The robots' side of the wire, as both the simulated plant and `robot-link` run it: the
+//! ports, the start-up wait for every agent, control and status, and the collection of one
+//! sample's commands.
 
 use crate::robot::{Answer, Loop, Robot};
 use formation::sim::Plan;
@@ -38,6 +38,9 @@ pub struct Side {
     pub vision_ready: bool,
     /// a stop was asked for
     pub stop: bool,
+    /// what its status says it is: the plant (the pose source's robots' side, which
+    /// sequences topology requests), or a link beside a simulated plant (which does not)
+    kind: u32,
 }
 
 /// What the agents answered in one sample.
@@ -95,13 +98,21 @@ impl Side {
             malformed: 0,
             vision_ready: pw.poses != PoseSource::Vision,
             stop: false,
+            kind: status_kind::PLANT,
         })
+    }
+
+    /// A robots' side beside a simulated plant (`robot-link` with `--poses plant`): its
+    /// status is a link's, and the plant sequences the topology requests.
+    pub fn beside_plant(mut self) -> Side {
+        self.kind = status_kind::LINK;
+        self
     }
 
     /// The plant's status (for the supervisor and, once up, for a free-running camera).
     pub fn status(&self, seq: u64, exiting: bool) {
         let mut s = zero_status();
-        s.kind = status_kind::PLANT;
+        s.kind = self.kind;
         s.run = self.run;
         s.agents = self.n as u32;
         s.seq = seq;
@@ -154,7 +165,9 @@ impl Side {
             match c {
                 Ok(Control::Stop) => self.stop = true,
                 Ok(Control::Expect { robot }) => robots[robot - 1].expect(),
-                Ok(Control::TopologyRequest { request, topology }) => {
+                Ok(Control::TopologyRequest { request, topology })
+                    if self.kind == status_kind::PLANT =>
+                {
                     let mut a = topology_control(&topology, self.n);
                     a.op = control_op::TOPOLOGY;
                     a.run = self.run;

@@ -1,0 +1,161 @@
+//! `robot-link`: the robots' side of the wire when the robots are real (or emulated).
+//!
+//! `robot-link run` waits for the plan, takes the robots from its robots.toml, and per
+//! frame sends each robot the command in force over its serial link (`run.rs`, `links.rs`).
+//! `robot-link emulate --robots robots.toml` emulates those robots on pseudo-terminals at
+//! their ports' paths, for trying a setup before the robots arrive.
+
+mod emulate;
+mod links;
+mod run;
+
+use clap::{Parser, Subcommand};
+use formation::sim::Plan;
+use robot_link::config::RobotsFile;
+use std::process::ExitCode;
+use std::time::Duration;
+use wire::{
+    claim, die_with_parent, remove_domain_leftovers, role, wait_for_plan, Domain, Error,
+    PoseSource, Services,
+};
+
+#[derive(Parser)]
+#[command(
+    name = "robot-link",
+    about = "Serial links to the robots: commands out, encoders back"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Join a run: send each robot its command in force, record what was sent
+    Run {
+        /// iceoryx2 domain (isolates independent systems on one machine)
+        #[arg(long, default_value = "main")]
+        domain: String,
+        /// Exit when the parent process dies
+        #[arg(long)]
+        die_with_parent: bool,
+        /// How long to wait for the plan, seconds
+        #[arg(long, default_value_t = 30.0)]
+        plan_timeout: f64,
+    },
+    /// Emulate the robots of a robots.toml on pseudo-terminals at their ports' paths
+    Emulate {
+        #[arg(long)]
+        robots: String,
+        /// the motors' first-order time constant, ms
+        #[arg(long, default_value_t = 20.0)]
+        motor_tau_ms: f64,
+        /// flip one bit in this share of the bytes, both ways (a noisy line)
+        #[arg(long, default_value_t = 0.0)]
+        corrupt: f64,
+        /// read the line only every this many ms (a slow robot)
+        #[arg(long, default_value_t = 0)]
+        slow_ms: u64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// print the wheels every this many ms
+        #[arg(long, default_value_t = 100)]
+        report_ms: u64,
+    },
+}
+
+fn main() -> ExitCode {
+    match Cli::parse().cmd {
+        Cmd::Run {
+            domain,
+            die_with_parent: d,
+            plan_timeout,
+        } => {
+            if d {
+                die_with_parent();
+            }
+            join(&domain, plan_timeout)
+        }
+        Cmd::Emulate {
+            robots,
+            motor_tau_ms,
+            corrupt,
+            slow_ms,
+            seed,
+            report_ms,
+        } => {
+            let file = match load(&robots) {
+                Ok(f) => f,
+                Err(e) => {
+                    eprintln!("robot-link: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            if !(0.0..=1.0).contains(&corrupt) || !(0.0..=10_000.0).contains(&motor_tau_ms) {
+                eprintln!("robot-link: --corrupt is a share (0 to 1), --motor-tau-ms 0 to 10000");
+                return ExitCode::from(2);
+            }
+            wire::termination_requested(); // installs the handlers
+            let faults = emulate::Faults {
+                corrupt,
+                slow_ms,
+                seed,
+            };
+            match emulate::emulate(&file, motor_tau_ms / 1000.0, &faults, report_ms.max(1)) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("robot-link emulate: {e}");
+                    ExitCode::from(1)
+                }
+            }
+        }
+    }
+}
+
+fn load(path: &str) -> Result<RobotsFile, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: {e}"))?;
+    RobotsFile::parse(&text, None).map_err(|e| format!("{path}: {e}"))
+}
+
+/// `run`: the claim (the plant's role with a live camera, the link's beside a simulated
+/// plant), the plan, the loop.
+fn join(domain: &str, plan_timeout: f64) -> ExitCode {
+    let d = match Domain::parse(domain) {
+        Ok(d) => d,
+        Err(e) => {
+            eprintln!("robot-link: --domain: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let result = serve(&d, plan_timeout);
+    remove_domain_leftovers(&d);
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("robot-link: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn serve(domain: &Domain, plan_timeout: f64) -> Result<(), Error> {
+    let node = domain.node("robot-link")?;
+    let Some(pw) = wait_for_plan(&node, Duration::from_secs_f64(plan_timeout))? else {
+        return Err("no plan arrived (is the supervisor running in this domain?)".into());
+    };
+    let camera = pw.poses == PoseSource::Camera;
+    let _claim = claim(domain, if camera { role::PLANT } else { role::LINK })
+        .map_err(|e| format!("{e}: one robots' side per domain"))?;
+    let exp = pw.experiment()?;
+    let plan = Plan::new(&exp);
+    let file = match &pw.robots {
+        Some(text) => Some(
+            RobotsFile::parse(text, Some(plan.n))
+                .map_err(|e| format!("the plan's robots.toml: {e}"))?,
+        ),
+        None if camera => None,
+        None => return Err("the plan names no robots (supervisor run --robots)".into()),
+    };
+    let svc = Services::new(&node, plan.n);
+    run::run(&node, domain, &pw, &plan, &svc, file.as_ref())
+}
