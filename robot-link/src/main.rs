@@ -47,6 +47,9 @@ enum Cmd {
     Emulate {
         #[arg(long)]
         robots: String,
+        /// emulate only this robot of the file (one process per robot: unplug one alone)
+        #[arg(long)]
+        only: Option<usize>,
         /// the motors' first-order time constant, ms
         #[arg(long, default_value_t = 20.0)]
         motor_tau_ms: f64,
@@ -78,19 +81,27 @@ fn main() -> ExitCode {
         }
         Cmd::Emulate {
             robots,
+            only,
             motor_tau_ms,
             corrupt,
             slow_ms,
             seed,
             report_ms,
         } => {
-            let file = match load(&robots) {
+            let mut file = match load(&robots) {
                 Ok(f) => f,
                 Err(e) => {
                     eprintln!("robot-link: {e}");
                     return ExitCode::from(2);
                 }
             };
+            if let Some(k) = only {
+                file.robot.retain(|r| r.number == k);
+                if file.robot.is_empty() {
+                    eprintln!("robot-link: --only {k}: {robots} has no robot {k}");
+                    return ExitCode::from(2);
+                }
+            }
             if !(0.0..=1.0).contains(&corrupt) || !(0.0..=10_000.0).contains(&motor_tau_ms) {
                 eprintln!("robot-link: --corrupt is a share (0 to 1), --motor-tau-ms 0 to 10000");
                 return ExitCode::from(2);

@@ -36,6 +36,8 @@ pub struct Side {
     pub malformed: u64,
     /// the synthetic camera said hello (or none is expected)
     pub vision_ready: bool,
+    /// `robot-link` beside the plant said it is up (or none is expected)
+    pub link_ready: bool,
     /// a stop was asked for
     pub stop: bool,
     /// what its status says it is: the plant (the pose source's robots' side, which
@@ -97,6 +99,7 @@ impl Side {
             bells: bells.clone(),
             malformed: 0,
             vision_ready: pw.poses != PoseSource::Vision,
+            link_ready: pw.robots.is_none() || pw.poses == PoseSource::Camera,
             stop: false,
             kind: status_kind::PLANT,
         })
@@ -106,6 +109,7 @@ impl Side {
     /// status is a link's, and the plant sequences the topology requests.
     pub fn beside_plant(mut self) -> Side {
         self.kind = status_kind::LINK;
+        self.link_ready = true;
         self
     }
 
@@ -143,6 +147,9 @@ impl Side {
             }
             if st.kind == status_kind::VISION {
                 self.vision_ready = true;
+            }
+            if st.kind == status_kind::LINK {
+                self.link_ready = true;
             }
             if st.kind == status_kind::AGENT && st.robot >= 1 && st.robot as usize <= n {
                 let r = &mut robots[st.robot as usize - 1];
@@ -184,11 +191,14 @@ impl Side {
     }
 
     /// Start-up: every agent says hello once it is subscribed (and the synthetic camera,
-    /// if any); until then no sample is sent. Returns false if the node was told to end.
+    /// and the robots' link, if any); until then no sample is sent. Returns false if the
+    /// node was told to end.
     pub fn startup(&mut self, node: &iceoryx2::node::Node<Ipc>, robots: &mut [Robot]) -> bool {
         let t_start = Instant::now();
-        while !(robots.iter().all(|r| r.hello) && self.vision_ready) && t_start.elapsed() < STARTUP
-        {
+        let ready = |s: &Side, robots: &[Robot]| {
+            robots.iter().all(|r| r.hello) && s.vision_ready && s.link_ready
+        };
+        while !ready(self, robots) && t_start.elapsed() < STARTUP {
             if node.wait(Duration::from_millis(2)).is_err() {
                 return false;
             }

@@ -1,0 +1,209 @@
+//! The robot link, end to end, on pseudo-terminals: `supervisor run --robots` with the
+//! plant hosting emulated robots at the far end of each serial line (the closed loop through
+//! `robot-link`, the protocol and the line), and with a live camera and `robot-link
+//! emulate` as the robots (the faults: a port unplugged and back, a noisy line, a robot
+//! that stops answering, a slow one, the link killed).
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use system_tests::*;
+
+/// robots.toml for set1's four robots (the experiment's own wheels: 5 cm, 20 cm axle), in
+/// `dir`; robot 1 may be an e-puck2 (its own wheels: 20.5 mm, 53 mm axle, 1000 steps/rev).
+fn robots_toml(dir: &Path, epuck_first: bool) -> String {
+    let mut s = String::from("[link]\nttl_ms = 150\nlost_after_ms = 400\nreconnect_ms = 200\n");
+    for i in 1..=4 {
+        let port = dir.join(format!("robot{i}"));
+        let body = if i == 1 && epuck_first {
+            "protocol = \"epuck2\"\nwheel_radius = 0.0205\naxle_length = 0.053\nmax_wheel_speed = 6.283\npulses_per_rev = 1000\n"
+        } else {
+            "protocol = \"fm\"\nwheel_radius = 0.05\naxle_length = 0.20\nmax_wheel_speed = 6.9\n"
+        };
+        s += &format!(
+            "\n[[robot]]\nnumber = {i}\nport = \"{}\"\n{body}",
+            port.display()
+        );
+    }
+    let path = dir.join("robots.toml");
+    std::fs::write(&path, s).unwrap();
+    path.to_string_lossy().into_owned()
+}
+
+fn final_error(out: &Path) -> f64 {
+    summary(out)["final_error_norm_m"].as_f64().unwrap()
+}
+
+/// link.csv's rows as maps of column -> text.
+fn link_rows(out: &Path) -> Vec<std::collections::HashMap<String, String>> {
+    let text = std::fs::read_to_string(out.join("link.csv")).expect("link.csv");
+    let mut lines = text.lines();
+    let head: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+    lines
+        .map(|l| {
+            head.iter()
+                .cloned()
+                .zip(l.split(',').map(String::from))
+                .collect()
+        })
+        .collect()
+}
+
+/// The closed loop through the serial stack converges like the same run without it. Truth:
+/// the run without `--robots` (same experiment, same machine): final error within 2 mm.
+fn closed_loop(epuck_first: bool, tag: &str) {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let robots = robots_toml(p, epuck_first);
+    let (d1, d2) = (domain(&format!("{tag}-a")), domain(&format!("{tag}-b")));
+    let common = ["--realtime", "--duration", "10"];
+    run_ok(&run_args("set1", &d1, "plain", &common), p);
+    let mut with = common.to_vec();
+    with.extend(["--robots", &robots]);
+    run_ok(&run_args("set1", &d2, "linked", &with), p);
+    let (plain, linked) = (
+        final_error(&p.join("plain")),
+        final_error(&p.join("linked")),
+    );
+    assert!(
+        (plain - linked).abs() < 2e-3,
+        "final error {linked} m through the link, {plain} m without"
+    );
+    // every robot, every sample: sent, answered (the echo of a recent frame), up
+    let rows = link_rows(&p.join("linked"));
+    assert_eq!(rows.len(), 4 * 300);
+    for r in &rows {
+        assert_eq!(r["link_state"], "up", "{r:?}");
+        let (seq, echo): (u64, u64) = (r["seq"].parse().unwrap(), r["echo_seq"].parse().unwrap());
+        assert!(
+            seq < 5 || seq - echo <= 3,
+            "robot {} answers late: {r:?}",
+            r["robot"]
+        );
+    }
+    // the e-puck2's encoders are its motor steps: turning forward, they count up
+    let last = rows.iter().rev().find(|r| r["robot"] == "1").unwrap();
+    assert!(last["counts_l"].parse::<i64>().unwrap() > 100, "{last:?}");
+    assert!(cleanup(&d1) && cleanup(&d2));
+}
+
+#[test]
+fn the_closed_loop_through_the_serial_stack_converges_like_without_it() {
+    closed_loop(false, "loop-fm");
+}
+
+#[test]
+fn an_e_puck2_in_the_loop_converges_like_without_the_link() {
+    closed_loop(true, "loop-epuck");
+}
+
+/// The link killed with SIGKILL mid-run: every emulated robot stops by its own watchdog
+/// within its time-to-live (150 ms) plus the motors' lag. Truth: samples.csv's wheel speeds
+/// (the hosted robots' own) after the link's last frame; before it they were driving.
+#[test]
+fn a_killed_link_leaves_every_robot_stopped_by_its_watchdog() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let robots = robots_toml(p, false);
+    let d = domain("link-kill");
+    let args = run_args(
+        "set1",
+        &d,
+        "o",
+        &["--realtime", "--duration", "6", "--robots", &robots],
+    );
+    let sup = spawn_supervisor(&args, p);
+    std::thread::sleep(Duration::from_secs(3));
+    let link = pids_with(&format!("robot-link run --domain {d}"));
+    assert_eq!(link.len(), 1, "one link: {link:?}");
+    // SAFETY: kill(2) on the link's pid, found just now.
+    unsafe { libc::kill(link[0] as i32, libc::SIGKILL) };
+    let o = sup.wait_with_output().unwrap();
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("robot-link"),
+        "the supervisor says the link failed"
+    );
+    let rows = link_rows(&p.join("o"));
+    let last_sent: u64 = rows
+        .iter()
+        .map(|r| r["seq"].parse::<u64>().unwrap())
+        .max()
+        .unwrap();
+    assert!(
+        last_sent > 30 && last_sent < 170,
+        "killed at sample {last_sent}"
+    );
+    let csv = std::fs::read_to_string(p.join("o/samples.csv")).unwrap();
+    let rec: Vec<(u64, f64, f64)> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            let k = (c[0].parse::<f64>().unwrap() * 30.0).round() as u64;
+            (k, c[17].parse().unwrap(), c[18].parse().unwrap())
+        })
+        .collect();
+    let driving = rec.iter().filter(|r| r.0 + 10 < last_sent && r.0 > 10);
+    assert!(
+        driving.clone().all(|r| r.1.abs() + r.2.abs() > 0.1),
+        "driving before"
+    );
+    // 150 ms of time-to-live after the last frame, then 5 time constants of the motors
+    let stopped_from = last_sent + ((0.15 + 0.1) * 30.0_f64).ceil() as u64;
+    let after: Vec<_> = rec.iter().filter(|r| r.0 >= stopped_from).collect();
+    assert!(
+        after.len() >= 4 * 30,
+        "recorded on after the kill: {}",
+        after.len()
+    );
+    for r in after {
+        assert!(
+            r.1.abs() < 0.02 && r.2.abs() < 0.02,
+            "sample {} wheels {} {}",
+            r.0,
+            r.1,
+            r.2
+        );
+    }
+    assert!(cleanup(&d));
+}
+
+/// `robot-link emulate --only K`: robot K of robots.toml on its port; its JSON lines.
+fn emulator(robots: &str, k: usize, extra: &[&str]) -> Child {
+    let mut a = vec!["emulate", "--robots", robots, "--report-ms", "20"];
+    let ks = k.to_string();
+    a.extend(["--only", &ks]);
+    a.extend_from_slice(extra);
+    Command::new(bin("robot-link"))
+        .args(&a)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("emulator starts")
+}
+
+/// The emulator's report lines: (t, wheels, accepted, bad frames).
+fn reports(c: Child) -> Vec<serde_json::Value> {
+    let mut c = c;
+    // SAFETY: kill(2) on our child.
+    unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+    let out = c.stdout.take().unwrap();
+    let lines: Vec<_> = BufReader::new(out)
+        .lines()
+        .map_while(Result::ok)
+        .filter_map(|l| serde_json::from_str(&l).ok())
+        .collect();
+    let _ = c.wait();
+    lines
+}
+
+fn wait_for_path(p: &Path) {
+    assert!(
+        eventually(Duration::from_secs(5), || p.exists()),
+        "{} never appeared",
+        p.display()
+    );
+}
