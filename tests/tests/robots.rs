@@ -7,7 +7,7 @@
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use system_tests::*;
 
 /// robots.toml for set1's four robots (the experiment's own wheels: 5 cm, 20 cm axle), in
@@ -206,4 +206,152 @@ fn wait_for_path(p: &Path) {
         "{} never appeared",
         p.display()
     );
+}
+
+/// A camera for a live run: 2 s of the synthetic camera's frames recorded as PNGs, played
+/// `secs` long (frame k is recorded frame k mod 60) through `--input`.
+fn camera_frames(p: &Path, secs: usize) -> (String, String) {
+    let d = domain("cam-rec");
+    std::fs::create_dir_all(p.join("frames")).unwrap();
+    run_ok(
+        &run_args(
+            "set1",
+            &d,
+            "rec",
+            &[
+                "--duration",
+                "2",
+                "--poses",
+                "vision-synthetic",
+                "--record-frames",
+                "frames/%05d.png",
+            ],
+        ),
+        p,
+    );
+    std::fs::create_dir_all(p.join("live")).unwrap();
+    for k in 0..secs * 30 {
+        let src = p.join(format!("frames/{:05}.png", k % 60));
+        std::os::unix::fs::symlink(src, p.join(format!("live/{k:05}.png"))).unwrap();
+    }
+    assert!(cleanup(&d));
+    (
+        p.join("live/%05d.png").to_string_lossy().into_owned(),
+        p.join("frames/calibration.toml")
+            .to_string_lossy()
+            .into_owned(),
+    )
+}
+
+fn signal(c: &Child, sig: i32) {
+    // SAFETY: kill(2) on our own child, not yet reaped.
+    unsafe { libc::kill(c.id() as i32, sig) };
+}
+
+/// Real robots (emulated, one process each) under a live camera, with a fault on each
+/// line: robot 1's robot is slow (reads its line every 100 ms), robot 2's port is unplugged
+/// (its emulator killed) and plugged back, robot 3's robot stops answering (SIGSTOP) and
+/// answers again, robot 4's line flips a bit in 3 % of the bytes. Truth: what each emulated
+/// robot says it accepted, and the link's record and events.
+#[test]
+fn the_link_survives_a_fault_on_every_line() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let (input, cal) = camera_frames(p, 12);
+    let robots = robots_toml(p, false);
+    let emu1 = emulator(&robots, 1, &["--slow-ms", "100"]);
+    let emu2 = emulator(&robots, 2, &[]);
+    let emu3 = emulator(&robots, 3, &[]);
+    let emu4 = emulator(&robots, 4, &["--corrupt", "0.03"]);
+    for i in 1..=4 {
+        wait_for_path(&p.join(format!("robot{i}")));
+    }
+    let d = domain("faults");
+    let extra = [
+        "--realtime",
+        "--poses",
+        "camera",
+        "--input",
+        &input,
+        "--calibration",
+        &cal,
+        "--robots",
+        &robots,
+    ];
+    let sup = spawn_supervisor(&run_args("set1", &d, "o", &extra), p);
+    std::thread::sleep(Duration::from_secs(4));
+    signal(&emu2, libc::SIGKILL); // unplugged
+    signal(&emu3, libc::SIGSTOP); // silent
+    std::thread::sleep(Duration::from_secs(2));
+    signal(&emu3, libc::SIGCONT);
+    std::thread::sleep(Duration::from_secs(1));
+    let emu2b = emulator(&robots, 2, &[]); // plugged back
+    let o = sup.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    std::thread::sleep(Duration::from_millis(300)); // the motors come to rest (tau 20 ms)
+    let (r1, r2b, r3, r4) = (reports(emu1), reports(emu2b), reports(emu3), reports(emu4));
+    let _ = reports(emu2);
+
+    let s = summary(&p.join("o"));
+    let lost = events(&s, "robot-link-lost");
+    let back = events(&s, "robot-link-back");
+    let robots_of = |v: &[serde_json::Value]| {
+        let mut r: Vec<u64> = v.iter().map(|e| e["robot"].as_u64().unwrap()).collect();
+        r.sort();
+        r
+    };
+    assert_eq!(robots_of(&lost), vec![2, 3], "lost: {lost:?}");
+    assert_eq!(robots_of(&back), vec![2, 3], "back: {back:?}");
+    for (l, b) in lost.iter().zip(&back) {
+        assert!(l["t"].as_f64() < b["t"].as_f64());
+    }
+    let rows = link_rows(&p.join("o"));
+    let of = |i: &'static str| rows.iter().filter(move |r| r["robot"] == i);
+    // the slow and the noisy robot were never lost; the others kept running meanwhile
+    for i in ["1", "4"] {
+        assert!(of(i).skip(10).all(|r| r["link_state"] == "up"), "robot {i}");
+    }
+    // a lost robot is told to stop: zero wheels while lost
+    for i in ["2", "3"] {
+        let lost_rows: Vec<_> = of(i).filter(|r| r["link_state"] == "lost").collect();
+        assert!(
+            lost_rows.len() >= 10,
+            "robot {i} lost for {} samples",
+            lost_rows.len()
+        );
+        for r in lost_rows {
+            assert_eq!(
+                (r["sent_wl"].as_str(), r["sent_wr"].as_str()),
+                ("0", "0"),
+                "{r:?}"
+            );
+        }
+    }
+    // the noisy line: frames dropped on both ends, and never a stale or forged command:
+    // what the robot accepted only ever grows
+    let last4 = of("4").last().unwrap();
+    assert!(last4["bad_frames"].parse::<u32>().unwrap() > 0, "{last4:?}");
+    assert!(r4.last().unwrap()["bad_frames"].as_u64().unwrap() > 0);
+    let acc = |r: &[serde_json::Value]| {
+        r.iter()
+            .map(|l| l["accepted"].as_i64().unwrap())
+            .collect::<Vec<_>>()
+    };
+    for a in [acc(&r1), acc(&r3), acc(&r4)] {
+        assert!(
+            a.windows(2).all(|w| w[0] <= w[1]),
+            "accepted went back: {a:?}"
+        );
+    }
+    // plugged back, robot 2 took commands again
+    assert!(acc(&r2b).last().copied().unwrap_or(-1) > 0);
+    // the slow robot ends on the newest frame: the link's last word (a stop, after its
+    // last sample), and its wheels at rest
+    let last_seq: i64 = of("1").last().unwrap()["seq"].parse().unwrap();
+    let end = r1.last().unwrap();
+    assert_eq!(end["accepted"].as_i64().unwrap(), last_seq + 1, "{end}");
+    let w = end["w"][0].as_f64().unwrap().abs() + end["w"][1].as_f64().unwrap().abs();
+    assert!(w < 1e-3, "{end}");
+    assert!(cleanup(&d));
 }
