@@ -330,7 +330,7 @@ fn the_link_survives_a_fault_on_every_line() {
     }
     // the noisy line: frames dropped on both ends, and never a stale or forged command:
     // what the robot accepted only ever grows
-    let last4 = of("4").last().unwrap();
+    let last4 = of("4").next_back().unwrap();
     assert!(last4["bad_frames"].parse::<u32>().unwrap() > 0, "{last4:?}");
     assert!(r4.last().unwrap()["bad_frames"].as_u64().unwrap() > 0);
     let acc = |r: &[serde_json::Value]| {
@@ -348,7 +348,7 @@ fn the_link_survives_a_fault_on_every_line() {
     assert!(acc(&r2b).last().copied().unwrap_or(-1) > 0);
     // the slow robot ends on the newest frame: the link's last word (a stop, after its
     // last sample), and its wheels at rest
-    let last_seq: i64 = of("1").last().unwrap()["seq"].parse().unwrap();
+    let last_seq: i64 = of("1").next_back().unwrap()["seq"].parse().unwrap();
     let end = r1.last().unwrap();
     assert_eq!(end["accepted"].as_i64().unwrap(), last_seq + 1, "{end}");
     let w = end["w"][0].as_f64().unwrap().abs() + end["w"][1].as_f64().unwrap().abs();
