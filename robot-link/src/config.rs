@@ -134,7 +134,19 @@ fn bad<T>(key: String, reason: String) -> Result<T, ConfigError> {
     Err(ConfigError { key, reason })
 }
 
+/// The largest robots.toml read.
+pub const MAX_ROBOTS_BYTES: u64 = 1 << 16;
+
 impl RobotsFile {
+    /// Reads and checks robots.toml at `path`: errors name the file, then the key.
+    pub fn load(path: &std::path::Path, n: Option<usize>) -> Result<(RobotsFile, String), String> {
+        let at = path.display();
+        let text = wire::read_config_file(path, MAX_ROBOTS_BYTES, "robots.toml")
+            .map_err(|why| format!("{at}: {why}"))?;
+        let f = RobotsFile::parse(&text, n).map_err(|e| format!("{at}: {e}"))?;
+        Ok((f, text))
+    }
+
     /// Parses and checks robots.toml's text; `n`: the experiment's robots, each of which
     /// must have exactly one entry (None: not known yet, only the file's own rules).
     pub fn parse(text: &str, n: Option<usize>) -> Result<RobotsFile, ConfigError> {

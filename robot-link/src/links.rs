@@ -121,7 +121,7 @@ impl Links {
 fn describe(link: &Link, rec: &mut LinkV1) {
     if let Some(r) = link.last {
         rec.robot_flags = r.flags as u32;
-        rec.counts = r.counts.map(|c| c as i64);
+        rec.counts = r.counts;
         rec.battery = r.battery as u32;
     }
     if let Some((seq, d)) = link.echo {

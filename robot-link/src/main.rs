@@ -124,8 +124,7 @@ fn main() -> ExitCode {
 }
 
 fn load(path: &str) -> Result<RobotsFile, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: {e}"))?;
-    RobotsFile::parse(&text, None).map_err(|e| format!("{path}: {e}"))
+    RobotsFile::load(std::path::Path::new(path), None).map(|(f, _)| f)
 }
 
 /// `run`: the claim (the plant's role with a live camera, the link's beside a simulated

@@ -10,8 +10,8 @@ use std::f64::consts::TAU;
 pub struct Reply {
     /// the sequence of the command it answers
     pub seq: u32,
-    /// encoder pulses (e-puck2: motor steps), per wheel
-    pub counts: [i32; 2],
+    /// encoder pulses (e-puck2: motor steps, its 16-bit counters unwrapped), per wheel
+    pub counts: [i64; 2],
     /// `robot_proto::flags` (the e-puck2 has none)
     pub flags: u8,
     /// the project's protocol: millivolts; e-puck2: its ADC's raw reading; 0: none
@@ -63,7 +63,7 @@ impl Protocol for Fm {
         Some(match self.decoder.push(byte)? {
             Ok(r) => Ok(Reply {
                 seq: r.seq,
-                counts: [r.left_counts, r.right_counts],
+                counts: [r.left_counts as i64, r.right_counts as i64],
                 flags: r.flags,
                 battery: r.battery_mv,
             }),
@@ -84,6 +84,9 @@ impl Protocol for Fm {
 pub struct Epuck2 {
     reply: Vec<u8>,
     pending: Option<u32>,
+    /// the robot's last 16-bit step counters, and their unwrapped totals
+    raw: Option<[i16; 2]>,
+    total: [i64; 2],
 }
 
 pub mod epuck2 {
@@ -123,9 +126,17 @@ impl Protocol for Epuck2 {
         let b = std::mem::take(&mut self.reply);
         self.pending = None;
         let i16_at = |k: usize| i16::from_le_bytes([b[k], b[k + 1]]);
+        let now = [i16_at(0), i16_at(2)];
+        // A counter moves less than half its range between two answers (32768 steps: 32
+        // turns in 33 ms): the wrapping difference is the motion.
+        let last = self.raw.unwrap_or([0, 0]);
+        for k in 0..2 {
+            self.total[k] += now[k].wrapping_sub(last[k]) as i64;
+        }
+        self.raw = Some(now);
         Some(Ok(Reply {
             seq,
-            counts: [i16_at(0) as i32, i16_at(2) as i32],
+            counts: self.total,
             flags: 0,
             battery: u16::from_le_bytes([b[4], b[5]]),
         }))

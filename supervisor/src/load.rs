@@ -39,26 +39,10 @@ pub fn shown(s: &str) -> String {
     }
 }
 
-/// The text of an experiment file: a regular file of at most [`MAX_EXPERIMENT_BYTES`] (a
-/// device such as /dev/zero or a fifo would be read forever or block).
+/// The text of an experiment file: a regular file of at most [`MAX_EXPERIMENT_BYTES`].
 fn read_experiment_file(path: &std::path::Path) -> Result<String, InputError> {
-    let bad = |why: String| InputError(format!("{}: {why}", shown(&path.display().to_string())));
-    let meta = std::fs::metadata(path).map_err(|e| bad(format!("cannot read: {e}")))?;
-    if !meta.is_file() {
-        return Err(bad("not a regular file".into()));
-    }
-    if meta.len() > MAX_EXPERIMENT_BYTES {
-        return Err(bad(format!(
-            "{} bytes: an experiment file is at most {MAX_EXPERIMENT_BYTES} bytes",
-            meta.len()
-        )));
-    }
-    let mut text = String::new();
-    use std::io::Read;
-    std::fs::File::open(path)
-        .and_then(|f| f.take(MAX_EXPERIMENT_BYTES + 1).read_to_string(&mut text))
-        .map_err(|e| bad(format!("cannot read: {e}")))?;
-    Ok(text)
+    wire::read_config_file(path, MAX_EXPERIMENT_BYTES, "an experiment file")
+        .map_err(|why| InputError(format!("{}: {why}", shown(&path.display().to_string()))))
 }
 
 /// Memory this machine has for a run, bytes (`MemAvailable`), if it says.

@@ -786,3 +786,66 @@ fn the_readme_results_table_is_what_the_code_computes() {
         "the table's 10 rows with figures, two columns each"
     );
 }
+
+/// `run --robots`: robots.toml is checked like the experiment file before anything starts:
+/// exit 2, the file and the key named, nothing written.
+#[test]
+fn a_bad_robots_file_is_refused_by_file_and_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let example = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../examples/robots.toml"
+    ))
+    .unwrap();
+    let write = |name: &str, text: &str| {
+        std::fs::write(p.join(name), text).unwrap();
+        name.to_string()
+    };
+    let good = write("good.toml", &example);
+    let bad_baud = write("baud.toml", &example.replace("baud = 115200", "baud = 0"));
+    let five = write("five.toml", &example.replace("number = 4", "number = 5"));
+    let cases: Vec<(Vec<&str>, Vec<&str>)> = vec![
+        (
+            vec!["--robots", &good],
+            vec!["--robots good.toml", "--realtime"],
+        ),
+        (
+            vec![
+                "--realtime",
+                "--poses",
+                "vision-synthetic",
+                "--robots",
+                &good,
+            ],
+            vec!["--poses plant", "camera"],
+        ),
+        (
+            vec!["--realtime", "--robots", &bad_baud],
+            vec!["baud.toml", "key `robot[0].baud`"],
+        ),
+        (
+            vec!["--realtime", "--robots", &five],
+            vec!["five.toml", "key `robot[3].number`", "not 5"],
+        ),
+        (
+            vec!["--realtime", "--robots", "/dev/zero"],
+            vec!["/dev/zero", "not a regular file"],
+        ),
+        (
+            vec!["--realtime", "--robots", "none.toml"],
+            vec!["none.toml", "cannot read"],
+        ),
+    ];
+    for (extra, needles) in cases {
+        let mut args = vec!["run", "-e", "set1", "--domain", "cli-robots", "--out", "o"];
+        args.extend(&extra);
+        let o = supervisor(&args, p);
+        let msg = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{extra:?}: {msg}");
+        for n in needles {
+            assert!(msg.contains(n), "{extra:?}: `{n}` not in: {msg}");
+        }
+        assert!(!p.join("o").exists(), "{extra:?}: output written");
+    }
+}

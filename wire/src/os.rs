@@ -43,3 +43,25 @@ fn clock_ns(id: libc::clockid_t) -> u64 {
     unsafe { libc::clock_gettime(id, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
+
+/// The text of a configuration file (an experiment, robots.toml): a regular file of at most
+/// `max` bytes (a device such as /dev/zero or a fifo would be read forever or block). The
+/// error says why, without the path (the caller names it); `what` names the kind of file.
+pub fn read_config_file(path: &std::path::Path, max: u64, what: &str) -> Result<String, String> {
+    use std::io::Read;
+    let meta = std::fs::metadata(path).map_err(|e| format!("cannot read: {e}"))?;
+    if !meta.is_file() {
+        return Err("not a regular file".into());
+    }
+    if meta.len() > max {
+        return Err(format!(
+            "{} bytes: {what} is at most {max} bytes",
+            meta.len()
+        ));
+    }
+    let mut text = String::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(max + 1).read_to_string(&mut text))
+        .map_err(|e| format!("cannot read: {e}"))?;
+    Ok(text)
+}

@@ -152,9 +152,7 @@ fn robots_file(
             "--robots {at}: the experiment's plant must be \"ddr\" (differential-drive robots)"
         )));
     }
-    let text = std::fs::read_to_string(path).map_err(|e| InputError(format!("{at}: {e}")))?;
-    robot_link::config::RobotsFile::parse(&text, Some(exp.n))
-        .map_err(|e| InputError(format!("{at}: {e}")))?;
+    let (_, text) = robot_link::config::RobotsFile::load(path, Some(exp.n)).map_err(InputError)?;
     Ok(Some(text))
 }
 
