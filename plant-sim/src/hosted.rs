@@ -7,10 +7,9 @@
 use formation::experiment::PlantKind;
 use formation::sim::Plan;
 use robot_link::config::RobotsFile;
-use robot_link::emulator::Emulated;
+use robot_link::emulator::{answer, Emulated};
 use robot_link::pty::Pty;
 use robot_link::robot::Robot;
-use std::io::{Read, Write};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -110,22 +109,13 @@ fn serve_lines(
     stop: &AtomicBool,
     start: Instant,
 ) {
-    let mut buf = [0u8; 512];
     while !stop.load(Ordering::Relaxed) {
         let ready = Pty::ready(&ptys.iter().collect::<Vec<_>>(), 2);
         for (i, pty) in ptys.iter_mut().enumerate() {
-            if !ready[i] {
-                continue;
-            }
-            let Ok(n) = pty.master.read(&mut buf) else {
-                continue;
-            };
-            let now_ms = start.elapsed().as_millis() as u32;
-            let mut emus = robots.lock().expect("emulator lock");
-            for &b in &buf[..n] {
-                if let Some(reply) = emus[i].feed(b, now_ms) {
-                    let _ = pty.master.write_all(&reply);
-                }
+            if ready[i] {
+                let now_ms = start.elapsed().as_millis() as u32;
+                let mut emus = robots.lock().expect("emulator lock");
+                let _ = answer(pty, &mut emus[i], now_ms, |b| b);
             }
         }
     }

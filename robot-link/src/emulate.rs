@@ -2,9 +2,9 @@
 //! ports' paths, until SIGTERM or Ctrl-C. Prints each robot's wheels as JSON lines.
 
 use robot_link::config::RobotsFile;
-use robot_link::emulator::Emulated;
+use robot_link::emulator::{answer, Emulated};
 use robot_link::pty::Pty;
-use std::io::{Read, Write};
+use std::io::Write;
 use std::path::Path;
 use std::time::{Duration, Instant};
 use wire::termination_requested;
@@ -75,7 +75,8 @@ pub fn emulate(
         let now_ms = start.elapsed().as_millis() as u32;
         for (k, (pty, emu)) in robots.iter_mut().enumerate() {
             if ready[k] {
-                serve(pty, emu, now_ms, faults.corrupt, &mut noise)?;
+                answer(pty, emu, now_ms, |b| noise.corrupt(faults.corrupt, b))
+                    .map_err(|e| format!("{}: {e}", pty.link.display()))?;
             }
         }
         let dt = last.elapsed().as_secs_f64();
@@ -105,29 +106,3 @@ pub fn emulate(
     Ok(())
 }
 
-/// The bytes waiting on one robot's line, answered.
-fn serve(
-    pty: &mut Pty,
-    emu: &mut Emulated,
-    now_ms: u32,
-    corrupt: f64,
-    noise: &mut Noise,
-) -> Result<(), String> {
-    let mut buf = [0u8; 512];
-    let n = match pty.master.read(&mut buf) {
-        Ok(n) => n,
-        Err(e) if e.raw_os_error() == Some(libc::EIO) => 0, // no host on the line
-        Err(e) => return Err(format!("{}: {e}", pty.link.display())),
-    };
-    for &b in &buf[..n] {
-        let b = noise.corrupt(corrupt, b);
-        if let Some(reply) = emu.feed(b, now_ms) {
-            let reply: Vec<u8> = reply
-                .into_iter()
-                .map(|b| noise.corrupt(corrupt, b))
-                .collect();
-            let _ = pty.master.write_all(&reply);
-        }
-    }
-    Ok(())
-}

@@ -6,8 +6,10 @@
 
 use crate::config::{ProtocolKind, RobotPort, EPUCK2_STEPS_PER_REV};
 use crate::protocol::epuck2;
+use crate::pty::Pty;
 use robot_proto::Firmware;
 use std::f64::consts::TAU;
+use std::io::{Read, Write};
 
 /// Two wheels with a first-order lag towards their target speed (rad/s), and the angle
 /// each has turned (rad).
@@ -210,4 +212,28 @@ impl Emulated {
             m[1] * self.port.right_sign as f64,
         ]
     }
+}
+
+/// The bytes waiting on a robot's line fed to its firmware at `now_ms`, its answers written
+/// back; `mangle` sees every byte both ways (a noisy line; identity otherwise). A line with
+/// no host on it (EIO) is not an error.
+pub fn answer(
+    pty: &mut Pty,
+    emu: &mut Emulated,
+    now_ms: u32,
+    mut mangle: impl FnMut(u8) -> u8,
+) -> std::io::Result<()> {
+    let mut buf = [0u8; 512];
+    let n = match pty.master.read(&mut buf) {
+        Ok(n) => n,
+        Err(e) if e.raw_os_error() == Some(libc::EIO) => 0,
+        Err(e) => return Err(e),
+    };
+    for &b in &buf[..n] {
+        if let Some(reply) = emu.feed(mangle(b), now_ms) {
+            let reply: Vec<u8> = reply.into_iter().map(&mut mangle).collect();
+            pty.master.write_all(&reply)?;
+        }
+    }
+    Ok(())
 }

@@ -5,6 +5,7 @@
 //! `robot-link emulate --robots robots.toml` emulates those robots on pseudo-terminals at
 //! their ports' paths, for trying a setup before the robots arrive.
 
+mod bench;
 mod emulate;
 mod links;
 mod run;
@@ -43,6 +44,15 @@ enum Cmd {
         #[arg(long, default_value_t = 30.0)]
         plan_timeout: f64,
     },
+    /// Time the link on a pseudo-terminal: command held -> frame written -> echo read, per
+    /// protocol, against a plain echo of the same bytes
+    Bench {
+        #[arg(long, default_value_t = 1000)]
+        frames: usize,
+        /// stdout is one JSON document
+        #[arg(long)]
+        json: bool,
+    },
     /// Emulate the robots of a robots.toml on pseudo-terminals at their ports' paths
     Emulate {
         #[arg(long)]
@@ -79,6 +89,7 @@ fn main() -> ExitCode {
             }
             join(&domain, plan_timeout)
         }
+        Cmd::Bench { frames, json } => bench_cmd(frames.max(10), json),
         Cmd::Emulate {
             robots,
             only,
@@ -121,6 +132,52 @@ fn main() -> ExitCode {
             }
         }
     }
+}
+
+fn bench_cmd(frames: usize, json: bool) -> ExitCode {
+    let figures = match bench::run(frames) {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("robot-link bench: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let floor = bench::percentile(&figures[2].echo_us, 0.5);
+    let rows: Vec<serde_json::Value> = figures
+        .iter()
+        .map(|f| {
+            serde_json::json!({
+                "protocol": f.name,
+                "frames": f.echo_us.len(),
+                "written_us": {"p50": bench::percentile(&f.written_us, 0.5), "p99": bench::percentile(&f.written_us, 0.99)},
+                "echo_us": {"p50": bench::percentile(&f.echo_us, 0.5), "p99": bench::percentile(&f.echo_us, 0.99)},
+                "echo_p50_vs_peer": bench::percentile(&f.echo_us, 0.5) / floor,
+                "bytes_per_frame": {"out": f.bytes_out, "in": f.bytes_in},
+                "link_cpu_us_per_frame": f.cpu_us,
+            })
+        })
+        .collect();
+    if json {
+        println!("{}", serde_json::json!({ "robot_link_bench": rows }));
+        return ExitCode::SUCCESS;
+    }
+    println!("robot-link bench: {frames} frames per protocol on a pseudo-terminal (medians, p99)");
+    println!("{:<12} {:>14} {:>14} {:>9} {:>10} {:>12}", "protocol", "written us", "echo us", "vs peer", "bytes o/i", "cpu us/frame");
+    for (f, r) in figures.iter().zip(&rows) {
+        println!(
+            "{:<12} {:>6.1} / {:>5.1} {:>6.1} / {:>5.1} {:>8.2}x {:>4.0} / {:<4.0} {:>10.1}",
+            f.name,
+            r["written_us"]["p50"].as_f64().unwrap(),
+            r["written_us"]["p99"].as_f64().unwrap(),
+            r["echo_us"]["p50"].as_f64().unwrap(),
+            r["echo_us"]["p99"].as_f64().unwrap(),
+            r["echo_p50_vs_peer"].as_f64().unwrap(),
+            f.bytes_out,
+            f.bytes_in,
+            f.cpu_us
+        );
+    }
+    ExitCode::SUCCESS
 }
 
 fn load(path: &str) -> Result<RobotsFile, String> {

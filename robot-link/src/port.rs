@@ -35,6 +35,9 @@ pub struct Link {
     pub bad_frames: u32,
     /// why the port is closed (for the log), once per loss
     pub why: Option<String>,
+    /// bytes written and read so far
+    pub bytes_out: u64,
+    pub bytes_in: u64,
     out: Vec<u8>,
 }
 
@@ -68,6 +71,8 @@ impl Link {
             echo: None,
             bad_frames: 0,
             why: None,
+            bytes_out: 0,
+            bytes_in: 0,
             out: Vec::new(),
         }
     }
@@ -105,6 +110,7 @@ impl Link {
         self.proto.request(seq, wheels, ttl_ms, &mut self.out);
         match port.write(&self.out) {
             Ok(n) if n == self.out.len() => {
+                self.bytes_out += n as u64;
                 let now = Instant::now();
                 self.sent.retain(|(s, _)| seq.wrapping_sub(*s) < 16);
                 self.sent.push((seq, now));
@@ -149,6 +155,7 @@ impl Link {
                 Err(e) => break Some(format!("read: {e}")),
             }
         };
+        self.bytes_in += got.len() as u64;
         for b in got {
             match self.proto.feed(b) {
                 Some(Ok(r)) => self.answered(r, now),
@@ -182,5 +189,19 @@ impl Link {
 
     pub fn connected(&self) -> bool {
         self.port.is_some()
+    }
+
+    /// Waits up to `timeout_ms` for bytes from the robot; false on timeout or no port.
+    pub fn wait_readable(&self, timeout_ms: i32) -> bool {
+        let Some(p) = self.port.as_ref() else {
+            return false;
+        };
+        let mut fd = libc::pollfd {
+            fd: p.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: one valid pollfd.
+        unsafe { libc::poll(&mut fd, 1, timeout_ms) > 0 }
     }
 }
