@@ -164,7 +164,8 @@ pub fn percentile(xs: &[f64], p: f64) -> f64 {
 }
 
 pub fn run(frames: usize) -> Result<Vec<Figures>, String> {
-    let dir: PathBuf = std::env::temp_dir().join(format!("robot-link-bench-{}", std::process::id()));
+    let dir: PathBuf =
+        std::env::temp_dir().join(format!("robot-link-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let r = (|| {
         let fm = protocol(ProtocolKind::Fm, &dir, frames)?;

@@ -162,7 +162,10 @@ fn bench_cmd(frames: usize, json: bool) -> ExitCode {
         return ExitCode::SUCCESS;
     }
     println!("robot-link bench: {frames} frames per protocol on a pseudo-terminal (medians, p99)");
-    println!("{:<12} {:>14} {:>14} {:>9} {:>10} {:>12}", "protocol", "written us", "echo us", "vs peer", "bytes o/i", "cpu us/frame");
+    println!(
+        "{:<12} {:>14} {:>14} {:>9} {:>10} {:>12}",
+        "protocol", "written us", "echo us", "vs peer", "bytes o/i", "cpu us/frame"
+    );
     for (f, r) in figures.iter().zip(&rows) {
         println!(
             "{:<12} {:>6.1} / {:>5.1} {:>6.1} / {:>5.1} {:>8.2}x {:>4.0} / {:<4.0} {:>10.1}",

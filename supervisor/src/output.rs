@@ -72,6 +72,18 @@ fn put(s: &mut String, x: f64) {
 
 /// The rows of sample k (one per robot, robots numbered from 1).
 pub fn csv_rows(s: &mut String, exp: &Experiment, k: usize, robots: &[RobotSample<f64>]) {
+    csv_rows_with(s, exp, k, robots, |_, _| {});
+}
+
+/// The rows of sample k, `more(i, row)` appending robot i's further columns (`run
+/// --robots`: the link's) at the end of its row.
+pub fn csv_rows_with(
+    s: &mut String,
+    exp: &Experiment,
+    k: usize,
+    robots: &[RobotSample<f64>],
+    mut more: impl FnMut(usize, &mut String),
+) {
     let dims = exp.dims;
     let ddr = exp.plant == PlantKind::Ddr;
     let t = formation::sim::sample_time(k, exp.rate_hz);
@@ -106,7 +118,9 @@ pub fn csv_rows(s: &mut String, exp: &Experiment, k: usize, robots: &[RobotSampl
         } else {
             s.push_str(",,,,0");
         }
-        let _ = writeln!(s, ",{}", r.seen as u8);
+        let _ = write!(s, ",{}", r.seen as u8);
+        more(i, s);
+        s.push('\n');
     }
 }
 

@@ -83,6 +83,23 @@ fn closed_loop(epuck_first: bool, tag: &str) {
             r["robot"]
         );
     }
+    // samples.csv holds what was sent with the sample: the link's columns, every row
+    let csv = std::fs::read_to_string(p.join("linked/samples.csv")).unwrap();
+    let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    let (state, sent_wl) = (col("link_state"), col("sent_wl"));
+    assert_eq!(csv.lines().count(), 1 + 4 * 300);
+    for line in csv.lines().skip(1) {
+        let c: Vec<&str> = line.split(',').collect();
+        assert_eq!(c.len(), head.len(), "{line}");
+        assert_eq!(c[state], "up", "{line}");
+        let k: usize = ((c[0].parse::<f64>().unwrap()) * 30.0).round() as usize;
+        let r = rows
+            .iter()
+            .find(|r| r["seq"] == k.to_string() && r["robot"] == c[1])
+            .unwrap();
+        assert_eq!(c[sent_wl], r["sent_wl"], "the same command in both files");
+    }
     // the e-puck2's encoders are its motor steps: turning forward, they count up
     let last = rows.iter().rev().find(|r| r["robot"] == "1").unwrap();
     assert!(last["counts_l"].parse::<i64>().unwrap() > 100, "{last:?}");

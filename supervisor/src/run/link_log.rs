@@ -46,11 +46,12 @@ impl LinkLog {
         })
     }
 
-    /// One record of the link: its row, and an event when a robot's link is lost or back.
-    pub fn take(&mut self, l: &LinkV1, events: &mut Events) -> Result<(), Error> {
+    /// One record of the link: its row, and an event when a robot's link is lost or back;
+    /// false if it was malformed (dropped).
+    pub fn take(&mut self, l: &LinkV1, events: &mut Events) -> Result<bool, Error> {
         if l.validate(self.run, self.n, self.samples).is_err() {
             self.malformed += 1;
-            return Ok(());
+            return Ok(false);
         }
         let t = l.seq as f64 / self.rate_hz;
         let i = l.robot as usize - 1;
@@ -80,7 +81,7 @@ impl LinkLog {
         if l.robot as usize == self.n {
             self.csv.flush()?;
         }
-        Ok(())
+        Ok(true)
     }
 
     pub fn close(&mut self) -> Result<(), Error> {

@@ -70,7 +70,8 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Error> {
     let _ = node.try_cleanup_dead_nodes();
     let mut ports = Ports::open(&node, &p, &bells)?;
     let mut children = Children::start(args, &p, &logs)?;
-    let mut rec = Recorder::create(&p.exp, p.run_id(), p.lockstep, &p.dir)?;
+    let robots = p.plan.robots.is_some();
+    let mut rec = Recorder::create(&p.exp, p.run_id(), p.lockstep, &p.dir, robots)?;
     if p.plan.robots.is_some() {
         let (n, k, hz) = (p.n, p.exp.samples as u64, p.exp.rate_hz);
         ports.link_log = Some(link_log::LinkLog::create(&p.dir, p.run_id(), n, k, hz)?);
@@ -92,6 +93,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Error> {
         rec.statuses.note(&s, p.run_id());
     }
     drain_link(&mut ports, &mut rec)?;
+    rec.write_complete(true)?;
     if let Some(l) = ports.link_log.as_mut() {
         l.close()?;
     }
@@ -163,7 +165,9 @@ struct Ports {
 fn drain_link(ports: &mut Ports, rec: &mut Recorder) -> Result<(), Error> {
     while let Some(l) = ports.link.receive().or_wire("link")? {
         if let Some(log) = ports.link_log.as_mut() {
-            log.take(&l, &mut rec.events)?;
+            if log.take(&l, &mut rec.events)? {
+                rec.take_link(&l);
+            }
         }
     }
     Ok(())
@@ -242,8 +246,8 @@ fn watch(
         while let Some(s) = ports.record.receive().or_wire("record")? {
             rec.take(&s);
         }
-        rec.write_complete()?;
         drain_link(ports, rec)?;
+        rec.write_complete(false)?;
         if let Some(why) = children.tend_link(rec.now_t())? {
             eprintln!("warning: {why}");
             let t = rec.now_t();

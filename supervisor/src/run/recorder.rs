@@ -13,7 +13,7 @@ use std::io::{BufWriter, Write};
 use std::path::Path;
 use std::process::ExitStatus;
 use std::time::{Duration, Instant};
-use wire::{record_flag, status_kind, RecordV2, StatusV2};
+use wire::{record_flag, status_kind, LinkV1, RecordV2, StatusV2};
 
 type Error = Box<dyn std::error::Error>;
 
@@ -162,13 +162,33 @@ pub struct Recorder {
     pub hops_ns: Vec<Option<[u64; 4]>>,
     pub late_samples: u64,
     pub pace: Pace,
+    /// `--robots`: what the link sent each robot, by sample, until the sample is written
+    link: Option<BTreeMap<u64, Vec<Option<LinkV1>>>>,
 }
 
+/// samples.csv's columns from the link (`--robots`); README, "Real robots".
+pub const LINK_COLUMNS: &str = ",link_state,sent_wl,sent_wr,counts_l,counts_r,battery";
+
+/// How many samples the recording waits for the link's record of a sample before it writes
+/// the sample without it (the link's columns then empty).
+const LINK_PATIENCE: u64 = 3;
+
 impl Recorder {
-    pub fn create(exp: &Experiment, run: u64, lockstep: bool, dir: &Path) -> Result<Self, Error> {
+    /// `robots`: the run drives robots over links (samples.csv gets the link's columns).
+    pub fn create(
+        exp: &Experiment,
+        run: u64,
+        lockstep: bool,
+        dir: &Path,
+        robots: bool,
+    ) -> Result<Self, Error> {
         let n = exp.n;
         let mut csv = BufWriter::new(File::create(dir.join("samples.csv"))?);
-        csv.write_all(output::csv_header(exp).as_bytes())?;
+        let header = output::csv_header(exp);
+        match robots {
+            true => writeln!(csv, "{}{LINK_COLUMNS}", header.trim_end())?,
+            false => csv.write_all(header.as_bytes())?,
+        }
         Ok(Recorder {
             exp: exp.clone(),
             run,
@@ -187,7 +207,27 @@ impl Recorder {
             hops_ns: vec![None; exp.samples],
             late_samples: 0,
             pace: Pace::default(),
+            link: robots.then(BTreeMap::new),
         })
+    }
+
+    /// Takes the link's record of robot i at a sample (already validated by the link log).
+    pub fn take_link(&mut self, l: &LinkV1) {
+        let (n, done) = (self.exp.n, self.done() as u64);
+        if let Some(link) = self.link.as_mut().filter(|_| l.seq >= done) {
+            link.entry(l.seq).or_insert_with(|| vec![None; n])[l.robot as usize - 1] = Some(*l);
+        }
+    }
+
+    /// Whether sample `seq` may be written: with a link, once its record of every robot is
+    /// in, or the records of a later sample are (it is not coming), or `force`.
+    fn link_ready(&self, seq: u64, force: bool) -> bool {
+        let Some(link) = &self.link else { return true };
+        force
+            || link
+                .get(&seq)
+                .is_some_and(|v| v.iter().all(|l| l.is_some()))
+            || self.pending.range(seq + LINK_PATIENCE..).next().is_some()
     }
 
     /// Samples complete so far.
@@ -236,9 +276,13 @@ impl Recorder {
     }
 
     /// Writes the samples that are complete and next, in order; flushes twice a second.
-    pub fn write_complete(&mut self) -> Result<(), Error> {
+    /// `force`: the run is over, nothing more is coming from the link.
+    pub fn write_complete(&mut self, force: bool) -> Result<(), Error> {
         while let Some((&seq, slot)) = self.pending.iter().next() {
-            if seq as usize != self.done() || slot.iter().any(|s| s.is_none()) {
+            if seq as usize != self.done()
+                || slot.iter().any(|s| s.is_none())
+                || !self.link_ready(seq, force)
+            {
                 break;
             }
             let slot = self.pending.remove(&seq).expect("present");
@@ -253,7 +297,15 @@ impl Recorder {
             }
             self.any_saturated += any as u8 as f64;
             self.row.clear();
-            output::csv_rows(&mut self.row, &self.exp, k, &rs);
+            let link = self
+                .link
+                .as_mut()
+                .map(|l| l.remove(&seq).unwrap_or_default());
+            output::csv_rows_with(&mut self.row, &self.exp, k, &rs, |i, row| {
+                if let Some(link) = &link {
+                    link_columns(row, link.get(i).copied().flatten());
+                }
+            });
             self.csv.write_all(self.row.as_bytes())?;
             self.samples.extend(rs);
             if !self.lockstep {
@@ -276,6 +328,22 @@ impl Recorder {
 }
 
 /// A record as the recording keeps it.
+/// Robot i's link columns of a sample (empty when the link did not record it).
+fn link_columns(row: &mut String, l: Option<LinkV1>) {
+    use std::fmt::Write as _;
+    match l {
+        Some(l) => {
+            let state = ["up", "lost", "stopped"][l.state as usize];
+            let _ = write!(
+                row,
+                ",{state},{},{},{},{},{}",
+                l.sent[0], l.sent[1], l.counts[0], l.counts[1], l.battery
+            );
+        }
+        None => row.push_str(",,,,,,"),
+    }
+}
+
 fn robot_sample(r: &RecordV2) -> RobotSample<f64> {
     RobotSample {
         pos: r.pos,
