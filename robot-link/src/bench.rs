@@ -34,7 +34,7 @@ fn robot(kind: ProtocolKind, port: &Path) -> RobotPort {
         protocol: kind,
         wheel_radius: if epuck { 0.0205 } else { 0.05 },
         axle_length: if epuck { 0.053 } else { 0.2 },
-        max_wheel_speed: if epuck { 6.283 } else { 6.9 },
+        max_wheel_speed: if epuck { 6.28 } else { 6.9 },
         left_sign: 1,
         right_sign: 1,
         pulses_per_rev: if epuck { 1000 } else { 937 },

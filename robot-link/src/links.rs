@@ -6,7 +6,7 @@ use iceoryx2::port::publisher::Publisher;
 use robot_link::config::{LinkParams, RobotsFile};
 use robot_link::port::{Change, Link};
 use robot_link::robot::Robot;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use wire::{link_state, zero_link, Error, Ipc, LinkV1, OrWire, Services};
 
 pub struct Links {
@@ -16,7 +16,15 @@ pub struct Links {
     publisher: Publisher<Ipc, LinkV1, ()>,
     run: u64,
     last_seq: u32,
+    /// when the last frame's commands went out, and whether the robots were told to stop
+    /// since (no frame for too long: the robots are blind)
+    last_send: Instant,
+    idled: bool,
 }
+
+/// No frame for this long (wall time): every robot is told to stop, as an agent silent this
+/// long would have its robot stopped. (An e-puck2 has no watchdog of its own.)
+const BLIND: Duration = Duration::from_millis(200);
 
 struct Robotic {
     link: Link,
@@ -41,13 +49,20 @@ impl Links {
             publisher: svc.link()?.publisher_builder().create().or_wire("link")?,
             run,
             last_seq: 0,
+            last_send: Instant::now(),
+            idled: true,
         })
     }
 
     /// Between frames: replies read, lost robots found (and said in the log), closed
-    /// ports opened again when due.
-    pub fn tend(&mut self, _k: u64) {
+    /// ports opened again when due; with no frame for [`BLIND`], every robot stopped.
+    pub fn tend(&mut self) {
         let now = Instant::now();
+        if !self.idled && now.duration_since(self.last_send) > BLIND {
+            self.idled = true;
+            eprintln!("robot-link: no frame for {BLIND:?}: every robot told to stop");
+            self.stop_all();
+        }
         for (i, r) in self.links.iter_mut().enumerate() {
             let Some(r) = r else { continue };
             match r.link.tend(&self.params, now) {
@@ -72,6 +87,8 @@ impl Links {
     pub fn send(&mut self, plan: &Plan, k: u64, robots: &[Robot]) -> Result<(), Error> {
         let ttl = self.params.ttl_ms;
         self.last_seq = k as u32;
+        self.last_send = Instant::now();
+        self.idled = false;
         for (i, r) in robots.iter().enumerate() {
             let held = Instant::now();
             let mut rec = zero_link();

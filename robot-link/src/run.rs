@@ -54,7 +54,7 @@ pub fn run(
         if side.drain(&mut robots, frame.seq.map(|k| k as usize)) {
             break;
         }
-        links.tend(frame.seq.unwrap_or(0));
+        links.tend();
         for (i, sub) in poses.iter().enumerate() {
             while let Some(s) = sub.receive().or_wire("pose")? {
                 side.malformed += !frame.take(i, &s, pw.run, plan.samples as u64) as u64;

@@ -372,3 +372,75 @@ fn the_link_survives_a_fault_on_every_line() {
     assert!(w < 1e-3, "{end}");
     assert!(cleanup(&d));
 }
+
+/// A camera that stalls (SIGSTOP: no frame, no exit) leaves the robots blind: the link tells
+/// every robot to stop once no frame came for 200 ms. Truth: an e-puck2 (robot 1, no
+/// watchdog of its own: it would hold its last speeds) reports its wheels at rest during the
+/// stall, and driving before it.
+#[test]
+fn a_stalled_camera_stops_even_a_robot_without_a_watchdog() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let (input, cal) = camera_frames(p, 10);
+    let robots = robots_toml(p, true);
+    let emus: Vec<Child> = (1..=4).map(|i| emulator(&robots, i, &[])).collect();
+    let t0 = std::time::Instant::now();
+    for i in 1..=4 {
+        wait_for_path(&p.join(format!("robot{i}")));
+    }
+    let d = domain("blind");
+    let extra = [
+        "--realtime",
+        "--poses",
+        "camera",
+        "--input",
+        &input,
+        "--calibration",
+        &cal,
+        "--robots",
+        &robots,
+    ];
+    let sup = spawn_supervisor(&run_args("set1", &d, "o", &extra), p);
+    std::thread::sleep(Duration::from_secs(4));
+    let vision = pids_with(&format!("--domain {d}"))
+        .into_iter()
+        .filter(|&pid| {
+            std::fs::read(format!("/proc/{pid}/cmdline")).is_ok_and(|c| {
+                c.starts_with(b"/") && String::from_utf8_lossy(&c).contains("vision")
+            })
+        })
+        .collect::<Vec<_>>();
+    assert_eq!(vision.len(), 1, "one camera: {vision:?}");
+    let stalled = t0.elapsed().as_secs_f64();
+    // SAFETY: kill(2) on the camera's pid, found just now.
+    unsafe { libc::kill(vision[0] as i32, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(1500));
+    unsafe { libc::kill(vision[0] as i32, libc::SIGCONT) };
+    let _ = sup.wait_with_output().unwrap();
+    let mut emus = emus.into_iter();
+    let epuck = reports(emus.next().unwrap());
+    emus.for_each(|e| drop(reports(e)));
+    let speed = |l: &serde_json::Value| {
+        l["w"][0].as_f64().unwrap().abs() + l["w"][1].as_f64().unwrap().abs()
+    };
+    let at = |a: f64, b: f64| {
+        epuck
+            .iter()
+            .filter(move |l| (a..b).contains(&l["t"].as_f64().unwrap()))
+    };
+    assert!(
+        at(stalled - 1.0, stalled - 0.1).all(|l| speed(l) > 0.1),
+        "driving before the stall"
+    );
+    // 200 ms without a frame, the stop's way down the line, 5 motor time constants
+    let still: Vec<_> = at(stalled + 0.4, stalled + 1.4).collect();
+    assert!(still.len() > 20);
+    for l in still {
+        assert!(
+            speed(l) < 1e-3,
+            "an e-puck2 left driving while the camera stalled: {l}"
+        );
+    }
+    assert!(cleanup(&d));
+}
