@@ -1,6 +1,7 @@
 //! `robot-link bench`: the link's own cost on a pseudo-terminal, per protocol: from the
 //! command held to its frame written on the port, and to the robot's echo read back
-//! (p50/p99 over N frames), bytes per frame, CPU of the link per frame. The peer: the same
+//! (p50/p99 over N frames), bytes per frame, CPU of the link's thread per frame (the far
+//! end runs on a thread of its own). The peer: the same
 //! bytes echoed back unchanged by the far end (the line's floor: two pty hops, no protocol),
 //! in the same run.
 
@@ -13,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use wire::cpu_ns;
+use wire::thread_cpu_ns as cpu_ns;
 
 /// What one protocol measured.
 pub struct Figures {
@@ -34,7 +35,7 @@ fn robot(kind: ProtocolKind, port: &Path) -> RobotPort {
         protocol: kind,
         wheel_radius: if epuck { 0.0205 } else { 0.05 },
         axle_length: if epuck { 0.053 } else { 0.2 },
-        max_wheel_speed: if epuck { 6.28 } else { 6.9 },
+        max_wheel_speed: if epuck { std::f64::consts::TAU } else { 6.9 },
         left_sign: 1,
         right_sign: 1,
         pulses_per_rev: if epuck { 1000 } else { 937 },

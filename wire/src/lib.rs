@@ -48,7 +48,9 @@ pub use control::{Control, ControlReader};
 pub use domain::{alive_nodes, remove_domain_leftovers, Domain};
 pub use doorbell::{doorbell_path, Bell, Doorbells, Who};
 pub use msg::*;
-pub use os::{cpu_ns, die_with_parent, now_ns, read_config_file, termination_requested};
+pub use os::{
+    cpu_ns, die_with_parent, now_ns, read_config_file, termination_requested, thread_cpu_ns,
+};
 pub use plan::{PlanV1, PlanWire, PoseSource, SwitchWire, PLAN_BYTES};
 pub use services::{service_name, wait_for_plan, Error, Existing, Limits, OrWire, Services};
 pub use topology::{control_topology, topology_control, topology_kind};

@@ -33,6 +33,11 @@ pub fn cpu_ns() -> u64 {
     clock_ns(libc::CLOCK_PROCESS_CPUTIME_ID)
 }
 
+/// CPU time of the calling thread so far, ns.
+pub fn thread_cpu_ns() -> u64 {
+    clock_ns(libc::CLOCK_THREAD_CPUTIME_ID)
+}
+
 /// Clock `id` now, ns.
 fn clock_ns(id: libc::clockid_t) -> u64 {
     let mut ts = libc::timespec {
