@@ -20,6 +20,13 @@ const fn b(key: &'static str, lo: f64, hi: f64, unit: &'static str) -> Bound {
     Bound { key, lo, hi, unit }
 }
 
+impl Bound {
+    /// A bound of another file's key (robots.toml's, say).
+    pub const fn new(key: &'static str, lo: f64, hi: f64, unit: &'static str) -> Bound {
+        b(key, lo, hi, unit)
+    }
+}
+
 /// Farthest distance from the origin anything may be given at, metres.
 pub const MAX_DISTANCE_M: f64 = 1e4;
 /// Fastest rotation or rate of change, rad/s.

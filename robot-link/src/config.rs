@@ -98,30 +98,10 @@ pub struct RobotsFile {
 pub const EPUCK2_STEPS_PER_REV: u32 = 1000;
 pub const EPUCK2_MAX_STEPS_S: i32 = 1000;
 
-const BAUD: Bound = Bound {
-    key: "baud",
-    lo: 50.0,
-    hi: 4e6,
-    unit: "baud",
-};
-const TTL: Bound = Bound {
-    key: "link.ttl_ms",
-    lo: 10.0,
-    hi: robot_proto::MAX_TTL_MS as f64,
-    unit: "ms",
-};
-const LOST_AFTER: Bound = Bound {
-    key: "link.lost_after_ms",
-    lo: 50.0,
-    hi: 60_000.0,
-    unit: "ms",
-};
-const RECONNECT: Bound = Bound {
-    key: "link.reconnect_ms",
-    lo: 10.0,
-    hi: 60_000.0,
-    unit: "ms",
-};
+const BAUD: Bound = Bound::new("baud", 50.0, 4e6, "baud");
+const TTL: Bound = Bound::new("link.ttl_ms", 10.0, robot_proto::MAX_TTL_MS as f64, "ms");
+const LOST_AFTER: Bound = Bound::new("link.lost_after_ms", 50.0, 60_000.0, "ms");
+const RECONNECT: Bound = Bound::new("link.reconnect_ms", 10.0, 60_000.0, "ms");
 
 fn within(b: &Bound, key: &str, x: f64) -> Result<(), ConfigError> {
     b.check(x).map(|_| ()).map_err(|reason| ConfigError {

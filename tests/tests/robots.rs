@@ -260,6 +260,23 @@ fn camera_frames(p: &Path, secs: usize) -> (String, String) {
     )
 }
 
+/// `supervisor run -e set1` in real time with the camera's frames and the robots of
+/// robots.toml, started (out: `o`).
+fn live_run(p: &Path, d: &str, input: &str, cal: &str, robots: &str) -> Child {
+    let extra = [
+        "--realtime",
+        "--poses",
+        "camera",
+        "--input",
+        input,
+        "--calibration",
+        cal,
+        "--robots",
+        robots,
+    ];
+    spawn_supervisor(&run_args("set1", d, "o", &extra), p)
+}
+
 fn signal(c: &Child, sig: i32) {
     // SAFETY: kill(2) on our own child, not yet reaped.
     unsafe { libc::kill(c.id() as i32, sig) };
@@ -285,18 +302,7 @@ fn the_link_survives_a_fault_on_every_line() {
         wait_for_path(&p.join(format!("robot{i}")));
     }
     let d = domain("faults");
-    let extra = [
-        "--realtime",
-        "--poses",
-        "camera",
-        "--input",
-        &input,
-        "--calibration",
-        &cal,
-        "--robots",
-        &robots,
-    ];
-    let sup = spawn_supervisor(&run_args("set1", &d, "o", &extra), p);
+    let sup = live_run(p, &d, &input, &cal, &robots);
     std::thread::sleep(Duration::from_secs(4));
     signal(&emu2, libc::SIGKILL); // unplugged
     signal(&emu3, libc::SIGSTOP); // silent
@@ -390,18 +396,7 @@ fn a_stalled_camera_stops_even_a_robot_without_a_watchdog() {
         wait_for_path(&p.join(format!("robot{i}")));
     }
     let d = domain("blind");
-    let extra = [
-        "--realtime",
-        "--poses",
-        "camera",
-        "--input",
-        &input,
-        "--calibration",
-        &cal,
-        "--robots",
-        &robots,
-    ];
-    let sup = spawn_supervisor(&run_args("set1", &d, "o", &extra), p);
+    let sup = live_run(p, &d, &input, &cal, &robots);
     std::thread::sleep(Duration::from_secs(4));
     let vision = pids_with(&format!("--domain {d}"))
         .into_iter()

@@ -65,15 +65,7 @@ pub fn prepare(args: &RunArgs) -> Result<Prepared, Box<dyn std::error::Error>> {
     check_pose_options(args)?;
     check_pose_files(args)?;
     let robots = robots_file(args, &exp, lockstep, poses)?;
-    // the children's binaries, found before anything starts
-    bin(robots_side(poses))?;
-    bin("agent")?;
-    if robots.is_some() {
-        bin("robot-link")?;
-    }
-    if poses != PoseSource::Plant {
-        bin("vision")?;
-    }
+    children_found(poses, robots.is_some())?;
     let dir = args
         .out
         .clone()
@@ -113,6 +105,19 @@ pub fn prepare(args: &RunArgs) -> Result<Prepared, Box<dyn std::error::Error>> {
         plan,
         plan_msg,
     })
+}
+
+/// The children's binaries, found before anything starts.
+fn children_found(poses: PoseSource, robots: bool) -> Result<(), InputError> {
+    bin(robots_side(poses))?;
+    bin("agent")?;
+    if robots {
+        bin("robot-link")?;
+    }
+    if poses != PoseSource::Plant {
+        bin("vision")?;
+    }
+    Ok(())
 }
 
 /// Who is the robots' side of the wire: with a live camera the robots are real and
