@@ -203,10 +203,23 @@ fn join(domain: &str, plan_timeout: f64) -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("robot-link: {e}");
-            ExitCode::from(1)
+            // a role held by another is refused like a bad argument (the agent's rule)
+            ExitCode::from(if e.is::<Refused>() { 2 } else { 1 })
         }
     }
 }
+
+/// The robots' side of the domain is another process's.
+#[derive(Debug)]
+struct Refused(String);
+
+impl std::fmt::Display for Refused {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Refused {}
 
 fn serve(domain: &Domain, plan_timeout: f64) -> Result<(), Error> {
     let node = domain.node("robot-link")?;
@@ -215,7 +228,7 @@ fn serve(domain: &Domain, plan_timeout: f64) -> Result<(), Error> {
     };
     let camera = pw.poses == PoseSource::Camera;
     let _claim = claim(domain, if camera { role::PLANT } else { role::LINK })
-        .map_err(|e| format!("{e}: one robots' side per domain"))?;
+        .map_err(|e| Refused(format!("{e}: one robots' side per domain")))?;
     let exp = pw.experiment()?;
     let plan = Plan::new(&exp);
     let file = match &pw.robots {

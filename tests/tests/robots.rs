@@ -188,6 +188,84 @@ fn a_killed_link_leaves_every_robot_stopped_by_its_watchdog() {
     assert!(cleanup(&d));
 }
 
+/// `robot-link run` by hand: refused (exit 2) while the run's own link holds the robots;
+/// once that one is SIGKILLed, a hand-started one takes the robots over and drives them
+/// again. Truth: link.csv's rows resume after the gap, and the hosted robots' wheels
+/// (samples.csv) are stopped in the gap and turning after it.
+#[test]
+fn a_link_started_by_hand_takes_over_a_killed_one() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let robots = robots_toml(p, false);
+    let d = domain("link-hand");
+    let args = run_args(
+        "set1",
+        &d,
+        "o",
+        &["--realtime", "--duration", "10", "--robots", &robots],
+    );
+    let sup = spawn_supervisor(&args, p);
+    std::thread::sleep(Duration::from_secs(3));
+    let by_hand = || {
+        Command::new(bin("robot-link"))
+            .args(["run", "--domain", &d])
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let second = by_hand().wait_with_output().unwrap();
+    assert_eq!(
+        second.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&second.stderr)
+    );
+    assert!(String::from_utf8_lossy(&second.stderr).contains("one robots' side per domain"));
+    let link = pids_with(&format!("robot-link run --domain {d}"));
+    assert_eq!(link.len(), 1, "the run's link: {link:?}");
+    // SAFETY: kill(2) on the link's pid, found just now.
+    unsafe { libc::kill(link[0] as i32, libc::SIGKILL) };
+    std::thread::sleep(Duration::from_secs(1));
+    let mut hand = by_hand();
+    let o = sup.wait_with_output().unwrap();
+    let _ = hand.wait();
+    assert!(
+        o.status.success(),
+        "a link's failure is not the run's: {}",
+        text(&o)
+    );
+    assert_eq!(events(&summary(&p.join("o")), "robot-link-failed").len(), 1);
+    let rows = link_rows(&p.join("o"));
+    let mut seqs: Vec<u64> = rows
+        .iter()
+        .filter(|r| r["robot"] == "1")
+        .map(|r| r["seq"].parse().unwrap())
+        .collect();
+    seqs.dedup();
+    let gap = seqs
+        .windows(2)
+        .position(|w| w[1] > w[0] + 15)
+        .expect("a gap while no link ran");
+    let (killed, back) = (seqs[gap], seqs[gap + 1]);
+    assert!(
+        seqs.last().unwrap() - back > 60,
+        "the hand-started link drove {back}.. {seqs:?}"
+    );
+    let csv = std::fs::read_to_string(p.join("o/samples.csv")).unwrap();
+    let wheels = |k: u64| -> f64 {
+        csv.lines()
+            .skip(1)
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .filter(|c| ((c[0].parse::<f64>().unwrap()) * 30.0).round() as u64 == k)
+            .map(|c| c[17].parse::<f64>().unwrap().abs() + c[18].parse::<f64>().unwrap().abs())
+            .sum()
+    };
+    assert!(wheels(killed + 10) < 0.02, "stopped in the gap");
+    assert!(wheels(back + 15) > 0.1, "driving again");
+    assert!(cleanup(&d));
+}
+
 /// `robot-link emulate --only K`: robot K of robots.toml on its port; its JSON lines.
 fn emulator(robots: &str, k: usize, extra: &[&str]) -> Child {
     let mut a = vec!["emulate", "--robots", robots, "--report-ms", "20"];
