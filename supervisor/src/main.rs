@@ -22,6 +22,7 @@ mod bench_sim;
 mod ctl;
 mod files;
 mod load;
+mod mcap_out;
 mod output;
 mod plot;
 mod run;
@@ -67,6 +68,9 @@ enum Command {
         /// Print summary.json on stdout instead of the table
         #[arg(long)]
         json: bool,
+        /// The run as MCAP for Foxglove / Lichtblick (default <out>/run.mcap)
+        #[arg(long)]
+        mcap: Option<PathBuf>,
     },
     /// Eigenvalues of the closed-loop error matrix E (eq. 11) and of the Laplacian for each
     /// topology segment; stable iff every eigenvalue of E has a negative real part
@@ -139,6 +143,7 @@ fn parse_range(s: &str) -> Result<(f64, f64), String> {
 fn simulate_command(
     exp: &ExperimentArgs,
     out: Option<PathBuf>,
+    mcap: Option<PathBuf>,
     print_config: bool,
     json: bool,
 ) -> Result<(), Box<dyn std::error::Error>> {
@@ -149,18 +154,27 @@ fn simulate_command(
     }
     let dir = out.unwrap_or_else(|| exp.default_out(&e, ""));
     files::check_out_dir(&dir).map_err(InputError)?;
+    files::check_out_file("--mcap", mcap.as_deref()).map_err(InputError)?;
     load::check_memory(&exp.source(), &e, 1)?;
     let rec = simulate(&e);
     let m = metrics::compute(&e, &rec);
     let summary = output::write_run(&dir, &e, &rec, &m, None, false)
         .map_err(|err| format!("{}: cannot write outputs: {err}", dir.display()))?;
+    let toml = experiment::to_toml(&file);
+    let x = mcap_out::Extras {
+        live: None,
+        events: &[],
+        toml: &toml,
+    };
+    let at = mcap.unwrap_or_else(|| dir.join("run.mcap"));
+    mcap_out::write(&at, &e, &rec, &x).map_err(|err| format!("{}: {err}", at.display()))?;
     if json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
         return Ok(());
     }
     output::print_table(&e, &m);
     println!(
-        "  wrote {}/{{summary.json, samples.csv, trajectories.png, error.png}}",
+        "  wrote {}/{{summary.json, samples.csv, trajectories.png, error.png, run.mcap}}",
         dir.display()
     );
     Ok(())
@@ -296,7 +310,8 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             out,
             print_config,
             json,
-        } => simulate_command(&exp, out, print_config, json)?,
+            mcap,
+        } => simulate_command(&exp, out, mcap, print_config, json)?,
         Command::Stability { exp, json } => stability_command(&exp, json)?,
         Command::Sweep {
             exp,

@@ -152,6 +152,7 @@ fn run_system(args: &BenchArgs) -> Result<(formation::experiment::Experiment, Ru
         warm_up_us: args.warm_up_us,
         poses: run::Poses::Plant,
         robots: None,
+        mcap: None,
         camera_lens: false,
         record_frames: None,
         replay: None,

@@ -77,6 +77,9 @@ pub struct RunArgs {
     /// ports (the serial stack in the loop). Needs --realtime
     #[arg(long)]
     pub robots: Option<PathBuf>,
+    /// The run as MCAP for Foxglove / Lichtblick (default <out>/run.mcap)
+    #[arg(long)]
+    pub mcap: Option<PathBuf>,
     /// (vision-synthetic) see the floor through a typical webcam lens, tilted 2e-2/m
     #[arg(long)]
     pub camera_lens: bool,

@@ -71,6 +71,7 @@ pub fn prepare(args: &RunArgs) -> Result<Prepared, Box<dyn std::error::Error>> {
         .clone()
         .unwrap_or_else(|| args.exp.default_out(&exp, "-run"));
     crate::files::check_out_dir(&dir).map_err(InputError)?;
+    crate::files::check_out_file("--mcap", args.mcap.as_deref()).map_err(InputError)?;
     // the plant and every agent hold the plan; the supervisor holds the recording
     crate::load::check_memory(&args.exp.source(), &exp, n as u64 + 1)?;
     check_timing(args, lockstep, 1e6 / exp.rate_hz)?;

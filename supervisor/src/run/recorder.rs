@@ -150,8 +150,11 @@ pub struct Recorder {
     row: String,
     /// the complete samples, robot-major within a sample
     pub samples: Vec<RobotSample<f64>>,
-    /// samples not yet complete (or not yet next), by sample number
-    pending: BTreeMap<u64, Vec<Option<RobotSample<f64>>>>,
+    /// samples not yet complete (or not yet next), by sample number, with whether each
+    /// robot's agent answered
+    pending: BTreeMap<u64, Vec<Option<(RobotSample<f64>, bool)>>>,
+    /// per complete sample and robot (sample-major): its agent answered
+    pub live: Vec<bool>,
     pub saturated: Vec<f64>,
     pub any_saturated: f64,
     pub events: Events,
@@ -198,6 +201,7 @@ impl Recorder {
             row: String::new(),
             samples: Vec::with_capacity(n * exp.samples),
             pending: BTreeMap::new(),
+            live: Vec::with_capacity(n * exp.samples),
             saturated: vec![0.0; n],
             any_saturated: 0.0,
             events: Events::new(n),
@@ -248,10 +252,10 @@ impl Recorder {
             return;
         }
         let i = r.robot as usize - 1;
-        let slot = self.pending.entry(r.seq).or_insert_with(|| vec![None; n]);
-        slot[i] = Some(robot_sample(r));
-        let t = sample_time(r.seq as usize, self.exp.rate_hz);
         let answered = r.flags & record_flag::ANSWERED != 0;
+        let slot = self.pending.entry(r.seq).or_insert_with(|| vec![None; n]);
+        slot[i] = Some((robot_sample(r), answered));
+        let t = sample_time(r.seq as usize, self.exp.rate_hz);
         self.counts[i].poses += 1;
         self.counts[i].commands += answered as u64;
         self.counts[i].missing += (r.missing_neighbours > 0) as u64;
@@ -287,7 +291,8 @@ impl Recorder {
             }
             let slot = self.pending.remove(&seq).expect("present");
             let k = seq as usize;
-            let rs: Vec<RobotSample<f64>> = slot.into_iter().flatten().collect();
+            let (rs, live): (Vec<RobotSample<f64>>, Vec<bool>) = slot.into_iter().flatten().unzip();
+            self.live.extend(live);
             let mut any = false;
             if self.exp.plant == PlantKind::Ddr {
                 for (i, r) in rs.iter().enumerate() {

@@ -1,0 +1,334 @@
+//! A run as an MCAP file (`run.mcap`) in Foxglove's well-known schemas, so that Foxglove or
+//! Lichtblick opens it without configuration. Channels:
+//!
+//! - `/robot<i>/pose`, `/robot<i>/desired`: `foxglove.PoseInFrame` in frame `floor` (the
+//!   robot's pose as recorded, its slot of the formation with the reference's heading);
+//! - `/scene`: `foxglove.SceneUpdate`: robots as arrows, slots as spheres, the formation's
+//!   centre, the links of the graph in force as lines (grey while both ends are live and
+//!   seen, red while one end is not: a missing link);
+//! - `/robot<i>/state`: JSON (`fm.RobotState`): error norm, wheel commands, saturation,
+//!   whether its agent answered, whether the camera saw it: the plot channels;
+//! - `/events`: `foxglove.Log`: every event of summary.json, topology switches and
+//!   perturbations;
+//! - the experiment file as an attachment (`experiment.toml`) and metadata.
+//!
+//! Every message is stamped with its sample time t_k counted from the recording's epoch
+//! (the wall clock when the run started), so no time stamp is zero and a viewer shows the
+//! date of the run; the sample time itself is in each message (`t`, the Log's name).
+
+use formation::experiment::{Experiment, PlantKind};
+use formation::sim::{sample_time, Record, RobotSample};
+use formation::topology::Topology;
+use foxglove::bytes::BufMut;
+use foxglove::messages::{
+    ArrowPrimitive, Color, LinePrimitive, Log, Point3, Pose, PoseInFrame, Quaternion, SceneEntity,
+    SceneUpdate, SpherePrimitive, Timestamp, Vector3,
+};
+use foxglove::{Channel, Context, Encode, McapAttachment, Schema};
+use serde_json::Value;
+use std::path::Path;
+use std::sync::Arc;
+
+type Error = Box<dyn std::error::Error>;
+
+/// Robot i's plot channel.
+#[derive(serde::Serialize)]
+struct RobotState {
+    t: f64,
+    error_norm: f64,
+    wl: f64,
+    wr: f64,
+    saturated: bool,
+    live: bool,
+    seen: bool,
+}
+
+const ROBOT_STATE_SCHEMA: &str = r#"{"type":"object","title":"fm.RobotState","properties":{
+"t":{"type":"number","description":"sample time, s"},
+"error_norm":{"type":"number","description":"|e_i|, m (true position against the reference)"},
+"wl":{"type":"number","description":"left wheel command in force, rad/s"},
+"wr":{"type":"number","description":"right wheel command in force, rad/s"},
+"saturated":{"type":"boolean","description":"a wheel command at its limit"},
+"live":{"type":"boolean","description":"its agent answered this sample"},
+"seen":{"type":"boolean","description":"the camera saw it this sample"}}}"#;
+
+impl Encode for RobotState {
+    type Error = serde_json::Error;
+    fn get_schema() -> Option<Schema> {
+        Some(Schema::new(
+            "fm.RobotState",
+            "jsonschema",
+            ROBOT_STATE_SCHEMA.as_bytes(),
+        ))
+    }
+    fn get_message_encoding() -> String {
+        "json".into()
+    }
+    fn encode(&self, buf: &mut impl BufMut) -> Result<(), Self::Error> {
+        buf.put_slice(&serde_json::to_vec(self)?);
+        Ok(())
+    }
+}
+
+/// What the recording adds to the experiment and its samples.
+pub struct Extras<'a> {
+    /// per sample and robot (sample-major): its agent answered (None: every agent, always)
+    pub live: Option<&'a [bool]>,
+    /// the run's events (summary.json's `events`)
+    pub events: &'a [Value],
+    /// the experiment file as run
+    pub toml: &'a str,
+}
+
+struct Channels {
+    pose: Vec<Channel<PoseInFrame>>,
+    desired: Vec<Channel<PoseInFrame>>,
+    state: Vec<Channel<RobotState>>,
+    scene: Channel<SceneUpdate>,
+    events: Channel<Log>,
+}
+
+impl Channels {
+    fn open(ctx: &Arc<Context>, n: usize) -> Channels {
+        let per =
+            |what: &str| -> Vec<String> { (1..=n).map(|i| format!("/robot{i}/{what}")).collect() };
+        Channels {
+            pose: per("pose")
+                .into_iter()
+                .map(|t| ctx.channel_builder(t).build())
+                .collect(),
+            desired: per("desired")
+                .into_iter()
+                .map(|t| ctx.channel_builder(t).build())
+                .collect(),
+            state: per("state")
+                .into_iter()
+                .map(|t| ctx.channel_builder(t).build())
+                .collect(),
+            scene: ctx.channel_builder("/scene").build(),
+            events: ctx.channel_builder("/events").build(),
+        }
+    }
+}
+
+/// Writes `path` from a whole recording, whole or not at all (a temporary name, renamed).
+pub fn write(path: &Path, exp: &Experiment, rec: &Record, x: &Extras<'_>) -> Result<(), Error> {
+    let name = path.file_name().ok_or("not a file name")?.to_string_lossy();
+    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
+    let _ = std::fs::remove_file(&tmp);
+    write_to(&tmp, exp, rec, x)?;
+    std::fs::File::open(&tmp)?.sync_all()?;
+    std::fs::rename(&tmp, path)?;
+    Ok(())
+}
+
+fn write_to(path: &Path, exp: &Experiment, rec: &Record, x: &Extras<'_>) -> Result<(), Error> {
+    let epoch = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)?
+        .as_nanos() as u64;
+    let ctx = Context::new();
+    let mcap = ctx.mcap_writer().create_new_buffered_file(path)?;
+    let ch = Channels::open(&ctx, exp.n);
+    let meta = [
+        ("experiment", exp.name.clone()),
+        ("agents", exp.n.to_string()),
+        ("rate_hz", exp.rate_hz.to_string()),
+        ("epoch_unix_ns", epoch.to_string()),
+    ];
+    mcap.write_metadata("formation", meta.map(|(k, v)| (k.to_string(), v)).into())?;
+    mcap.attach(&McapAttachment {
+        log_time: epoch,
+        create_time: epoch,
+        name: "experiment.toml".into(),
+        media_type: "application/toml".into(),
+        data: std::borrow::Cow::Borrowed(x.toml.as_bytes()),
+    })?;
+    for k in 0..rec.len() {
+        let live = |i: usize| x.live.is_none_or(|l| l[k * exp.n + i]);
+        sample(&ch, exp, k, rec.at(k), &live, epoch);
+    }
+    for e in events(exp, x.events) {
+        let t = e["t"].as_f64().unwrap_or(0.0).max(0.0);
+        let robot = e["robot"]
+            .as_u64()
+            .map_or(String::new(), |r| format!(" robot {r}"));
+        let log = Log {
+            timestamp: Some(stamp(epoch, t)),
+            level: 2, // INFO
+            message: format!("{}{robot}", e["kind"].as_str().unwrap_or("event")),
+            name: format!("t = {t:.3} s"),
+            file: String::new(),
+            line: 0,
+        };
+        ch.events.log_with_time(&log, epoch + (t * 1e9) as u64);
+    }
+    mcap.close()?;
+    Ok(())
+}
+
+/// The run's events, and (for `simulate`, which lists none) the scheduled switches and the
+/// perturbations: every event of summary.json, and the experiment's own.
+fn events(exp: &Experiment, run: &[Value]) -> Vec<Value> {
+    let mut out = run.to_vec();
+    if run.is_empty() {
+        for s in exp.schedule.segments.iter().skip(1) {
+            out.push(serde_json::json!({"t": s.start_s, "kind": "topology-switch", "topology": s.topology.name()}));
+        }
+    }
+    for p in &exp.perturbations {
+        out.push(
+            serde_json::json!({"t": p.start_s, "kind": "perturbation-start", "robot": p.robot + 1}),
+        );
+        out.push(
+            serde_json::json!({"t": p.end_s, "kind": "perturbation-end", "robot": p.robot + 1}),
+        );
+    }
+    out
+}
+
+fn stamp(epoch: u64, t: f64) -> Timestamp {
+    let ns = epoch + (t * 1e9).round() as u64;
+    Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
+}
+
+fn pose(x: f64, y: f64, heading: f64) -> Pose {
+    let (s, c) = (heading / 2.0).sin_cos();
+    Pose {
+        position: Some(Vector3 { x, y, z: 0.0 }),
+        orientation: Some(Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: s,
+            w: c,
+        }),
+    }
+}
+
+fn color(r: f64, g: f64, b: f64) -> Option<Color> {
+    Some(Color { r, g, b, a: 1.0 })
+}
+
+/// Sample k: each robot's poses and state, and the scene.
+fn sample(
+    ch: &Channels,
+    exp: &Experiment,
+    k: usize,
+    rs: &[RobotSample<f64>],
+    live: &dyn Fn(usize) -> bool,
+    epoch: u64,
+) {
+    let t = sample_time(k, exp.rate_hz);
+    let at = epoch + (t * 1e9).round() as u64;
+    let ddr = exp.plant == PlantKind::Ddr;
+    let mut slots = Vec::with_capacity(exp.n);
+    for (i, r) in rs.iter().enumerate() {
+        let d = exp.reference.desired(i, t);
+        let heading = if ddr { r.th } else { r.vel[1].atan2(r.vel[0]) };
+        let frame = |p: Pose| PoseInFrame {
+            timestamp: Some(stamp(epoch, t)),
+            frame_id: "floor".into(),
+            pose: Some(p),
+        };
+        ch.pose[i].log_with_time(&frame(pose(r.pos[0], r.pos[1], heading)), at);
+        let slot = pose(d.pos[0], d.pos[1], d.vel[1].atan2(d.vel[0]));
+        ch.desired[i].log_with_time(&frame(slot), at);
+        slots.push((d.pos[0], d.pos[1]));
+        let state = RobotState {
+            t,
+            error_norm: r.err_norm,
+            wl: r.wl,
+            wr: r.wr,
+            saturated: r.saturated != 0.0,
+            live: live(i),
+            seen: r.seen,
+        };
+        ch.state[i].log_with_time(&state, at);
+    }
+    let topology = &exp.schedule.segments[exp.schedule.segment_at_sample(k, exp.rate_hz)].topology;
+    ch.scene
+        .log_with_time(&scene(exp, t, epoch, rs, &slots, topology, live), at);
+}
+
+/// The scene of one sample: robots, slots, centre, links.
+fn scene(
+    exp: &Experiment,
+    t: f64,
+    epoch: u64,
+    rs: &[RobotSample<f64>],
+    slots: &[(f64, f64)],
+    topology: &Topology,
+    live: &dyn Fn(usize) -> bool,
+) -> SceneUpdate {
+    let ok = |i: usize| live(i) && rs[i].seen;
+    let arrows = rs
+        .iter()
+        .enumerate()
+        .map(|(i, r)| ArrowPrimitive {
+            pose: Some(pose(r.pos[0], r.pos[1], r.th)),
+            shaft_length: 0.08,
+            shaft_diameter: 0.02,
+            head_length: 0.04,
+            head_diameter: 0.05,
+            color: if ok(i) {
+                color(0.1, 0.4, 0.9)
+            } else {
+                color(0.9, 0.2, 0.1)
+            },
+        })
+        .collect();
+    let dot = |x: f64, y: f64, size: f64, c: Option<Color>| SpherePrimitive {
+        pose: Some(pose(x, y, 0.0)),
+        size: Some(Vector3 {
+            x: size,
+            y: size,
+            z: size,
+        }),
+        color: c,
+    };
+    let mut spheres: Vec<SpherePrimitive> = slots
+        .iter()
+        .map(|&(x, y)| dot(x, y, 0.04, color(0.2, 0.7, 0.3)))
+        .collect();
+    let (c, _, _) = exp.reference.centre(t);
+    spheres.push(dot(c[0], c[1], 0.06, color(0.3, 0.3, 0.3)));
+    let mut lines = Vec::new();
+    for (i, nb) in topology.neighbours(exp.n).iter().enumerate() {
+        for &(j, _) in nb {
+            let p = |k: usize| Point3 {
+                x: rs[k].pos[0],
+                y: rs[k].pos[1],
+                z: 0.0,
+            };
+            let up = ok(i) && ok(j);
+            lines.push(LinePrimitive {
+                r#type: 2, // LINE_LIST
+                pose: Some(pose(0.0, 0.0, 0.0)),
+                thickness: if up { 0.01 } else { 0.02 },
+                scale_invariant: false,
+                points: vec![p(j), p(i)],
+                color: if up {
+                    color(0.5, 0.5, 0.5)
+                } else {
+                    color(0.9, 0.1, 0.1)
+                },
+                colors: vec![],
+                indices: vec![],
+            });
+        }
+    }
+    SceneUpdate {
+        deletions: vec![],
+        entities: vec![SceneEntity {
+            timestamp: Some(stamp(epoch, t)),
+            frame_id: "floor".into(),
+            id: "formation".into(),
+            lifetime: None,
+            frame_locked: false,
+            metadata: vec![],
+            arrows,
+            spheres,
+            lines,
+            ..Default::default()
+        }],
+    }
+}

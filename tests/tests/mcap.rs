@@ -1,0 +1,198 @@
+//! run.mcap read back with the `mcap` crate (an independent reader of the format): every
+//! channel with its schema, a message per sample and robot, time stamps increasing, the
+//! content equal to samples.csv's and summary.json's (the truth: the same run's other
+//! outputs), and a killed agent's liveness dropping at its agent-lost event.
+
+use foxglove::messages::Log;
+use prost::Message as _;
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::path::Path;
+use system_tests::*;
+
+struct Read {
+    /// topic -> (schema name, schema encoding, message encoding)
+    channels: BTreeMap<String, (String, String, String)>,
+    /// topic -> (log time, data)
+    messages: BTreeMap<String, Vec<(u64, Vec<u8>)>>,
+    attachments: Vec<(String, Vec<u8>)>,
+}
+
+fn read(path: &Path) -> Read {
+    let bytes = std::fs::read(path).expect("run.mcap");
+    let mut r = Read {
+        channels: BTreeMap::new(),
+        messages: BTreeMap::new(),
+        attachments: vec![],
+    };
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let s = m
+            .channel
+            .schema
+            .as_ref()
+            .expect("every channel has a schema");
+        r.channels.insert(
+            m.channel.topic.clone(),
+            (
+                s.name.clone(),
+                s.encoding.clone(),
+                m.channel.message_encoding.clone(),
+            ),
+        );
+        r.messages
+            .entry(m.channel.topic.clone())
+            .or_default()
+            .push((m.log_time, m.data.to_vec()));
+    }
+    let summary = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("a summary section");
+    for a in summary.attachment_indexes {
+        let at = mcap::read::attachment(&bytes, &a).unwrap();
+        r.attachments.push((at.name, at.data.to_vec()));
+    }
+    r
+}
+
+fn csv_rows(dir: &Path) -> Vec<Vec<String>> {
+    std::fs::read_to_string(dir.join("samples.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect()
+}
+
+/// Common checks: the channels and schemas, one message per sample on every per-robot
+/// channel and on the scene, increasing non-zero time stamps; returns the read file.
+fn check_layout(dir: &Path, n: usize, samples: usize) -> Read {
+    let r = read(&dir.join("run.mcap"));
+    for i in 1..=n {
+        for (what, schema, enc) in [
+            ("pose", "foxglove.PoseInFrame", "protobuf"),
+            ("desired", "foxglove.PoseInFrame", "protobuf"),
+            ("state", "fm.RobotState", "jsonschema"),
+        ] {
+            let topic = format!("/robot{i}/{what}");
+            let (s, e, _) = &r.channels[&topic];
+            assert_eq!((s.as_str(), e.as_str()), (schema, enc), "{topic}");
+            let msgs = &r.messages[&topic];
+            assert_eq!(msgs.len(), samples, "{topic}: one message per sample");
+            assert!(msgs[0].0 > 0, "{topic}: a zero time stamp");
+            assert!(
+                msgs.windows(2).all(|w| w[1].0 > w[0].0),
+                "{topic}: increasing times"
+            );
+        }
+    }
+    assert_eq!(r.channels["/scene"].0, "foxglove.SceneUpdate");
+    assert_eq!(r.messages["/scene"].len(), samples);
+    assert_eq!(r.channels["/events"].0, "foxglove.Log");
+    assert_eq!(r.attachments[0].0, "experiment.toml");
+    r
+}
+
+fn states(r: &Read, i: usize) -> Vec<Value> {
+    r.messages[&format!("/robot{i}/state")]
+        .iter()
+        .map(|(_, d)| serde_json::from_slice(d).unwrap())
+        .collect()
+}
+
+fn logs(r: &Read) -> Vec<Log> {
+    r.messages
+        .get("/events")
+        .map(|v| {
+            v.iter()
+                .map(|(_, d)| Log::decode(d.as_slice()).unwrap())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+#[test]
+fn a_simulation_opens_in_foxglove_with_what_samples_csv_holds() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let o = supervisor(
+        &["simulate", "-e", "set3", "--duration", "30", "--out", "o"],
+        p,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&p.join("o"));
+    let samples = s["samples"].as_u64().unwrap() as usize;
+    let r = check_layout(&p.join("o"), 4, samples);
+    // the plot channel carries samples.csv's numbers (error norm from ex, ey; the wheels)
+    let rows = csv_rows(&p.join("o"));
+    for i in 1..=4 {
+        for (k, st) in states(&r, i).iter().enumerate() {
+            let row = &rows[k * 4 + i - 1];
+            let f = |c: usize| row[c].parse::<f64>().unwrap();
+            let norm = (f(10).powi(2) + f(11).powi(2)).sqrt();
+            assert!((st["error_norm"].as_f64().unwrap() - norm).abs() < 1e-12);
+            // (serde_json's reader is not exact to the last bit: 1e-12)
+            assert!((st["wl"].as_f64().unwrap() - f(17)).abs() < 1e-12);
+            assert_eq!(st["live"], true);
+        }
+    }
+    // set3 switches topology at 20.94 s: one Log, at that time
+    let l = logs(&r);
+    assert_eq!(l.len(), 1, "{l:?}");
+    assert!(l[0].message.starts_with("topology-switch"));
+    let (t0, t_log) = (r.messages["/scene"][0].0, r.messages["/events"][0].0);
+    assert!(((t_log - t0) as f64 / 1e9 - 20.94).abs() < 1e-6);
+    // the attachment is the experiment as run (what --print-config prints)
+    let cfg = supervisor(
+        &[
+            "simulate",
+            "-e",
+            "set3",
+            "--duration",
+            "30",
+            "--print-config",
+        ],
+        p,
+    );
+    assert_eq!(r.attachments[0].1, cfg.stdout);
+}
+
+#[test]
+fn a_killed_agent_shows_in_the_recording_at_its_agent_lost_sample() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let d = domain("mcap-kill");
+    run_ok(
+        &run_args("set1", &d, "o", &["--duration", "4", "--kill", "2@1.5"]),
+        p,
+    );
+    let s = summary(&p.join("o"));
+    let samples = s["samples_recorded"].as_u64().unwrap() as usize;
+    let r = check_layout(&p.join("o"), 4, samples);
+    let lost = events(&s, "agent-lost");
+    assert_eq!(lost.len(), 1);
+    let k_lost = (lost[0]["t"].as_f64().unwrap() * 30.0).round() as usize;
+    let live: Vec<bool> = states(&r, 2).iter().map(|v| v["live"] == true).collect();
+    assert!(live[..k_lost].iter().all(|&l| l), "live before the loss");
+    assert!(
+        live[k_lost..].iter().all(|&l| !l),
+        "not live from the agent-lost sample on"
+    );
+    assert!(states(&r, 1).iter().all(|v| v["live"] == true));
+    // the events are summary.json's, each at its time
+    let l = logs(&r);
+    let all = s["events"].as_array().unwrap();
+    assert_eq!(l.len(), all.len());
+    for (log, e) in l.iter().zip(all) {
+        assert!(
+            log.message.starts_with(e["kind"].as_str().unwrap()),
+            "{log:?} {e}"
+        );
+        let t = log.timestamp.unwrap();
+        let t0 = r.messages["/scene"][0].0;
+        let at = (t.sec() as u64 * 1_000_000_000 + t.nsec() as u64 - t0) as f64 / 1e9;
+        assert!((at - e["t"].as_f64().unwrap()).abs() < 1e-6);
+    }
+    assert!(cleanup(&d));
+}
