@@ -140,6 +140,9 @@ impl Statuses {
     }
 }
 
+/// A sample being assembled: each robot's record once in, with whether its agent answered.
+type Slot = Vec<Option<(RobotSample<f64>, bool)>>;
+
 /// (`exp`: the run's experiment, its own copy: the plan changes under the recording)
 pub struct Recorder {
     exp: Experiment,
@@ -152,7 +155,7 @@ pub struct Recorder {
     pub samples: Vec<RobotSample<f64>>,
     /// samples not yet complete (or not yet next), by sample number, with whether each
     /// robot's agent answered
-    pending: BTreeMap<u64, Vec<Option<(RobotSample<f64>, bool)>>>,
+    pending: BTreeMap<u64, Slot>,
     /// per complete sample and robot (sample-major): its agent answered
     pub live: Vec<bool>,
     pub saturated: Vec<f64>,
