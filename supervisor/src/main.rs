@@ -22,11 +22,11 @@ mod bench_sim;
 mod ctl;
 mod files;
 mod load;
-mod mcap_out;
 mod output;
 mod plot;
 mod run;
 mod sweep;
+mod view;
 
 use clap::{Parser, Subcommand};
 use formation::experiment::{self, PRESETS};
@@ -160,14 +160,9 @@ fn simulate_command(
     let m = metrics::compute(&e, &rec);
     let summary = output::write_run(&dir, &e, &rec, &m, None, false)
         .map_err(|err| format!("{}: cannot write outputs: {err}", dir.display()))?;
-    let toml = experiment::to_toml(&file);
-    let x = mcap_out::Extras {
-        live: None,
-        events: &[],
-        toml: &toml,
-    };
     let at = mcap.unwrap_or_else(|| dir.join("run.mcap"));
-    mcap_out::write(&at, &e, &rec, &x).map_err(|err| format!("{}: {err}", at.display()))?;
+    view::write(&at, &e, &rec, &experiment::to_toml(&file))
+        .map_err(|err| format!("{}: {err}", at.display()))?;
     if json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
         return Ok(());

@@ -196,3 +196,81 @@ fn a_killed_agent_shows_in_the_recording_at_its_agent_lost_sample() {
     }
     assert!(cleanup(&d));
 }
+
+/// The live view (`run --live`): a WebSocket client (tungstenite, speaking the Foxglove
+/// protocol: advertise, subscribe, binary message data) receives robot 1's poses while the
+/// run goes on. Truth: every pose received is one samples.csv recorded for robot 1.
+#[test]
+fn the_live_view_serves_the_poses_of_a_running_system() {
+    use std::io::BufRead;
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let d = domain("live");
+    let args = run_args(
+        "set1",
+        &d,
+        "o",
+        &["--realtime", "--duration", "6", "--live", "127.0.0.1:0"],
+    );
+    let mut sup = spawn_supervisor(&args, p);
+    let mut err = std::io::BufReader::new(sup.stderr.take().unwrap());
+    let mut line = String::new();
+    let url = loop {
+        line.clear();
+        assert!(
+            err.read_line(&mut line).unwrap() > 0,
+            "the supervisor ended without a live view"
+        );
+        if let Some(u) = line.trim().strip_prefix("live view: ") {
+            break u.split_whitespace().next().unwrap().to_string();
+        }
+    };
+    let drain = std::thread::spawn(move || std::io::copy(&mut err, &mut std::io::sink()));
+    let mut req =
+        tungstenite::client::IntoClientRequest::into_client_request(url.as_str()).unwrap();
+    req.headers_mut()
+        .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+    let (mut ws, _) = tungstenite::connect(req).expect("the live view accepts a client");
+    let mut poses = Vec::new();
+    let mut subscribed = false;
+    while poses.len() < 60 {
+        match ws.read().expect("the live view goes on") {
+            tungstenite::Message::Text(t) if !subscribed => {
+                let v: Value = serde_json::from_str(t.as_str()).unwrap();
+                let ch = v["channels"].as_array().into_iter().flatten();
+                if let Some(c) = ch.clone().find(|c| c["topic"] == "/robot1/pose") {
+                    assert_eq!(c["schemaName"], "foxglove.PoseInFrame");
+                    let sub = serde_json::json!({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": c["id"]}]});
+                    ws.send(tungstenite::Message::Text(sub.to_string().into()))
+                        .unwrap();
+                    subscribed = true;
+                }
+            }
+            tungstenite::Message::Binary(b) if b[0] == 1 => {
+                assert_eq!(
+                    u32::from_le_bytes(b[1..5].try_into().unwrap()),
+                    7,
+                    "our subscription"
+                );
+                let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
+                let m = foxglove::messages::PoseInFrame::decode(&b[13..]).unwrap();
+                let pos = m.pose.unwrap().position.unwrap();
+                poses.push((t, pos.x, pos.y));
+            }
+            _ => {}
+        }
+    }
+    drop(ws);
+    assert!(sup.wait().unwrap().success());
+    let _ = drain.join();
+    assert!(poses.windows(2).all(|w| w[1].0 > w[0].0), "in order");
+    let csv = csv_rows(&p.join("o"));
+    for (_, x, y) in &poses {
+        let recorded = csv.iter().any(|r| {
+            r[1] == "1" && r[2].parse::<f64>().unwrap() == *x && r[3].parse::<f64>().unwrap() == *y
+        });
+        assert!(recorded, "a pose the run did not record: {x} {y}");
+    }
+    assert!(cleanup(&d));
+}

@@ -153,6 +153,7 @@ fn run_system(args: &BenchArgs) -> Result<(formation::experiment::Experiment, Ru
         poses: run::Poses::Plant,
         robots: None,
         mcap: None,
+        live: None,
         camera_lens: false,
         record_frames: None,
         replay: None,

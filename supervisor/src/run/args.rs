@@ -80,6 +80,10 @@ pub struct RunArgs {
     /// The run as MCAP for Foxglove / Lichtblick (default <out>/run.mcap)
     #[arg(long)]
     pub mcap: Option<PathBuf>,
+    /// Serve the run live over the Foxglove WebSocket protocol (open Foxglove or Lichtblick:
+    /// "Open connection", ws://ADDR); ADDR default 127.0.0.1:8765, port 0 any free one
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    pub live: Option<String>,
     /// (vision-synthetic) see the floor through a typical webcam lens, tilted 2e-2/m
     #[arg(long)]
     pub camera_lens: bool,

@@ -76,6 +76,20 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Error> {
         let (n, k, hz) = (p.n, p.exp.samples as u64, p.exp.rate_hz);
         ports.link_log = Some(link_log::LinkLog::create(&p.dir, p.run_id(), n, k, hz)?);
     }
+    let view = crate::view::View::open(
+        &p.exp,
+        Some(&p.mcap),
+        args.live.as_deref(),
+        &p.plan.experiment_toml,
+    )
+    .map_err(|e| InputError(e.to_string()))?;
+    if let Some(port) = view.port() {
+        eprintln!(
+            "live view: ws://{}:{port} (Foxglove or Lichtblick: Open connection)",
+            live_host(args)
+        );
+    }
+    rec.view = Some(view);
     let t_wall = Instant::now();
     let watched = watch(&mut p, &mut ports, &mut children, &mut rec, &bells);
     let wall_s = t_wall.elapsed().as_secs_f64();
@@ -116,6 +130,14 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Error> {
         Some(v) => Err(format!("{v} (wrote what was recorded)").into()),
         None => Ok(report),
     }
+}
+
+/// The host the live view listens on, as a client would reach it.
+fn live_host(args: &RunArgs) -> &str {
+    args.live
+        .as_deref()
+        .and_then(|a| a.rsplit_once(':'))
+        .map_or("127.0.0.1", |(h, _)| h)
 }
 
 /// One system per domain: a second one would read and drive the first one's robots. The
@@ -307,6 +329,9 @@ fn take_control(
                 rec.events.topology_switch(t, topology.name(), None);
                 let mut c = topology_control(&topology, p.n);
                 c.from_seq = from_seq;
+                if let Some(v) = rec.view.as_mut() {
+                    v.switch(from_seq, topology.clone());
+                }
                 switches.push((from_seq, topology));
                 match p.plan.with_switch(&c) {
                     Ok(m) => {

@@ -19,6 +19,8 @@ pub struct Prepared {
     pub poses: PoseSource,
     /// the output folder
     pub dir: PathBuf,
+    /// run.mcap's path (`--mcap`, default in the output folder)
+    pub mcap: PathBuf,
     pub plan: PlanWire,
     pub plan_msg: PlanV1,
 }
@@ -102,6 +104,7 @@ pub fn prepare(args: &RunArgs) -> Result<Prepared, Box<dyn std::error::Error>> {
         domain,
         lockstep,
         poses,
+        mcap: args.mcap.clone().unwrap_or_else(|| dir.join("run.mcap")),
         dir,
         plan,
         plan_msg,

@@ -156,8 +156,8 @@ pub struct Recorder {
     /// samples not yet complete (or not yet next), by sample number, with whether each
     /// robot's agent answered
     pending: BTreeMap<u64, Slot>,
-    /// per complete sample and robot (sample-major): its agent answered
-    pub live: Vec<bool>,
+    /// the run for Foxglove: run.mcap, the live view (each sample as it is written)
+    pub view: Option<crate::view::View>,
     pub saturated: Vec<f64>,
     pub any_saturated: f64,
     pub events: Events,
@@ -204,7 +204,7 @@ impl Recorder {
             row: String::new(),
             samples: Vec::with_capacity(n * exp.samples),
             pending: BTreeMap::new(),
-            live: Vec::with_capacity(n * exp.samples),
+            view: None,
             saturated: vec![0.0; n],
             any_saturated: 0.0,
             events: Events::new(n),
@@ -295,7 +295,9 @@ impl Recorder {
             let slot = self.pending.remove(&seq).expect("present");
             let k = seq as usize;
             let (rs, live): (Vec<RobotSample<f64>>, Vec<bool>) = slot.into_iter().flatten().unzip();
-            self.live.extend(live);
+            if let Some(v) = &self.view {
+                v.sample(&self.exp, k, &rs, &|i| live[i]);
+            }
             let mut any = false;
             if self.exp.plant == PlantKind::Ddr {
                 for (i, r) in rs.iter().enumerate() {

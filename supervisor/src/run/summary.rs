@@ -147,19 +147,20 @@ pub fn write(
         saturated_samples: std::mem::take(&mut rec.saturated),
         any_saturated_samples: rec.any_saturated,
     };
-    let live = std::mem::take(&mut rec.live);
+    let view = rec.view.take();
     let extra = extra(p, rec, k_done, wall_s, args.quiet);
     let m = metrics::compute(&exp_out, &record);
     let summary = output::write_run(&p.dir, &exp_out, &record, &m, Some(extra), true)
         .map_err(|err| format!("{}: cannot write outputs: {err}", p.dir.display()))?;
-    let x = crate::mcap_out::Extras {
-        live: Some(&live),
-        events: summary["events"].as_array().map_or(&[], |v| v.as_slice()),
-        toml: &p.plan.experiment_toml,
-    };
-    let at = args.mcap.clone().unwrap_or_else(|| p.dir.join("run.mcap"));
-    crate::mcap_out::write(&at, &exp_out, &record, &x)
-        .map_err(|e| format!("{}: {e}", at.display()))?;
+    if let Some(v) = view {
+        let none: &[Value] = &[];
+        v.events(
+            &exp_out,
+            summary["events"].as_array().map_or(none, |e| e.as_slice()),
+        );
+        v.close()
+            .map_err(|e| format!("{}: {e}", p.mcap.display()))?;
+    }
     if args.json && !args.quiet {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     }

@@ -1,5 +1,7 @@
-//! A run as an MCAP file (`run.mcap`) in Foxglove's well-known schemas, so that Foxglove or
-//! Lichtblick opens it without configuration. Channels:
+//! A run for Foxglove: recorded as an MCAP file (`run.mcap`) and, with `supervisor run
+//! --live`, served over the Foxglove WebSocket protocol while it goes on, in Foxglove's
+//! well-known schemas, so that Foxglove or Lichtblick shows it without configuration.
+//! Channels:
 //!
 //! - `/robot<i>/pose`, `/robot<i>/desired`: `foxglove.PoseInFrame` in frame `floor` (the
 //!   robot's pose as recorded, its slot of the formation with the reference's heading);
@@ -26,7 +28,7 @@ use foxglove::messages::{
 };
 use foxglove::{Channel, Context, Encode, McapAttachment, Schema};
 use serde_json::Value;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 type Error = Box<dyn std::error::Error>;
@@ -70,16 +72,6 @@ impl Encode for RobotState {
     }
 }
 
-/// What the recording adds to the experiment and its samples.
-pub struct Extras<'a> {
-    /// per sample and robot (sample-major): its agent answered (None: every agent, always)
-    pub live: Option<&'a [bool]>,
-    /// the run's events (summary.json's `events`)
-    pub events: &'a [Value],
-    /// the experiment file as run
-    pub toml: &'a str,
-}
-
 struct Channels {
     pose: Vec<Channel<PoseInFrame>>,
     desired: Vec<Channel<PoseInFrame>>,
@@ -111,24 +103,126 @@ impl Channels {
     }
 }
 
-/// Writes `path` from a whole recording, whole or not at all (a temporary name, renamed).
-pub fn write(path: &Path, exp: &Experiment, rec: &Record, x: &Extras<'_>) -> Result<(), Error> {
+type Mcap = foxglove::McapWriterHandle<std::io::BufWriter<std::fs::File>>;
+
+/// Where a run is shown: its MCAP file (written under a temporary name, renamed when
+/// closed), and the live view's server.
+pub struct View {
+    ch: Channels,
+    mcap: Option<(Mcap, PathBuf, PathBuf)>,
+    server: Option<foxglove::WebSocketServerHandle>,
+    epoch: u64,
+    /// `ctl` switches so far (from sample, topology): they replace the schedule
+    switches: Vec<(u64, Topology)>,
+    _ctx: Arc<Context>,
+}
+
+impl View {
+    /// Opens the MCAP file at `mcap` (if any) and the live view at `live` (if any:
+    /// `host:port`); `toml`: the experiment file as run, attached.
+    pub fn open(
+        exp: &Experiment,
+        mcap: Option<&Path>,
+        live: Option<&str>,
+        toml: &str,
+    ) -> Result<View, Error> {
+        let epoch = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)?
+            .as_nanos() as u64;
+        let ctx = Context::new();
+        let mcap = match mcap {
+            Some(path) => Some(open_mcap(&ctx, path, exp, toml, epoch)?),
+            None => None,
+        };
+        let server = match live {
+            Some(addr) => Some(serve(&ctx, addr)?),
+            None => None,
+        };
+        Ok(View {
+            ch: Channels::open(&ctx, exp.n),
+            mcap,
+            server,
+            epoch,
+            switches: vec![],
+            _ctx: ctx,
+        })
+    }
+
+    /// The live view's port (None without one).
+    pub fn port(&self) -> Option<u16> {
+        self.server.as_ref().map(|s| s.port())
+    }
+
+    /// A `ctl` switch to `topology` from sample `from` on.
+    pub fn switch(&mut self, from: u64, topology: Topology) {
+        self.switches.push((from, topology));
+    }
+
+    /// Sample k: robot i's record `rs[i]`, `live(i)`: its agent answered.
+    pub fn sample(
+        &self,
+        exp: &Experiment,
+        k: usize,
+        rs: &[RobotSample<f64>],
+        live: &dyn Fn(usize) -> bool,
+    ) {
+        let scheduled =
+            &exp.schedule.segments[exp.schedule.segment_at_sample(k, exp.rate_hz)].topology;
+        let topology = self
+            .switches
+            .iter()
+            .rev()
+            .find(|(from, _)| *from as usize <= k)
+            .map_or(scheduled, |(_, t)| t);
+        sample(&self.ch, exp, k, rs, live, topology, self.epoch);
+    }
+
+    /// The run's events (summary.json's; none for `simulate`) and the experiment's own.
+    pub fn events(&self, exp: &Experiment, run: &[Value]) {
+        for e in events(exp, run) {
+            let t = e["t"].as_f64().unwrap_or(0.0).max(0.0);
+            let robot = e["robot"]
+                .as_u64()
+                .map_or(String::new(), |r| format!(" robot {r}"));
+            let log = Log {
+                timestamp: Some(stamp(self.epoch, t)),
+                level: 2, // INFO
+                message: format!("{}{robot}", e["kind"].as_str().unwrap_or("event")),
+                name: format!("t = {t:.3} s"),
+                file: String::new(),
+                line: 0,
+            };
+            self.ch
+                .events
+                .log_with_time(&log, self.epoch + (t * 1e9).round() as u64);
+        }
+    }
+
+    /// Closes the file (renamed to its name) and stops the live view.
+    pub fn close(self) -> Result<(), Error> {
+        if let Some(s) = self.server {
+            s.stop().wait_blocking();
+        }
+        if let Some((mcap, tmp, path)) = self.mcap {
+            mcap.close()?;
+            std::fs::File::open(&tmp)?.sync_all()?;
+            std::fs::rename(&tmp, &path)?;
+        }
+        Ok(())
+    }
+}
+
+fn open_mcap(
+    ctx: &Arc<Context>,
+    path: &Path,
+    exp: &Experiment,
+    toml: &str,
+    epoch: u64,
+) -> Result<(Mcap, PathBuf, PathBuf), Error> {
     let name = path.file_name().ok_or("not a file name")?.to_string_lossy();
     let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
     let _ = std::fs::remove_file(&tmp);
-    write_to(&tmp, exp, rec, x)?;
-    std::fs::File::open(&tmp)?.sync_all()?;
-    std::fs::rename(&tmp, path)?;
-    Ok(())
-}
-
-fn write_to(path: &Path, exp: &Experiment, rec: &Record, x: &Extras<'_>) -> Result<(), Error> {
-    let epoch = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)?
-        .as_nanos() as u64;
-    let ctx = Context::new();
-    let mcap = ctx.mcap_writer().create_new_buffered_file(path)?;
-    let ch = Channels::open(&ctx, exp.n);
+    let mcap = ctx.mcap_writer().create_new_buffered_file(&tmp)?;
     let meta = [
         ("experiment", exp.name.clone()),
         ("agents", exp.n.to_string()),
@@ -141,29 +235,33 @@ fn write_to(path: &Path, exp: &Experiment, rec: &Record, x: &Extras<'_>) -> Resu
         create_time: epoch,
         name: "experiment.toml".into(),
         media_type: "application/toml".into(),
-        data: std::borrow::Cow::Borrowed(x.toml.as_bytes()),
+        data: std::borrow::Cow::Owned(toml.as_bytes().to_vec()),
     })?;
+    Ok((mcap, tmp, path.to_path_buf()))
+}
+
+/// The live view's server on `addr` (`host:port`; port 0: any free one).
+fn serve(ctx: &Arc<Context>, addr: &str) -> Result<foxglove::WebSocketServerHandle, Error> {
+    let (host, port) = addr
+        .rsplit_once(':')
+        .and_then(|(h, p)| Some((h.to_string(), p.parse::<u16>().ok()?)))
+        .ok_or_else(|| format!("--live {addr}: not host:port"))?;
+    Ok(foxglove::WebSocketServer::new()
+        .name("formation")
+        .bind(host, port)
+        .context(ctx)
+        .start_blocking()
+        .map_err(|e| format!("--live {addr}: {e}"))?)
+}
+
+/// Writes a whole in-process recording (`simulate`) to `path`.
+pub fn write(path: &Path, exp: &Experiment, rec: &Record, toml: &str) -> Result<(), Error> {
+    let view = View::open(exp, Some(path), None, toml)?;
     for k in 0..rec.len() {
-        let live = |i: usize| x.live.is_none_or(|l| l[k * exp.n + i]);
-        sample(&ch, exp, k, rec.at(k), &live, epoch);
+        view.sample(exp, k, rec.at(k), &|_| true);
     }
-    for e in events(exp, x.events) {
-        let t = e["t"].as_f64().unwrap_or(0.0).max(0.0);
-        let robot = e["robot"]
-            .as_u64()
-            .map_or(String::new(), |r| format!(" robot {r}"));
-        let log = Log {
-            timestamp: Some(stamp(epoch, t)),
-            level: 2, // INFO
-            message: format!("{}{robot}", e["kind"].as_str().unwrap_or("event")),
-            name: format!("t = {t:.3} s"),
-            file: String::new(),
-            line: 0,
-        };
-        ch.events.log_with_time(&log, epoch + (t * 1e9) as u64);
-    }
-    mcap.close()?;
-    Ok(())
+    view.events(exp, &[]);
+    view.close()
 }
 
 /// The run's events, and (for `simulate`, which lists none) the scheduled switches and the
@@ -215,6 +313,7 @@ fn sample(
     k: usize,
     rs: &[RobotSample<f64>],
     live: &dyn Fn(usize) -> bool,
+    topology: &Topology,
     epoch: u64,
 ) {
     let t = sample_time(k, exp.rate_hz);
@@ -244,7 +343,6 @@ fn sample(
         };
         ch.state[i].log_with_time(&state, at);
     }
-    let topology = &exp.schedule.segments[exp.schedule.segment_at_sample(k, exp.rate_hz)].topology;
     ch.scene
         .log_with_time(&scene(exp, t, epoch, rs, &slots, topology, live), at);
 }
