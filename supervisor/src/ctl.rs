@@ -16,9 +16,12 @@ use wire::{
 pub enum CtlCommand {
     /// Each agent's latest status (sample, error norm, neighbours, message counts)
     Status {
-        /// Print the statuses as JSON
+        /// Print the statuses as JSON (one document)
         #[arg(long)]
         json: bool,
+        /// Refresh the table every second until Ctrl-C or the system ends
+        #[arg(long, conflicts_with = "json")]
+        watch: bool,
     },
     /// Switch the topology (two samples on): a named kind (`supervisor ctl topology --help`
     /// lists them), or a TOML file with `kind = "custom"` and `adjacency = [[...], ...]`
@@ -125,7 +128,8 @@ fn missing(domain: &Domain) -> InputError {
 fn talk(domain: &Domain, cmd: &CtlCommand) -> Result<(), Error> {
     let node = domain.node(&format!("ctl-{}", std::process::id()))?;
     match cmd {
-        CtlCommand::Status { json } => status(domain, &node, *json),
+        CtlCommand::Status { json, watch: false } => status(domain, &node, *json),
+        CtlCommand::Status { watch: true, .. } => watch(domain, &node),
         CtlCommand::Topology { topology } => switch(domain, &node, topology),
         CtlCommand::Stop => stop(domain, &node),
     }
@@ -141,8 +145,34 @@ fn status(domain: &Domain, node: &Node<Ipc>, json: bool) -> Result<(), Error> {
         println!("{}", serde_json::to_string_pretty(&status_json(&seen))?);
         return Ok(());
     }
+    print_table(&seen);
+    Ok(())
+}
+
+/// `ctl status --watch`: the table, refreshed every second (the screen cleared), until
+/// Ctrl-C or the system ends.
+fn watch(domain: &Domain, node: &Node<Ipc>) -> Result<(), Error> {
+    let mut shown = false;
+    while !wire::termination_requested() {
+        let seen = statuses(node, Duration::from_millis(1000))?;
+        if seen.is_empty() {
+            if !shown {
+                return Err(Box::new(missing(domain)));
+            }
+            println!("the system in domain {} has ended", domain.0);
+            return Ok(());
+        }
+        print!("\x1b[2J\x1b[H");
+        println!("domain {} (Ctrl-C quits)", domain.0);
+        print_table(&seen);
+        shown = true;
+    }
+    Ok(())
+}
+
+fn print_table(seen: &BTreeMap<(u32, u32), StatusV2>) {
     println!("robot  pid      sample   |e| (mm)  nbrs  poses   commands  missing  malformed");
-    for ((kind, robot), s) in &seen {
+    for ((kind, robot), s) in seen {
         if *kind == status_kind::AGENT {
             println!(
                 "{:<6} {:<8} {:<8} {:<9.3} {:<5} {:<7} {:<9} {:<8} {}{}",
@@ -165,7 +195,6 @@ fn status(domain: &Domain, node: &Node<Ipc>, json: bool) -> Result<(), Error> {
             p.pid, p.seq, p.malformed
         );
     }
-    Ok(())
 }
 
 /// `ctl topology`: asks the pose source for a switch and waits for its confirmation.

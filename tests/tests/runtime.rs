@@ -794,3 +794,35 @@ fn the_children_are_found_beside_or_on_the_path() {
     assert_eq!(v["samples_recorded"], 30);
     assert!(cleanup(&d));
 }
+
+/// `ctl status --watch`: the table again every second while the system runs, until Ctrl-C
+/// (exit 0); with `--json` it is refused (one JSON document is what --json promises).
+#[test]
+fn ctl_status_watch_refreshes_until_interrupted() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("watch");
+    let o = supervisor(&["ctl", "--domain", &d, "status", "--watch", "--json"], dir.path());
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    let sup = spawn_supervisor(
+        &run_args("set1", &d, "o", &["--realtime", "--duration", "6"]),
+        dir.path(),
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    let w = Command::new(bin("supervisor"))
+        .args(["ctl", "--domain", &d, "status", "--watch"])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(3500));
+    // SAFETY: kill(2) on our child.
+    unsafe { libc::kill(w.id() as i32, libc::SIGINT) };
+    let out = w.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    let tables = text.matches("robot  pid").count();
+    assert!(tables >= 2, "refreshed {tables} times:\n{text}");
+    assert!(text.contains(&format!("domain {d}")));
+    assert!(sup.wait_with_output().unwrap().status.success());
+    assert!(cleanup(&d));
+}

@@ -63,6 +63,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Error> {
     let _claim = admit(&p.domain)?;
     let logs = p.dir.join("logs");
     std::fs::create_dir_all(&logs).map_err(|e| InputError(format!("{}: {e}", logs.display())))?;
+    fresh_logs(&logs);
     // Before the plan is out: every process that reads the plan finds the doorbells.
     let bells = Doorbells::create(&p.domain, p.n)?;
     // The node's creation removes the resources of dead nodes of this domain.
@@ -129,6 +130,18 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Error> {
     match w.failed {
         Some(v) => Err(format!("{v} (wrote what was recorded)").into()),
         None => Ok(report),
+    }
+}
+
+/// The logs of an earlier run in the same folder go: each run's logs are its own (a child
+/// restarted within the run appends to its log).
+fn fresh_logs(logs: &std::path::Path) {
+    for e in std::fs::read_dir(logs).into_iter().flatten().flatten() {
+        let name = e.file_name();
+        if name.to_string_lossy().ends_with(".log") {
+            // (a symlink planted there is removed, never followed)
+            let _ = std::fs::remove_file(e.path());
+        }
     }
 }
 
