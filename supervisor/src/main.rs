@@ -24,6 +24,7 @@ mod files;
 mod load;
 mod output;
 mod plot;
+mod replay;
 mod run;
 mod sweep;
 mod view;
@@ -115,6 +116,18 @@ enum Command {
         domain: String,
         #[command(subcommand)]
         command: ctl::CtlCommand,
+    },
+    /// Serve a recording (run.mcap) to the live view again, at its pace times --speed, from
+    /// the moment a viewer subscribes
+    Replay {
+        /// the recording (an MCAP file, e.g. out/set1-run/run.mcap)
+        file: PathBuf,
+        /// where the live view listens (host:port; port 0: any free one)
+        #[arg(long, default_value = "127.0.0.1:8765")]
+        live: String,
+        /// how many times faster than recorded
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
     },
     /// List the built-in presets (the paper's experiment sets)
     Presets {
@@ -324,6 +337,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             run::run(&args)?;
         }
         Command::Ctl { domain, command } => ctl::run(&domain, &command)?,
+        Command::Replay { file, live, speed } => replay::replay(&file, &live, speed)?,
     }
     Ok(())
 }

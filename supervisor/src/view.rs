@@ -241,15 +241,28 @@ fn open_mcap(
 }
 
 /// The live view's server on `addr` (`host:port`; port 0: any free one).
-fn serve(ctx: &Arc<Context>, addr: &str) -> Result<foxglove::WebSocketServerHandle, Error> {
+pub fn serve(ctx: &Arc<Context>, addr: &str) -> Result<foxglove::WebSocketServerHandle, Error> {
+    serve_with(ctx, addr, None)
+}
+
+/// [`serve`], telling `listener` what clients do.
+pub fn serve_with(
+    ctx: &Arc<Context>,
+    addr: &str,
+    listener: Option<Arc<dyn foxglove::websocket::ServerListener>>,
+) -> Result<foxglove::WebSocketServerHandle, Error> {
     let (host, port) = addr
         .rsplit_once(':')
         .and_then(|(h, p)| Some((h.to_string(), p.parse::<u16>().ok()?)))
         .ok_or_else(|| format!("--live {addr}: not host:port"))?;
-    Ok(foxglove::WebSocketServer::new()
+    let mut server = foxglove::WebSocketServer::new()
         .name("formation")
         .bind(host, port)
-        .context(ctx)
+        .context(ctx);
+    if let Some(l) = listener {
+        server = server.listener(l);
+    }
+    Ok(server
         .start_blocking()
         .map_err(|e| format!("--live {addr}: {e}"))?)
 }

@@ -202,7 +202,6 @@ fn a_killed_agent_shows_in_the_recording_at_its_agent_lost_sample() {
 /// run goes on. Truth: every pose received is one samples.csv recorded for robot 1.
 #[test]
 fn the_live_view_serves_the_poses_of_a_running_system() {
-    use std::io::BufRead;
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path();
@@ -214,27 +213,31 @@ fn the_live_view_serves_the_poses_of_a_running_system() {
         &["--realtime", "--duration", "6", "--live", "127.0.0.1:0"],
     );
     let mut sup = spawn_supervisor(&args, p);
-    let mut err = std::io::BufReader::new(sup.stderr.take().unwrap());
-    let mut line = String::new();
-    let url = loop {
-        line.clear();
-        assert!(
-            err.read_line(&mut line).unwrap() > 0,
-            "the supervisor ended without a live view"
-        );
-        if let Some(u) = line.trim().strip_prefix("live view: ") {
-            break u.split_whitespace().next().unwrap().to_string();
-        }
-    };
-    let drain = std::thread::spawn(move || std::io::copy(&mut err, &mut std::io::sink()));
-    let mut req =
-        tungstenite::client::IntoClientRequest::into_client_request(url.as_str()).unwrap();
+    let (url, drain) = live_url(&mut sup);
+    let poses = live_poses(&url, 60);
+    assert!(sup.wait().unwrap().success());
+    let _ = drain.join();
+    assert!(poses.windows(2).all(|w| w[1].0 > w[0].0), "in order");
+    let csv = csv_rows(&p.join("o"));
+    for (_, x, y) in &poses {
+        let recorded = csv.iter().any(|r| {
+            r[1] == "1" && r[2].parse::<f64>().unwrap() == *x && r[3].parse::<f64>().unwrap() == *y
+        });
+        assert!(recorded, "a pose the run did not record: {x} {y}");
+    }
+    assert!(cleanup(&d));
+}
+
+/// The live view at `url` as a viewer sees it: connects (Foxglove protocol), subscribes to
+/// /robot1/pose, and returns the first `count` poses (log time, x, y).
+fn live_poses(url: &str, count: usize) -> Vec<(u64, f64, f64)> {
+    let mut req = tungstenite::client::IntoClientRequest::into_client_request(url).unwrap();
     req.headers_mut()
         .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
     let (mut ws, _) = tungstenite::connect(req).expect("the live view accepts a client");
     let mut poses = Vec::new();
     let mut subscribed = false;
-    while poses.len() < 60 {
+    while poses.len() < count {
         match ws.read().expect("the live view goes on") {
             tungstenite::Message::Text(t) if !subscribed => {
                 let v: Value = serde_json::from_str(t.as_str()).unwrap();
@@ -261,16 +264,81 @@ fn the_live_view_serves_the_poses_of_a_running_system() {
             _ => {}
         }
     }
-    drop(ws);
-    assert!(sup.wait().unwrap().success());
-    let _ = drain.join();
-    assert!(poses.windows(2).all(|w| w[1].0 > w[0].0), "in order");
-    let csv = csv_rows(&p.join("o"));
-    for (_, x, y) in &poses {
-        let recorded = csv.iter().any(|r| {
-            r[1] == "1" && r[2].parse::<f64>().unwrap() == *x && r[3].parse::<f64>().unwrap() == *y
-        });
-        assert!(recorded, "a pose the run did not record: {x} {y}");
+    poses
+}
+
+/// The URL a child says its live view is at (`live view: ws://...` on stderr); the rest of
+/// stderr drained on a thread.
+fn live_url(child: &mut std::process::Child) -> (String, std::thread::JoinHandle<()>) {
+    use std::io::BufRead;
+    let mut err = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    loop {
+        line.clear();
+        assert!(
+            err.read_line(&mut line).unwrap() > 0,
+            "ended without a live view"
+        );
+        if let Some(u) = line.trim().strip_prefix("live view: ") {
+            let url = u.split_whitespace().next().unwrap().to_string();
+            let drain = std::thread::spawn(move || {
+                let _ = std::io::copy(&mut err, &mut std::io::sink());
+            });
+            return (url, drain);
+        }
     }
-    assert!(cleanup(&d));
+}
+
+/// `supervisor replay`: a recording served again; a viewer that subscribes gets every
+/// pose of robot 1, in order. Truth: samples.csv of the same simulation, row for row.
+#[test]
+fn a_recording_replays_to_the_live_view() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let o = supervisor(
+        &["simulate", "-e", "set1", "--duration", "5", "--out", "o"],
+        p,
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let mut rep = std::process::Command::new(bin("supervisor"))
+        .args([
+            "replay",
+            "o/run.mcap",
+            "--live",
+            "127.0.0.1:0",
+            "--speed",
+            "20",
+        ])
+        .current_dir(p)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (url, drain) = live_url(&mut rep);
+    let poses = live_poses(&url, 150);
+    assert!(rep.wait().unwrap().success());
+    let _ = drain.join();
+    let rows: Vec<_> = csv_rows(&p.join("o"))
+        .into_iter()
+        .filter(|r| r[1] == "1")
+        .collect();
+    assert_eq!(rows.len(), 150);
+    for (k, (_, x, y)) in poses.iter().enumerate() {
+        assert_eq!(
+            (
+                rows[k][2].parse::<f64>().unwrap(),
+                rows[k][3].parse::<f64>().unwrap()
+            ),
+            (*x, *y),
+            "sample {k}"
+        );
+    }
+    // not a recording: exit 2, named
+    std::fs::write(p.join("x.mcap"), b"not mcap").unwrap();
+    let o = supervisor(&["replay", "x.mcap", "--live", "127.0.0.1:0"], p);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("x.mcap: not an MCAP file"),
+        "{}",
+        text(&o)
+    );
 }

@@ -802,7 +802,10 @@ fn ctl_status_watch_refreshes_until_interrupted() {
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let d = domain("watch");
-    let o = supervisor(&["ctl", "--domain", &d, "status", "--watch", "--json"], dir.path());
+    let o = supervisor(
+        &["ctl", "--domain", &d, "status", "--watch", "--json"],
+        dir.path(),
+    );
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     let sup = spawn_supervisor(
         &run_args("set1", &d, "o", &["--realtime", "--duration", "6"]),
