@@ -33,11 +33,11 @@ struct Recorded {
     data: Vec<u8>,
 }
 
+/// The replay's channels, by topic.
+type Channels = HashMap<String, Arc<RawChannel>>;
+
 /// Reads `path`'s messages (in log-time order) and declares its channels on `ctx`.
-fn read(
-    path: &Path,
-    ctx: &Arc<Context>,
-) -> Result<(Vec<Recorded>, HashMap<String, Arc<RawChannel>>), InputError> {
+fn read(path: &Path, ctx: &Arc<Context>) -> Result<(Vec<Recorded>, Channels), InputError> {
     let bad = |why: String| InputError(format!("{}: {why}", path.display()));
     let meta = std::fs::metadata(path).map_err(|e| bad(format!("cannot read: {e}")))?;
     if !meta.is_file() || meta.len() > MAX_MCAP_BYTES {
