@@ -28,6 +28,7 @@ mod replay;
 mod run;
 mod sweep;
 mod view;
+mod watch;
 
 use clap::{Parser, Subcommand};
 use formation::experiment::{self, PRESETS};
@@ -128,6 +129,19 @@ enum Command {
         /// how many times faster than recorded
         #[arg(long, default_value_t = 1.0)]
         speed: f64,
+    },
+    /// Attach to a running system as an observer (nothing it runs is disturbed): serve it to
+    /// the live view and/or write an MCAP, until the run ends or Ctrl-C
+    Watch {
+        /// iceoryx2 domain of the system
+        #[arg(long, default_value = "main")]
+        domain: String,
+        /// where the live view listens (host:port; port 0: any free one)
+        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+        live: Option<String>,
+        /// write what was watched to this MCAP file
+        #[arg(long)]
+        mcap: Option<PathBuf>,
     },
     /// List the built-in presets (the paper's experiment sets)
     Presets {
@@ -338,6 +352,9 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         }
         Command::Ctl { domain, command } => ctl::run(&domain, &command)?,
         Command::Replay { file, live, speed } => replay::replay(&file, &live, speed)?,
+        Command::Watch { domain, live, mcap } => {
+            watch::watch(&domain, live.as_deref(), mcap.as_deref())?
+        }
     }
     Ok(())
 }

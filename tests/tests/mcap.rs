@@ -342,3 +342,59 @@ fn a_recording_replays_to_the_live_view() {
         text(&o)
     );
 }
+
+/// `supervisor watch`: an observer attached to a running lockstep system writes what it saw
+/// (every sample from the first whole one to the end) and changes nothing. Truth: the same
+/// lockstep run without an observer (samples.csv equal to the byte), and samples.csv's rows
+/// for the poses watched.
+#[test]
+fn an_observer_attached_to_a_running_system_changes_nothing() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let (d1, d2) = (domain("watch-a"), domain("watch-b"));
+    run_ok(&run_args("set1", &d1, "a", &["--duration", "300"]), p);
+    let sup = spawn_supervisor(&run_args("set1", &d2, "b", &["--duration", "300"]), p);
+    std::thread::sleep(std::time::Duration::from_millis(800));
+    let w = std::process::Command::new(bin("supervisor"))
+        .args(["watch", "--domain", &d2, "--mcap", "w.mcap"])
+        .current_dir(p)
+        .output()
+        .unwrap();
+    assert!(w.status.success(), "{}", text(&w));
+    assert!(sup.wait_with_output().unwrap().status.success());
+    let (a, b) = (p.join("a/samples.csv"), p.join("b/samples.csv"));
+    assert!(
+        std::fs::read(a).unwrap() == std::fs::read(b).unwrap(),
+        "the observer changed the run"
+    );
+    let r = read(&p.join("w.mcap"));
+    let poses: Vec<(f64, f64)> = r.messages["/robot1/pose"]
+        .iter()
+        .map(|(_, d)| {
+            let pos = foxglove::messages::PoseInFrame::decode(d.as_slice())
+                .unwrap()
+                .pose
+                .unwrap()
+                .position
+                .unwrap();
+            (pos.x, pos.y)
+        })
+        .collect();
+    let rows: Vec<(f64, f64)> = csv_rows(&p.join("b"))
+        .into_iter()
+        .filter(|r| r[1] == "1")
+        .map(|r| (r[2].parse().unwrap(), r[3].parse().unwrap()))
+        .collect();
+    assert!(
+        !poses.is_empty() && poses.len() < rows.len(),
+        "joined mid-run: {}",
+        poses.len()
+    );
+    assert_eq!(
+        &rows[rows.len() - poses.len()..],
+        &poses[..],
+        "the samples from the first whole one to the end"
+    );
+    assert!(cleanup(&d1) && cleanup(&d2));
+}

@@ -17,6 +17,7 @@ mod recorder;
 mod summary;
 
 pub use args::{Poses, RestartPolicy, RunArgs};
+pub use recorder::robot_sample;
 
 use crate::load::InputError;
 use children::{Children, Ended};

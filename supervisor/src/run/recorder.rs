@@ -354,7 +354,8 @@ fn link_columns(row: &mut String, l: Option<LinkV1>) {
     }
 }
 
-fn robot_sample(r: &RecordV2) -> RobotSample<f64> {
+/// A record as the recording's sample.
+pub fn robot_sample(r: &RecordV2) -> RobotSample<f64> {
     RobotSample {
         pos: r.pos,
         vel: r.vel,
