@@ -27,6 +27,7 @@ mod plot;
 mod replay;
 mod run;
 mod sweep;
+mod top;
 mod view;
 mod watch;
 
@@ -142,6 +143,19 @@ enum Command {
         /// write what was watched to this MCAP file
         #[arg(long)]
         mcap: Option<PathBuf>,
+    },
+    /// A terminal monitor of a running system (q quits): per agent its liveness, pid, sample,
+    /// |e|, neighbours, CPU per sample; the loop latency; the topology; the last events
+    Top {
+        /// iceoryx2 domain of the system
+        #[arg(long, default_value = "main")]
+        domain: String,
+        /// print each frame as text instead of drawing it
+        #[arg(long)]
+        plain: bool,
+        /// stop after this many seconds
+        #[arg(long, value_name = "SECONDS")]
+        r#for: Option<f64>,
     },
     /// List the built-in presets (the paper's experiment sets)
     Presets {
@@ -352,6 +366,11 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         }
         Command::Ctl { domain, command } => ctl::run(&domain, &command)?,
         Command::Replay { file, live, speed } => replay::replay(&file, &live, speed)?,
+        Command::Top {
+            domain,
+            plain,
+            r#for,
+        } => top::top(&domain, plain, r#for)?,
         Command::Watch { domain, live, mcap } => {
             watch::watch(&domain, live.as_deref(), mcap.as_deref())?
         }

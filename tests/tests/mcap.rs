@@ -1,4 +1,4 @@
-//! run.mcap read back with the `mcap` crate (an independent reader of the format): every
+//! Watching a run. run.mcap read back with the `mcap` crate (an independent reader of the format): every
 //! channel with its schema, a message per sample and robot, time stamps increasing, the
 //! content equal to samples.csv's and summary.json's (the truth: the same run's other
 //! outputs), and a killed agent's liveness dropping at its agent-lost event.
@@ -395,6 +395,41 @@ fn an_observer_attached_to_a_running_system_changes_nothing() {
         &rows[rows.len() - poses.len()..],
         &poses[..],
         "the samples from the first whole one to the end"
+    );
+    assert!(cleanup(&d1) && cleanup(&d2));
+}
+
+/// `supervisor top --plain`, attached to a running lockstep system for a second: it shows
+/// every agent live, and changes nothing. Truth: the same run without it (samples.csv
+/// equal to the byte).
+#[test]
+fn top_attached_to_a_running_system_shows_it_and_changes_nothing() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let (d1, d2) = (domain("top-a"), domain("top-b"));
+    run_ok(&run_args("set1", &d1, "a", &["--duration", "300"]), p);
+    let sup = spawn_supervisor(&run_args("set1", &d2, "b", &["--duration", "300"]), p);
+    std::thread::sleep(std::time::Duration::from_millis(800));
+    let t = supervisor(&["top", "--domain", &d2, "--plain", "--for", "1"], p);
+    assert!(t.status.success(), "{}", text(&t));
+    let out = String::from_utf8_lossy(&t.stdout);
+    let last = out.rsplit("formation top:").next().unwrap();
+    for i in 1..=4 {
+        assert!(
+            last.contains(&format!("\n{i:<6} live")),
+            "robot {i} not live in:\n{last}"
+        );
+    }
+    assert!(
+        last.contains("topology full"),
+        "set1 runs the full graph: {last}"
+    );
+    assert!(sup.wait_with_output().unwrap().status.success());
+    let (a, b) = (p.join("a/samples.csv"), p.join("b/samples.csv"));
+    assert!(
+        std::fs::read(a).unwrap() == std::fs::read(b).unwrap(),
+        "top changed the run"
     );
     assert!(cleanup(&d1) && cleanup(&d2));
 }

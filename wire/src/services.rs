@@ -120,7 +120,8 @@ impl<'a> Services<'a> {
     /// Records are never dropped in lockstep (the plant's publisher blocks on a full buffer).
     pub fn record(&self) -> Result<PubSubFactory<Ipc, RecordV2, ()>, Error> {
         let n = self.limits.n;
-        self.pubsub("fm/record", 2, 2, 256 * n, 0, false)
+        // subscribers: the supervisor, and observers (`supervisor watch`, `top`)
+        self.pubsub("fm/record", 2, 4, 256 * n, 0, false)
     }
     /// `robot-link`'s record of what it sent (one publisher; the supervisor reads it).
     pub fn link(&self) -> Result<PubSubFactory<Ipc, LinkV1, ()>, Error> {
@@ -129,7 +130,8 @@ impl<'a> Services<'a> {
     }
     pub fn status(&self) -> Result<PubSubFactory<Ipc, StatusV2, ()>, Error> {
         let n = self.limits.n;
-        self.pubsub("fm/status", 2 * n + 4, 4, 8 * n + 8, 0, true)
+        // subscribers: the plant, the link, the supervisor, `ctl`, `top`, tests
+        self.pubsub("fm/status", 2 * n + 4, 8, 8 * n + 8, 0, true)
     }
     /// A publisher on every robot's pose service (robot i at index i - 1).
     pub fn pose_publishers(
