@@ -32,6 +32,9 @@ pub struct BenchArgs {
     /// Agents' warm-up before each frame, microseconds (default: as `run`'s)
     #[arg(long)]
     pub warm_up_us: Option<u64>,
+    /// Also run it again with `supervisor top` attached, and compare
+    #[arg(long)]
+    pub monitor: bool,
     /// Print JSON
     #[arg(long)]
     pub json: bool,
@@ -62,7 +65,11 @@ type Error = Box<dyn std::error::Error>;
 
 pub fn run(args: &BenchArgs) -> Result<(), Error> {
     check(args)?;
-    let (exp, rep) = run_system(args)?;
+    let (exp, rep) = run_system(args, false)?;
+    let monitored = match args.monitor {
+        true => Some(run_system(args, true)?.1),
+        false => None,
+    };
     // The first samples include the processes' first touches of their pages: drop 1 s.
     let warm = (args.rate as usize).min(rep.loop_ns.len() / 4);
     let udp_ns = udp::pattern(&exp, args.samples, args.rate)?;
@@ -83,6 +90,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             })
             .collect(),
         wakes: wake::compare()?,
+        monitored: monitored.map(|r| figures(&r.loop_ns[warm.min(r.loop_ns.len() / 4)..])),
         rep,
     };
     print_text(args, &m);
@@ -114,8 +122,11 @@ fn check(args: &BenchArgs) -> Result<(), InputError> {
 
 /// Runs the system of `args` (set1 with its agents, topology and rate) in real time, in a
 /// domain and folder of its own, removed afterwards; returns the experiment and the run's
-/// figures.
-fn run_system(args: &BenchArgs) -> Result<(formation::experiment::Experiment, RunReport), Error> {
+/// figures. `monitor`: with `supervisor top --plain` attached for the whole run.
+fn run_system(
+    args: &BenchArgs,
+    monitor: bool,
+) -> Result<(formation::experiment::Experiment, RunReport), Error> {
     let duration = args.samples as f64 / args.rate;
     let out = std::env::temp_dir().join(format!("fm-bench-{}", std::process::id()));
     let exp_args = ExperimentArgs {
@@ -164,15 +175,37 @@ fn run_system(args: &BenchArgs) -> Result<(formation::experiment::Experiment, Ru
         quiet: true,
         json: false,
     };
+    let top = monitor.then(|| attach_top(&ra.domain, duration));
     let rep = run::run(&ra);
+    if let Some(t) = top {
+        let _ = t.join();
+    }
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_file(&toml_path);
     Ok((file.validate()?, rep?))
 }
 
+/// `supervisor top --plain` attached to `domain` (once its plan is out) for the run's
+/// `duration`, its frames thrown away.
+fn attach_top(domain: &str, duration: f64) -> std::thread::JoinHandle<()> {
+    let (domain, me) = (domain.to_string(), std::env::current_exe());
+    std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(500));
+        let Ok(me) = me else { return };
+        let secs = format!("{}", duration + 1.0);
+        let _ = std::process::Command::new(me)
+            .args(["top", "--domain", &domain, "--plain", "--for", &secs])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .status();
+    })
+}
+
 /// What the bench measured.
 struct Measured {
     rep: RunReport,
+    /// the same run with `top` attached (`--monitor`)
+    monitored: Option<Figures>,
     ours: Figures,
     udp: Figures,
     /// the timeline of a sample (wall time after the poses are out), over the measured ones
@@ -214,6 +247,7 @@ impl Measured {
         let (ours, udp, tl, phases) = (&self.ours, &self.udp, &self.timeline, self.phases());
         let q = |f: &Figures| json!({"p50": f.p50, "p99": f.p99});
         json!({
+            "with_top_attached_us": self.monitored.as_ref().map(q),
             "agent_phase_cpu_us": {"pose": phases[0], "state": phases[1], "neighbours": phases[2], "command": phases[3]},
             "agent_wakes_per_sample": self.wakes(),
             "wake_hop_us": self.hop.0,
@@ -269,6 +303,9 @@ fn print_text(args: &BenchArgs, m: &Measured) {
         udp.p50 / ours.p50,
         udp.p99 / ours.p99
     );
+    if let Some(t) = &m.monitored {
+        say!(args.json, "  with `top` attached (a second run): p50 {:.1} us, p99 {:.1} us ({:.2}x, {:.2}x of the run without)", t.p50, t.p99, t.p50 / ours.p50, t.p99 / ours.p99);
+    }
     say!(args.json,
         "  deadline misses: {} samples with a late agent, {} agent-samples with a missing neighbour",
         rep.late_samples, rep.missing_neighbour_samples
