@@ -46,10 +46,13 @@ struct Args {
     /// How long to wait for the plan, seconds
     #[arg(long, default_value_t = 60.0)]
     plan_timeout: f64,
+    #[command(flatten)]
+    log: wire::LogArgs,
 }
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
+    args.log.init();
     if args.id == 0 {
         eprintln!("agent: --id 0: robots are numbered from 1");
         return std::process::ExitCode::from(2);
@@ -89,7 +92,9 @@ fn main() -> std::process::ExitCode {
         );
         return std::process::ExitCode::from(2);
     }
+    tracing::info!(robot = args.id, pid = std::process::id(), domain = %domain.0, "agent started");
     let result = run(&args, &domain);
+    tracing::info!(robot = args.id, ok = result.is_ok(), "agent exiting");
     drop(claimed);
     // The last process of a domain to leave removes its files from /dev/shm.
     remove_domain_leftovers(&domain);
@@ -118,6 +123,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Error> {
     if me < 1 || me > n {
         return Err(format!("--id {me}: this system has robots 1..={n}").into());
     }
+    tracing::info!(robot = me, run = %format!("{run:x}"), n, experiment = %exp.name, "plan received");
     let svc = Services::new(&node, n);
     let plan = Plan::new(&exp);
     let mut a = Agent {

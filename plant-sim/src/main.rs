@@ -40,10 +40,13 @@ struct Args {
     /// How long to wait for the plan, seconds
     #[arg(long, default_value_t = 30.0)]
     plan_timeout: f64,
+    #[command(flatten)]
+    log: wire::LogArgs,
 }
 
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
+    args.log.init();
     if args.die_with_parent {
         die_with_parent();
     }
@@ -60,7 +63,9 @@ fn main() -> std::process::ExitCode {
             return std::process::ExitCode::from(2);
         }
     };
+    tracing::info!(pid = std::process::id(), domain = %args.domain, "plant-sim started");
     let result = run(&args);
+    tracing::info!(ok = result.is_ok(), "plant-sim exiting");
     drop(claimed);
     // The last process of a domain to leave removes its files from /dev/shm.
     if let Ok(d) = Domain::parse(&args.domain) {
@@ -83,6 +88,7 @@ fn run(args: &Args) -> Result<(), Error> {
     };
     let exp = pw.experiment()?;
     let plan = Plan::new(&exp);
+    tracing::info!(run = %format!("{:x}", pw.run), n = plan.n, experiment = %exp.name, robots = pw.robots.is_some(), "plan received");
     let svc = Services::new(&node, plan.n);
     if pw.poses == PoseSource::Camera {
         return Err("with a live camera the robots are real: robot-link is their side".into());
@@ -96,6 +102,8 @@ fn run(args: &Args) -> Result<(), Error> {
     if !side.startup(&node, &mut robots) {
         return Ok(());
     }
+    let waited: Vec<usize> = (1..=plan.n).filter(|&i| !robots[i - 1].live).collect();
+    tracing::info!(silent = ?waited, "every agent said hello (or was given up on): samples start");
     let clock = Clock {
         start: Instant::now(),
         period: Duration::from_secs_f64(plan.dt),

@@ -60,7 +60,7 @@ impl Links {
         let now = Instant::now();
         if !self.idled && now.duration_since(self.last_send) > BLIND {
             self.idled = true;
-            eprintln!("robot-link: no frame for {BLIND:?}: every robot told to stop");
+            tracing::warn!(blind = ?BLIND, "no frame: every robot told to stop");
             self.stop_all();
         }
         for (i, r) in self.links.iter_mut().enumerate() {
@@ -69,11 +69,11 @@ impl Links {
                 Change::Lost => {
                     r.lost = true;
                     let why = r.link.why.as_deref().unwrap_or("no answer");
-                    eprintln!("robot-link: robot {} lost ({why}): told to stop", i + 1);
+                    tracing::warn!(robot = i + 1, why, "robot lost: told to stop");
                 }
                 Change::Back => {
                     if r.lost {
-                        eprintln!("robot-link: robot {} answers again", i + 1);
+                        tracing::info!(robot = i + 1, "robot answers again");
                     }
                     r.lost = false;
                 }

@@ -28,6 +28,8 @@ use wire::{
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
+    #[command(flatten)]
+    log: wire::LogArgs,
 }
 
 #[derive(Subcommand)]
@@ -78,7 +80,9 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
-    match Cli::parse().cmd {
+    let cli = Cli::parse();
+    cli.log.init();
+    match cli.cmd {
         Cmd::Run {
             domain,
             die_with_parent: d,
@@ -231,6 +235,7 @@ fn serve(domain: &Domain, plan_timeout: f64) -> Result<(), Error> {
         .map_err(|e| Refused(format!("{e}: one robots' side per domain")))?;
     let exp = pw.experiment()?;
     let plan = Plan::new(&exp);
+    tracing::info!(run = %format!("{:x}", pw.run), n = plan.n, camera, "robot-link: plan received");
     let file = match &pw.robots {
         Some(text) => Some(
             RobotsFile::parse(text, Some(plan.n))

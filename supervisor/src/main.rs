@@ -53,6 +53,8 @@ use std::sync::Arc;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    #[command(flatten)]
+    log: wire::LogArgs,
 }
 
 #[derive(Subcommand)]
@@ -380,6 +382,8 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // its console is the user's: warnings unless asked (-v); the children log to files
+    cli.log.init_at("warn");
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -829,3 +829,43 @@ fn ctl_status_watch_refreshes_until_interrupted() {
     assert!(sup.wait_with_output().unwrap().status.success());
     assert!(cleanup(&d));
 }
+
+/// Every process logs its life through `tracing` (level, process, what): started, plan
+/// received, exiting; and each run's logs are its own (a second run into the same folder
+/// does not append). `RUST_LOG` reaches the children. Truth: the log files.
+#[test]
+fn each_run_logs_its_lifecycle_in_fresh_files() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("logs");
+    for _ in 0..2 {
+        run_ok(&run_args("set1", &d, "o", &["--duration", "1"]), dir.path());
+    }
+    let log = |name: &str| {
+        std::fs::read_to_string(dir.path().join(format!("o/logs/{name}.log"))).unwrap()
+    };
+    let agent = log("agent-1");
+    assert_eq!(
+        agent.matches("agent started").count(),
+        1,
+        "fresh per run:\n{agent}"
+    );
+    for line in [
+        "INFO agent: agent started robot=1",
+        "plan received robot=1",
+        "agent exiting robot=1 ok=true",
+    ] {
+        assert!(agent.contains(line), "`{line}` not in:\n{agent}");
+    }
+    assert!(log("plant-sim").contains("every agent said hello"));
+    // RUST_LOG=warn: the children's info lines are gone
+    let o = Command::new(bin("supervisor"))
+        .args(run_args("set1", &d, "o", &["--duration", "1"]))
+        .current_dir(dir.path())
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    assert!(!log("agent-1").contains("INFO"), "{}", log("agent-1"));
+    assert!(cleanup(&d));
+}

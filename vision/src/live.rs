@@ -236,6 +236,7 @@ fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Err
     };
     let exp = pw.experiment()?;
     let (n, run) = (exp.n, pw.run);
+    tracing::info!(run = %format!("{run:x}"), n, experiment = %exp.name, "vision: plan received");
     let in_step = !matches!(source, Source::Live(..));
     if in_step && pw.poses != PoseSource::Vision {
         return Err("the plan does not take the poses from a camera following the plant (run the supervisor with --poses vision-synthetic or vision-replay)".into());

@@ -21,6 +21,8 @@ use vision::{
 struct Cli {
     #[command(subcommand)]
     command: Cmd,
+    #[command(flatten)]
+    log: wire::LogArgs,
 }
 
 #[derive(Subcommand)]
@@ -203,7 +205,9 @@ macro_rules! say {
 }
 
 fn main() -> std::process::ExitCode {
-    match run(Cli::parse()) {
+    let cli = Cli::parse();
+    cli.log.init();
+    match run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("vision: {e}");

@@ -36,6 +36,7 @@ mod control;
 mod domain;
 mod doorbell;
 pub mod gate;
+mod log;
 mod msg;
 mod os;
 mod plan;
@@ -47,6 +48,7 @@ pub use claim::{claim, role, Claim, Taken};
 pub use control::{Control, ControlReader};
 pub use domain::{alive_nodes, remove_domain_leftovers, Domain};
 pub use doorbell::{doorbell_path, Bell, Doorbells, Who};
+pub use log::LogArgs;
 pub use msg::*;
 pub use os::{
     cpu_ns, die_with_parent, now_ns, read_config_file, termination_requested, thread_cpu_ns,

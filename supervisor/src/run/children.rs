@@ -55,6 +55,7 @@ fn spawn(name: &str, args: &[String], logs: &Path) -> Result<Proc, Error> {
         .stderr(log)
         .spawn()
         .map_err(|e| format!("cannot start {}: {e}", exe.display()))?;
+    tracing::info!(child = name, pid = child.id(), "started");
     Ok(Proc {
         name: name.to_string(),
         child,
@@ -236,6 +237,7 @@ impl Children {
             if stopping && st.success() {
                 continue; // it exited on the stop, as asked
             }
+            tracing::warn!(robot = i + 1, status = %st, t, "agent exited");
             events.agent_lost(i, t, &st);
             if self.policy == RestartPolicy::OnFailure && !st.success() {
                 self.restart_agent(i, control, bells)?;
