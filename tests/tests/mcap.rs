@@ -180,6 +180,18 @@ fn a_killed_agent_shows_in_the_recording_at_its_agent_lost_sample() {
         "not live from the agent-lost sample on"
     );
     assert!(states(&r, 1).iter().all(|v| v["live"] == true));
+    // the scene draws robot 2's links red (missing) from then on, grey before: set1's full
+    // graph has 3 links into and 3 out of robot 2, 12 in all
+    let red_links = |k: usize| -> usize {
+        let u =
+            foxglove::messages::SceneUpdate::decode(r.messages["/scene"][k].1.as_slice()).unwrap();
+        let lines = &u.entities[0].lines;
+        assert_eq!(lines.len(), 12);
+        lines.iter().filter(|l| l.color.unwrap().r > 0.8).count()
+    };
+    assert_eq!(red_links(k_lost - 1), 0);
+    assert_eq!(red_links(k_lost), 6, "the links of robot 2 missing");
+    assert_eq!(red_links(samples - 1), 6);
     // the events are summary.json's, each at its time
     let l = logs(&r);
     let all = s["events"].as_array().unwrap();
