@@ -26,6 +26,7 @@ mod output;
 mod plot;
 mod replay;
 mod run;
+mod seeds;
 mod sweep;
 mod top;
 mod view;
@@ -76,6 +77,11 @@ enum Command {
         /// The run as MCAP for Foxglove / Lichtblick (default <out>/run.mcap)
         #[arg(long)]
         mcap: Option<PathBuf>,
+        /// Also run the next K-1 seeds of the camera's noise and report each metric's mean
+        /// and standard deviation over the K (summary.json's `seeds`); the outputs are the
+        /// first seed's
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=10000))]
+        seeds: u32,
     },
     /// Eigenvalues of the closed-loop error matrix E (eq. 11) and of the Laplacian for each
     /// topology segment; stable iff every eigenvalue of E has a negative real part
@@ -187,6 +193,7 @@ fn simulate_command(
     exp: &ExperimentArgs,
     out: Option<PathBuf>,
     mcap: Option<PathBuf>,
+    seeds: usize,
     print_config: bool,
     json: bool,
 ) -> Result<(), Box<dyn std::error::Error>> {
@@ -201,7 +208,13 @@ fn simulate_command(
     load::check_memory(&exp.source(), &e, 1)?;
     let rec = simulate(&e);
     let m = metrics::compute(&e, &rec);
-    let summary = output::write_run(&dir, &e, &rec, &m, None, false)
+    let spread = (seeds > 1).then(|| seeds::summary(&e, &seeds::over_seeds(&e, seeds, m.clone())));
+    let extra = spread.as_ref().map(|v| {
+        let mut x = serde_json::Map::new();
+        x.insert("seeds".into(), v.clone());
+        x
+    });
+    let summary = output::write_run(&dir, &e, &rec, &m, extra, false)
         .map_err(|err| format!("{}: cannot write outputs: {err}", dir.display()))?;
     let at = mcap.unwrap_or_else(|| dir.join("run.mcap"));
     view::write(&at, &e, &rec, &experiment::to_toml(&file))
@@ -211,6 +224,9 @@ fn simulate_command(
         return Ok(());
     }
     output::print_table(&e, &m);
+    if let Some(v) = &spread {
+        seeds::print(v);
+    }
     println!(
         "  wrote {}/{{summary.json, samples.csv, trajectories.png, error.png, run.mcap}}",
         dir.display()
@@ -349,7 +365,8 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             print_config,
             json,
             mcap,
-        } => simulate_command(&exp, out, mcap, print_config, json)?,
+            seeds,
+        } => simulate_command(&exp, out, mcap, seeds as usize, print_config, json)?,
         Command::Stability { exp, json } => stability_command(&exp, json)?,
         Command::Sweep {
             exp,

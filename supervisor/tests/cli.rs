@@ -849,3 +849,54 @@ fn a_bad_robots_file_is_refused_by_file_and_key() {
         assert!(!p.join("o").exists(), "{extra:?}: output written");
     }
 }
+
+/// `simulate --seeds K`: each metric over K seeds. Truth: K separate runs with `--seed s`,
+/// `s+1`, ... (their summary.json values, exactly), and their mean and sample standard
+/// deviation computed here.
+#[test]
+fn seeds_report_the_spread_of_separate_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let json = |args: &[&str]| -> serde_json::Value {
+        let o = supervisor(args, p);
+        assert!(o.status.success(), "{}", stderr(&o));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let base = [
+        "simulate",
+        "-e",
+        "set1",
+        "--duration",
+        "8",
+        "--noise",
+        "paper",
+        "--json",
+    ];
+    let mut with = base.to_vec();
+    with.extend(["--seeds", "3", "--seed", "40", "--out", "k"]);
+    let s = json(&with)["seeds"].clone();
+    assert_eq!(
+        (s["count"].as_u64(), s["first_seed"].as_u64()),
+        (Some(3), Some(40))
+    );
+    let mut singles = vec![];
+    for seed in ["40", "41", "42"] {
+        let mut a = base.to_vec();
+        a.extend(["--seed", seed, "--out", seed]);
+        singles.push(json(&a)["mean_error_norm_m"].as_f64().unwrap());
+    }
+    let got: Vec<f64> = s["mean_error_norm_m"]["values"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert_eq!(got, singles);
+    let mean = singles.iter().sum::<f64>() / 3.0;
+    let std = (singles.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / 2.0).sqrt();
+    assert!((s["mean_error_norm_m"]["mean"].as_f64().unwrap() - mean).abs() < 1e-15);
+    assert!((s["mean_error_norm_m"]["std"].as_f64().unwrap() - std).abs() < 1e-15);
+    assert!(std > 0.0, "different seeds, different noise");
+    let o = supervisor(&["simulate", "-e", "set1", "--seeds", "0"], p);
+    assert_eq!(o.status.code(), Some(2));
+}
