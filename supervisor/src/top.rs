@@ -4,12 +4,9 @@
 //! force; the last events. It only listens (statuses, records, control); `q` quits.
 //! `--plain` prints the same frame as text instead of drawing it (logs, scripts, tests).
 
-use crate::load::InputError;
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
-use wire::{
-    status_kind, wait_for_plan, Control, ControlReader, Domain, OrWire, Services, StatusV2,
-};
+use wire::{status_kind, Control, ControlReader, OrWire, Services, StatusV2};
 
 type Error = Box<dyn std::error::Error>;
 
@@ -156,14 +153,7 @@ impl Listener {
 }
 
 pub fn top(domain: &str, plain: bool, for_s: Option<f64>) -> Result<(), Error> {
-    let d = Domain::parse(domain).map_err(|e| InputError(format!("--domain: {e}")))?;
-    let node = d.node("top")?;
-    let Some(plan) = wait_for_plan(&node, Duration::from_secs(3))? else {
-        return Err(Box::new(InputError(format!(
-            "--domain {domain}: no running system"
-        ))));
-    };
-    let exp = plan.experiment()?;
+    let (node, plan, exp) = crate::watch::attach(domain, "top")?;
     let svc = Services::new(&node, exp.n);
     let status = svc
         .status()?

@@ -6,6 +6,7 @@
 use crate::load::InputError;
 use crate::run::robot_sample;
 use crate::view::View;
+use formation::experiment::Experiment;
 use formation::sim::RobotSample;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -21,24 +22,34 @@ const SKIP_AFTER: u64 = 3;
 /// No record for this long: the run has ended (or stopped), and so does the watch.
 const QUIET_END: Duration = Duration::from_secs(5);
 
-/// A sample being assembled: each robot's record, with whether its agent answered.
-type Slot = Vec<Option<(RobotSample<f64>, bool)>>;
-
-pub fn watch(domain: &str, live: Option<&str>, mcap: Option<&Path>) -> Result<(), Error> {
+/// Joins `domain` as an observer named `name`: its node, the running system's plan and
+/// experiment (an input error when no system runs there).
+pub fn attach(
+    domain: &str,
+    name: &str,
+) -> Result<(iceoryx2::node::Node<wire::Ipc>, wire::PlanWire, Experiment), Error> {
     let d = Domain::parse(domain).map_err(|e| InputError(format!("--domain: {e}")))?;
-    crate::files::check_out_file("--mcap", mcap).map_err(InputError)?;
-    if live.is_none() && mcap.is_none() {
-        return Err(Box::new(InputError(
-            "--live or --mcap: nothing to serve or write".into(),
-        )));
-    }
-    let node = d.node("watch")?;
+    let node = d.node(name)?;
     let Some(plan) = wait_for_plan(&node, PLAN_WAIT)? else {
         return Err(Box::new(InputError(format!(
             "--domain {domain}: no running system (no plan within {PLAN_WAIT:?})"
         ))));
     };
     let exp = plan.experiment()?;
+    Ok((node, plan, exp))
+}
+
+/// A sample being assembled: each robot's record, with whether its agent answered.
+type Slot = Vec<Option<(RobotSample<f64>, bool)>>;
+
+pub fn watch(domain: &str, live: Option<&str>, mcap: Option<&Path>) -> Result<(), Error> {
+    crate::files::check_out_file("--mcap", mcap).map_err(InputError)?;
+    if live.is_none() && mcap.is_none() {
+        return Err(Box::new(InputError(
+            "--live or --mcap: nothing to serve or write".into(),
+        )));
+    }
+    let (node, plan, exp) = attach(domain, "watch")?;
     let svc = Services::new(&node, exp.n);
     let records = svc
         .record()?
