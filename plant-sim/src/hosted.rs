@@ -12,7 +12,7 @@ use robot_link::pty::Pty;
 use robot_link::robot::Robot;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 use wire::Error;
 
@@ -22,9 +22,13 @@ const MOTOR_TAU_S: f64 = 0.02;
 /// what they hold.
 const FRAME_WAIT: Duration = Duration::from_millis(12);
 
+/// The emulated robots, and a signal rung when their lines brought bytes.
+type Lines = (Mutex<Vec<Emulated>>, Condvar);
+
 pub struct Hosted {
-    /// robot i's emulation (robots.toml covers 1..=n)
-    robots: Arc<Mutex<Vec<Emulated>>>,
+    /// robot i's emulation (robots.toml covers 1..=n), and the lines' thread's signal that
+    /// a frame was taken
+    robots: Arc<Lines>,
     /// what each had accepted when the last sample moved it
     seen: Vec<Option<u32>>,
     start: Instant,
@@ -48,7 +52,7 @@ impl Hosted {
             robots.push(Emulated::new(cfg, MOTOR_TAU_S));
         }
         let h = Hosted {
-            robots: Arc::new(Mutex::new(robots)),
+            robots: Arc::new((Mutex::new(robots), Condvar::new())),
             seen: vec![None; plan.n],
             start: Instant::now(),
             stop: Arc::new(AtomicBool::new(false)),
@@ -61,28 +65,24 @@ impl Hosted {
     /// Sample k: waits (briefly) for the link's frame of this sample at every robot, then
     /// sets each robot's wheels to the mean of what its motors do over the sample, as the
     /// model robot's wheel speeds.
-    pub fn drive(
-        &mut self,
-        plan: &Plan,
-        _k: usize,
-        robots: &mut [Robot],
-        give_up: &impl Fn() -> bool,
-    ) {
+    pub fn drive(&mut self, plan: &Plan, robots: &mut [Robot], give_up: &impl Fn() -> bool) {
         let until = Instant::now() + FRAME_WAIT;
+        let (lock, taken) = &*self.robots;
+        let mut emus = lock.lock().expect("emulator lock");
         loop {
-            let fresh = {
-                let emus = self.robots.lock().expect("emulator lock");
-                emus.iter()
-                    .zip(&self.seen)
-                    .all(|(e, s)| e.end.accepted() != *s)
-            };
-            if fresh || Instant::now() >= until || give_up() {
+            let fresh = emus
+                .iter()
+                .zip(&self.seen)
+                .all(|(e, s)| e.end.accepted() != *s);
+            let now = Instant::now();
+            if fresh || now >= until || give_up() {
                 break;
             }
-            std::thread::sleep(Duration::from_micros(200));
+            // woken by the lines' thread (a frame taken), or every 2 ms to ask give_up again
+            let wait = (until - now).min(Duration::from_millis(2));
+            emus = taken.wait_timeout(emus, wait).expect("emulator lock").0;
         }
         let now_ms = self.start.elapsed().as_millis() as u32;
-        let mut emus = self.robots.lock().expect("emulator lock");
         for (i, (e, r)) in emus.iter_mut().zip(robots.iter_mut()).enumerate() {
             self.seen[i] = e.end.accepted();
             let forward = e.advance(plan.dt, now_ms);
@@ -103,19 +103,16 @@ impl Drop for Hosted {
 
 /// The lines' thread: every byte from a link fed to its robot's firmware at once (the
 /// firmware's clock is the plant's), the answers written back.
-fn serve_lines(
-    mut ptys: Vec<Pty>,
-    robots: &Mutex<Vec<Emulated>>,
-    stop: &AtomicBool,
-    start: Instant,
-) {
+fn serve_lines(mut ptys: Vec<Pty>, robots: &Lines, stop: &AtomicBool, start: Instant) {
+    let (lock, taken) = robots;
     while !stop.load(Ordering::Relaxed) {
         let ready = Pty::ready(&ptys.iter().collect::<Vec<_>>(), 2);
         for (i, pty) in ptys.iter_mut().enumerate() {
             if ready[i] {
                 let now_ms = start.elapsed().as_millis() as u32;
-                let mut emus = robots.lock().expect("emulator lock");
+                let mut emus = lock.lock().expect("emulator lock");
                 let _ = answer(pty, &mut emus[i], now_ms, |b| b);
+                taken.notify_all();
             }
         }
     }

@@ -194,7 +194,7 @@ fn sample(
     // 3. with emulated robots, their wheels are what they do with the link's frames
     let hosted_wheels = hosted.is_some();
     if let Some(h) = hosted {
-        h.drive(plan, k, robots, &give_up);
+        h.drive(plan, robots, &give_up);
     }
 
     // 4. the ground truth of this sample, for the recording

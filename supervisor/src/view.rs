@@ -371,8 +371,27 @@ fn scene(
     live: &dyn Fn(usize) -> bool,
 ) -> SceneUpdate {
     let ok = |i: usize| live(i) && rs[i].seen;
-    let arrows = rs
-        .iter()
+    let (c, _, _) = exp.reference.centre(t);
+    SceneUpdate {
+        deletions: vec![],
+        entities: vec![SceneEntity {
+            timestamp: Some(stamp(epoch, t)),
+            frame_id: "floor".into(),
+            id: "formation".into(),
+            lifetime: None,
+            frame_locked: false,
+            metadata: vec![],
+            arrows: robot_arrows(rs, &ok),
+            spheres: dots(slots, (c[0], c[1])),
+            lines: links(topology, rs, &ok),
+            ..Default::default()
+        }],
+    }
+}
+
+/// Each robot as an arrow along its heading: blue, red while `ok(i)` is false.
+fn robot_arrows(rs: &[RobotSample<f64>], ok: &dyn Fn(usize) -> bool) -> Vec<ArrowPrimitive> {
+    rs.iter()
         .enumerate()
         .map(|(i, r)| ArrowPrimitive {
             pose: Some(pose(r.pos[0], r.pos[1], r.th)),
@@ -386,8 +405,12 @@ fn scene(
                 color(0.9, 0.2, 0.1)
             },
         })
-        .collect();
-    let dot = |x: f64, y: f64, size: f64, c: Option<Color>| SpherePrimitive {
+        .collect()
+}
+
+/// The slots as green dots, the formation's centre as a larger grey one.
+fn dots(slots: &[(f64, f64)], centre: (f64, f64)) -> Vec<SpherePrimitive> {
+    let dot = |(x, y): (f64, f64), size: f64, c: Option<Color>| SpherePrimitive {
         pose: Some(pose(x, y, 0.0)),
         size: Some(Vector3 {
             x: size,
@@ -396,20 +419,28 @@ fn scene(
         }),
         color: c,
     };
-    let mut spheres: Vec<SpherePrimitive> = slots
+    let mut v: Vec<SpherePrimitive> = slots
         .iter()
-        .map(|&(x, y)| dot(x, y, 0.04, color(0.2, 0.7, 0.3)))
+        .map(|&s| dot(s, 0.04, color(0.2, 0.7, 0.3)))
         .collect();
-    let (c, _, _) = exp.reference.centre(t);
-    spheres.push(dot(c[0], c[1], 0.06, color(0.3, 0.3, 0.3)));
+    v.push(dot(centre, 0.06, color(0.3, 0.3, 0.3)));
+    v
+}
+
+/// A line per link j -> i of the graph: grey, red and thicker while either end is not ok.
+fn links(
+    topology: &Topology,
+    rs: &[RobotSample<f64>],
+    ok: &dyn Fn(usize) -> bool,
+) -> Vec<LinePrimitive> {
+    let p = |k: usize| Point3 {
+        x: rs[k].pos[0],
+        y: rs[k].pos[1],
+        z: 0.0,
+    };
     let mut lines = Vec::new();
-    for (i, nb) in topology.neighbours(exp.n).iter().enumerate() {
+    for (i, nb) in topology.neighbours(rs.len()).iter().enumerate() {
         for &(j, _) in nb {
-            let p = |k: usize| Point3 {
-                x: rs[k].pos[0],
-                y: rs[k].pos[1],
-                z: 0.0,
-            };
             let up = ok(i) && ok(j);
             lines.push(LinePrimitive {
                 r#type: 2, // LINE_LIST
@@ -427,19 +458,5 @@ fn scene(
             });
         }
     }
-    SceneUpdate {
-        deletions: vec![],
-        entities: vec![SceneEntity {
-            timestamp: Some(stamp(epoch, t)),
-            frame_id: "floor".into(),
-            id: "formation".into(),
-            lifetime: None,
-            frame_locked: false,
-            metadata: vec![],
-            arrows,
-            spheres,
-            lines,
-            ..Default::default()
-        }],
-    }
+    lines
 }
