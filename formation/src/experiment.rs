@@ -354,6 +354,12 @@ impl ExperimentFile {
             robot.max_wheel_speed,
         )?;
         within(&limits::MIN_SPEED, "robot.min_speed", robot.min_speed)?;
+        within(&limits::WHEEL_LAG, "robot.wheel_lag_s", robot.wheel_lag_s)?;
+        within(
+            &limits::COMMAND_LATENCY,
+            "robot.command_latency_frames",
+            robot.command_latency_frames as f64,
+        )?;
         let noise = self.noise;
         within(
             &limits::POSITION_SIGMA,
@@ -374,6 +380,11 @@ impl ExperimentFile {
             &limits::LATENCY_FRAMES,
             "noise.latency_frames",
             noise.latency_frames as f64,
+        )?;
+        within(
+            &limits::VELOCITY_FILTER,
+            "noise.velocity_filter_s",
+            noise.velocity_filter_s,
         )?;
         let mut perturbations = Vec::new();
         for (k, p) in self.perturbation.iter().enumerate() {
@@ -698,10 +709,14 @@ pub const PRESETS: &[(&str, &str)] = &[
     ),
 ];
 
+/// Start offsets from the slots (m), `--start offsets`: the same as the numpy peer's
+/// (bench/peers/sweep_numpy.py), so that its gain search and ours simulate the same runs. The
+/// presets start the robots on their slots: the paper does not give its start poses, and its
+/// 1.57 mm mean over a whole set1 run leaves no room for a convergence from centimetres away.
+pub const START_OFFSETS: [[f64; 2]; 4] =
+    [[0.06, -0.02], [0.01, 0.04], [-0.03, -0.05], [0.02, 0.03]];
+
 fn set1_file() -> ExperimentFile {
-    // Start offsets from the slots: the same as the numpy peer's (bench/peers/sweep_numpy.py),
-    // so that its gain search and ours simulate the same runs.
-    let off = [[0.06, -0.02], [0.01, 0.04], [-0.03, -0.05], [0.02, 0.03]];
     let traj = TrajectoryFile {
         centre: None,
         centre_radius: Some(0.7),
@@ -733,11 +748,11 @@ fn set1_file() -> ExperimentFile {
             adjacency: None,
         }],
         initial: vec![],
-        robot: RobotParams::default(),
-        noise: NoiseParams::PAPER,
+        robot: RobotParams::LAB,
+        noise: NoiseParams::LAB,
         perturbation: vec![],
     };
-    f.set_initial_offsets(&off);
+    f.set_initial_offsets(&[[0.0; 2]; 4]);
     f
 }
 
@@ -745,9 +760,15 @@ impl ExperimentFile {
     /// Places robot i at its slot at t = 0 plus `off[i]`, heading along and at the speed of
     /// its desired velocity.
     fn set_initial_offsets(&mut self, off: &[[f64; 2]]) {
-        let reference = self
-            .trajectory_reference(self.agents, 2)
+        self.try_initial_offsets(off)
             .expect("preset trajectory is valid");
+    }
+
+    fn try_initial_offsets(&mut self, off: &[[f64; 2]]) -> Result<(), ConfigError> {
+        if self.dimensions != 2 {
+            return err("dimensions", "starts on or off the slots are planar (2)");
+        }
+        let reference = self.trajectory_reference(self.agents, 2)?;
         self.initial = off
             .iter()
             .enumerate()
@@ -761,6 +782,7 @@ impl ExperimentFile {
                 }
             })
             .collect();
+        Ok(())
     }
 
     fn use_set2_trajectory(&mut self) {
@@ -768,7 +790,23 @@ impl ExperimentFile {
         self.trajectory.radius = 0.4;
         self.trajectory.radius_amplitude = 0.2;
         self.trajectory.radius_rate = 0.2;
-        self.set_initial_offsets(&[[0.06, -0.02], [0.01, 0.04], [-0.03, -0.05], [0.02, 0.03]]);
+        let off = vec![[0.0; 2]; self.agents];
+        self.set_initial_offsets(&off);
+    }
+
+    /// `--start`: every robot starts on its slot, or (`offsets`) `START_OFFSETS` off it
+    /// (robot i takes entry i mod 4), heading along and at the speed of its desired velocity.
+    pub fn start_at_slots(&mut self, offsets: bool) -> Result<(), ConfigError> {
+        let off: Vec<[f64; 2]> = (0..self.agents)
+            .map(|i| {
+                if offsets {
+                    START_OFFSETS[i % 4]
+                } else {
+                    [0.0; 2]
+                }
+            })
+            .collect();
+        self.try_initial_offsets(&off)
     }
 
     fn topologies(&mut self, seq: &[(f64, &str)]) {

@@ -79,11 +79,14 @@ pub const WHEEL_RADIUS: Bound = b("robot.wheel_radius", 1e-4, 10.0, "m");
 pub const AXLE_LENGTH: Bound = b("robot.axle_length", 1e-3, 100.0, "m");
 pub const MAX_WHEEL_SPEED: Bound = b("robot.max_wheel_speed", 1e-3, 1e5, "rad/s");
 pub const MIN_SPEED: Bound = b("robot.min_speed", 1e-9, 1.0, "m/s");
+pub const WHEEL_LAG: Bound = b("robot.wheel_lag_s", 0.0, 10.0, "s");
+pub const COMMAND_LATENCY: Bound = b("robot.command_latency_frames", 0.0, 1000.0, "frames");
 pub const POSITION_SIGMA: Bound = b("noise.position_sigma_m", 0.0, 10.0, "m");
 pub const HEADING_SIGMA: Bound = b("noise.heading_sigma_deg", 0.0, 360.0, "deg");
 /// (below 1: a camera that never sees a robot is no camera)
 pub const DROP_PROBABILITY: Bound = b("noise.drop_probability", 0.0, 0.999, "");
 pub const LATENCY_FRAMES: Bound = b("noise.latency_frames", 0.0, 1000.0, "frames");
+pub const VELOCITY_FILTER: Bound = b("noise.velocity_filter_s", 0.0, 10.0, "s");
 pub const PERTURBATION_T: Bound = b(
     "perturbation[k].start_s/end_s",
     -MAX_TIME_S,
@@ -124,10 +127,13 @@ pub const ALL: &[Bound] = &[
     AXLE_LENGTH,
     MAX_WHEEL_SPEED,
     MIN_SPEED,
+    WHEEL_LAG,
+    COMMAND_LATENCY,
     POSITION_SIGMA,
     HEADING_SIGMA,
     DROP_PROBABILITY,
     LATENCY_FRAMES,
+    VELOCITY_FILTER,
     PERTURBATION_T,
 ];
 

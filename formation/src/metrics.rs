@@ -33,6 +33,10 @@ pub struct Metrics {
     pub recovery_time_s: Option<f64>,
     /// the time at which that recovery begins (start + recovery_time_s)
     pub recovered_at_s: Option<f64>,
+    /// the same rule on the perturbed robot's own error norm (the consensus spreads one
+    /// robot's error over its neighbours, so the mean alone can hide how fast it comes back)
+    pub robot_recovery_time_s: Option<f64>,
+    pub robot_recovered_at_s: Option<f64>,
     pub segments: Vec<SegmentMetrics>,
 }
 
@@ -117,6 +121,13 @@ pub fn compute(exp: &Experiment, rec: &Record) -> Metrics {
         Some(p) => recovery(&series, exp.rate_hz, p.start_s, p.end_s),
         None => (None, None),
     };
+    let (robot_recovery_time_s, robot_recovered_at_s) = match exp.perturbations.first() {
+        Some(p) => {
+            let own: Vec<f64> = (0..kk).map(|k| rec.at(k)[p.robot].err_norm).collect();
+            recovery(&own, exp.rate_hz, p.start_s, p.end_s)
+        }
+        None => (None, None),
+    };
 
     Metrics {
         mean_error_norm_m,
@@ -130,6 +141,8 @@ pub fn compute(exp: &Experiment, rec: &Record) -> Metrics {
         saturation_any_s: rec.any_saturated_samples / exp.rate_hz,
         recovery_time_s,
         recovered_at_s,
+        robot_recovery_time_s,
+        robot_recovered_at_s,
         segments,
     }
 }

@@ -23,6 +23,14 @@ pub struct RobotParams {
     /// (+v_min at v = 0), so omega stays finite and the wheel limits then bound it.
     #[serde(default = "RobotParams::default_min_speed")]
     pub min_speed: f64,
+    /// the time constant of each wheel's first-order response to its speed command (the
+    /// on-board PID), seconds; 0: the wheels take the commanded speed at once
+    #[serde(default)]
+    pub wheel_lag_s: f64,
+    /// whole frames between the agent's command and the robot acting on it (the radio
+    /// link); 0: the command acts over the sample it was computed in
+    #[serde(default)]
+    pub command_latency_frames: usize,
 }
 
 impl RobotParams {
@@ -47,7 +55,58 @@ impl Default for RobotParams {
             axle_length: 0.20,
             max_wheel_speed: 6.9,
             min_speed: 1e-3,
+            wheel_lag_s: 0.0,
+            command_latency_frames: 0,
         }
+    }
+}
+
+impl RobotParams {
+    /// The paper's robots (MitotianiV1) as the lab model has them (the presets' `[robot]`):
+    /// - wheel lag 0.1 s: each wheel runs a PID on a 937-ppr encoder; at the presets' wheel
+    ///   speeds (about 1.4 rad/s, 210 pulses/s) a speed good to 10 % needs about 50 ms of
+    ///   pulses, and a speed loop cannot be faster than its measurement: about twice that;
+    /// - one frame (33 ms) of command latency: the commands go by Bluetooth (a serial
+    ///   profile's round of 10-40 ms), so a command computed at one frame acts from the next.
+    pub const LAB: RobotParams = RobotParams {
+        wheel_radius: 0.05,
+        axle_length: 0.20,
+        max_wheel_speed: 6.9,
+        min_speed: 1e-3,
+        wheel_lag_s: 0.1,
+        command_latency_frames: 1,
+    };
+}
+
+/// A first-order lag over one sample of length dt with its input held: from w0 toward w_cmd,
+/// w(t) = w_cmd + (w0 - w_cmd) exp(-t / tau). `end` = exp(-dt / tau) gives the value at the
+/// sample's end, `mean` = (tau / dt) (1 - exp(-dt / tau)) its mean over the sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LagFactors {
+    pub end: f64,
+    pub mean: f64,
+}
+
+impl LagFactors {
+    /// None for tau = 0 (no lag).
+    pub fn of(tau: f64, dt: f64) -> Option<LagFactors> {
+        (tau > 0.0).then(|| {
+            let end = (-dt / tau).exp();
+            LagFactors {
+                end,
+                mean: tau / dt * (1.0 - end),
+            }
+        })
+    }
+
+    /// (the mean over the sample, the value at its end) of a lagged wheel speed.
+    #[inline(always)]
+    pub fn step<R: Lane>(&self, w0: R, w_cmd: R) -> (R, R) {
+        let gap = w0 - w_cmd;
+        (
+            w_cmd + gap * R::splat(self.mean),
+            w_cmd + gap * R::splat(self.end),
+        )
     }
 }
 

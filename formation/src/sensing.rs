@@ -7,7 +7,16 @@
 //! whole number of frames. All draws come from one ChaCha8 stream seeded by the experiment's
 //! seed, drawn in a fixed order that does not depend on the state, so a run is reproducible to
 //! the bit and every gain combination of a sweep sees the same camera.
+//!
+//! The velocity a controller uses comes either from the robot's wheel encoders (its true
+//! speed over the last interval along the measured heading) or, as in the paper's lab, from
+//! the camera: the difference of two measured positions over the frames between them,
+//! smoothed by a first-order low-pass filter ([`CameraVelocity`]). Differencing turns the
+//! position noise sigma_p into a velocity noise of sqrt(2) sigma_p / dt (42 mm/s for 1 mm at
+//! 30 Hz), which the law (2)-(4) passes on through beta and, once per neighbour, delta.
 
+use crate::lane::Lane;
+use crate::reference::MAX_DIMS;
 use rand_chacha::rand_core::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -27,6 +36,25 @@ pub struct NoiseParams {
     /// whole frames between capture and the command that uses it
     #[serde(default)]
     pub latency_frames: usize,
+    /// where the controller's velocity comes from: "encoder" or "camera"
+    #[serde(default)]
+    pub velocity: VelocitySource,
+    /// camera velocity: the time constant of its first-order low-pass filter, seconds (0: the
+    /// raw difference of the last two measured positions)
+    #[serde(default)]
+    pub velocity_filter_s: f64,
+}
+
+/// Where a controller's velocity measurement comes from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum VelocitySource {
+    /// the wheel encoders: the true speed over the last interval, along the measured heading
+    /// (a double integrator: its true velocity)
+    #[default]
+    Encoder,
+    /// the camera: measured positions differenced over the frames between them, filtered
+    Camera,
 }
 
 impl NoiseParams {
@@ -35,6 +63,8 @@ impl NoiseParams {
         heading_sigma_deg: 0.0,
         drop_probability: 0.0,
         latency_frames: 0,
+        velocity: VelocitySource::Encoder,
+        velocity_filter_s: 0.0,
     };
     /// `--noise paper`: our model of the paper's camera (1280x720 over 4.13 m, so 3.2 mm per
     /// pixel). ArUco centres are good to a few tenths of a pixel on a lab's camera with motion
@@ -45,6 +75,34 @@ impl NoiseParams {
         heading_sigma_deg: 0.5,
         drop_probability: 0.01,
         latency_frames: 1,
+        velocity: VelocitySource::Encoder,
+        velocity_filter_s: 0.0,
+    };
+    /// `--noise lab` (the presets' default): the paper's lab as its section 5 describes it.
+    /// - position 1.5 mm per axis: the camera resolves 3.2 mm per pixel (1280 px over
+    ///   4.13 m); an ArUco centre, the mean of four sub-pixel corners of a marker moving
+    ///   2-3 mm per frame (motion blur), is good to about half a pixel;
+    /// - heading 1 degree: the corners of a marker about 20 px wide, each good to ~0.25 px,
+    ///   give its direction to atan(0.35 / 20), about 1 degree;
+    /// - 1 frame in 100 lost, one frame (33 ms) from capture to the controller (USB capture
+    ///   and detection, as `paper`);
+    /// - velocity from the camera (the paper's abstract: "the position and velocity of the
+    ///   neighbouring robots are obtained from a computer vision system"), through a
+    ///   first-order filter of 0.05 s (1.5 frames). With a = 1 - exp(-dt / tau) the filtered
+    ///   difference of white position noise has the standard deviation
+    ///   (a / dt) sigma_p sqrt(2 / (2 - a)): 25 mm/s here, against 64 mm/s unfiltered. A
+    ///   longer filter lags the formation's own motion by tau times its acceleration (up to
+    ///   0.05 m/s^2 on set2's path), which the law turns into a position error of about
+    ///   beta / alpha = 4.5 s times that velocity error: 0.1 s puts set2 at 11 mm, above the
+    ///   paper's 6-10 mm. This is the one value of the model chosen against the paper's
+    ///   figures; the others follow from its setup.
+    pub const LAB: NoiseParams = NoiseParams {
+        position_sigma_m: 1.5e-3,
+        heading_sigma_deg: 1.0,
+        drop_probability: 0.01,
+        latency_frames: 1,
+        velocity: VelocitySource::Camera,
+        velocity_filter_s: 0.05,
     };
 
     pub fn is_off(&self) -> bool {
@@ -98,6 +156,55 @@ pub fn realise(params: &NoiseParams, seed: u64, n: usize, samples: usize) -> Vec
     out
 }
 
+/// A camera's velocity estimate of one robot: the difference of its measured positions
+/// between the last two frames it was seen in, over the time between them, through a
+/// first-order low-pass filter of time constant tau, discretised exactly for a held input:
+/// v <- v + (1 - exp(-gap dt / tau)) (raw - v). Until the robot's second frame it reports the
+/// velocity it started with (the plan's, which a camera also starts from).
+#[derive(Clone, Copy, Debug)]
+pub struct CameraVelocity<R> {
+    /// the last frame the robot was seen in, and its measured position
+    last: Option<(usize, [R; MAX_DIMS])>,
+    vel: [R; MAX_DIMS],
+}
+
+impl<R: Lane> CameraVelocity<R> {
+    pub fn new(initial_velocity: [R; MAX_DIMS]) -> Self {
+        CameraVelocity {
+            last: None,
+            vel: initial_velocity,
+        }
+    }
+
+    /// Takes the robot's measured position in frame `kc` (frames come in order) and returns
+    /// the filtered velocity.
+    #[inline(always)]
+    pub fn update(
+        &mut self,
+        kc: usize,
+        pos: &[R; MAX_DIMS],
+        dims: usize,
+        dt: f64,
+        tau: f64,
+    ) -> [R; MAX_DIMS] {
+        if let Some((k0, p0)) = self.last {
+            let span = (kc - k0) as f64 * dt;
+            let gain = if tau > 0.0 {
+                1.0 - (-span / tau).exp()
+            } else {
+                1.0
+            };
+            let (inv, a) = (R::splat(1.0 / span), R::splat(gain));
+            for d in 0..dims {
+                let raw = (pos[d] - p0[d]) * inv;
+                self.vel[d] = self.vel[d] + a * (raw - self.vel[d]);
+            }
+        }
+        self.last = Some((kc, *pos));
+        self.vel
+    }
+}
+
 /// Uniform in [0, 1) with 53 random bits.
 fn unit(rng: &mut ChaCha8Rng) -> f64 {
     (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
@@ -139,6 +246,7 @@ mod tests {
             heading_sigma_deg: 1.0,
             drop_probability: 0.1,
             latency_frames: 0,
+            ..NoiseParams::OFF
         };
         let t = realise(&p, 7, 4, 10_000);
         let n = t.len() as f64;
@@ -153,5 +261,59 @@ mod tests {
         assert!((drops - 0.1).abs() < 0.006); // 4 standard errors
         assert_eq!(t, realise(&p, 7, 4, 10_000));
         assert_ne!(t, realise(&p, 8, 4, 10_000));
+    }
+
+    /// Truth: the filtered difference of white position noise of standard deviation sigma,
+    /// y_k = a sum_j (1 - a)^j (n_{k-j} - n_{k-j-1}) / dt, has the variance
+    /// (a / dt)^2 sigma^2 (1 + a / (2 - a)) = (a / dt)^2 sigma^2 2 / (2 - a) (the sum
+    /// written out term by term); with no filter (a = 1) that is 2 sigma^2 / dt^2. 40,000
+    /// frames: standard error of the standard deviation about 1%.
+    #[test]
+    fn camera_velocity_noise_has_its_closed_form_spread() {
+        let (sigma, dt) = (1.5e-3, 1.0 / 30.0);
+        let p = NoiseParams {
+            position_sigma_m: sigma,
+            ..NoiseParams::OFF
+        };
+        let noise = realise(&p, 3, 1, 40_000);
+        for tau in [0.0f64, 0.05, 0.1] {
+            let a: f64 = if tau > 0.0 {
+                1.0 - (-dt / tau).exp()
+            } else {
+                1.0
+            };
+            let want = a / dt * sigma * (2.0 / (2.0 - a)).sqrt();
+            let mut est = CameraVelocity::<f64>::new([0.0; MAX_DIMS]);
+            let v: Vec<f64> = noise
+                .iter()
+                .enumerate()
+                .map(|(k, nz)| est.update(k, &[nz.dx, 0.0, 0.0, 0.0], 2, dt, tau)[0])
+                .skip(100) // the filter's start
+                .collect();
+            let m = v.iter().sum::<f64>() / v.len() as f64;
+            let sd = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
+            assert!((sd / want - 1.0).abs() < 0.04, "tau {tau}: {sd} vs {want}");
+        }
+    }
+
+    /// Truth: a robot moving at constant velocity c is measured exactly: the difference is c
+    /// from the second frame on, a gap of dropped frames included (the difference spans it),
+    /// and the filter then moves from the initial velocity v0 toward c by exp(-span / tau)
+    /// per frame, the spans adding up: v_k - c = (v0 - c) exp(-k dt / tau) after frame k.
+    #[test]
+    fn camera_velocity_follows_a_constant_velocity_by_the_filter_law() {
+        let (dt, tau, c, v0) = (0.1, 0.3, 0.2, 0.05);
+        let mut est = CameraVelocity::<f64>::new([v0, 0.0, 0.0, 0.0]);
+        assert_eq!(est.update(0, &[0.0; MAX_DIMS], 2, dt, tau)[0], v0);
+        for k in [1usize, 2, 3, 6, 7] {
+            // frames 4 and 5 dropped
+            let got = est.update(k, &[c * k as f64 * dt, 0.0, 0.0, 0.0], 2, dt, tau)[0];
+            let want = c + (v0 - c) * (-(k as f64) * dt / tau).exp();
+            assert!((got - want).abs() < 1e-12, "frame {k}: {got} vs {want}");
+        }
+        let mut raw = CameraVelocity::<f64>::new([v0, 0.0, 0.0, 0.0]);
+        raw.update(0, &[0.0; MAX_DIMS], 2, dt, 0.0);
+        let got = raw.update(3, &[c * 3.0 * dt, 0.0, 0.0, 0.0], 2, dt, 0.0)[0];
+        assert!((got - c).abs() < 1e-12, "no filter: the difference itself");
     }
 }

@@ -4,14 +4,16 @@
 //!
 //! One sample k (t_k = k / rate):
 //! 1. the camera captures every robot's true pose (kept `latency` frames in a ring);
-//! 2. each robot seen in the frame captured at k - latency measures its pose (plus noise),
-//!    its errors e_i, de_i against the reference at that frame's time (eq. 5, 6);
+//! 2. each robot seen in the frame captured at k - latency measures its pose (plus noise)
+//!    and velocity (its encoders', or the camera's filtered difference of positions), its
+//!    errors e_i, de_i against the reference at that frame's time (eq. 5, 6);
 //! 3. each seen robot applies its control law with the errors of its current neighbours that
 //!    were seen too (a neighbour not seen is a missing link, a_ij = 0, for that sample);
 //! 4. DDR: the map (34) gives (a, omega), the agent integrates a into its speed command, the
-//!    wheels (35) are limited; a robot not seen keeps its previous command;
-//! 5. the plant moves over [t_k, t_k+1) under the held command; a perturbed robot (42) is
-//!    held still.
+//!    wheels (35) are limited; a robot not seen keeps its previous command; a command reaches
+//!    its robot `command_latency_frames` samples after it was computed;
+//! 5. the plant moves over [t_k, t_k+1) under the held command, each wheel following its
+//!    command with the first-order lag `wheel_lag_s`; a perturbed robot (42) is held still.
 //!
 //! Metrics use the true pose against the reference at t_k.
 
@@ -21,10 +23,10 @@ use crate::experiment::{ControllerKind, Experiment, Initial, PlantKind, RenParam
 use crate::lane::Lane;
 use crate::plant::{
     body_speeds, double_integrator_exact, dynamic_extension, limit_wheels, unicycle_exact,
-    wheel_speeds, RobotParams,
+    wheel_speeds, LagFactors, RobotParams,
 };
 use crate::reference::{Desired, Vector, MAX_DIMS};
-use crate::sensing::{realise, FrameNoise};
+use crate::sensing::{realise, CameraVelocity, FrameNoise, VelocitySource};
 use crate::stability::Gains;
 
 /// Everything every lane of a run shares, computed once.
@@ -46,6 +48,13 @@ pub struct Plan {
     /// the camera's error on the frame captured at k: `noise[k * n + i]`
     pub noise: Vec<FrameNoise>,
     pub latency: usize,
+    pub velocity: VelocitySource,
+    /// the camera velocity's filter time constant, s
+    pub velocity_filter_s: f64,
+    /// the wheels' first-order lag over one sample (None: no lag)
+    pub wheel_lag: Option<LagFactors>,
+    /// samples between a command and its robot acting on it
+    pub command_latency: usize,
     /// robot i held still over [t_k, t_k+1): `held[k * n + i]`
     pub held: Vec<bool>,
     pub segment_of_sample: Vec<u32>,
@@ -105,6 +114,10 @@ impl Plan {
             centre_motion,
             noise: realise(&exp.noise, exp.seed, n, k_max),
             latency: exp.noise.latency_frames,
+            velocity: exp.noise.velocity,
+            velocity_filter_s: exp.noise.velocity_filter_s,
+            wheel_lag: LagFactors::of(exp.robot.wheel_lag_s, dt),
+            command_latency: exp.robot.command_latency_frames,
             held,
             segment_of_sample,
             neighbours: exp
@@ -159,6 +172,9 @@ pub struct PlantRobot<R: Lane> {
     /// DDR true heading, and speed over the last interval (what the wheel encoders report)
     pub th: R,
     pub v: R,
+    /// DDR: the wheels' true speeds (they follow the command's with the wheel lag)
+    pub wl: R,
+    pub wr: R,
     /// the command in force: held until the next one arrives
     pub cmd: Command<R>,
 }
@@ -176,7 +192,8 @@ pub struct Command<R: Lane> {
     pub saturated: R::Mask,
 }
 
-/// What the camera reports of one robot for one frame: pose with noise, encoder speed.
+/// What the camera reports of one robot for one frame: pose with noise, encoder speed, and
+/// (camera velocity) its velocity estimate.
 #[derive(Clone, Copy, Debug)]
 pub struct Measurement<R> {
     pub pos: [R; MAX_DIMS],
@@ -184,7 +201,7 @@ pub struct Measurement<R> {
     pub th: R,
     /// DDR: wheel-encoder speed
     pub v: R,
-    /// double integrator: velocity
+    /// double integrator: velocity; camera velocity: the camera's estimate
     pub vel: [R; MAX_DIMS],
 }
 
@@ -226,6 +243,8 @@ impl<R: Lane> PlantRobot<R> {
             vel,
             th: R::splat(ini.heading),
             v: R::splat(ini.speed),
+            wl: R::splat(wl),
+            wr: R::splat(wr),
             cmd: Command {
                 u: [z; MAX_DIMS],
                 v_cmd: R::splat(ini.speed),
@@ -238,7 +257,44 @@ impl<R: Lane> PlantRobot<R> {
     }
 }
 
-/// The camera: robot i's frame captured at sample `kc` from its true state `truth`.
+/// Robot i's camera velocity estimate at the start of the run: it starts from the robot's
+/// initial velocity.
+pub fn initial_velocity<R: Lane>(plan: &Plan, i: usize) -> CameraVelocity<R> {
+    CameraVelocity::new(start_velocity(&plan.initial[i], plan.plant, plan.dims).map(R::splat))
+}
+
+/// A robot's velocity at t = 0: a DDR's initial speed along its heading, a double
+/// integrator's initial velocity.
+pub fn start_velocity(ini: &Initial, plant: PlantKind, dims: usize) -> [f64; MAX_DIMS] {
+    let mut vel = [0.0; MAX_DIMS];
+    if plant == PlantKind::Ddr {
+        vel[0] = ini.speed * ini.heading.cos();
+        vel[1] = ini.speed * ini.heading.sin();
+    } else {
+        vel[..dims].copy_from_slice(&ini.velocity[..dims]);
+    }
+    vel
+}
+
+/// The camera: robot i's frame captured at sample `kc` from its true state `truth`, with the
+/// camera's velocity estimate `est` when the velocity comes from the camera.
+#[inline(always)]
+pub fn observe<R: Lane>(
+    plan: &Plan,
+    kc: usize,
+    i: usize,
+    truth: &PlantRobot<R>,
+    est: &mut CameraVelocity<R>,
+) -> Measurement<R> {
+    let mut m = measure(plan, kc, i, truth);
+    if plan.velocity == VelocitySource::Camera {
+        m.vel = est.update(kc, &m.pos, plan.dims, plan.dt, plan.velocity_filter_s);
+    }
+    m
+}
+
+/// Robot i's pose and encoder readings in the frame captured at sample `kc`: its true state
+/// `truth` with the camera's noise.
 #[inline(always)]
 pub fn measure<R: Lane>(plan: &Plan, kc: usize, i: usize, truth: &PlantRobot<R>) -> Measurement<R> {
     let noise = plan.noise[kc * plan.n + i];
@@ -254,7 +310,8 @@ pub fn measure<R: Lane>(plan: &Plan, kc: usize, i: usize, truth: &PlantRobot<R>)
 }
 
 /// Agent i's errors from a frame captured at sample `kc`, against the reference at that
-/// frame's time (eq. 5, 6). A DDR's velocity is its encoder speed along the measured heading.
+/// frame's time (eq. 5, 6). The velocity is the camera's estimate, or (encoders) a DDR's encoder
+/// speed along the measured heading and a double integrator's true velocity.
 #[inline(always)]
 pub fn agent_errors<R: Lane>(
     plan: &Plan,
@@ -269,9 +326,11 @@ pub fn agent_errors<R: Lane>(
     if plan.plant == PlantKind::Ddr {
         let (s, c) = m.th.sin_cos();
         cs = (c, s);
-        vm = [z; MAX_DIMS];
-        vm[0] = m.v * c;
-        vm[1] = m.v * s;
+        if plan.velocity == VelocitySource::Encoder {
+            vm = [z; MAX_DIMS];
+            vm[0] = m.v * c;
+            vm[1] = m.v * s;
+        }
     }
     let mut e = [z; MAX_DIMS];
     let mut de = [z; MAX_DIMS];
@@ -376,8 +435,25 @@ pub fn plant_advance<R: Lane>(plan: &Plan, r: &mut PlantRobot<R>, held: bool) {
     if plan.plant == PlantKind::Ddr {
         if held {
             r.v = z;
+            r.wl = z;
+            r.wr = z;
         } else {
-            let (v, w) = body_speeds(r.cmd.wl, r.cmd.wr, &plan.robot);
+            // With a lag, the sample's mean wheel speeds: exact for the distance and the
+            // angle turned (both linear in the wheel speeds); only how the turn is spread
+            // over the sample is approximated, by the arc of constant curvature.
+            let (wl, wr) = match plan.wheel_lag {
+                Some(lag) => {
+                    let (ml, el) = lag.step(r.wl, r.cmd.wl);
+                    let (mr, er) = lag.step(r.wr, r.cmd.wr);
+                    (r.wl, r.wr) = (el, er);
+                    (ml, mr)
+                }
+                None => {
+                    (r.wl, r.wr) = (r.cmd.wl, r.cmd.wr);
+                    (r.wl, r.wr)
+                }
+            };
+            let (v, w) = body_speeds(wl, wr, &plan.robot);
             let (x, y, th) =
                 unicycle_exact(r.pos[0], r.pos[1], r.th, v, w, plan.dt, plan.small_turns);
             r.pos[0] = x;
@@ -510,15 +586,58 @@ pub struct StepOut<R> {
     pub any_saturated: R,
 }
 
+/// The commands on their way to the robots (the radio link's latency of d samples): what
+/// robot i's agent sent at sample k comes out at k + d. One per robot; `T` is the kernel's
+/// `Command` or the wire's.
+#[derive(Clone, Debug)]
+pub struct CommandPipe<T> {
+    n: usize,
+    d: usize,
+    /// `slots[(k % d) * n + i]`: what robot i's agent sent at the last sample k with that slot
+    slots: Vec<Option<T>>,
+}
+
+impl<T: Copy> CommandPipe<T> {
+    pub fn new(n: usize, d: usize) -> Self {
+        CommandPipe {
+            n,
+            d,
+            slots: vec![None; n * d],
+        }
+    }
+
+    /// Robot i's command sent at sample k (None: none) goes in; out comes the one sent at
+    /// k - d (None: none was sent then, the robot keeps the one it has).
+    #[inline(always)]
+    pub fn pass(&mut self, k: usize, i: usize, sent: Option<T>) -> Option<T> {
+        if self.d == 0 {
+            return sent;
+        }
+        std::mem::replace(&mut self.slots[(k % self.d) * self.n + i], sent)
+    }
+
+    /// Robot i forgets what was on its way to it (it was stopped).
+    pub fn clear(&mut self, i: usize) {
+        for slot in self.slots.iter_mut().skip(i).step_by(self.n.max(1)) {
+            *slot = None;
+        }
+    }
+}
+
 /// The state of one run, or of one bundle of runs that differ only in their gains: the
-/// plant's robots, and the camera's ring of past frames. (The agents' state is the command
-/// each last sent, held by the plant: an agent that receives no frame sends nothing.)
+/// plant's robots, the camera's ring of past frames and velocity estimates, the agents' last
+/// commands and those still on their way. (An agent that receives no frame sends nothing.)
 pub struct Batch<'p, R: Lane> {
     plan: &'p Plan,
     gains: LaneGains<R>,
     robots: Vec<PlantRobot<R>>,
     /// ring of the last `latency + 1` captures: `history[slot * n + i]`
     history: Vec<PlantRobot<R>>,
+    /// the camera's velocity estimate of each robot
+    camera_vel: Vec<CameraVelocity<R>>,
+    /// the command each agent last sent (its speed command integrates from it; Ren's a_j)
+    sent: Vec<Command<R>>,
+    pipe: CommandPipe<Command<R>>,
     errors: Vec<Option<AgentErrors<R>>>,
     new_cmd: Vec<Option<Command<R>>>,
     /// samples each robot spent with its wheels at the limit
@@ -536,6 +655,9 @@ impl<'p, R: Lane> Batch<'p, R> {
             history: (0..plan.latency + 1)
                 .flat_map(|_| robots.iter().copied())
                 .collect(),
+            camera_vel: (0..n).map(|i| initial_velocity(plan, i)).collect(),
+            sent: robots.iter().map(|r| r.cmd).collect(),
+            pipe: CommandPipe::new(n, plan.robot.command_latency_frames),
             robots,
             errors: vec![None; n],
             new_cmd: vec![None; n],
@@ -566,7 +688,7 @@ impl<'p, R: Lane> Batch<'p, R> {
                 } else {
                     &self.robots[i]
                 };
-                let m = measure(p, kc, i, truth);
+                let m = observe(p, kc, i, truth, &mut self.camera_vel[i]);
                 Some(agent_errors(p, kc, i, &m))
             } else {
                 None
@@ -577,7 +699,7 @@ impl<'p, R: Lane> Batch<'p, R> {
         for i in 0..n {
             self.new_cmd[i] = None;
             let Some(own) = &self.errors[i] else { continue };
-            let (errors, robots) = (&self.errors, &self.robots);
+            let (errors, sent) = (&self.errors, &self.sent);
             let heard = nbrs[i].iter().filter_map(|&(j, w)| {
                 errors[j].as_ref().map(|ej| {
                     (
@@ -586,13 +708,13 @@ impl<'p, R: Lane> Batch<'p, R> {
                             e: &ej.e,
                             de: &ej.de,
                             vm: &ej.vm,
-                            u_prev: &robots[j].cmd.u,
+                            u_prev: &sent[j].u,
                         },
                     )
                 })
             });
             let u = control_law(p, &self.gains, kc, i, own, heard);
-            self.new_cmd[i] = Some(agent_command(p, &self.robots[i].cmd, own, u));
+            self.new_cmd[i] = Some(agent_command(p, &self.sent[i], own, u));
         }
         // 4. the plant takes the new commands; metrics and record
         let mut sum_norm = z;
@@ -600,6 +722,9 @@ impl<'p, R: Lane> Batch<'p, R> {
         let ddr = p.plant == PlantKind::Ddr;
         for i in 0..n {
             if let Some(c) = self.new_cmd[i] {
+                self.sent[i] = c;
+            }
+            if let Some(c) = self.pipe.pass(k, i, self.new_cmd[i]) {
                 self.robots[i].cmd = c;
             }
             let r = &self.robots[i];

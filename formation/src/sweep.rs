@@ -248,6 +248,7 @@ mod tests {
     fn lanes_are_abandoned_only_at_the_checks() {
         let mut f = preset("set1").unwrap();
         f.duration_s = 20.0;
+        f.start_at_slots(true).unwrap(); // off the slots: some gains saturate the wheels
         let exp = f.validate().unwrap();
         let plan = Plan::new(&exp);
         let v = grid_values(5, 0.0, 1.0);

@@ -4,6 +4,7 @@ use formation::experiment::{
     preset, ControllerKind, ExperimentFile, InitialFile, PlantKind, TopologyFile,
 };
 use formation::metrics;
+use formation::plant::RobotParams;
 use formation::sensing::NoiseParams;
 use formation::sim::simulate;
 use formation::stability::{error_matrix, Gains};
@@ -46,6 +47,7 @@ fn random_double_integrator(seed: u64, rate_hz: f64) -> (ExperimentFile, Gains, 
     f.rate_hz = rate_hz;
     f.duration_s = 6.0;
     f.noise = NoiseParams::OFF;
+    f.robot = RobotParams::default(); // no command latency: the law of eq. 11
     f.trajectory.centre = Some(vec![0.0; m]);
     f.topology = vec![TopologyFile {
         start_s: 0.0,
@@ -129,9 +131,13 @@ fn double_integrator_errors_follow_expm_of_e() {
     }
 }
 
+/// A preset with a perfect camera and ideal robots (no lag, no latency), started a few cm off
+/// the slots: the mathematics alone.
 fn run(name: &str, f: impl FnOnce(&mut ExperimentFile)) -> metrics::Metrics {
     let mut file = preset(name).unwrap();
     file.noise = NoiseParams::OFF;
+    file.robot = RobotParams::default();
+    file.start_at_slots(true).unwrap();
     f(&mut file);
     let exp = file.validate().unwrap();
     metrics::compute(&exp, &simulate(&exp))

@@ -1,7 +1,8 @@
 //! The camera's latency against an independently written closed loop.
 
 use formation::experiment::{preset, PlantKind};
-use formation::sensing::NoiseParams;
+use formation::plant::RobotParams;
+use formation::sensing::{NoiseParams, VelocitySource};
 use formation::sim::simulate;
 
 /// A value per robot and axis.
@@ -28,6 +29,7 @@ fn simulate_acts_on_the_frame_captured_latency_samples_before() {
         latency_frames: latency,
         ..NoiseParams::OFF
     };
+    f.robot = RobotParams::default();
     let exp = f.validate().unwrap();
     let rec = simulate(&exp);
     let (n, dims, rate) = (exp.n, exp.dims, exp.rate_hz);
@@ -92,4 +94,112 @@ fn simulate_acts_on_the_frame_captured_latency_samples_before() {
         apart > 1e-4,
         "latency {latency} changed robot 1's path by only {apart} m"
     );
+}
+
+/// Truth: the same hand-written double-integrator loop with the lab's sensing and radio:
+/// the camera's velocity is the difference of its last two frames' positions over dt, through
+/// the first-order filter v <- v + (1 - exp(-dt / tau)) (raw - v) (the first frame reports the
+/// initial velocity), frames arrive `cam` samples late, and a command acts `radio` samples
+/// after it was computed (the initial command, u = 0, until the first arrives). `simulate`
+/// must follow it to 1e-9 m; without the filter, or with the radio's latency folded into
+/// nothing, it leaves it (checked below).
+#[test]
+#[allow(clippy::needless_range_loop)]
+fn camera_velocity_and_command_latency_follow_a_hand_written_loop() {
+    let (cam, radio, tau) = (1usize, 2usize, 0.1);
+    let mut f = preset("set1").unwrap();
+    f.plant = PlantKind::DoubleIntegrator;
+    f.initial.clear();
+    f.set_topology("ring");
+    f.duration_s = 20.0;
+    f.noise = NoiseParams {
+        latency_frames: cam,
+        velocity: VelocitySource::Camera,
+        velocity_filter_s: tau,
+        ..NoiseParams::OFF
+    };
+    f.robot = RobotParams {
+        command_latency_frames: radio,
+        ..RobotParams::default()
+    };
+    let exp = f.validate().unwrap();
+    let rec = simulate(&exp);
+    let (n, dims, rate) = (exp.n, exp.dims, exp.rate_hz);
+    let dt = 1.0 / rate;
+    let a = 1.0 - (-dt / tau).exp();
+    let g = exp.gains;
+    let nb = exp.schedule.segments[0].topology.neighbours(n);
+    let mut p: States = (0..n)
+        .map(|i| exp.initial[i].position[..dims].to_vec())
+        .collect();
+    let mut v: States = (0..n)
+        .map(|i| exp.initial[i].velocity[..dims].to_vec())
+        .collect();
+    let mut vcam = v.clone();
+    let mut in_force = vec![vec![0.0; dims]; n];
+    let mut sent: Vec<States> = Vec::new(); // the commands computed at each sample
+    let mut frames: Vec<States> = Vec::new();
+    let mut worst = 0.0f64;
+    for k in 0..rec.len() {
+        for i in 0..n {
+            for d in 0..dims {
+                worst = worst.max((rec.at(k)[i].pos[d] - p[i][d]).abs());
+            }
+        }
+        frames.push(p.clone());
+        let mut u = vec![vec![0.0; dims]; n];
+        if k >= cam {
+            let kc = k - cam;
+            if kc > 0 {
+                for i in 0..n {
+                    for d in 0..dims {
+                        let raw = (frames[kc][i][d] - frames[kc - 1][i][d]) / dt;
+                        vcam[i][d] += a * (raw - vcam[i][d]);
+                    }
+                }
+            }
+            let t = kc as f64 / rate;
+            let pc = &frames[kc];
+            let des: Vec<_> = (0..n).map(|i| exp.reference.desired(i, t)).collect();
+            let e = |i: usize, d: usize| pc[i][d] - des[i].pos[d];
+            let de = |i: usize, d: usize| vcam[i][d] - des[i].vel[d];
+            for i in 0..n {
+                for d in 0..dims {
+                    let cons: f64 = nb[i]
+                        .iter()
+                        .map(|&(j, w)| {
+                            w * (g.gamma * (e(i, d) - e(j, d)) + g.delta * (de(i, d) - de(j, d)))
+                        })
+                        .sum();
+                    u[i][d] = des[i].acc[d] - g.beta * de(i, d) - g.alpha * e(i, d) - cons;
+                }
+            }
+        }
+        sent.push(u);
+        if k >= cam + radio {
+            in_force = sent[k - radio].clone();
+        }
+        for i in 0..n {
+            for d in 0..dims {
+                p[i][d] += v[i][d] * dt + 0.5 * in_force[i][d] * dt * dt;
+                v[i][d] += in_force[i][d] * dt;
+            }
+        }
+    }
+    assert!(
+        worst < 1e-9,
+        "simulate left the hand-written loop by {worst} m"
+    );
+    // each of the three mattered
+    let apart = |change: &dyn Fn(&mut formation::experiment::ExperimentFile)| {
+        let mut g = f.clone();
+        change(&mut g);
+        let other = simulate(&g.validate().unwrap());
+        (0..rec.len())
+            .map(|k| (rec.at(k)[0].pos[0] - other.at(k)[0].pos[0]).abs())
+            .fold(0.0, f64::max)
+    };
+    assert!(apart(&|g| g.noise.velocity_filter_s = 0.0) > 1e-4);
+    assert!(apart(&|g| g.noise.velocity = VelocitySource::Encoder) > 1e-4);
+    assert!(apart(&|g| g.robot.command_latency_frames = 1) > 1e-4);
 }

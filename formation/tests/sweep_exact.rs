@@ -10,13 +10,30 @@ use formation::sweep::{combination, evaluate, grid_values, Status, TopK, LANES};
 
 #[test]
 fn the_pruned_sweep_equals_the_exhaustive_one() {
+    pruned_equals_exhaustive(false);
+    pruned_equals_exhaustive(true);
+}
+
+fn pruned_equals_exhaustive(noisy: bool) {
     let mut f = preset("set1").unwrap();
     f.set_topology("ring");
-    f.noise = NoiseParams::OFF;
+    f.start_at_slots(true).unwrap(); // a few cm off: high gains saturate
+                                     // the lab model (camera velocity, latencies, wheel lag), with a noiseless camera on the
+                                     // first run and the preset's on the second
+    f.noise = if noisy {
+        f.noise
+    } else {
+        NoiseParams {
+            position_sigma_m: 0.0,
+            heading_sigma_deg: 0.0,
+            drop_probability: 0.0,
+            ..f.noise
+        }
+    };
     f.duration_s = 6.0 + 7.0 / 30.0; // 187 samples: not a multiple of the check interval
     let exp = f.validate().unwrap();
     let plan = Plan::new(&exp);
-    let values = grid_values(3, 0.0, 3.0); // 0.75, 1.5, 2.25: high gains saturate
+    let values = grid_values(3, 0.0, 1.6); // 0.4, 0.8, 1.2: high gains saturate
     let limit_s = 0.2;
     let combos: Vec<_> = (0..values.len().pow(4))
         .map(|c| (c, combination(&values, c)))

@@ -1,8 +1,9 @@
 //! The simulated camera: every sample, a frame per robot from the robots' past states (the
-//! sensing model's latency, noise and drops, all `formation::sim::measure`'s), or, with
+//! sensing model's latency, noise, drops and velocity estimate, all `formation::sim::observe`'s), or, with
 //! `vision` rendering them, the ground truth it draws.
 
-use formation::sim::{measure, sample_time, Plan, PlantRobot};
+use formation::sensing::CameraVelocity;
+use formation::sim::{initial_velocity, observe, sample_time, Plan, PlantRobot};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::update_connections::UpdateConnections;
 use robot_link::robot::Robot;
@@ -17,6 +18,8 @@ pub struct Camera {
     /// the robots' states of the last `latency + 1` samples, sample-major
     history: Vec<PlantRobot<f64>>,
     ring: usize,
+    /// the camera's velocity estimate of each robot
+    velocity: Vec<CameraVelocity<f64>>,
     poses: Vec<Publisher<Ipc, PoseV1, ()>>,
     /// `vision` is the camera: it gets the truth and publishes the poses
     truth: Option<Publisher<Ipc, TruthV1, ()>>,
@@ -46,6 +49,7 @@ impl Camera {
                 .take(plan.n * ring)
                 .collect(),
             ring,
+            velocity: (0..plan.n).map(|i| initial_velocity(plan, i)).collect(),
             poses: svc.pose_publishers()?,
             truth,
             bells: bells.clone(),
@@ -86,7 +90,7 @@ impl Camera {
     }
 
     /// Robot i's frame of sample k: what the camera saw `latency` samples ago, or unseen.
-    fn frame(&self, plan: &Plan, k: usize, i: usize, r: &Robot) -> PoseV1 {
+    fn frame(&mut self, plan: &Plan, k: usize, i: usize, r: &Robot) -> PoseV1 {
         let (n, ring) = (self.n, self.ring);
         let kc = k.wrapping_sub(plan.latency);
         let mut p = zero_pose();
@@ -96,7 +100,8 @@ impl Camera {
         p.hint_v_cmd = r.state.cmd.v_cmd;
         p.hint_u = r.state.cmd.u;
         if plan.seen(k, i) {
-            let m = measure(plan, kc, i, &self.history[(kc % ring) * n + i]);
+            let truth = &self.history[(kc % ring) * n + i];
+            let m = observe(plan, kc, i, truth, &mut self.velocity[i]);
             p.seen = 1;
             p.capture_seq = kc as u64;
             p.t = sample_time(kc, plan.rate_hz);

@@ -15,14 +15,14 @@ mod hosted;
 
 use camera::Camera;
 use clap::Parser;
-use formation::sim::{plant_advance, Plan};
+use formation::sim::{plant_advance, CommandPipe, Plan};
 use hosted::Hosted;
 use robot_link::robot::{Robot, SILENCE_S};
 use robot_link::side;
 use std::time::{Duration, Instant};
 use wire::{
     claim, die_with_parent, now_ns, remove_domain_leftovers, role, termination_requested,
-    wait_for_plan, Domain, Doorbells, Error, PoseSource, Services, Who,
+    wait_for_plan, CommandV2, Domain, Doorbells, Error, PoseSource, Services, Who,
 };
 
 #[derive(Parser)]
@@ -96,10 +96,15 @@ fn run(args: &Args) -> Result<(), Error> {
     let mut hosted = Hosted::open(pw.robots.as_deref(), &plan)?;
     let (bells, _) = Doorbells::open(&domain)?;
     let mut side = side::Side::open(&svc, &bells, &pw, plan.n)?;
-    let mut robots: Vec<Robot> = (0..plan.n).map(|i| Robot::new(&plan, i)).collect();
-    let mut camera = Camera::open(&svc, &pw, &plan, &robots, &bells)?;
+    let robots: Vec<Robot> = (0..plan.n).map(|i| Robot::new(&plan, i)).collect();
+    let mut world = World {
+        camera: Camera::open(&svc, &pw, &plan, &robots, &bells)?,
+        robots,
+        radio: CommandPipe::new(plan.n, plan.command_latency),
+    };
+    let robots = &mut world.robots;
     // Start-up: every agent (and the synthetic camera) says hello; until then no frame.
-    if !side.startup(&node, &mut robots) {
+    if !side.startup(&node, robots) {
         return Ok(());
     }
     let waited: Vec<usize> = (1..=plan.n).filter(|&i| !robots[i - 1].live).collect();
@@ -116,33 +121,33 @@ fn run(args: &Args) -> Result<(), Error> {
         for &(robot, _) in pw.expect.iter().filter(|e| e.1 == k as u64) {
             if let Some(r) = (robot as usize)
                 .checked_sub(1)
-                .and_then(|i| robots.get_mut(i))
+                .and_then(|i| world.robots.get_mut(i))
             {
                 r.expect();
             }
         }
-        wait_until_due(&mut side, &mut robots, &clock, k);
+        wait_until_due(&mut side, &mut world.robots, &clock, k);
         if side.stop {
             break;
         }
-        sample(
-            &plan,
-            k,
-            &mut side,
-            &mut camera,
-            &mut robots,
-            &clock,
-            hosted.as_mut(),
-        )?;
+        sample(&plan, k, &mut side, &mut world, &clock, hosted.as_mut())?;
         if k % 30 == 29 {
             side.status(k as u64, false);
-            if robots.iter().any(|r| !r.live) {
-                camera.refresh();
+            if world.robots.iter().any(|r| !r.live) {
+                world.camera.refresh();
             }
         }
     }
     side.status(plan.samples as u64, true);
     Ok(())
+}
+
+/// The simulated robots, their camera, and the radio link between the agents and the robots
+/// (the plan's command latency).
+struct World {
+    camera: Camera,
+    robots: Vec<Robot>,
+    radio: CommandPipe<CommandV2>,
 }
 
 /// The plan's clock: in real time sample k is due at `start + k * period`.
@@ -172,11 +177,15 @@ fn sample(
     plan: &Plan,
     k: usize,
     side: &mut side::Side,
-    camera: &mut Camera,
-    robots: &mut [Robot],
+    world: &mut World,
     clock: &Clock,
     hosted: Option<&mut Hosted>,
 ) -> Result<(), Error> {
+    let World {
+        camera,
+        robots,
+        radio,
+    } = world;
     // 1. the camera: capture, then every robot's frame for this sample
     let t_pub = now_ns();
     camera.publish(plan, k, robots)?;
@@ -188,7 +197,11 @@ fn sample(
     let silence = (SILENCE_S * plan.rate_hz).floor() as usize;
     let mut late = 0u32;
     for (i, r) in robots.iter_mut().enumerate() {
-        late += r.settle(plan, k, a.answered[i], a.new_cmd[i], silence) as u32;
+        let arriving = radio.pass(k, i, a.new_cmd[i]);
+        late += r.settle(plan, k, a.answered[i], arriving, silence) as u32;
+        if r.stopped {
+            radio.clear(i); // a stopped robot drives on nothing that was on its way
+        }
     }
 
     // 3. with emulated robots, their wheels are what they do with the link's frames

@@ -101,11 +101,14 @@ pub fn run(args: &BenchSimArgs) -> Result<(), Error> {
     Ok(())
 }
 
-/// The experiment of the gain search: set1, ring, perfect camera, as the peer's.
+/// The experiment of the gain search: set1, ring, perfect camera, ideal robots, the start
+/// offsets, as the peer's.
 fn search_experiment() -> Result<formation::experiment::Experiment, Error> {
     let mut f = preset("set1").expect("preset");
     f.set_topology("ring");
     f.noise = NoiseParams::OFF;
+    f.robot = formation::plant::RobotParams::default();
+    f.start_at_slots(true)?;
     Ok(f.validate()?)
 }
 

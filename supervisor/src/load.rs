@@ -80,9 +80,40 @@ pub fn check_memory(source: &str, exp: &Experiment, plans: u64) -> Result<(), In
 pub enum NoiseArg {
     /// perfect camera: no noise, no drops, no latency
     Off,
-    /// the paper's camera: 1 mm position and 0.5 deg heading noise (standard deviations), 1%
-    /// of robots missing from a frame, one frame of latency
+    /// the paper's camera as first modelled: 1 mm position and 0.5 deg heading noise
+    /// (standard deviations), 1% of robots missing from a frame, one frame of latency,
+    /// velocity from the wheel encoders
     Paper,
+    /// the lab model (the presets' default): 1.5 mm and 1 deg noise, 1% drops, one frame of
+    /// latency, velocity from the camera (positions differenced, 0.1 s low-pass)
+    Lab,
+}
+
+impl NoiseArg {
+    pub fn params(self) -> NoiseParams {
+        match self {
+            NoiseArg::Off => NoiseParams::OFF,
+            NoiseArg::Paper => NoiseParams::PAPER,
+            NoiseArg::Lab => NoiseParams::LAB,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            NoiseArg::Off => "off",
+            NoiseArg::Paper => "paper",
+            NoiseArg::Lab => "lab",
+        }
+    }
+}
+
+/// Where the robots start.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum StartArg {
+    /// on their slots (the presets' default)
+    Slots,
+    /// a few centimetres off them (the offsets the numpy peer of the gain search uses)
+    Offsets,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -108,6 +139,10 @@ pub struct ModelArgs {
     /// Number of robots (slots respaced evenly; extra robots start 4 cm off their slot)
     #[arg(long)]
     pub agents: Option<usize>,
+    /// Where the robots start: on their slots, or offsets (3-6 cm off them); the experiment's
+    /// own initial states without it
+    #[arg(long, value_enum)]
+    pub start: Option<StartArg>,
 }
 
 /// The experiment and the overrides every experiment-running command takes.
@@ -121,7 +156,7 @@ pub struct ExperimentArgs {
     /// Seed of the camera noise
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Camera model: off (perfect) or paper (noise, drops, one frame of latency)
+    /// Camera model: lab (the presets'), paper, or off (perfect); see `[noise]` in README
     #[arg(long, value_enum)]
     pub noise: Option<NoiseArg>,
 }
@@ -174,6 +209,10 @@ impl ModelArgs {
         if let Some(n) = self.agents {
             f.set_agents(n);
         }
+        if let Some(st) = self.start {
+            f.start_at_slots(st == StartArg::Offsets)
+                .map_err(|e| InputError(format!("{} with --start: {e}", self.source())))?;
+        }
         Ok(f)
     }
 
@@ -204,10 +243,7 @@ impl ExperimentArgs {
             f.seed = s;
         }
         if let Some(nz) = self.noise {
-            f.noise = match nz {
-                NoiseArg::Off => NoiseParams::OFF,
-                NoiseArg::Paper => NoiseParams::PAPER,
-            };
+            f.noise = nz.params();
         }
         Ok(f)
     }
@@ -224,10 +260,7 @@ impl ExperimentArgs {
             name.push_str(&format!("-{}", exp.controller.name()));
         }
         if let Some(nz) = self.noise {
-            name.push_str(match nz {
-                NoiseArg::Off => "-noise-off",
-                NoiseArg::Paper => "-noise-paper",
-            });
+            name.push_str(&format!("-noise-{}", nz.name()));
         }
         if let Some(n) = self.model.agents {
             name.push_str(&format!("-n{n}"));

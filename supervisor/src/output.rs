@@ -32,6 +32,8 @@ pub fn summary(exp: &Experiment, m: &Metrics) -> Value {
         "saturation_any_s": m.saturation_any_s,
         "recovery_time_s": m.recovery_time_s,
         "recovered_at_s": m.recovered_at_s,
+        "robot_recovery_time_s": m.robot_recovery_time_s,
+        "robot_recovered_at_s": m.robot_recovered_at_s,
         "perturbations": exp.perturbations.iter().map(|p| json!({
             "robot": p.robot + 1, "start_s": p.start_s, "end_s": p.end_s
         })).collect::<Vec<_>>(),
@@ -199,6 +201,15 @@ pub fn print_table(exp: &Experiment, m: &Metrics) {
         }
         _ if !exp.perturbations.is_empty() => {
             println!("  recovery                  not within the run")
+        }
+        _ => {}
+    }
+    match (m.robot_recovery_time_s, m.robot_recovered_at_s) {
+        (Some(r), Some(a)) => {
+            println!("  perturbed robot recovery  {r:.2} s (calm from t = {a:.2} s)")
+        }
+        _ if !exp.perturbations.is_empty() => {
+            println!("  perturbed robot recovery  not within the run")
         }
         _ => {}
     }

@@ -42,7 +42,14 @@ fn spread(xs: &[f64]) -> Value {
 /// summary.json's `seeds`: each metric over the seeds (per topology segment too).
 pub fn summary(exp: &Experiment, ms: &[Metrics]) -> Value {
     let of = |f: &dyn Fn(&Metrics) -> f64| spread(&ms.iter().map(f).collect::<Vec<_>>());
-    let recovery: Vec<f64> = ms.iter().filter_map(|m| m.recovery_time_s).collect();
+    let times = |f: &dyn Fn(&Metrics) -> Option<f64>| {
+        let xs: Vec<f64> = ms.iter().filter_map(f).collect();
+        if xs.is_empty() {
+            Value::Null
+        } else {
+            spread(&xs)
+        }
+    };
     let segments: Vec<Value> = (0..ms[0].segments.len())
         .map(|s| {
             json!({
@@ -59,7 +66,8 @@ pub fn summary(exp: &Experiment, ms: &[Metrics]) -> Value {
         "mean_error_norm_m": of(&|m| m.mean_error_norm_m),
         "formation_error_m": of(&|m| m.formation_error_m),
         "final_error_norm_m": of(&|m| m.final_error_norm_m),
-        "recovery_time_s": if recovery.is_empty() { Value::Null } else { spread(&recovery) },
+        "recovery_time_s": times(&|m| m.recovery_time_s),
+        "robot_recovery_time_s": times(&|m| m.robot_recovery_time_s),
         "segments": segments,
     })
 }
@@ -80,6 +88,18 @@ pub fn print(v: &Value) {
         "final_error_norm_m",
     ] {
         println!("    {:<22} {}", key.trim_end_matches("_m"), mm(&v[key]));
+    }
+    for key in ["recovery_time_s", "robot_recovery_time_s"] {
+        let r = &v[key];
+        if !r.is_null() {
+            println!(
+                "    {:<22} {:.2} +- {:.2} s ({} of the seeds recover)",
+                key.trim_end_matches("_s"),
+                r["mean"].as_f64().unwrap_or(0.0),
+                r["std"].as_f64().unwrap_or(0.0),
+                r["values"].as_array().map_or(0, |a| a.len())
+            );
+        }
     }
     for s in v["segments"].as_array().into_iter().flatten() {
         println!(

@@ -747,15 +747,19 @@ fn round4(x: f64) -> String {
 }
 
 /// Truth: README's table of the paper's experiments is what the code computes: each row's
-/// command, run with the camera model (`--noise paper`) and with a perfect camera (`--noise
-/// off`), gives the mean error norm (eq. 39) printed there, to the digits printed. A change
-/// that moves a figure fails here until README says the new one.
+/// command, run with the lab model over 5 seeds (`--seeds 5`: mean ± standard deviation) and
+/// with a perfect camera (`--noise off`), gives the mean error norm (eq. 39) printed there, to
+/// the digits printed. A change that moves a figure fails here until README says the new one.
 #[test]
 fn the_readme_results_table_is_what_the_code_computes() {
     let dir = tempfile::tempdir().unwrap();
     let readme =
         std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../README.md"))
             .unwrap();
+    let shown = |x: f64, like: &str| {
+        let decimals = like.split('.').nth(1).map_or(0, str::len);
+        format!("{:.decimals$}", x * 1e3)
+    };
     let mut checked = 0;
     for line in readme.lines().filter(|l| l.starts_with("| set ")) {
         let cells: Vec<&str> = line.split('|').map(str::trim).collect();
@@ -765,19 +769,28 @@ fn the_readme_results_table_is_what_the_code_computes() {
         else {
             continue;
         };
-        for (cell, noise) in [(cells[4], "paper"), (cells[5], "off")] {
+        for (cell, extra) in [(cells[4], ["--seeds", "5"]), (cells[5], ["--noise", "off"])] {
             let Some(figure) = cell.strip_suffix(" mm") else {
                 continue; // (the rows whose figures are per segment or recovery times)
             };
-            let decimals = figure.split('.').nth(1).map_or(0, str::len);
             let mut args: Vec<&str> = vec!["simulate"];
             args.extend(cmd.split_whitespace());
-            args.extend(["--noise", noise, "--json", "--out", "t"]);
+            args.extend(extra);
+            args.extend(["--json", "--out", "t"]);
             let o = supervisor(&args, dir.path());
             assert!(o.status.success(), "{args:?}: {}", stderr(&o));
             let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-            let mm = v["mean_error_norm_m"].as_f64().unwrap() * 1e3;
-            assert_eq!(format!("{mm:.decimals$}"), figure, "{args:?}");
+            match figure.split_once(" ± ") {
+                Some((mean, std)) => {
+                    let m = &v["seeds"]["mean_error_norm_m"];
+                    assert_eq!(shown(m["mean"].as_f64().unwrap(), mean), mean, "{args:?}");
+                    assert_eq!(shown(m["std"].as_f64().unwrap(), std), std, "{args:?}");
+                }
+                None => {
+                    let mm = v["mean_error_norm_m"].as_f64().unwrap();
+                    assert_eq!(shown(mm, figure), figure, "{args:?}");
+                }
+            }
             checked += 1;
         }
     }

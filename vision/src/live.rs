@@ -22,6 +22,8 @@ use crate::capture::{calibration_beside, BackgroundRecorder, Capture, Recorder};
 use crate::detect::Detector;
 use crate::geometry::{wrap, FloorMap, MarkerMount, Pose};
 use crate::synthetic::{render, FloorCamera, Imperfections};
+use formation::sensing::CameraVelocity;
+use formation::sim::start_velocity;
 use iceoryx2::port::update_connections::UpdateConnections;
 use opencv::prelude::*;
 use std::time::{Duration, Instant};
@@ -108,6 +110,9 @@ struct Measurer {
     mounts: Vec<(usize, MarkerMount)>,
     track: Vec<Vec<(u64, Pose)>>,
     initial_speed: Vec<f64>,
+    /// the camera's velocity estimate of each robot (`[noise] velocity = "camera"`)
+    velocity: Vec<CameraVelocity<f64>>,
+    velocity_filter_s: f64,
     dt: f64,
 }
 
@@ -125,6 +130,12 @@ impl Measurer {
             mounts,
             track: vec![Vec::new(); n],
             initial_speed: exp.initial.iter().map(|s| s.speed).collect(),
+            velocity: exp
+                .initial
+                .iter()
+                .map(|ini| CameraVelocity::new(start_velocity(ini, exp.plant, exp.dims)))
+                .collect(),
+            velocity_filter_s: exp.noise.velocity_filter_s,
             dt: 1.0 / exp.rate_hz,
         })
     }
@@ -165,6 +176,9 @@ impl Measurer {
                 p.pos[1] = pose.y;
                 p.theta = pose.theta;
                 p.speed = speed;
+                let at = [pose.x, pose.y, 0.0, 0.0];
+                p.vel =
+                    self.velocity[i].update(k as usize, &at, 2, self.dt, self.velocity_filter_s);
             }
             out.push(p);
         }

@@ -135,6 +135,7 @@ fn run_system(
             topology: Some(args.topology.clone()),
             controller: None,
             agents: Some(args.agents),
+            start: None,
         },
         duration: Some(duration),
         seed: None,
