@@ -8,8 +8,8 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::update_connections::UpdateConnections;
 use robot_link::robot::Robot;
 use wire::{
-    zero_pose, Doorbells, Error, Ipc, OrWire, PlanWire, PoseSource, PoseV1, Services, TruthV1, Who,
-    WIRE_VERSION,
+    zero_pose, CommandV2, Doorbells, Error, Ipc, OrWire, PlanWire, PoseSource, PoseV1, Services,
+    TruthV1, Who, WIRE_VERSION,
 };
 
 pub struct Camera {
@@ -58,7 +58,14 @@ impl Camera {
 
     /// Captures sample k and publishes its frames (or the truth `vision` renders), then
     /// rings whoever reads them, once.
-    pub fn publish(&mut self, plan: &Plan, k: usize, robots: &[Robot]) -> Result<(), Error> {
+    /// `sent`: each robot's newest command, for the hint (None: the one in force).
+    pub fn publish(
+        &mut self,
+        plan: &Plan,
+        k: usize,
+        robots: &[Robot],
+        sent: &[Option<CommandV2>],
+    ) -> Result<(), Error> {
         let (n, ring) = (self.n, self.ring);
         self.history[(k % ring) * n..(k % ring + 1) * n]
             .iter_mut()
@@ -81,7 +88,11 @@ impl Camera {
             return Ok(());
         }
         for (i, r) in robots.iter().enumerate() {
-            let p = self.frame(plan, k, i, r);
+            let mut p = self.frame(plan, k, i, r);
+            if let Some(c) = &sent[i] {
+                p.hint_v_cmd = c.v_cmd;
+                p.hint_u = c.u;
+            }
             self.poses[i].send_copy(p).or_wire("pose send")?;
         }
         // One ring for every agent, after the last frame: one wake-up syscall.

@@ -101,6 +101,7 @@ fn run(args: &Args) -> Result<(), Error> {
         camera: Camera::open(&svc, &pw, &plan, &robots, &bells)?,
         robots,
         radio: CommandPipe::new(plan.n, plan.command_latency),
+        sent: vec![None; plan.n],
     };
     let robots = &mut world.robots;
     // Start-up: every agent (and the synthetic camera) says hello; until then no frame.
@@ -148,6 +149,9 @@ struct World {
     camera: Camera,
     robots: Vec<Robot>,
     radio: CommandPipe<CommandV2>,
+    /// each robot's newest command, on its way or in force (what a restarted agent goes on
+    /// from); None after a stop
+    sent: Vec<Option<CommandV2>>,
 }
 
 /// The plan's clock: in real time sample k is due at `start + k * period`.
@@ -185,10 +189,11 @@ fn sample(
         camera,
         robots,
         radio,
+        sent,
     } = world;
     // 1. the camera: capture, then every robot's frame for this sample
     let t_pub = now_ns();
-    camera.publish(plan, k, robots)?;
+    camera.publish(plan, k, robots, sent)?;
 
     // 2. the live agents' commands for this sample
     let next_due = clock.period * (k as u32 + 1);
@@ -199,8 +204,10 @@ fn sample(
     for (i, r) in robots.iter_mut().enumerate() {
         let arriving = radio.pass(k, i, a.new_cmd[i]);
         late += r.settle(plan, k, a.answered[i], arriving, silence) as u32;
+        sent[i] = a.new_cmd[i].or(sent[i]);
         if r.stopped {
             radio.clear(i); // a stopped robot drives on nothing that was on its way
+            sent[i] = None;
         }
     }
 

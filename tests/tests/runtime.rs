@@ -245,9 +245,11 @@ fn robot_wheels(csv: &Path, k: usize) -> Vec<(f64, f64, f64)> {
 /// makes is the sample it happened in, where the neighbours miss the dead agent's state (a
 /// missing link, a_ij = 0, by design) and the new agent its neighbours' (sent before it
 /// subscribed): one sample's accelerations, which leaves the paths within 0.07 mm and the
-/// speeds within 0.2 mm/s of `simulate`'s (measured; bounds: 1 mm, 2 mm/s). On set2, whose
+/// speeds within 0.15 mm/s of `simulate`'s (measured; bounds: 1 mm, 2 mm/s). On set2, whose
 /// speeds change along the path, an agent that started from the plan's initial command
-/// instead drives its robot 18 mm and 50 mm/s off (measured with that mutant).
+/// instead drives its robot 16 mm and 34 mm/s off (measured with that mutant). With a perfect
+/// camera: the lab's camera noise turns that one sample into 0.7-1.6 mm by the end (the same
+/// noise meets a slightly different state), which would hide the rule under test.
 #[test]
 fn a_restarted_agent_continues_from_the_command_in_force() {
     let _serial = serial();
@@ -260,12 +262,24 @@ fn a_restarted_agent_continues_from_the_command_in_force() {
         "on-failure",
         "--duration",
         "20",
+        "--noise",
+        "off",
     ];
     run_ok(&run_args("set2", &d, "r", &faults), dir.path());
     let s = summary(&dir.path().join("r"));
     assert_eq!(events(&s, "agent-lost").len(), 1, "{}", s["events"]);
     assert!(events(&s, "robot-stopped").is_empty(), "{}", s["events"]);
-    let sim = ["simulate", "-e", "set2", "--duration", "20", "--out", "s"];
+    let sim = [
+        "simulate",
+        "-e",
+        "set2",
+        "--duration",
+        "20",
+        "--noise",
+        "off",
+        "--out",
+        "s",
+    ];
     run_ok(&sim, dir.path());
     let rows = |p: &str| -> Vec<Vec<f64>> {
         let t = std::fs::read_to_string(dir.path().join(p).join("samples.csv")).unwrap();

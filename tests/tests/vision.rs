@@ -41,11 +41,12 @@ fn set1_through_the_synthetic_camera_stays_within_2_mm() {
         v["mean_error_norm_m"].as_f64().unwrap(),
         s["mean_error_norm_m"].as_f64().unwrap(),
     );
-    // Bounds at 1.5x what this camera measures (a regression of 2x fails): the camera adds
-    // 0.33 mm to the mean error norm of perfect poses, and its steady state (the last 10 s)
-    // is 0.65 mm where perfect poses give 85 nm.
+    // Bounds at 1.5x what this camera measures (a regression of 2x fails): with the presets'
+    // robots (wheel lag, radio latency) started on their slots, the camera adds 0.54 mm to
+    // the mean error norm of perfect poses (0.087 mm), and its steady state (the last 10 s)
+    // is 0.66 mm where perfect poses give under a micrometre.
     assert!(
-        (ev - es).abs() < 0.5e-3,
+        (ev - es).abs() < 0.8e-3,
         "through the camera {ev} m vs plant poses {es} m"
     );
     let last10 = |x: &serde_json::Value| {

@@ -30,8 +30,8 @@ pub struct PoseV1 {
     pub speed: f64,
     /// velocity (double integrator)
     pub vel: Vec4,
-    /// the command the robot executes now (NaN when unknown, as from a camera): lets an agent
-    /// that (re)starts continue from it
+    /// the robot's newest command, executing or still on its way over the radio (NaN when
+    /// unknown, as from a camera): lets an agent that (re)starts continue from it
     pub hint_v_cmd: f64,
     pub hint_u: Vec4,
 }
