@@ -9,8 +9,9 @@
 //! | [`reference`] | formation reference and its derivatives, waypoint splines | eq. 36-38, 40, 41 |
 //! | [`topology`] | adjacency, Laplacian, topology schedules | section 2, 5.1.3 |
 //! | [`stability`] | error matrix E, eigenvalues, eq. 20 closed form, Gershgorin | eq. 10-27 |
+//! | [`sampled`] | the sampled loop with its delays and filter, per Laplacian mode: spectral radius, delay margin | |
 //! | [`plant`] | DDR dynamic extension, wheels, exact unicycle; double integrator | eq. 1, 28, 34, 35 |
-//! | [`sensing`] | camera noise, frame drops, latency | section 5 (data acquisition) |
+//! | [`sensing`] | camera noise, frame drops, latency, camera velocity | section 5 (data acquisition) |
 //! | [`sim`] | the closed-loop kernel (control laws eq. 2-4, 43; perturbation eq. 42) | |
 //! | [`metrics`] | mean error norm, formation error, segments, recovery, saturation | eq. 39 |
 //! | [`experiment`] | experiment files, validation, the paper's presets | section 5.1 |
@@ -23,6 +24,7 @@ pub mod limits;
 pub mod metrics;
 pub mod plant;
 pub mod reference;
+pub mod sampled;
 pub mod sensing;
 pub mod sim;
 pub mod stability;

@@ -41,6 +41,7 @@ pub fn error_matrix(g: &Gains, l: &DMatrix<f64>, m: usize) -> DMatrix<f64> {
 }
 
 /// Eigenvalues of a real square matrix (real Schur form), sorted by real then imaginary part.
+/// Never NaN for a finite matrix (see `quasi_triangular_eigenvalues`).
 ///
 /// nalgebra's `complex_eigenvalues` iterates until subdiagonals reach machine epsilon with no
 /// iteration cap, which need not terminate on matrices with repeated eigenvalues (E has each
@@ -52,13 +53,38 @@ pub fn eigenvalues(a: &DMatrix<f64>) -> Vec<Complex<f64>> {
         .iter()
         .find_map(|&tol| nalgebra::linalg::Schur::try_new(a.clone(), tol * scale, 100_000))
         .expect("real Schur decomposition converges");
-    let mut ev: Vec<Complex<f64>> = schur.complex_eigenvalues().iter().copied().collect();
+    let mut ev = quasi_triangular_eigenvalues(&schur.unpack().1);
     ev.sort_by(|x, y| {
         x.re.partial_cmp(&y.re)
             .unwrap()
             .then(x.im.partial_cmp(&y.im).unwrap())
     });
     ev
+}
+
+/// The eigenvalues of a real Schur form T: its 1x1 diagonal blocks, and the two roots of
+/// each 2x2 block (where T's subdiagonal is not zero). nalgebra's own reading takes every
+/// 2x2 block to have complex roots, which a block left undeflated by the tolerance need not
+/// (it then returns NaN); the complex square root of the discriminant covers both cases.
+fn quasi_triangular_eigenvalues(t: &DMatrix<f64>) -> Vec<Complex<f64>> {
+    let n = t.nrows();
+    let mut out = Vec::with_capacity(n);
+    let mut m = 0;
+    while m < n {
+        if m + 1 == n || t[(m + 1, m)] == 0.0 {
+            out.push(Complex::new(t[(m, m)], 0.0));
+            m += 1;
+            continue;
+        }
+        let (a, b, c, d) = (t[(m, m)], t[(m, m + 1)], t[(m + 1, m)], t[(m + 1, m + 1)]);
+        let half = (a - d) * 0.5;
+        let root = Complex::new(half * half + b * c, 0.0).sqrt();
+        let mid = Complex::new((a + d) * 0.5, 0.0);
+        out.push(mid + root);
+        out.push(mid - root);
+        m += 2;
+    }
+    out
 }
 
 /// Largest real part: the error decays as exp(max_real_part t) (stable iff < 0).

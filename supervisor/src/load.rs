@@ -123,7 +123,7 @@ pub enum ControllerArg {
     Ren,
 }
 
-/// The experiment and the overrides of its model: what `stability` reads.
+/// The experiment and the overrides of its model.
 #[derive(Args, Debug, Clone)]
 pub struct ModelArgs {
     /// A preset (set1, set2, set3, set3-full-ring, ..., set4, set4-scaling, set5,
@@ -214,10 +214,6 @@ impl ModelArgs {
                 .map_err(|e| InputError(format!("{} with --start: {e}", self.source())))?;
         }
         Ok(f)
-    }
-
-    pub fn load(&self) -> Result<(ExperimentFile, Experiment), InputError> {
-        validated(self.source(), self.file()?)
     }
 }
 

@@ -27,6 +27,7 @@ mod plot;
 mod replay;
 mod run;
 mod seeds;
+mod stability;
 mod sweep;
 mod top;
 mod view;
@@ -36,7 +37,6 @@ use clap::{Parser, Subcommand};
 use formation::experiment::{self, PRESETS};
 use formation::metrics;
 use formation::sim::simulate;
-use formation::stability;
 use load::{ExperimentArgs, InputError};
 use serde_json::json;
 use std::path::PathBuf;
@@ -83,11 +83,13 @@ enum Command {
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=10000))]
         seeds: u32,
     },
-    /// Eigenvalues of the closed-loop error matrix E (eq. 11) and of the Laplacian for each
-    /// topology segment; stable iff every eigenvalue of E has a negative real part
+    /// Per topology segment: the continuous-time error matrix E (eq. 11) and its
+    /// eigenvalues, and the sampled loop the lab runs (30 Hz, camera and radio latency,
+    /// velocity filter, wheel lag): its spectral radius per Laplacian mode and its delay
+    /// margin in frames. Exit status 0 when every segment's sampled loop is stable, 1 when not
     Stability {
         #[command(flatten)]
-        exp: load::ModelArgs,
+        exp: ExperimentArgs,
         /// Print JSON instead of a table
         #[arg(long)]
         json: bool,
@@ -234,59 +236,6 @@ fn simulate_command(
     Ok(())
 }
 
-/// `stability`: the eigenvalues of E (eq. 11) and of L per topology segment.
-fn stability_command(exp: &load::ModelArgs, json: bool) -> Result<(), Box<dyn std::error::Error>> {
-    let (_, e) = exp.load()?;
-    let mut segs = Vec::new();
-    for s in &e.schedule.segments {
-        let r = stability::analyse(&e.gains, &s.topology.adjacency(e.n), e.dims);
-        segs.push((s, r));
-    }
-    let pairs = |v: &[nalgebra::Complex<f64>]| v.iter().map(|z| [z.re, z.im]).collect::<Vec<_>>();
-    if json {
-        let v = json!({
-            "experiment": e.name,
-            "gains": e.gains,
-            "agents": e.n,
-            "dimensions": e.dims,
-            "segments": segs.iter().map(|(s, r)| json!({
-                "topology": s.topology.name(),
-                "start_s": s.start_s,
-                "eigenvalues": pairs(&r.eigenvalues),
-                "laplacian_eigenvalues": pairs(&r.laplacian_eigenvalues),
-                "max_real_part": r.max_real_part,
-                "stable": r.stable,
-                "gershgorin_discs_neg_laplacian": r.gershgorin,
-            })).collect::<Vec<_>>(),
-        });
-        println!("{}", serde_json::to_string_pretty(&v)?);
-    } else {
-        let g = e.gains;
-        println!(
-            "{}: n = {}, m = {}, alpha = {}, beta = {}, gamma = {}, delta = {}",
-            e.name, e.n, e.dims, g.alpha, g.beta, g.gamma, g.delta
-        );
-        for (s, r) in &segs {
-            println!(
-                "segment from {:.2} s, topology {}: max Re(lambda(E)) = {:.6} -> {}",
-                s.start_s,
-                s.topology.name(),
-                r.max_real_part,
-                if r.stable { "stable" } else { "NOT stable" }
-            );
-            let fmt = |v: &[nalgebra::Complex<f64>]| {
-                v.iter()
-                    .map(|z| format!("{:.5}{:+.5}i", z.re, z.im))
-                    .collect::<Vec<_>>()
-                    .join("  ")
-            };
-            println!("  eig(L): {}", fmt(&r.laplacian_eigenvalues));
-            println!("  eig(E): {}", fmt(&r.eigenvalues));
-        }
-    }
-    Ok(())
-}
-
 /// `sweep`: the paper's gain search, its table (or JSON) and sweep.csv.
 fn sweep_command(
     exp: &ExperimentArgs,
@@ -367,7 +316,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             mcap,
             seeds,
         } => simulate_command(&exp, out, mcap, seeds as usize, print_config, json)?,
-        Command::Stability { exp, json } => stability_command(&exp, json)?,
+        Command::Stability { exp, json } => stability::command(&exp, json)?,
         Command::Sweep {
             exp,
             values,

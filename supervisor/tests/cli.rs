@@ -451,6 +451,64 @@ fn stability_json_has_one_entry_per_segment() {
     }
 }
 
+/// The sampled loop's verdict is a status scripts can check: `stability` exits 0 when every
+/// segment's sampled loop is stable and 1 when one is not, with the report (one JSON
+/// document with `--json`) either way. Truth for the margin: the report's own delay margin L,
+/// checked both ways: the same experiment with L frames of camera latency exits 0, with
+/// L + 1 exits 1 (the margin's agreement with the simulated loop is formation's test).
+#[test]
+fn stability_exit_status_follows_the_sampled_loop_and_its_margin() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = supervisor(&["stability", "-e", "set1", "--json"], dir.path());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["stable"], true);
+    let seg = &v["segments"][0];
+    let r = seg["spectral_radius"].as_f64().unwrap();
+    assert!(r > 0.9 && r < 1.0, "{r}");
+    assert_eq!(
+        seg["modes"].as_array().unwrap().len(),
+        2,
+        "full K4: mu = 0 and 4"
+    );
+    let margin = seg["delay_margin_frames"].as_u64().unwrap();
+    let config = supervisor(&["simulate", "-e", "set1", "--print-config"], dir.path());
+    let text = String::from_utf8(config.stdout).unwrap();
+    for (latency, code) in [(margin, 0), (margin + 1, 1)] {
+        let file = dir.path().join(format!("l{latency}.toml"));
+        let edited = text.replace(
+            "\nlatency_frames = 1\n",
+            &format!("\nlatency_frames = {latency}\n"),
+        );
+        assert_ne!(edited, text);
+        std::fs::write(&file, edited).unwrap();
+        let o = supervisor(
+            &["stability", "-e", file.to_str().unwrap(), "--json"],
+            dir.path(),
+        );
+        assert_eq!(
+            o.status.code(),
+            Some(code),
+            "latency {latency}: {}",
+            stderr(&o)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(v["stable"], code == 0);
+        assert_eq!(v["segments"][0]["delay_margin_frames"], margin);
+        let o = supervisor(&["stability", "-e", file.to_str().unwrap()], dir.path());
+        assert_eq!(o.status.code(), Some(code));
+        let out = String::from_utf8_lossy(&o.stdout).to_string();
+        assert!(
+            out.contains(if code == 0 {
+                "-> stable;"
+            } else {
+                "-> NOT stable;"
+            }),
+            "{out}"
+        );
+    }
+}
+
 /// The sweep simulates the model `simulate` runs: the best combination it reports, written
 /// into an experiment file and simulated, gives the same mean error norm and saturation.
 #[test]
