@@ -16,9 +16,11 @@
 //! | [`metrics`] | mean error norm, formation error, segments, recovery, saturation | eq. 39 |
 //! | [`experiment`] | experiment files, validation, the paper's presets | section 5.1 |
 //! | [`sweep`] | the gain search's grid and bundled evaluation | section 5.1.2 |
+//! | [`fit`] | a run's error statistics, the lab-model parameters a fit varies | |
 //! | [`lane`] | scalar/SIMD arithmetic shared by the simulator and the sweep | |
 
 pub mod experiment;
+pub mod fit;
 pub mod lane;
 pub mod limits;
 pub mod metrics;

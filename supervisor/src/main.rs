@@ -21,6 +21,7 @@ mod bench;
 mod bench_sim;
 mod ctl;
 mod files;
+mod fit;
 mod load;
 mod output;
 mod plot;
@@ -118,6 +119,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The sensing and robot parameters (position noise, velocity filter, wheel lag, camera
+    /// latency) whose simulated runs best reproduce a recording's error statistics
+    Fit(Box<fit::FitArgs>),
     /// Run an experiment as one process per robot over iceoryx2 (plant-sim + n agents),
     /// recording it; writes what `simulate` writes plus events and message counts
     Run(Box<run::RunArgs>),
@@ -327,6 +331,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             json,
         } => sweep_command(&exp, values, range, top, saturation_limit, out, json)?,
         Command::Presets { json } => presets_command(json)?,
+        Command::Fit(args) => fit::run(&args)?,
         Command::Bench(args) => bench::run(&args)?,
         Command::BenchSim(args) => bench_sim::run(&args)?,
         Command::Run(args) => {

@@ -971,3 +971,109 @@ fn seeds_report_the_spread_of_separate_runs() {
     let o = supervisor(&["simulate", "-e", "set1", "--seeds", "0"], p);
     assert_eq!(o.status.code(), Some(2));
 }
+
+/// Truth: the parameters a recording was simulated with. `fit` on a 3^4 grid that holds
+/// them (and neighbours on every side) ranks them first, for two recordings of different
+/// parameters, topologies and seeds (the candidates' own seeds are not the recording's).
+#[test]
+fn fit_recovers_the_parameters_of_a_simulated_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = supervisor(&["simulate", "-e", "set1", "--print-config"], dir.path());
+    let base = String::from_utf8(config.stdout).unwrap();
+    let set = |text: &str, key: &str, value: &str| {
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&format!("{key} = ")))
+            .unwrap_or_else(|| panic!("{key} in the preset"));
+        text.replacen(line, &format!("{key} = {value}"), 1)
+    };
+    for (topology, sigma, filter, lag, latency, seed) in [
+        ("full", 0.002, 0.1, 0.05, 2, "7"),
+        ("ring", 0.001, 0.05, 0.1, 1, "3"),
+    ] {
+        let mut t = set(&base, "position_sigma_m", &sigma.to_string());
+        t = set(&t, "velocity_filter_s", &filter.to_string());
+        t = set(&t, "wheel_lag_s", &lag.to_string());
+        t = set(&t, "latency_frames", &latency.to_string());
+        t = set(&t, "seed", seed);
+        std::fs::write(dir.path().join("rec.toml"), t).unwrap();
+        let o = supervisor(
+            &[
+                "simulate",
+                "-e",
+                "rec.toml",
+                "--topology",
+                topology,
+                "--out",
+                "rec",
+            ],
+            dir.path(),
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        let o = supervisor(
+            &[
+                "fit",
+                "-e",
+                "set1",
+                "--topology",
+                topology,
+                "--recording",
+                "rec",
+                "--sigma",
+                "0.001,0.002,0.003",
+                "--filter",
+                "0.05,0.1,0.2",
+                "--lag",
+                "0,0.05,0.1",
+                "--latency",
+                "1,2,3",
+                "--json",
+            ],
+            dir.path(),
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(v["candidates"], 81);
+        let best = &v["best"][0]["parameters"];
+        assert_eq!(best["position_sigma_m"], sigma, "{topology}: {}", v["best"]);
+        assert_eq!(
+            best["velocity_filter_s"], filter,
+            "{topology}: {}",
+            v["best"]
+        );
+        assert_eq!(best["wheel_lag_s"], lag, "{topology}: {}", v["best"]);
+        assert_eq!(best["latency_frames"], latency, "{topology}: {}", v["best"]);
+        let d = |k: usize| v["best"][k]["distance"].as_f64().unwrap();
+        assert!(d(0) < d(1), "ranked by distance");
+    }
+}
+
+/// `fit`'s bad input: no recording, a recording of another number of robots, a candidate
+/// value outside the file's bounds: exit 2, the file or option named.
+#[test]
+fn fit_refuses_bad_input_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let o = supervisor(&["fit", "-e", "set1", "--recording", "nothere"], p);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("nothere/samples.csv"), "{}", stderr(&o));
+    let o = supervisor(
+        &["simulate", "-e", "set1", "--agents", "3", "--out", "three"],
+        p,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = supervisor(&["fit", "-e", "set1", "--recording", "three"], p);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("robot 1 where robot 4 of 4"),
+        "{}",
+        stderr(&o)
+    );
+    let o = supervisor(
+        &["fit", "-e", "set1", "--recording", "three", "--sigma=-1"],
+        p,
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--sigma -1"), "{}", stderr(&o));
+    assert!(o.stdout.is_empty());
+}
