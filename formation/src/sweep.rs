@@ -261,6 +261,13 @@ mod tests {
         ] {
             let outs = evaluate(&plan, &combos, limit, || bound);
             assert!(outs.iter().any(|o| o.status == want), "{want:?}: {outs:?}");
+            if want != Status::Kept {
+                // abandoned at a check before the end (checks only at the end survived)
+                assert!(
+                    outs.iter().any(|o| o.samples_run < plan.samples),
+                    "{outs:?}"
+                );
+            }
             for o in &outs {
                 if o.status == Status::Kept {
                     assert_eq!(o.samples_run, plan.samples, "{o:?}");

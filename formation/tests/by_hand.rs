@@ -1,0 +1,206 @@
+//! Truths worked out by hand (or read from an independent peer) for rules that mutation
+//! testing found no test of: each test names the mutant it kills.
+
+use formation::experiment::{parse, preset, TopologyFile, START_OFFSETS};
+use formation::metrics::{self, recovery};
+use formation::sim::{simulate, Batch, LaneGains, Plan, Record, RobotSample};
+use formation::topology::Topology;
+
+/// Truth: the numpy peer of the gain search (`bench/peers/sweep_numpy.py`) starts its robots
+/// at these offsets; `--start offsets` and `bench-sim` rely on both being the same. (A sign
+/// deleted in the table survived every other test.)
+#[test]
+fn the_start_offsets_are_the_numpy_peers() {
+    let peer = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../bench/peers/sweep_numpy.py"
+    ))
+    .unwrap();
+    let line = peer
+        .lines()
+        .find(|l| l.starts_with("START_OFFSETS = np.array("))
+        .expect("the peer's table");
+    let nums: Vec<f64> = line
+        .split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-'))
+        .filter_map(|s| s.parse().ok())
+        .collect();
+    let ours: Vec<f64> = START_OFFSETS.iter().flatten().copied().collect();
+    assert_eq!(nums, ours);
+}
+
+/// Truth: c(t) = centre + R (cos(w t + phi), sin(w t + phi)), by hand at t = 0 and t = 1 for
+/// R = 0.5, w = 0.3, phi = 1.0 (a phase subtracted instead of added survived).
+#[test]
+fn the_centre_circle_starts_at_its_phase() {
+    let mut f = preset("set1").unwrap();
+    f.trajectory.centre_radius = Some(0.5);
+    f.trajectory.centre_rate = Some(0.3);
+    f.trajectory.centre_phase = Some(1.0);
+    let exp = f.validate().unwrap();
+    for t in [0.0f64, 1.0] {
+        let (c, dc, _) = exp.reference.centre(t);
+        let a = 0.3 * t + 1.0;
+        assert!((c[0] - 0.5 * a.cos()).abs() < 1e-15, "x at {t}");
+        assert!((c[1] - 0.5 * a.sin()).abs() < 1e-15, "y at {t}");
+        assert!((dc[0] + 0.15 * a.sin()).abs() < 1e-15, "vx at {t}");
+    }
+}
+
+/// Truth: the natural cubic spline through (0, 0), (1, 1), (2, 0) (y of the centre; x runs
+/// linearly), solved by hand: m0 = m2 = 0 and (2h/3) m1 = (y2 - y1)/h - (y1 - y0)/h = -2, so
+/// m1 = -3 and on [0, 1] S(t) = 1.5 t - 0.5 t^3, S' = 1.5 - 1.5 t^2, S'' = -3 t; by symmetry
+/// S(2 - t) = S(t). (The evaluation's slope term with a sign flipped survived.)
+#[test]
+fn a_waypoint_spline_is_the_hand_solved_natural_cubic() {
+    let mut f = preset("set1").unwrap();
+    f.trajectory.centre_radius = None;
+    f.trajectory.centre_rate = None;
+    f.trajectory.waypoints = Some(vec![
+        vec![0.0, 0.0, 0.0],
+        vec![1.0, 1.0, 1.0],
+        vec![2.0, 2.0, 0.0],
+    ]);
+    let exp = f.validate().unwrap();
+    for (t, y, vy, ay) in [
+        (0.5, 0.6875, 1.125, -1.5),
+        (1.0, 1.0, 0.0, -3.0),
+        (1.5, 0.6875, -1.125, -1.5),
+        (0.25, 0.375 - 0.5 / 64.0, 1.5 - 1.5 / 16.0, -0.75),
+    ] {
+        let (c, dc, ddc) = exp.reference.centre(t);
+        assert!((c[0] - t).abs() < 1e-12, "x({t})");
+        assert!((dc[0] - 1.0).abs() < 1e-12, "x'({t})");
+        assert!((c[1] - y).abs() < 1e-12, "y({t}) = {} vs {y}", c[1]);
+        assert!((dc[1] - vy).abs() < 1e-12, "y'({t}) = {} vs {vy}", dc[1]);
+        assert!((ddc[1] - ay).abs() < 1e-12, "y''({t}) = {} vs {ay}", ddc[1]);
+    }
+}
+
+/// Truth: the file format: a later topology segment must start before the run ends (one at
+/// or after the end is refused by key), and a file without `dimensions` is planar. (The
+/// segment rule applied to the first segment only, and a default of 0 dimensions, survived.)
+#[test]
+fn segments_end_with_the_run_and_dimensions_default_to_two() {
+    let mut f = preset("set1").unwrap();
+    for start in [f.duration_s, f.duration_s + 1.0] {
+        f.topology = vec![
+            TopologyFile {
+                start_s: 0.0,
+                kind: "full".into(),
+                adjacency: None,
+            },
+            TopologyFile {
+                start_s: start,
+                kind: "ring".into(),
+                adjacency: None,
+            },
+        ];
+        let e = f.validate().unwrap_err();
+        assert_eq!(e.key, "topology[1].start_s", "{e:?}");
+    }
+    f.topology.truncate(1);
+    let text = formation::experiment::to_toml(&f)
+        .lines()
+        .filter(|l| !l.starts_with("dimensions"))
+        .collect::<Vec<_>>()
+        .join("\n");
+    assert_eq!(parse(&text).unwrap().validate().unwrap().dims, 2);
+}
+
+/// Truth: the neighbour lists of the ring of 4 by hand: robot 1 hears 2 and 4, robot 2 hears
+/// 1 and 3, ... each with weight 1, in ascending order, and nobody hears itself or a robot
+/// it has no link to. (Keeping the zero-weight entries survived: they change no sum.)
+#[test]
+fn neighbour_lists_hold_exactly_the_links() {
+    let nb = Topology::Ring.neighbours(4);
+    assert_eq!(
+        nb,
+        vec![
+            vec![(1, 1.0), (3, 1.0)],
+            vec![(0, 1.0), (2, 1.0)],
+            vec![(1, 1.0), (3, 1.0)],
+            vec![(0, 1.0), (2, 1.0)],
+        ]
+    );
+    assert_eq!(Topology::None.neighbours(3), vec![vec![]; 3]);
+}
+
+/// Truth: the formation (shape) error by hand: the mean over samples and robot pairs of
+/// ||e_i - e_j||. Two samples: errors (0, 0), (3, 4), (0, 0), (0, 0) then all (1, 1):
+/// pairs of the first sample 5, 0, 0, 5, 5, 0 (mean 15/6), of the second 0: mean 1.25. One
+/// robot has no pairs: 0. (The rule for n < 2 made n > 2 or n == 2 survived.)
+#[test]
+fn the_formation_error_by_hand() {
+    for (n, want) in [(4usize, 1.25f64), (2, 2.5), (1, 0.0)] {
+        let mut f = preset("set1").unwrap();
+        f.set_agents(n);
+        f.initial.clear();
+        f.duration_s = 2.0 / f.rate_hz;
+        let exp = f.validate().unwrap();
+        let mut samples = vec![RobotSample::zero(); 2 * n];
+        if n > 1 {
+            samples[1].err = [3.0, 4.0, 0.0, 0.0];
+            samples[1].err_norm = 5.0;
+        }
+        for s in &mut samples[n..] {
+            s.err = [1.0, 1.0, 0.0, 0.0];
+            s.err_norm = 2f64.sqrt();
+        }
+        let rec = Record {
+            n,
+            dims: 2,
+            rate_hz: exp.rate_hz,
+            samples,
+            saturated_samples: vec![0.0; n],
+            any_saturated_samples: 0.0,
+        };
+        let m = metrics::compute(&exp, &rec);
+        assert!(
+            (m.formation_error_m - want).abs() < 1e-12,
+            "n = {n}: {}",
+            m.formation_error_m
+        );
+    }
+}
+
+/// Truth: the calm threshold is twice the mean over the 5 s before the perturbation, not
+/// over anything earlier: at 10 Hz with the perturbation at 10-11 s and 4 mm over 5-10 s, the
+/// threshold is 8 mm and an error of 8.1 mm after it never calms, though 0.1 m over 0-5 s
+/// would have raised it (the window taken from start / 5 instead survived). A value of the
+/// window itself does raise it: 0.1 m at 5.0 s makes it 11.8 mm, and 8.1 mm is calm at once.
+#[test]
+fn the_calm_threshold_looks_back_five_seconds() {
+    let s: Vec<f64> = (0..300)
+        .map(|k| match k {
+            0..50 => 0.1,
+            50..100 => 0.004,
+            100..110 => 1.0,
+            _ => 0.0081,
+        })
+        .collect();
+    assert_eq!(recovery(&s, 10.0, 10.0, 11.0), (None, None));
+    let mut inside = s.clone();
+    inside[50] = 0.1;
+    assert_eq!(recovery(&inside, 10.0, 10.0, 11.0), (Some(1.0), Some(11.0)));
+}
+
+/// Truth: the kernel's per-sample mean error norm (the summand of eq. 39) is the same number
+/// whether the step records or not (the sweep's path and `simulate`'s), and equals the mean
+/// of the recorded norms. (A sign flipped in the recording path's sum survived: `simulate`
+/// recomputes its figures from the record.)
+#[test]
+fn the_step_reports_the_same_mean_with_and_without_recording() {
+    let exp = preset("set3").unwrap().validate().unwrap();
+    let plan = Plan::new(&exp);
+    let g = LaneGains::of(&exp.gains);
+    let (mut a, mut b) = (Batch::new(&plan, g), Batch::new(&plan, g));
+    let mut out = vec![RobotSample::zero(); plan.n];
+    for _ in 0..300 {
+        let x = a.step::<true>(&mut out);
+        let y = b.step::<false>(&mut []);
+        assert_eq!(x.mean_err.to_bits(), y.mean_err.to_bits());
+        let mean = out.iter().map(|r| r.err_norm).sum::<f64>() / plan.n as f64;
+        assert_eq!(x.mean_err.to_bits(), mean.to_bits());
+    }
+    assert!(simulate(&exp).samples.len() == plan.n * plan.samples);
+}
