@@ -49,7 +49,10 @@ fn the_centre_circle_starts_at_its_phase() {
 /// Truth: the natural cubic spline through (0, 0), (1, 1), (2, 0) (y of the centre; x runs
 /// linearly), solved by hand: m0 = m2 = 0 and (2h/3) m1 = (y2 - y1)/h - (y1 - y0)/h = -2, so
 /// m1 = -3 and on [0, 1] S(t) = 1.5 t - 0.5 t^3, S' = 1.5 - 1.5 t^2, S'' = -3 t; by symmetry
-/// S(2 - t) = S(t). (The evaluation's slope term with a sign flipped survived.)
+/// S(2 - t) = S(t). Outside the waypoints the path goes on straight with the end's slope:
+/// S(-0.5) = S(0) - 0.5 S'(0) = -0.75, S(2.5) = S(2) + 0.5 S'(2) = -0.75, no acceleration.
+/// (The end slope's term with `+ 2 m_end` made `- 2 m_end` survived, and must: it is an
+/// equivalent mutant, a natural spline's end moment m_end being 0.)
 #[test]
 fn a_waypoint_spline_is_the_hand_solved_natural_cubic() {
     let mut f = preset("set1").unwrap();
@@ -66,6 +69,8 @@ fn a_waypoint_spline_is_the_hand_solved_natural_cubic() {
         (1.0, 1.0, 0.0, -3.0),
         (1.5, 0.6875, -1.125, -1.5),
         (0.25, 0.375 - 0.5 / 64.0, 1.5 - 1.5 / 16.0, -0.75),
+        (-0.5, -0.75, 1.5, 0.0),
+        (2.5, -0.75, -1.5, 0.0),
     ] {
         let (c, dc, ddc) = exp.reference.centre(t);
         assert!((c[0] - t).abs() < 1e-12, "x({t})");
