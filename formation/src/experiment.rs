@@ -569,7 +569,7 @@ impl ExperimentFile {
             if k > 0 && start <= self.topology[k - 1].start_s {
                 return err(key("start_s"), "segments must start in increasing order");
             }
-            if start >= duration_s && k > 0 {
+            if start >= duration_s {
                 return err(
                     key("start_s"),
                     format!("starts after the run ends ({duration_s} s)"),
