@@ -91,31 +91,12 @@ type C = Complex<f64>;
 pub fn step(s: &SampledLoop, g: &Gains, mu: C, x: &[C]) -> Vec<C> {
     let lay = s.layout();
     let (l, d, dt) = (s.latency, s.command_latency, s.dt);
-    let hist = |j: usize| x[lay.hist + j];
-    // 1. capture now: position p_k, and the encoders' reading (DDR: the last interval's mean)
+    // 1, 2. capture now; the frame captured at k - l, as the agent measures it
     let venc_now = match s.plant {
         PlantKind::Ddr => x[VLAST],
         PlantKind::DoubleIntegrator => x[V],
     };
-    // 2. the frame captured at k - l, and the one before it
-    let pm = if l == 0 { x[P] } else { hist(l - 1) };
-    let before = hist(l);
-    let vm;
-    let mut vf = x[VF];
-    match s.velocity {
-        VelocitySource::Camera => {
-            let a = if s.velocity_filter_s > 0.0 {
-                1.0 - (-dt / s.velocity_filter_s).exp()
-            } else {
-                1.0
-            };
-            vf = vf + (((pm - before) / dt) - vf) * a;
-            vm = vf;
-        }
-        VelocitySource::Encoder => {
-            vm = if l == 0 { venc_now } else { x[lay.enc + l - 1] };
-        }
-    }
+    let (pm, vm, vf) = measure(s, &lay, x, venc_now);
     // 3. the law of mode mu (eq. 2-4 with L replaced by mu)
     let u = -(pm * (g.alpha + g.gamma * mu)) - vm * (g.beta + g.delta * mu);
     // 4. the agent's command, and the one the radio delivers now
@@ -130,6 +111,63 @@ pub fn step(s: &SampledLoop, g: &Gains, mu: C, x: &[C]) -> Vec<C> {
     let acting = if d == 0 { sent } else { x[lay.pipe + d - 1] };
     // 5. the plant
     let mut y = vec![C::new(0.0, 0.0); lay.len];
+    plant(s, x, acting, &mut y);
+    // (a state the loop does not use goes to 0, so that it adds no eigenvalue of modulus 1)
+    if s.velocity == VelocitySource::Camera {
+        y[VF] = vf;
+    }
+    if s.plant == PlantKind::Ddr {
+        y[VC] = vc;
+    }
+    // 6. the histories move on by one sample
+    y[lay.hist] = x[P];
+    for j in 1..=l {
+        y[lay.hist + j] = x[lay.hist + j - 1];
+    }
+    if l > 0 {
+        y[lay.enc] = venc_now;
+        for j in 1..l {
+            y[lay.enc + j] = x[lay.enc + j - 1];
+        }
+    }
+    if d > 0 {
+        y[lay.pipe] = sent;
+        for j in 1..d {
+            y[lay.pipe + j] = x[lay.pipe + j - 1];
+        }
+    }
+    y
+}
+
+/// What the agent measures at sample k: the position of the frame captured at k - l, its
+/// velocity (the camera's filter updated with that frame, or the encoders' reading of then),
+/// and the filter's new state.
+fn measure(s: &SampledLoop, lay: &Layout, x: &[C], venc_now: C) -> (C, C, C) {
+    let l = s.latency;
+    let pm = if l == 0 { x[P] } else { x[lay.hist + l - 1] };
+    let before = x[lay.hist + l];
+    match s.velocity {
+        VelocitySource::Camera => {
+            let a = if s.velocity_filter_s > 0.0 {
+                1.0 - (-s.dt / s.velocity_filter_s).exp()
+            } else {
+                1.0
+            };
+            let vf = x[VF] + (((pm - before) / s.dt) - x[VF]) * a;
+            (pm, vf, vf)
+        }
+        VelocitySource::Encoder => {
+            let vm = if l == 0 { venc_now } else { x[lay.enc + l - 1] };
+            (pm, vm, x[VF])
+        }
+    }
+}
+
+/// The plant over one sample under the command `acting`: position, velocity (DDR: the
+/// wheels' lagged speed, whose mean over the sample moves the robot and is what the encoders
+/// report).
+fn plant(s: &SampledLoop, x: &[C], acting: C, y: &mut [C]) {
+    let dt = s.dt;
     match s.plant {
         PlantKind::Ddr => {
             let (end, mean) = match s.wheel_lag_s > 0.0 {
@@ -149,31 +187,6 @@ pub fn step(s: &SampledLoop, g: &Gains, mu: C, x: &[C]) -> Vec<C> {
             y[V] = x[V] + acting * dt;
         }
     }
-    // (a state the loop does not use goes to 0, so that it adds no eigenvalue of modulus 1)
-    if s.velocity == VelocitySource::Camera {
-        y[VF] = vf;
-    }
-    if s.plant == PlantKind::Ddr {
-        y[VC] = vc;
-    }
-    // 6. the histories move on by one sample
-    y[lay.hist] = x[P];
-    for j in 1..=l {
-        y[lay.hist + j] = hist(j - 1);
-    }
-    if l > 0 {
-        y[lay.enc] = venc_now;
-        for j in 1..l {
-            y[lay.enc + j] = x[lay.enc + j - 1];
-        }
-    }
-    if d > 0 {
-        y[lay.pipe] = sent;
-        for j in 1..d {
-            y[lay.pipe + j] = x[lay.pipe + j - 1];
-        }
-    }
-    y
 }
 
 /// The recurrence's matrix A(mu), column j = `step` of the unit vector j.
