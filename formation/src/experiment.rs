@@ -303,6 +303,37 @@ impl ExperimentFile {
                 format!("gives {samples} samples at rate_hz = {rate_hz}; need 1 to 50,000,000"),
             );
         }
+        let (gains, ren) = self.gains_and_ren()?;
+        let reference = self.trajectory_reference(n, dims)?;
+        let schedule = self.schedule(n, duration_s)?;
+        self.check_robot_and_noise()?;
+        let perturbations = self.perturbations(n)?;
+        let initial = self.initial_states(n, dims, &reference)?;
+        let name = self.name.clone().unwrap_or_else(|| "experiment".into());
+        limits::check_name(&name).or_else(|reason| err("name", reason))?;
+        Ok(Experiment {
+            name,
+            n,
+            dims,
+            duration_s,
+            rate_hz,
+            samples,
+            plant: self.plant,
+            controller: self.controller,
+            gains,
+            ren,
+            reference,
+            schedule,
+            initial,
+            robot: self.robot,
+            noise: self.noise,
+            perturbations,
+            seed: self.seed,
+        })
+    }
+
+    /// `[gains]` (tracking only: no consensus) and `[ren]` (its gains default to ours).
+    fn gains_and_ren(&self) -> Result<(Gains, RenParams), ConfigError> {
         let g = self.gains;
         within(&limits::ALPHA, "gains.alpha", g.alpha)?;
         within(&limits::BETA, "gains.beta", g.beta)?;
@@ -339,54 +370,34 @@ impl ExperimentFile {
                 ren_file.reference_gain.unwrap_or(1.0),
             )?,
         };
-        let reference = self.trajectory_reference(n, dims)?;
-        let schedule = self.schedule(n, duration_s)?;
-        let robot = self.robot;
-        within(
-            &limits::WHEEL_RADIUS,
-            "robot.wheel_radius",
-            robot.wheel_radius,
-        )?;
-        within(&limits::AXLE_LENGTH, "robot.axle_length", robot.axle_length)?;
-        within(
-            &limits::MAX_WHEEL_SPEED,
-            "robot.max_wheel_speed",
-            robot.max_wheel_speed,
-        )?;
-        within(&limits::MIN_SPEED, "robot.min_speed", robot.min_speed)?;
-        within(&limits::WHEEL_LAG, "robot.wheel_lag_s", robot.wheel_lag_s)?;
-        within(
-            &limits::COMMAND_LATENCY,
-            "robot.command_latency_frames",
-            robot.command_latency_frames as f64,
-        )?;
-        let noise = self.noise;
-        within(
-            &limits::POSITION_SIGMA,
-            "noise.position_sigma_m",
-            noise.position_sigma_m,
-        )?;
-        within(
-            &limits::HEADING_SIGMA,
-            "noise.heading_sigma_deg",
-            noise.heading_sigma_deg,
-        )?;
-        within(
-            &limits::DROP_PROBABILITY,
-            "noise.drop_probability",
-            noise.drop_probability,
-        )?;
-        within(
-            &limits::LATENCY_FRAMES,
-            "noise.latency_frames",
-            noise.latency_frames as f64,
-        )?;
-        within(
-            &limits::VELOCITY_FILTER,
-            "noise.velocity_filter_s",
-            noise.velocity_filter_s,
-        )?;
-        let mut perturbations = Vec::new();
+        Ok((gains, ren))
+    }
+
+    /// `[robot]` and `[noise]`: every number within its bound (named by the bound's key).
+    fn check_robot_and_noise(&self) -> Result<(), ConfigError> {
+        let (r, z) = (&self.robot, &self.noise);
+        for (bound, x) in [
+            (&limits::WHEEL_RADIUS, r.wheel_radius),
+            (&limits::AXLE_LENGTH, r.axle_length),
+            (&limits::MAX_WHEEL_SPEED, r.max_wheel_speed),
+            (&limits::MIN_SPEED, r.min_speed),
+            (&limits::WHEEL_LAG, r.wheel_lag_s),
+            (&limits::COMMAND_LATENCY, r.command_latency_frames as f64),
+            (&limits::POSITION_SIGMA, z.position_sigma_m),
+            (&limits::HEADING_SIGMA, z.heading_sigma_deg),
+            (&limits::DROP_PROBABILITY, z.drop_probability),
+            (&limits::LATENCY_FRAMES, z.latency_frames as f64),
+            (&limits::VELOCITY_FILTER, z.velocity_filter_s),
+        ] {
+            within(bound, bound.key, x)?;
+        }
+        Ok(())
+    }
+
+    /// `[[perturbation]]`: robots numbered from 1, each interval inside the time bounds and
+    /// ending after it starts.
+    fn perturbations(&self, n: usize) -> Result<Vec<Perturbation>, ConfigError> {
+        let mut out = Vec::new();
         for (k, p) in self.perturbation.iter().enumerate() {
             let key = |f: &str| format!("perturbation[{k}].{f}");
             if p.robot < 1 || p.robot > n {
@@ -403,34 +414,13 @@ impl ExperimentFile {
                     format!("must be after start_s = {}", p.start_s),
                 );
             }
-            perturbations.push(Perturbation {
+            out.push(Perturbation {
                 robot: p.robot - 1,
                 start_s: p.start_s,
                 end_s: p.end_s,
             });
         }
-        let initial = self.initial_states(n, dims, &reference)?;
-        let name = self.name.clone().unwrap_or_else(|| "experiment".into());
-        limits::check_name(&name).or_else(|reason| err("name", reason))?;
-        Ok(Experiment {
-            name,
-            n,
-            dims,
-            duration_s,
-            rate_hz,
-            samples,
-            plant: self.plant,
-            controller: self.controller,
-            gains,
-            ren,
-            reference,
-            schedule,
-            initial,
-            robot,
-            noise,
-            perturbations,
-            seed: self.seed,
-        })
+        Ok(out)
     }
 
     fn trajectory_reference(&self, n: usize, dims: usize) -> Result<Reference, ConfigError> {
