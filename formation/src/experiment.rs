@@ -426,102 +426,10 @@ impl ExperimentFile {
     fn trajectory_reference(&self, n: usize, dims: usize) -> Result<Reference, ConfigError> {
         let tr = &self.trajectory;
         let centre = match &tr.waypoints {
-            Some(rows) => {
-                if tr.centre_radius.is_some() || tr.centre_rate.is_some() {
-                    return err(
-                        "trajectory.waypoints",
-                        "give either waypoints or centre_radius/centre_rate, not both",
-                    );
-                }
-                if rows.len() < 2 {
-                    return err(
-                        "trajectory.waypoints",
-                        format!("needs at least 2 rows, got {}", rows.len()),
-                    );
-                }
-                for (k, r) in rows.iter().enumerate() {
-                    if r.len() != dims + 1 {
-                        return err(
-                            format!("trajectory.waypoints[{k}]"),
-                            format!("must be [t, {} coordinates], got {} numbers", dims, r.len()),
-                        );
-                    }
-                    let key = format!("trajectory.waypoints[{k}]");
-                    within(&limits::WAYPOINT_T, &key, r[0])?;
-                    for &x in &r[1..] {
-                        within(&limits::WAYPOINT_X, &key, x)?;
-                    }
-                    if k > 0 && r[0] <= rows[k - 1][0] {
-                        return err(
-                            format!("trajectory.waypoints[{k}]"),
-                            "times must increase strictly",
-                        );
-                    }
-                }
-                let t: Vec<f64> = rows.iter().map(|r| r[0]).collect();
-                CentrePath::Waypoints(
-                    (0..dims)
-                        .map(|d| {
-                            NaturalSpline::new(
-                                &t,
-                                &rows.iter().map(|r| r[d + 1]).collect::<Vec<_>>(),
-                            )
-                        })
-                        .collect(),
-                )
-            }
-            None => {
-                let Some(radius) = tr.centre_radius else {
-                    return err(
-                        "trajectory.centre_radius",
-                        "missing (or give trajectory.waypoints)",
-                    );
-                };
-                let Some(rate) = tr.centre_rate else {
-                    return err(
-                        "trajectory.centre_rate",
-                        "missing (or give trajectory.waypoints)",
-                    );
-                };
-                let mut c = [0.0; MAX_DIMS];
-                if let Some(v) = &tr.centre {
-                    if v.len() != dims {
-                        return err(
-                            "trajectory.centre",
-                            format!("needs {dims} coordinates, got {}", v.len()),
-                        );
-                    }
-                    for (k, &x) in v.iter().enumerate() {
-                        c[k] = within(&limits::CENTRE, "trajectory.centre", x)?;
-                    }
-                }
-                CentrePath::Circle {
-                    centre: c,
-                    radius: within(&limits::CENTRE_RADIUS, "trajectory.centre_radius", radius)?,
-                    rate: within(&limits::CENTRE_RATE, "trajectory.centre_rate", rate)?,
-                    phase: within(
-                        &limits::CENTRE_PHASE,
-                        "trajectory.centre_phase",
-                        tr.centre_phase.unwrap_or(0.0),
-                    )?,
-                }
-            }
+            Some(rows) => Self::waypoint_centre(rows, tr, dims)?,
+            None => Self::circle_centre(tr, dims)?,
         };
-        let slots = match &tr.slots {
-            Some(s) if s.len() < n => {
-                return err(
-                    "trajectory.slots",
-                    format!("needs one angle per robot ({n}), got {}", s.len()),
-                )
-            }
-            Some(s) => {
-                for &x in s {
-                    within(&limits::SLOTS, "trajectory.slots", x)?;
-                }
-                s[..n].to_vec()
-            }
-            None => default_slots(n),
-        };
+        let slots = Self::slots(tr, n)?;
         Ok(Reference {
             centre,
             dims,
@@ -539,6 +447,109 @@ impl ExperimentFile {
                 tr.radius_rate,
             )?,
             slots,
+        })
+    }
+
+    /// `trajectory.waypoints`: rows [t, x, y, ...], times strictly increasing; one natural
+    /// cubic spline per axis.
+    fn waypoint_centre(
+        rows: &[Vec<f64>],
+        tr: &TrajectoryFile,
+        dims: usize,
+    ) -> Result<CentrePath, ConfigError> {
+        if tr.centre_radius.is_some() || tr.centre_rate.is_some() {
+            return err(
+                "trajectory.waypoints",
+                "give either waypoints or centre_radius/centre_rate, not both",
+            );
+        }
+        if rows.len() < 2 {
+            return err(
+                "trajectory.waypoints",
+                format!("needs at least 2 rows, got {}", rows.len()),
+            );
+        }
+        for (k, r) in rows.iter().enumerate() {
+            if r.len() != dims + 1 {
+                return err(
+                    format!("trajectory.waypoints[{k}]"),
+                    format!("must be [t, {} coordinates], got {} numbers", dims, r.len()),
+                );
+            }
+            let key = format!("trajectory.waypoints[{k}]");
+            within(&limits::WAYPOINT_T, &key, r[0])?;
+            for &x in &r[1..] {
+                within(&limits::WAYPOINT_X, &key, x)?;
+            }
+            if k > 0 && r[0] <= rows[k - 1][0] {
+                return err(
+                    format!("trajectory.waypoints[{k}]"),
+                    "times must increase strictly",
+                );
+            }
+        }
+        let t: Vec<f64> = rows.iter().map(|r| r[0]).collect();
+        Ok(CentrePath::Waypoints(
+            (0..dims)
+                .map(|d| NaturalSpline::new(&t, &rows.iter().map(|r| r[d + 1]).collect::<Vec<_>>()))
+                .collect(),
+        ))
+    }
+
+    /// `trajectory.centre_radius`, `centre_rate` (and `centre`, `centre_phase`): a circle.
+    fn circle_centre(tr: &TrajectoryFile, dims: usize) -> Result<CentrePath, ConfigError> {
+        let Some(radius) = tr.centre_radius else {
+            return err(
+                "trajectory.centre_radius",
+                "missing (or give trajectory.waypoints)",
+            );
+        };
+        let Some(rate) = tr.centre_rate else {
+            return err(
+                "trajectory.centre_rate",
+                "missing (or give trajectory.waypoints)",
+            );
+        };
+        let mut c = [0.0; MAX_DIMS];
+        if let Some(v) = &tr.centre {
+            if v.len() != dims {
+                return err(
+                    "trajectory.centre",
+                    format!("needs {dims} coordinates, got {}", v.len()),
+                );
+            }
+            for (k, &x) in v.iter().enumerate() {
+                c[k] = within(&limits::CENTRE, "trajectory.centre", x)?;
+            }
+        }
+        Ok(CentrePath::Circle {
+            centre: c,
+            radius: within(&limits::CENTRE_RADIUS, "trajectory.centre_radius", radius)?,
+            rate: within(&limits::CENTRE_RATE, "trajectory.centre_rate", rate)?,
+            phase: within(
+                &limits::CENTRE_PHASE,
+                "trajectory.centre_phase",
+                tr.centre_phase.unwrap_or(0.0),
+            )?,
+        })
+    }
+
+    /// `trajectory.slots`: one angle per robot (extra ones ignored), or evenly spaced.
+    fn slots(tr: &TrajectoryFile, n: usize) -> Result<Vec<f64>, ConfigError> {
+        Ok(match &tr.slots {
+            Some(s) if s.len() < n => {
+                return err(
+                    "trajectory.slots",
+                    format!("needs one angle per robot ({n}), got {}", s.len()),
+                )
+            }
+            Some(s) => {
+                for &x in s {
+                    within(&limits::SLOTS, "trajectory.slots", x)?;
+                }
+                s[..n].to_vec()
+            }
+            None => default_slots(n),
         })
     }
 
