@@ -8,6 +8,36 @@ use formation::sim::simulate;
 /// A value per robot and axis.
 type States = Vec<Vec<f64>>;
 
+/// The law of eq. 2-4 written out: every robot's acceleration from positions `p` and
+/// velocities `v` (of one frame) against the reference at time `t`.
+fn hand_law(
+    exp: &formation::experiment::Experiment,
+    t: f64,
+    p: &States,
+    v: &States,
+    nb: &[Vec<(usize, f64)>],
+) -> States {
+    let (n, dims, g) = (exp.n, exp.dims, exp.gains);
+    let des: Vec<_> = (0..n).map(|i| exp.reference.desired(i, t)).collect();
+    let e = |i: usize, d: usize| p[i][d] - des[i].pos[d];
+    let de = |i: usize, d: usize| v[i][d] - des[i].vel[d];
+    (0..n)
+        .map(|i| {
+            (0..dims)
+                .map(|d| {
+                    let cons: f64 = nb[i]
+                        .iter()
+                        .map(|&(j, w)| {
+                            w * (g.gamma * (e(i, d) - e(j, d)) + g.delta * (de(i, d) - de(j, d)))
+                        })
+                        .sum();
+                    des[i].acc[d] - g.beta * de(i, d) - g.alpha * e(i, d) - cons
+                })
+                .collect()
+        })
+        .collect()
+}
+
 /// Truth: the closed loop written out by hand for double integrators (the exact step
 /// x += v dt + u dt^2 / 2, v += u dt) with the law of eq. 2-4 evaluated on the frame captured
 /// L samples earlier: errors of the state at k - L against the reference at t_{k-L}, the
@@ -34,7 +64,6 @@ fn simulate_acts_on_the_frame_captured_latency_samples_before() {
     let rec = simulate(&exp);
     let (n, dims, rate) = (exp.n, exp.dims, exp.rate_hz);
     let dt = 1.0 / rate;
-    let g = exp.gains;
     let nb = exp.schedule.segments[0].topology.neighbours(n);
     let mut p: States = (0..n)
         .map(|i| exp.initial[i].position[..dims].to_vec())
@@ -57,20 +86,7 @@ fn simulate_acts_on_the_frame_captured_latency_samples_before() {
             let kc = k - latency;
             let t = kc as f64 / rate;
             let (pc, vc) = &frames[kc];
-            let des: Vec<_> = (0..n).map(|i| exp.reference.desired(i, t)).collect();
-            let e = |i: usize, d: usize| pc[i][d] - des[i].pos[d];
-            let de = |i: usize, d: usize| vc[i][d] - des[i].vel[d];
-            for i in 0..n {
-                for d in 0..dims {
-                    let cons: f64 = nb[i]
-                        .iter()
-                        .map(|&(j, w)| {
-                            w * (g.gamma * (e(i, d) - e(j, d)) + g.delta * (de(i, d) - de(j, d)))
-                        })
-                        .sum();
-                    u[i][d] = des[i].acc[d] - g.beta * de(i, d) - g.alpha * e(i, d) - cons;
-                }
-            }
+            u = hand_law(&exp, t, pc, vc, &nb);
         }
         for i in 0..n {
             for d in 0..dims {
@@ -127,7 +143,6 @@ fn camera_velocity_and_command_latency_follow_a_hand_written_loop() {
     let (n, dims, rate) = (exp.n, exp.dims, exp.rate_hz);
     let dt = 1.0 / rate;
     let a = 1.0 - (-dt / tau).exp();
-    let g = exp.gains;
     let nb = exp.schedule.segments[0].topology.neighbours(n);
     let mut p: States = (0..n)
         .map(|i| exp.initial[i].position[..dims].to_vec())
@@ -160,20 +175,7 @@ fn camera_velocity_and_command_latency_follow_a_hand_written_loop() {
             }
             let t = kc as f64 / rate;
             let pc = &frames[kc];
-            let des: Vec<_> = (0..n).map(|i| exp.reference.desired(i, t)).collect();
-            let e = |i: usize, d: usize| pc[i][d] - des[i].pos[d];
-            let de = |i: usize, d: usize| vcam[i][d] - des[i].vel[d];
-            for i in 0..n {
-                for d in 0..dims {
-                    let cons: f64 = nb[i]
-                        .iter()
-                        .map(|&(j, w)| {
-                            w * (g.gamma * (e(i, d) - e(j, d)) + g.delta * (de(i, d) - de(j, d)))
-                        })
-                        .sum();
-                    u[i][d] = des[i].acc[d] - g.beta * de(i, d) - g.alpha * e(i, d) - cons;
-                }
-            }
+            u = hand_law(&exp, t, pc, &vcam, &nb);
         }
         sent.push(u);
         if k >= cam + radio {
