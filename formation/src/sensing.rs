@@ -79,30 +79,31 @@ impl NoiseParams {
         velocity_filter_s: 0.0,
     };
     /// `--noise lab` (the presets' default): the paper's lab as its section 5 describes it.
-    /// - position 1.5 mm per axis: the camera resolves 3.2 mm per pixel (1280 px over
+    /// - position 1.25 mm per axis: the camera resolves 3.2 mm per pixel (1280 px over
     ///   4.13 m); an ArUco centre, the mean of four sub-pixel corners of a marker moving
-    ///   2-3 mm per frame (motion blur), is good to about half a pixel;
+    ///   2-3 mm per frame (motion blur), is good to about 0.4 pixel;
     /// - heading 1 degree: the corners of a marker about 20 px wide, each good to ~0.25 px,
     ///   give its direction to atan(0.35 / 20), about 1 degree;
     /// - 1 frame in 100 lost, one frame (33 ms) from capture to the controller (USB capture
     ///   and detection, as `paper`);
     /// - velocity from the camera (the paper's abstract: "the position and velocity of the
     ///   neighbouring robots are obtained from a computer vision system"), through a
-    ///   first-order filter of 0.05 s (1.5 frames). With a = 1 - exp(-dt / tau) the filtered
+    ///   first-order filter of 0.04 s (1.2 frames). With a = 1 - exp(-dt / tau) the filtered
     ///   difference of white position noise has the standard deviation
-    ///   (a / dt) sigma_p sqrt(2 / (2 - a)): 25 mm/s here, against 64 mm/s unfiltered. A
+    ///   (a / dt) sigma_p sqrt(2 / (2 - a)): 25 mm/s here, against 53 mm/s unfiltered. A
     ///   longer filter lags the formation's own motion by tau times its acceleration (up to
     ///   0.05 m/s^2 on set2's path), which the law turns into a position error of about
-    ///   beta / alpha = 4.5 s times that velocity error: 0.1 s puts set2 at 11 mm, above the
-    ///   paper's 6-10 mm. This is the one value of the model chosen against the paper's
-    ///   figures; the others follow from its setup.
+    ///   beta / alpha = 4.5 s times that velocity error: 0.1 s puts set2 at 11 mm for every
+    ///   topology, above the paper's 6-10 mm. The filter and the position noise are the
+    ///   values of the model chosen against the paper's figures (README says how); the
+    ///   others follow from its setup.
     pub const LAB: NoiseParams = NoiseParams {
-        position_sigma_m: 1.5e-3,
+        position_sigma_m: 1.25e-3,
         heading_sigma_deg: 1.0,
         drop_probability: 0.01,
         latency_frames: 1,
         velocity: VelocitySource::Camera,
-        velocity_filter_s: 0.05,
+        velocity_filter_s: 0.04,
     };
 
     pub fn is_off(&self) -> bool {

@@ -37,10 +37,9 @@ fn mean_errors(name: &str, topology: &str) -> Vec<f64> {
 
 /// Table 1 (mean error norm over the whole run, mm): set1 full 3.24, ring 1.71, tree 1.57;
 /// set2 full 10.09, ring 6.74, tree 6.34.
-/// - full > ring > tree on both sets: on set1 each gap is larger than either topology's
-///   standard deviation over 5 seeds; on set2 the ring-tree gap is too, and full > ring holds
-///   seed by seed (the same camera noise for both), though by less than one standard
-///   deviation of the full topology's spread (README says so);
+/// - full > ring > tree on both sets, each gap larger than either topology's standard
+///   deviation over 5 seeds (on set2 full > ring only just: README says so), and full > ring
+///   seed by seed;
 /// - every set2 figure at least twice its set1 figure;
 /// - every figure within a factor of 2 of the paper's.
 #[test]
@@ -63,19 +62,16 @@ fn table_1_orderings_ratios_and_magnitudes() {
             );
         }
         assert!(
+            s[0].0 - s[1].0 > s[0].1.max(s[1].1),
+            "{name} full > ring: {s:?}"
+        );
+        assert!(
             s[1].0 - s[2].0 > s[1].1.max(s[2].1),
             "{name} ring > tree: {s:?}"
         );
-        if name == "set1" {
-            assert!(
-                s[0].0 - s[1].0 > s[0].1.max(s[1].1),
-                "{name} full > ring: {s:?}"
-            );
-        } else {
-            assert!(s[0].0 > s[1].0, "{name} full > ring: {s:?}");
-            for seed in 0..5 {
-                assert!(e[0][seed] > e[1][seed], "{name} seed {}: {e:?}", seed + 1);
-            }
+        for seed in 0..5 {
+            // and seed by seed (the same camera noise for every topology)
+            assert!(e[0][seed] > e[1][seed], "{name} seed {}: {e:?}", seed + 1);
         }
         means.push(s);
     }

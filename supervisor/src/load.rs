@@ -84,8 +84,8 @@ pub enum NoiseArg {
     /// (standard deviations), 1% of robots missing from a frame, one frame of latency,
     /// velocity from the wheel encoders
     Paper,
-    /// the lab model (the presets' default): 1.5 mm and 1 deg noise, 1% drops, one frame of
-    /// latency, velocity from the camera (positions differenced, 0.1 s low-pass)
+    /// the lab model (the presets' default): 1.25 mm and 1 deg noise, 1% drops, one frame of
+    /// latency, velocity from the camera (positions differenced, 0.04 s low-pass)
     Lab,
 }
 
