@@ -241,6 +241,27 @@ mod tests {
         }
     }
 
+    /// Truth: `simulate_plan`'s summed error norm C of one combination, over a run whose
+    /// length is not a multiple of `CHECK_EVERY`. Under a bound just below C the lane is
+    /// still inside it at the last periodic check (its error adds up after it) and outranked
+    /// at the run's last sample: the final check is made. (Without it, it was kept.)
+    #[test]
+    fn the_last_sample_is_a_check() {
+        let mut f = preset("set1").unwrap();
+        f.duration_s = (10 * CHECK_EVERY + 7) as f64 / f.rate_hz;
+        let exp = f.validate().unwrap();
+        let plan = Plan::new(&exp);
+        assert_ne!(plan.samples % CHECK_EVERY, 0);
+        let g = exp.gains;
+        let rec = crate::sim::simulate_plan(&plan, &LaneGains::of(&g));
+        let c: f64 = (0..plan.samples)
+            .map(|k| rec.at(k).iter().map(|r| r.err_norm).sum::<f64>() / plan.n as f64)
+            .sum();
+        let outs = evaluate(&plan, &[(0, g)], 1e9, || c * (1.0 - 1e-9));
+        assert_eq!(outs[0].status, Status::Outranked, "{outs:?}");
+        assert_eq!(outs[0].samples_run, plan.samples);
+    }
+
     /// Truth: the check schedule. A bundle looks at its lanes every `CHECK_EVERY` samples and
     /// at the last: a lane abandoned (outranked under a tight bound, or saturated under a
     /// tight limit) has run a whole number of check periods, a kept one every sample.
