@@ -136,7 +136,8 @@ pub struct ModelArgs {
     /// Control law: proposed (eq. 2-4), tracking (eq. 3 only), ren (eq. 43)
     #[arg(long, value_enum)]
     pub controller: Option<ControllerArg>,
-    /// Number of robots (slots respaced evenly; extra robots start 4 cm off their slot)
+    /// Number of robots (slots respaced evenly; a preset's robots start on them, a file's
+    /// extra robots 4 cm off theirs)
     #[arg(long)]
     pub agents: Option<usize>,
     /// Where the robots start: on their slots, or offsets (3-6 cm off them); the experiment's
@@ -209,7 +210,11 @@ impl ModelArgs {
         if let Some(n) = self.agents {
             f.set_agents(n);
         }
-        if let Some(st) = self.start {
+        // A preset's robots start on their slots, also when --agents respaced them.
+        let preset_respaced =
+            self.agents.is_some() && experiment::preset(&self.experiment).is_some();
+        let start = self.start.or(preset_respaced.then_some(StartArg::Slots));
+        if let Some(st) = start {
             f.start_at_slots(st == StartArg::Offsets)
                 .map_err(|e| InputError(format!("{} with --start: {e}", self.source())))?;
         }

@@ -1077,3 +1077,30 @@ fn fit_refuses_bad_input_by_name() {
     assert!(stderr(&o).contains("--sigma -1"), "{}", stderr(&o));
     assert!(o.stdout.is_empty());
 }
+
+/// Truth: a robot started on its slot with the slot's velocity, under a perfect camera, has
+/// no error to correct: the mean error norm is what the wheel lag and radio latency leave
+/// (0.087 mm for the 4 robots of set1). With `--agents 6` the slots are respaced, and the
+/// preset's robots must start on the new ones (they started on the old four, centimetres
+/// off, and the extra two 4 cm off: 20 mm).
+#[test]
+fn a_presets_robots_start_on_their_respaced_slots() {
+    let dir = tempfile::tempdir().unwrap();
+    let mm = |args: &[&str]| {
+        let mut a = vec![
+            "simulate", "-e", "set1", "--noise", "off", "--json", "--out", "t",
+        ];
+        a.extend_from_slice(args);
+        let o = supervisor(&a, dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        v["mean_error_norm_m"].as_f64().unwrap() * 1e3
+    };
+    let six = mm(&["--agents", "6"]);
+    assert!(six < 0.5, "6 robots on their slots: {six} mm");
+    let off = mm(&["--agents", "6", "--start", "offsets"]);
+    assert!(
+        off > 10.0 * six,
+        "--start offsets still moves them off: {off} mm"
+    );
+}

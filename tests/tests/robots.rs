@@ -168,8 +168,10 @@ fn a_killed_link_leaves_every_robot_stopped_by_its_watchdog() {
         driving.clone().all(|r| r.1.abs() + r.2.abs() > 0.1),
         "driving before"
     );
-    // 150 ms of time-to-live after the last frame, then 5 time constants of the motors
-    let stopped_from = last_sent + ((0.15 + 0.1) * 30.0_f64).ceil() as u64;
+    // 150 ms of time-to-live after the last frame, then 10 time constants of the motors
+    // (20 ms): a wheel at its limit (6.9 rad/s, which the lab's noisy turn rates reach)
+    // needs 6 of them to fall below 0.02 rad/s
+    let stopped_from = last_sent + ((0.15 + 0.2) * 30.0_f64).ceil() as u64;
     let after: Vec<_> = rec.iter().filter(|r| r.0 >= stopped_from).collect();
     assert!(
         after.len() >= 4 * 30,
