@@ -210,6 +210,20 @@ mod tests {
         assert!((double.distance(&sd, &st) - 1e4).abs() < 1e-6);
     }
 
+    /// Truth: the sample standard deviation by hand: runs whose statistics are 1 and 3 have
+    /// the mean 2 and the deviation sqrt(((1-2)^2 + (3-2)^2) / (2 - 1)) = sqrt(2) (the
+    /// divisor K - 1, not K).
+    #[test]
+    fn spread_is_the_sample_mean_and_deviation() {
+        let at = |x: f64| ErrorStats::from_array([x; 5]);
+        let (m, sd) = ErrorStats::spread(&[at(1.0), at(3.0)]);
+        assert_eq!(m, at(2.0));
+        for v in sd.as_array() {
+            assert!((v - 2f64.sqrt()).abs() < 1e-15, "{v}");
+        }
+        assert_eq!(ErrorStats::spread(&[at(5.0)]).1, at(0.0));
+    }
+
     #[test]
     fn the_grid_varies_the_latency_fastest() {
         let g = grid(&[1.0, 2.0], &[0.1], &[0.0, 0.5], &[0, 1, 2]);
