@@ -331,4 +331,46 @@ mod tests {
         }
         assert!(spectral_radius(&s, &g, C::new(4.0, 0.0)) > 1.0);
     }
+
+    /// Truth: Gelfand's formula, rho(A) = lim ||A^k||^(1/k), by repeated squaring of the
+    /// complex matrix itself (k = 2^14), against the real embedding `spectral_radius` uses
+    /// for a complex mu (a directed graph's: the 3-cycle's 1.5 + 0.866i), stable and not.
+    #[test]
+    fn the_spectral_radius_of_a_complex_mode_is_gelfands() {
+        let gelfand = |a: &DMatrix<C>| {
+            let (mut m, mut log) = (a.clone(), 0.0f64);
+            for _ in 0..14 {
+                m = &m * &m;
+                let r = m.norm();
+                m /= C::new(r, 0.0);
+                log = 2.0 * log + r.ln();
+            }
+            // after s squarings m = A^(2^s) / ||A^(2^s)|| and log = ln ||A^(2^s)||
+            (log / (1u64 << 14) as f64).exp()
+        };
+        let g = Gains {
+            delta: 2.0,
+            ..Gains::PAPER
+        };
+        let mu = C::new(1.5, 0.75f64.sqrt());
+        for plant in [PlantKind::DoubleIntegrator, PlantKind::Ddr] {
+            for latency in [1, 5] {
+                let s = SampledLoop {
+                    plant,
+                    dt: 1.0 / 30.0,
+                    latency,
+                    velocity: VelocitySource::Camera,
+                    velocity_filter_s: 0.05,
+                    command_latency: 1,
+                    wheel_lag_s: 0.1,
+                };
+                let want = gelfand(&recurrence(&s, &g, mu));
+                let got = spectral_radius(&s, &g, mu);
+                assert!(
+                    (got - want).abs() < 2e-3,
+                    "{plant:?} {latency}: {got} vs {want}"
+                );
+            }
+        }
+    }
 }
