@@ -4,6 +4,7 @@
 use crate::limits;
 use crate::plant::RobotParams;
 use crate::reference::{default_slots, CentrePath, NaturalSpline, Reference, MAX_DIMS};
+use crate::safety::SafetyParams;
 use crate::sensing::NoiseParams;
 use crate::stability::Gains;
 use crate::topology::{Schedule, Segment, Topology};
@@ -157,6 +158,9 @@ pub struct ExperimentFile {
     pub robot: RobotParams,
     #[serde(default)]
     pub noise: NoiseParams,
+    /// the safety filter: on when the section is there
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub safety: Option<SafetyParams>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub perturbation: Vec<PerturbationFile>,
 }
@@ -265,6 +269,7 @@ pub struct Experiment {
     pub initial: Vec<Initial>,
     pub robot: RobotParams,
     pub noise: NoiseParams,
+    pub safety: Option<SafetyParams>,
     pub perturbations: Vec<Perturbation>,
     pub seed: u64,
 }
@@ -307,6 +312,7 @@ impl ExperimentFile {
         let reference = self.trajectory_reference(n, dims)?;
         let schedule = self.schedule(n, duration_s)?;
         self.check_robot_and_noise()?;
+        let safety = self.safety()?;
         let perturbations = self.perturbations(n)?;
         let initial = self.initial_states(n, dims, &reference)?;
         let name = self.name.clone().unwrap_or_else(|| "experiment".into());
@@ -327,6 +333,7 @@ impl ExperimentFile {
             initial,
             robot: self.robot,
             noise: self.noise,
+            safety,
             perturbations,
             seed: self.seed,
         })
@@ -392,6 +399,39 @@ impl ExperimentFile {
             within(bound, bound.key, x)?;
         }
         Ok(())
+    }
+
+    /// `[safety]`: differential-drive robots only, every number within its bound, and a
+    /// sensing radius beyond the closest the projected points may come.
+    fn safety(&self) -> Result<Option<SafetyParams>, ConfigError> {
+        let Some(s) = self.safety else {
+            return Ok(None);
+        };
+        if self.plant != PlantKind::Ddr {
+            return err(
+                "safety",
+                "the safety filter is for differential-drive robots (plant = \"ddr\")",
+            );
+        }
+        for (bound, x) in [
+            (&limits::SAFETY_RADIUS, s.radius_m),
+            (&limits::SAFETY_PROJECTION, s.projection_m),
+            (&limits::SAFETY_GAMMA, s.gamma),
+            (&limits::SAFETY_SENSING, s.sensing_radius_m),
+        ] {
+            within(bound, bound.key, x)?;
+        }
+        if s.sensing_radius_m <= s.point_radius() {
+            return err(
+                "safety.sensing_radius_m",
+                format!(
+                    "must exceed radius_m + 2 projection_m = {} m (a robot must be seen before it is too close), got {}",
+                    s.point_radius(),
+                    s.sensing_radius_m
+                ),
+            );
+        }
+        Ok(Some(s))
     }
 
     /// `[[perturbation]]`: robots numbered from 1, each interval inside the time bounds and
@@ -708,6 +748,14 @@ pub const PRESETS: &[(&str, &str)] = &[
         "set5-perturbation",
         "tracking only (3), set1 trajectory, robot 1 held still 29.5-30.5 s (eq. 42)",
     ),
+    (
+        "swap",
+        "four robots start opposite their slots and must cross the centre; safety filter on",
+    ),
+    (
+        "contract",
+        "set1's circle with r(t) = 0.05 + 0.35 cos(0.1 t): the slots cross; safety filter on",
+    ),
 ];
 
 /// Start offsets from the slots (m), `--start offsets`: the same as the numpy peer's
@@ -751,6 +799,7 @@ fn set1_file() -> ExperimentFile {
         initial: vec![],
         robot: RobotParams::LAB,
         noise: NoiseParams::LAB,
+        safety: None,
         perturbation: vec![],
     };
     f.set_initial_offsets(&[[0.0; 2]; 4]);
@@ -784,6 +833,35 @@ impl ExperimentFile {
             })
             .collect();
         Ok(())
+    }
+
+    /// `swap`: a fixed centre, radius 0.4 m turning at 0.05 rad/s; robot i starts at rest on
+    /// the slot opposite its own, facing the centre, so that all four cross it (without the
+    /// filter they meet there).
+    fn use_swap(&mut self) {
+        self.duration_s = 40.0;
+        self.trajectory.centre_radius = Some(0.0);
+        self.trajectory.centre_rate = Some(0.0);
+        self.trajectory.theta_rate = 0.05;
+        self.trajectory.radius = 0.4;
+        self.set_initial_offsets(&[[0.0; 2]; 4]);
+        let slot = |i: usize| self.initial[i].position.clone();
+        let opposite: Vec<Vec<f64>> = (0..4).map(|i| slot((i + 2) % 4)).collect();
+        for (ini, p) in self.initial.iter_mut().zip(opposite) {
+            ini.heading = Some((-p[1]).atan2(-p[0]));
+            ini.speed = Some(0.0);
+            ini.position = p;
+        }
+        self.safety = Some(SafetyParams::LAB);
+    }
+
+    /// `contract`: set1's path with a radius that passes through zero (eq. 41's form).
+    fn use_contract(&mut self) {
+        self.trajectory.radius = 0.05;
+        self.trajectory.radius_amplitude = 0.35;
+        self.trajectory.radius_rate = 0.1;
+        self.set_initial_offsets(&[[0.0; 2]; 4]);
+        self.safety = Some(SafetyParams::LAB);
     }
 
     fn use_set2_trajectory(&mut self) {
@@ -852,6 +930,8 @@ pub fn preset(name: &str) -> Option<ExperimentFile> {
     match name {
         "set1" => {}
         "set2" => f.use_set2_trajectory(),
+        "swap" => f.use_swap(),
+        "contract" => f.use_contract(),
         "set3" => f.topologies(&[(0.0, "tree"), (20.94, "ring"), (41.88, "full")]),
         "set4" => {
             f.controller = ControllerKind::Ren;

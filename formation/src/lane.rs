@@ -36,6 +36,11 @@ pub trait Lane:
     fn mask_to_unit(mask: Self::Mask) -> Self;
     fn max(self, other: Self) -> Self;
     fn min(self, other: Self) -> Self;
+    /// How many numbers one value holds.
+    const WIDTH: usize;
+    /// Number `l` of the bundle (the number itself for an `f64`).
+    fn lane(self, l: usize) -> f64;
+    fn set_lane(&mut self, l: usize, x: f64);
     /// Round to the nearest integer (ties to even), exact for |x| < 2^51.
     #[inline(always)]
     fn round_nearest(self) -> Self {
@@ -57,6 +62,15 @@ pub trait Lane:
 
 impl Lane for f64 {
     type Mask = bool;
+    const WIDTH: usize = 1;
+    #[inline(always)]
+    fn lane(self, _l: usize) -> f64 {
+        self
+    }
+    #[inline(always)]
+    fn set_lane(&mut self, _l: usize, x: f64) {
+        *self = x;
+    }
     #[inline(always)]
     fn splat(x: f64) -> Self {
         x
@@ -158,6 +172,15 @@ impl<const N: usize> Lanes<N> {
 
 impl<const N: usize> Lane for Lanes<N> {
     type Mask = [bool; N];
+    const WIDTH: usize = N;
+    #[inline(always)]
+    fn lane(self, l: usize) -> f64 {
+        self.0[l]
+    }
+    #[inline(always)]
+    fn set_lane(&mut self, l: usize, x: f64) {
+        self.0[l] = x;
+    }
     #[inline(always)]
     fn splat(x: f64) -> Self {
         Lanes([x; N])

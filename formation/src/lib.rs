@@ -26,6 +26,7 @@ pub mod limits;
 pub mod metrics;
 pub mod plant;
 pub mod reference;
+pub mod safety;
 pub mod sampled;
 pub mod sensing;
 pub mod sim;

@@ -87,6 +87,11 @@ pub const HEADING_SIGMA: Bound = b("noise.heading_sigma_deg", 0.0, 360.0, "deg")
 pub const DROP_PROBABILITY: Bound = b("noise.drop_probability", 0.0, 0.999, "");
 pub const LATENCY_FRAMES: Bound = b("noise.latency_frames", 0.0, 1000.0, "frames");
 pub const VELOCITY_FILTER: Bound = b("noise.velocity_filter_s", 0.0, 10.0, "s");
+pub const SAFETY_RADIUS: Bound = b("safety.radius_m", 1e-3, 10.0, "m");
+/// (a point on the axle, d = 0, cannot turn on the spot: its velocity is not fully actuated)
+pub const SAFETY_PROJECTION: Bound = b("safety.projection_m", 1e-3, 1.0, "m");
+pub const SAFETY_GAMMA: Bound = b("safety.gamma", 1e-6, 1.0, "");
+pub const SAFETY_SENSING: Bound = b("safety.sensing_radius_m", 1e-3, MAX_DISTANCE_M, "m");
 pub const PERTURBATION_T: Bound = b(
     "perturbation[k].start_s/end_s",
     -MAX_TIME_S,
@@ -134,6 +139,10 @@ pub const ALL: &[Bound] = &[
     DROP_PROBABILITY,
     LATENCY_FRAMES,
     VELOCITY_FILTER,
+    SAFETY_RADIUS,
+    SAFETY_PROJECTION,
+    SAFETY_GAMMA,
+    SAFETY_SENSING,
     PERTURBATION_T,
 ];
 

@@ -3,6 +3,7 @@
 //! truth) against the reference at the sample's time.
 
 use crate::experiment::Experiment;
+use crate::safety::{self, Outcome};
 use crate::sim::Record;
 
 /// Error figures of one topology segment (Table 2).
@@ -27,6 +28,13 @@ pub struct Metrics {
     pub saturation_s: Vec<f64>,
     /// time during which at least one robot was at its limit (the sweep's constraint)
     pub saturation_any_s: f64,
+    /// the smallest distance between two robot centres over the run (true positions), m;
+    /// None with one robot
+    pub min_distance_m: Option<f64>,
+    /// per robot: time its wheels executed a command the safety filter changed (samples x dt)
+    pub safety_active_s: Vec<f64>,
+    /// per robot: samples its wheels were stopped because no command met the constraints
+    pub safety_infeasible_samples: Vec<u64>,
     /// from the first perturbation's start until the mean error norm stays below
     /// max(2 x its mean over the 5 s before, 1 mm) for 2 s; None without a perturbation or
     /// when the run ends first
@@ -139,12 +147,44 @@ pub fn compute(exp: &Experiment, rec: &Record) -> Metrics {
             .map(|c| c / exp.rate_hz)
             .collect(),
         saturation_any_s: rec.any_saturated_samples / exp.rate_hz,
+        min_distance_m: min_distance(rec),
+        safety_active_s: safety_count(rec, Outcome::Active)
+            .iter()
+            .map(|&c| c as f64 / exp.rate_hz)
+            .collect(),
+        safety_infeasible_samples: safety_count(rec, Outcome::Infeasible),
         recovery_time_s,
         recovered_at_s,
         robot_recovery_time_s,
         robot_recovered_at_s,
         segments,
     }
+}
+
+/// The smallest distance between two robots' true positions (x, y) over the run.
+pub fn min_distance(rec: &Record) -> Option<f64> {
+    if rec.n < 2 {
+        return None;
+    }
+    let mut points = Vec::with_capacity(rec.n);
+    let mut best = f64::INFINITY;
+    for k in 0..rec.len() {
+        points.clear();
+        points.extend(rec.at(k).iter().map(|r| [r.pos[0], r.pos[1]]));
+        best = best.min(safety::min_distance(&mut points));
+    }
+    Some(best)
+}
+
+/// Per robot: the samples whose command in force had the safety filter's outcome `o`.
+pub fn safety_count(rec: &Record, o: Outcome) -> Vec<u64> {
+    let mut c = vec![0; rec.n];
+    for k in 0..rec.len() {
+        for (i, r) in rec.at(k).iter().enumerate() {
+            c[i] += (Outcome::of_code(r.safety as u32) == o) as u64;
+        }
+    }
+    c
 }
 
 /// Recovery after a perturbation over (start, end): the first sample t >= end from which the

@@ -10,7 +10,8 @@
 //! 3. each seen robot applies its control law with the errors of its current neighbours that
 //!    were seen too (a neighbour not seen is a missing link, a_ij = 0, for that sample);
 //! 4. DDR: the map (34) gives (a, omega), the agent integrates a into its speed command, the
-//!    wheels (35) are limited; a robot not seen keeps its previous command; a command reaches
+//!    wheels (35) are limited; with `[safety]`, the safety filter (`crate::safety`) against
+//!    every robot seen in the frame; a robot not seen keeps its previous command; a command reaches
 //!    its robot `command_latency_frames` samples after it was computed;
 //! 5. the plant moves over [t_k, t_k+1) under the held command, each wheel following its
 //!    command with the first-order lag `wheel_lag_s`; a perturbed robot (42) is held still.
@@ -26,6 +27,7 @@ use crate::plant::{
     wheel_speeds, LagFactors, RobotParams,
 };
 use crate::reference::{Desired, Vector, MAX_DIMS};
+use crate::safety::{Pose, SafetyFilter, SafetyParams};
 use crate::sensing::{realise, CameraVelocity, FrameNoise, VelocitySource};
 use crate::stability::Gains;
 
@@ -55,6 +57,8 @@ pub struct Plan {
     pub wheel_lag: Option<LagFactors>,
     /// samples between a command and its robot acting on it
     pub command_latency: usize,
+    /// the safety filter (None: off)
+    pub safety: Option<SafetyParams>,
     /// robot i held still over [t_k, t_k+1): `held[k * n + i]`
     pub held: Vec<bool>,
     pub segment_of_sample: Vec<u32>,
@@ -118,6 +122,7 @@ impl Plan {
             velocity_filter_s: exp.noise.velocity_filter_s,
             wheel_lag: LagFactors::of(exp.robot.wheel_lag_s, dt),
             command_latency: exp.robot.command_latency_frames,
+            safety: exp.safety,
             held,
             segment_of_sample,
             neighbours: exp
@@ -189,7 +194,10 @@ pub struct Command<R: Lane> {
     pub omega: R,
     pub wl: R,
     pub wr: R,
+    /// where the nominal wheel speeds exceeded the limit
     pub saturated: R::Mask,
+    /// the safety filter's `Outcome::code` (0 when it is off)
+    pub safety: R,
 }
 
 /// What the camera reports of one robot for one frame: pose with noise, encoder speed, and
@@ -252,6 +260,7 @@ impl<R: Lane> PlantRobot<R> {
                 wl: R::splat(wl),
                 wr: R::splat(wr),
                 saturated: z.lt(z),
+                safety: z,
             },
         }
     }
@@ -427,6 +436,56 @@ pub fn agent_command<R: Lane>(
     c
 }
 
+/// Robot i's measured pose in the frame and its reference velocity at the frame's time
+/// (x, y, heading, vx, vy), as the safety filter reads them.
+pub type FramePose<R> = [R; 5];
+
+/// Robot i's entry of the safety filter's view of the frame captured at `kc`.
+#[inline(always)]
+pub fn frame_pose<R: Lane>(plan: &Plan, kc: usize, i: usize, m: &Measurement<R>) -> FramePose<R> {
+    let vel = plan.desired[kc * plan.n + i].vel;
+    [m.pos[0], m.pos[1], m.th, R::splat(vel[0]), R::splat(vel[1])]
+}
+
+/// The safety filter on agent i's new command `c`, lane by lane (a lane is one run), against
+/// every other robot seen in the frame (`poses`, None where not seen, in ascending j). A
+/// command the filter changes gets its speeds and wheels, and the agent integrates on from
+/// the filtered speed.
+#[inline(always)]
+pub fn apply_safety<R: Lane>(
+    plan: &Plan,
+    s: &SafetyParams,
+    filter: &mut SafetyFilter,
+    i: usize,
+    poses: &[Option<FramePose<R>>],
+    c: &mut Command<R>,
+) {
+    let Some(me) = poses[i] else { return };
+    let pose = |p: &FramePose<R>, l: usize| Pose {
+        x: p[0].lane(l),
+        y: p[1].lane(l),
+        theta: p[2].lane(l),
+        vx: p[3].lane(l),
+        vy: p[4].lane(l),
+    };
+    for l in 0..R::WIDTH {
+        let others = poses
+            .iter()
+            .enumerate()
+            .filter(|&(j, _)| j != i)
+            .filter_map(|(_, p)| p.as_ref().map(|p| pose(p, l)));
+        let wheels = (c.wl.lane(l), c.wr.lane(l));
+        let f = filter.filter(s, &plan.robot, plan.dt, pose(&me, l), others, wheels);
+        c.safety.set_lane(l, f.outcome.code() as f64);
+        if f.outcome != crate::safety::Outcome::Pass {
+            c.v_cmd.set_lane(l, f.v);
+            c.omega.set_lane(l, f.omega);
+            c.wl.set_lane(l, f.wl);
+            c.wr.set_lane(l, f.wr);
+        }
+    }
+}
+
 /// The plant moves robot `r` over one sample under its command in force; a robot held still
 /// (eq. 42) does not move.
 #[inline(always)]
@@ -530,6 +589,7 @@ pub fn record_sample<R: Lane>(
         } else {
             z
         },
+        safety: r.cmd.safety,
         seen,
     }
 }
@@ -553,6 +613,8 @@ pub struct RobotSample<R> {
     pub wr: R,
     /// 1.0 where the wheel command in force hit the limit
     pub saturated: R,
+    /// the safety filter's outcome code for the command in force (`safety::Outcome::code`)
+    pub safety: R,
     pub seen: bool,
 }
 
@@ -572,6 +634,7 @@ impl RobotSample<f64> {
             wl: 0.0,
             wr: 0.0,
             saturated: 0.0,
+            safety: 0.0,
             seen: false,
         }
     }
@@ -639,6 +702,9 @@ pub struct Batch<'p, R: Lane> {
     sent: Vec<Command<R>>,
     pipe: CommandPipe<Command<R>>,
     errors: Vec<Option<AgentErrors<R>>>,
+    /// the measured poses of the frame (the safety filter's view)
+    poses: Vec<Option<FramePose<R>>>,
+    filter: SafetyFilter,
     new_cmd: Vec<Option<Command<R>>>,
     /// samples each robot spent with its wheels at the limit
     pub saturated_samples: Vec<R>,
@@ -660,6 +726,8 @@ impl<'p, R: Lane> Batch<'p, R> {
             pipe: CommandPipe::new(n, plan.robot.command_latency_frames),
             robots,
             errors: vec![None; n],
+            poses: vec![None; n],
+            filter: SafetyFilter::default(),
             new_cmd: vec![None; n],
             saturated_samples: vec![R::splat(0.0); n],
             k: 0,
@@ -689,8 +757,10 @@ impl<'p, R: Lane> Batch<'p, R> {
                     &self.robots[i]
                 };
                 let m = observe(p, kc, i, truth, &mut self.camera_vel[i]);
+                self.poses[i] = Some(frame_pose(p, kc, i, &m));
                 Some(agent_errors(p, kc, i, &m))
             } else {
+                self.poses[i] = None;
                 None
             };
         }
@@ -714,7 +784,11 @@ impl<'p, R: Lane> Batch<'p, R> {
                 })
             });
             let u = control_law(p, &self.gains, kc, i, own, heard);
-            self.new_cmd[i] = Some(agent_command(p, &self.sent[i], own, u));
+            let mut c = agent_command(p, &self.sent[i], own, u);
+            if let Some(s) = &p.safety {
+                apply_safety(p, s, &mut self.filter, i, &self.poses, &mut c);
+            }
+            self.new_cmd[i] = Some(c);
         }
         // 4. the plant takes the new commands; metrics and record
         let mut sum_norm = z;

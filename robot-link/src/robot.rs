@@ -99,6 +99,7 @@ impl Robot {
                 wl: c.wl,
                 wr: c.wr,
                 saturated: c.saturated != 0,
+                safety: c.safety as f64,
             };
         }
         let silent = match self.last_heard {
@@ -114,6 +115,7 @@ impl Robot {
             self.state.cmd.v_cmd = 0.0;
             self.state.cmd.u = [0.0; formation::reference::MAX_DIMS];
             self.state.cmd.saturated = false;
+            self.state.cmd.safety = 0.0;
             if plan.plant == PlantKind::DoubleIntegrator {
                 self.state.vel = [0.0; formation::reference::MAX_DIMS];
             }
@@ -152,6 +154,7 @@ impl Robot {
             seq: k as u64,
             flags,
             saturated: (s.saturated != 0.0) as u32,
+            safety: s.safety as u32,
             pos: s.pos,
             vel: s.vel,
             theta: s.th,
@@ -167,7 +170,6 @@ impl Robot {
             late_agents: l.late,
             malformed: l.malformed as u32,
             missing_neighbours: a.missing_neighbours,
-            _pad: 0,
             hop_ns: a.hop_ns,
         }
     }

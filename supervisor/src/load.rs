@@ -144,6 +144,25 @@ pub struct ModelArgs {
     /// own initial states without it
     #[arg(long, value_enum)]
     pub start: Option<StartArg>,
+    /// The safety filter: on (the experiment's `[safety]`, or its defaults when it has
+    /// none) or off; the experiment's own choice without it
+    #[arg(long, value_enum)]
+    pub safety: Option<SafetyArg>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SafetyArg {
+    On,
+    Off,
+}
+
+impl SafetyArg {
+    pub fn name(self) -> &'static str {
+        match self {
+            SafetyArg::On => "on",
+            SafetyArg::Off => "off",
+        }
+    }
 }
 
 /// The experiment and the overrides every experiment-running command takes.
@@ -210,6 +229,13 @@ impl ModelArgs {
         if let Some(n) = self.agents {
             f.set_agents(n);
         }
+        match self.safety {
+            Some(SafetyArg::On) => {
+                f.safety.get_or_insert(formation::safety::SafetyParams::LAB);
+            }
+            Some(SafetyArg::Off) => f.safety = None,
+            None => {}
+        }
         // A preset's robots start on their slots, also when --agents respaced them.
         let preset_respaced =
             self.agents.is_some() && experiment::preset(&self.experiment).is_some();
@@ -265,6 +291,9 @@ impl ExperimentArgs {
         }
         if let Some(n) = self.model.agents {
             name.push_str(&format!("-n{n}"));
+        }
+        if let Some(s) = self.model.safety {
+            name.push_str(&format!("-safety-{}", s.name()));
         }
         PathBuf::from("out").join(format!("{name}{suffix}"))
     }

@@ -25,11 +25,15 @@ pub fn summary(exp: &Experiment, m: &Metrics) -> Value {
         "gains": exp.gains,
         "noise": exp.noise,
         "robot": exp.robot,
+        "safety": exp.safety,
         "mean_error_norm_m": m.mean_error_norm_m,
         "formation_error_m": m.formation_error_m,
         "final_error_norm_m": m.final_error_norm_m,
         "saturation_s": m.saturation_s,
         "saturation_any_s": m.saturation_any_s,
+        "min_distance_m": m.min_distance_m,
+        "safety_active_s": m.safety_active_s,
+        "safety_infeasible_samples": m.safety_infeasible_samples,
         "recovery_time_s": m.recovery_time_s,
         "recovered_at_s": m.recovered_at_s,
         "robot_recovery_time_s": m.robot_recovery_time_s,
@@ -57,7 +61,7 @@ pub fn csv_header(exp: &Experiment) -> String {
     cols(&mut h, "e", "");
     cols(&mut h, "de", "");
     cols(&mut h, "u", "");
-    h.push_str(",omega,wl,wr,saturated,seen\n");
+    h.push_str(",omega,wl,wr,saturated,seen,safety\n");
     h
 }
 
@@ -120,7 +124,7 @@ pub fn csv_rows_with(
         } else {
             s.push_str(",,,,0");
         }
-        let _ = write!(s, ",{}", r.seen as u8);
+        let _ = write!(s, ",{},{}", r.seen as u8, r.safety as u8);
         more(i, s);
         s.push('\n');
     }
@@ -195,6 +199,27 @@ pub fn print_table(exp: &Experiment, m: &Metrics) {
         sat.join(", "),
         m.saturation_any_s
     );
+    if let Some(d) = m.min_distance_m {
+        println!("  closest two robots        {}", mm(d));
+    }
+    if let Some(s) = &exp.safety {
+        let on: Vec<String> = m
+            .safety_active_s
+            .iter()
+            .map(|s| format!("{s:.2}"))
+            .collect();
+        let inf: Vec<String> = m
+            .safety_infeasible_samples
+            .iter()
+            .map(u64::to_string)
+            .collect();
+        println!(
+            "  safety filter (radius {:.3} m) active per robot (s) [{}]  infeasible samples [{}]",
+            s.radius_m,
+            on.join(", "),
+            inf.join(", ")
+        );
+    }
     match (m.recovery_time_s, m.recovered_at_s) {
         (Some(r), Some(a)) => {
             println!("  recovery                  {r:.2} s (calm from t = {a:.2} s)")

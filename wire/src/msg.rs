@@ -96,7 +96,8 @@ pub struct CommandV2 {
     pub wr: f64,
     /// how many neighbours' states were missing (deadline) for this sample
     pub missing_neighbours: u32,
-    pub _pad: u32,
+    /// the safety filter's outcome for this command (`formation::safety::Outcome::code`)
+    pub safety: u32,
     /// when the agent had this sample's frame, had sent its state, and sent this command
     /// ([`now_ns`]: the machine's monotonic clock); for the latency figures only, never read
     /// by the control
@@ -147,7 +148,8 @@ pub struct RecordV2 {
     pub malformed: u32,
     /// neighbours whose state the agent missed for this sample (from its command)
     pub missing_neighbours: u32,
-    pub _pad: u32,
+    /// the safety filter's outcome for the command in force (`formation::safety::Outcome::code`)
+    pub safety: u32,
     /// wall time from publishing this sample's poses to the agent having its frame, having
     /// sent its state, and having sent its command, ns (0: no answer); latency figures only
     pub hop_ns: [u64; 3],
@@ -456,6 +458,12 @@ impl CommandV2 {
                         "command: wheel speed beyond the robot's limit".into(),
                     ));
                 }
+                if self.safety > 2 {
+                    return Err(Malformed(format!(
+                        "command: unknown safety outcome {}",
+                        self.safety
+                    )));
+                }
                 Ok(())
             }
             k => Err(Malformed(format!("command: unknown kind {k}"))),
@@ -522,7 +530,7 @@ pub fn zero_record() -> RecordV2 {
         late_agents: 0,
         malformed: 0,
         missing_neighbours: 0,
-        _pad: 0,
+        safety: 0,
         hop_ns: [0; 3],
     }
 }
@@ -541,7 +549,7 @@ pub fn zero_command() -> CommandV2 {
         wl: 0.0,
         wr: 0.0,
         missing_neighbours: 0,
-        _pad: 0,
+        safety: 0,
         t_ns: [0; 3],
     }
 }

@@ -136,6 +136,7 @@ fn run_system(
             controller: None,
             agents: Some(args.agents),
             start: None,
+            safety: None,
         },
         duration: Some(duration),
         seed: None,

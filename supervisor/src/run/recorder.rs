@@ -369,6 +369,7 @@ pub fn robot_sample(r: &RecordV2) -> RobotSample<f64> {
         wl: r.wl,
         wr: r.wr,
         saturated: r.saturated as f64,
+        safety: r.safety as f64,
         seen: r.flags & record_flag::SEEN != 0,
     }
 }
