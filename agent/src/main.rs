@@ -9,6 +9,7 @@
 
 mod neighbours;
 mod ports;
+mod scene;
 mod topologies;
 
 use clap::Parser;
@@ -19,6 +20,7 @@ use formation::sim::{
 };
 use neighbours::{Checks, Neighbours};
 use ports::Ports;
+use scene::Scene;
 use std::time::{Duration, Instant};
 use topologies::{Pair, Topologies};
 use wire::{
@@ -142,6 +144,10 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Error> {
         stats: zero_status(),
         cpu: Cpu::default(),
         prev: None,
+        scene: match exp.safety {
+            Some(_) => Some(Scene::open(&svc, n)?),
+            None => None,
+        },
     };
     a.stats.kind = status_kind::AGENT;
     a.stats.robot = me as u32;
@@ -199,6 +205,8 @@ struct Agent<'a> {
     cpu: Cpu,
     /// the command in force (None: none yet, the robot's or the plan's is taken)
     prev: Option<Command<f64>>,
+    /// every robot's pose of the frame, with the plan's safety filter (None: no filter)
+    scene: Option<Scene>,
 }
 
 impl Agent<'_> {
@@ -345,6 +353,10 @@ impl Agent<'_> {
             });
             let u = control_law(plan, &self.gains, kc, i, &own, nstates);
             prev_cmd = agent_command(plan, &prev_cmd, &own, u);
+            if let (Some(scene), Some(s)) = (&mut self.scene, &plan.safety) {
+                let me = (pose, i);
+                scene.filter(plan, s, me, self.checks, &mut prev_cmd, &mut self.stats)?;
+            }
             fill_command(&mut cmd, &prev_cmd, missing);
             self.stats.samples_missing_neighbours += (missing > 0) as u64;
             self.stats.error_norm = own.e[..plan.dims].iter().map(|x| x * x).sum::<f64>().sqrt();

@@ -8,8 +8,8 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::update_connections::UpdateConnections;
 use robot_link::robot::Robot;
 use wire::{
-    zero_pose, CommandV2, Doorbells, Error, Ipc, OrWire, PlanWire, PoseSource, PoseV1, Services,
-    TruthV1, Who, WIRE_VERSION,
+    zero_pose, CommandV2, Doorbells, Error, Ipc, OrWire, PlanWire, PoseSource, PoseV1, SceneV1,
+    Services, TruthV1, Who, WIRE_VERSION,
 };
 
 pub struct Camera {
@@ -21,6 +21,10 @@ pub struct Camera {
     /// the camera's velocity estimate of each robot
     velocity: Vec<CameraVelocity<f64>>,
     poses: Vec<Publisher<Ipc, PoseV1, ()>>,
+    /// every robot's frame in one message, for the agents' safety filter
+    scene: Publisher<Ipc, SceneV1, ()>,
+    /// this sample's frames
+    frames: Vec<PoseV1>,
     /// `vision` is the camera: it gets the truth and publishes the poses
     truth: Option<Publisher<Ipc, TruthV1, ()>>,
     bells: Doorbells,
@@ -51,6 +55,8 @@ impl Camera {
             ring,
             velocity: (0..plan.n).map(|i| initial_velocity(plan, i)).collect(),
             poses: svc.pose_publishers()?,
+            scene: svc.scene()?.publisher_builder().create().or_wire("scene")?,
+            frames: vec![zero_pose(); plan.n],
             truth,
             bells: bells.clone(),
         })
@@ -93,7 +99,13 @@ impl Camera {
                 p.hint_v_cmd = c.v_cmd;
                 p.hint_u = c.u;
             }
-            self.poses[i].send_copy(p).or_wire("pose send")?;
+            self.frames[i] = p;
+        }
+        // The scene first: an agent that has its frame finds the scene of its sample there.
+        let scene = SceneV1::of_frames(self.run, k as u64, &self.frames);
+        self.scene.send_copy(scene).or_wire("scene send")?;
+        for (i, p) in self.frames.iter().enumerate() {
+            self.poses[i].send_copy(*p).or_wire("pose send")?;
         }
         // One ring for every agent, after the last frame: one wake-up syscall.
         self.bells.ring(Who::Agents);
@@ -132,6 +144,7 @@ impl Camera {
     /// connections; `vision` does the same for its own).
     pub fn offer_again(&self, i: usize) {
         if self.truth.is_none() {
+            let _ = self.scene.update_connections();
             let _ = self.poses[i].update_connections();
             self.bells.ring(Who::Agents);
         }
@@ -142,5 +155,6 @@ impl Camera {
         for p in &self.poses {
             let _ = p.update_connections();
         }
+        let _ = self.scene.update_connections();
     }
 }

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use system_tests::*;
 use wire::{
     control_op, doorbell_path, topology_control, wait_for_plan, zero_control, zero_pose,
-    zero_record, Domain, Doorbells, Ipc, PlanWire, Services, Who,
+    zero_record, Domain, Doorbells, Ipc, PlanWire, SceneV1, Services, Who,
 };
 
 /// Joins the domain as an injector once its run is up and a second of it is recorded (an
@@ -150,6 +150,89 @@ fn forged_frames_and_control_are_refused_and_counted() {
     assert!(s["plant_malformed_dropped"].as_u64().unwrap() > 0);
     assert_eq!(s["samples_recorded"], samples, "every sample recorded");
     same_as_simulate(dir.path(), "m", &["--duration", "600"]);
+    drop(node);
+    assert!(cleanup(&d));
+}
+
+/// Truth: a forged scene (well-formed, of this run, of the samples under way, every robot
+/// placed 5 cm in front of robot 1, which would make a fooled filter brake) disagrees with
+/// the agents' own frames and is refused, so the lockstep run with the safety filter on
+/// still equals `simulate` byte for byte (set1's formation never needs the filter), and the
+/// agents count what they refused.
+#[test]
+fn forged_scenes_are_refused_and_counted() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("scene");
+    let args = ["run", "-e", "set1", "--safety", "on", "--duration", "300"];
+    let run = spawn_supervisor(
+        &[&args[..], &["--domain", &d, "--out", "m"]].concat(),
+        dir.path(),
+    );
+    let csv = dir.path().join("m/samples.csv");
+    let (_dom, node, plan) = inject_once_under_way(&d, &csv);
+    let svc = Services::new(&node, 4);
+    let scene = svc.scene().unwrap().publisher_builder().create().unwrap();
+    let mut sent = 0u64;
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_millis(1500) {
+        // the sample under way, from the rows recorded (4 per sample), and the next ones
+        let rows = std::fs::read_to_string(&csv).map_or(0, |s| s.lines().count());
+        let k = (rows / 4) as u64;
+        for seq in k..k + 40 {
+            let mut p = vec![zero_pose(); 4];
+            for (i, q) in p.iter_mut().enumerate() {
+                q.seen = 1;
+                q.pos[0] = 0.75 + 0.05 * i as f64;
+                q.pos[1] = 0.0;
+            }
+            scene
+                .send_copy(SceneV1::of_frames(plan.run, seq, &p))
+                .unwrap();
+            sent += 1;
+        }
+        std::thread::sleep(Duration::from_millis(3));
+    }
+    drop(scene);
+    let o = run.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&dir.path().join("m"));
+    let refused: u64 = (0..4)
+        .map(|i| s["messages"][i]["malformed_dropped"].as_u64().unwrap())
+        .sum();
+    assert!(refused > 0, "no forged scene was refused of {sent}");
+    assert!(
+        s["safety_active_s"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|a| a == 0.0),
+        "{}",
+        s["safety_active_s"]
+    );
+    assert!(s["safety_infeasible_samples"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|a| a == 0));
+    let o = supervisor(
+        &[
+            "simulate",
+            "-e",
+            "set1",
+            "--safety",
+            "on",
+            "--duration",
+            "300",
+            "--out",
+            "sim",
+        ],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let a = std::fs::read(dir.path().join("m/samples.csv")).unwrap();
+    let b = std::fs::read(dir.path().join("sim/samples.csv")).unwrap();
+    assert!(a == b, "the run differs from simulate");
     drop(node);
     assert!(cleanup(&d));
 }

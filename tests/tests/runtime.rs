@@ -8,13 +8,14 @@ use system_tests::*;
 
 /// Truth: the in-process simulator. The processes compute with the same `formation`
 /// functions, and nothing is lost or reordered on the wire, so the recordings are identical
-/// to the byte, camera noise, drops, latency, perturbation and topology switch included.
+/// to the byte, camera noise, drops, latency, perturbation and topology switch included, and
+/// (swap) the safety filter, which each agent applies against the scene of its frame.
 #[test]
 fn lockstep_run_reproduces_simulate_exactly() {
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let d = domain("exact");
-    for preset in ["set3-full-ring", "set4"] {
+    for preset in ["set3-full-ring", "set4", "swap"] {
         run_ok(&["simulate", "-e", preset, "--out", "sim"], dir.path());
         run_ok(
             &["run", "-e", preset, "--domain", &d, "--out", "run"],
@@ -37,11 +38,21 @@ fn lockstep_run_reproduces_simulate_exactly() {
             "saturation_s",
             "recovery_time_s",
             "segments",
+            "min_distance_m",
+            "safety_active_s",
+            "safety_infeasible_samples",
         ] {
             assert_eq!(s[k], r[k], "{preset}: {k}");
         }
+        if preset == "swap" {
+            let active = r["safety_active_s"].as_array().unwrap();
+            assert!(
+                active.iter().all(|a| a.as_f64().unwrap() > 0.0),
+                "{active:?}"
+            );
+        }
         for m in r["messages"].as_array().unwrap() {
-            assert_eq!(m["poses"], 1885);
+            assert_eq!(m["poses"], s["samples"]);
             assert_eq!(m["malformed_dropped"], 0);
             assert_eq!(m["samples_missing_neighbours"], 0);
         }

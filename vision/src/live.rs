@@ -29,8 +29,8 @@ use opencv::prelude::*;
 use std::time::{Duration, Instant};
 use wire::{
     claim, role, status_kind, termination_requested, wait_for_plan, zero_pose, zero_status,
-    Control, ControlReader, Domain, Doorbells, Error, Ipc, OrWire, PoseSource, PoseV1, Services,
-    TruthV1, Who,
+    Control, ControlReader, Domain, Doorbells, Error, Ipc, OrWire, PoseSource, PoseV1, SceneV1,
+    Services, TruthV1, Who,
 };
 
 /// The mount of robot i's marker in the synthetic camera: id i (from 1), 0.10 m, 2 cm ahead
@@ -201,6 +201,8 @@ pub fn run(domain: &str, source: Source, report: Option<&std::path::Path>) -> Re
 struct Ports {
     control: ControlReader,
     poses: Vec<iceoryx2::port::publisher::Publisher<Ipc, PoseV1, ()>>,
+    /// every robot's frame in one message, for the agents' safety filter
+    scene: iceoryx2::port::publisher::Publisher<Ipc, SceneV1, ()>,
     bells: Doorbells,
     run: u64,
     /// the plan's number of samples
@@ -225,13 +227,21 @@ impl Ports {
     /// agent the plant waits for): a publisher gives its history to a new subscriber when it
     /// looks at its connections.
     fn offer_again(&self) {
+        let _ = self.scene.update_connections();
         for p in &self.poses {
             let _ = p.update_connections();
         }
         self.bells.ring(Who::Agents);
     }
 
+    /// The scene first (an agent that has its frame finds the scene of its sample there),
+    /// then each robot's frame.
     fn publish(&self, poses: &[PoseV1]) {
+        if let Some(p) = poses.first() {
+            let _ = self
+                .scene
+                .send_copy(SceneV1::of_frames(self.run, p.seq, poses));
+        }
         for (i, p) in poses.iter().enumerate() {
             let _ = self.poses[i].send_copy(*p);
         }
@@ -262,6 +272,7 @@ fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Err
     let ports = Ports {
         control: ControlReader::open(&svc, run)?,
         poses: svc.pose_publishers()?,
+        scene: svc.scene()?.publisher_builder().create().or_wire("scene")?,
         bells: Doorbells::open(&domain)?.0,
         run,
         samples: exp.samples as u64,

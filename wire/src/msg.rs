@@ -78,6 +78,75 @@ pub struct TruthV1 {
     pub theta: f64,
 }
 
+/// One robot's entry of a [`SceneV1`]: its pose as its own frame gives it.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct ScenePose {
+    /// 0: not in this frame
+    pub seen: u32,
+    pub _pad: u32,
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+}
+
+/// Every robot's measured pose of the frame serving sample `seq` (what the camera sees of
+/// all of them), for the agents' safety filter; published before the robots' own frames.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("fm::SceneV1")]
+#[repr(C)]
+pub struct SceneV1 {
+    pub version: u32,
+    /// how many entries of `robots` are the plan's (robot i at index i - 1)
+    pub n: u32,
+    pub run: u64,
+    pub seq: u64,
+    pub robots: [ScenePose; crate::MAX_AGENTS],
+}
+
+impl SceneV1 {
+    /// The scene of a sample's frames (`poses[i]` robot i + 1's).
+    pub fn of_frames(run: u64, seq: u64, poses: &[PoseV1]) -> SceneV1 {
+        let mut s = SceneV1 {
+            version: WIRE_VERSION,
+            n: poses.len() as u32,
+            run,
+            seq,
+            robots: [ScenePose {
+                seen: 0,
+                _pad: 0,
+                x: 0.0,
+                y: 0.0,
+                theta: 0.0,
+            }; crate::MAX_AGENTS],
+        };
+        for (e, p) in s.robots.iter_mut().zip(poses) {
+            e.seen = p.seen;
+            (e.x, e.y, e.theta) = (p.pos[0], p.pos[1], p.theta);
+        }
+        s
+    }
+
+    /// A scene this run's camera could have sent: of this run and its n, a sample of the plan,
+    /// every seen entry finite.
+    pub fn validate(&self, run: u64, n: usize, samples: u64) -> Result<(), Malformed> {
+        check_version_run("scene", self.version, self.run, run)?;
+        if self.n as usize != n {
+            return Err(Malformed(format!(
+                "scene: {} robots, the plan has {n}",
+                self.n
+            )));
+        }
+        check_seq("scene", self.seq, samples)?;
+        for (i, e) in self.robots[..n].iter().enumerate() {
+            if e.seen > 1 || (e.seen == 1 && !finite(&[e.x, e.y, e.theta])) {
+                return Err(Malformed(format!("scene: robot {}'s entry", i + 1)));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Agent i's wheel command for sample `seq`, echoing the pose's sequence number.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("fm::CommandV2")]

@@ -2,7 +2,9 @@
 //! that every process opens every service with the same settings.
 
 use crate::domain::supervisor_alive;
-use crate::msg::{CommandV2, ControlV1, LinkV1, PoseV1, RecordV2, StateV1, StatusV2, TruthV1};
+use crate::msg::{
+    CommandV2, ControlV1, LinkV1, PoseV1, RecordV2, SceneV1, StateV1, StatusV2, TruthV1,
+};
 use crate::plan::{PlanV1, PlanWire};
 use crate::{Ipc, MAX_AGENTS};
 use iceoryx2::prelude::*;
@@ -145,6 +147,13 @@ impl<'a> Services<'a> {
                     .or_wire("pose publisher")
             })
             .collect()
+    }
+
+    /// Every robot's pose of a frame (one publisher: the plant's camera or `vision`; the
+    /// agents with a safety filter read it).
+    pub fn scene(&self) -> Result<PubSubFactory<Ipc, SceneV1, ()>, Error> {
+        let n = self.limits.n;
+        self.pubsub("fm/scene", 2, n + 4, 4, 1, true)
     }
 
     pub fn truth(&self) -> Result<PubSubFactory<Ipc, TruthV1, ()>, Error> {
