@@ -25,6 +25,11 @@ fn colour(i: usize) -> RGBColor {
     P[i % P.len()]
 }
 
+/// The mark of a sample whose command the safety filter changed (black) or stopped (red):
+/// colours no robot has.
+const FILTER_ACTIVE: RGBColor = RGBColor(0, 0, 0);
+const FILTER_STOPPED: RGBColor = RGBColor(255, 0, 0);
+
 /// A tick label: at most three decimals, trailing zeros dropped, never "-0".
 fn tick(v: &f64) -> String {
     let s = format!("{:.3}", v);
@@ -109,6 +114,39 @@ fn bounds(rec: &Record, desired: &[Vec<(f64, f64)>]) -> ([f64; 2], [f64; 2]) {
     (lo, hi)
 }
 
+/// The safety filter's marks in the legend.
+fn legend_filter(chart: &mut Chart) -> Result<(), String> {
+    let none = || std::iter::empty::<Circle<(f64, f64), i32>>();
+    for (label, c) in [
+        ("safety filter active (x)", FILTER_ACTIVE),
+        ("stopped by the filter (x)", FILTER_STOPPED),
+    ] {
+        chart
+            .draw_series(none())
+            .map_err(|e| e.to_string())?
+            .label(label)
+            .legend(move |(x, y)| Cross::new((x + 10, y), 4, c.stroke_width(1)));
+    }
+    Ok(())
+}
+
+/// A cross on robot i's path at every sample whose command in force the safety filter
+/// changed or stopped.
+fn filter_marks(chart: &mut Chart, i: usize, rec: &Record) -> Result<(), String> {
+    use formation::safety::Outcome;
+    let marks = (0..rec.len()).filter_map(|k| {
+        let r = &rec.at(k)[i];
+        let c = match Outcome::of_code(r.safety as u32) {
+            Outcome::Pass => return None,
+            Outcome::Active => FILTER_ACTIVE,
+            Outcome::Infeasible => FILTER_STOPPED,
+        };
+        Some(Cross::new((r.pos[0], r.pos[1]), 3, c.stroke_width(1)))
+    });
+    chart.draw_series(marks).map_err(|e| e.to_string())?;
+    Ok(())
+}
+
 /// What the marks mean, in the legend (the robots' colours follow).
 fn legend_marks(chart: &mut Chart) -> Result<(), String> {
     let grey = BLACK.mix(0.6);
@@ -160,7 +198,7 @@ fn robot_path(
 }
 
 /// Figure (A): each robot's path (solid), its desired path (dashed), start (circle) and end
-/// (filled circle) positions.
+/// (filled circle) positions; crosses where the safety filter acted.
 pub fn trajectories(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Result<()> {
     let desired = desired_paths(exp, rec);
     let (lo, hi) = bounds(rec, &desired);
@@ -193,8 +231,12 @@ pub fn trajectories(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Resu
             .draw()
             .map_err(|e| e.to_string())?;
         legend_marks(&mut chart)?;
+        if exp.safety.is_some() {
+            legend_filter(&mut chart)?;
+        }
         for (i, want) in desired.iter().enumerate() {
             robot_path(&mut chart, i, want, rec)?;
+            filter_marks(&mut chart, i, rec)?;
         }
         chart
             .configure_series_labels()
@@ -461,6 +503,59 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The pixels of colour `c` in trajectories.png: (column, row).
+    fn pixels_of(dir: &Path, c: RGBColor) -> Vec<(usize, usize)> {
+        let file = std::fs::File::open(dir.join("trajectories.png")).unwrap();
+        let mut reader = png::Decoder::new(std::io::BufReader::new(file))
+            .read_info()
+            .unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        let w = info.width as usize;
+        let px = buf[..info.buffer_size()].chunks(3).enumerate();
+        px.filter(|(_, p)| *p == [c.0, c.1, c.2])
+            .map(|(k, _)| (k % w, k / w))
+            .collect()
+    }
+
+    /// Truth: the samples marked. A path straight up whose first third the filter changed and
+    /// whose last sample it stopped: red crosses only at the top (the end), black ones only
+    /// in the lower third, on the path's column; without marks in the record, no red at all.
+    #[test]
+    fn the_filters_marks_are_where_it_acted() {
+        use formation::safety::Outcome;
+        let dir = tempfile::tempdir().unwrap();
+        let (exp, mut rec) = straight((0.0, 0.0), (0.0, 1.0));
+        trajectories(dir.path(), &exp, &rec).unwrap();
+        assert!(pixels_of(dir.path(), FILTER_STOPPED).is_empty());
+        for k in 0..10 {
+            rec.samples[k].safety = Outcome::Active.code() as f64;
+        }
+        rec.samples[29].safety = Outcome::Infeasible.code() as f64;
+        trajectories(dir.path(), &exp, &rec).unwrap();
+        let px = robot_pixels(dir.path());
+        let mut per_col = std::collections::BTreeMap::new();
+        for p in &px {
+            *per_col.entry(p.0).or_insert(0usize) += 1;
+        }
+        let col = *per_col.iter().max_by_key(|(_, n)| **n).unwrap().0;
+        let path: Vec<_> = px.iter().filter(|p| p.0 == col).collect();
+        let (top, bottom) = (
+            path.iter().map(|p| p.1).min().unwrap(),
+            path.iter().map(|p| p.1).max().unwrap(),
+        );
+        let red = pixels_of(dir.path(), FILTER_STOPPED);
+        assert!(!red.is_empty());
+        assert!(red.iter().all(|p| p.1 <= top + 12 && p.0.abs_diff(col) <= 8), "{red:?} top {top} col {col}");
+        let third = bottom - (bottom - top) / 3;
+        let black_on_path: Vec<_> = pixels_of(dir.path(), FILTER_ACTIVE)
+            .into_iter()
+            .filter(|p| p.0.abs_diff(col) <= 4 && p.1 > top + 8 && p.1 < bottom + 8)
+            .collect();
+        assert!(!black_on_path.is_empty());
+        assert!(black_on_path.iter().all(|p| p.1 >= third - 8), "{black_on_path:?}");
     }
 
     #[test]

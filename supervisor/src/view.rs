@@ -41,8 +41,20 @@ struct RobotState {
     wl: f64,
     wr: f64,
     saturated: bool,
+    /// the safety filter on the command in force: "pass", "active" or "stopped"
+    safety: &'static str,
     live: bool,
     seen: bool,
+}
+
+/// The live view's word for a safety filter's outcome.
+fn safety_word(code: f64) -> &'static str {
+    use formation::safety::Outcome;
+    match Outcome::of_code(code as u32) {
+        Outcome::Pass => "pass",
+        Outcome::Active => "active",
+        Outcome::Infeasible => "stopped",
+    }
 }
 
 const ROBOT_STATE_SCHEMA: &str = r#"{"type":"object","title":"fm.RobotState","properties":{
@@ -51,6 +63,7 @@ const ROBOT_STATE_SCHEMA: &str = r#"{"type":"object","title":"fm.RobotState","pr
 "wl":{"type":"number","description":"left wheel command in force, rad/s"},
 "wr":{"type":"number","description":"right wheel command in force, rad/s"},
 "saturated":{"type":"boolean","description":"a wheel command at its limit"},
+"safety":{"type":"string","enum":["pass","active","stopped"],"description":"the safety filter on the command in force: passed, changed, or wheels stopped (no safe command)"},
 "live":{"type":"boolean","description":"its agent answered this sample"},
 "seen":{"type":"boolean","description":"the camera saw it this sample"}}}"#;
 
@@ -351,6 +364,7 @@ fn sample(
             wl: r.wl,
             wr: r.wr,
             saturated: r.saturated != 0.0,
+            safety: safety_word(r.safety),
             live: live(i),
             seen: r.seen,
         };
@@ -399,10 +413,12 @@ fn robot_arrows(rs: &[RobotSample<f64>], ok: &dyn Fn(usize) -> bool) -> Vec<Arro
             shaft_diameter: 0.02,
             head_length: 0.04,
             head_diameter: 0.05,
-            color: if ok(i) {
-                color(0.1, 0.4, 0.9)
-            } else {
-                color(0.9, 0.2, 0.1)
+            // blue; amber while the safety filter changes its command; red when its agent is
+            // not ok or the filter stopped it
+            color: match (ok(i), safety_word(r.safety)) {
+                (true, "pass") => color(0.1, 0.4, 0.9),
+                (true, "active") => color(0.95, 0.65, 0.0),
+                _ => color(0.9, 0.2, 0.1),
             },
         })
         .collect()

@@ -111,6 +111,35 @@ fn logs(r: &Read) -> Vec<Log> {
         .unwrap_or_default()
 }
 
+/// Truth: samples.csv's `safety` column (the outcome code of the command in force); the swap
+/// preset makes every robot's filter act.
+#[test]
+fn the_live_view_shows_where_the_safety_filter_acts() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let o = supervisor(&["simulate", "-e", "swap", "--out", "o"], p);
+    assert!(o.status.success(), "{}", text(&o));
+    let r = read(&p.join("o/run.mcap"));
+    let csv = std::fs::read_to_string(p.join("o/samples.csv")).unwrap();
+    let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = head.iter().position(|h| *h == "safety").unwrap();
+    let rows = csv_rows(&p.join("o"));
+    for i in 1..=4 {
+        let mut active = 0;
+        for (k, st) in states(&r, i).iter().enumerate() {
+            let want = match rows[k * 4 + i - 1][col].as_str() {
+                "0" => "pass",
+                "1" => "active",
+                "2" => "stopped",
+                other => panic!("safety code {other}"),
+            };
+            assert_eq!(st["safety"], want, "robot {i} sample {k}");
+            active += (want == "active") as usize;
+        }
+        assert!(active > 0, "robot {i}: the filter acts in the swap");
+    }
+}
+
 #[test]
 fn a_simulation_opens_in_foxglove_with_what_samples_csv_holds() {
     let dir = tempfile::tempdir().unwrap();
