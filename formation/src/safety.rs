@@ -228,6 +228,25 @@ impl SafetyFilter {
         &self.planes
     }
 
+    /// The last call's whole QP: every constraint (pairwise, then the wheels') and u_nom,
+    /// for robot `me` at heading `theta` (for the bench's peer).
+    pub fn last_qp(
+        &self,
+        s: &SafetyParams,
+        robot: &RobotParams,
+        theta: f64,
+        (wl, wr): (f64, f64),
+    ) -> (Vec<HalfPlane>, [f64; 2]) {
+        let (v, omega) = body_speeds(wl, wr, robot);
+        let d = s.projection_m;
+        let (sin, cos) = theta.sin_cos();
+        let (e1, e2) = ([cos, sin], [-sin, cos]);
+        let u_nom = [v * e1[0] + d * omega * e2[0], v * e1[1] + d * omega * e2[1]];
+        let mut planes = self.planes.clone();
+        planes.extend(wheel_planes(&wheel_rhombus(robot, d, e1, e2)));
+        (planes, u_nom)
+    }
+
     /// One half-plane per robot within the sensing radius: dp . u >= dp . w - gamma h / (4 dt).
     fn pairwise_planes(
         &mut self,
@@ -335,6 +354,38 @@ fn closest_on_boundary(poly: &[[f64; 2]], u: [f64; 2]) -> [f64; 2] {
         let dd = (c[0] - u[0]).powi(2) + (c[1] - u[1]).powi(2);
         if dd < best_d {
             (best, best_d) = (c, dd);
+        }
+    }
+    best
+}
+
+/// The same QP solved another way, for the tests and the bench: by enumerating its KKT
+/// points. In two dimensions the optimum is u_nom, the projection onto one constraint's line,
+/// or the intersection of two lines, whichever meets every constraint and is closest:
+/// O(m^3) for m constraints, against the clipping's O(m v). None: nothing is feasible.
+pub fn solve_by_enumeration(planes: &[HalfPlane], u_nom: [f64; 2]) -> Option<[f64; 2]> {
+    let dot = |a: [f64; 2], u: [f64; 2]| a[0] * u[0] + a[1] * u[1];
+    let feasible = |u: &[f64; 2]| planes.iter().all(|p| p.holds(*u));
+    let dist = |u: &[f64; 2]| (u[0] - u_nom[0]).powi(2) + (u[1] - u_nom[1]).powi(2);
+    let mut best: Option<[f64; 2]> = None;
+    let mut consider = |u: [f64; 2]| {
+        if feasible(&u) && best.is_none_or(|b| dist(&u) < dist(&b)) {
+            best = Some(u);
+        }
+    };
+    consider(u_nom);
+    for p in planes {
+        let t = (p.b - dot(p.a, u_nom)) / dot(p.a, p.a);
+        consider([u_nom[0] + t * p.a[0], u_nom[1] + t * p.a[1]]);
+    }
+    for (i, p) in planes.iter().enumerate() {
+        for q in &planes[i + 1..] {
+            let det = p.a[0] * q.a[1] - p.a[1] * q.a[0];
+            if det.abs() > 1e-12 {
+                let x = (p.b * q.a[1] - p.a[1] * q.b) / det;
+                let y = (p.a[0] * q.b - p.b * q.a[0]) / det;
+                consider([x, y]);
+            }
         }
     }
     best

@@ -4,12 +4,14 @@
 //! p = x + d [cos, sin], h = |p_i - p_j|^2 - (radius + 2 d)^2, dp . u >= dp . w - gamma h / (4 dt)
 //! with w the pair's mean reference velocity; the wheels |wl|, |wr| <= w_max of
 //! v = e1 . u, omega = e2 . u / d), and the QP min |u - u_nom|^2 is solved by enumerating its
-//! KKT points: in two dimensions the optimum is u_nom, the projection onto one constraint's
-//! line, or the intersection of two lines, whichever is feasible and closest. The filter
-//! itself clips a polygon: the two methods share no code.
+//! KKT points (`safety::solve_by_enumeration`: in two dimensions the optimum is u_nom, the
+//! projection onto one constraint's line, or the intersection of two lines, whichever is
+//! feasible and closest). The filter itself clips a polygon: the two methods share no code.
 
 use formation::plant::RobotParams;
-use formation::safety::{min_distance, Outcome, Pose, SafetyFilter, SafetyParams};
+use formation::safety::{
+    min_distance, solve_by_enumeration, HalfPlane, Outcome, Pose, SafetyFilter, SafetyParams,
+};
 use proptest::prelude::*;
 
 const DT: f64 = 1.0 / 30.0;
@@ -50,28 +52,11 @@ fn feasible(cs: &[([f64; 2], f64)], u: [f64; 2]) -> bool {
         .all(|(a, b)| a[0] * u[0] + a[1] * u[1] >= b - 1e-9 * (1.0 + b.abs()))
 }
 
-/// The KKT enumeration: None when nothing is feasible.
+/// The peer: the KKT enumeration (`safety::solve_by_enumeration`) over the constraints
+/// built here.
 fn peer_solution(cs: &[([f64; 2], f64)], u0: [f64; 2]) -> Option<[f64; 2]> {
-    let mut cands = vec![u0];
-    for (a, b) in cs {
-        let aa = a[0] * a[0] + a[1] * a[1];
-        let t = (b - (a[0] * u0[0] + a[1] * u0[1])) / aa;
-        cands.push([u0[0] + t * a[0], u0[1] + t * a[1]]);
-    }
-    for i in 0..cs.len() {
-        for j in i + 1..cs.len() {
-            let ((a, b), (c, d)) = (cs[i], cs[j]);
-            let det = a[0] * c[1] - a[1] * c[0];
-            if det.abs() > 1e-12 {
-                cands.push([(b * c[1] - a[1] * d) / det, (a[0] * d - b * c[0]) / det]);
-            }
-        }
-    }
-    let dist = |u: &[f64; 2]| (u[0] - u0[0]).powi(2) + (u[1] - u0[1]).powi(2);
-    cands
-        .into_iter()
-        .filter(|u| feasible(cs, *u))
-        .min_by(|p, q| dist(p).total_cmp(&dist(q)))
+    let planes: Vec<HalfPlane> = cs.iter().map(|&(a, b)| HalfPlane { a, b }).collect();
+    solve_by_enumeration(&planes, u0)
 }
 
 fn u_of(me: Pose, wl: f64, wr: f64) -> [f64; 2] {

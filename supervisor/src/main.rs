@@ -18,6 +18,7 @@ macro_rules! say {
 }
 
 mod bench;
+mod bench_safety;
 mod bench_sim;
 mod ctl;
 mod files;
@@ -182,6 +183,9 @@ enum Command {
     /// Speed of the in-process simulator: the gain search against the numpy peer, one set2
     /// run, 50 robots in a ring
     BenchSim(bench_sim::BenchSimArgs),
+    /// Cost of the safety filter per agent per sample, 4 and 64 robots in range, against the
+    /// same QP solved by enumerating its KKT points
+    BenchSafety(bench_safety::BenchSafetyArgs),
 }
 
 fn parse_range(s: &str) -> Result<(f64, f64), String> {
@@ -334,6 +338,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         Command::Fit(args) => fit::run(&args)?,
         Command::Bench(args) => bench::run(&args)?,
         Command::BenchSim(args) => bench_sim::run(&args)?,
+        Command::BenchSafety(args) => bench_safety::run(&args)?,
         Command::Run(args) => {
             run::run(&args)?;
         }

@@ -548,14 +548,21 @@ mod tests {
         );
         let red = pixels_of(dir.path(), FILTER_STOPPED);
         assert!(!red.is_empty());
-        assert!(red.iter().all(|p| p.1 <= top + 12 && p.0.abs_diff(col) <= 8), "{red:?} top {top} col {col}");
+        assert!(
+            red.iter()
+                .all(|p| p.1 <= top + 12 && p.0.abs_diff(col) <= 8),
+            "{red:?} top {top} col {col}"
+        );
         let third = bottom - (bottom - top) / 3;
         let black_on_path: Vec<_> = pixels_of(dir.path(), FILTER_ACTIVE)
             .into_iter()
             .filter(|p| p.0.abs_diff(col) <= 4 && p.1 > top + 8 && p.1 < bottom + 8)
             .collect();
         assert!(!black_on_path.is_empty());
-        assert!(black_on_path.iter().all(|p| p.1 >= third - 8), "{black_on_path:?}");
+        assert!(
+            black_on_path.iter().all(|p| p.1 >= third - 8),
+            "{black_on_path:?}"
+        );
     }
 
     #[test]

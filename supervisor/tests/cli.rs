@@ -334,6 +334,27 @@ fn bad_input_is_reported_with_file_key_and_reason() {
             &["topology[0].kind", "mesh"],
         ),
         ("syntax", base.replace("[gains]", "[gains"), &["TOML"]),
+        (
+            "safety_gamma",
+            format!("{base}\n[safety]\ngamma = 1.5\n"),
+            &["safety.gamma", "1.5"],
+        ),
+        (
+            "safety_sensing",
+            format!("{base}\n[safety]\nradius_m = 0.3\nsensing_radius_m = 0.3\n"),
+            &["safety.sensing_radius_m", "must exceed"],
+        ),
+        (
+            "safety_key",
+            format!("{base}\n[safety]\nradius = 0.3\n"),
+            &["safety", "radius"],
+        ),
+        (
+            "safety_plant",
+            format!("{base}\n[safety]\n")
+                .replace("plant = \"ddr\"", "plant = \"double-integrator\""),
+            &["safety", "differential-drive"],
+        ),
     ];
     for (name, text, needles) in cases {
         let file = dir.path().join(format!("{name}.toml"));
@@ -1103,4 +1124,61 @@ fn a_presets_robots_start_on_their_respaced_slots() {
         off > 10.0 * six,
         "--start offsets still moves them off: {off} mm"
     );
+}
+
+/// Truth: samples.csv's `safety` column (the outcome of the command in force, per robot and
+/// sample) counted here, and the closest distance recomputed from its x, y columns.
+#[test]
+fn the_swap_reports_its_safety_filter_and_closest_distance() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = supervisor(
+        &["simulate", "-e", "swap", "--json", "--out", "o"],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).expect("stdout is one JSON");
+    assert_eq!(s["safety"]["radius_m"], 0.15);
+    let csv = std::fs::read_to_string(dir.path().join("o/samples.csv")).unwrap();
+    let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |c: &str| head.iter().position(|h| *h == c).unwrap();
+    let (cx, cy, cs) = (col("x"), col("y"), col("safety"));
+    let mut active = [0usize; 4];
+    let mut closest = f64::INFINITY;
+    let rows: Vec<Vec<String>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    for sample in rows.chunks(4) {
+        for (i, r) in sample.iter().enumerate() {
+            active[i] += (r[cs] == "1") as usize;
+            for q in &sample[i + 1..] {
+                let d = |r: &Vec<String>, c: usize| r[c].parse::<f64>().unwrap();
+                let (dx, dy) = (d(r, cx) - d(q, cx), d(r, cy) - d(q, cy));
+                closest = closest.min((dx * dx + dy * dy).sqrt());
+            }
+        }
+    }
+    for i in 0..4 {
+        let want = active[i] as f64 / 30.0;
+        assert!((s["safety_active_s"][i].as_f64().unwrap() - want).abs() < 1e-12);
+        assert!(active[i] > 0);
+        assert_eq!(s["safety_infeasible_samples"][i], 0);
+    }
+    assert!((s["min_distance_m"].as_f64().unwrap() - closest).abs() < 1e-9);
+    assert!(closest >= 0.15, "{closest}");
+    let o = supervisor(
+        &["simulate", "-e", "swap", "--safety", "off", "--out", "p"],
+        dir.path(),
+    );
+    let table = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(table.contains("closest two robots"), "{table}");
+    assert!(!table.contains("safety filter"), "{table}");
+    let off: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("p/summary.json")).unwrap()).unwrap();
+    assert!(
+        off["min_distance_m"].as_f64().unwrap() < 0.15,
+        "without the filter they meet"
+    );
+    assert!(off["safety"].is_null());
 }
