@@ -418,6 +418,7 @@ impl ExperimentFile {
             (&limits::SAFETY_PROJECTION, s.projection_m),
             (&limits::SAFETY_GAMMA, s.gamma),
             (&limits::SAFETY_SENSING, s.sensing_radius_m),
+            (&limits::SAFETY_MARGIN, s.margin_m),
         ] {
             within(bound, bound.key, x)?;
         }
@@ -425,7 +426,7 @@ impl ExperimentFile {
             return err(
                 "safety.sensing_radius_m",
                 format!(
-                    "must exceed radius_m + 2 projection_m = {} m (a robot must be seen before it is too close), got {}",
+                    "must exceed radius_m + margin_m + 2 projection_m = {} m (a robot must be seen before it is too close), got {}",
                     s.point_radius(),
                     s.sensing_radius_m
                 ),
@@ -754,7 +755,7 @@ pub const PRESETS: &[(&str, &str)] = &[
     ),
     (
         "contract",
-        "set1's circle with r(t) = 0.05 + 0.35 cos(0.1 t): the slots cross; safety filter on",
+        "set1's path with r(t) = 0.1 + 0.3 cos(0.05 t): the slots cross at 38.2 s; safety filter on",
     ),
 ];
 
@@ -855,11 +856,12 @@ impl ExperimentFile {
         self.safety = Some(SafetyParams::LAB);
     }
 
-    /// `contract`: set1's path with a radius that passes through zero (eq. 41's form).
+    /// `contract`: set1's path with a radius that passes through zero (eq. 41's form), from
+    /// 0.4 m to -0.2 m over the run.
     fn use_contract(&mut self) {
-        self.trajectory.radius = 0.05;
-        self.trajectory.radius_amplitude = 0.35;
-        self.trajectory.radius_rate = 0.1;
+        self.trajectory.radius = 0.1;
+        self.trajectory.radius_amplitude = 0.3;
+        self.trajectory.radius_rate = 0.05;
         self.set_initial_offsets(&[[0.0; 2]; 4]);
         self.safety = Some(SafetyParams::LAB);
     }

@@ -92,6 +92,7 @@ pub const SAFETY_RADIUS: Bound = b("safety.radius_m", 1e-3, 10.0, "m");
 pub const SAFETY_PROJECTION: Bound = b("safety.projection_m", 1e-3, 1.0, "m");
 pub const SAFETY_GAMMA: Bound = b("safety.gamma", 1e-6, 1.0, "");
 pub const SAFETY_SENSING: Bound = b("safety.sensing_radius_m", 1e-3, MAX_DISTANCE_M, "m");
+pub const SAFETY_MARGIN: Bound = b("safety.margin_m", 0.0, 10.0, "m");
 pub const PERTURBATION_T: Bound = b(
     "perturbation[k].start_s/end_s",
     -MAX_TIME_S,
@@ -143,6 +144,7 @@ pub const ALL: &[Bound] = &[
     SAFETY_PROJECTION,
     SAFETY_GAMMA,
     SAFETY_SENSING,
+    SAFETY_MARGIN,
     PERTURBATION_T,
 ];
 

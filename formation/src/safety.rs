@@ -7,9 +7,10 @@
 //!   (e1 = [cos, sin], e2 = [-sin, cos]): any u is reachable, so the filter works in u and
 //!   maps back, v = e1 . u, omega = e2 . u / d.
 //! - **The pairwise barrier.** Against each robot j within the sensing radius (centre to
-//!   centre, as measured), h = |p_i - p_j|^2 - r^2 with r = radius_m + 2 d: two centres are
-//!   never closer than their projected points less 2 d (triangle inequality), so h >= 0 keeps
-//!   the centres `radius_m` apart whatever the headings.
+//!   centre, as measured), h = |p_i - p_j|^2 - r^2 with r = radius_m + margin_m + 2 d: two
+//!   centres are never closer than their projected points less 2 d (triangle inequality), so
+//!   h >= 0 keeps the measured centres `radius_m + margin_m` apart whatever the headings, and
+//!   the true ones `radius_m` while the camera errs by less than the margin.
 //! - **Its discrete-time form** at the sample rate: h(k+1) >= (1 - gamma) h(k). With the
 //!   points moving by u dt over a sample, h(k+1) = h + 2 dt dp . du + dt^2 |du|^2 >=
 //!   h + 2 dt dp . du (du = u_i - u_j), so 2 dt dp . du >= -gamma h is sufficient. Robot i
@@ -53,6 +54,10 @@ pub struct SafetyParams {
     /// robots farther than this (centre to centre) are not considered, m
     #[serde(default = "SafetyParams::default_sensing")]
     pub sensing_radius_m: f64,
+    /// kept beyond `radius_m` for the camera's error: the filter sees measured poses, the
+    /// radius is promised for the true ones, m
+    #[serde(default = "SafetyParams::default_margin")]
+    pub margin_m: f64,
 }
 
 impl SafetyParams {
@@ -68,6 +73,7 @@ impl SafetyParams {
         projection_m: 0.02,
         gamma: 0.1,
         sensing_radius_m: 1.0,
+        margin_m: 0.005,
     };
     fn default_radius() -> f64 {
         Self::LAB.radius_m
@@ -81,10 +87,14 @@ impl SafetyParams {
     fn default_sensing() -> f64 {
         Self::LAB.sensing_radius_m
     }
+    fn default_margin() -> f64 {
+        Self::LAB.margin_m
+    }
 
-    /// r: the radius the projected points keep (the centres' plus twice the projection).
+    /// r: the radius the projected points keep (the centres', the margin and twice the
+    /// projection).
     pub fn point_radius(&self) -> f64 {
-        self.radius_m + 2.0 * self.projection_m
+        self.radius_m + self.margin_m + 2.0 * self.projection_m
     }
 }
 

@@ -1,7 +1,7 @@
 //! The safety filter against an independently written solution of the same QP.
 //!
 //! Truth: the constraints are rebuilt here from their definitions (projected points
-//! p = x + d [cos, sin], h = |p_i - p_j|^2 - (radius + 2 d)^2, dp . u >= dp . w - gamma h / (4 dt)
+//! p = x + d [cos, sin], h = |p_i - p_j|^2 - (radius + margin + 2 d)^2, dp . u >= dp . w - gamma h / (4 dt)
 //! with w the pair's mean reference velocity; the wheels |wl|, |wr| <= w_max of
 //! v = e1 . u, omega = e2 . u / d), and the QP min |u - u_nom|^2 is solved by enumerating its
 //! KKT points (`safety::solve_by_enumeration`: in two dimensions the optimum is u_nom, the
@@ -21,7 +21,7 @@ const S: SafetyParams = SafetyParams::LAB;
 /// a . u >= b, from the definitions.
 fn constraints(me: Pose, others: &[Pose]) -> Vec<([f64; 2], f64)> {
     let d = S.projection_m;
-    let r = S.radius_m + 2.0 * d;
+    let r = S.radius_m + S.margin_m + 2.0 * d;
     let point = |p: &Pose| [p.x + d * p.theta.cos(), p.y + d * p.theta.sin()];
     let pi = point(&me);
     let mut out = Vec::new();
@@ -194,7 +194,7 @@ fn one_robot_ahead_slows_to_the_barriers_allowance() {
     assert_eq!(f.outcome, Outcome::Active);
     let d = S.projection_m;
     let gap = 0.30 - 2.0 * d; // the projected points: me at d ahead, the other d towards me
-    let h = gap * gap - (S.radius_m + 2.0 * d).powi(2);
+    let h = gap * gap - (S.radius_m + S.margin_m + 2.0 * d).powi(2);
     // dp = (-gap, 0): -gap u_x >= -gamma h / (4 dt)  =>  u_x <= gamma h / (4 dt gap)
     let v_allowed = S.gamma * h / (4.0 * DT * gap);
     assert!((f.v - v_allowed).abs() < 1e-12, "{} vs {v_allowed}", f.v);
