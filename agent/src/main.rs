@@ -397,7 +397,7 @@ fn fill_command(cmd: &mut CommandV2, c: &Command<f64>, missing: u32) {
     cmd.wl = c.wl;
     cmd.wr = c.wr;
     cmd.saturated = c.saturated as u32;
-    cmd.safety = c.safety as u32;
+    cmd.safety = c.safety().code();
     cmd.missing_neighbours = missing;
 }
 

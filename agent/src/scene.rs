@@ -102,5 +102,5 @@ impl Scene {
 /// The wheels stopped by the safety filter.
 fn stop(c: &mut Command<f64>) {
     (c.v_cmd, c.omega, c.wl, c.wr) = (0.0, 0.0, 0.0, 0.0);
-    c.safety = Outcome::Infeasible.code() as f64;
+    c.set_safety(Outcome::Infeasible);
 }

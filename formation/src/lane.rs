@@ -41,6 +41,7 @@ pub trait Lane:
     /// Number `l` of the bundle (the number itself for an `f64`).
     fn lane(self, l: usize) -> f64;
     fn set_lane(&mut self, l: usize, x: f64);
+    fn set_mask_lane(m: &mut Self::Mask, l: usize, b: bool);
     /// Round to the nearest integer (ties to even), exact for |x| < 2^51.
     #[inline(always)]
     fn round_nearest(self) -> Self {
@@ -70,6 +71,10 @@ impl Lane for f64 {
     #[inline(always)]
     fn set_lane(&mut self, _l: usize, x: f64) {
         *self = x;
+    }
+    #[inline(always)]
+    fn set_mask_lane(m: &mut bool, _l: usize, b: bool) {
+        *m = b;
     }
     #[inline(always)]
     fn splat(x: f64) -> Self {
@@ -180,6 +185,10 @@ impl<const N: usize> Lane for Lanes<N> {
     #[inline(always)]
     fn set_lane(&mut self, l: usize, x: f64) {
         self.0[l] = x;
+    }
+    #[inline(always)]
+    fn set_mask_lane(m: &mut [bool; N], l: usize, b: bool) {
+        m[l] = b;
     }
     #[inline(always)]
     fn splat(x: f64) -> Self {

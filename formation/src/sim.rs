@@ -27,7 +27,7 @@ use crate::plant::{
     wheel_speeds, LagFactors, RobotParams,
 };
 use crate::reference::{Desired, Vector, MAX_DIMS};
-use crate::safety::{Pose, SafetyFilter, SafetyParams};
+use crate::safety::{Outcome, Pose, SafetyFilter, SafetyParams};
 use crate::sensing::{realise, CameraVelocity, FrameNoise, VelocitySource};
 use crate::stability::Gains;
 
@@ -196,8 +196,24 @@ pub struct Command<R: Lane> {
     pub wr: R,
     /// where the nominal wheel speeds exceeded the limit
     pub saturated: R::Mask,
-    /// the safety filter's `Outcome::code` (0 when it is off)
-    pub safety: R,
+    /// where the safety filter changed the command, and where it stopped the wheels
+    pub filtered: R::Mask,
+    pub stopped: R::Mask,
+}
+
+impl Command<f64> {
+    /// The safety filter's outcome for this command.
+    pub fn safety(&self) -> Outcome {
+        match (self.filtered, self.stopped) {
+            (_, true) => Outcome::Infeasible,
+            (true, false) => Outcome::Active,
+            _ => Outcome::Pass,
+        }
+    }
+    pub fn set_safety(&mut self, o: Outcome) {
+        self.filtered = o == Outcome::Active;
+        self.stopped = o == Outcome::Infeasible;
+    }
 }
 
 /// What the camera reports of one robot for one frame: pose with noise, encoder speed, and
@@ -260,7 +276,8 @@ impl<R: Lane> PlantRobot<R> {
                 wl: R::splat(wl),
                 wr: R::splat(wr),
                 saturated: z.lt(z),
-                safety: z,
+                filtered: z.lt(z),
+                stopped: z.lt(z),
             },
         }
     }
@@ -476,8 +493,9 @@ pub fn apply_safety<R: Lane>(
             .filter_map(|(_, p)| p.as_ref().map(|p| pose(p, l)));
         let wheels = (c.wl.lane(l), c.wr.lane(l));
         let f = filter.filter(s, &plan.robot, plan.dt, pose(&me, l), others, wheels);
-        c.safety.set_lane(l, f.outcome.code() as f64);
-        if f.outcome != crate::safety::Outcome::Pass {
+        R::set_mask_lane(&mut c.filtered, l, f.outcome == Outcome::Active);
+        R::set_mask_lane(&mut c.stopped, l, f.outcome == Outcome::Infeasible);
+        if f.outcome != Outcome::Pass {
             c.v_cmd.set_lane(l, f.v);
             c.omega.set_lane(l, f.omega);
             c.wl.set_lane(l, f.wl);
@@ -589,7 +607,7 @@ pub fn record_sample<R: Lane>(
         } else {
             z
         },
-        safety: r.cmd.safety,
+        safety: R::mask_to_unit(r.cmd.filtered) + R::splat(2.0) * R::mask_to_unit(r.cmd.stopped),
         seen,
     }
 }
@@ -734,20 +752,15 @@ impl<'p, R: Lane> Batch<'p, R> {
         }
     }
 
-    /// Advances one sample. With `RECORD`, fills `out[i]` for every robot (`out` may be empty
-    /// otherwise).
+    /// Steps 1 and 2: the capture, and each seen agent's measurement and errors.
     #[inline(always)]
-    pub fn step<const RECORD: bool>(&mut self, out: &mut [RobotSample<R>]) -> StepOut<R> {
+    fn capture_and_measure(&mut self, k: usize) {
         let p = self.plan;
-        let (n, k) = (p.n, self.k);
-        let z = R::splat(0.0);
-        let ring = p.latency + 1;
-
-        // 1. capture (with no latency the camera sees the robots as they are)
+        let (n, ring) = (p.n, p.latency + 1);
+        // with no latency the camera sees the robots as they are
         if p.latency > 0 {
             self.history[(k % ring) * n..(k % ring + 1) * n].copy_from_slice(&self.robots);
         }
-        // 2. each seen agent measures and computes its errors
         let kc = k.wrapping_sub(p.latency);
         for i in 0..n {
             self.errors[i] = if p.seen(k, i) {
@@ -757,16 +770,25 @@ impl<'p, R: Lane> Batch<'p, R> {
                     &self.robots[i]
                 };
                 let m = observe(p, kc, i, truth, &mut self.camera_vel[i]);
-                self.poses[i] = Some(frame_pose(p, kc, i, &m));
+                if p.safety.is_some() {
+                    self.poses[i] = Some(frame_pose(p, kc, i, &m));
+                }
                 Some(agent_errors(p, kc, i, &m))
             } else {
                 self.poses[i] = None;
                 None
             };
         }
-        // 3. control law with the neighbours heard from, and the new commands
+    }
+
+    /// Step 3: the control law of each seen agent with the neighbours heard from, its new
+    /// command, and (with `[safety]`) the filter.
+    #[inline(always)]
+    fn control(&mut self, k: usize) {
+        let p = self.plan;
+        let kc = k.wrapping_sub(p.latency);
         let nbrs = &p.neighbours[p.segment_of_sample[k] as usize];
-        for i in 0..n {
+        for i in 0..p.n {
             self.new_cmd[i] = None;
             let Some(own) = &self.errors[i] else { continue };
             let (errors, sent) = (&self.errors, &self.sent);
@@ -790,6 +812,17 @@ impl<'p, R: Lane> Batch<'p, R> {
             }
             self.new_cmd[i] = Some(c);
         }
+    }
+
+    /// Advances one sample. With `RECORD`, fills `out[i]` for every robot (`out` may be empty
+    /// otherwise).
+    #[inline(always)]
+    pub fn step<const RECORD: bool>(&mut self, out: &mut [RobotSample<R>]) -> StepOut<R> {
+        let p = self.plan;
+        let (n, k) = (p.n, self.k);
+        let z = R::splat(0.0);
+        self.capture_and_measure(k);
+        self.control(k);
         // 4. the plant takes the new commands; metrics and record
         let mut sum_norm = z;
         let mut any_sat = z.lt(z);

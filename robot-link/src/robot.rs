@@ -2,6 +2,7 @@
 //! a robot whose agent fell silent, and the record of a sample.
 
 use formation::experiment::PlantKind;
+use formation::safety::Outcome;
 use formation::sim::{record_sample, Command, Plan, PlantRobot};
 use wire::{record_flag, CommandV2, RecordV2, WIRE_VERSION};
 
@@ -99,8 +100,10 @@ impl Robot {
                 wl: c.wl,
                 wr: c.wr,
                 saturated: c.saturated != 0,
-                safety: c.safety as f64,
+                filtered: false,
+                stopped: false,
             };
+            self.state.cmd.set_safety(Outcome::of_code(c.safety));
         }
         let silent = match self.last_heard {
             Some(h) => k - h > silence,
@@ -115,7 +118,7 @@ impl Robot {
             self.state.cmd.v_cmd = 0.0;
             self.state.cmd.u = [0.0; formation::reference::MAX_DIMS];
             self.state.cmd.saturated = false;
-            self.state.cmd.safety = 0.0;
+            self.state.cmd.set_safety(Outcome::Pass);
             if plan.plant == PlantKind::DoubleIntegrator {
                 self.state.vel = [0.0; formation::reference::MAX_DIMS];
             }

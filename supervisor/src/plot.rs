@@ -443,20 +443,7 @@ mod tests {
 
     /// The pixels of robot 1's colour in trajectories.png: (column, row).
     fn robot_pixels(dir: &Path) -> Vec<(usize, usize)> {
-        let file = std::fs::File::open(dir.join("trajectories.png")).unwrap();
-        let mut reader = png::Decoder::new(std::io::BufReader::new(file))
-            .read_info()
-            .unwrap();
-        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
-        let info = reader.next_frame(&mut buf).unwrap();
-        let c = colour(0);
-        let mut out = Vec::new();
-        for (k, px) in buf[..info.buffer_size()].chunks(3).enumerate() {
-            if px == [c.0, c.1, c.2] {
-                out.push((k % info.width as usize, k / info.width as usize));
-            }
-        }
-        out
+        pixels_of(dir, colour(0))
     }
 
     /// Truth: the data drawn. A path straight up is a vertical line of robot 1's colour whose
