@@ -66,7 +66,13 @@ fn set1_through_the_synthetic_camera_stays_within_2_mm() {
     }
     // Every marker was found in every frame: no sample was held for lack of a pose.
     let csv = std::fs::read_to_string(dir.path().join("v/samples.csv")).unwrap();
-    let unseen = csv.lines().skip(1).filter(|l| l.ends_with(",0")).count();
+    let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let seen = head.iter().position(|h| *h == "seen").unwrap();
+    let unseen = csv
+        .lines()
+        .skip(1)
+        .filter(|l| l.split(',').nth(seen) == Some("0"))
+        .count();
     assert_eq!(unseen, 0, "{unseen} robot-samples without a detection");
     // The recording has the camera's pose error against the ground truth it rendered.
     let cam = &v["vision"];
