@@ -627,6 +627,8 @@ impl ExperimentFile {
         Ok(Schedule { segments })
     }
 
+    /// `[[initial]]`: robot i's entry over its default (on its slot at t = 0 with the desired
+    /// velocity, or 4 cm off it when the file gives none), checked by key.
     fn initial_states(
         &self,
         n: usize,
@@ -642,59 +644,14 @@ impl ExperimentFile {
         let mut out = Vec::with_capacity(n);
         for i in 0..n {
             let d = reference.desired(i, 0.0);
-            let speed0 = (d.vel[0] * d.vel[0] + d.vel[1] * d.vel[1]).sqrt();
-            let heading0 = d.vel[1].atan2(d.vel[0]);
             let mut st = Initial {
                 position: d.pos,
                 velocity: d.vel,
-                heading: heading0,
-                speed: speed0,
+                heading: d.vel[1].atan2(d.vel[0]),
+                speed: (d.vel[0] * d.vel[0] + d.vel[1] * d.vel[1]).sqrt(),
             };
             match self.initial.get(i) {
-                Some(f) => {
-                    let key = |s: &str| format!("initial[{i}].{s}");
-                    if f.position.len() != dims {
-                        return err(
-                            key("position"),
-                            format!("needs {dims} coordinates, got {}", f.position.len()),
-                        );
-                    }
-                    for (k, &x) in f.position.iter().enumerate() {
-                        st.position[k] = within(&limits::INITIAL_POSITION, &key("position"), x)?;
-                    }
-                    if let Some(v) = &f.velocity {
-                        if self.plant == PlantKind::Ddr {
-                            return err(
-                                key("velocity"),
-                                "a DDR starts from heading and speed, not velocity",
-                            );
-                        }
-                        if v.len() != dims {
-                            return err(
-                                key("velocity"),
-                                format!("needs {dims} coordinates, got {}", v.len()),
-                            );
-                        }
-                        for (k, &x) in v.iter().enumerate() {
-                            st.velocity[k] =
-                                within(&limits::INITIAL_VELOCITY, &key("velocity"), x)?;
-                        }
-                    }
-                    if self.plant == PlantKind::DoubleIntegrator
-                        && (f.heading.is_some() || f.speed.is_some())
-                    {
-                        return err(
-                            key("heading"),
-                            "a double integrator starts from velocity, not heading/speed",
-                        );
-                    }
-                    if let Some(h) = f.heading {
-                        st.heading = within(&limits::INITIAL_HEADING, &key("heading"), h)?;
-                    }
-                    if let Some(s) = f.speed {
-                        st.speed = within(&limits::INITIAL_SPEED, &key("speed"), s)?;
-                    }
-                }
+                Some(f) => self.apply_initial(f, i, dims, &mut st)?,
                 None => {
                     // Not given: 4 cm from the slot, in a direction that differs per robot.
                     let a = 2.4 * (i + 1) as f64;
@@ -710,6 +667,58 @@ impl ExperimentFile {
             out.push(st);
         }
         Ok(out)
+    }
+
+    /// `initial[i]`'s numbers into `st`: a position of `dims` coordinates; a DDR's heading
+    /// and speed, a double integrator's velocity, each within its bound.
+    fn apply_initial(
+        &self,
+        f: &InitialFile,
+        i: usize,
+        dims: usize,
+        st: &mut Initial,
+    ) -> Result<(), ConfigError> {
+        let key = |s: &str| format!("initial[{i}].{s}");
+        let coordinates = |what: &str, xs: &[f64], b: &limits::Bound, to: &mut [f64]| {
+            if xs.len() != dims {
+                return err(
+                    key(what),
+                    format!("needs {dims} coordinates, got {}", xs.len()),
+                );
+            }
+            for (k, &x) in xs.iter().enumerate() {
+                to[k] = within(b, &key(what), x)?;
+            }
+            Ok(())
+        };
+        coordinates(
+            "position",
+            &f.position,
+            &limits::INITIAL_POSITION,
+            &mut st.position,
+        )?;
+        if let Some(v) = &f.velocity {
+            if self.plant == PlantKind::Ddr {
+                return err(
+                    key("velocity"),
+                    "a DDR starts from heading and speed, not velocity",
+                );
+            }
+            coordinates("velocity", v, &limits::INITIAL_VELOCITY, &mut st.velocity)?;
+        }
+        if self.plant == PlantKind::DoubleIntegrator && (f.heading.is_some() || f.speed.is_some()) {
+            return err(
+                key("heading"),
+                "a double integrator starts from velocity, not heading/speed",
+            );
+        }
+        if let Some(h) = f.heading {
+            st.heading = within(&limits::INITIAL_HEADING, &key("heading"), h)?;
+        }
+        if let Some(s) = f.speed {
+            st.speed = within(&limits::INITIAL_SPEED, &key("speed"), s)?;
+        }
+        Ok(())
     }
 }
 

@@ -74,41 +74,35 @@ fn mean(xs: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
-pub fn compute(exp: &Experiment, rec: &Record) -> Metrics {
-    let series = mean_error_series(rec);
-    let kk = series.len();
+/// Mean over samples and agent pairs of ||(xi_i - xi_j) - (xi_iD - xi_jD)|| (0 for one robot).
+fn formation_error(rec: &Record) -> f64 {
     let n = rec.n;
-    let mut total = 0.0;
-    for &s in &series {
-        total += s;
+    if n < 2 {
+        return 0.0;
     }
-    let mean_error_norm_m = total / kk as f64;
-
-    let formation_error_m = if n < 2 {
-        0.0
-    } else {
-        mean((0..kk).flat_map(|k| {
-            let at = rec.at(k);
-            (0..n).flat_map(move |i| {
-                (i + 1..n).map(move |j| {
-                    let mut sq = 0.0;
-                    for d in 0..rec.dims {
-                        let x = at[i].err[d] - at[j].err[d];
-                        sq += x * x;
-                    }
-                    sq.sqrt()
-                })
+    mean((0..rec.len()).flat_map(|k| {
+        let at = rec.at(k);
+        (0..n).flat_map(move |i| {
+            (i + 1..n).map(move |j| {
+                let mut sq = 0.0;
+                for d in 0..rec.dims {
+                    let x = at[i].err[d] - at[j].err[d];
+                    sq += x * x;
+                }
+                sq.sqrt()
             })
-        }))
-    };
+        })
+    }))
+}
 
+/// Table 2's figures per topology segment from the mean error series.
+fn segments(exp: &Experiment, rec: &Record, series: &[f64]) -> Vec<SegmentMetrics> {
     let segs = &exp.schedule.segments;
-    let segments = segs
-        .iter()
+    segs.iter()
         .enumerate()
         .map(|(s, seg)| {
             let end = segs.get(s + 1).map_or(exp.duration_s, |x| x.start_s);
-            let in_seg: Vec<usize> = (0..kk)
+            let in_seg: Vec<usize> = (0..series.len())
                 .filter(|&k| exp.schedule.segment_at_sample(k, exp.rate_hz) == s)
                 .collect();
             let last10 = in_seg
@@ -123,7 +117,21 @@ pub fn compute(exp: &Experiment, rec: &Record) -> Metrics {
                 last10s_mean_error_norm_m: mean(last10.map(|k| series[k])),
             }
         })
-        .collect();
+        .collect()
+}
+
+/// Every figure of a recorded run.
+pub fn compute(exp: &Experiment, rec: &Record) -> Metrics {
+    let series = mean_error_series(rec);
+    let kk = series.len();
+    let mut total = 0.0;
+    for &s in &series {
+        total += s;
+    }
+    let mean_error_norm_m = total / kk as f64;
+
+    let formation_error_m = formation_error(rec);
+    let segments = segments(exp, rec, &series);
 
     let (recovery_time_s, recovered_at_s) = match exp.perturbations.first() {
         Some(p) => recovery(&series, exp.rate_hz, p.start_s, p.end_s),
