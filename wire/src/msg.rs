@@ -131,7 +131,7 @@ impl SceneV1 {
     /// every seen entry finite.
     pub fn validate(&self, run: u64, n: usize, samples: u64) -> Result<(), Malformed> {
         check_version_run("scene", self.version, self.run, run)?;
-        if self.n as usize != n {
+        if self.n as usize != n || n > crate::MAX_AGENTS {
             return Err(Malformed(format!(
                 "scene: {} robots, the plan has {n}",
                 self.n
@@ -743,5 +743,41 @@ mod tests {
         assert!(s.validate(6).is_err());
         s.version += 1;
         assert!(s.validate(5).is_err());
+    }
+
+    /// Truth: a scene is the plan's (its run, its n, a sample of the plan) and every seen
+    /// entry is a finite pose; anything else would steer the safety filter.
+    #[test]
+    fn scenes_are_checked() {
+        let mut frames = vec![zero_pose(); 4];
+        for (i, f) in frames.iter_mut().enumerate() {
+            (f.seen, f.pos[0], f.theta) = (1, i as f64, 0.5);
+        }
+        let good = SceneV1::of_frames(5, 99, &frames);
+        assert!(good.validate(5, 4, 100).is_ok());
+        assert_eq!((good.robots[3].x, good.robots[3].theta), (3.0, 0.5));
+        assert_eq!(good.robots[4].seen, 0, "entries past n are empty");
+        let bad = |f: &dyn Fn(&mut SceneV1)| {
+            let mut s = good;
+            f(&mut s);
+            s.validate(5, 4, 100).is_err()
+        };
+        assert!(bad(&|s| s.run = 6));
+        assert!(bad(&|s| s.version += 1));
+        assert!(bad(&|s| s.seq = 100));
+        assert!(bad(&|s| s.n = 3));
+        assert!(bad(&|s| s.robots[2].x = f64::NAN));
+        assert!(bad(&|s| s.robots[1].theta = f64::INFINITY));
+        assert!(bad(&|s| s.robots[0].seen = 2));
+        // an unseen entry's numbers are not used
+        let mut s = good;
+        (s.robots[2].seen, s.robots[2].x) = (0, f64::NAN);
+        assert!(s.validate(5, 4, 100).is_ok());
+        let mut s = good;
+        s.n = 65;
+        assert!(
+            s.validate(5, 65, 100).is_err(),
+            "more robots than a scene holds"
+        );
     }
 }
