@@ -127,7 +127,7 @@ pub enum ControllerArg {
 #[derive(Args, Debug, Clone)]
 pub struct ModelArgs {
     /// A preset (set1, set2, set3, set3-full-ring, ..., set4, set4-scaling, set5,
-    /// set5-perturbation; see `supervisor presets`) or a TOML experiment file
+    /// set5-perturbation, swap, contract; see `supervisor presets`) or a TOML experiment file
     #[arg(long, short = 'e')]
     pub experiment: String,
     /// One topology for the whole run (tree: the path 1-2-..-n; star: robot 1 at the hub)
