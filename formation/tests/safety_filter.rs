@@ -228,3 +228,26 @@ fn robots_beyond_the_sensing_radius_are_ignored() {
     filter.filter(&S, &ROBOT, DT, me, [near].into_iter(), wh);
     assert_eq!(filter.planes().len(), 1);
 }
+
+/// Two robots ahead, mirror images of each other across my heading, the nominal full speed
+/// straight on: by symmetry the answer keeps straight on (omega = 0) at the speed where both
+/// barriers are tight at once, u_x = b / a_x of either (closed form below); it is a vertex
+/// of the feasible polygon, where two constraints meet.
+#[test]
+fn two_mirrored_robots_ahead_meet_at_a_vertex() {
+    let me = at(0.0, 0.0, 0.0);
+    let (left, right) = (at(0.28, 0.12, -2.5), at(0.28, -0.12, 2.5));
+    let w = ROBOT.max_wheel_speed;
+    let f = filtered(me, &[left, right], (w, w));
+    assert_eq!(f.outcome, Outcome::Active);
+    let d = S.projection_m;
+    let r = S.radius_m + S.margin_m + 2.0 * d;
+    // my point (d, 0); the left robot's point (0.28 + d cos(-2.5), 0.12 + d sin(-2.5))
+    let pj = [0.28 + d * (-2.5f64).cos(), 0.12 + d * (-2.5f64).sin()];
+    let dp = [d - pj[0], -pj[1]];
+    let h = dp[0] * dp[0] + dp[1] * dp[1] - r * r;
+    let b = -S.gamma * h / (4.0 * DT);
+    let v = b / dp[0]; // dp . (u_x, 0) = b
+    assert!((f.v - v).abs() < 1e-9, "{} vs {v}", f.v);
+    assert!(f.omega.abs() < 1e-9, "{}", f.omega);
+}
