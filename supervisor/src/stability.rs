@@ -114,6 +114,10 @@ fn print_table(e: &Experiment, segs: &[SegmentReport]) {
         "sampled loop: dt = {:.4} s, camera {} frame(s), velocity {:?} (filter {} s), radio {} frame(s), wheel lag {} s",
         lp.dt, lp.latency, lp.velocity, lp.velocity_filter_s, lp.command_latency, lp.wheel_lag_s
     );
+    if e.safety.is_some() {
+        // The filter is a switching nonlinearity: no linearisation holds across it.
+        println!("(the safety filter is not in this analysis: it holds where it leaves the commands unchanged)");
+    }
     let fmt = |v: &[Complex<f64>]| {
         v.iter()
             .map(|z| format!("{:.5}{:+.5}i", z.re, z.im))
