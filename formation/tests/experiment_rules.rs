@@ -206,3 +206,28 @@ fn a_perturbation_names_a_robot_of_the_experiment() {
         }
     }
 }
+
+/// Truth: `[safety]` with no keys is the documented defaults (`SafetyParams::LAB`, README's
+/// experiment file), and it turns the filter on; without the section it is off.
+#[test]
+fn an_empty_safety_section_takes_the_defaults() {
+    let base = formation::experiment::to_toml(&formation::experiment::preset("set1").unwrap());
+    let off = formation::experiment::parse(&base)
+        .unwrap()
+        .validate()
+        .unwrap();
+    assert!(off.safety.is_none());
+    let on = formation::experiment::parse(&format!("{base}\n[safety]\n")).unwrap();
+    let lab = formation::safety::SafetyParams::LAB;
+    assert_eq!(on.validate().unwrap().safety, Some(lab));
+    assert_eq!(
+        (
+            lab.radius_m,
+            lab.projection_m,
+            lab.gamma,
+            lab.sensing_radius_m,
+            lab.margin_m
+        ),
+        (0.15, 0.02, 0.1, 1.0, 0.005)
+    );
+}

@@ -123,6 +123,30 @@ proptest! {
         }
     }
 
+    /// The bench's peer solves the filter's own QP (`last_qp`: every pairwise plane, the four
+    /// wheel planes, u_nom) to the filter's answer.
+    #[test]
+    fn the_last_qp_is_the_one_solved(
+        me in pose(),
+        others in proptest::collection::vec(pose(), 0..8),
+        wh in wheels(),
+    ) {
+        let mut filter = SafetyFilter::default();
+        let f = filter.filter(&S, &ROBOT, DT, me, others.iter().copied(), wh);
+        let (planes, u0) = filter.last_qp(&S, &ROBOT, me.theta, wh);
+        prop_assert_eq!(planes.len(), filter.planes().len() + 4);
+        let nominal = u_of(me, wh.0, wh.1);
+        prop_assert!((u0[0] - nominal[0]).hypot(u0[1] - nominal[1]) < 1e-12);
+        match (f.outcome, solve_by_enumeration(&planes, u0)) {
+            (Outcome::Infeasible, p) => prop_assert!(p.is_none()),
+            (_, Some(p)) => {
+                let u = u_of(me, f.wl, f.wr);
+                prop_assert!((u[0] - p[0]).hypot(u[1] - p[1]) < 1e-6);
+            }
+            (o, None) => prop_assert!(false, "{o:?} but the peer finds nothing"),
+        }
+    }
+
     /// A command that already meets every constraint passes with the same wheel speeds.
     #[test]
     fn a_safe_command_passes_unchanged(
@@ -222,9 +246,19 @@ fn robots_beyond_the_sensing_radius_are_ignored() {
     let far = at(S.sensing_radius_m + 0.01, 0.0, std::f64::consts::PI);
     let f = filtered(me, &[far], (ROBOT.max_wheel_speed, ROBOT.max_wheel_speed));
     assert_eq!(f.outcome, Outcome::Pass);
-    let near = at(S.sensing_radius_m - 0.01, 0.0, std::f64::consts::PI);
     let mut filter = SafetyFilter::default();
     let wh = (ROBOT.max_wheel_speed, ROBOT.max_wheel_speed);
+    // beyond the radius along x alone, and along the diagonal (both coordinates count)
+    let diagonal = (S.sensing_radius_m + 0.01) / 2f64.sqrt();
+    for far in [
+        far,
+        at(diagonal, diagonal, 0.0),
+        at(0.0, -S.sensing_radius_m - 0.01, 0.0),
+    ] {
+        filter.filter(&S, &ROBOT, DT, me, [far].into_iter(), wh);
+        assert_eq!(filter.planes().len(), 0, "{far:?}");
+    }
+    let near = at(S.sensing_radius_m - 0.01, 0.0, std::f64::consts::PI);
     filter.filter(&S, &ROBOT, DT, me, [near].into_iter(), wh);
     assert_eq!(filter.planes().len(), 1);
 }
