@@ -205,3 +205,22 @@ fn camera_velocity_and_command_latency_follow_a_hand_written_loop() {
     assert!(apart(&|g| g.noise.velocity = VelocitySource::Encoder) > 1e-4);
     assert!(apart(&|g| g.robot.command_latency_frames = 1) > 1e-4);
 }
+
+/// Truth: the pipe's definition: what robot i's agent sent at k comes out at k + d, unless
+/// the robot was stopped (cleared) in between; other robots' commands are untouched.
+#[test]
+fn a_cleared_pipe_delivers_nothing_of_what_was_on_its_way() {
+    let mut p = formation::sim::CommandPipe::new(2, 2);
+    assert_eq!(p.pass(0, 0, Some(10)), None);
+    assert_eq!(p.pass(0, 1, Some(20)), None);
+    assert_eq!(p.pass(1, 0, Some(11)), None);
+    p.clear(0);
+    assert_eq!(p.pass(2, 0, Some(12)), None, "10 was dropped");
+    assert_eq!(
+        p.pass(2, 1, None),
+        Some(20),
+        "robot 2's command is untouched"
+    );
+    assert_eq!(p.pass(3, 0, None), None, "11 was dropped");
+    assert_eq!(p.pass(4, 0, None), Some(12));
+}
