@@ -44,18 +44,22 @@ impl Scene {
             e.seen == 1 && [e.x, e.y, e.theta].map(f64::to_bits) == own.map(f64::to_bits)
         };
         let mut found = None;
-        let queued = self.ahead.take().into_iter();
-        let mut received = Vec::new();
-        while let Some(s) = self.sub.receive().or_wire("scene")? {
-            received.push(*s);
+        // a scene kept from an earlier look was checked when it came
+        if let Some(s) = self.ahead.take() {
+            if s.seq > k {
+                self.ahead = Some(s);
+            } else if s.seq == k && mine(&s) {
+                found = Some(s);
+            }
         }
-        for s in queued.chain(received) {
+        while let Some(sample) = self.sub.receive().or_wire("scene")? {
+            let s: &SceneV1 = &sample;
             if s.validate(run, n, samples).is_err() {
                 stats.malformed += 1;
             } else if s.seq > k {
-                self.ahead = Some(s);
-            } else if s.seq == k && found.is_none() && mine(&s) {
-                found = Some(s);
+                self.ahead = Some(*s);
+            } else if s.seq == k && found.is_none() && mine(s) {
+                found = Some(*s);
             } else if s.seq == k {
                 stats.malformed += 1;
             }
