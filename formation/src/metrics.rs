@@ -4,7 +4,7 @@
 
 use crate::experiment::Experiment;
 use crate::safety::{self, Outcome};
-use crate::sim::Record;
+use crate::sim::{sample_time, Record, RobotSample};
 
 /// Error figures of one topology segment (Table 2).
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -20,7 +20,8 @@ pub struct SegmentMetrics {
 pub struct Metrics {
     /// eq. 39: mean over samples and agents of ||xi_i - xi_iD||
     pub mean_error_norm_m: f64,
-    /// mean over samples and agent pairs of ||(xi_i - xi_j) - (xi_iD - xi_jD)||
+    /// mean over samples of the root mean square over agent pairs of
+    /// ||(xi_i - xi_j) - (xi_iD - xi_jD)|| ([`shape_error`])
     pub formation_error_m: f64,
     /// mean over agents of ||xi_i - xi_iD|| at the last sample
     pub final_error_norm_m: f64,
@@ -50,15 +51,16 @@ pub struct Metrics {
 
 /// (1/n) sum_i ||e_i|| at every sample: the summand of eq. 39, summed in the kernel's order.
 pub fn mean_error_series(rec: &Record) -> Vec<f64> {
-    (0..rec.len())
-        .map(|k| {
-            let mut s = 0.0;
-            for r in rec.at(k) {
-                s += r.err_norm;
-            }
-            s / rec.n as f64
-        })
-        .collect()
+    (0..rec.len()).map(|k| mean_error(rec.at(k))).collect()
+}
+
+/// (1/n) sum_i ||e_i|| of one sample.
+fn mean_error(robots: &[RobotSample<f64>]) -> f64 {
+    let mut s = 0.0;
+    for r in robots {
+        s += r.err_norm;
+    }
+    s / robots.len() as f64
 }
 
 fn mean(xs: impl Iterator<Item = f64>) -> f64 {
@@ -74,29 +76,32 @@ fn mean(xs: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
-/// Mean over samples and agent pairs of ||(xi_i - xi_j) - (xi_iD - xi_jD)|| (0 for one robot).
-fn formation_error(rec: &Record) -> f64 {
-    let n = rec.n;
+/// The formation (shape) error of one sample: the root mean square over the n(n - 1)/2
+/// pairs of ||e_i - e_j|| = ||(xi_i - xi_j) - (xi_iD - xi_jD)|| (0 for one robot).
+///
+/// Computed in O(n), not over the pairs: sum_{i<j} ||e_i - e_j||^2 = n sum_i ||e_i - e_mean||^2
+/// (expand the square; the cross terms sum to zero about the mean). The paper leaves the
+/// shape error undefined; the root mean square is the one that needs no pair loop (a mean of
+/// the pairs' norms would be O(n^2) a sample: 5 s of a 10 s run at n = 1000).
+pub fn shape_error(robots: &[RobotSample<f64>], dims: usize) -> f64 {
+    let n = robots.len();
     if n < 2 {
         return 0.0;
     }
-    mean((0..rec.len()).flat_map(|k| {
-        let at = rec.at(k);
-        (0..n).flat_map(move |i| {
-            (i + 1..n).map(move |j| {
-                let mut sq = 0.0;
-                for d in 0..rec.dims {
-                    let x = at[i].err[d] - at[j].err[d];
-                    sq += x * x;
-                }
-                sq.sqrt()
-            })
-        })
-    }))
+    let mut spread = 0.0;
+    for d in 0..dims {
+        let centre = robots.iter().map(|r| r.err[d]).sum::<f64>() / n as f64;
+        for r in robots {
+            let x = r.err[d] - centre;
+            spread += x * x;
+        }
+    }
+    let pairs = (n * (n - 1) / 2) as f64;
+    (n as f64 * spread / pairs).sqrt()
 }
 
 /// Table 2's figures per topology segment from the mean error series.
-fn segments(exp: &Experiment, rec: &Record, series: &[f64]) -> Vec<SegmentMetrics> {
+fn segments(exp: &Experiment, series: &[f64]) -> Vec<SegmentMetrics> {
     let segs = &exp.schedule.segments;
     segs.iter()
         .enumerate()
@@ -108,7 +113,7 @@ fn segments(exp: &Experiment, rec: &Record, series: &[f64]) -> Vec<SegmentMetric
             let last10 = in_seg
                 .iter()
                 .copied()
-                .filter(|&k| rec.time(k) >= end - 10.0);
+                .filter(|&k| sample_time(k, exp.rate_hz) >= end - 10.0);
             SegmentMetrics {
                 topology: seg.topology.name().to_string(),
                 start_s: seg.start_s,
@@ -120,79 +125,135 @@ fn segments(exp: &Experiment, rec: &Record, series: &[f64]) -> Vec<SegmentMetric
         .collect()
 }
 
+/// A run's figures gathered one sample at a time: what a run needs to keep is O(n + K)
+/// numbers (the mean error series, a few per robot), never the run itself.
+#[derive(Clone, Debug)]
+pub struct Tally {
+    n: usize,
+    dims: usize,
+    /// wheels (and their limits) only on differential-drive robots
+    ddr: bool,
+    /// the mean error norm of every sample (eq. 39's summands)
+    series: Vec<f64>,
+    /// the first perturbed robot and its own error norm at every sample
+    perturbed: Option<(usize, Vec<f64>)>,
+    shape_sum: f64,
+    min_distance: f64,
+    points: Vec<[f64; 2]>,
+    saturated: Vec<u64>,
+    any_saturated: u64,
+    active: Vec<u64>,
+    infeasible: Vec<u64>,
+}
+
+impl Tally {
+    pub fn new(exp: &Experiment) -> Tally {
+        let n = exp.n;
+        Tally {
+            n,
+            dims: exp.dims,
+            ddr: exp.plant == crate::experiment::PlantKind::Ddr,
+            series: Vec::with_capacity(exp.samples),
+            perturbed: exp.perturbations.first().map(|p| (p.robot, vec![])),
+            shape_sum: 0.0,
+            min_distance: f64::INFINITY,
+            points: Vec::with_capacity(n),
+            saturated: vec![0; n],
+            any_saturated: 0,
+            active: vec![0; n],
+            infeasible: vec![0; n],
+        }
+    }
+
+    /// The tally of a whole recording.
+    pub fn of(exp: &Experiment, rec: &Record) -> Tally {
+        let mut t = Tally::new(exp);
+        for k in 0..rec.len() {
+            t.push(rec.at(k));
+        }
+        t
+    }
+
+    /// Takes the next sample: every robot's record, robot-major.
+    pub fn push(&mut self, robots: &[RobotSample<f64>]) {
+        self.series.push(mean_error(robots));
+        if let Some((i, own)) = &mut self.perturbed {
+            own.push(robots[*i].err_norm);
+        }
+        self.shape_sum += shape_error(robots, self.dims);
+        if self.n > 1 {
+            self.points.clear();
+            self.points
+                .extend(robots.iter().map(|r| [r.pos[0], r.pos[1]]));
+            self.min_distance = self
+                .min_distance
+                .min(safety::min_distance(&mut self.points));
+        }
+        let mut any = false;
+        for (i, r) in robots.iter().enumerate() {
+            let sat = self.ddr && r.saturated != 0.0;
+            self.saturated[i] += sat as u64;
+            any |= sat;
+            match Outcome::of_code(r.safety as u32) {
+                Outcome::Active => self.active[i] += 1,
+                Outcome::Infeasible => self.infeasible[i] += 1,
+                Outcome::Pass => {}
+            }
+        }
+        self.any_saturated += any as u64;
+    }
+
+    /// The mean error norm of every sample so far.
+    pub fn series(&self) -> &[f64] {
+        &self.series
+    }
+
+    /// Every figure of the samples taken.
+    pub fn finish(&self, exp: &Experiment) -> Metrics {
+        let series = &self.series[..];
+        let kk = series.len();
+        let per_s = |c: &Vec<u64>| c.iter().map(|&c| c as f64 / exp.rate_hz).collect();
+        let window = exp.perturbations.first().map(|p| (p.start_s, p.end_s));
+        let after =
+            |s: &[f64]| window.map_or((None, None), |(a, b)| recovery(s, exp.rate_hz, a, b));
+        let (recovery_time_s, recovered_at_s) = after(series);
+        let own = self.perturbed.as_ref().map_or(&[][..], |(_, o)| &o[..]);
+        let (robot_recovery_time_s, robot_recovered_at_s) = after(own);
+        Metrics {
+            mean_error_norm_m: series.iter().sum::<f64>() / kk as f64,
+            formation_error_m: self.shape_sum / kk as f64,
+            final_error_norm_m: series.last().copied().unwrap_or(f64::NAN),
+            saturation_s: per_s(&self.saturated),
+            saturation_any_s: self.any_saturated as f64 / exp.rate_hz,
+            min_distance_m: (self.n > 1).then_some(self.min_distance),
+            safety_active_s: per_s(&self.active),
+            safety_infeasible_samples: self.infeasible.clone(),
+            recovery_time_s,
+            recovered_at_s,
+            robot_recovery_time_s,
+            robot_recovered_at_s,
+            segments: segments(exp, series),
+        }
+    }
+}
+
+/// Every figure of `exp` run in process, with nothing of the run kept.
+pub fn of_run(exp: &Experiment) -> Metrics {
+    let plan = crate::sim::Plan::new(exp);
+    let mut t = Tally::new(exp);
+    let gains = crate::sim::LaneGains::of(&exp.gains);
+    let done: Result<(), std::convert::Infallible> =
+        crate::sim::simulate_each(&plan, &gains, |_, rs| {
+            t.push(rs);
+            Ok(())
+        });
+    let Ok(()) = done;
+    t.finish(exp)
+}
+
 /// Every figure of a recorded run.
 pub fn compute(exp: &Experiment, rec: &Record) -> Metrics {
-    let series = mean_error_series(rec);
-    let kk = series.len();
-    let mut total = 0.0;
-    for &s in &series {
-        total += s;
-    }
-    let mean_error_norm_m = total / kk as f64;
-
-    let formation_error_m = formation_error(rec);
-    let segments = segments(exp, rec, &series);
-
-    let (recovery_time_s, recovered_at_s) = match exp.perturbations.first() {
-        Some(p) => recovery(&series, exp.rate_hz, p.start_s, p.end_s),
-        None => (None, None),
-    };
-    let (robot_recovery_time_s, robot_recovered_at_s) = match exp.perturbations.first() {
-        Some(p) => {
-            let own: Vec<f64> = (0..kk).map(|k| rec.at(k)[p.robot].err_norm).collect();
-            recovery(&own, exp.rate_hz, p.start_s, p.end_s)
-        }
-        None => (None, None),
-    };
-
-    Metrics {
-        mean_error_norm_m,
-        formation_error_m,
-        final_error_norm_m: series.last().copied().unwrap_or(f64::NAN),
-        saturation_s: rec
-            .saturated_samples
-            .iter()
-            .map(|c| c / exp.rate_hz)
-            .collect(),
-        saturation_any_s: rec.any_saturated_samples / exp.rate_hz,
-        min_distance_m: min_distance(rec),
-        safety_active_s: safety_count(rec, Outcome::Active)
-            .iter()
-            .map(|&c| c as f64 / exp.rate_hz)
-            .collect(),
-        safety_infeasible_samples: safety_count(rec, Outcome::Infeasible),
-        recovery_time_s,
-        recovered_at_s,
-        robot_recovery_time_s,
-        robot_recovered_at_s,
-        segments,
-    }
-}
-
-/// The smallest distance between two robots' true positions (x, y) over the run.
-pub fn min_distance(rec: &Record) -> Option<f64> {
-    if rec.n < 2 {
-        return None;
-    }
-    let mut points = Vec::with_capacity(rec.n);
-    let mut best = f64::INFINITY;
-    for k in 0..rec.len() {
-        points.clear();
-        points.extend(rec.at(k).iter().map(|r| [r.pos[0], r.pos[1]]));
-        best = best.min(safety::min_distance(&mut points));
-    }
-    Some(best)
-}
-
-/// Per robot: the samples whose command in force had the safety filter's outcome `o`.
-pub fn safety_count(rec: &Record, o: Outcome) -> Vec<u64> {
-    let mut c = vec![0; rec.n];
-    for k in 0..rec.len() {
-        for (i, r) in rec.at(k).iter().enumerate() {
-            c[i] += (Outcome::of_code(r.safety as u32) == o) as u64;
-        }
-    }
-    c
+    Tally::of(exp, rec).finish(exp)
 }
 
 /// Recovery after a perturbation over (start, end): the first sample t >= end from which the

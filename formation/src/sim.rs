@@ -865,8 +865,6 @@ pub struct Record {
     pub dims: usize,
     pub rate_hz: f64,
     pub samples: Vec<RobotSample<f64>>,
-    pub saturated_samples: Vec<f64>,
-    pub any_saturated_samples: f64,
 }
 
 impl Record {
@@ -895,22 +893,34 @@ pub fn simulate(exp: &Experiment) -> Record {
     simulate_plan(&plan, &LaneGains::of(&exp.gains))
 }
 
+/// Runs a plan and keeps every sample.
 pub fn simulate_plan(plan: &Plan, gains: &LaneGains<f64>) -> Record {
-    let n = plan.n;
-    let empty = RobotSample::zero();
-    let mut samples = vec![empty; n * plan.samples];
-    let mut batch = Batch::new(plan, *gains);
-    let mut any = 0.0;
-    for k in 0..plan.samples {
-        let o = batch.step::<true>(&mut samples[k * n..(k + 1) * n]);
-        any += o.any_saturated;
-    }
+    let mut samples = Vec::with_capacity(plan.n * plan.samples);
+    let kept: Result<(), std::convert::Infallible> = simulate_each(plan, gains, |_, rs| {
+        samples.extend_from_slice(rs);
+        Ok(())
+    });
+    let Ok(()) = kept;
     Record {
-        n,
+        n: plan.n,
         dims: plan.dims,
         rate_hz: plan.rate_hz,
         samples,
-        saturated_samples: batch.saturated_samples.clone(),
-        any_saturated_samples: any,
     }
+}
+
+/// Runs a plan, handing each sample's records to `each(k, robots)` as it is made (robot
+/// i's at `robots[i]`) and keeping none of them; stops at the first error `each` returns.
+pub fn simulate_each<E>(
+    plan: &Plan,
+    gains: &LaneGains<f64>,
+    mut each: impl FnMut(usize, &[RobotSample<f64>]) -> Result<(), E>,
+) -> Result<(), E> {
+    let mut out = vec![RobotSample::zero(); plan.n];
+    let mut batch = Batch::new(plan, *gains);
+    for k in 0..plan.samples {
+        batch.step::<true>(&mut out);
+        each(k, &out)?;
+    }
+    Ok(())
 }

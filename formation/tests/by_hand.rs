@@ -130,13 +130,14 @@ fn neighbour_lists_hold_exactly_the_links() {
     assert_eq!(Topology::None.neighbours(3), vec![vec![]; 3]);
 }
 
-/// Truth: the formation (shape) error by hand: the mean over samples and robot pairs of
-/// ||e_i - e_j||. Two samples: errors (0, 0), (3, 4), (0, 0), (0, 0) then all (1, 1):
-/// pairs of the first sample 5, 0, 0, 5, 5, 0 (mean 15/6), of the second 0: mean 1.25. One
-/// robot has no pairs: 0. (The rule for n < 2 made n > 2 or n == 2 survived.)
+/// Truth: the formation (shape) error by hand: the mean over samples of the root mean square
+/// over robot pairs of ||e_i - e_j||. Two samples: errors (0, 0), (3, 4), (0, 0), (0, 0) then
+/// all (1, 1): the pairs of the first sample 5, 0, 0, 5, 5, 0 (squares' mean 75/6 = 12.5), of
+/// the second 0: (sqrt(12.5) + 0) / 2. Two robots: (5 + 0) / 2. One robot has no pairs: 0.
+/// (The rule for n < 2 made n > 2 or n == 2 survived.)
 #[test]
 fn the_formation_error_by_hand() {
-    for (n, want) in [(4usize, 1.25f64), (2, 2.5), (1, 0.0)] {
+    for (n, want) in [(4usize, 12.5f64.sqrt() / 2.0), (2, 2.5), (1, 0.0)] {
         let mut f = preset("set1").unwrap();
         f.set_agents(n);
         f.initial.clear();
@@ -156,8 +157,6 @@ fn the_formation_error_by_hand() {
             dims: 2,
             rate_hz: exp.rate_hz,
             samples,
-            saturated_samples: vec![0.0; n],
-            any_saturated_samples: 0.0,
         };
         let m = metrics::compute(&exp, &rec);
         assert!(
@@ -208,4 +207,46 @@ fn the_step_reports_the_same_mean_with_and_without_recording() {
         assert_eq!(x.mean_err.to_bits(), mean.to_bits());
     }
     assert!(simulate(&exp).samples.len() == plan.n * plan.samples);
+}
+
+/// Truth: the definition itself, pair by pair: sqrt of the mean over the n(n - 1)/2 pairs of
+/// ||e_i - e_j||^2, against `shape_error`'s O(n) form, on random errors for n = 2..12 in 1 to
+/// 4 dimensions (one robot far off the others included).
+#[test]
+fn the_shape_error_is_the_pairs_root_mean_square() {
+    use formation::metrics::shape_error;
+    let mut seed = 7u64;
+    let mut rnd = || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    for n in 2..=12 {
+        for dims in 1..=4 {
+            let mut rs = vec![RobotSample::zero(); n];
+            for r in &mut rs {
+                for d in 0..dims {
+                    r.err[d] = rnd();
+                }
+            }
+            rs[n - 1].err[0] += 3.0;
+            let (mut sq, mut pairs) = (0.0, 0.0);
+            for i in 0..n {
+                for j in i + 1..n {
+                    let d2: f64 = (0..dims)
+                        .map(|d| (rs[i].err[d] - rs[j].err[d]).powi(2))
+                        .sum();
+                    sq += d2;
+                    pairs += 1.0;
+                }
+            }
+            let want = (sq / pairs).sqrt();
+            let got = shape_error(&rs, dims);
+            assert!(
+                (got - want).abs() < 1e-12 * want.max(1.0),
+                "n {n} dims {dims}: {got} vs {want}"
+            );
+        }
+    }
 }

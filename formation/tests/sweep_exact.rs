@@ -47,7 +47,10 @@ fn pruned_equals_exhaustive(noisy: bool) {
         let summed: f64 = (0..plan.samples)
             .map(|k| rec.at(k).iter().map(|r| r.err_norm).sum::<f64>() / plan.n as f64)
             .sum();
-        if rec.any_saturated_samples >= limit_s * plan.rate_hz - 1e-9 {
+        let any_saturated = (0..plan.samples)
+            .filter(|&k| rec.at(k).iter().any(|r| r.saturated != 0.0))
+            .count() as f64;
+        if any_saturated >= limit_s * plan.rate_hz - 1e-9 {
             saturated += 1;
         } else if summed.is_finite() {
             truth.push((summed, *c));

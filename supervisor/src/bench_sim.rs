@@ -5,7 +5,7 @@ use crate::sweep::{self as driver, SweepConfig};
 use clap::Args;
 use formation::experiment::preset;
 use formation::sensing::NoiseParams;
-use formation::sim::{simulate, Batch, LaneGains, Plan};
+use formation::sim::{simulate, simulate_each, Batch, LaneGains, Plan};
 use formation::sweep::grid_values;
 use serde_json::json;
 use std::path::PathBuf;
@@ -92,6 +92,7 @@ pub fn run(args: &BenchSimArgs) -> Result<(), Error> {
     }
     one_set2_run(args, &mut report)?;
     ring_of_50(args, &mut report)?;
+    command_vs_kernel(args, &mut report)?;
     if args.json {
         println!(
             "{}",
@@ -252,4 +253,70 @@ fn ring_of_50(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
     );
     report.insert("ring50_steps_per_s".into(), json!(steps));
     Ok(())
+}
+
+/// The whole `simulate` command (this binary run as a child: start-up, outputs, figures)
+/// against its kernel alone (`simulate_each` with nothing done with the samples), set2's
+/// 4 robots and 1,000 in a ring for one revolution; with the command's peak memory.
+fn command_vs_kernel(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
+    for (n, reps) in [(4usize, args.repeats), (1000, args.repeats.clamp(1, 3))] {
+        let mut f = preset("set2").expect("preset");
+        if n != 4 {
+            f.set_agents(n);
+            f.set_topology("ring");
+        }
+        let exp = f.validate()?;
+        let (mut kernel, mut whole, mut peak) = (vec![], vec![], vec![]);
+        for _ in 0..reps {
+            let t = Instant::now();
+            let plan = Plan::new(&exp);
+            let none: Result<(), std::convert::Infallible> =
+                simulate_each(&plan, &LaneGains::of(&exp.gains), |_, rs| {
+                    std::hint::black_box(rs);
+                    Ok(())
+                });
+            let Ok(()) = none;
+            kernel.push(t.elapsed().as_secs_f64());
+            let (wall, rss) = simulate_child(n)?;
+            whole.push(wall);
+            peak.push(rss);
+        }
+        let (k, w, m) = (median(kernel), median(whole), median(peak));
+        say!(
+            args.json,
+            "simulate, {n} robots, {} samples: the command {:.3} s, {:.0} MiB peak; its kernel {:.3} s: {:.1}x (medians of {reps})",
+            exp.samples,
+            w,
+            m / 1048576.0,
+            k,
+            w / k
+        );
+        report.insert(
+            format!("simulate_{n}"),
+            json!({"command_s": w, "kernel_s": k, "ratio": w / k, "peak_bytes": m}),
+        );
+    }
+    Ok(())
+}
+
+/// Runs `supervisor simulate -e set2 --agents N --topology ring` (N = 4: set2 itself) into a
+/// temporary folder; returns its wall time, s, and its peak resident memory, bytes.
+fn simulate_child(n: usize) -> Result<(f64, f64), Error> {
+    let dir = tempfile::tempdir()?;
+    let mut cmd = Command::new(std::env::current_exe()?);
+    cmd.args(["simulate", "-e", "set2", "--out"])
+        .arg(dir.path());
+    if n != 4 {
+        cmd.args(["--agents", &n.to_string(), "--topology", "ring"]);
+    }
+    let t = Instant::now();
+    let child = cmd.stdout(std::process::Stdio::null()).spawn()?;
+    let mut status = 0;
+    // SAFETY: a zeroed rusage filled by wait4 for our own child.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    let pid = child.id() as libc::pid_t;
+    if unsafe { libc::wait4(pid, &mut status, 0, &mut usage) } != pid || status != 0 {
+        return Err(format!("simulate with {n} robots failed (status {status})").into());
+    }
+    Ok((t.elapsed().as_secs_f64(), usage.ru_maxrss as f64 * 1024.0))
 }

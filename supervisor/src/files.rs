@@ -23,6 +23,58 @@ pub fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> std::io::Result<Pat
     Ok(final_path)
 }
 
+/// A file written as it goes under a temporary name and renamed into place by
+/// [`AtomicFile::finish`]: a reader never sees half of it, and a run that fails or is
+/// dropped first leaves the previous file as it was (the temporary one removed).
+pub struct AtomicFile {
+    out: Option<std::io::BufWriter<std::fs::File>>,
+    tmp: PathBuf,
+    path: PathBuf,
+}
+
+impl AtomicFile {
+    /// Creates `dir/name`'s temporary file anew (never through a link planted there).
+    pub fn create(dir: &Path, name: &str) -> std::io::Result<AtomicFile> {
+        let path = dir.join(name);
+        let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+        let _ = std::fs::remove_file(&tmp);
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)?;
+        Ok(AtomicFile {
+            out: Some(std::io::BufWriter::with_capacity(1 << 20, f)),
+            tmp,
+            path,
+        })
+    }
+
+    /// Appends `bytes`.
+    pub fn write_all(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        self.out
+            .as_mut()
+            .expect("open until finished")
+            .write_all(bytes)
+    }
+
+    /// Flushes, syncs and renames the file into place.
+    pub fn finish(mut self) -> std::io::Result<PathBuf> {
+        let out = self.out.take().expect("open until finished");
+        let f = out.into_inner().map_err(|e| e.into_error())?;
+        f.sync_all()?;
+        std::fs::rename(&self.tmp, &self.path)?;
+        Ok(self.path.clone())
+    }
+}
+
+impl Drop for AtomicFile {
+    fn drop(&mut self) {
+        if self.out.is_some() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
 /// Checks, before anything is written, that `dir` is (or can be made) a writable
 /// directory: an existing directory, or a path whose nearest existing ancestor is one.
 pub fn check_out_dir(dir: &Path) -> Result<(), String> {
@@ -74,4 +126,40 @@ fn check_out_path(flag: &str, dir: &Path) -> Result<(), String> {
         ));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Truth: the file's name holds the old bytes until `finish`, the new ones after; one
+    /// dropped unfinished leaves the old file and no temporary one; a link planted at the
+    /// temporary name is replaced, its target untouched.
+    #[test]
+    fn a_streamed_file_is_old_until_finished_and_never_written_through_a_link() {
+        let dir = tempfile::tempdir().unwrap();
+        let (d, at) = (dir.path(), dir.path().join("f.csv"));
+        std::fs::write(&at, b"old").unwrap();
+        let mut f = AtomicFile::create(d, "f.csv").unwrap();
+        f.write_all(b"new").unwrap();
+        assert_eq!(std::fs::read(&at).unwrap(), b"old");
+        f.finish().unwrap();
+        assert_eq!(std::fs::read(&at).unwrap(), b"new");
+
+        let mut g = AtomicFile::create(d, "f.csv").unwrap();
+        g.write_all(b"half").unwrap();
+        drop(g);
+        assert_eq!(std::fs::read(&at).unwrap(), b"new");
+        assert_eq!(std::fs::read_dir(d).unwrap().count(), 1, "no temporary file left");
+
+        let target = d.join("target");
+        std::fs::write(&target, b"precious").unwrap();
+        let tmp = d.join(format!(".f.csv.tmp-{}", std::process::id()));
+        std::os::unix::fs::symlink(&target, &tmp).unwrap();
+        let mut h = AtomicFile::create(d, "f.csv").unwrap();
+        h.write_all(b"newer").unwrap();
+        h.finish().unwrap();
+        assert_eq!(std::fs::read(&target).unwrap(), b"precious");
+        assert_eq!(std::fs::read(&at).unwrap(), b"newer");
+    }
 }

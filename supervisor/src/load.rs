@@ -54,12 +54,20 @@ fn available_memory() -> Option<u64> {
 }
 
 /// Refuses an experiment whose tables would not fit in memory, before anything starts:
-/// `plans` processes each hold the plan, one holds the recording.
-pub fn check_memory(source: &str, exp: &Experiment, plans: u64) -> Result<(), InputError> {
+/// `plans` processes each hold the plan, one the figures' traces and (`recorded`) the
+/// whole recording.
+pub fn check_memory(
+    source: &str,
+    exp: &Experiment,
+    plans: u64,
+    recorded: bool,
+) -> Result<(), InputError> {
     use formation::sim::{Plan, Record};
+    let record = if recorded { Record::bytes_for(exp) } else { 0 };
     let need = Plan::bytes_for(exp)
         .saturating_mul(plans)
-        .saturating_add(Record::bytes_for(exp));
+        .saturating_add(crate::traces::Traces::bytes_for(exp))
+        .saturating_add(record);
     // Half of what is free: the rest is the machine's (and the plots', the CSV's buffers).
     let have = available_memory().unwrap_or(u64::MAX) / 2;
     if need > have {

@@ -29,16 +29,16 @@ mod plot;
 mod replay;
 mod run;
 mod seeds;
+mod simulate;
 mod stability;
 mod sweep;
 mod top;
+mod traces;
 mod view;
 mod watch;
 
 use clap::{Parser, Subcommand};
 use formation::experiment::{self, PRESETS};
-use formation::metrics;
-use formation::sim::simulate;
 use load::{ExperimentArgs, InputError};
 use serde_json::json;
 use std::path::PathBuf;
@@ -215,20 +215,19 @@ fn simulate_command(
     let dir = out.unwrap_or_else(|| exp.default_out(&e, ""));
     files::check_out_dir(&dir).map_err(InputError)?;
     files::check_out_file("--mcap", mcap.as_deref()).map_err(InputError)?;
-    load::check_memory(&exp.source(), &e, 1)?;
-    let rec = simulate(&e);
-    let m = metrics::compute(&e, &rec);
+    load::check_memory(&exp.source(), &e, 1, false)?;
+    let at = mcap.unwrap_or_else(|| dir.join("run.mcap"));
+    let run = simulate::stream(&e, &dir, &at, &experiment::to_toml(&file))
+        .map_err(|err| format!("{}: cannot write outputs: {err}", dir.display()))?;
+    let m = run.metrics;
     let spread = (seeds > 1).then(|| seeds::summary(&e, &seeds::over_seeds(&e, seeds, m.clone())));
     let extra = spread.as_ref().map(|v| {
         let mut x = serde_json::Map::new();
         x.insert("seeds".into(), v.clone());
         x
     });
-    let summary = output::write_run(&dir, &e, &rec, &m, extra, false)
+    let summary = output::write_run(&dir, &e, &run.traces, &run.series, &m, extra)
         .map_err(|err| format!("{}: cannot write outputs: {err}", dir.display()))?;
-    let at = mcap.unwrap_or_else(|| dir.join("run.mcap"));
-    view::write(&at, &e, &rec, &experiment::to_toml(&file))
-        .map_err(|err| format!("{}: {err}", at.display()))?;
     if json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
         return Ok(());

@@ -3,9 +3,10 @@
 //! sees half a file and a failed run leaves the previous outputs as they were.
 
 use crate::files::write_atomic;
+use crate::traces::Traces;
 use formation::experiment::{Experiment, PlantKind};
 use formation::metrics::Metrics;
-use formation::sim::{Record, RobotSample};
+use formation::sim::RobotSample;
 use serde_json::{json, Value};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -130,25 +131,16 @@ pub fn csv_rows_with(
     }
 }
 
-/// samples.csv of a whole run.
-pub fn samples_csv(exp: &Experiment, rec: &Record) -> String {
-    let mut s = String::with_capacity(rec.samples.len() * 260);
-    s.push_str(&csv_header(exp));
-    for k in 0..rec.len() {
-        csv_rows(&mut s, exp, k, rec.at(k));
-    }
-    s
-}
-
-/// Writes the four outputs of a run into `dir` (created if missing). `extra` adds keys to
-/// summary.json; `csv_written` says samples.csv is already there (streamed by a recording).
+/// Writes the figures and summary.json of a run into `dir` (created if missing; samples.csv
+/// is the run's own, streamed as it went). `series`: the mean error norm of every sample;
+/// `extra` adds keys to summary.json.
 pub fn write_run(
     dir: &Path,
     exp: &Experiment,
-    rec: &Record,
+    traces: &Traces,
+    series: &[f64],
     m: &Metrics,
     extra: Option<serde_json::Map<String, Value>>,
-    csv_written: bool,
 ) -> std::io::Result<Value> {
     std::fs::create_dir_all(dir)?;
     let mut v = summary(exp, m);
@@ -157,11 +149,8 @@ pub fn write_run(
     }
     let mut sum = serde_json::to_string_pretty(&v).expect("summary serialises");
     sum.push('\n');
-    if !csv_written {
-        write_atomic(dir, "samples.csv", samples_csv(exp, rec).as_bytes())?;
-    }
-    crate::plot::trajectories(dir, exp, rec)?;
-    crate::plot::error(dir, exp, rec)?;
+    crate::plot::trajectories(dir, exp, traces)?;
+    crate::plot::error(dir, exp, traces, series)?;
     write_atomic(dir, "summary.json", sum.as_bytes())?;
     Ok(v)
 }

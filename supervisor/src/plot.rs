@@ -1,8 +1,8 @@
 //! The paper's figures (A) and (B) of each experiment: paths, and error norm over time.
 
+use crate::traces::{Traces, MAX_ERROR_LINES};
 use formation::experiment::Experiment;
-use formation::metrics::mean_error_series;
-use formation::sim::Record;
+use formation::sim::sample_time;
 use plotters::coord::ranged1d::ValueFormatter;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
@@ -87,12 +87,12 @@ type Chart<'a, 'b> =
     ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 /// Each robot's desired path, sample by sample.
-fn desired_paths(exp: &Experiment, rec: &Record) -> Vec<Vec<(f64, f64)>> {
-    (0..rec.n)
+fn desired_paths(exp: &Experiment, tr: &Traces) -> Vec<Vec<(f64, f64)>> {
+    (0..tr.robots())
         .map(|i| {
-            (0..rec.len())
+            (0..tr.len())
                 .map(|k| {
-                    let d = exp.reference.desired(i, rec.time(k));
+                    let d = exp.reference.desired(i, sample_time(k, exp.rate_hz));
                     (d.pos[0], d.pos[1])
                 })
                 .collect()
@@ -101,10 +101,10 @@ fn desired_paths(exp: &Experiment, rec: &Record) -> Vec<Vec<(f64, f64)>> {
 }
 
 /// The box around every finite position recorded and every desired one.
-fn bounds(rec: &Record, desired: &[Vec<(f64, f64)>]) -> ([f64; 2], [f64; 2]) {
+fn bounds(tr: &Traces, desired: &[Vec<(f64, f64)>]) -> ([f64; 2], [f64; 2]) {
     let mut lo = [f64::INFINITY; 2];
     let mut hi = [f64::NEG_INFINITY; 2];
-    let recorded = (0..rec.len()).flat_map(|k| rec.at(k).iter().map(|r| (r.pos[0], r.pos[1])));
+    let recorded = tr.positions().iter().copied();
     for (x, y) in recorded.chain(desired.iter().flatten().copied()) {
         if x.is_finite() && y.is_finite() {
             lo = [lo[0].min(x), lo[1].min(y)];
@@ -130,18 +130,16 @@ fn legend_filter(chart: &mut Chart) -> Result<(), String> {
     Ok(())
 }
 
-/// A cross on robot i's path at every sample whose command in force the safety filter
-/// changed or stopped.
-fn filter_marks(chart: &mut Chart, i: usize, rec: &Record) -> Result<(), String> {
+/// A cross on the paths at every sample whose command in force the safety filter changed
+/// or stopped.
+fn filter_marks(chart: &mut Chart, tr: &Traces) -> Result<(), String> {
     use formation::safety::Outcome;
-    let marks = (0..rec.len()).filter_map(|k| {
-        let r = &rec.at(k)[i];
-        let c = match Outcome::of_code(r.safety as u32) {
-            Outcome::Pass => return None,
-            Outcome::Active => FILTER_ACTIVE,
+    let marks = tr.marks.iter().map(|m| {
+        let c = match m.outcome {
             Outcome::Infeasible => FILTER_STOPPED,
+            _ => FILTER_ACTIVE,
         };
-        Some(Cross::new((r.pos[0], r.pos[1]), 3, c.stroke_width(1)))
+        Cross::new(m.at, 3, c.stroke_width(1))
     });
     chart.draw_series(marks).map_err(|e| e.to_string())?;
     Ok(())
@@ -170,16 +168,9 @@ fn legend_marks(chart: &mut Chart) -> Result<(), String> {
 }
 
 /// Robot i's path (solid), its desired path (dashed), its start and end.
-fn robot_path(
-    chart: &mut Chart,
-    i: usize,
-    want: &[(f64, f64)],
-    rec: &Record,
-) -> Result<(), String> {
+fn robot_path(chart: &mut Chart, i: usize, want: &[(f64, f64)], tr: &Traces) -> Result<(), String> {
     let c = colour(i);
-    let path: Vec<(f64, f64)> = (0..rec.len())
-        .map(|k| (rec.at(k)[i].pos[0], rec.at(k)[i].pos[1]))
-        .collect();
+    let path: Vec<(f64, f64)> = tr.path(i).collect();
     let dashed = DashedLineSeries::new(want.iter().copied(), 6, 5, c.mix(0.45).stroke_width(1));
     chart.draw_series(dashed).map_err(|e| e.to_string())?;
     chart
@@ -199,9 +190,9 @@ fn robot_path(
 
 /// Figure (A): each robot's path (solid), its desired path (dashed), start (circle) and end
 /// (filled circle) positions; crosses where the safety filter acted.
-pub fn trajectories(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Result<()> {
-    let desired = desired_paths(exp, rec);
-    let (lo, hi) = bounds(rec, &desired);
+pub fn trajectories(dir: &Path, exp: &Experiment, tr: &Traces) -> std::io::Result<()> {
+    let desired = desired_paths(exp, tr);
+    let (lo, hi) = bounds(tr, &desired);
     let title = format!("{}: paths ({} controller)", exp.name, exp.controller.name());
     render(dir, "trajectories.png", |root| {
         let builder = || {
@@ -235,9 +226,9 @@ pub fn trajectories(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Resu
             legend_filter(&mut chart)?;
         }
         for (i, want) in desired.iter().enumerate() {
-            robot_path(&mut chart, i, want, rec)?;
-            filter_marks(&mut chart, i, rec)?;
+            robot_path(&mut chart, i, want, tr)?;
         }
+        filter_marks(&mut chart, tr)?;
         chart
             .configure_series_labels()
             .position(SeriesLabelPosition::UpperRight)
@@ -252,19 +243,17 @@ pub fn trajectories(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Resu
 /// Figure (B): each robot's error norm and their mean over time (mm), on a linear scale
 /// (the convergence) above a logarithmic one (the steady state, which is invisible next to
 /// the start on the linear one); topology switches as grey vertical lines, perturbations as
-/// red bands.
-pub fn error(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Result<()> {
-    let kk = rec.len();
-    let series = mean_error_series(rec);
+/// red bands. `series`: the mean error norm of every sample.
+pub fn error(dir: &Path, exp: &Experiment, tr: &Traces, series: &[f64]) -> std::io::Result<()> {
+    let kk = series.len();
     let mut ymax = 1e-6f64;
     let mut ymin = f64::INFINITY;
-    for k in 0..kk {
-        for r in rec.at(k) {
-            if r.err_norm.is_finite() {
-                ymax = ymax.max(r.err_norm * 1e3);
-                if r.err_norm > 0.0 {
-                    ymin = ymin.min(r.err_norm * 1e3);
-                }
+    let drawn = (0..tr.robots().min(MAX_ERROR_LINES)).flat_map(|i| tr.error(i));
+    for e in drawn.chain(series.iter().copied()) {
+        if e.is_finite() {
+            ymax = ymax.max(e * 1e3);
+            if e > 0.0 {
+                ymin = ymin.min(e * 1e3);
             }
         }
     }
@@ -281,8 +270,8 @@ pub fn error(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Result<()> 
         let (top, bottom) = root.split_vertically(H / 2);
         let panel = Panel {
             exp,
-            rec,
-            series: &series,
+            tr,
+            series,
             tmax: exp.duration_s,
         };
         panel.draw(&top, Some(&title), 0.0..ymax, false)?;
@@ -293,7 +282,7 @@ pub fn error(dir: &Path, exp: &Experiment, rec: &Record) -> std::io::Result<()> 
 /// One panel of figure (B).
 struct Panel<'a> {
     exp: &'a Experiment,
-    rec: &'a Record,
+    tr: &'a Traces,
     series: &'a [f64],
     tmax: f64,
 }
@@ -332,7 +321,8 @@ impl Panel<'_> {
     where
         Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
     {
-        let (exp, rec) = (self.exp, self.rec);
+        let (exp, tr) = (self.exp, self.tr);
+        let t = |k: usize| sample_time(k, exp.rate_hz);
         let (lo, hi) = {
             let r = chart.y_range();
             (r.start, r.end)
@@ -371,11 +361,13 @@ impl Panel<'_> {
             }
         }
         let floor = lo;
-        for i in 0..rec.n.min(64) {
+        for i in 0..tr.robots().min(MAX_ERROR_LINES) {
             let c = colour(i);
             chart
                 .draw_series(LineSeries::new(
-                    (0..rec.len()).map(|k| (rec.time(k), (rec.at(k)[i].err_norm * 1e3).max(floor))),
+                    tr.error(i)
+                        .enumerate()
+                        .map(|(k, e)| (t(k), (e * 1e3).max(floor))),
                     c.mix(0.8).stroke_width(1),
                 ))
                 .map_err(|e| e.to_string())?
@@ -386,7 +378,10 @@ impl Panel<'_> {
         }
         chart
             .draw_series(LineSeries::new(
-                (0..rec.len()).map(|k| (rec.time(k), (self.series[k] * 1e3).max(floor))),
+                self.series
+                    .iter()
+                    .enumerate()
+                    .map(|(k, e)| (t(k), (e * 1e3).max(floor))),
                 BLACK.stroke_width(3),
             ))
             .map_err(|e| e.to_string())?
@@ -416,7 +411,8 @@ mod tests {
     }
 
     /// Robot 1 driven along a straight line from `from` to `to` over 30 samples.
-    fn straight(from: (f64, f64), to: (f64, f64)) -> (Experiment, Record) {
+    fn straight(from: (f64, f64), to: (f64, f64)) -> (Experiment, formation::sim::Record) {
+        use formation::sim::Record;
         let mut f = formation::experiment::preset("set1").unwrap();
         f.set_agents(1);
         let exp = f.validate().unwrap();
@@ -435,8 +431,6 @@ mod tests {
             dims: 2,
             rate_hz: 30.0,
             samples,
-            saturated_samples: vec![0.0],
-            any_saturated_samples: 0.0,
         };
         (exp, rec)
     }
@@ -463,7 +457,7 @@ mod tests {
         for (to, vertical) in [((0.0, 1.0), true), ((1.0, 0.0), false)] {
             let dir = tempfile::tempdir().unwrap();
             let (exp, rec) = straight((0.0, 0.0), to);
-            trajectories(dir.path(), &exp, &rec).unwrap();
+            trajectories(dir.path(), &exp, &Traces::of(&rec)).unwrap();
             let px = robot_pixels(dir.path());
             let (along, across) = (count(&px, !vertical), count(&px, vertical));
             let longest = along.values().copied().max().unwrap_or(0);
@@ -515,13 +509,13 @@ mod tests {
         use formation::safety::Outcome;
         let dir = tempfile::tempdir().unwrap();
         let (exp, mut rec) = straight((0.0, 0.0), (0.0, 1.0));
-        trajectories(dir.path(), &exp, &rec).unwrap();
+        trajectories(dir.path(), &exp, &Traces::of(&rec)).unwrap();
         assert!(pixels_of(dir.path(), FILTER_STOPPED).is_empty());
         for k in 0..10 {
             rec.samples[k].safety = Outcome::Active.code() as f64;
         }
         rec.samples[29].safety = Outcome::Infeasible.code() as f64;
-        trajectories(dir.path(), &exp, &rec).unwrap();
+        trajectories(dir.path(), &exp, &Traces::of(&rec)).unwrap();
         let px = robot_pixels(dir.path());
         let mut per_col = std::collections::BTreeMap::new();
         for p in &px {

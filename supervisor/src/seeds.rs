@@ -5,7 +5,6 @@
 
 use formation::experiment::Experiment;
 use formation::metrics::{self, Metrics};
-use formation::sim::simulate;
 use rayon::prelude::*;
 use serde_json::{json, Value};
 
@@ -17,7 +16,7 @@ pub fn over_seeds(exp: &Experiment, k: usize, first: Metrics) -> Vec<Metrics> {
         .map(|j| {
             let mut e = exp.clone();
             e.seed = exp.seed.wrapping_add(j);
-            metrics::compute(&e, &simulate(&e))
+            metrics::of_run(&e)
         })
         .collect();
     std::iter::once(first).chain(rest).collect()

@@ -19,7 +19,7 @@
 //! date of the run; the sample time itself is in each message (`t`, the Log's name).
 
 use formation::experiment::{Experiment, PlantKind};
-use formation::sim::{sample_time, Record, RobotSample};
+use formation::sim::{sample_time, RobotSample};
 use formation::topology::Topology;
 use foxglove::bytes::BufMut;
 use foxglove::messages::{
@@ -127,7 +127,28 @@ pub struct View {
     epoch: u64,
     /// `ctl` switches so far (from sample, topology): they replace the schedule
     switches: Vec<(u64, Topology)>,
+    /// the links drawn for the graph in force, computed when it changes
+    links: Option<(Topology, Vec<(usize, usize)>)>,
     _ctx: Arc<Context>,
+}
+
+/// The most links the scene draws: a full graph of 64 robots has 4,032. A denser graph is
+/// drawn without its links (a full graph of 1,000 robots would be a million lines in every
+/// sample, tens of gigabytes in a run).
+pub const MAX_DRAWN_LINKS: usize = 4096;
+
+/// The links j -> i of `topology` over `n` robots, none above [`MAX_DRAWN_LINKS`].
+fn drawn_links(topology: &Topology, n: usize) -> Vec<(usize, usize)> {
+    let links: Vec<(usize, usize)> = topology
+        .neighbours(n)
+        .iter()
+        .enumerate()
+        .flat_map(|(i, nb)| nb.iter().map(move |&(j, _)| (j, i)))
+        .collect();
+    if links.len() > MAX_DRAWN_LINKS {
+        return vec![];
+    }
+    links
 }
 
 impl View {
@@ -157,6 +178,7 @@ impl View {
             server,
             epoch,
             switches: vec![],
+            links: None,
             _ctx: ctx,
         })
     }
@@ -173,7 +195,7 @@ impl View {
 
     /// Sample k: robot i's record `rs[i]`, `live(i)`: its agent answered.
     pub fn sample(
-        &self,
+        &mut self,
         exp: &Experiment,
         k: usize,
         rs: &[RobotSample<f64>],
@@ -187,7 +209,11 @@ impl View {
             .rev()
             .find(|(from, _)| *from as usize <= k)
             .map_or(scheduled, |(_, t)| t);
-        sample(&self.ch, exp, k, rs, live, topology, self.epoch);
+        if self.links.as_ref().is_none_or(|(t, _)| t != topology) {
+            self.links = Some((topology.clone(), drawn_links(topology, exp.n)));
+        }
+        let links = self.links.as_ref().map_or(&[][..], |(_, l)| &l[..]);
+        sample(&self.ch, exp, k, rs, live, links, self.epoch);
     }
 
     /// The run's events (summary.json's; none for `simulate`) and the experiment's own.
@@ -280,16 +306,6 @@ pub fn serve_with(
         .map_err(|e| format!("--live {addr}: {e}"))?)
 }
 
-/// Writes a whole in-process recording (`simulate`) to `path`.
-pub fn write(path: &Path, exp: &Experiment, rec: &Record, toml: &str) -> Result<(), Error> {
-    let view = View::open(exp, Some(path), None, toml)?;
-    for k in 0..rec.len() {
-        view.sample(exp, k, rec.at(k), &|_| true);
-    }
-    view.events(exp, &[]);
-    view.close()
-}
-
 /// The run's events, and (for `simulate`, which lists none) the scheduled switches and the
 /// perturbations: every event of summary.json, and the experiment's own.
 fn events(exp: &Experiment, run: &[Value]) -> Vec<Value> {
@@ -339,7 +355,7 @@ fn sample(
     k: usize,
     rs: &[RobotSample<f64>],
     live: &dyn Fn(usize) -> bool,
-    topology: &Topology,
+    links: &[(usize, usize)],
     epoch: u64,
 ) {
     let t = sample_time(k, exp.rate_hz);
@@ -371,7 +387,7 @@ fn sample(
         ch.state[i].log_with_time(&state, at);
     }
     ch.scene
-        .log_with_time(&scene(exp, t, epoch, rs, &slots, topology, live), at);
+        .log_with_time(&scene(exp, t, epoch, rs, &slots, links, live), at);
 }
 
 /// The scene of one sample: robots, slots, centre, links.
@@ -381,7 +397,7 @@ fn scene(
     epoch: u64,
     rs: &[RobotSample<f64>],
     slots: &[(f64, f64)],
-    topology: &Topology,
+    links: &[(usize, usize)],
     live: &dyn Fn(usize) -> bool,
 ) -> SceneUpdate {
     let ok = |i: usize| live(i) && rs[i].seen;
@@ -397,7 +413,7 @@ fn scene(
             metadata: vec![],
             arrows: robot_arrows(rs, &ok),
             spheres: dots(slots, (c[0], c[1])),
-            lines: links(topology, rs, &ok),
+            lines: lines(links, rs, &ok),
             ..Default::default()
         }],
     }
@@ -443,9 +459,9 @@ fn dots(slots: &[(f64, f64)], centre: (f64, f64)) -> Vec<SpherePrimitive> {
     v
 }
 
-/// A line per link j -> i of the graph: grey, red and thicker while either end is not ok.
-fn links(
-    topology: &Topology,
+/// A line per link j -> i: grey, red and thicker while either end is not ok.
+fn lines(
+    links: &[(usize, usize)],
     rs: &[RobotSample<f64>],
     ok: &dyn Fn(usize) -> bool,
 ) -> Vec<LinePrimitive> {
@@ -454,11 +470,11 @@ fn links(
         y: rs[k].pos[1],
         z: 0.0,
     };
-    let mut lines = Vec::new();
-    for (i, nb) in topology.neighbours(rs.len()).iter().enumerate() {
-        for &(j, _) in nb {
+    links
+        .iter()
+        .map(|&(j, i)| {
             let up = ok(i) && ok(j);
-            lines.push(LinePrimitive {
+            LinePrimitive {
                 r#type: 2, // LINE_LIST
                 pose: Some(pose(0.0, 0.0, 0.0)),
                 thickness: if up { 0.01 } else { 0.02 },
@@ -471,8 +487,23 @@ fn links(
                 },
                 colors: vec![],
                 indices: vec![],
-            });
-        }
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Truth: a ring of n robots has 2n links (each robot hears both neighbours); a full
+    /// graph n (n - 1); the full graph of 64 is drawn, of 65 (4,160 > 4,096) not.
+    #[test]
+    fn the_links_drawn_are_the_graphs_up_to_the_cap() {
+        assert_eq!(drawn_links(&Topology::Ring, 10).len(), 20);
+        assert!(drawn_links(&Topology::Ring, 10).contains(&(9, 0)));
+        assert_eq!(drawn_links(&Topology::Full, 64).len(), 64 * 63);
+        assert!(drawn_links(&Topology::Full, 65).is_empty());
+        assert_eq!(drawn_links(&Topology::Ring, 1000).len(), 2000);
     }
-    lines
 }

@@ -56,7 +56,7 @@ pub fn watch(domain: &str, live: Option<&str>, mcap: Option<&Path>) -> Result<()
         .subscriber_builder()
         .create()
         .map_err(|e| format!("another observer is attached (one at a time): {e:?}"))?;
-    let view = View::open(&exp, mcap, live, &plan.experiment_toml)?;
+    let mut view = View::open(&exp, mcap, live, &plan.experiment_toml)?;
     if let Some(port) = view.port() {
         let host = live
             .and_then(|a| a.rsplit_once(':'))

@@ -4,7 +4,7 @@
 //! real-time run fell behind its clock.
 
 use crate::output;
-use formation::experiment::{Experiment, PlantKind};
+use formation::experiment::Experiment;
 use formation::sim::{sample_time, RobotSample};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
@@ -158,8 +158,6 @@ pub struct Recorder {
     pending: BTreeMap<u64, Slot>,
     /// the run for Foxglove: run.mcap, the live view (each sample as it is written)
     pub view: Option<crate::view::View>,
-    pub saturated: Vec<f64>,
-    pub any_saturated: f64,
     pub events: Events,
     pub counts: Vec<Counts>,
     pub statuses: Statuses,
@@ -205,8 +203,6 @@ impl Recorder {
             samples: Vec::with_capacity(n * exp.samples),
             pending: BTreeMap::new(),
             view: None,
-            saturated: vec![0.0; n],
-            any_saturated: 0.0,
             events: Events::new(n),
             counts: vec![Counts::default(); n],
             statuses: Statuses::new(n),
@@ -295,17 +291,9 @@ impl Recorder {
             let slot = self.pending.remove(&seq).expect("present");
             let k = seq as usize;
             let (rs, live): (Vec<RobotSample<f64>>, Vec<bool>) = slot.into_iter().flatten().unzip();
-            if let Some(v) = &self.view {
+            if let Some(v) = &mut self.view {
                 v.sample(&self.exp, k, &rs, &|i| live[i]);
             }
-            let mut any = false;
-            if self.exp.plant == PlantKind::Ddr {
-                for (i, r) in rs.iter().enumerate() {
-                    self.saturated[i] += r.saturated;
-                    any |= r.saturated != 0.0;
-                }
-            }
-            self.any_saturated += any as u8 as f64;
             self.row.clear();
             let link = self
                 .link

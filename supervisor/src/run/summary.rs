@@ -7,8 +7,9 @@ use super::plan::Prepared;
 use super::recorder::{Recorder, LAG_WARNING_S};
 use super::RunReport;
 use crate::output;
+use crate::traces::Traces;
 use formation::experiment::Experiment;
-use formation::metrics;
+use formation::metrics::Tally;
 use formation::sim::Record;
 use formation::topology::{Segment, Topology};
 use serde_json::{json, Map, Value};
@@ -144,13 +145,13 @@ pub fn write(
         dims: p.exp.dims,
         rate_hz: p.exp.rate_hz,
         samples: std::mem::take(&mut rec.samples),
-        saturated_samples: std::mem::take(&mut rec.saturated),
-        any_saturated_samples: rec.any_saturated,
     };
     let view = rec.view.take();
     let extra = extra(p, rec, k_done, wall_s, args.quiet);
-    let m = metrics::compute(&exp_out, &record);
-    let summary = output::write_run(&p.dir, &exp_out, &record, &m, Some(extra), true)
+    let tally = Tally::of(&exp_out, &record);
+    let m = tally.finish(&exp_out);
+    let traces = Traces::of(&record);
+    let summary = output::write_run(&p.dir, &exp_out, &traces, tally.series(), &m, Some(extra))
         .map_err(|err| format!("{}: cannot write outputs: {err}", p.dir.display()))?;
     if let Some(v) = view {
         let none: &[Value] = &[];
