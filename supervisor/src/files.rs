@@ -150,7 +150,11 @@ mod tests {
         g.write_all(b"half").unwrap();
         drop(g);
         assert_eq!(std::fs::read(&at).unwrap(), b"new");
-        assert_eq!(std::fs::read_dir(d).unwrap().count(), 1, "no temporary file left");
+        assert_eq!(
+            std::fs::read_dir(d).unwrap().count(),
+            1,
+            "no temporary file left"
+        );
 
         let target = d.join("target");
         std::fs::write(&target, b"precious").unwrap();

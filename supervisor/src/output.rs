@@ -66,15 +66,12 @@ pub fn csv_header(exp: &Experiment) -> String {
     h
 }
 
-/// `,x` in the shortest form that reads back as the same f64: positional from 1e-4 to
-/// 1e15, else with an exponent (`5.5109105958461485e-18`, not 0.0000000000000000055...).
+/// `,x` in the shortest form that reads back as the same f64 (zmij's: `1.0`, `0.25`,
+/// `5.510910595846148e-18`, not 0.0000000000000000055...), `NaN`, `inf` or `-inf`.
 fn put(s: &mut String, x: f64) {
-    let a = x.abs();
-    if a == 0.0 || (1e-4..1e15).contains(&a) || !x.is_finite() {
-        let _ = write!(s, ",{x}");
-    } else {
-        let _ = write!(s, ",{x:e}");
-    }
+    let mut b = zmij::Buffer::new();
+    s.push(',');
+    s.push_str(b.format(x));
 }
 
 /// The rows of sample k (one per robot, robots numbered from 1).
@@ -251,8 +248,14 @@ mod tests {
             assert_eq!(back.to_bits(), x.to_bits(), "{s}");
             assert!(s.len() < 26, "{s}");
         }
-        let mut s = String::new();
-        super::put(&mut s, 5.510910595846148e-18);
-        assert_eq!(s, ",5.510910595846148e-18");
+        let shown = |x: f64| {
+            let mut s = String::new();
+            super::put(&mut s, x);
+            s
+        };
+        assert_eq!(shown(5.510910595846148e-18), ",5.510910595846148e-18");
+        assert_eq!(shown(0.25), ",0.25");
+        assert_eq!(shown(f64::NAN), ",NaN");
+        assert_eq!(shown(f64::NEG_INFINITY), ",-inf");
     }
 }

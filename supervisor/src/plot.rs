@@ -75,6 +75,9 @@ fn render(
         let mut enc = png::Encoder::new(&mut png_bytes, W, H);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
+        // fdeflate's fast mode: a figure of flat colours compresses about as well, in a
+        // fraction of the time of the default (which was most of a small run's command)
+        enc.set_compression(png::Compression::Fast);
         let mut w = enc.write_header().map_err(io_err)?;
         w.write_image_data(&buf).map_err(io_err)?;
     }
