@@ -166,6 +166,9 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Error> {
     Ok(())
 }
 
+/// How often an agent says hello again until its first frame comes.
+const HELLO_REPEAT: Duration = Duration::from_millis(10);
+
 /// Where the CPU time goes, per phase (`wire::phase`), counted from the first frame on: the
 /// control loop's cost, not start-up's.
 #[derive(Default)]
@@ -256,7 +259,12 @@ impl Agent<'_> {
             }
             let Some(pose) = frame else {
                 // Between samples: block until the frames are out (or it is time to warm up).
-                let mut limit = Duration::from_millis(50);
+                // Before the first frame the hello is repeated until the samples start: one
+                // sent before the plant subscribed is lost, and the plant waits for it.
+                let mut limit = match last_frame_at {
+                    None => HELLO_REPEAT,
+                    Some(_) => Duration::from_millis(50),
+                };
                 if let Some(at) = warm_at {
                     let now = Instant::now();
                     if at <= now {
@@ -272,7 +280,10 @@ impl Agent<'_> {
                 if plant_gone(domain, &mut last_frame_at) {
                     return Ok(()); // the plan is done (or its plant died), nobody stopped me
                 }
-                if last_status.elapsed() > Duration::from_millis(500) {
+                if last_frame_at.is_none() && last_status.elapsed() >= HELLO_REPEAT {
+                    self.ports.send_status(&mut self.stats, None, false, true);
+                    last_status = Instant::now();
+                } else if last_status.elapsed() > Duration::from_millis(500) {
                     self.status();
                     last_status = Instant::now();
                 }

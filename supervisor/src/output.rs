@@ -66,12 +66,14 @@ pub fn csv_header(exp: &Experiment) -> String {
     h
 }
 
-/// `,x` in the shortest form that reads back as the same f64 (zmij's: `1.0`, `0.25`,
-/// `5.510910595846148e-18`, not 0.0000000000000000055...), `NaN`, `inf` or `-inf`.
+/// `,x` in the shortest form that reads back as the same f64 (zmij's, a whole number
+/// without its `.0` as Rust prints it: `0`, `-0`, `5`, `0.25`, `5.510910595846148e-18`, not
+/// 0.0000000000000000055...), `NaN`, `inf` or `-inf`.
 fn put(s: &mut String, x: f64) {
     let mut b = zmij::Buffer::new();
+    let text = b.format(x);
     s.push(',');
-    s.push_str(b.format(x));
+    s.push_str(text.strip_suffix(".0").unwrap_or(text));
 }
 
 /// The rows of sample k (one per robot, robots numbered from 1).
@@ -255,6 +257,10 @@ mod tests {
         };
         assert_eq!(shown(5.510910595846148e-18), ",5.510910595846148e-18");
         assert_eq!(shown(0.25), ",0.25");
+        assert_eq!(shown(0.0), ",0");
+        assert_eq!(shown(-0.0), ",-0");
+        assert_eq!(shown(5.0), ",5");
+        assert_eq!(shown(1.3), ",1.3");
         assert_eq!(shown(f64::NAN), ",NaN");
         assert_eq!(shown(f64::NEG_INFINITY), ",-inf");
     }

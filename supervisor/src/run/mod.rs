@@ -25,6 +25,7 @@ use formation::sim::sample_time;
 use formation::topology::Topology;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections as _;
 use plan::Prepared;
 use recorder::Recorder;
 use std::time::{Duration, Instant};
@@ -297,6 +298,9 @@ fn watch(
         stopping |= take_control(p, ports, rec, &mut w.switches)?;
         let t = rec.now_t();
         children.tend_agents(t, stopping, &mut rec.events, &ports.control_pub, bells)?;
+        // A process that subscribed since is handed the plan (the service's history) now,
+        // not at the next send: start-up waited up to 200 ms for it.
+        let _ = ports.plan.update_connections();
         if last_plan.elapsed() > Duration::from_millis(200) {
             // Republished so that agents started by hand find it.
             let _ = ports.plan.send_copy(p.plan_msg);
