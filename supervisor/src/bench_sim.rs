@@ -4,8 +4,9 @@
 use crate::sweep::{self as driver, SweepConfig};
 use clap::Args;
 use formation::experiment::preset;
+use formation::metrics::Tally;
 use formation::sensing::NoiseParams;
-use formation::sim::{simulate, simulate_each, Batch, LaneGains, Plan};
+use formation::sim::{simulate, simulate_each, Batch, LaneGains, Plan, RobotSample};
 use formation::sweep::grid_values;
 use serde_json::json;
 use std::path::PathBuf;
@@ -266,7 +267,7 @@ fn command_vs_kernel(args: &BenchSimArgs, report: &mut Report) -> Result<(), Err
             f.set_topology("ring");
         }
         let exp = f.validate()?;
-        let (mut kernel, mut whole, mut peak) = (vec![], vec![], vec![]);
+        let (mut kernel, mut whole, mut peak, mut bare) = (vec![], vec![], vec![], vec![]);
         for _ in 0..reps {
             let t = Instant::now();
             let plan = Plan::new(&exp);
@@ -277,37 +278,102 @@ fn command_vs_kernel(args: &BenchSimArgs, report: &mut Report) -> Result<(), Err
                 });
             let Ok(()) = none;
             kernel.push(t.elapsed().as_secs_f64());
-            let (wall, rss) = simulate_child(n)?;
+            let (wall, rss) = simulate_child(n, false)?;
             whole.push(wall);
             peak.push(rss);
+            bare.push(simulate_child(n, true)?.0);
         }
-        let (k, w, m) = (median(kernel), median(whole), median(peak));
+        let (k, w, m, b) = (median(kernel), median(whole), median(peak), median(bare));
         say!(
             args.json,
-            "simulate, {n} robots, {} samples: the command {:.3} s, {:.0} MiB peak; its kernel {:.3} s: {:.1}x (medians of {reps})",
+            "simulate, {n} robots, {} samples: the command {:.3} s, {:.0} MiB peak; its kernel {:.3} s: {:.1}x; with --no-mcap {:.3} s: {:.1}x (medians of {reps})",
             exp.samples,
             w,
             m / 1048576.0,
             k,
-            w / k
+            w / k,
+            b,
+            b / k
         );
         report.insert(
             format!("simulate_{n}"),
-            json!({"command_s": w, "kernel_s": k, "ratio": w / k, "peak_bytes": m}),
+            json!({"command_s": w, "kernel_s": k, "ratio": w / k, "peak_bytes": m, "no_mcap_s": b}),
         );
+        let parts = command_parts(&exp)?;
+        let shown: Vec<String> = parts.iter().map(|(p, t)| format!("{p} {t:.3} s")).collect();
+        say!(
+            args.json,
+            "  of which (kernel included in each): {}",
+            shown.join(", ")
+        );
+        report.insert(format!("simulate_{n}_parts"), json!(parts));
     }
     Ok(())
 }
 
-/// Runs `supervisor simulate -e set2 --agents N --topology ring` (N = 4: set2 itself) into a
-/// temporary folder; returns its wall time, s, and its peak resident memory, bytes.
-fn simulate_child(n: usize) -> Result<(f64, f64), Error> {
+/// The kernel with one of the command's consumers at a time: samples.csv's rows, run.mcap,
+/// the tally and the traces; then the figures alone. Seconds, once each.
+fn command_parts(
+    exp: &formation::experiment::Experiment,
+) -> Result<Vec<(&'static str, f64)>, Error> {
+    use crate::{output, traces::Traces, view::View};
+    let dir = tempfile::tempdir()?;
+    let plan = Plan::new(exp);
+    let gains = LaneGains::of(&exp.gains);
+    let timed = |each: &mut dyn FnMut(usize, &[RobotSample<f64>]) -> std::io::Result<()>| {
+        let t = Instant::now();
+        simulate_each(&plan, &gains, each).map(|_| t.elapsed().as_secs_f64())
+    };
+    let mut csv = crate::files::AtomicFile::create(dir.path(), "samples.csv")?;
+    let mut row = String::new();
+    let csv_s = timed(&mut |k, rs| {
+        row.clear();
+        output::csv_rows(&mut row, exp, k, rs);
+        csv.write_all(row.as_bytes())
+    })?;
+    csv.finish()?;
+    let mut view = View::open(exp, Some(&dir.path().join("run.mcap")), None, "")?;
+    let mcap_s = timed(&mut |k, rs| {
+        view.sample(exp, k, rs, &|_| true);
+        Ok(())
+    })?;
+    view.close()?;
+    let (mut tally, mut traces) = (Tally::new(exp), Traces::new(exp.n, exp.samples));
+    let figures_data_s = timed(&mut |_, rs| {
+        tally.push(rs);
+        traces.push(rs);
+        Ok(())
+    })?;
+    let t = Instant::now();
+    output::write_run(
+        dir.path(),
+        exp,
+        &traces,
+        tally.series(),
+        &tally.finish(exp),
+        None,
+    )?;
+    Ok(vec![
+        ("samples.csv", csv_s),
+        ("run.mcap", mcap_s),
+        ("tally and traces", figures_data_s),
+        ("figures and summary", t.elapsed().as_secs_f64()),
+    ])
+}
+
+/// Runs `supervisor simulate -e set2 --agents N --topology ring` (N = 4: set2 itself;
+/// `bare`: with `--no-mcap`) into a temporary folder; returns its wall time, s, and its peak
+/// resident memory, bytes.
+fn simulate_child(n: usize, bare: bool) -> Result<(f64, f64), Error> {
     let dir = tempfile::tempdir()?;
     let mut cmd = Command::new(std::env::current_exe()?);
     cmd.args(["simulate", "-e", "set2", "--out"])
         .arg(dir.path());
     if n != 4 {
         cmd.args(["--agents", &n.to_string(), "--topology", "ring"]);
+    }
+    if bare {
+        cmd.arg("--no-mcap");
     }
     let t = Instant::now();
     let child = cmd.stdout(std::process::Stdio::null()).spawn()?;

@@ -79,6 +79,9 @@ enum Command {
         /// The run as MCAP for Foxglove / Lichtblick (default <out>/run.mcap)
         #[arg(long)]
         mcap: Option<PathBuf>,
+        /// No run.mcap (with a thousand robots the recording is most of the command's time)
+        #[arg(long, conflicts_with = "mcap")]
+        no_mcap: bool,
         /// Also run the next K-1 seeds of the camera's noise and report each metric's mean
         /// and standard deviation over the K (summary.json's `seeds`); the outputs are the
         /// first seed's
@@ -202,7 +205,8 @@ fn parse_range(s: &str) -> Result<(f64, f64), String> {
 fn simulate_command(
     exp: &ExperimentArgs,
     out: Option<PathBuf>,
-    mcap: Option<PathBuf>,
+    // None: no recording; Some(None): the default, <out>/run.mcap
+    mcap: Option<Option<PathBuf>>,
     seeds: usize,
     print_config: bool,
     json: bool,
@@ -214,10 +218,11 @@ fn simulate_command(
     }
     let dir = out.unwrap_or_else(|| exp.default_out(&e, ""));
     files::check_out_dir(&dir).map_err(InputError)?;
-    files::check_out_file("--mcap", mcap.as_deref()).map_err(InputError)?;
+    files::check_out_file("--mcap", mcap.as_ref().and_then(|m| m.as_deref()))
+        .map_err(InputError)?;
     load::check_memory(&exp.source(), &e, 1, false)?;
-    let at = mcap.unwrap_or_else(|| dir.join("run.mcap"));
-    let run = simulate::stream(&e, &dir, &at, &experiment::to_toml(&file))
+    let at = mcap.map(|m| m.unwrap_or_else(|| dir.join("run.mcap")));
+    let run = simulate::stream(&e, &dir, at.as_deref(), &experiment::to_toml(&file))
         .map_err(|err| format!("{}: cannot write outputs: {err}", dir.display()))?;
     let m = run.metrics;
     let spread = (seeds > 1).then(|| seeds::summary(&e, &seeds::over_seeds(&e, seeds, m.clone())));
@@ -236,10 +241,15 @@ fn simulate_command(
     if let Some(v) = &spread {
         seeds::print(v);
     }
+    let beside = at.as_ref().is_some_and(|m| *m == dir.join("run.mcap"));
+    let mcap = if beside { ", run.mcap" } else { "" };
     println!(
-        "  wrote {}/{{summary.json, samples.csv, trajectories.png, error.png, run.mcap}}",
+        "  wrote {}/{{summary.json, samples.csv, trajectories.png, error.png{mcap}}}",
         dir.display()
     );
+    if let Some(m) = at.filter(|_| !beside) {
+        println!("  wrote {}", m.display());
+    }
     Ok(())
 }
 
@@ -321,8 +331,12 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             print_config,
             json,
             mcap,
+            no_mcap,
             seeds,
-        } => simulate_command(&exp, out, mcap, seeds as usize, print_config, json)?,
+        } => {
+            let mcap = (!no_mcap).then_some(mcap);
+            simulate_command(&exp, out, mcap, seeds as usize, print_config, json)?
+        }
         Command::Stability { exp, json } => stability::command(&exp, json)?,
         Command::Sweep {
             exp,

@@ -21,14 +21,22 @@ pub struct Streamed {
     pub series: Vec<f64>,
 }
 
-/// Runs `exp`: samples.csv into `dir` and the recording to `mcap` (`toml`: the experiment
-/// as run, attached), each renamed into place once whole.
-pub fn stream(exp: &Experiment, dir: &Path, mcap: &Path, toml: &str) -> Result<Streamed, Error> {
+/// Runs `exp`: samples.csv into `dir` and the recording to `mcap` if any (`toml`: the
+/// experiment as run, attached), each renamed into place once whole.
+pub fn stream(
+    exp: &Experiment,
+    dir: &Path,
+    mcap: Option<&Path>,
+    toml: &str,
+) -> Result<Streamed, Error> {
     std::fs::create_dir_all(dir)?;
     let plan = Plan::new(exp);
     let mut csv = AtomicFile::create(dir, "samples.csv")?;
     csv.write_all(output::csv_header(exp).as_bytes())?;
-    let mut view = View::open(exp, Some(mcap), None, toml)?;
+    let mut view = match mcap {
+        Some(at) => Some(View::open(exp, Some(at), None, toml)?),
+        None => None,
+    };
     let mut tally = Tally::new(exp);
     let mut traces = Traces::new(exp.n, exp.samples);
     let mut row = String::with_capacity(300 * exp.n);
@@ -36,14 +44,18 @@ pub fn stream(exp: &Experiment, dir: &Path, mcap: &Path, toml: &str) -> Result<S
         row.clear();
         output::csv_rows(&mut row, exp, k, rs);
         csv.write_all(row.as_bytes())?;
-        view.sample(exp, k, rs, &|_| true);
+        if let Some(v) = &mut view {
+            v.sample(exp, k, rs, &|_| true);
+        }
         tally.push(rs);
         traces.push(rs);
         Ok::<(), std::io::Error>(())
     })?;
-    view.events(exp, &[]);
     csv.finish()?;
-    view.close()?;
+    if let Some(v) = view {
+        v.events(exp, &[]);
+        v.close()?;
+    }
     Ok(Streamed {
         metrics: tally.finish(exp),
         series: tally.series().to_vec(),

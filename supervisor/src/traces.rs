@@ -96,3 +96,49 @@ impl Traces {
         self.err.iter().skip(i).step_by(m.max(1)).copied()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Truth: robot i at sample k placed at (k, i) with error norm 1000 k + i, and the filter
+    /// active on robot 3 at sample 2 only: each path and error series reads back robot by
+    /// robot, for 70 robots (the error kept for the first 64 only), one mark.
+    #[test]
+    fn traces_read_back_robot_by_robot() {
+        let (n, kk) = (70, 5);
+        let mut t = Traces::new(n, kk);
+        for k in 0..kk {
+            let rs: Vec<RobotSample<f64>> = (0..n)
+                .map(|i| {
+                    let mut r = RobotSample::zero();
+                    r.pos[0] = k as f64;
+                    r.pos[1] = i as f64;
+                    r.err_norm = (1000 * k + i) as f64;
+                    if (k, i) == (2, 3) {
+                        r.safety = Outcome::Active.code() as f64;
+                    }
+                    r
+                })
+                .collect();
+            t.push(&rs);
+        }
+        assert_eq!((t.robots(), t.len()), (n, kk));
+        for i in [0, 3, 63, 69] {
+            let want: Vec<(f64, f64)> = (0..kk).map(|k| (k as f64, i as f64)).collect();
+            assert_eq!(t.path(i).collect::<Vec<_>>(), want, "robot {i}");
+        }
+        for i in [0, 3, 63] {
+            let want: Vec<f64> = (0..kk).map(|k| (1000 * k + i) as f64).collect();
+            assert_eq!(t.error(i).collect::<Vec<_>>(), want, "robot {i}");
+        }
+        assert_eq!(
+            t.marks,
+            vec![Mark {
+                robot: 3,
+                at: (2.0, 3.0),
+                outcome: Outcome::Active
+            }]
+        );
+    }
+}

@@ -1182,3 +1182,38 @@ fn the_swap_reports_its_safety_filter_and_closest_distance() {
     );
     assert!(off["safety"].is_null());
 }
+
+/// Truth: `--no-mcap` writes every output but run.mcap, and the same samples.csv and
+/// summary.json as a run with it (the recording only watches); with `--mcap` as well it is a
+/// user's mistake: exit 2, nothing written.
+#[test]
+fn no_mcap_leaves_only_the_recording_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = ["simulate", "-e", "set1", "--duration", "3", "--out"];
+    for (out, more) in [("with", None), ("without", Some("--no-mcap"))] {
+        let mut args = base.to_vec();
+        args.push(out);
+        args.extend(more);
+        let o = supervisor(&args, dir.path());
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let (with, without) = (dir.path().join("with"), dir.path().join("without"));
+    assert!(with.join("run.mcap").is_file());
+    assert!(!without.join("run.mcap").exists());
+    for f in [
+        "samples.csv",
+        "summary.json",
+        "trajectories.png",
+        "error.png",
+    ] {
+        let a = std::fs::read(with.join(f)).unwrap();
+        let b = std::fs::read(without.join(f)).unwrap();
+        assert!(a == b, "{f} differs");
+    }
+    let o = supervisor(
+        &[&base[..], &["both", "--no-mcap", "--mcap", "x.mcap"]].concat(),
+        dir.path(),
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(!dir.path().join("both").exists() && !dir.path().join("x.mcap").exists());
+}
