@@ -311,6 +311,9 @@ fn command_vs_kernel(args: &BenchSimArgs, report: &mut Report) -> Result<(), Err
     Ok(())
 }
 
+/// What takes a run's samples one by one.
+type Consumer<'a> = dyn FnMut(usize, &[RobotSample<f64>]) -> std::io::Result<()> + 'a;
+
 /// The kernel with one of the command's consumers at a time: samples.csv's rows, run.mcap,
 /// the tally and the traces; then the figures alone. Seconds, once each.
 fn command_parts(
@@ -320,7 +323,7 @@ fn command_parts(
     let dir = tempfile::tempdir()?;
     let plan = Plan::new(exp);
     let gains = LaneGains::of(&exp.gains);
-    let timed = |each: &mut dyn FnMut(usize, &[RobotSample<f64>]) -> std::io::Result<()>| {
+    let timed = |each: &mut Consumer| {
         let t = Instant::now();
         simulate_each(&plan, &gains, each).map(|_| t.elapsed().as_secs_f64())
     };
