@@ -131,3 +131,33 @@ fn the_delay_margin_separates_decay_from_growth() {
         assert!(at(m + 1) > 1.0, "{plant:?}: latency {} grows", m + 1);
     }
 }
+
+/// Truth: the Laplacians' spectra by hand. The undirected ring of 4: 2 - 2 cos(2 pi k / 4) =
+/// 0, 2, 4, 2, so three modes; the full graph of 4: 0 and 4 three times, two modes; the
+/// directed cycle 1 -> 2 -> 3 -> 4 -> 1: 1 - e^(i pi k / 2) = 0, 1 - i, 2, 1 + i, four. (A
+/// duplicate mode changes no radius, so only the modes themselves show the de-duplication.)
+#[test]
+fn the_modes_are_the_distinct_eigenvalues() {
+    use formation::topology::Topology;
+    let close = |got: &[Complex<f64>], want: &[(f64, f64)]| {
+        got.len() == want.len()
+            && got
+                .iter()
+                .zip(want)
+                .all(|(g, w)| (g.re - w.0).abs() < 1e-9 && (g.im - w.1).abs() < 1e-9)
+    };
+    let ring = laplacian_modes(&laplacian(&Topology::Ring.adjacency(4)));
+    assert!(
+        close(&ring, &[(0.0, 0.0), (2.0, 0.0), (4.0, 0.0)]),
+        "{ring:?}"
+    );
+    let full = laplacian_modes(&laplacian(&Topology::Full.adjacency(4)));
+    assert!(close(&full, &[(0.0, 0.0), (4.0, 0.0)]), "{full:?}");
+    let mut a = nalgebra::DMatrix::zeros(4, 4);
+    for i in 0..4 {
+        a[((i + 1) % 4, i)] = 1.0; // robot i + 1 hears robot i
+    }
+    let cycle = laplacian_modes(&laplacian(&a));
+    let want = [(0.0, 0.0), (1.0, -1.0), (1.0, 1.0), (2.0, 0.0)];
+    assert!(close(&cycle, &want), "{cycle:?}");
+}
