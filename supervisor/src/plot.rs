@@ -324,8 +324,7 @@ impl Panel<'_> {
     where
         Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
     {
-        let (exp, tr) = (self.exp, self.tr);
-        let t = |k: usize| sample_time(k, exp.rate_hz);
+        let exp = self.exp;
         let (lo, hi) = {
             let r = chart.y_range();
             (r.start, r.end)
@@ -363,7 +362,26 @@ impl Panel<'_> {
                 });
             }
         }
-        let floor = lo;
+        self.lines(&mut chart, lo)?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| e.to_string())
+    }
+
+    /// Each drawn robot's error norm and their mean, in mm, never below `floor`.
+    fn lines<'b, Y>(
+        &self,
+        chart: &mut ChartContext<'b, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, Y>>,
+        floor: f64,
+    ) -> Result<(), String>
+    where
+        Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    {
+        let (exp, tr) = (self.exp, self.tr);
+        let t = |k: usize| sample_time(k, exp.rate_hz);
         for i in 0..tr.robots().min(MAX_ERROR_LINES) {
             let c = colour(i);
             chart
@@ -390,12 +408,7 @@ impl Panel<'_> {
             .map_err(|e| e.to_string())?
             .label("mean (eq. 39)")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(3)));
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| e.to_string())
+        Ok(())
     }
 }
 
