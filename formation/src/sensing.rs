@@ -167,6 +167,9 @@ pub struct CameraVelocity<R> {
     /// the last frame the robot was seen in, and its measured position
     last: Option<(usize, [R; MAX_DIMS])>,
     vel: [R; MAX_DIMS],
+    /// the last gap's (frames, 1 / span, filter gain): nearly every frame has the gap of the
+    /// one before, so the `exp` is computed once per change of gap, not once per frame
+    step: (usize, f64, f64),
 }
 
 impl<R: Lane> CameraVelocity<R> {
@@ -174,11 +177,27 @@ impl<R: Lane> CameraVelocity<R> {
         CameraVelocity {
             last: None,
             vel: initial_velocity,
+            step: (usize::MAX, 0.0, 0.0),
         }
     }
 
+    /// 1 / span and the filter's gain over a gap of `gap` frames.
+    #[inline(always)]
+    fn step(&mut self, gap: usize, dt: f64, tau: f64) -> (f64, f64) {
+        if self.step.0 != gap {
+            let span = gap as f64 * dt;
+            let gain = if tau > 0.0 {
+                1.0 - (-span / tau).exp()
+            } else {
+                1.0
+            };
+            self.step = (gap, 1.0 / span, gain);
+        }
+        (self.step.1, self.step.2)
+    }
+
     /// Takes the robot's measured position in frame `kc` (frames come in order) and returns
-    /// the filtered velocity.
+    /// the filtered velocity. `dt` and `tau` are the plan's: the same at every call.
     #[inline(always)]
     pub fn update(
         &mut self,
@@ -189,13 +208,8 @@ impl<R: Lane> CameraVelocity<R> {
         tau: f64,
     ) -> [R; MAX_DIMS] {
         if let Some((k0, p0)) = self.last {
-            let span = (kc - k0) as f64 * dt;
-            let gain = if tau > 0.0 {
-                1.0 - (-span / tau).exp()
-            } else {
-                1.0
-            };
-            let (inv, a) = (R::splat(1.0 / span), R::splat(gain));
+            let (inv, gain) = self.step(kc - k0, dt, tau);
+            let (inv, a) = (R::splat(inv), R::splat(gain));
             for d in 0..dims {
                 let raw = (pos[d] - p0[d]) * inv;
                 self.vel[d] = self.vel[d] + a * (raw - self.vel[d]);
