@@ -148,8 +148,12 @@ pub fn write_run(
     }
     let mut sum = serde_json::to_string_pretty(&v).expect("summary serialises");
     sum.push('\n');
-    crate::plot::trajectories(dir, exp, traces)?;
-    crate::plot::error(dir, exp, traces, series)?;
+    let (paths, errors) = rayon::join(
+        || crate::plot::trajectories(dir, exp, traces),
+        || crate::plot::error(dir, exp, traces, series),
+    );
+    paths?;
+    errors?;
     write_atomic(dir, "summary.json", sum.as_bytes())?;
     Ok(v)
 }
