@@ -239,11 +239,10 @@ impl Tally {
 
 /// Every figure of `exp` run in process, with nothing of the run kept.
 pub fn of_run(exp: &Experiment) -> Metrics {
-    let plan = crate::sim::Plan::new(exp);
     let mut t = Tally::new(exp);
     let gains = crate::sim::LaneGains::of(&exp.gains);
     let done: Result<(), std::convert::Infallible> =
-        crate::sim::simulate_each(&plan, &gains, |_, rs| {
+        crate::sim::simulate_each(exp, &gains, |_, rs| {
             t.push(rs);
             Ok(())
         });

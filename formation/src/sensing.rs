@@ -128,33 +128,59 @@ pub struct FrameNoise {
 
 /// The noise of every frame for every robot: `table[k * n + i]`.
 pub fn realise(params: &NoiseParams, seed: u64, n: usize, samples: usize) -> Vec<FrameNoise> {
-    if params.is_off()
-        || params.position_sigma_m == 0.0
-            && params.heading_sigma_deg == 0.0
-            && params.drop_probability == 0.0
-    {
-        return vec![FrameNoise::default(); n * samples];
-    }
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut normals = Normals::default();
-    let sig_p = params.position_sigma_m;
-    let sig_h = params.heading_sigma_deg.to_radians();
     let mut out = Vec::with_capacity(n * samples);
-    for _ in 0..samples * n {
-        // Always three normals and one uniform per frame, whatever the parameters, so that
-        // changing one sigma leaves the other draws as they were.
-        let g1 = normals.next(&mut rng);
-        let g2 = normals.next(&mut rng);
-        let g3 = normals.next(&mut rng);
-        let u = unit(&mut rng);
-        out.push(FrameNoise {
-            dx: sig_p * g1,
-            dy: sig_p * g2,
-            dtheta: sig_h * g3,
-            dropped: u < params.drop_probability,
-        });
-    }
+    NoiseStream::new(params, seed, n).push(&mut out, samples);
     out
+}
+
+/// The camera's noise drawn frame by frame in [`realise`]'s order: a run streamed in
+/// windows draws the same numbers as the whole table.
+#[derive(Clone, Debug)]
+pub struct NoiseStream {
+    /// None: no noise (every frame perfect, none dropped)
+    rng: Option<ChaCha8Rng>,
+    normals: Normals,
+    params: NoiseParams,
+    n: usize,
+}
+
+impl NoiseStream {
+    pub fn new(params: &NoiseParams, seed: u64, n: usize) -> NoiseStream {
+        let silent = params.is_off()
+            || params.position_sigma_m == 0.0
+                && params.heading_sigma_deg == 0.0
+                && params.drop_probability == 0.0;
+        NoiseStream {
+            rng: (!silent).then(|| ChaCha8Rng::seed_from_u64(seed)),
+            normals: Normals::default(),
+            params: *params,
+            n,
+        }
+    }
+
+    /// Appends the noise of the next `samples` frames of every robot to `out`.
+    pub fn push(&mut self, out: &mut Vec<FrameNoise>, samples: usize) {
+        let Some(rng) = &mut self.rng else {
+            out.resize(out.len() + samples * self.n, FrameNoise::default());
+            return;
+        };
+        let sig_p = self.params.position_sigma_m;
+        let sig_h = self.params.heading_sigma_deg.to_radians();
+        for _ in 0..samples * self.n {
+            // Always three normals and one uniform per frame, whatever the parameters, so that
+            // changing one sigma leaves the other draws as they were.
+            let g1 = self.normals.next(rng);
+            let g2 = self.normals.next(rng);
+            let g3 = self.normals.next(rng);
+            let u = unit(rng);
+            out.push(FrameNoise {
+                dx: sig_p * g1,
+                dy: sig_p * g2,
+                dtheta: sig_h * g3,
+                dropped: u < self.params.drop_probability,
+            });
+        }
+    }
 }
 
 /// A camera's velocity estimate of one robot: the difference of its measured positions
@@ -226,7 +252,7 @@ fn unit(rng: &mut ChaCha8Rng) -> f64 {
 }
 
 /// Standard normals by Marsaglia's polar method (no trigonometry), two per accepted draw.
-#[derive(Default)]
+#[derive(Clone, Debug, Default)]
 struct Normals {
     spare: Option<f64>,
 }

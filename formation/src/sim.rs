@@ -28,7 +28,7 @@ use crate::plant::{
 };
 use crate::reference::{Desired, Vector, MAX_DIMS};
 use crate::safety::{Outcome, Pose, SafetyFilter, SafetyParams};
-use crate::sensing::{realise, CameraVelocity, FrameNoise, VelocitySource};
+use crate::sensing::{realise, CameraVelocity, FrameNoise, NoiseStream, VelocitySource};
 use crate::stability::Gains;
 
 /// Everything every lane of a run shares, computed once.
@@ -43,11 +43,14 @@ pub struct Plan {
     pub controller: ControllerKind,
     pub robot: RobotParams,
     pub ren: RenParams,
-    /// reference of robot i at t_k: `desired[k * n + i]`
+    /// the first sample whose rows `desired`, `noise` and `held` hold (0 for a whole run's
+    /// plan; a window of a streamed run holds the rows from `base` on, see [`PlanWindow`])
+    pub base: usize,
+    /// reference of robot i at t_k: `desired[(k - base) * n + i]` ([`Plan::desired`])
     pub desired: Vec<Desired>,
     /// centre velocity and acceleration at t_k (Ren's reference v_r, a_r)
     pub centre_motion: Vec<(Vector, Vector)>,
-    /// the camera's error on the frame captured at k: `noise[k * n + i]`
+    /// the camera's error on the frame captured at k: `noise[(k - base) * n + i]`
     pub noise: Vec<FrameNoise>,
     pub latency: usize,
     pub velocity: VelocitySource,
@@ -59,7 +62,7 @@ pub struct Plan {
     pub command_latency: usize,
     /// the safety filter (None: off)
     pub safety: Option<SafetyParams>,
-    /// robot i held still over [t_k, t_k+1): `held[k * n + i]`
+    /// robot i held still over [t_k, t_k+1): `held[(k - base) * n + i]`
     pub held: Vec<bool>,
     pub segment_of_sample: Vec<u32>,
     /// per topology segment, per robot: in-neighbours (j, a_ij) in ascending j
@@ -82,23 +85,22 @@ impl Plan {
     }
 
     pub fn new(exp: &Experiment) -> Plan {
+        let mut plan = Plan::without_rows(exp);
+        plan.noise = realise(&exp.noise, exp.seed, exp.n, exp.samples);
+        plan.push_rows(exp, 0..exp.samples);
+        plan
+    }
+
+    /// The plan without its per-robot rows (`desired`, `noise`, `held` empty).
+    fn without_rows(exp: &Experiment) -> Plan {
         let (n, k_max) = (exp.n, exp.samples);
         let dt = 1.0 / exp.rate_hz;
-        let mut desired = vec![Desired::default(); n * k_max];
         let mut centre_motion = Vec::with_capacity(k_max);
-        let mut held = vec![false; n * k_max];
         let mut segment_of_sample = Vec::with_capacity(k_max);
         for k in 0..k_max {
             let t = sample_time(k, exp.rate_hz);
-            exp.reference
-                .desired_all(t, &mut desired[k * n..(k + 1) * n]);
             let (_, dc, ddc) = exp.reference.centre(t);
             centre_motion.push((dc, ddc));
-            for p in &exp.perturbations {
-                if p.start_s < t && t < p.end_s {
-                    held[k * n + p.robot] = true;
-                }
-            }
             segment_of_sample.push(exp.schedule.segment_at_sample(k, exp.rate_hz) as u32);
         }
         let r = &exp.robot;
@@ -114,16 +116,17 @@ impl Plan {
             controller: exp.controller,
             robot: exp.robot,
             ren: exp.ren,
-            desired,
+            base: 0,
+            desired: vec![],
             centre_motion,
-            noise: realise(&exp.noise, exp.seed, n, k_max),
+            noise: vec![],
             latency: exp.noise.latency_frames,
             velocity: exp.noise.velocity,
             velocity_filter_s: exp.noise.velocity_filter_s,
             wheel_lag: LagFactors::of(exp.robot.wheel_lag_s, dt),
             command_latency: exp.robot.command_latency_frames,
             safety: exp.safety,
-            held,
+            held: vec![],
             segment_of_sample,
             neighbours: exp
                 .schedule
@@ -136,10 +139,47 @@ impl Plan {
         }
     }
 
+    /// Appends the reference and hold rows of samples `ks` (the noise rows are the
+    /// caller's).
+    fn push_rows(&mut self, exp: &Experiment, ks: std::ops::Range<usize>) {
+        let n = self.n;
+        for k in ks {
+            let t = sample_time(k, exp.rate_hz);
+            let at = self.desired.len();
+            self.desired.resize(at + n, Desired::default());
+            exp.reference.desired_all(t, &mut self.desired[at..at + n]);
+            let at = self.held.len();
+            self.held.resize(at + n, false);
+            for p in &exp.perturbations {
+                if p.start_s < t && t < p.end_s {
+                    self.held[at + p.robot] = true;
+                }
+            }
+        }
+    }
+
+    /// Robot i's reference at t_k.
+    #[inline(always)]
+    pub fn desired(&self, k: usize, i: usize) -> &Desired {
+        &self.desired[(k - self.base) * self.n + i]
+    }
+
+    /// The camera's error on robot i in the frame captured at k.
+    #[inline(always)]
+    pub fn noise(&self, k: usize, i: usize) -> &FrameNoise {
+        &self.noise[(k - self.base) * self.n + i]
+    }
+
+    /// Whether robot i is held still over [t_k, t_k+1).
+    #[inline(always)]
+    pub fn held(&self, k: usize, i: usize) -> bool {
+        self.held[(k - self.base) * self.n + i]
+    }
+
     /// Whether robot i's controller gets a frame at sample k.
     #[inline(always)]
     pub fn seen(&self, k: usize, i: usize) -> bool {
-        k >= self.latency && !self.noise[(k - self.latency) * self.n + i].dropped
+        k >= self.latency && !self.noise(k - self.latency, i).dropped
     }
 }
 
@@ -323,7 +363,7 @@ pub fn observe<R: Lane>(
 /// `truth` with the camera's noise.
 #[inline(always)]
 pub fn measure<R: Lane>(plan: &Plan, kc: usize, i: usize, truth: &PlantRobot<R>) -> Measurement<R> {
-    let noise = plan.noise[kc * plan.n + i];
+    let noise = *plan.noise(kc, i);
     let mut pos = truth.pos;
     pos[0] = pos[0] + R::splat(noise.dx);
     pos[1] = pos[1] + R::splat(noise.dy);
@@ -346,7 +386,7 @@ pub fn agent_errors<R: Lane>(
     m: &Measurement<R>,
 ) -> AgentErrors<R> {
     let z = R::splat(0.0);
-    let des = &plan.desired[kc * plan.n + i];
+    let des = plan.desired(kc, i);
     let mut vm = m.vel;
     let mut cs = (z, z);
     if plan.plant == PlantKind::Ddr {
@@ -383,7 +423,7 @@ where
 {
     let z = R::splat(0.0);
     let (e, de) = (own.e, own.de);
-    let des = &plan.desired[kc * plan.n + i];
+    let des = plan.desired(kc, i);
     let mut u = [z; MAX_DIMS];
     match plan.controller {
         ControllerKind::Proposed | ControllerKind::Tracking => {
@@ -460,7 +500,7 @@ pub type FramePose<R> = [R; 5];
 /// Robot i's entry of the safety filter's view of the frame captured at `kc`.
 #[inline(always)]
 pub fn frame_pose<R: Lane>(plan: &Plan, kc: usize, i: usize, m: &Measurement<R>) -> FramePose<R> {
-    let vel = plan.desired[kc * plan.n + i].vel;
+    let vel = plan.desired(kc, i).vel;
     [m.pos[0], m.pos[1], m.th, R::splat(vel[0]), R::splat(vel[1])]
 }
 
@@ -558,7 +598,7 @@ pub fn true_error<R: Lane>(
     r: &PlantRobot<R>,
 ) -> ([R; MAX_DIMS], R) {
     let z = R::splat(0.0);
-    let des = &plan.desired[k * plan.n + i];
+    let des = plan.desired(k, i);
     let mut sq = z;
     let mut err = [z; MAX_DIMS];
     for d in 0..plan.dims {
@@ -578,7 +618,7 @@ pub fn record_sample<R: Lane>(
 ) -> RobotSample<R> {
     let z = R::splat(0.0);
     let ddr = plan.plant == PlantKind::Ddr;
-    let des = &plan.desired[k * plan.n + i];
+    let des = plan.desired(k, i);
     let (err, norm) = true_error(plan, k, i, r);
     let mut vel = r.vel;
     if ddr {
@@ -708,8 +748,7 @@ impl<T: Copy> CommandPipe<T> {
 /// The state of one run, or of one bundle of runs that differ only in their gains: the
 /// plant's robots, the camera's ring of past frames and velocity estimates, the agents' last
 /// commands and those still on their way. (An agent that receives no frame sends nothing.)
-pub struct Batch<'p, R: Lane> {
-    plan: &'p Plan,
+pub struct Batch<R: Lane> {
     gains: LaneGains<R>,
     robots: Vec<PlantRobot<R>>,
     /// ring of the last `latency + 1` captures: `history[slot * n + i]`
@@ -729,12 +768,12 @@ pub struct Batch<'p, R: Lane> {
     pub k: usize,
 }
 
-impl<'p, R: Lane> Batch<'p, R> {
-    pub fn new(plan: &'p Plan, gains: LaneGains<R>) -> Self {
+impl<R: Lane> Batch<R> {
+    /// The state at sample 0 of `plan` (the plan each step is then given).
+    pub fn new(plan: &Plan, gains: LaneGains<R>) -> Self {
         let n = plan.n;
         let robots: Vec<PlantRobot<R>> = (0..n).map(|i| PlantRobot::initial(plan, i)).collect();
         Batch {
-            plan,
             gains,
             history: (0..plan.latency + 1)
                 .flat_map(|_| robots.iter().copied())
@@ -754,8 +793,7 @@ impl<'p, R: Lane> Batch<'p, R> {
 
     /// Steps 1 and 2: the capture, and each seen agent's measurement and errors.
     #[inline(always)]
-    fn capture_and_measure(&mut self, k: usize) {
-        let p = self.plan;
+    fn capture_and_measure(&mut self, p: &Plan, k: usize) {
         let (n, ring) = (p.n, p.latency + 1);
         // with no latency the camera sees the robots as they are
         if p.latency > 0 {
@@ -784,8 +822,7 @@ impl<'p, R: Lane> Batch<'p, R> {
     /// Step 3: the control law of each seen agent with the neighbours heard from, its new
     /// command, and (with `[safety]`) the filter.
     #[inline(always)]
-    fn control(&mut self, k: usize) {
-        let p = self.plan;
+    fn control(&mut self, p: &Plan, k: usize) {
         let kc = k.wrapping_sub(p.latency);
         let nbrs = &p.neighbours[p.segment_of_sample[k] as usize];
         for i in 0..p.n {
@@ -814,15 +851,15 @@ impl<'p, R: Lane> Batch<'p, R> {
         }
     }
 
-    /// Advances one sample. With `RECORD`, fills `out[i]` for every robot (`out` may be empty
+    /// Advances one sample of `p` (the plan it was made for, or a window of it holding
+    /// sample k). With `RECORD`, fills `out[i]` for every robot (`out` may be empty
     /// otherwise).
     #[inline(always)]
-    pub fn step<const RECORD: bool>(&mut self, out: &mut [RobotSample<R>]) -> StepOut<R> {
-        let p = self.plan;
+    pub fn step<const RECORD: bool>(&mut self, p: &Plan, out: &mut [RobotSample<R>]) -> StepOut<R> {
         let (n, k) = (p.n, self.k);
         let z = R::splat(0.0);
-        self.capture_and_measure(k);
-        self.control(k);
+        self.capture_and_measure(p, k);
+        self.control(p, k);
         // 4. the plant takes the new commands; metrics and record
         let mut sum_norm = z;
         let mut any_sat = z.lt(z);
@@ -849,7 +886,7 @@ impl<'p, R: Lane> Batch<'p, R> {
         }
         // 5. the plant moves under the held commands
         for i in 0..n {
-            plant_advance(p, &mut self.robots[i], p.held[k * n + i]);
+            plant_advance(p, &mut self.robots[i], p.held(k, i));
         }
         self.k += 1;
         StepOut {
@@ -895,12 +932,11 @@ pub fn simulate(exp: &Experiment) -> Record {
 
 /// Runs a plan and keeps every sample.
 pub fn simulate_plan(plan: &Plan, gains: &LaneGains<f64>) -> Record {
-    let mut samples = Vec::with_capacity(plan.n * plan.samples);
-    let kept: Result<(), std::convert::Infallible> = simulate_each(plan, gains, |_, rs| {
-        samples.extend_from_slice(rs);
-        Ok(())
-    });
-    let Ok(()) = kept;
+    let mut samples = vec![RobotSample::zero(); plan.n * plan.samples];
+    let mut batch = Batch::new(plan, *gains);
+    for out in samples.chunks_mut(plan.n) {
+        batch.step::<true>(plan, out);
+    }
     Record {
         n: plan.n,
         dims: plan.dims,
@@ -909,18 +945,73 @@ pub fn simulate_plan(plan: &Plan, gains: &LaneGains<f64>) -> Record {
     }
 }
 
-/// Runs a plan, handing each sample's records to `each(k, robots)` as it is made (robot
-/// i's at `robots[i]`) and keeping none of them; stops at the first error `each` returns.
+/// Runs `exp`, handing each sample's records to `each(k, robots)` as it is made (robot i's
+/// at `robots[i]`) and keeping none of them: the plan is a [`PlanWindow`], so memory does
+/// not grow with the run's length. Stops at the first error `each` returns. The records are
+/// `simulate`'s, bit for bit.
 pub fn simulate_each<E>(
-    plan: &Plan,
+    exp: &Experiment,
     gains: &LaneGains<f64>,
     mut each: impl FnMut(usize, &[RobotSample<f64>]) -> Result<(), E>,
 ) -> Result<(), E> {
-    let mut out = vec![RobotSample::zero(); plan.n];
-    let mut batch = Batch::new(plan, *gains);
-    for k in 0..plan.samples {
-        batch.step::<true>(&mut out);
+    let mut window = PlanWindow::new(exp, PlanWindow::WIDTH);
+    let mut out = vec![RobotSample::zero(); exp.n];
+    let mut batch = Batch::new(&window.plan, *gains);
+    for k in 0..exp.samples {
+        window.reach(exp, k);
+        batch.step::<true>(&window.plan, &mut out);
         each(k, &out)?;
     }
     Ok(())
+}
+
+/// A plan whose per-robot rows (reference, noise, holds) are made as a run reaches them,
+/// `width` samples at a time, for a run streamed once from start to end: memory O(n x width)
+/// where a whole plan is O(n x samples) (129 bytes a robot and sample). Its rows are the
+/// whole plan's bit for bit: the same functions, the camera's noise from the same stream in
+/// the same order.
+pub struct PlanWindow {
+    pub plan: Plan,
+    noise: NoiseStream,
+    width: usize,
+}
+
+impl PlanWindow {
+    /// Samples made at a time (with 1,000 robots, 8 MB of rows).
+    pub const WIDTH: usize = 64;
+
+    /// The window holding samples 0..width.
+    pub fn new(exp: &Experiment, width: usize) -> PlanWindow {
+        let mut w = PlanWindow {
+            plan: Plan::without_rows(exp),
+            noise: NoiseStream::new(&exp.noise, exp.seed, exp.n),
+            width: width.max(1),
+        };
+        w.extend(exp, 0);
+        w
+    }
+
+    /// Makes the rows sample k's step reads present: k's, and the camera's frame
+    /// `latency` samples before it. Samples are reached in order.
+    pub fn reach(&mut self, exp: &Experiment, k: usize) {
+        let p = &self.plan;
+        if k < p.base + p.desired.len() / p.n {
+            return;
+        }
+        let keep = k.saturating_sub(p.latency).max(p.base);
+        let drop = (keep - p.base) * p.n;
+        let p = &mut self.plan;
+        p.desired.drain(..drop);
+        p.noise.drain(..drop);
+        p.held.drain(..drop);
+        p.base = keep;
+        self.extend(exp, k);
+    }
+
+    /// Appends the rows from sample `from` (the next one not made) on, `width` of them.
+    fn extend(&mut self, exp: &Experiment, from: usize) {
+        let to = (from + self.width).min(exp.samples);
+        self.noise.push(&mut self.plan.noise, to - from);
+        self.plan.push_rows(exp, from..to);
+    }
 }

@@ -100,7 +100,7 @@ pub fn evaluate(
     let used = combos.len();
     let sat_limit_samples = saturation_limit_s * plan.rate_hz;
     for k in 0..plan.samples {
-        let o = batch.step::<false>(&mut []);
+        let o = batch.step::<false>(plan, &mut []);
         cost = cost + o.mean_err;
         sat = sat + o.any_saturated;
         if (k + 1) % CHECK_EVERY == 0 || k + 1 == plan.samples {

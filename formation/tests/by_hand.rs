@@ -200,8 +200,8 @@ fn the_step_reports_the_same_mean_with_and_without_recording() {
     let (mut a, mut b) = (Batch::new(&plan, g), Batch::new(&plan, g));
     let mut out = vec![RobotSample::zero(); plan.n];
     for _ in 0..300 {
-        let x = a.step::<true>(&mut out);
-        let y = b.step::<false>(&mut []);
+        let x = a.step::<true>(&plan, &mut out);
+        let y = b.step::<false>(&plan, &mut []);
         assert_eq!(x.mean_err.to_bits(), y.mean_err.to_bits());
         let mean = out.iter().map(|r| r.err_norm).sum::<f64>() / plan.n as f64;
         assert_eq!(x.mean_err.to_bits(), mean.to_bits());

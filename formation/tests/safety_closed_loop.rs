@@ -121,7 +121,7 @@ fn lanes_filter_as_one_run_does() {
     };
     let mut batch = Batch::new(&plan, lanes);
     let series: Vec<Lanes<8>> = (0..plan.samples)
-        .map(|_| batch.step::<false>(&mut []).mean_err)
+        .map(|_| batch.step::<false>(&plan, &mut []).mean_err)
         .collect();
     for (l, g) in gains.iter().enumerate() {
         let rec = simulate_plan(&plan, g);

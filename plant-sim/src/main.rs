@@ -225,7 +225,7 @@ fn sample(
 
     // 5. the robots move under the commands in force (emulated robots: their own wheels)
     for (i, r) in robots.iter_mut().enumerate() {
-        let held = !hosted_wheels && (plan.held[k * plan.n + i] || r.stopped);
+        let held = !hosted_wheels && (plan.held(k, i) || r.stopped);
         plant_advance(plan, &mut r.state, held);
     }
     Ok(())

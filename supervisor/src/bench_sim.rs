@@ -243,7 +243,7 @@ fn ring_of_50(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
         let mut b: Batch<f64> = Batch::new(&plan, LaneGains::of(&e50.gains));
         let t = Instant::now();
         for _ in 0..plan.samples {
-            std::hint::black_box(b.step::<false>(&mut []));
+            std::hint::black_box(b.step::<false>(&plan, &mut []));
         }
         rates.push(plan.samples as f64 / t.elapsed().as_secs_f64());
     }
@@ -270,9 +270,8 @@ fn command_vs_kernel(args: &BenchSimArgs, report: &mut Report) -> Result<(), Err
         let (mut kernel, mut whole, mut peak, mut bare) = (vec![], vec![], vec![], vec![]);
         for _ in 0..reps {
             let t = Instant::now();
-            let plan = Plan::new(&exp);
             let none: Result<(), std::convert::Infallible> =
-                simulate_each(&plan, &LaneGains::of(&exp.gains), |_, rs| {
+                simulate_each(&exp, &LaneGains::of(&exp.gains), |_, rs| {
                     std::hint::black_box(rs);
                     Ok(())
                 });
@@ -321,11 +320,10 @@ fn command_parts(
 ) -> Result<Vec<(&'static str, f64)>, Error> {
     use crate::{output, traces::Traces, view::View};
     let dir = tempfile::tempdir()?;
-    let plan = Plan::new(exp);
     let gains = LaneGains::of(&exp.gains);
     let timed = |each: &mut Consumer| {
         let t = Instant::now();
-        simulate_each(&plan, &gains, each).map(|_| t.elapsed().as_secs_f64())
+        simulate_each(exp, &gains, each).map(|_| t.elapsed().as_secs_f64())
     };
     let mut csv = crate::files::AtomicFile::create(dir.path(), "samples.csv")?;
     let mut row = String::new();

@@ -95,26 +95,37 @@ pub fn check_out_file(flag: &str, file: Option<&Path>) -> Result<(), String> {
     check_out_path(flag, parent.unwrap_or(Path::new(".")))
 }
 
-/// [`check_out_dir`] for the option `flag`.
-fn check_out_path(flag: &str, dir: &Path) -> Result<(), String> {
-    let dir_shown = dir.display();
+/// The directory `dir` is, or the nearest existing ancestor it would be made in (`.` for a
+/// relative path with none); Err(the path that exists and is not a directory).
+pub fn nearest_dir(dir: &Path) -> Result<PathBuf, PathBuf> {
     let mut at = dir.to_path_buf();
     loop {
         match std::fs::metadata(&at) {
-            Ok(m) if m.is_dir() => break,
-            Ok(_) => {
-                return Err(format!(
-                    "{flag} {dir_shown}: {} is not a directory",
-                    at.display()
-                ))
-            }
+            Ok(m) if m.is_dir() => return Ok(at),
+            Ok(_) => return Err(at),
             Err(_) if at.pop() && !at.as_os_str().is_empty() => {}
-            Err(_) => {
-                at = PathBuf::from(".");
-                break;
-            }
+            Err(_) => return Ok(PathBuf::from(".")),
         }
     }
+}
+
+/// The bytes free to an unprivileged writer on the filesystem of `dir` (None: unknown).
+pub fn free_bytes(dir: &Path) -> Option<u64> {
+    let at = nearest_dir(dir).ok()?;
+    let c = std::ffi::CString::new(at.as_os_str().as_encoded_bytes()).ok()?;
+    // SAFETY: statvfs(3) on a NUL-terminated path into a zeroed struct.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+        return None;
+    }
+    (st.f_bavail as u64).checked_mul(st.f_frsize as u64)
+}
+
+/// [`check_out_dir`] for the option `flag`.
+fn check_out_path(flag: &str, dir: &Path) -> Result<(), String> {
+    let dir_shown = dir.display();
+    let at = nearest_dir(dir)
+        .map_err(|at| format!("{flag} {dir_shown}: {} is not a directory", at.display()))?;
     let c = std::ffi::CString::new(at.as_os_str().as_encoded_bytes())
         .map_err(|_| format!("{flag} {dir_shown}: not a valid path"))?;
     // SAFETY: access(2) on a NUL-terminated path.

@@ -6,7 +6,7 @@ use formation::experiment::{self, ControllerKind, Experiment, ExperimentFile, PR
 use formation::sensing::NoiseParams;
 use formation::topology::Topology;
 use std::fmt;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// A user's mistake: exit code 2, nothing written.
 #[derive(Debug)]
@@ -82,6 +82,68 @@ pub fn check_memory(
         )));
     }
     Ok(())
+}
+
+/// The bytes a robot and sample take in samples.csv and in run.mcap, rounded up from what
+/// runs write (set2: 366 and 1,010; 1,000 robots in a ring: 329 and 650).
+pub const CSV_BYTES_PER_ROW: u64 = 400;
+pub const MCAP_BYTES_PER_ROW: u64 = 1100;
+
+/// Refuses a run whose outputs would not fit on the output folder's filesystem, before
+/// anything starts (a run that fills the disk fails hours in, and takes the machine's other
+/// writers with it).
+pub fn check_disk(dir: &Path, exp: &Experiment, mcap: bool) -> Result<(), InputError> {
+    let Some(free) = crate::files::free_bytes(dir) else {
+        return Ok(());
+    };
+    disk_verdict(exp, mcap, free)
+        .map_err(|why| InputError(format!("--out {}: {why}", dir.display())))
+}
+
+/// The outputs' size against `free` bytes.
+fn disk_verdict(exp: &Experiment, mcap: bool, free: u64) -> Result<(), String> {
+    let per = CSV_BYTES_PER_ROW + if mcap { MCAP_BYTES_PER_ROW } else { 0 };
+    let need = (exp.n as u64)
+        .saturating_mul(exp.samples as u64)
+        .saturating_mul(per);
+    if need <= free {
+        return Ok(());
+    }
+    Err(format!(
+        "{} robots x {} samples write about {:.1} GB (samples.csv{}); the disk has {:.1} GB free: \
+         use fewer robots, a shorter duration_s or a lower rate_hz{}",
+        exp.n,
+        exp.samples,
+        need as f64 / 1e9,
+        if mcap { ", run.mcap" } else { "" },
+        free as f64 / 1e9,
+        if mcap { ", or --no-mcap" } else { "" }
+    ))
+}
+
+#[cfg(test)]
+mod disk_tests {
+    use super::*;
+
+    /// Truth: 4 robots x 1885 samples x (400 + 1100) bytes = 11.31 MB: refused with 11 MB
+    /// free, taken with 12; without the recording 3.016 MB.
+    #[test]
+    fn the_outputs_must_fit_on_the_disk() {
+        let exp = formation::experiment::preset("set1")
+            .unwrap()
+            .validate()
+            .unwrap();
+        assert_eq!(exp.n * exp.samples, 4 * 1885);
+        let why = disk_verdict(&exp, true, 11_000_000).unwrap_err();
+        assert!(
+            why.contains("0.0 GB free") && why.contains("--no-mcap"),
+            "{why}"
+        );
+        assert!(disk_verdict(&exp, true, 11_310_000).is_ok());
+        assert!(disk_verdict(&exp, true, 11_309_999).is_err());
+        assert!(disk_verdict(&exp, false, 3_016_000).is_ok());
+        assert!(disk_verdict(&exp, false, 3_015_999).is_err());
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]

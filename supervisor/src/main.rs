@@ -220,7 +220,8 @@ fn simulate_command(
     files::check_out_dir(&dir).map_err(InputError)?;
     files::check_out_file("--mcap", mcap.as_ref().and_then(|m| m.as_deref()))
         .map_err(InputError)?;
-    load::check_memory(&exp.source(), &e, 1, false)?;
+    load::check_memory(&exp.source(), &e, 0, false)?;
+    load::check_disk(&dir, &e, mcap.is_some())?;
     let at = mcap.map(|m| m.unwrap_or_else(|| dir.join("run.mcap")));
     let run = simulate::stream(&e, &dir, at.as_deref(), &experiment::to_toml(&file))
         .map_err(|err| format!("{}: cannot write outputs: {err}", dir.display()))?;

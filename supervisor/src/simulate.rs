@@ -1,6 +1,7 @@
 //! `simulate`'s run: the closed loop in process, each sample streamed as it is made to
 //! samples.csv, run.mcap, the figures' traces and the metrics' tally. The run itself is
-//! never held: memory is the plan's tables and the traces (16 bytes a robot and sample).
+//! never held: memory is a window of the plan's rows and the traces (16 bytes a robot and
+//! sample).
 
 use crate::files::AtomicFile;
 use crate::output;
@@ -8,7 +9,7 @@ use crate::traces::Traces;
 use crate::view::View;
 use formation::experiment::Experiment;
 use formation::metrics::{Metrics, Tally};
-use formation::sim::{simulate_each, LaneGains, Plan};
+use formation::sim::{simulate_each, LaneGains};
 use std::path::Path;
 
 type Error = Box<dyn std::error::Error>;
@@ -30,7 +31,6 @@ pub fn stream(
     toml: &str,
 ) -> Result<Streamed, Error> {
     std::fs::create_dir_all(dir)?;
-    let plan = Plan::new(exp);
     let mut csv = AtomicFile::create(dir, "samples.csv")?;
     csv.write_all(output::csv_header(exp).as_bytes())?;
     let mut view = match mcap {
@@ -40,7 +40,7 @@ pub fn stream(
     let mut tally = Tally::new(exp);
     let mut traces = Traces::new(exp.n, exp.samples);
     let mut row = String::with_capacity(300 * exp.n);
-    simulate_each(&plan, &LaneGains::of(&exp.gains), |k, rs| {
+    simulate_each(exp, &LaneGains::of(&exp.gains), |k, rs| {
         row.clear();
         output::csv_rows(&mut row, exp, k, rs);
         csv.write_all(row.as_bytes())?;

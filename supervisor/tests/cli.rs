@@ -193,8 +193,9 @@ fn absurd_but_valid_input_is_refused_before_anything_is_written() {
         ),
         (
             "memory",
+            // the figures' traces alone: 4096 x 1.8 million samples x 16 bytes = 118 GB
             base.replace("agents = 4", "agents = 4096")
-                .replace("duration_s = 62.83185307179586", "duration_s = 6000"),
+                .replace("duration_s = 62.83185307179586", "duration_s = 60000"),
             &["GB of memory"],
         ),
     ];

@@ -76,6 +76,7 @@ pub fn prepare(args: &RunArgs) -> Result<Prepared, Box<dyn std::error::Error>> {
     crate::files::check_out_file("--mcap", args.mcap.as_deref()).map_err(InputError)?;
     // the plant and every agent hold the plan; the supervisor holds the recording
     crate::load::check_memory(&args.exp.source(), &exp, n as u64 + 1, true)?;
+    crate::load::check_disk(&dir, &exp, true)?;
     check_timing(args, lockstep, 1e6 / exp.rate_hz)?;
     let plan = PlanWire {
         run: run_id,
