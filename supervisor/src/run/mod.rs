@@ -104,20 +104,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Error> {
     let _ = ports.control_pub.send_copy(stop);
     bells.ring_everyone(p.n);
     children.stop(|| while let Ok(Some(_)) = ports.record.receive() {});
-    // Drain what the agents said on their way out: the children's goodbyes are in (they
-    // have exited); an agent started by hand may still be saying its own, so the drain
-    // ends after 10 ms without a status (50 ms at most).
-    let t_drain = Instant::now();
-    let mut last = Instant::now();
-    while last.elapsed() < Duration::from_millis(10)
-        && t_drain.elapsed() < Duration::from_millis(50)
-    {
-        while let Ok(Some(s)) = ports.status.receive() {
-            rec.statuses.note(&s, p.run_id());
-            last = Instant::now();
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
+    drain_goodbyes(&ports, &mut rec, p.run_id());
     drain_link(&mut ports, &mut rec)?;
     rec.write_complete(true)?;
     if let Some(l) = ports.link_log.as_mut() {
@@ -141,6 +128,23 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Error> {
     match w.failed {
         Some(v) => Err(format!("{v} (wrote what was recorded)").into()),
         None => Ok(report),
+    }
+}
+
+/// What the agents said on their way out: the children's goodbyes are in (they have
+/// exited); an agent started by hand may still be saying its own, so the drain ends after
+/// 10 ms without a status (50 ms at most).
+fn drain_goodbyes(ports: &Ports, rec: &mut Recorder, run: u64) {
+    let t_drain = Instant::now();
+    let mut last = Instant::now();
+    while last.elapsed() < Duration::from_millis(10)
+        && t_drain.elapsed() < Duration::from_millis(50)
+    {
+        while let Ok(Some(s)) = ports.status.receive() {
+            rec.statuses.note(&s, run);
+            last = Instant::now();
+        }
+        std::thread::sleep(Duration::from_millis(1));
     }
 }
 
