@@ -250,3 +250,18 @@ fn the_shape_error_is_the_pairs_root_mean_square() {
         }
     }
 }
+
+/// Truth: the memory a recording is refused by is the bytes a recorded run's samples take
+/// (one `RobotSample` per robot and sample, counted from the run itself).
+#[test]
+fn a_recordings_estimate_is_its_samples_bytes() {
+    for (name, n) in [("set1", 4), ("set2", 7)] {
+        let mut f = preset(name).unwrap();
+        f.set_agents(n);
+        f.duration_s = 3.0;
+        let exp = f.validate().unwrap();
+        let rec = formation::sim::simulate(&exp);
+        let held = rec.samples.len() * std::mem::size_of::<RobotSample<f64>>();
+        assert_eq!(Record::bytes_for(&exp), held as u64, "{name}");
+    }
+}
