@@ -128,7 +128,7 @@ pub struct FrameNoise {
 
 /// The noise of every frame for every robot: `table[k * n + i]`.
 pub fn realise(params: &NoiseParams, seed: u64, n: usize, samples: usize) -> Vec<FrameNoise> {
-    let mut out = Vec::with_capacity(n * samples);
+    let mut out = Vec::new();
     NoiseStream::new(params, seed, n).push(&mut out, samples);
     out
 }
@@ -160,6 +160,7 @@ impl NoiseStream {
 
     /// Appends the noise of the next `samples` frames of every robot to `out`.
     pub fn push(&mut self, out: &mut Vec<FrameNoise>, samples: usize) {
+        out.reserve_exact(samples * self.n);
         let Some(rng) = &mut self.rng else {
             out.resize(out.len() + samples * self.n, FrameNoise::default());
             return;

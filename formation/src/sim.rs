@@ -143,6 +143,9 @@ impl Plan {
     /// caller's).
     fn push_rows(&mut self, exp: &Experiment, ks: std::ops::Range<usize>) {
         let n = self.n;
+        // exactly: a whole plan's rows are its largest allocation
+        self.desired.reserve_exact(ks.len() * n);
+        self.held.reserve_exact(ks.len() * n);
         for k in ks {
             let t = sample_time(k, exp.rate_hz);
             let at = self.desired.len();

@@ -7,20 +7,9 @@ use std::path::{Path, PathBuf};
 
 /// Writes `bytes` to `dir/name` atomically (temporary file, fsync, rename).
 pub fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> std::io::Result<PathBuf> {
-    let final_path = dir.join(name);
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    {
-        // Created anew (never through a link or a file planted at the temporary name).
-        let _ = std::fs::remove_file(&tmp);
-        let mut f = std::fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-    }
-    std::fs::rename(&tmp, &final_path)?;
-    Ok(final_path)
+    let mut f = AtomicFile::create(dir, name)?;
+    f.write_all(bytes)?;
+    f.finish()
 }
 
 /// A file written as it goes under a temporary name and renamed into place by
