@@ -40,6 +40,8 @@ pub mod role {
     pub const CAMERA: &str = "camera";
     /// `robot-link` beside a simulated plant (with a live camera it claims PLANT)
     pub const LINK: &str = "link";
+    /// `gateway`: the host's link to the domain's other hosts (one per host)
+    pub const GATEWAY: &str = "gateway";
 
     /// robot k's controller
     pub fn agent(k: usize) -> String {

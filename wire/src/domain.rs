@@ -95,9 +95,22 @@ fn remove_unfinished_node_counter(domain: &Domain) {
     }
 }
 
-/// The live iceoryx2 nodes of the domain: (node name, pid). An agent's node is `agent-K`
-/// (one robot, one controller), the supervisor's `supervisor`.
+/// The live nodes of the domain: (node name, pid), this host's iceoryx2 nodes and those its
+/// gateway knows alive on other hosts (their pid is theirs there). An agent's node is
+/// `agent-K` (one robot, one controller), the supervisor's `supervisor`.
 pub fn alive_nodes(domain: &Domain) -> Vec<(String, i32)> {
+    let mut nodes = local_nodes(domain);
+    nodes.extend(
+        crate::remote::remote_nodes(&domain.prefix())
+            .into_iter()
+            .map(|n| (n.name, n.pid)),
+    );
+    nodes.sort();
+    nodes
+}
+
+/// The live iceoryx2 nodes of the domain on this host: (node name, pid).
+pub fn local_nodes(domain: &Domain) -> Vec<(String, i32)> {
     let mut nodes = Vec::new();
     let _ = Node::<Ipc>::list(&domain.config(), |s| {
         if let NodeState::Alive(view) = s {
@@ -170,14 +183,18 @@ pub fn remove_domain_leftovers(domain: &Domain) -> bool {
                 })
     });
     let _ = std::fs::remove_file(doorbell_path(domain));
+    crate::remote::remove_remote_nodes(domain);
     // SAFETY: no process of this domain is alive (checked just above), which is the
     // function's precondition.
     unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Ipc>(&cfg) }.is_ok()
 }
 
-/// Whether a supervisor lives in the domain of `node`.
+/// Whether a supervisor lives in the domain of `node` (on this host or another).
 pub(crate) fn supervisor_alive(node: &Node<Ipc>) -> bool {
-    let mut alive = false;
+    let prefix = node.config().global.prefix.to_string();
+    let mut alive = crate::remote::remote_nodes(&prefix)
+        .iter()
+        .any(|n| n.name == "supervisor");
     let _ = Node::<Ipc>::list(node.config(), |s| {
         if let NodeState::Alive(view) = s {
             alive |= view

@@ -32,6 +32,9 @@ pub enum Who {
     Plant,
     Vision,
     Supervisor,
+    /// the host's gateway (`gateway`): once one has joined, every ring also rings it, so that
+    /// it looks for what to carry to the other hosts
+    Gateway,
 }
 
 impl Who {
@@ -45,6 +48,7 @@ impl Who {
             Who::Vision => MAX_AGENTS + 1,
             Who::Supervisor => MAX_AGENTS + 2,
             Who::Agents => MAX_AGENTS + 3,
+            Who::Gateway => MAX_AGENTS + 4,
         }
     }
 }
@@ -69,7 +73,7 @@ const _: () = assert!(HEADER + SLOTS * std::mem::size_of::<Slot>() <= BYTES);
 /// "fmbells\0": what a doorbell file starts with.
 const MAGIC: u64 = u64::from_le_bytes(*b"fmbells\0");
 /// The layout of the slots after the header; a file of another layout is refused.
-const LAYOUT: u32 = 1;
+const LAYOUT: u32 = 2;
 
 /// The file's first bytes: whose file it is and how it is laid out. Written once, by the
 /// process that creates the file (before any other can know it exists), and checked by every
@@ -81,6 +85,8 @@ struct Header {
     slots: u32,
     /// the agents of the system that created it
     agents: u32,
+    /// 0, or 1 once a gateway joined the host (read and written as an atomic)
+    gateway: u32,
 }
 
 struct Map {
@@ -173,6 +179,7 @@ impl Doorbells {
                 layout: LAYOUT,
                 slots: SLOTS as u32,
                 agents: agents as u32,
+                gateway: 0,
             })
         };
         Ok(Doorbells { map: Arc::new(m) })
@@ -222,9 +229,36 @@ impl Doorbells {
         unsafe { &*self.map.base.add(HEADER).cast::<Slot>().add(who.slot()) }
     }
 
+    fn gateway_flag(&self) -> &AtomicU32 {
+        // SAFETY: the field lies in the header, inside the mapping, aligned for a u32; it is
+        // only ever accessed as an atomic once the file is published.
+        unsafe {
+            &*self
+                .map
+                .base
+                .add(std::mem::offset_of!(Header, gateway))
+                .cast::<AtomicU32>()
+        }
+    }
+
+    /// From now on every ring of this host's bells also rings the gateway's.
+    pub fn join_gateway(&self) {
+        self.gateway_flag().store(1, SeqCst);
+    }
+
     /// Rings `who`'s bell: one atomic add, and a `futex` wake only if it waits (and, if it
-    /// waits for several rings, only at the last of them).
+    /// waits for several rings, only at the last of them). With a gateway on the host, its
+    /// bell too: what was just published may be for another host.
     pub fn ring(&self, who: Who) {
+        self.ring_inbound(who);
+        if who != Who::Gateway && self.gateway_flag().load(SeqCst) != 0 {
+            self.ring_inbound(Who::Gateway);
+        }
+    }
+
+    /// Rings `who`'s bell and not the gateway's: for what the gateway itself brought from
+    /// another host (ringing it back would only wake it for nothing).
+    pub fn ring_inbound(&self, who: Who) {
         let s = self.slot(who);
         let now = s.rung.fetch_add(1, SeqCst).wrapping_add(1);
         if s.waiting.load(SeqCst) == 0 {

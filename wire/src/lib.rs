@@ -26,7 +26,7 @@
 
 /// The version every payload carries in its `version` field; a message with another version
 /// is dropped and counted. Raised whenever a payload's layout or the plan's encoding changes.
-pub const WIRE_VERSION: u32 = 5;
+pub const WIRE_VERSION: u32 = 6;
 
 /// Largest system the runtime sizes its services for.
 pub const MAX_AGENTS: usize = 64;
@@ -36,24 +36,31 @@ mod control;
 mod domain;
 mod doorbell;
 pub mod gate;
+mod hosts;
 mod log;
 mod msg;
 mod os;
 mod plan;
+mod remote;
 mod services;
 mod topology;
 pub mod wake;
 
 pub use claim::{claim, role, Claim, Taken};
 pub use control::{Control, ControlReader};
-pub use domain::{alive_nodes, remove_domain_leftovers, Domain};
+pub use domain::{alive_nodes, local_nodes, remove_domain_leftovers, Domain};
 pub use doorbell::{doorbell_path, Bell, Doorbells, Who};
+pub use hosts::{check_endpoint, HostsFile, RemoteHost};
 pub use log::LogArgs;
 pub use msg::*;
 pub use os::{
     cpu_ns, die_with_parent, now_ns, read_config_file, termination_requested, thread_cpu_ns,
 };
 pub use plan::{PlanV1, PlanWire, PoseSource, SwitchWire, PLAN_BYTES};
+pub use remote::{
+    plain_word, remote_nodes, remote_nodes_path, remove_remote_nodes, write_remote_nodes,
+    RemoteNode,
+};
 pub use services::{service_name, wait_for_plan, Error, Existing, Limits, OrWire, Services};
 pub use topology::{control_topology, topology_control, topology_kind};
 

@@ -318,6 +318,7 @@ pub struct StatusV2 {
     /// number of robots in the system (so that a tool can learn n from any status)
     pub agents: u32,
     pub neighbours: u32,
+    pub _pad: u32,
     /// samples with a neighbour missing, so far
     pub samples_missing_neighbours: u64,
     pub malformed: u64,
@@ -376,6 +377,7 @@ pub struct ControlV1 {
     pub n: u32,
     /// topology kind (see [`topology_kind`]); `CUSTOM` uses `adjacency`
     pub kind: u32,
+    pub _pad: u32,
     pub adjacency: [[f64; MAX_AGENTS]; MAX_AGENTS],
 }
 
@@ -634,6 +636,7 @@ pub fn zero_status() -> StatusV2 {
         pid: std::process::id(),
         agents: 0,
         neighbours: 0,
+        _pad: 0,
         samples_missing_neighbours: 0,
         malformed: 0,
         poses: 0,
@@ -655,6 +658,7 @@ pub fn zero_control() -> ControlV1 {
         robot: 0,
         n: 0,
         kind: 0,
+        _pad: 0,
         adjacency: [[0.0; MAX_AGENTS]; MAX_AGENTS],
     }
 }

@@ -200,7 +200,9 @@ impl Existing<'_> {
 }
 
 /// Reads the plan of a domain, waiting up to `timeout`, or until no supervisor is left to
-/// publish it (its plan dies with it: a process it started must not wait for nothing).
+/// publish it (its plan dies with it: a process it started must not wait for nothing). On a
+/// host with a gateway, the supervisor may be on another host not heard of yet: the wait
+/// goes on to the timeout.
 pub fn wait_for_plan(
     node: &Node<Ipc>,
     timeout: std::time::Duration,
@@ -222,7 +224,8 @@ pub fn wait_for_plan(
             return Ok(None);
         }
         if looked.elapsed() > std::time::Duration::from_millis(500) {
-            if !supervisor_alive(node) {
+            let prefix = node.config().global.prefix.to_string();
+            if !supervisor_alive(node) && !crate::remote::gateway_here(&prefix) {
                 return Ok(None);
             }
             looked = std::time::Instant::now();

@@ -165,6 +165,7 @@ fn run_system(
         warm_up_us: args.warm_up_us,
         poses: run::Poses::Plant,
         robots: None,
+        hosts: None,
         mcap: None,
         live: None,
         camera_lens: false,

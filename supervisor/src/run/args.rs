@@ -77,6 +77,11 @@ pub struct RunArgs {
     /// ports (the serial stack in the loop). Needs --realtime
     #[arg(long)]
     pub robots: Option<PathBuf>,
+    /// A system across hosts (hosts.toml: which robots' agents run on which other host,
+    /// where this host's gateway listens): their agents are not started here, a gateway
+    /// carries the domain to them over Zenoh, and the command lines for each host are printed
+    #[arg(long)]
+    pub hosts: Option<PathBuf>,
     /// The run as MCAP for Foxglove / Lichtblick (default <out>/run.mcap)
     #[arg(long)]
     pub mcap: Option<PathBuf>,

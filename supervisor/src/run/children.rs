@@ -41,7 +41,7 @@ pub struct Proc {
 
 fn spawn(name: &str, args: &[String], logs: &Path) -> Result<Proc, Error> {
     let exe = match name {
-        "plant-sim" | "vision" | "robot-link" => bin(name)?,
+        "plant-sim" | "vision" | "robot-link" | "gateway" => bin(name)?,
         _ => bin("agent")?,
     };
     let log = std::fs::OpenOptions::new()
@@ -114,7 +114,9 @@ pub struct Children {
     /// `robot-link run`'s arguments, for a restart
     link_args: Vec<String>,
     vision: Option<Proc>,
-    /// agent i's process (None: dead, not restarted)
+    /// this host's gateway to the others (`--hosts`)
+    gateway: Option<Proc>,
+    /// agent i's process (None: dead, not restarted, or on another host)
     agents: Vec<Option<Proc>>,
     /// (robot, sample time, done)
     kills: Vec<(usize, f64, bool)>,
@@ -157,11 +159,25 @@ impl Children {
                 Some(spawn("vision", &a, logs)?)
             }
         };
+        let gateway = match &p.hosts {
+            Some(h) => {
+                let mut a = common.clone();
+                a.extend([
+                    "--host".into(),
+                    h.host.clone(),
+                    "--listen".into(),
+                    h.listen.clone(),
+                ]);
+                Some(spawn("gateway", &a, logs)?)
+            }
+            None => None,
+        };
         let mut c = Children {
             plant,
             link,
             link_args,
             vision,
+            gateway,
             agents: Vec::with_capacity(p.n),
             kills: args.kill.iter().map(|&(k, t)| (k, t, false)).collect(),
             restarts: args.restart.iter().map(|&(k, t)| (k, t, false)).collect(),
@@ -173,8 +189,12 @@ impl Children {
             plant_done_at: None,
         };
         for i in 0..p.n {
-            let a = c.spawn_agent(i)?;
-            c.agents.push(Some(a));
+            let remote = p.hosts.as_ref().and_then(|h| h.remote_host_of(i + 1));
+            let a = match remote {
+                Some(_) => None,
+                None => Some(c.spawn_agent(i)?),
+            };
+            c.agents.push(a);
         }
         Ok(c)
     }
@@ -340,6 +360,17 @@ impl Children {
         for p in procs.iter_mut() {
             let _ = p.child.kill();
             let _ = p.child.wait();
+        }
+        // the gateway last: the stop has crossed to the other hosts by now
+        if let Some(mut g) = self.gateway {
+            // SAFETY: kill(2) on the pid of a child not yet reaped (so not reused).
+            unsafe { libc::kill(g.child.id() as libc::pid_t, libc::SIGTERM) };
+            let t = Instant::now();
+            while t.elapsed() < STOP_GRACE && matches!(g.child.try_wait(), Ok(None)) {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            let _ = g.child.kill();
+            let _ = g.child.wait();
         }
     }
 }

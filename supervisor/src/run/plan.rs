@@ -5,7 +5,7 @@ use super::args::{check_pose_files, check_pose_options, RunArgs};
 use crate::load::InputError;
 use formation::experiment::Experiment;
 use std::path::PathBuf;
-use wire::{Domain, PlanV1, PlanWire, PoseSource, MAX_AGENTS};
+use wire::{Domain, HostsFile, PlanV1, PlanWire, PoseSource, MAX_AGENTS};
 
 /// The longest deadline a user may ask for, ms.
 const MAX_DEADLINE_MS: u64 = 3_600_000;
@@ -23,6 +23,8 @@ pub struct Prepared {
     pub mcap: PathBuf,
     pub plan: PlanWire,
     pub plan_msg: PlanV1,
+    /// `--hosts`: the robots whose agents run on other hosts
+    pub hosts: Option<HostsFile>,
 }
 
 impl Prepared {
@@ -49,6 +51,7 @@ pub fn prepare(args: &RunArgs) -> Result<Prepared, Box<dyn std::error::Error>> {
             ))));
         }
     }
+    let hosts = hosts_file(args, n)?;
     let domain = Domain::parse(&args.domain).map_err(|e| InputError(format!("--domain: {e}")))?;
     let lockstep = !args.realtime;
     let deadline_ms = args.deadline_ms.unwrap_or(if lockstep { 5000 } else { 20 });
@@ -67,7 +70,7 @@ pub fn prepare(args: &RunArgs) -> Result<Prepared, Box<dyn std::error::Error>> {
     check_pose_options(args)?;
     check_pose_files(args)?;
     let robots = robots_file(args, &exp, lockstep, poses)?;
-    children_found(poses, robots.is_some())?;
+    children_found(poses, robots.is_some(), hosts.is_some())?;
     let dir = args
         .out
         .clone()
@@ -109,13 +112,52 @@ pub fn prepare(args: &RunArgs) -> Result<Prepared, Box<dyn std::error::Error>> {
         dir,
         plan,
         plan_msg,
+        hosts,
     })
 }
 
+/// `--hosts`: hosts.toml read and checked against the experiment's n; a robot of another
+/// host is neither killed nor restarted from here (its agent is not a child of this one).
+fn hosts_file(args: &RunArgs, n: usize) -> Result<Option<HostsFile>, InputError> {
+    let Some(path) = &args.hosts else {
+        return Ok(None);
+    };
+    let f = HostsFile::load(path, n).map_err(InputError)?;
+    for &(k, t) in args.kill.iter().chain(&args.restart) {
+        if let Some(h) = f.remote_host_of(k) {
+            return Err(InputError(format!(
+                "--kill/--restart {k}@{t}: robot {k}'s agent runs on host {h} ({})",
+                path.display()
+            )));
+        }
+    }
+    Ok(Some(f))
+}
+
+/// What to run on each other host (printed when the run starts): its gateway, connected to
+/// this host's, and the agents of its robots.
+pub fn remote_commands(h: &HostsFile, domain: &Domain) -> String {
+    let d = &domain.0;
+    let mut t = String::new();
+    for r in &h.remote {
+        t.push_str(&format!(
+            "host {}: gateway --domain {d} --host {} --connect {}\n",
+            r.name, r.name, h.listen
+        ));
+        for k in &r.robots {
+            t.push_str(&format!("host {}: agent --domain {d} --id {k}\n", r.name));
+        }
+    }
+    t
+}
+
 /// The children's binaries, found before anything starts.
-fn children_found(poses: PoseSource, robots: bool) -> Result<(), InputError> {
+fn children_found(poses: PoseSource, robots: bool, hosts: bool) -> Result<(), InputError> {
     bin(robots_side(poses))?;
     bin("agent")?;
+    if hosts {
+        bin("gateway")?;
+    }
     if robots {
         bin("robot-link")?;
     }

@@ -1,0 +1,177 @@
+//! The nodes of a domain that live on other hosts, as this host's gateway last heard of them
+//! (Zenoh liveliness): one small file, `/dev/shm/fm_<domain>_remote_nodes`, that the gateway
+//! rewrites (atomically, by rename) whenever the set changes. A process that asks which nodes
+//! of its domain are alive ([`crate::alive_nodes`]) sees them beside its host's own iceoryx2
+//! nodes, so that "is the supervisor still there", "has the plant gone" and "does robot k
+//! already have an agent" hold across hosts.
+//!
+//! The file is believed only while the gateway that wrote it (its first line) lives: a
+//! gateway killed mid-run leaves a file that says nothing. A file that is not a regular file
+//! of this user, or a symlink, is ignored.
+
+use crate::Domain;
+use std::io::Write;
+use std::path::PathBuf;
+
+/// Largest file read (64 agents' nodes and a few more fit many times over).
+const MAX_BYTES: u64 = 64 * 1024;
+
+/// A node on another host: its iceoryx2 node name, its pid there, the host's name.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
+pub struct RemoteNode {
+    pub name: String,
+    pub pid: i32,
+    pub host: String,
+}
+
+/// The file of a domain's remote nodes, by the domain's file prefix (`fm_<domain>_`).
+pub fn remote_nodes_path(prefix: &str) -> PathBuf {
+    PathBuf::from("/dev/shm").join(format!("{prefix}remote_nodes"))
+}
+
+/// One word of the file: a node name, a host name (what Zenoh keys and iceoryx2 names allow,
+/// no blanks or line breaks).
+pub fn plain_word(s: &str) -> bool {
+    !s.is_empty()
+        && s.len() <= 64
+        && s.bytes()
+            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'-' | b'_' | b'.'))
+}
+
+fn text(gateway_pid: u32, nodes: &[RemoteNode]) -> String {
+    let mut t = format!("gateway {gateway_pid}\n");
+    for n in nodes {
+        t.push_str(&format!("{} {} {}\n", n.name, n.pid, n.host));
+    }
+    t
+}
+
+fn parse(t: &str) -> Option<(i32, Vec<RemoteNode>)> {
+    let mut lines = t.lines();
+    let pid = lines.next()?.strip_prefix("gateway ")?.parse().ok()?;
+    let nodes = lines
+        .filter_map(|l| {
+            let mut w = l.split(' ');
+            let (name, pid, host) = (w.next()?, w.next()?.parse().ok()?, w.next()?);
+            (plain_word(name) && plain_word(host) && w.next().is_none()).then(|| RemoteNode {
+                name: name.into(),
+                pid,
+                host: host.into(),
+            })
+        })
+        .collect();
+    Some((pid, nodes))
+}
+
+/// Writes the domain's remote nodes (the gateway's only): under a temporary name of this
+/// process, created anew (never through a planted file), then renamed over the old.
+pub fn write_remote_nodes(domain: &Domain, nodes: &[RemoteNode]) -> std::io::Result<()> {
+    use std::os::unix::fs::OpenOptionsExt;
+    let path = remote_nodes_path(&domain.prefix());
+    let tmp = path.with_extension(format!("{}.tmp", std::process::id()));
+    let _ = std::fs::remove_file(&tmp);
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(&tmp)?;
+    f.write_all(text(std::process::id(), nodes).as_bytes())?;
+    drop(f);
+    std::fs::rename(&tmp, &path)
+}
+
+/// Removes the file (the gateway, leaving).
+pub fn remove_remote_nodes(domain: &Domain) {
+    let _ = std::fs::remove_file(remote_nodes_path(&domain.prefix()));
+}
+
+/// The remote nodes of the domain of file prefix `prefix`: none without a file, or when its
+/// gateway is gone.
+pub fn remote_nodes(prefix: &str) -> Vec<RemoteNode> {
+    read(prefix).unwrap_or_default()
+}
+
+/// Whether a gateway of the domain of file prefix `prefix` lives on this host (it writes
+/// its file, empty at first, as it starts).
+pub fn gateway_here(prefix: &str) -> bool {
+    read(prefix).is_some()
+}
+
+/// The file's nodes, if it is a good file of a live gateway.
+fn read(prefix: &str) -> Option<Vec<RemoteNode>> {
+    use std::io::Read;
+    use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
+    let Ok(f) = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(remote_nodes_path(prefix))
+    else {
+        return None;
+    };
+    // SAFETY: geteuid cannot fail.
+    let me = unsafe { libc::geteuid() };
+    let ok = f
+        .metadata()
+        .is_ok_and(|m| m.is_file() && m.uid() == me && m.len() <= MAX_BYTES);
+    let mut t = String::new();
+    if !ok || f.take(MAX_BYTES).read_to_string(&mut t).is_err() {
+        return None;
+    }
+    let (pid, nodes) = parse(&t)?;
+    // SAFETY: kill(2) with signal 0 only checks that the process exists.
+    (pid > 0 && unsafe { libc::kill(pid, 0) } == 0).then_some(nodes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn node(name: &str, pid: i32, host: &str) -> RemoteNode {
+        RemoteNode {
+            name: name.into(),
+            pid,
+            host: host.into(),
+        }
+    }
+
+    /// Truth: what is written is read back, while its writer (this process) lives.
+    #[test]
+    fn written_nodes_are_read_back() {
+        let d = Domain::parse(&format!("remote_t{}", std::process::id())).unwrap();
+        let nodes = vec![node("agent-3", 41, "b"), node("supervisor", 7, "a")];
+        assert!(!gateway_here(&d.prefix()));
+        write_remote_nodes(&d, &[]).unwrap();
+        assert!(gateway_here(&d.prefix()));
+        write_remote_nodes(&d, &nodes).unwrap();
+        assert_eq!(remote_nodes(&d.prefix()), nodes);
+        remove_remote_nodes(&d);
+        assert!(remote_nodes(&d.prefix()).is_empty());
+        assert!(!gateway_here(&d.prefix()));
+    }
+
+    /// Truth: a file whose gateway pid is not a live process says nothing; nor does a
+    /// symlink to a good file; odd words are dropped.
+    #[test]
+    fn a_dead_gateway_or_a_planted_link_says_nothing() {
+        let d = Domain::parse(&format!("remote_u{}", std::process::id())).unwrap();
+        let path = remote_nodes_path(&d.prefix());
+        // pid 2^22 + 1 is above Linux's largest pid
+        std::fs::write(&path, "gateway 4194305\nagent-1 5 b\n").unwrap();
+        assert!(remote_nodes(&d.prefix()).is_empty());
+        assert!(!gateway_here(&d.prefix()));
+        let me = std::process::id();
+        std::fs::write(
+            &path,
+            format!("gateway {me}\nagent-1 5 b\nbad name 5 b\nx 1 \n"),
+        )
+        .unwrap();
+        assert_eq!(remote_nodes(&d.prefix()), vec![node("agent-1", 5, "b")]);
+        let good = path.with_extension("good");
+        std::fs::rename(&path, &good).unwrap();
+        std::os::unix::fs::symlink(&good, &path).unwrap();
+        assert!(remote_nodes(&d.prefix()).is_empty());
+        let _ = std::fs::remove_file(&path);
+        let _ = std::fs::remove_file(&good);
+    }
+}
