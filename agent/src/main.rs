@@ -236,6 +236,7 @@ impl Agent<'_> {
         };
         let mut gate = gate::FrameGate::new(step);
         let mut last_frame_at: Option<Instant> = None;
+        let mut plant_missing_since: Option<Instant> = None;
         let mut last_status = Instant::now();
         // Real time: wake once `warm_up` before the next frame is due (a period after this
         // one came) and touch the ports the frame will need, so that it finds them warm.
@@ -277,7 +278,7 @@ impl Agent<'_> {
                 }
                 self.ports.frames.wait(limit);
                 self.stats.wakes += 1;
-                if plant_gone(domain, &mut last_frame_at) {
+                if plant_gone(domain, &mut last_frame_at, &mut plant_missing_since) {
                     return Ok(()); // the plan is done (or its plant died), nobody stopped me
                 }
                 if last_frame_at.is_none() && last_status.elapsed() >= HELLO_REPEAT {
@@ -415,10 +416,20 @@ fn fill_command(cmd: &mut CommandV2, c: &Command<f64>, missing: u32) {
 /// How long an agent waits without a frame before it looks whether its plant still runs.
 const QUIET: Duration = Duration::from_secs(1);
 
+/// On a host with a gateway, how long the plant may be unheard of before the agent takes it
+/// for gone: a plant on another host is unheard of while the network between them is cut,
+/// and the agent must be there to rejoin when it is back.
+const PARTITION_GRACE: Duration = Duration::from_secs(30);
+
 /// Whether the plant that served my frames has left the domain (checked once a second of
 /// quiet after a frame, since it lists the domain's nodes): when no supervisor is left to
-/// stop me, the end of the plan ends me too.
-fn plant_gone(domain: &Domain, last_frame_at: &mut Option<Instant>) -> bool {
+/// stop me, the end of the plan ends me too. `missing_since`: when it was first found
+/// missing, for [`PARTITION_GRACE`].
+fn plant_gone(
+    domain: &Domain,
+    last_frame_at: &mut Option<Instant>,
+    missing_since: &mut Option<Instant>,
+) -> bool {
     let Some(at) = *last_frame_at else {
         return false;
     };
@@ -426,9 +437,17 @@ fn plant_gone(domain: &Domain, last_frame_at: &mut Option<Instant>) -> bool {
         return false;
     }
     *last_frame_at = Some(Instant::now()); // look again a second later
-    !alive_nodes(domain)
+    let here = alive_nodes(domain)
         .iter()
-        .any(|(name, _)| name == "plant-sim")
+        .any(|(name, _)| name == "plant-sim");
+    if here {
+        *missing_since = None;
+        return false;
+    }
+    if !wire::gateway_joined(&domain.prefix()) {
+        return true;
+    }
+    missing_since.get_or_insert_with(Instant::now).elapsed() >= PARTITION_GRACE
 }
 
 /// Applies control messages: topology switches; returns true on stop.

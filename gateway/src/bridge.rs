@@ -82,7 +82,9 @@ impl<'a> Bridge<'a> {
 
     /// A plan (from here or from another host): a new run's routes. The doorbells are the
     /// supervisor's where it runs, else this gateway makes them (before the plan is
-    /// published here, so that a process that reads the plan finds them).
+    /// published here, so that a process that reads the plan finds them), or takes those a
+    /// gateway before it made for as many robots (it was killed and restarted mid-run: the
+    /// agents here still wait at them).
     fn learn(&mut self, plan: &PlanWire) -> Result<(), Error> {
         if self.run.as_ref().is_some_and(|r| r.ctx.run == plan.run) {
             return Ok(());
@@ -95,10 +97,11 @@ impl<'a> Bridge<'a> {
         let supervisor_here = local_nodes(&self.domain)
             .iter()
             .any(|(name, _)| name == "supervisor");
-        let bells = if supervisor_here {
-            Doorbells::open(&self.domain)?.0
-        } else {
-            Doorbells::create(&self.domain, ctx.n)?
+        let bells = match Doorbells::open(&self.domain) {
+            Ok((b, n)) if supervisor_here || n == ctx.n => b,
+            // a gateway restarted mid-run finds the bells this host's agents wait at
+            _ if supervisor_here => return Err("the supervisor's doorbells are not there".into()),
+            _ => Doorbells::create(&self.domain, ctx.n)?,
         };
         bells.join_gateway();
         let routes = routes(&Services::new(self.node, ctx.n), ctx.n)?;

@@ -119,9 +119,8 @@ fn main() -> std::process::ExitCode {
 /// in what arrived, carry out what is new here, announce this host's nodes.
 fn serve(domain: &Domain, host: &str, ep: &Endpoints) -> Result<routes::Counts, Error> {
     let node = domain.node(role::GATEWAY)?;
-    // first of all: this host's processes know a gateway is here (a process waiting for the
-    // plan waits on, while the other hosts are not reached yet)
-    wire::write_remote_nodes(domain, &[]).map_err(|e| format!("remote nodes file: {e}"))?;
+    // a gateway killed before this one left its ports in the services' limits
+    let _ = node.try_cleanup_dead_nodes();
     let (tx, rx) = mpsc::channel();
     let wake_bells: bridge::WakeBells = Arc::new(Mutex::new(None));
     let wb = wake_bells.clone();
@@ -130,8 +129,12 @@ fn serve(domain: &Domain, host: &str, ep: &Endpoints) -> Result<routes::Counts, 
             b.ring_inbound(Who::Gateway);
         }
     });
-    let mut z = Zenoh::open(domain, host, ep, tx, wake)?;
+    // the plan's service first (agents started after the gateway find it made), then this
+    // host's processes are told a gateway is here (a process waiting for the plan waits on
+    // while the other hosts are not reached yet), before Zenoh, which takes longer
     let mut bridge = bridge::Bridge::new(&node, domain, wake_bells)?;
+    wire::write_remote_nodes(domain, &[]).map_err(|e| format!("remote nodes file: {e}"))?;
+    let mut z = Zenoh::open(domain, host, ep, tx, wake)?;
     tracing::info!(domain = %domain.0, host, ?ep, "gateway up");
     let mut bell: Option<(Bell, u64)> = None;
     let mut announced = Instant::now() - ANNOUNCE;

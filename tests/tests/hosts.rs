@@ -5,6 +5,7 @@
 
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
+use std::time::Duration;
 use system_tests::*;
 
 /// Two hosts: network namespaces `a` and `b`, 10.77.<k>.1 and .2 on the pair.
@@ -96,17 +97,23 @@ fn b(name: &str) -> String {
     bin(name).display().to_string()
 }
 
-/// Host b's processes: its gateway, connected to host a's, and the agents of `robots`.
-fn start_host_b(h: &Hosts, d: &str, robots: &[usize], logs: &Path) -> Child {
-    let mut script = format!(
-        "{} --domain {d} --host b --connect tcp/{}:7447 & ",
+/// Host b's processes: its gateway (restarted 0.1 s after it ends, as a service manager
+/// would), connected to host a's, and, once it is up (its file of remote nodes written), the
+/// agents of robots 3 and 4.
+fn start_host_b(h: &Hosts, d: &str, logs: &Path) -> Child {
+    let gateway = format!(
+        "{} --domain {d} --host b --connect tcp/{}:7447",
         b("gateway"),
         h.addr[0]
     );
-    for k in robots {
-        script.push_str(&format!("{} --domain {d} --id {k} & ", b("agent")));
-    }
-    script.push_str("wait");
+    let agent = |k| format!("{} --domain {d} --id {k}", b("agent"));
+    let script = format!(
+        "(while true; do {gateway}; sleep 0.1; done) & \
+         until [ -e {} ]; do sleep 0.02; done; {} & {} & wait",
+        wire::remote_nodes_path(&wire::Domain::parse(d).unwrap().prefix()).display(),
+        agent(3),
+        agent(4)
+    );
     use std::os::unix::process::CommandExt;
     h.command(1, &script)
         .process_group(0)
@@ -122,6 +129,73 @@ fn stop_group(c: &mut Child) {
     let _ = c.wait();
 }
 
+/// The pid of host `host`'s gateway of domain `d` (every namespace shares the pid space).
+fn gateway_pid(d: &str, host: &str) -> Option<u32> {
+    let want = format!("--domain\0{d}\0--host\0{host}\0");
+    std::fs::read_dir("/proc").ok()?.flatten().find_map(|e| {
+        let pid: u32 = e.file_name().to_str()?.parse().ok()?;
+        let cmd = std::fs::read(e.path().join("cmdline")).ok()?;
+        let exe = cmd.split(|&c| c == 0).next()?;
+        let ok = exe.ends_with(b"/gateway") && String::from_utf8_lossy(&cmd).contains(&want);
+        ok.then_some(pid)
+    })
+}
+
+/// A run of `exp` with robots 3 and 4 on host b: `during` is called once host b's agents
+/// hold the plan and the samples have run 1.5 s. Returns host a's output and host b's log.
+fn run_across(
+    h: &Hosts,
+    d: &str,
+    dir: &Path,
+    exp: &[&str],
+    during: impl FnOnce(),
+) -> (String, bool, String) {
+    let hosts = dir.join("hosts.toml");
+    std::fs::write(
+        &hosts,
+        format!(
+            "host = \"a\"\nlisten = \"tcp/{}:7447\"\n[[remote]]\nname = \"b\"\nrobots = [3, 4]\n",
+            h.addr[0]
+        ),
+    )
+    .unwrap();
+    let mut remote = start_host_b(h, d, dir);
+    let run = format!(
+        "cd {} && {} run {} --domain {d} --out run --hosts {}",
+        dir.display(),
+        b("supervisor"),
+        exp.join(" "),
+        hosts.display()
+    );
+    let a = h
+        .command(0, &run)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("host a runs");
+    let log = || std::fs::read_to_string(dir.join("host-b.log")).unwrap_or_default();
+    let joined = eventually(Duration::from_secs(20), || {
+        log().matches("plan received").count() == 2
+    });
+    if joined {
+        std::thread::sleep(Duration::from_millis(1500));
+        during();
+    }
+    let o = a.wait_with_output().unwrap();
+    // host b's agents end on the run's stop, which crossed before host a's gateway stopped
+    let ended = eventually(Duration::from_secs(5), || {
+        log().matches("agent exiting").count() == 2
+    });
+    stop_group(&mut remote);
+    assert!(
+        joined && o.status.success(),
+        "run failed:\n{}\nhost b:\n{}",
+        text(&o),
+        log()
+    );
+    (text(&o), ended, log())
+}
+
 /// Truth: the in-process simulator, as for one host (`runtime.rs`): the gateways carry every
 /// message unchanged, so a lockstep run with robots 3 and 4 on another host records the same
 /// samples.csv, byte for byte.
@@ -135,36 +209,113 @@ fn lockstep_across_two_hosts_reproduces_simulate_exactly() {
     let mut sim = vec!["simulate", "--out", "sim", "--no-mcap"];
     sim.extend(exp);
     run_ok(&sim, dir.path());
-    let hosts = dir.path().join("hosts.toml");
-    std::fs::write(
-        &hosts,
-        format!(
-            "host = \"a\"\nlisten = \"tcp/{}:7447\"\n[[remote]]\nname = \"b\"\nrobots = [3, 4]\n",
-            h.addr[0]
-        ),
-    )
-    .unwrap();
-    let mut remote = start_host_b(&h, &d, &[3, 4], dir.path());
-    let run = format!(
-        "cd {} && {} run {} --domain {d} --out run --hosts {}",
-        dir.path().display(),
-        b("supervisor"),
-        exp.join(" "),
-        hosts.display()
-    );
-    let o = h.command(0, &run).output().expect("host a runs");
-    stop_group(&mut remote);
-    let log = std::fs::read_to_string(dir.path().join("host-b.log")).unwrap_or_default();
-    assert!(
-        o.status.success(),
-        "run failed:\n{}\nhost b:\n{log}",
-        text(&o)
-    );
-    assert!(text(&o).contains("host b: agent --domain"), "{}", text(&o));
+    let (out, ended, log) = run_across(&h, &d, dir.path(), &exp, || {});
+    assert!(out.contains("host b: agent --domain"), "{out}");
+    assert!(ended && log.matches("ok=true").count() == 2, "{log}");
     let a = std::fs::read(dir.path().join("sim/samples.csv")).unwrap();
     let r = std::fs::read(dir.path().join("run/samples.csv")).unwrap();
     assert!(
         a == r,
         "samples.csv differs between the two-host run and simulate"
     );
+}
+
+/// (robot, sample time) of events.
+type Timed = Vec<(u64, f64)>;
+
+/// The robots stopped and rejoined: (robot, t) of each robot-stopped and agent-rejoined, by
+/// robot and time.
+fn stops_and_rejoins(s: &serde_json::Value) -> (Timed, Timed) {
+    let of = |kind| {
+        events(s, kind)
+            .iter()
+            .map(|e| (e["robot"].as_u64().unwrap(), e["t"].as_f64().unwrap()))
+            .collect::<Vec<_>>()
+    };
+    let sorted = |mut v: Vec<(u64, f64)>| {
+        v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        v
+    };
+    (sorted(of("robot-stopped")), sorted(of("agent-rejoined")))
+}
+
+/// Truth: what the cut must do by the runtime's rules. The link down for 2 s (longer than
+/// Zenoh's 1 s lease, so that each host hears the other's nodes gone, and an agent must tell
+/// a partition from the run's end): host b's commands stop arriving, so the plant stops
+/// robots 3 and 4 (and no other) at its silence threshold; the neighbours on host a miss
+/// their states (links dropped); host b's agents do not take the unreachable plant for
+/// gone, and when the link is back their commands arrive again: each stopped robot rejoins,
+/// the 2 s of cut after it stopped, minus the silence threshold, plus Zenoh's reconnection
+/// (at most 0.5 s) and slack.
+#[test]
+fn a_real_time_run_survives_a_cut_link() {
+    let _serial = serial();
+    let Some(h) = hosts_or_skip(2) else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("cut");
+    let exp = ["-e", "set1", "--duration", "9", "--realtime"];
+    let veth = format!("v{}a2", std::process::id() % 10000);
+    let (_, ended, log) = run_across(&h, &d, dir.path(), &exp, || {
+        ip(&["-n", &h.ns[0], "link", "set", &veth, "down"]).unwrap();
+        std::thread::sleep(Duration::from_secs(2));
+        ip(&["-n", &h.ns[0], "link", "set", &veth, "up"]).unwrap();
+    });
+    assert!(ended && log.matches("ok=true").count() == 2, "{log}");
+    let s = summary(&dir.path().join("run"));
+    let (stopped, rejoined) = stops_and_rejoins(&s);
+    let robots = |v: &[(u64, f64)]| v.iter().map(|e| e.0).collect::<Vec<_>>();
+    assert_eq!(robots(&stopped), [3, 4], "{stopped:?}");
+    assert_eq!(robots(&rejoined), [3, 4], "{rejoined:?}");
+    for (st, rj) in stopped.iter().zip(&rejoined) {
+        let gap = rj.1 - st.1;
+        assert!((1.5..=3.5).contains(&gap), "robot {} out {gap} s", st.0);
+    }
+    let missing: Vec<u64> = s["messages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["samples_missing_neighbours"].as_u64().unwrap())
+        .collect();
+    assert!(
+        missing[0] > 0 && missing[1] > 0,
+        "no link dropped on host a: {missing:?}"
+    );
+}
+
+/// A gateway SIGKILLed mid-run (host b's, restarted by its service loop; host a's, by the
+/// supervisor) is survived: every robot stopped meanwhile rejoins, host b's agents carry on
+/// to the run's end. Truth: the runtime's rules, as for the cut link.
+#[test]
+fn a_killed_gateway_on_either_host_is_survived() {
+    let _serial = serial();
+    let Some(h) = hosts_or_skip(3) else { return };
+    for host in ["b", "a"] {
+        let dir = tempfile::tempdir().unwrap();
+        let d = domain(&format!("gk{host}"));
+        let exp = ["-e", "set1", "--duration", "6", "--realtime"];
+        let (out, ended, log) = run_across(&h, &d, dir.path(), &exp, || {
+            let pid = gateway_pid(&d, host).expect("the gateway runs");
+            sigkill(pid);
+        });
+        assert!(
+            ended && log.matches("ok=true").count() == 2,
+            "{host}: {log}"
+        );
+        let s = summary(&dir.path().join("run"));
+        let (stopped, rejoined) = stops_and_rejoins(&s);
+        for (k, t) in &stopped {
+            assert!(
+                rejoined.iter().any(|(j, u)| j == k && u > t),
+                "{host}: robot {k} stopped at {t} s and never rejoined: {rejoined:?}"
+            );
+        }
+        if host == "a" {
+            assert!(
+                out.contains("gateway exited") && !events(&s, "gateway-restarted").is_empty(),
+                "{out}"
+            );
+        } else {
+            assert_eq!(log.matches("gateway up").count(), 2, "{log}");
+        }
+    }
 }

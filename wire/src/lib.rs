@@ -58,8 +58,8 @@ pub use os::{
 };
 pub use plan::{PlanV1, PlanWire, PoseSource, SwitchWire, PLAN_BYTES};
 pub use remote::{
-    plain_word, remote_nodes, remote_nodes_path, remove_remote_nodes, write_remote_nodes,
-    RemoteNode,
+    gateway_joined, plain_word, remote_nodes, remote_nodes_path, remove_remote_nodes,
+    write_remote_nodes, RemoteNode,
 };
 pub use services::{service_name, wait_for_plan, Error, Existing, Limits, OrWire, Services};
 pub use topology::{control_topology, topology_control, topology_kind};

@@ -5,9 +5,10 @@
 //! nodes, so that "is the supervisor still there", "has the plant gone" and "does robot k
 //! already have an agent" hold across hosts.
 //!
-//! The file is believed only while the gateway that wrote it (its first line) lives: a
-//! gateway killed mid-run leaves a file that says nothing. A file that is not a regular file
-//! of this user, or a symlink, is ignored.
+//! Its nodes are believed only while the gateway that wrote it (its first line) lives: a
+//! gateway killed mid-run leaves a file that names nobody, but says a gateway joined the host
+//! ([`gateway_joined`]: the other hosts are out of reach until it is restarted, not gone). A
+//! file that is not a regular file of this user, or a symlink, is ignored.
 
 use crate::Domain;
 use std::io::Write;
@@ -92,33 +93,35 @@ pub fn remote_nodes(prefix: &str) -> Vec<RemoteNode> {
     read(prefix).unwrap_or_default()
 }
 
-/// Whether a gateway of the domain of file prefix `prefix` lives on this host (it writes
-/// its file, empty at first, as it starts).
-pub fn gateway_here(prefix: &str) -> bool {
-    read(prefix).is_some()
+/// Whether a gateway of the domain of file prefix `prefix` joined this host: its file is
+/// there (written, empty at first, as it starts; removed when it leaves), whether or not it
+/// lives now: a killed gateway is one that may be restarted, and until it is the other
+/// hosts are out of reach, not gone.
+pub fn gateway_joined(prefix: &str) -> bool {
+    read_file(prefix).is_some_and(|t| parse(&t).is_some())
 }
 
-/// The file's nodes, if it is a good file of a live gateway.
-fn read(prefix: &str) -> Option<Vec<RemoteNode>> {
+/// The file's text, if it is a regular file of this user of at most `MAX_BYTES`.
+fn read_file(prefix: &str) -> Option<String> {
     use std::io::Read;
     use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
-    let Ok(f) = std::fs::OpenOptions::new()
+    let f = std::fs::OpenOptions::new()
         .read(true)
         .custom_flags(libc::O_NOFOLLOW)
         .open(remote_nodes_path(prefix))
-    else {
-        return None;
-    };
+        .ok()?;
     // SAFETY: geteuid cannot fail.
     let me = unsafe { libc::geteuid() };
     let ok = f
         .metadata()
         .is_ok_and(|m| m.is_file() && m.uid() == me && m.len() <= MAX_BYTES);
     let mut t = String::new();
-    if !ok || f.take(MAX_BYTES).read_to_string(&mut t).is_err() {
-        return None;
-    }
-    let (pid, nodes) = parse(&t)?;
+    (ok && f.take(MAX_BYTES).read_to_string(&mut t).is_ok()).then_some(t)
+}
+
+/// The file's nodes, if it is a good file of a live gateway.
+fn read(prefix: &str) -> Option<Vec<RemoteNode>> {
+    let (pid, nodes) = parse(&read_file(prefix)?)?;
     // SAFETY: kill(2) with signal 0 only checks that the process exists.
     (pid > 0 && unsafe { libc::kill(pid, 0) } == 0).then_some(nodes)
 }
@@ -140,18 +143,19 @@ mod tests {
     fn written_nodes_are_read_back() {
         let d = Domain::parse(&format!("remote_t{}", std::process::id())).unwrap();
         let nodes = vec![node("agent-3", 41, "b"), node("supervisor", 7, "a")];
-        assert!(!gateway_here(&d.prefix()));
+        assert!(!gateway_joined(&d.prefix()));
         write_remote_nodes(&d, &[]).unwrap();
-        assert!(gateway_here(&d.prefix()));
+        assert!(gateway_joined(&d.prefix()));
         write_remote_nodes(&d, &nodes).unwrap();
         assert_eq!(remote_nodes(&d.prefix()), nodes);
         remove_remote_nodes(&d);
         assert!(remote_nodes(&d.prefix()).is_empty());
-        assert!(!gateway_here(&d.prefix()));
+        assert!(!gateway_joined(&d.prefix()));
     }
 
-    /// Truth: a file whose gateway pid is not a live process says nothing; nor does a
-    /// symlink to a good file; odd words are dropped.
+    /// Truth: a file whose gateway pid is not a live process names no nodes (but says a
+    /// gateway joined, which may be restarted); a symlink to a good file says nothing; odd
+    /// words are dropped.
     #[test]
     fn a_dead_gateway_or_a_planted_link_says_nothing() {
         let d = Domain::parse(&format!("remote_u{}", std::process::id())).unwrap();
@@ -159,7 +163,7 @@ mod tests {
         // pid 2^22 + 1 is above Linux's largest pid
         std::fs::write(&path, "gateway 4194305\nagent-1 5 b\n").unwrap();
         assert!(remote_nodes(&d.prefix()).is_empty());
-        assert!(!gateway_here(&d.prefix()));
+        assert!(gateway_joined(&d.prefix()));
         let me = std::process::id();
         std::fs::write(
             &path,
@@ -171,6 +175,7 @@ mod tests {
         std::fs::rename(&path, &good).unwrap();
         std::os::unix::fs::symlink(&good, &path).unwrap();
         assert!(remote_nodes(&d.prefix()).is_empty());
+        assert!(!gateway_joined(&d.prefix()));
         let _ = std::fs::remove_file(&path);
         let _ = std::fs::remove_file(&good);
     }

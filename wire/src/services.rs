@@ -225,7 +225,7 @@ pub fn wait_for_plan(
         }
         if looked.elapsed() > std::time::Duration::from_millis(500) {
             let prefix = node.config().global.prefix.to_string();
-            if !supervisor_alive(node) && !crate::remote::gateway_here(&prefix) {
+            if !supervisor_alive(node) && !crate::remote::gateway_joined(&prefix) {
                 return Ok(None);
             }
             looked = std::time::Instant::now();

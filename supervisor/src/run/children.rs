@@ -114,8 +114,9 @@ pub struct Children {
     /// `robot-link run`'s arguments, for a restart
     link_args: Vec<String>,
     vision: Option<Proc>,
-    /// this host's gateway to the others (`--hosts`)
+    /// this host's gateway to the others (`--hosts`), and its arguments for a restart
     gateway: Option<Proc>,
+    gateway_args: Vec<String>,
     /// agent i's process (None: dead, not restarted, or on another host)
     agents: Vec<Option<Proc>>,
     /// (robot, sample time, done)
@@ -159,16 +160,12 @@ impl Children {
                 Some(spawn("vision", &a, logs)?)
             }
         };
+        let mut gateway_args = common.clone();
         let gateway = match &p.hosts {
             Some(h) => {
-                let mut a = common.clone();
-                a.extend([
-                    "--host".into(),
-                    h.host.clone(),
-                    "--listen".into(),
-                    h.listen.clone(),
-                ]);
-                Some(spawn("gateway", &a, logs)?)
+                gateway_args.extend(["--host".into(), h.host.clone()]);
+                gateway_args.extend(["--listen".into(), h.listen.clone()]);
+                Some(spawn("gateway", &gateway_args, logs)?)
             }
             None => None,
         };
@@ -178,6 +175,7 @@ impl Children {
             link_args,
             vision,
             gateway,
+            gateway_args,
             agents: Vec::with_capacity(p.n),
             kills: args.kill.iter().map(|&(k, t)| (k, t, false)).collect(),
             restarts: args.restart.iter().map(|&(k, t)| (k, t, false)).collect(),
@@ -292,6 +290,21 @@ impl Children {
         if self.policy == RestartPolicy::OnFailure {
             self.link = Some(spawn("robot-link", &self.link_args, &self.logs)?);
         }
+        Ok(Some(why))
+    }
+
+    /// The gateway to the other hosts: one that exited (whatever its status: it never ends
+    /// on its own during a run) is started again at once; the other hosts' robots are stopped
+    /// meanwhile by their silence. Returns what its log said.
+    pub fn tend_gateway(&mut self, t: f64) -> Result<Option<String>, Error> {
+        let Some(g) = self.gateway.as_mut() else {
+            return Ok(None);
+        };
+        let Some(st) = g.child.try_wait()? else {
+            return Ok(None);
+        };
+        let why = self.failure("gateway", st, t);
+        self.gateway = Some(spawn("gateway", &self.gateway_args, &self.logs)?);
         Ok(Some(why))
     }
 

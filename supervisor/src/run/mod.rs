@@ -307,6 +307,12 @@ fn watch(
             rec.events
                 .link(serde_json::json!({"t": t, "kind": "robot-link-failed", "robot": null}));
         }
+        if let Some(why) = children.tend_gateway(rec.now_t())? {
+            eprintln!("warning: {why}; restarted");
+            let t = rec.now_t();
+            rec.events
+                .link(serde_json::json!({"t": t, "kind": "gateway-restarted", "robot": null}));
+        }
         // Status: malformed messages each agent incarnation dropped.
         while let Some(s) = ports.status.receive().or_wire("status")? {
             rec.statuses.note(&s, p.run_id());
