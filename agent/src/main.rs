@@ -7,6 +7,7 @@
 //! command. It subscribes to its current neighbours only and moves its subscriptions when the
 //! topology switches. All the mathematics is `formation::sim`'s.
 
+mod connect;
 mod neighbours;
 mod ports;
 mod scene;
@@ -45,6 +46,10 @@ struct Args {
     /// Exit when the parent process dies (set by `supervisor run` in lockstep mode)
     #[arg(long)]
     die_with_parent: bool,
+    /// Join from another machine: start this host's gateway (unless one runs), connected to
+    /// the gateway of the supervisor's host at tcp/ADDR:PORT
+    #[arg(long, value_name = "tcp/ADDR:PORT")]
+    connect: Option<String>,
     /// How long to wait for the plan, seconds
     #[arg(long, default_value_t = 60.0)]
     plan_timeout: f64,
@@ -69,8 +74,21 @@ fn main() -> std::process::ExitCode {
             return std::process::ExitCode::from(2);
         }
     };
+    if let Some(Err(e)) = args.connect.as_deref().map(wire::check_endpoint) {
+        eprintln!("agent {}: --connect {e}", args.id);
+        return std::process::ExitCode::from(2);
+    }
+    let gateway = match args.connect.as_deref().map(|ep| connect::join(&domain, ep)) {
+        Some(Err(e)) => {
+            eprintln!("agent {}: {e}", args.id);
+            return std::process::ExitCode::from(1);
+        }
+        Some(Ok(g)) => g,
+        None => None,
+    };
     // One robot, one controller: two agents would both command its wheels. The claim is
-    // atomic (of two agents started at once for one robot, one gets it) and held for life.
+    // atomic (of two agents started at once for one robot, one gets it) and held for life
+    // (across hosts, a node of that name the gateway knows on another host also counts).
     let mine = role::agent(args.id);
     let claimed = claim(&domain, &mine);
     let holder = || {
@@ -97,6 +115,7 @@ fn main() -> std::process::ExitCode {
     tracing::info!(robot = args.id, pid = std::process::id(), domain = %domain.0, "agent started");
     let result = run(&args, &domain);
     tracing::info!(robot = args.id, ok = result.is_ok(), "agent exiting");
+    connect::leave(gateway);
     drop(claimed);
     // The last process of a domain to leave removes its files from /dev/shm.
     remove_domain_leftovers(&domain);

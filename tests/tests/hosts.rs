@@ -97,23 +97,37 @@ fn b(name: &str) -> String {
     bin(name).display().to_string()
 }
 
-/// Host b's processes: its gateway (restarted 0.1 s after it ends, as a service manager
-/// would), connected to host a's, and, once it is up (its file of remote nodes written), the
-/// agents of robots 3 and 4.
-fn start_host_b(h: &Hosts, d: &str, logs: &Path) -> Child {
-    let gateway = format!(
-        "{} --domain {d} --host b --connect tcp/{}:7447",
-        b("gateway"),
-        h.addr[0]
-    );
-    let agent = |k| format!("{} --domain {d} --id {k}", b("agent"));
-    let script = format!(
-        "(while true; do {gateway}; sleep 0.1; done) & \
-         until [ -e {} ]; do sleep 0.02; done; {} & {} & wait",
-        wire::remote_nodes_path(&wire::Domain::parse(d).unwrap().prefix()).display(),
-        agent(3),
-        agent(4)
-    );
+/// How host b's processes are started.
+#[derive(Clone, Copy, PartialEq)]
+enum HostB {
+    /// its gateway as a service (restarted 0.1 s after it ends, as a service manager would),
+    /// then, once it is up (its file of remote nodes written), the agents of robots 3 and 4
+    Service,
+    /// the agents of robots 3 and 4 at once, each with `--connect` (the first to get the
+    /// host's gateway claim starts the gateway the other uses)
+    ByHand,
+}
+
+fn start_host_b(h: &Hosts, d: &str, logs: &Path, how: HostB) -> Child {
+    let a = format!("tcp/{}:7447", h.addr[0]);
+    let gateway = format!("{} --domain {d} --host b --connect {a}", b("gateway"));
+    let script = match how {
+        HostB::Service => {
+            let agent = |k| format!("{} --domain {d} --id {k}", b("agent"));
+            let up = wire::remote_nodes_path(&wire::Domain::parse(d).unwrap().prefix());
+            format!(
+                "(while true; do {gateway}; sleep 0.1; done) & \
+                 until [ -e {} ]; do sleep 0.02; done; {} & {} & wait",
+                up.display(),
+                agent(3),
+                agent(4)
+            )
+        }
+        HostB::ByHand => {
+            let agent = |k| format!("{} --domain {d} --id {k} --connect {a}", b("agent"));
+            format!("{} & {} & wait", agent(3), agent(4))
+        }
+    };
     use std::os::unix::process::CommandExt;
     h.command(1, &script)
         .process_group(0)
@@ -141,13 +155,15 @@ fn gateway_pid(d: &str, host: &str) -> Option<u32> {
     })
 }
 
-/// A run of `exp` with robots 3 and 4 on host b: `during` is called once host b's agents
-/// hold the plan and the samples have run 1.5 s. Returns host a's output and host b's log.
+/// A run of `exp` with robots 3 and 4 on host b (started `how`): `during` is called once
+/// host b's agents hold the plan and the samples have run 1.5 s. Returns host a's output,
+/// whether host b's agents both ended, and host b's log.
 fn run_across(
     h: &Hosts,
     d: &str,
     dir: &Path,
     exp: &[&str],
+    how: HostB,
     during: impl FnOnce(),
 ) -> (String, bool, String) {
     let hosts = dir.join("hosts.toml");
@@ -159,7 +175,7 @@ fn run_across(
         ),
     )
     .unwrap();
-    let mut remote = start_host_b(h, d, dir);
+    let mut remote = start_host_b(h, d, dir, how);
     let run = format!(
         "cd {} && {} run {} --domain {d} --out run --hosts {}",
         dir.display(),
@@ -209,7 +225,7 @@ fn lockstep_across_two_hosts_reproduces_simulate_exactly() {
     let mut sim = vec!["simulate", "--out", "sim", "--no-mcap"];
     sim.extend(exp);
     run_ok(&sim, dir.path());
-    let (out, ended, log) = run_across(&h, &d, dir.path(), &exp, || {});
+    let (out, ended, log) = run_across(&h, &d, dir.path(), &exp, HostB::Service, || {});
     assert!(out.contains("host b: agent --domain"), "{out}");
     assert!(ended && log.matches("ok=true").count() == 2, "{log}");
     let a = std::fs::read(dir.path().join("sim/samples.csv")).unwrap();
@@ -255,7 +271,7 @@ fn a_real_time_run_survives_a_cut_link() {
     let d = domain("cut");
     let exp = ["-e", "set1", "--duration", "9", "--realtime"];
     let veth = format!("v{}a2", std::process::id() % 10000);
-    let (_, ended, log) = run_across(&h, &d, dir.path(), &exp, || {
+    let (_, ended, log) = run_across(&h, &d, dir.path(), &exp, HostB::Service, || {
         ip(&["-n", &h.ns[0], "link", "set", &veth, "down"]).unwrap();
         std::thread::sleep(Duration::from_secs(2));
         ip(&["-n", &h.ns[0], "link", "set", &veth, "up"]).unwrap();
@@ -293,7 +309,7 @@ fn a_killed_gateway_on_either_host_is_survived() {
         let dir = tempfile::tempdir().unwrap();
         let d = domain(&format!("gk{host}"));
         let exp = ["-e", "set1", "--duration", "6", "--realtime"];
-        let (out, ended, log) = run_across(&h, &d, dir.path(), &exp, || {
+        let (out, ended, log) = run_across(&h, &d, dir.path(), &exp, HostB::Service, || {
             let pid = gateway_pid(&d, host).expect("the gateway runs");
             sigkill(pid);
         });

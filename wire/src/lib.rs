@@ -54,12 +54,13 @@ pub use hosts::{check_endpoint, HostsFile, RemoteHost};
 pub use log::LogArgs;
 pub use msg::*;
 pub use os::{
-    cpu_ns, die_with_parent, now_ns, read_config_file, termination_requested, thread_cpu_ns,
+    cpu_ns, die_with_parent, find_binary, now_ns, read_config_file, termination_requested,
+    thread_cpu_ns,
 };
 pub use plan::{PlanV1, PlanWire, PoseSource, SwitchWire, PLAN_BYTES};
 pub use remote::{
-    gateway_joined, plain_word, remote_nodes, remote_nodes_path, remove_remote_nodes,
-    write_remote_nodes, RemoteNode,
+    gateway_alive, gateway_joined, plain_word, remote_nodes, remote_nodes_path,
+    remove_remote_nodes, write_remote_nodes, RemoteNode,
 };
 pub use services::{service_name, wait_for_plan, Error, Existing, Limits, OrWire, Services};
 pub use topology::{control_topology, topology_control, topology_kind};

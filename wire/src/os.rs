@@ -70,3 +70,15 @@ pub fn read_config_file(path: &std::path::Path, max: u64, what: &str) -> Result<
         .map_err(|e| format!("cannot read: {e}"))?;
     Ok(text)
 }
+
+/// A binary of the workspace: beside this process's own executable, else on the PATH.
+pub fn find_binary(name: &str) -> Option<std::path::PathBuf> {
+    let beside = std::env::current_exe()
+        .ok()
+        .and_then(|me| me.parent().map(|d| d.join(name)));
+    let on_path = std::env::var_os("PATH")
+        .into_iter()
+        .flat_map(|p| std::env::split_paths(&p).collect::<Vec<_>>())
+        .map(|d| d.join(name));
+    beside.into_iter().chain(on_path).find(|p| p.is_file())
+}

@@ -93,6 +93,11 @@ pub fn remote_nodes(prefix: &str) -> Vec<RemoteNode> {
     read(prefix).unwrap_or_default()
 }
 
+/// Whether a gateway of the domain of file prefix `prefix` lives on this host now.
+pub fn gateway_alive(prefix: &str) -> bool {
+    read(prefix).is_some()
+}
+
 /// Whether a gateway of the domain of file prefix `prefix` joined this host: its file is
 /// there (written, empty at first, as it starts; removed when it leaves), whether or not it
 /// lives now: a killed gateway is one that may be restarted, and until it is the other

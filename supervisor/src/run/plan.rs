@@ -252,22 +252,11 @@ pub fn default_warm_up_us(n: usize, lockstep: bool) -> u64 {
 /// Where the other binaries are: beside this one (a build's target/release, or the folder
 /// `cargo install` put them in), else on the PATH.
 pub fn bin(name: &str) -> Result<PathBuf, InputError> {
-    let beside = std::env::current_exe()
-        .ok()
-        .and_then(|me| me.parent().map(|d| d.join(name)));
-    let on_path = std::env::var_os("PATH")
-        .into_iter()
-        .flat_map(|p| std::env::split_paths(&p).collect::<Vec<_>>())
-        .map(|d| d.join(name));
-    beside
-        .into_iter()
-        .chain(on_path)
-        .find(|p| p.is_file())
-        .ok_or_else(|| {
-            InputError(format!(
-                "cannot find `{name}` beside this supervisor or on the PATH: build every binary \
+    wire::find_binary(name).ok_or_else(|| {
+        InputError(format!(
+            "cannot find `{name}` beside this supervisor or on the PATH: build every binary \
                  with `cargo build --release --workspace` (or install each with `cargo install \
                  --path {name}`)"
-            ))
-        })
+        ))
+    })
 }

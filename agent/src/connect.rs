@@ -1,0 +1,61 @@
+//! `agent --connect tcp/ADDR:PORT`: an agent that joins a system from another machine by
+//! hand. Unless a gateway of the domain already runs on this host, it starts one (connected
+//! to the supervisor's host's gateway, ending with the agent) and waits until it is up.
+
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use wire::{gateway_alive, Domain};
+
+/// How long the gateway has to come up (it makes the plan's service and says it is here).
+const GATEWAY_UP: Duration = Duration::from_secs(5);
+
+/// This host's gateway to `endpoint`: the one already running (None), or one started now
+/// (it ends with this agent: for several agents on one host, run `gateway` as a service).
+pub fn join(domain: &Domain, endpoint: &str) -> Result<Option<Child>, String> {
+    if gateway_alive(&domain.prefix()) {
+        return Ok(None);
+    }
+    let exe = wire::find_binary("gateway")
+        .ok_or("--connect: cannot find `gateway` beside this agent or on the PATH")?;
+    let mut child = Some(
+        Command::new(&exe)
+            .args([
+                "--domain",
+                &domain.0,
+                "--connect",
+                endpoint,
+                "--die-with-parent",
+            ])
+            .stdin(Stdio::null())
+            .spawn()
+            .map_err(|e| format!("--connect: cannot start {}: {e}", exe.display()))?,
+    );
+    let t0 = Instant::now();
+    while !gateway_alive(&domain.prefix()) {
+        // one that exits lost the host's gateway claim to another agent's, started at the
+        // same moment: that one will do
+        if let Some(Ok(Some(_))) = child.as_mut().map(|c| c.try_wait()) {
+            child = None;
+        }
+        if t0.elapsed() > GATEWAY_UP {
+            if let Some(c) = child.as_mut() {
+                let _ = c.kill();
+            }
+            return Err(format!(
+                "--connect: no gateway was up within {GATEWAY_UP:?}"
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    tracing::info!(started = child.is_some(), endpoint, "gateway up");
+    Ok(child)
+}
+
+/// Stops the gateway this agent started (after the agent's last message has gone out).
+pub fn leave(gateway: Option<Child>) {
+    let Some(mut g) = gateway else { return };
+    std::thread::sleep(Duration::from_millis(50));
+    // SAFETY: kill(2) on the pid of a child not yet reaped.
+    unsafe { libc::kill(g.id() as libc::pid_t, libc::SIGTERM) };
+    let _ = g.wait();
+}
