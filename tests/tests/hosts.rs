@@ -225,15 +225,19 @@ fn lockstep_across_two_hosts_reproduces_simulate_exactly() {
     let mut sim = vec!["simulate", "--out", "sim", "--no-mcap"];
     sim.extend(exp);
     run_ok(&sim, dir.path());
-    let (out, ended, log) = run_across(&h, &d, dir.path(), &exp, HostB::Service, || {});
-    assert!(out.contains("host b: agent --domain"), "{out}");
-    assert!(ended && log.matches("ok=true").count() == 2, "{log}");
-    let a = std::fs::read(dir.path().join("sim/samples.csv")).unwrap();
-    let r = std::fs::read(dir.path().join("run/samples.csv")).unwrap();
-    assert!(
-        a == r,
-        "samples.csv differs between the two-host run and simulate"
-    );
+    // host b run as a service, then by hand with `agent --connect`
+    for how in [HostB::Service, HostB::ByHand] {
+        let (out, ended, log) = run_across(&h, &d, dir.path(), &exp, how, || {});
+        assert!(out.contains("host b: agent --domain"), "{out}");
+        assert!(ended && log.matches("ok=true").count() == 2, "{log}");
+        let a = std::fs::read(dir.path().join("sim/samples.csv")).unwrap();
+        let r = std::fs::read(dir.path().join("run/samples.csv")).unwrap();
+        assert!(
+            a == r,
+            "samples.csv differs between the two-host run and simulate"
+        );
+        std::fs::remove_dir_all(dir.path().join("run")).unwrap();
+    }
 }
 
 /// (robot, sample time) of events.
