@@ -160,11 +160,14 @@ impl Transport for Zenoh {
     fn send(&mut self, service: &str, bytes: &[u8]) -> Result<(), Error> {
         if !self.publishers.contains_key(service) {
             // express: sent at once, not batched with what follows (a sample's messages are
-            // few and each one is waited for)
+            // few and each one is waited for); blocking, never dropped under congestion (a
+            // lockstep sample waits for every message, and a dropped command is a robot
+            // stopped for nothing)
             let p = self
                 .session
                 .declare_publisher(format!("{}/msg/{service}", self.root))
                 .express(true)
+                .congestion_control(zenoh::qos::CongestionControl::Block)
                 .allowed_destination(Locality::Remote)
                 .wait()
                 .map_err(|e| format!("zenoh publisher {service}: {e}"))?;

@@ -35,6 +35,13 @@ pub struct BenchArgs {
     /// Also run it again with `supervisor top` attached, and compare
     #[arg(long)]
     pub monitor: bool,
+    /// iceoryx2 domain (default bench-<pid>); with --hosts, the other hosts' agents join it
+    #[arg(long)]
+    pub domain: Option<String>,
+    /// A system across hosts, as `run --hosts` (the other hosts' agents are started there,
+    /// with the command lines printed)
+    #[arg(long)]
+    pub hosts: Option<std::path::PathBuf>,
     /// Print JSON
     #[arg(long)]
     pub json: bool,
@@ -157,7 +164,10 @@ fn run_system(
         },
         out: Some(out.clone()),
         realtime: true,
-        domain: format!("bench-{}", std::process::id()),
+        domain: args
+            .domain
+            .clone()
+            .unwrap_or_else(|| format!("bench-{}", std::process::id())),
         kill: vec![],
         restart: vec![],
         restart_policy: RestartPolicy::Never,
@@ -165,7 +175,7 @@ fn run_system(
         warm_up_us: args.warm_up_us,
         poses: run::Poses::Plant,
         robots: None,
-        hosts: None,
+        hosts: args.hosts.clone(),
         mcap: None,
         live: None,
         camera_lens: false,
