@@ -103,6 +103,8 @@ fn main() -> std::process::ExitCode {
     };
     let result = serve(&domain, &host, &ep);
     wire::remove_remote_nodes(&domain);
+    // the last process of a domain on this host to leave removes its files from /dev/shm
+    wire::remove_domain_leftovers(&domain);
     match result {
         Ok(c) => {
             tracing::info!(?c, "gateway exiting");

@@ -14,7 +14,7 @@ pub fn bin_dir() -> PathBuf {
         .and_then(Path::parent)
         .expect("target/<profile>")
         .to_path_buf();
-    for b in ["supervisor", "agent", "plant-sim", "robot-link"] {
+    for b in ["supervisor", "agent", "plant-sim", "robot-link", "gateway"] {
         assert!(
             dir.join(b).exists(),
             "{} missing: build the workspace (cargo test --workspace builds it)",

@@ -183,8 +183,10 @@ fn run_across(
         exp.join(" "),
         hosts.display()
     );
+    // (the gateways log each message they refuse at debug)
     let a = h
         .command(0, &run)
+        .env("RUST_LOG", "info,gateway=debug")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -212,6 +214,13 @@ fn run_across(
     (text(&o), ended, log())
 }
 
+/// `run/samples.csv` and `sim/samples.csv` under `dir` are the same bytes.
+fn assert_run_is_simulate(dir: &Path, what: &str) {
+    let a = std::fs::read(dir.join("sim/samples.csv")).unwrap();
+    let r = std::fs::read(dir.join("run/samples.csv")).unwrap();
+    assert!(a == r, "{what}: samples.csv differs from simulate's");
+}
+
 /// Truth: the in-process simulator, as for one host (`runtime.rs`): the gateways carry every
 /// message unchanged, so a lockstep run with robots 3 and 4 on another host records the same
 /// samples.csv, byte for byte.
@@ -230,12 +239,7 @@ fn lockstep_across_two_hosts_reproduces_simulate_exactly() {
         let (out, ended, log) = run_across(&h, &d, dir.path(), &exp, how, || {});
         assert!(out.contains("host b: agent --domain"), "{out}");
         assert!(ended && log.matches("ok=true").count() == 2, "{log}");
-        let a = std::fs::read(dir.path().join("sim/samples.csv")).unwrap();
-        let r = std::fs::read(dir.path().join("run/samples.csv")).unwrap();
-        assert!(
-            a == r,
-            "samples.csv differs between the two-host run and simulate"
-        );
+        assert_run_is_simulate(dir.path(), "the two-host run");
         std::fs::remove_dir_all(dir.path().join("run")).unwrap();
     }
 }
@@ -285,6 +289,17 @@ fn a_real_time_run_survives_a_cut_link() {
     let (stopped, rejoined) = stops_and_rejoins(&s);
     let robots = |v: &[(u64, f64)]| v.iter().map(|e| e.0).collect::<Vec<_>>();
     assert_eq!(robots(&stopped), [3, 4], "{stopped:?}");
+    // lost (their host's gateway heard them gone) at their first unanswered sample, which
+    // is before their robots were stopped
+    let mut lost: Timed = events(&s, "agent-lost")
+        .iter()
+        .map(|e| (e["robot"].as_u64().unwrap(), e["t"].as_f64().unwrap()))
+        .collect();
+    lost.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    assert_eq!(robots(&lost), [3, 4], "{lost:?}");
+    for (l, st) in lost.iter().zip(&stopped) {
+        assert!(l.1 < st.1 && st.1 - l.1 < 0.3, "lost {l:?}, stopped {st:?}");
+    }
     assert_eq!(robots(&rejoined), [3, 4], "{rejoined:?}");
     for (st, rj) in stopped.iter().zip(&rejoined) {
         let gap = rj.1 - st.1;
@@ -338,4 +353,47 @@ fn a_killed_gateway_on_either_host_is_survived() {
             assert_eq!(log.matches("gateway up").count(), 2, "{log}");
         }
     }
+}
+
+/// Truth: the checks a local reader makes, which a gateway makes on everything from another
+/// host. A hostile peer on host b's side of the link (`forge`: plain Zenoh, in the domain's
+/// key space) publishes, all through the run, bytes longer than their payload, another
+/// run's pose, robot 4's pose on robot 3's service, a state past the plan's samples, a
+/// command beyond any wheel limit and a message of no service: host a's gateway refuses each
+/// kind (its log names why), and the lockstep run still equals `simulate` byte for byte.
+#[test]
+fn forged_messages_from_another_host_are_refused() {
+    let _serial = serial();
+    let Some(h) = hosts_or_skip(4) else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("forged");
+    let exp = ["-e", "set1"];
+    run_ok(
+        &["simulate", "-e", "set1", "--out", "sim", "--no-mcap"],
+        dir.path(),
+    );
+    let forger = h
+        .command(1, &format!("{} {d} tcp/{}:7447 6", b("forge"), h.addr[0]))
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("forge starts");
+    let (_, ended, log) = run_across(&h, &d, dir.path(), &exp, HostB::Service, || {});
+    let rounds = String::from_utf8(forger.wait_with_output().unwrap().stdout).unwrap();
+    assert!(rounds.trim().parse::<u64>().unwrap() > 0, "nothing forged");
+    assert!(ended && log.matches("ok=true").count() == 2, "{log}");
+    let gw = std::fs::read_to_string(dir.path().join("run/logs/gateway.log")).unwrap();
+    for why in [
+        "bytes for a payload of",
+        "is not this run",
+        "pose/3: another robot's",
+        "past the plan's",
+        "wheel speed beyond the robot's limit",
+        "no service nothing/here",
+    ] {
+        assert!(
+            gw.contains(why),
+            "host a's gateway did not refuse `{why}`:\n{gw}"
+        );
+    }
+    assert_run_is_simulate(dir.path(), "with the forged messages, the run");
 }

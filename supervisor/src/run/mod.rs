@@ -14,6 +14,7 @@ mod children;
 mod link_log;
 mod plan;
 mod recorder;
+mod remote;
 mod summary;
 
 pub use args::{Poses, RestartPolicy, RunArgs};
@@ -289,6 +290,7 @@ fn watch(
     };
     let mut last_plan = Instant::now();
     let mut stopping = false;
+    let mut remote = remote::RemoteAgents::new(p.hosts.as_ref(), p.n);
     loop {
         if termination_requested() {
             w.interrupted = true;
@@ -320,6 +322,7 @@ fn watch(
         stopping |= take_control(p, ports, rec, &mut w.switches)?;
         let t = rec.now_t();
         children.tend_agents(t, stopping, &mut rec.events, &ports.control_pub, bells)?;
+        remote.tend(&p.domain, &mut rec.events);
         // A process that subscribed since is handed the plan (the service's history) now,
         // not at the next send: start-up waited up to 200 ms for it.
         let _ = ports.plan.update_connections();

@@ -34,6 +34,12 @@ pub struct Events {
     lost_pending: Vec<Option<usize>>,
     stopped: Vec<bool>,
     awaiting_rejoin: Vec<bool>,
+    /// the sample time since which robot i's records show it unanswered (None: it answered
+    /// last)
+    unanswered_since: Vec<Option<f64>>,
+    /// an agent on another host unheard of (its host's gateway lost it) that has not yet
+    /// missed a sample: lost at its first unanswered one, forgotten if it answers first
+    unreachable: Vec<Option<String>>,
 }
 
 impl Events {
@@ -43,7 +49,26 @@ impl Events {
             lost_pending: vec![None; n],
             stopped: vec![false; n],
             awaiting_rejoin: vec![false; n],
+            unanswered_since: vec![None; n],
+            unreachable: vec![None; n],
         }
+    }
+
+    /// Agent i, on host `host`, is no longer among the domain's live nodes: lost, at the
+    /// first sample its robot's record shows unanswered (one already, or the next), unless
+    /// it answers before it misses one.
+    pub fn agent_unreachable(&mut self, i: usize, host: &str) {
+        match self.unanswered_since[i] {
+            Some(t) => self.push_unreachable(i, t, host),
+            None => self.unreachable[i] = Some(host.to_string()),
+        }
+    }
+
+    fn push_unreachable(&mut self, i: usize, t: f64, host: &str) {
+        self.awaiting_rejoin[i] = true;
+        self.list
+            .push(json!({"t": t, "kind": "agent-lost", "robot": i + 1,
+            "exit": format!("unreachable on host {host}")}));
     }
 
     /// Agent i exited (status `st`) when the recording was at sample time t.
@@ -61,6 +86,13 @@ impl Events {
             if let Some(e) = self.lost_pending[i].take() {
                 self.list[e]["t"] = json!(t);
             }
+            self.unanswered_since[i].get_or_insert(t);
+            if let Some(host) = self.unreachable[i].take() {
+                self.push_unreachable(i, t, &host);
+            }
+        } else {
+            self.unanswered_since[i] = None;
+            self.unreachable[i] = None;
         }
         if flags & record_flag::STOPPED != 0 && !self.stopped[i] {
             self.stopped[i] = true;
