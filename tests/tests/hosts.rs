@@ -143,16 +143,36 @@ fn stop_group(c: &mut Child) {
     let _ = c.wait();
 }
 
-/// The pid of host `host`'s gateway of domain `d` (every namespace shares the pid space).
-fn gateway_pid(d: &str, host: &str) -> Option<u32> {
-    let want = format!("--domain\0{d}\0--host\0{host}\0");
+/// The pid of a process of binary `exe` whose arguments include `args` in a row (every
+/// namespace shares the pid space).
+fn pid_of(exe: &str, args: &[&str]) -> Option<u32> {
+    let want = format!("\0{}\0", args.join("\0"));
+    let exe = format!("/{exe}");
     std::fs::read_dir("/proc").ok()?.flatten().find_map(|e| {
         let pid: u32 = e.file_name().to_str()?.parse().ok()?;
         let cmd = std::fs::read(e.path().join("cmdline")).ok()?;
-        let exe = cmd.split(|&c| c == 0).next()?;
-        let ok = exe.ends_with(b"/gateway") && String::from_utf8_lossy(&cmd).contains(&want);
+        let first = cmd.split(|&c| c == 0).next()?;
+        let ok = first.ends_with(exe.as_bytes()) && String::from_utf8_lossy(&cmd).contains(&want);
         ok.then_some(pid)
     })
+}
+
+/// The pid of host `host`'s gateway of domain `d`.
+fn gateway_pid(d: &str, host: &str) -> Option<u32> {
+    pid_of("gateway", &["--domain", d, "--host", host])
+}
+
+/// `agent --domain d --id k` started by hand on the host of robot `beside`'s agent (in its
+/// network and mount namespaces): its exit status and what it said.
+fn agent_beside(d: &str, beside: usize, k: usize) -> (i32, String) {
+    let pid = pid_of("agent", &["--domain", d, "--id", &beside.to_string()]).expect("agent runs");
+    let o = Command::new("nsenter")
+        .args(["-t", &pid.to_string(), "-m", "-n", "--"])
+        .arg(bin("agent"))
+        .args(["--domain", d, "--id", &k.to_string()])
+        .output()
+        .unwrap();
+    (o.status.code().unwrap_or(-1), text(&o))
 }
 
 /// A run of `exp` with robots 3 and 4 on host b (started `how`): `during` is called once
@@ -263,7 +283,8 @@ fn stops_and_rejoins(s: &serde_json::Value) -> (Timed, Timed) {
     (sorted(of("robot-stopped")), sorted(of("agent-rejoined")))
 }
 
-/// Truth: what the cut must do by the runtime's rules. The link down for 2 s (longer than
+/// Truth: what the cut must do by the runtime's rules. (Before the cut, a second agent for
+/// a robot whose agent runs on the other host is refused, on either host.) The link down for 2 s (longer than
 /// Zenoh's 1 s lease, so that each host hears the other's nodes gone, and an agent must tell
 /// a partition from the run's end): host b's commands stop arriving, so the plant stops
 /// robots 3 and 4 (and no other) at its silence threshold; the neighbours on host a miss
@@ -277,9 +298,19 @@ fn a_real_time_run_survives_a_cut_link() {
     let Some(h) = hosts_or_skip(2) else { return };
     let dir = tempfile::tempdir().unwrap();
     let d = domain("cut");
-    let exp = ["-e", "set1", "--duration", "9", "--realtime"];
+    let exp = ["-e", "set1", "--duration", "13", "--realtime"];
     let veth = format!("v{}a2", std::process::id() % 10000);
     let (_, ended, log) = run_across(&h, &d, dir.path(), &exp, HostB::Service, || {
+        // one robot, one controller across hosts too: a second agent for robot 3 (whose
+        // agent runs on b) started on a is refused, and one for robot 1 (on a) on b
+        for (beside, k) in [(1, 3), (3, 1)] {
+            let (code, said) = agent_beside(&d, beside, k);
+            assert_eq!(code, 2, "a second agent for robot {k}: {said}");
+            assert!(
+                said.contains(&format!("robot {k} already has an agent")),
+                "{said}"
+            );
+        }
         ip(&["-n", &h.ns[0], "link", "set", &veth, "down"]).unwrap();
         std::thread::sleep(Duration::from_secs(2));
         ip(&["-n", &h.ns[0], "link", "set", &veth, "up"]).unwrap();
