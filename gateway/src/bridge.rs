@@ -4,14 +4,18 @@
 //! processes (`wire::write_remote_nodes`).
 
 use crate::carried::{from_bytes, RunContext};
-use crate::routes::{Counts, Outbox, Ring, Route, Ts, Way};
-use crate::transport::Inbound;
+use crate::routes::{Counts, Ring, Route, Way};
+use crate::transport::{Inbound, Transport};
 use iceoryx2::prelude::*;
 use std::collections::{BTreeMap, BTreeSet};
+use std::sync::{Arc, Mutex};
 use wire::{
-    local_nodes, write_remote_nodes, Domain, Doorbells, Error, PlanV1, PlanWire, RemoteNode,
+    local_nodes, write_remote_nodes, Domain, Doorbells, Error, Ipc, PlanV1, PlanWire, RemoteNode,
     Services,
 };
+
+/// The bells the transport's wake-up rings (none until a run is known).
+pub type WakeBells = Arc<Mutex<Option<Doorbells>>>;
 
 /// What a run's routes need.
 struct Run {
@@ -20,22 +24,20 @@ struct Run {
     bells: Doorbells,
 }
 
-/// The bridge, shared by the gateway's thread (what goes out) and Zenoh's (what comes in).
-pub struct Bridge {
-    node: Node<Ts>,
+pub struct Bridge<'a> {
+    node: &'a Node<Ipc>,
     domain: Domain,
     plan: Route<PlanV1>,
     run: Option<Run>,
+    wake_bells: WakeBells,
     pub counts: Counts,
-    /// what went wrong on Zenoh's side (the gateway's thread ends on it)
-    pub failed: Option<String>,
     remote: BTreeSet<RemoteNode>,
     remote_changed: bool,
 }
 
 /// The routes of a run of n robots: every service a process on one host may read of one on
 /// another (the records and the truth stay on the plant's host, with their readers).
-fn routes(svc: &Services<Ts>, n: usize) -> Result<BTreeMap<String, Box<dyn Way>>, Error> {
+fn routes(svc: &Services, n: usize) -> Result<BTreeMap<String, Box<dyn Way>>, Error> {
     let mut r: Vec<Box<dyn Way>> = vec![
         Box::new(Route::new("control", &svc.control()?, Ring::Everyone)?),
         Box::new(Route::new("status", &svc.status()?, Ring::Status)?),
@@ -59,15 +61,15 @@ fn routes(svc: &Services<Ts>, n: usize) -> Result<BTreeMap<String, Box<dyn Way>>
         .collect())
 }
 
-impl Bridge {
-    pub fn new(node: Node<Ts>, domain: &Domain) -> Result<Self, Error> {
+impl<'a> Bridge<'a> {
+    pub fn new(node: &'a Node<Ipc>, domain: &Domain, wake_bells: WakeBells) -> Result<Self, Error> {
         Ok(Bridge {
-            plan: Route::new("plan", &Services::plan(&node)?, Ring::Nobody)?,
             node,
             domain: domain.clone(),
+            plan: Route::new("plan", &Services::plan(node)?, Ring::Nobody)?,
             run: None,
+            wake_bells,
             counts: Counts::default(),
-            failed: None,
             remote: BTreeSet::new(),
             remote_changed: false,
         })
@@ -102,28 +104,29 @@ impl Bridge {
             _ => Doorbells::create(&self.domain, ctx.n)?,
         };
         bells.join_gateway();
-        let routes = routes(&Services::new(&self.node, ctx.n), ctx.n)?;
+        let routes = routes(&Services::new(self.node, ctx.n), ctx.n)?;
+        *self.wake_bells.lock().expect("not poisoned") = Some(bells.clone());
         tracing::info!(run = %format!("{:x}", ctx.run), n = ctx.n, supervisor_here, "run learned");
         self.run = Some(Run { ctx, routes, bells });
         Ok(())
     }
 
-    /// Every new local sample, for the other hosts (the plan's first: a run is learned from
-    /// it).
-    pub fn carry_out(&mut self, out: &mut Outbox) -> Result<(), Error> {
+    /// Every new local sample out to the other hosts (the plan's first: a run is learned
+    /// from it).
+    pub fn carry_out(&mut self, t: &mut dyn Transport) -> Result<(), Error> {
         while let Some(p) = self.plan.next_local()? {
             let Ok(plan) = PlanWire::decode(&p) else {
                 continue;
             };
             self.learn(&plan)?;
             let b = crate::carried::to_bytes(&p);
-            out.push(("plan".into(), b.to_vec()));
+            t.send("plan", b)?;
             self.counts.out_messages += 1;
             self.counts.out_bytes += b.len() as u64;
         }
         if let Some(r) = &self.run {
             for w in r.routes.values() {
-                w.carry_out(out, &mut self.counts)?;
+                w.carry_out(t, &mut self.counts)?;
             }
         }
         Ok(())

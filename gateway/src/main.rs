@@ -13,7 +13,7 @@ mod routes;
 mod transport;
 
 use clap::Parser;
-use std::sync::{Arc, Mutex};
+use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 use transport::{Endpoints, Transport, Zenoh};
 use wire::{
@@ -117,29 +117,29 @@ fn main() -> std::process::ExitCode {
     }
 }
 
-/// The loop: wait at the gateway's bell (every ring of this host), carry out what is new
-/// here, announce this host's nodes. What arrives is carried in on Zenoh's thread.
+/// The loop: wait at the gateway's bell (every ring of this host, and every arrival), carry
+/// in what arrived, carry out what is new here, announce this host's nodes.
 fn serve(domain: &Domain, host: &str, ep: &Endpoints) -> Result<routes::Counts, Error> {
-    let node = domain.node_of::<routes::Ts>(role::GATEWAY)?;
+    let node = domain.node(role::GATEWAY)?;
     // a gateway killed before this one left its ports in the services' limits
     let _ = node.try_cleanup_dead_nodes();
+    let (tx, rx) = mpsc::channel();
+    let wake_bells: bridge::WakeBells = Arc::new(Mutex::new(None));
+    let wb = wake_bells.clone();
+    let wake = Arc::new(move || {
+        if let Some(b) = wb.lock().expect("not poisoned").as_ref() {
+            b.ring_inbound(Who::Gateway);
+        }
+    });
     // the plan's service first (agents started after the gateway find it made), then this
     // host's processes are told a gateway is here (a process waiting for the plan waits on
     // while the other hosts are not reached yet), before Zenoh, which takes longer
-    let bridge = Arc::new(Mutex::new(bridge::Bridge::new(node, domain)?));
+    let mut bridge = bridge::Bridge::new(&node, domain, wake_bells)?;
     wire::write_remote_nodes(domain, &[]).map_err(|e| format!("remote nodes file: {e}"))?;
-    let b = bridge.clone();
-    let arrive = Arc::new(move |m| {
-        let mut b = b.lock().expect("not poisoned");
-        if let Err(e) = b.arrive(m) {
-            b.failed.get_or_insert(e.to_string());
-        }
-    });
-    let mut z = Zenoh::open(domain, host, ep, arrive)?;
+    let mut z = Zenoh::open(domain, host, ep, tx, wake)?;
     tracing::info!(domain = %domain.0, host, ?ep, "gateway up");
     let mut bell: Option<(Bell, u64)> = None;
     let mut announced = Instant::now() - ANNOUNCE;
-    let mut out = routes::Outbox::new();
     while !termination_requested() {
         match bell.as_mut() {
             Some((b, _)) => {
@@ -147,39 +147,20 @@ fn serve(domain: &Domain, host: &str, ep: &Endpoints) -> Result<routes::Counts, 
             }
             None => std::thread::sleep(Duration::from_millis(2)),
         }
-        bell = step(&bridge, &mut out, bell)?;
-        // sent with the bridge let go: a send that blocks must not hold up what arrives
-        for (service, bytes) in out.drain(..) {
-            z.send(&service, &bytes)?;
+        while let Ok(m) = rx.try_recv() {
+            bridge.arrive(m)?;
+        }
+        bridge.carry_out(&mut z)?;
+        if let Some((bells, run)) = bridge.bells() {
+            if bell.as_ref().is_none_or(|(_, r)| *r != run) {
+                bell = Some((bells.bell(Who::Gateway), run));
+            }
         }
         if announced.elapsed() >= ANNOUNCE {
             z.announce(&local_nodes(domain))?;
-            bridge
-                .lock()
-                .expect("not poisoned")
-                .publish_remote_nodes()?;
+            bridge.publish_remote_nodes()?;
             announced = Instant::now();
         }
     }
-    let counts = bridge.lock().expect("not poisoned").counts;
-    Ok(counts)
-}
-
-/// One look, with the bridge held: what is new here into `out`, the bell of the run (a new
-/// run, new bells), and whatever failed on Zenoh's side.
-fn step(
-    bridge: &Mutex<bridge::Bridge>,
-    out: &mut routes::Outbox,
-    bell: Option<(Bell, u64)>,
-) -> Result<Option<(Bell, u64)>, Error> {
-    let mut b = bridge.lock().expect("not poisoned");
-    if let Some(e) = b.failed.take() {
-        return Err(e.into());
-    }
-    b.carry_out(out)?;
-    Ok(match (b.bells(), bell) {
-        (Some((_, run)), Some((old, r))) if r == run => Some((old, r)),
-        (Some((bells, run)), _) => Some((bells.bell(Who::Gateway), run)),
-        (None, old) => old,
-    })
+    Ok(bridge.counts)
 }

@@ -3,18 +3,11 @@
 //! checked like a local reader checks it, then the bells of those who read it rung.
 
 use crate::carried::{from_bytes, to_bytes, Carried, RunContext};
+use crate::transport::Transport;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
-use wire::{Doorbells, Error, Malformed, OrWire, Who};
-
-/// The gateway's iceoryx2 service type: `ipc`'s shared memory, with ports that may be used
-/// from Zenoh's threads (what arrives is published from the Zenoh callback that received
-/// it, without waking the gateway's own thread).
-pub type Ts = iceoryx2::service::ipc_threadsafe::Service;
-
-/// Messages for the other hosts: (service, bytes), sent once the bridge is let go.
-pub type Outbox = Vec<(String, Vec<u8>)>;
+use wire::{Doorbells, Error, Ipc, Malformed, OrWire, Who};
 
 /// Whose bells a message from another host rings (what its local publisher would ring).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -46,10 +39,10 @@ pub struct Counts {
 }
 
 /// A route of one payload type, behind one interface for the bridge's table.
-pub trait Way: Send {
+pub trait Way {
     fn service(&self) -> &str;
-    /// Every new local sample (not one this route published), for the other hosts.
-    fn carry_out(&self, out: &mut Outbox, counts: &mut Counts) -> Result<(), Error>;
+    /// Sends every new local sample (not one this route published) to the other hosts.
+    fn carry_out(&self, t: &mut dyn Transport, counts: &mut Counts) -> Result<(), Error>;
     /// Publishes here a message from another host, if it passes its check, and rings.
     fn carry_in(
         &self,
@@ -62,8 +55,8 @@ pub trait Way: Send {
 pub struct Route<T: Carried> {
     /// the name under `fm/`: `pose/3`
     service: String,
-    sub: Subscriber<Ts, T, ()>,
-    publ: Publisher<Ts, T, ()>,
+    sub: Subscriber<Ipc, T, ()>,
+    publ: Publisher<Ipc, T, ()>,
     ring: Ring,
     /// the robot of a per-robot service (`pose/3`: 3)
     robot: Option<u32>,
@@ -74,7 +67,7 @@ impl<T: Carried> Route<T> {
     /// so with the limits every process uses).
     pub fn new(
         service: &str,
-        factory: &PortFactory<Ts, T, ()>,
+        factory: &PortFactory<Ipc, T, ()>,
         ring: Ring,
     ) -> Result<Route<T>, Error> {
         Ok(Route {
@@ -133,10 +126,10 @@ impl<T: Carried> Way for Route<T> {
         &self.service
     }
 
-    fn carry_out(&self, out: &mut Outbox, counts: &mut Counts) -> Result<(), Error> {
+    fn carry_out(&self, t: &mut dyn Transport, counts: &mut Counts) -> Result<(), Error> {
         while let Some(v) = self.next_local()? {
             let b = to_bytes(&v);
-            out.push((self.service.clone(), b.to_vec()));
+            t.send(&self.service, b)?;
             counts.out_messages += 1;
             counts.out_bytes += b.len() as u64;
         }

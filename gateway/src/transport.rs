@@ -1,10 +1,11 @@
 //! The seam between the bridge and the network: [`Transport`] sends a message of a service to
-//! the other hosts and says which nodes live here; what arrives from them is handed, as
-//! [`Inbound`], to a function called on the transport's own thread. [`Zenoh`] is the
+//! the other hosts and says which nodes live here; what arrives from them comes back as
+//! [`Inbound`] on a channel, with a wake-up call for the bridge's loop. [`Zenoh`] is the
 //! implementation (peer to peer, explicit endpoints, no scouting: the traffic stays on the
 //! addresses given).
 
 use std::collections::BTreeMap;
+use std::sync::mpsc;
 use std::sync::Arc;
 use wire::{plain_word, Error, RemoteNode};
 use zenoh::sample::{Locality, SampleKind};
@@ -81,18 +82,19 @@ pub struct Zenoh {
 
 impl Zenoh {
     /// Opens the session and subscribes to the domain's messages and nodes; each arrival is
-    /// handed to `arrive`, on Zenoh's thread.
+    /// sent on `tx`, then `wake` is called.
     pub fn open(
         domain: &wire::Domain,
         host: &str,
         ep: &Endpoints,
-        arrive: Arc<dyn Fn(Inbound) + Send + Sync>,
+        tx: mpsc::Sender<Inbound>,
+        wake: Arc<dyn Fn() + Send + Sync>,
     ) -> Result<Zenoh, Error> {
         let session = zenoh::open(config(ep)?)
             .wait()
             .map_err(|e| format!("zenoh: {e}"))?;
         let root = format!("fm/{}", domain.0);
-        let (arrive2, root2) = (arrive.clone(), root.clone());
+        let (tx2, wake2, root2) = (tx.clone(), wake.clone(), root.clone());
         let subscriber = session
             .declare_subscriber(format!("{root}/msg/**"))
             .allowed_origin(Locality::Remote)
@@ -100,10 +102,11 @@ impl Zenoh {
                 let key = s.key_expr().as_str();
                 if let Some(service) = key.strip_prefix(&format!("{root2}/msg/")) {
                     let bytes = s.payload().to_bytes().into_owned();
-                    arrive2(Inbound::Message {
+                    let _ = tx2.send(Inbound::Message {
                         service: service.to_string(),
                         bytes,
                     });
+                    wake2();
                 }
             })
             .wait()
@@ -121,10 +124,11 @@ impl Zenoh {
                 if n.host == me {
                     return;
                 }
-                arrive(match s.kind() {
+                let _ = tx.send(match s.kind() {
                     SampleKind::Put => Inbound::NodeUp(n),
                     SampleKind::Delete => Inbound::NodeDown(n),
                 });
+                wake();
             })
             .wait()
             .map_err(|e| format!("zenoh liveliness: {e}"))?;

@@ -39,12 +39,6 @@ impl Domain {
 
     /// A node of this domain.
     pub fn node(&self, name: &str) -> Result<Node<Ipc>, String> {
-        self.node_of::<Ipc>(name)
-    }
-
-    /// A node of service type `S` (`Ipc`, or `ipc_threadsafe::Service`, whose ports may be
-    /// used from several threads).
-    pub fn node_of<S: iceoryx2::service::Service>(&self, name: &str) -> Result<Node<S>, String> {
         // iceoryx2 warns each time it cleans up after a dead process (a killed agent, which
         // here is a test of the system, not a fault), in one line of several kB: errors only,
         // unless IOX2_LOG_LEVEL says otherwise.
@@ -55,7 +49,7 @@ impl Domain {
                 .name(&node_name)
                 .config(&self.config())
                 .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
-                .create::<S>()
+                .create::<Ipc>()
         };
         remove_unfinished_node_counter(self);
         match create() {

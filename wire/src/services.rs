@@ -10,7 +10,6 @@ use crate::{Ipc, MAX_AGENTS};
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
-use iceoryx2::service::Service;
 use std::fmt::Debug;
 
 /// The services' limits, all derived from n here so that every process opens every service
@@ -53,16 +52,14 @@ fn e<E: Debug>(what: &str) -> impl FnOnce(E) -> Error + '_ {
     move |err| format!("{what}: {err:?}").into()
 }
 
-/// Opens (or creates) the services of a domain with the settings for n agents, on the
-/// processes' `Ipc` service type or another that shares its shared memory (the gateway's
-/// ports are `ipc_threadsafe`, used from Zenoh's threads).
-pub struct Services<'a, S: Service = Ipc> {
-    pub node: &'a Node<S>,
+/// Opens (or creates) the services of a domain with the settings for n agents.
+pub struct Services<'a> {
+    pub node: &'a Node<Ipc>,
     pub limits: Limits,
 }
 
-impl<'a, S: Service> Services<'a, S> {
-    pub fn new(node: &'a Node<S>, n: usize) -> Self {
+impl<'a> Services<'a> {
+    pub fn new(node: &'a Node<Ipc>, n: usize) -> Self {
         Services {
             node,
             limits: Limits::for_agents(n),
@@ -77,7 +74,7 @@ impl<'a, S: Service> Services<'a, S> {
         buffer: usize,
         history: usize,
         safe_overflow: bool,
-    ) -> Result<PubSubFactory<S, T, ()>, Error> {
+    ) -> Result<PubSubFactory<Ipc, T, ()>, Error> {
         self.node
             .service_builder(&service_name(name))
             .publish_subscribe::<T>()
@@ -93,7 +90,7 @@ impl<'a, S: Service> Services<'a, S> {
     }
 
     /// The plan: independent of n (it is how a process learns n).
-    pub fn plan(node: &Node<S>) -> Result<PubSubFactory<S, PlanV1, ()>, Error> {
+    pub fn plan(node: &Node<Ipc>) -> Result<PubSubFactory<Ipc, PlanV1, ()>, Error> {
         node.service_builder(&service_name("fm/plan"))
             .publish_subscribe::<PlanV1>()
             .max_publishers(2)
@@ -107,33 +104,33 @@ impl<'a, S: Service> Services<'a, S> {
             .map_err(e("fm/plan"))
     }
 
-    pub fn control(&self) -> Result<PubSubFactory<S, ControlV1, ()>, Error> {
+    pub fn control(&self) -> Result<PubSubFactory<Ipc, ControlV1, ()>, Error> {
         let n = self.limits.n;
         self.pubsub("fm/control", 8, n + 8, 8, 4, true)
     }
-    pub fn pose(&self, robot: usize) -> Result<PubSubFactory<S, PoseV1, ()>, Error> {
+    pub fn pose(&self, robot: usize) -> Result<PubSubFactory<Ipc, PoseV1, ()>, Error> {
         self.pubsub(&format!("fm/pose/{robot}"), 4, 6, 8, 1, true)
     }
-    pub fn state(&self, robot: usize) -> Result<PubSubFactory<S, StateV1, ()>, Error> {
+    pub fn state(&self, robot: usize) -> Result<PubSubFactory<Ipc, StateV1, ()>, Error> {
         let n = self.limits.n;
         self.pubsub(&format!("fm/state/{robot}"), 4, n + 4, 8, 0, true)
     }
-    pub fn commands(&self) -> Result<PubSubFactory<S, CommandV2, ()>, Error> {
+    pub fn commands(&self) -> Result<PubSubFactory<Ipc, CommandV2, ()>, Error> {
         let n = self.limits.n;
         self.pubsub("fm/commands", 2 * n + 4, 4, 8 * n + 8, 0, true)
     }
     /// Records are never dropped in lockstep (the plant's publisher blocks on a full buffer).
-    pub fn record(&self) -> Result<PubSubFactory<S, RecordV2, ()>, Error> {
+    pub fn record(&self) -> Result<PubSubFactory<Ipc, RecordV2, ()>, Error> {
         let n = self.limits.n;
         // subscribers: the supervisor, and observers (`supervisor watch`, `top`)
         self.pubsub("fm/record", 2, 4, 256 * n, 0, false)
     }
     /// `robot-link`'s record of what it sent (one publisher; the supervisor reads it).
-    pub fn link(&self) -> Result<PubSubFactory<S, LinkV1, ()>, Error> {
+    pub fn link(&self) -> Result<PubSubFactory<Ipc, LinkV1, ()>, Error> {
         let n = self.limits.n;
         self.pubsub("fm/link", 2, 2, 256 * n, 0, true)
     }
-    pub fn status(&self) -> Result<PubSubFactory<S, StatusV2, ()>, Error> {
+    pub fn status(&self) -> Result<PubSubFactory<Ipc, StatusV2, ()>, Error> {
         let n = self.limits.n;
         // subscribers: the plant, the link, the supervisor, `ctl`, `top`, tests
         self.pubsub("fm/status", 2 * n + 4, 8, 8 * n + 8, 0, true)
@@ -141,7 +138,7 @@ impl<'a, S: Service> Services<'a, S> {
     /// A publisher on every robot's pose service (robot i at index i - 1).
     pub fn pose_publishers(
         &self,
-    ) -> Result<Vec<iceoryx2::port::publisher::Publisher<S, PoseV1, ()>>, Error> {
+    ) -> Result<Vec<iceoryx2::port::publisher::Publisher<Ipc, PoseV1, ()>>, Error> {
         (1..=self.limits.n)
             .map(|i| {
                 self.pose(i)?
@@ -154,12 +151,12 @@ impl<'a, S: Service> Services<'a, S> {
 
     /// Every robot's pose of a frame (one publisher: the plant's camera or `vision`; the
     /// agents with a safety filter read it).
-    pub fn scene(&self) -> Result<PubSubFactory<S, SceneV1, ()>, Error> {
+    pub fn scene(&self) -> Result<PubSubFactory<Ipc, SceneV1, ()>, Error> {
         let n = self.limits.n;
         self.pubsub("fm/scene", 2, n + 4, 4, 1, true)
     }
 
-    pub fn truth(&self) -> Result<PubSubFactory<S, TruthV1, ()>, Error> {
+    pub fn truth(&self) -> Result<PubSubFactory<Ipc, TruthV1, ()>, Error> {
         let n = self.limits.n;
         self.pubsub("fm/truth", 2, 4, 8 * n + 8, 0, true)
     }
