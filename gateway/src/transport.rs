@@ -42,15 +42,14 @@ pub struct Endpoints {
 /// scouting, a link lease of 1 s (a host cut off is gone for the others within about a
 /// second, not Zenoh's default 10 s), reconnection tried every 100-500 ms.
 fn config(ep: &Endpoints) -> Result<zenoh::Config, Error> {
-    let json = |v: &[String]| serde_json_list(v);
     let mut c = zenoh::Config::default();
     let set = |c: &mut zenoh::Config, k: &str, v: &str| {
         c.insert_json5(k, v)
             .map_err(|e| Error::from(format!("zenoh config {k}: {e}")))
     };
     set(&mut c, "mode", "\"peer\"")?;
-    set(&mut c, "listen/endpoints", &json(&ep.listen))?;
-    set(&mut c, "connect/endpoints", &json(&ep.connect))?;
+    set(&mut c, "listen/endpoints", &json_list(&ep.listen))?;
+    set(&mut c, "connect/endpoints", &json_list(&ep.connect))?;
     set(&mut c, "scouting/multicast/enabled", "false")?;
     set(&mut c, "scouting/gossip/enabled", "false")?;
     set(&mut c, "transport/link/tx/lease", "1000")?;
@@ -63,7 +62,7 @@ fn config(ep: &Endpoints) -> Result<zenoh::Config, Error> {
     Ok(c)
 }
 
-fn serde_json_list(v: &[String]) -> String {
+fn json_list(v: &[String]) -> String {
     let items: Vec<String> = v.iter().map(|s| format!("\"{s}\"")).collect();
     format!("[{}]", items.join(","))
 }

@@ -267,25 +267,24 @@ fn lockstep_across_two_hosts_reproduces_simulate_exactly() {
 /// (robot, sample time) of events.
 type Timed = Vec<(u64, f64)>;
 
-/// The robots stopped and rejoined: (robot, t) of each robot-stopped and agent-rejoined, by
-/// robot and time.
+/// (robot, t) of each event of `kind`, by robot and time.
+fn timed(s: &serde_json::Value, kind: &str) -> Timed {
+    let mut v: Timed = events(s, kind)
+        .iter()
+        .map(|e| (e["robot"].as_u64().unwrap(), e["t"].as_f64().unwrap()))
+        .collect();
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v
+}
+
+/// The robots stopped and rejoined.
 fn stops_and_rejoins(s: &serde_json::Value) -> (Timed, Timed) {
-    let of = |kind| {
-        events(s, kind)
-            .iter()
-            .map(|e| (e["robot"].as_u64().unwrap(), e["t"].as_f64().unwrap()))
-            .collect::<Vec<_>>()
-    };
-    let sorted = |mut v: Vec<(u64, f64)>| {
-        v.sort_by(|a, b| a.partial_cmp(b).unwrap());
-        v
-    };
-    (sorted(of("robot-stopped")), sorted(of("agent-rejoined")))
+    (timed(s, "robot-stopped"), timed(s, "agent-rejoined"))
 }
 
 /// Truth: what the cut must do by the runtime's rules. (Before the cut, a second agent for
-/// a robot whose agent runs on the other host is refused, on either host.) The link down for 2 s (longer than
-/// Zenoh's 1 s lease, so that each host hears the other's nodes gone, and an agent must tell
+/// a robot whose agent runs on the other host is refused, on either host.) The link down
+/// for 2 s (longer than Zenoh's 1 s lease, so that each host hears the other's nodes gone, and an agent must tell
 /// a partition from the run's end): host b's commands stop arriving, so the plant stops
 /// robots 3 and 4 (and no other) at its silence threshold; the neighbours on host a miss
 /// their states (links dropped); host b's agents do not take the unreachable plant for
@@ -322,11 +321,7 @@ fn a_real_time_run_survives_a_cut_link() {
     assert_eq!(robots(&stopped), [3, 4], "{stopped:?}");
     // lost (their host's gateway heard them gone) at their first unanswered sample, which
     // is before their robots were stopped
-    let mut lost: Timed = events(&s, "agent-lost")
-        .iter()
-        .map(|e| (e["robot"].as_u64().unwrap(), e["t"].as_f64().unwrap()))
-        .collect();
-    lost.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let lost = timed(&s, "agent-lost");
     assert_eq!(robots(&lost), [3, 4], "{lost:?}");
     for (l, st) in lost.iter().zip(&stopped) {
         assert!(l.1 < st.1 && st.1 - l.1 < 0.3, "lost {l:?}, stopped {st:?}");
