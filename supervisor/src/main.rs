@@ -5,17 +5,9 @@
 //! `bench`. Every piece of mathematics is in the `formation` crate; this binary parses
 //! arguments, reads and writes files, and reports.
 
-/// A line of the text report: on stdout, or on stderr with `--json` (whose stdout is one
-/// JSON document and nothing else).
-macro_rules! say {
-    ($json:expr, $($t:tt)*) => {
-        if $json {
-            eprintln!($($t)*)
-        } else {
-            println!($($t)*)
-        }
-    };
-}
+// `say!`, the text report's line (stdout, or stderr with `--json`), in every module.
+#[macro_use]
+extern crate wire;
 
 mod bench;
 mod bench_safety;

@@ -25,4 +25,4 @@ pub use geometry::{
 };
 pub use lens::Lens;
 pub use sequence::measure_sequence;
-pub use synthetic::{render, FloorCamera, Imperfections};
+pub use synthetic::{lab_camera, render, FloorCamera, Imperfections};

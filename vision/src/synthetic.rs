@@ -58,6 +58,20 @@ impl FloorCamera {
     }
 }
 
+/// The paper's lab camera, optionally through a typical webcam lens and tilted (the synthetic
+/// camera of `vision run --synthetic` and of `vision bench`).
+pub fn lab_camera(lens: bool, tilt: f64) -> Result<FloorCamera> {
+    if !tilt.is_finite() || tilt.abs() > 0.2 {
+        return Err(format!("--tilt {tilt}: expected a number in [-0.2, 0.2] (1/m)").into());
+    }
+    let cam = FloorCamera::paper_lab(tilt);
+    if lens {
+        cam.with_lens(Lens::typical_webcam())
+    } else {
+        Ok(cam)
+    }
+}
+
 /// The floor's grey level in rendered frames.
 const FLOOR_GREY: f64 = 110.0;
 

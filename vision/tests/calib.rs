@@ -389,14 +389,43 @@ fn the_shipped_example_calibrates_to_the_camera_that_drew_it() {
 
 /// Truth: the `--json` contract: stdout is one JSON document (the text report is on stderr),
 /// and `--synthetic` is the default source of the benchmark; every marker of an easy frame is
-/// found.
+/// found. The peer (`bench/peers/detect_opencv.py`: OpenCV from Python on the same frames,
+/// its pose written from the definition in numpy) finds the same markers at the same poses
+/// to rounding; a peer that cannot run is a note, not a failure.
 #[test]
 fn bench_json_is_one_document() {
     let dir = tempfile::tempdir().unwrap();
-    let o = vision(&["bench", "--frames", "5", "--json"], dir.path());
+    let py = ["--python", "/usr/bin/python3"];
+    let o = vision(
+        &[&["bench", "--frames", "5", "--json"][..], &py].concat(),
+        dir.path(),
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON document");
     assert_eq!(v["found"], 20, "{v}");
     assert_eq!(v["false"], 0, "{v}");
     assert!(String::from_utf8_lossy(&o.stderr).contains("detection + pose"));
+    assert_eq!(v["peer_same_markers"], true, "the peer ran and agrees: {v}");
+    assert!(
+        v["peer_max_position_diff_m"].as_f64().unwrap() < 1e-9,
+        "{v}"
+    );
+    assert!(
+        v["peer_max_heading_diff_rad"].as_f64().unwrap() < 1e-9,
+        "{v}"
+    );
+    assert!(v["ours_over_peer_p50"].as_f64().unwrap() > 0.0, "{v}");
+    let args = [
+        "bench",
+        "--frames",
+        "2",
+        "--json",
+        "--python",
+        "/nonexistent/python3",
+    ];
+    let o = vision(&args, dir.path());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON document");
+    let why = v["peer_skipped"].as_str().unwrap_or_default();
+    assert!(why.contains("cannot start /nonexistent/python3"), "{v}");
 }

@@ -48,6 +48,19 @@ impl LogArgs {
     }
 }
 
+/// A line of a command's text report: on stdout, or on stderr with `--json` (whose stdout is
+/// one JSON document and nothing else). `say!(json, "format", args...)`.
+#[macro_export]
+macro_rules! say {
+    ($json:expr, $($t:tt)*) => {
+        if $json {
+            eprintln!($($t)*)
+        } else {
+            println!($($t)*)
+        }
+    };
+}
+
 #[cfg(test)]
 mod tests {
     use super::LogArgs;
