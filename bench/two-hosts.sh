@@ -29,7 +29,7 @@ ip link set "$VA" netns "$NA"; ip link set "$VB" netns "$NB"
 ip -n "$NA" addr add $A/24 dev "$VA"; ip -n "$NB" addr add $BADDR/24 dev "$VB"
 for n in "$NA" "$NB"; do ip -n "$n" link set lo up; done
 ip -n "$NA" link set "$VA" up; ip -n "$NB" link set "$VB" up
-PRIVATE='mount -t tmpfs tmpfs /dev/shm && mkdir -p /tmp/iceoryx2 && mount -t tmpfs tmpfs /tmp/iceoryx2 &&'
+PRIVATE='mount -t tmpfs tmpfs /dev/shm &&'  # the host's shared memory and iceoryx2's folders
 on() { local ns=$1; shift; ip netns exec "$ns" unshare --mount --propagation private sh -c "$PRIVATE $*"; }
 
 # hosts.toml for n robots, the upper half on host b; prints that half

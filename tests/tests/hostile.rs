@@ -508,7 +508,8 @@ fn agents_killed_at_start_up_leave_nothing_behind() {
                 .is_some_and(|n| n.to_string_lossy().starts_with(&prefix))
         };
         let mut count = 0;
-        for e in std::fs::read_dir("/tmp/iceoryx2/nodes").unwrap().flatten() {
+        let nodes = std::path::Path::new(wire::ICEORYX2_ROOT).join("nodes");
+        for e in std::fs::read_dir(nodes).unwrap().flatten() {
             let p = e.path();
             count += ours(&p) as usize;
             if p.is_dir() {

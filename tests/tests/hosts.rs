@@ -67,10 +67,7 @@ impl Hosts {
             "private",
         ])
         .args(["sh", "-c"])
-        .arg(format!(
-            "mount -t tmpfs tmpfs /dev/shm && mkdir -p /tmp/iceoryx2 && \
-                 mount -t tmpfs tmpfs /tmp/iceoryx2 && {script}"
-        ));
+        .arg(format!("mount -t tmpfs tmpfs /dev/shm && {script}"));
         c
     }
 }

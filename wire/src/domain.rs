@@ -6,6 +6,13 @@ use crate::Ipc;
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 
+/// Where iceoryx2 keeps every domain's node and service metadata (its `nodes/` and
+/// `services/` folders): on /dev/shm's tmpfs, not iceoryx2's default `/tmp/iceoryx2/`,
+/// because iceoryx2 `fsync`s each static file it creates (a node, a service), which on a
+/// disk-backed /tmp cost the supervisor's start-up ~55 ms and every process's a share of its
+/// own; tmpfs makes it free. The folders are 0750 of the user who made them, as under /tmp.
+pub const ICEORYX2_ROOT: &str = "/dev/shm/iceoryx2-fm/";
+
 /// A domain: the iceoryx2 prefix of one system's files.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Domain(pub String);
@@ -34,6 +41,9 @@ impl Domain {
         let mut c = Config::default();
         c.global.prefix = FileName::new(self.prefix().as_bytes())
             .expect("a validated domain is a valid file name");
+        let root = iceoryx2::prelude::Path::new(ICEORYX2_ROOT.as_bytes());
+        c.global
+            .set_root_path(&root.expect("a valid absolute path"));
         c
     }
 

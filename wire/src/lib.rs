@@ -48,7 +48,7 @@ pub mod wake;
 
 pub use claim::{claim, role, Claim, Taken};
 pub use control::{Control, ControlReader};
-pub use domain::{alive_nodes, local_nodes, remove_domain_leftovers, Domain};
+pub use domain::{alive_nodes, local_nodes, remove_domain_leftovers, Domain, ICEORYX2_ROOT};
 pub use doorbell::{doorbell_path, Bell, Doorbells, Who};
 pub use hosts::{check_endpoint, HostsFile, RemoteHost};
 pub use log::LogArgs;
