@@ -37,6 +37,12 @@ impl Domain {
         format!("fm_{}_", self.0)
     }
 
+    /// The domain whose [`prefix`](Self::prefix) this is (a node's config carries only that).
+    pub fn of_prefix(prefix: &str) -> Option<Domain> {
+        let name = prefix.strip_prefix("fm_")?.strip_suffix('_')?;
+        Domain::parse(name).ok()
+    }
+
     pub fn config(&self) -> Config {
         let mut c = Config::default();
         c.global.prefix = FileName::new(self.prefix().as_bytes())
@@ -282,6 +288,19 @@ fn remove_node_files(dir: &std::path::Path, pick: impl Fn(&str) -> bool) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Truth: `of_prefix` inverts `prefix` for every valid name, `_` and `-` inside
+    /// included, and refuses what no domain has as prefix.
+    #[test]
+    fn a_domain_is_read_back_from_its_prefix() {
+        for name in ["lab", "a_1", "x-y_z", "fm_", "0"] {
+            let d = Domain::parse(name).unwrap();
+            assert_eq!(Domain::of_prefix(&d.prefix()), Some(d), "{name}");
+        }
+        for p in ["lab_", "fm_lab", "fm__", "iox2_lab_", "fm_a b_"] {
+            assert_eq!(Domain::of_prefix(p), None, "{p}");
+        }
+    }
 
     /// Truth: what a process killed between creating the node counter's segment and sizing
     /// it leaves (an empty, write-only file, as found after `agents_killed_at_start_up`): the

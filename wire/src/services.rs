@@ -212,6 +212,7 @@ pub fn wait_for_plan(
         .subscriber_builder()
         .create()
         .map_err(e("fm/plan subscriber"))?;
+    ask_for_the_plan(node);
     let t0 = std::time::Instant::now();
     let mut looked = t0;
     loop {
@@ -230,8 +231,24 @@ pub fn wait_for_plan(
             }
             looked = std::time::Instant::now();
         }
-        if node.wait(std::time::Duration::from_millis(10)).is_err() {
+        if node.wait(PLAN_POLL).is_err() {
             return Ok(None);
         }
+    }
+}
+
+/// How often a process waiting for the plan looks: the supervisor hands it over as soon as
+/// it is asked (below), so a short look finds it within a couple of milliseconds.
+const PLAN_POLL: std::time::Duration = std::time::Duration::from_millis(2);
+
+/// Rings the supervisor's bell, if the domain has doorbells, so that it hands the plan to
+/// the new subscriber (the plan service's history, delivered when the publisher updates its
+/// connections) now instead of at its next periodic look (up to 20 ms).
+fn ask_for_the_plan(node: &Node<Ipc>) {
+    let Some(domain) = crate::Domain::of_prefix(&node.config().global.prefix.to_string()) else {
+        return;
+    };
+    if let Ok((bells, _)) = crate::Doorbells::open(&domain) {
+        bells.ring(crate::Who::Supervisor);
     }
 }
