@@ -265,3 +265,42 @@ fn a_recordings_estimate_is_its_samples_bytes() {
         assert_eq!(Record::bytes_for(&exp), held as u64, "{name}");
     }
 }
+
+/// Truth: the unicycle's fast sinc (`small_turns`) is allowed exactly when the wheel limit
+/// bounds the half-turn of a sample, R w_max dt / L, by pi/4 (`unicycle_exact`'s condition).
+/// By hand for set1's robot, and for robots whose limit allows a half-turn of 0.5 and 1.0
+/// rad a sample (at 30 Hz: w_max = 0.5 L / (R dt) and 1.0 L / (R dt)).
+#[test]
+fn small_turns_are_promised_only_when_the_wheel_limit_bounds_them() {
+    let base = preset("set1").unwrap();
+    let r = base.validate().unwrap().robot;
+    let dt = 1.0 / 30.0;
+    let half_turn = r.wheel_radius * r.max_wheel_speed * dt / r.axle_length;
+    assert!(half_turn < std::f64::consts::FRAC_PI_4, "{half_turn}");
+    assert!(Plan::new(&base.validate().unwrap()).small_turns);
+    for (turn, small) in [(0.5, true), (1.0, false)] {
+        let mut f = preset("set1").unwrap();
+        f.robot.max_wheel_speed = turn * r.axle_length / (r.wheel_radius * dt);
+        let exp = f.validate().unwrap();
+        assert_eq!(exp.rate_hz, 30.0);
+        assert_eq!(Plan::new(&exp).small_turns, small, "half-turn {turn} rad");
+    }
+}
+
+/// Truth: a recording holds its samples: one of no sample is empty, a run's is not and has
+/// one row of n robots per sample.
+#[test]
+fn a_record_is_empty_only_without_samples() {
+    let mut f = preset("set1").unwrap();
+    f.duration_s = 1.0;
+    let exp = f.validate().unwrap();
+    let rec = simulate(&exp);
+    assert!(!rec.is_empty());
+    assert_eq!(rec.len(), exp.samples);
+    let none = Record {
+        samples: Vec::new(),
+        ..rec
+    };
+    assert!(none.is_empty());
+    assert_eq!(none.len(), 0);
+}
