@@ -173,12 +173,17 @@ fn forged_scenes_are_refused_and_counted() {
     let (_dom, node, plan) = inject_once_under_way(&d, &csv);
     let svc = Services::new(&node, 4);
     let scene = svc.scene().unwrap().publisher_builder().create().unwrap();
+    // The camera's own scenes say which sample is under way (the recorded rows lag behind
+    // it by as much as the supervisor does on a loaded machine).
+    let real = svc.scene().unwrap().subscriber_builder().create().unwrap();
+    let mut k = 0u64;
     let mut sent = 0u64;
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_millis(1500) {
-        // the sample under way, from the rows recorded (4 per sample), and the next ones
-        let rows = std::fs::read_to_string(&csv).map_or(0, |s| s.lines().count());
-        let k = (rows / 4) as u64;
+        // the sample under way and the next ones
+        while let Some(s) = real.receive().unwrap() {
+            k = k.max(s.seq);
+        }
         for seq in k..k + 40 {
             let mut p = vec![zero_pose(); 4];
             for (i, q) in p.iter_mut().enumerate() {
@@ -193,7 +198,7 @@ fn forged_scenes_are_refused_and_counted() {
         }
         std::thread::sleep(Duration::from_millis(3));
     }
-    drop(scene);
+    drop((scene, real));
     let o = run.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
     let s = summary(&dir.path().join("m"));
