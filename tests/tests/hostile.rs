@@ -458,8 +458,9 @@ fn a_stopped_supervisor_stops_its_children_at_once() {
     );
 }
 
-/// Truth: with nobody supervising, the plant ends at the plan's end and the agents follow it
-/// (they used to wait for a `ctl stop` forever); nothing of the domain is left.
+/// Truth: with nobody supervising a run under way, the plant ends at the plan's end and the
+/// agents follow it (they used to wait for a `ctl stop` forever); nothing of the domain is
+/// left.
 #[test]
 fn an_unsupervised_system_ends_with_its_plan() {
     let _serial = serial();
@@ -481,6 +482,13 @@ fn an_unsupervised_system_ends_with_its_plan() {
         dir.path(),
     );
     assert!(all_up(&d, 4));
+    // Once the samples run (every agent said hello): a supervisor killed before some agent
+    // had the plan leaves the plant waiting for that agent's hello (up to 20 s), which is
+    // start-up, not this test.
+    let plant_log = dir.path().join("rt/logs/plant-sim.log");
+    assert!(eventually(Duration::from_secs(10), || {
+        std::fs::read_to_string(&plant_log).is_ok_and(|s| s.contains("samples start"))
+    }));
     sigkill(run.id());
     let mut run = run;
     let _ = run.wait();
