@@ -231,3 +231,54 @@ fn an_empty_safety_section_takes_the_defaults() {
         (0.15, 0.02, 0.1, 1.0, 0.005)
     );
 }
+
+/// Truth: the topology schedule's segments must start in strictly increasing order (the
+/// file format's rule): a segment starting with or before the one before it is refused by
+/// its own key, whichever segment it is.
+#[test]
+fn topology_segments_must_start_in_increasing_order() {
+    let seg = |start_s: f64, kind: &str| formation::experiment::TopologyFile {
+        start_s,
+        kind: kind.into(),
+        adjacency: None,
+    };
+    for (starts, bad) in [
+        ([0.0, 10.0, 10.0], 2),
+        ([0.0, 10.0, 5.0], 2),
+        ([0.0, 0.0, 20.0], 1),
+    ] {
+        let mut f = preset("set1").unwrap();
+        f.topology = vec![
+            seg(starts[0], "ring"),
+            seg(starts[1], "full"),
+            seg(starts[2], "tree"),
+        ];
+        let e = f.validate().unwrap_err();
+        assert_eq!(e.key, format!("topology[{bad}].start_s"), "{starts:?}");
+        assert!(
+            e.reason.contains("increasing order"),
+            "{starts:?}: {}",
+            e.reason
+        );
+    }
+    let mut f = preset("set1").unwrap();
+    f.topology = vec![seg(0.0, "ring"), seg(10.0, "full"), seg(20.0, "tree")];
+    assert_eq!(f.validate().unwrap().schedule.segments.len(), 3);
+}
+
+/// Truth: a TOML syntax error names the line and column of the offending character, both
+/// counted from 1 by hand in the text (`@` is the 5th character of `b = @`, the 12th of
+/// `long_key = @`).
+#[test]
+fn a_syntax_error_names_its_line_and_column() {
+    type Any = std::collections::BTreeMap<String, i64>;
+    for (text, at) in [
+        ("a = 1\nb = @\n", "at line 2, column 5"),
+        ("a = 1\n\nlong_key = @\n", "at line 3, column 12"),
+        ("a = @\n", "at line 1, column 5"),
+    ] {
+        let e = formation::experiment::parse_toml::<Any>(text).unwrap_err();
+        assert_eq!(e.key, "(file)");
+        assert!(e.reason.contains(at), "{text:?}: {}", e.reason);
+    }
+}
