@@ -132,6 +132,13 @@ pub struct View {
     _ctx: Arc<Context>,
 }
 
+/// The MCAP file's chunk (uncompressed bytes): the writer keeps, until the file is closed,
+/// an index entry per chunk with an offset for every channel in it, so with 3n + 2 channels
+/// its memory grows as (file size / chunk) x n; 16 MiB instead of the crate's 1 MiB keeps
+/// that to a few MiB for 1,000 robots (a 1.7 GB file) and costs a viewer nothing (it reads a
+/// chunk at a time).
+const MCAP_CHUNK_BYTES: u64 = 16 << 20;
+
 /// The most links the scene draws: a full graph of 64 robots has 4,032. A denser graph is
 /// drawn without its links (a full graph of 1,000 robots would be a million lines in every
 /// sample, tens of gigabytes in a run).
@@ -261,7 +268,10 @@ fn open_mcap(
     let name = path.file_name().ok_or("not a file name")?.to_string_lossy();
     let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
     let _ = std::fs::remove_file(&tmp);
-    let mcap = ctx.mcap_writer().create_new_buffered_file(&tmp)?;
+    let options = foxglove::McapWriteOptions::new().chunk_size(Some(MCAP_CHUNK_BYTES));
+    let mcap = foxglove::McapWriter::with_options(options)
+        .context(ctx)
+        .create_new_buffered_file(&tmp)?;
     let meta = [
         ("experiment", exp.name.clone()),
         ("agents", exp.n.to_string()),

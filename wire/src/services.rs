@@ -208,13 +208,17 @@ pub fn wait_for_plan(
     timeout: std::time::Duration,
 ) -> Result<Option<PlanWire>, Error> {
     let plan = Services::plan(node)?;
-    let sub = plan
-        .subscriber_builder()
-        .create()
-        .map_err(e("fm/plan subscriber"))?;
-    ask_for_the_plan(node);
+    let subscribe = || {
+        let sub = plan
+            .subscriber_builder()
+            .create()
+            .map_err(e("fm/plan subscriber"));
+        ask_for_the_plan(node);
+        sub
+    };
+    let mut sub = subscribe()?;
     let t0 = std::time::Instant::now();
-    let mut looked = t0;
+    let (mut looked, mut subscribed) = (t0, t0);
     loop {
         while let Some(s) = sub.receive().map_err(e("fm/plan receive"))? {
             if let Ok(p) = PlanWire::decode(&s) {
@@ -231,11 +235,26 @@ pub fn wait_for_plan(
             }
             looked = std::time::Instant::now();
         }
+        if subscribed.elapsed() > RESUBSCRIBE {
+            // A new subscriber changes the service's subscriber list, so every publisher
+            // connects again (see RESUBSCRIBE).
+            drop(sub);
+            sub = subscribe()?;
+            subscribed = std::time::Instant::now();
+        }
         if node.wait(PLAN_POLL).is_err() {
             return Ok(None);
         }
     }
 }
+
+/// How long a subscriber of the plan waits before it subscribes anew. The plan is published
+/// every 200 ms (by the supervisor, and by a host's gateway as it arrives), so a subscriber
+/// that heard nothing for this long is one a publisher failed to connect to: iceoryx2 makes a
+/// publisher's connection to a new subscriber when it sees the subscriber list change, and
+/// does not try again if that fails (seen when two agents and a gateway start at once on a
+/// host: the agents never got the plan). A new subscriber is a new change.
+const RESUBSCRIBE: std::time::Duration = std::time::Duration::from_millis(1000);
 
 /// How often a process waiting for the plan looks: the supervisor hands it over as soon as
 /// it is asked (below), so a short look finds it within a couple of milliseconds.
