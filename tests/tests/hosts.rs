@@ -135,9 +135,23 @@ fn start_host_b(h: &Hosts, d: &str, logs: &Path, how: HostB) -> Child {
 }
 
 fn stop_group(c: &mut Child) {
+    let group = -(c.id() as i32);
     // SAFETY: kill(2) on the process group this test made (process_group(0)).
-    unsafe { libc::kill(-(c.id() as i32), libc::SIGTERM) };
+    unsafe { libc::kill(group, libc::SIGTERM) };
     let _ = c.wait();
+    // Every process of the group, not only its shell: a gateway still closing its Zenoh
+    // session holds the host's gateway claim (the abstract socket is per network namespace),
+    // so the next test's gateway on this host would be refused and its agents would wait
+    // at a gateway serving the old /dev/shm.
+    // SAFETY: kill(2) with signal 0 only asks whether the group has a process left.
+    let gone = eventually(
+        Duration::from_secs(10),
+        || unsafe { libc::kill(group, 0) } != 0,
+    );
+    if !gone {
+        // SAFETY: as above.
+        unsafe { libc::kill(group, libc::SIGKILL) };
+    }
 }
 
 /// The pid of a process of binary `exe` whose arguments include `args` in a row (every
