@@ -250,10 +250,10 @@ pub fn wait_for_plan(
 
 /// How long a subscriber of the plan waits before it subscribes anew. The plan is published
 /// every 200 ms (by the supervisor, and by a host's gateway as it arrives), so a subscriber
-/// that heard nothing for this long is one a publisher failed to connect to: iceoryx2 makes a
-/// publisher's connection to a new subscriber when it sees the subscriber list change, and
-/// does not try again if that fails (seen when two agents and a gateway start at once on a
-/// host: the agents never got the plan). A new subscriber is a new change.
+/// that heard nothing for this long may be one a publisher failed to connect to: iceoryx2
+/// (0.10, `Publisher::update_connections`) connects to a new subscriber when it sees the
+/// subscriber list change and does not try again if that connection fails. A new subscriber
+/// is a new change.
 const RESUBSCRIBE: std::time::Duration = std::time::Duration::from_millis(1000);
 
 /// How often a process waiting for the plan looks: the supervisor hands it over as soon as
