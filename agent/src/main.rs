@@ -1,11 +1,12 @@
 //! `agent`: one robot's controller, as its own process.
 //!
-//! Waits for the plan, then per frame of its robot: computes its errors (eq. 5, 6), publishes
-//! them for its neighbours, collects its current neighbours' errors for the same sample until
-//! they are all in or a deadline passes (a silent neighbour is a missing link for that sample,
-//! a_ij = 0), applies the control law and the dynamic extension, and publishes its wheel
-//! command. It subscribes to its current neighbours only and moves its subscriptions when the
-//! topology switches. All the mathematics is `formation::sim`'s.
+//! Waits for the plan, then per frame of its robot: computes its errors (eq. 5, 6) and its
+//! current neighbours' from their measurements in the camera's scene, takes each neighbour's
+//! acceleration from the state it sent after its last command (normally in already; waited
+//! for until a deadline: a silent neighbour is a missing link for that sample, a_ij = 0),
+//! applies the control law and the dynamic extension, publishes its wheel command, and then
+//! its own state for the next sample. It subscribes to its current neighbours only and moves
+//! its subscriptions when the topology switches. All the mathematics is `formation::sim`'s.
 
 mod connect;
 mod neighbours;
@@ -28,7 +29,7 @@ use wire::{
     alive_nodes, claim, command_kind, cpu_ns, die_with_parent, gate, now_ns, phase,
     remove_domain_leftovers, role, status_kind, termination_requested, wait_for_plan, zero_command,
     zero_state, zero_status, CommandV2, Control, ControlReader, Domain, Error, OrWire, PlanWire,
-    PoseV1, Services, StateV1, StatusV2, Who,
+    PoseV1, Services, StateV1, StatusV2, Vec4, Who,
 };
 
 #[derive(Parser)]
@@ -163,10 +164,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Error> {
         stats: zero_status(),
         cpu: Cpu::default(),
         prev: None,
-        scene: match exp.safety {
-            Some(_) => Some(Scene::open(&svc, n)?),
-            None => None,
-        },
+        scene: Scene::open(&svc, n)?,
     };
     a.stats.kind = status_kind::AGENT;
     a.stats.robot = me as u32;
@@ -227,8 +225,8 @@ struct Agent<'a> {
     cpu: Cpu,
     /// the command in force (None: none yet, the robot's or the plan's is taken)
     prev: Option<Command<f64>>,
-    /// every robot's pose of the frame, with the plan's safety filter (None: no filter)
-    scene: Option<Scene>,
+    /// every robot's measurement of the frame, and the plan's safety filter
+    scene: Scene,
 }
 
 impl Agent<'_> {
@@ -316,7 +314,7 @@ impl Agent<'_> {
             let k = pose.seq;
             self.sample(&pose, t_frame)?;
             self.ports.drain_plan(&mut self.topo, &mut self.stats)?;
-            // Subscribe now to the neighbours of the next two samples.
+            // A switch the plan brought: subscribe now to the neighbours of the next samples.
             self.subscribe_for(k + 1)?;
             self.stats.neighbours = self.topo.at(k + 1, self.i).0.len() as u32;
             if k % every == me % every || last_status.elapsed() > Duration::from_millis(500) {
@@ -331,68 +329,62 @@ impl Agent<'_> {
             .send_status(&mut self.stats, self.cpu.start, false, false);
     }
 
-    /// One sample: my errors out to my listeners, my neighbours' in (within the deadline),
-    /// the control law and the dynamic extension, my command out to the plant.
+    /// One sample: my errors, my neighbours' from the scene with their accelerations from
+    /// their states (within the deadline), the control law and the dynamic extension, my
+    /// state for the next sample out to my listeners, my command out to the plant.
     fn sample(&mut self, pose: &PoseV1, t_frame: u64) -> Result<(), Error> {
         let (i, k, plan) = (self.i, pose.seq, self.plan);
         self.cpu.mark(&mut self.stats, Some(phase::POSE));
         self.stats.poses += 1;
         self.stats.seq = k;
-        let (in_nb, listeners) = self.topo.at(k, i).clone();
+        let in_nb = self.topo.at(k, i).0.clone();
         self.subscribe_for(k)?;
         // (Re)start: continue from the command the robot executes, if the source knows it.
         let mut prev_cmd = self.prev.unwrap_or_else(|| start_command(plan, i, pose));
         let kc = pose.capture_seq as usize;
-        let own = (pose.seen == 1).then(|| {
-            let m = Measurement {
-                pos: pose.pos,
-                th: pose.theta,
-                v: pose.speed,
-                vel: pose.vel,
-            };
-            agent_errors(plan, kc, i, &m)
-        });
-        let state = state_message(&self.stats, own.as_ref(), &prev_cmd);
-        self.ports.state.send_copy(state).or_wire("state send")?;
-        // Wake the agents that read my state: a ring at a process that is not waiting is
-        // one atomic add (the doorbell), so there is nothing to gain by guessing who waits.
-        for j in &listeners {
-            self.ports.bells.ring(Who::Agent(j + 1));
-        }
-        self.cpu.mark(&mut self.stats, Some(phase::STATE));
+        let own = (pose.seen == 1).then(|| agent_errors(plan, kc, i, &measurement(pose)));
         let mut cmd = zero_command();
         cmd.robot = self.stats.robot;
         cmd.run = self.stats.run;
         cmd.seq = k;
-        cmd.t_ns = [t_frame, now_ns(), 0];
         cmd.kind = command_kind::HOLD;
-        if let Some(own) = own {
-            let (checks, deadline) = (self.checks, self.deadline);
-            let wake = &mut self.ports.wake;
-            self.neighbours
-                .collect(k, &in_nb, deadline, wake, checks, &mut self.stats);
-            self.cpu.mark(&mut self.stats, Some(phase::NEIGHBOURS));
-            let (heard, missing) = self.neighbours.heard(k, &in_nb);
-            let nstates = heard.iter().map(|(w, st)| {
+        cmd.t_ns = [t_frame, now_ns(), 0];
+        if let Some(own) = &own {
+            let (heard, missing) = self.hear(pose, &in_nb)?;
+            cmd.t_ns[1] = now_ns();
+            let nstates = heard.iter().map(|(w, e, u)| {
                 let s = NeighbourState {
-                    e: &st.e,
-                    de: &st.de,
-                    vm: &st.vm,
-                    u_prev: &st.u_prev,
+                    e: &e.e,
+                    de: &e.de,
+                    vm: &e.vm,
+                    u_prev: u,
                 };
                 (*w, s)
             });
-            let u = control_law(plan, &self.gains, kc, i, &own, nstates);
-            prev_cmd = agent_command(plan, &prev_cmd, &own, u);
-            if let (Some(scene), Some(s)) = (&mut self.scene, &plan.safety) {
-                let me = (pose, i);
-                scene.filter(plan, s, me, self.checks, &mut prev_cmd, &mut self.stats)?;
+            let u = control_law(plan, &self.gains, kc, i, own, nstates);
+            prev_cmd = agent_command(plan, &prev_cmd, own, u);
+            if let Some(s) = &plan.safety {
+                self.scene.filter(plan, s, (pose, i), &mut prev_cmd);
             }
             fill_command(&mut cmd, &prev_cmd, missing);
             self.stats.samples_missing_neighbours += (missing > 0) as u64;
             self.stats.error_norm = own.e[..plan.dims].iter().map(|x| x * x).sum::<f64>().sqrt();
         }
         self.prev = Some(prev_cmd);
+        // Subscribed to the next samples' neighbours before my command lets the plant on to
+        // the next frame (lockstep): none of their states for it is sent before I listen.
+        self.subscribe_for(k + 1)?;
+        // My state for the next sample before my command: in lockstep the plant sends the
+        // next frame once it has every command, and every state for it is in by then.
+        if k + 1 < self.checks.2 {
+            let state = state_message(&self.stats, own.as_ref(), &prev_cmd);
+            self.ports.state.send_copy(state).or_wire("state send")?;
+            // Wake the agents that read it, should one be waiting for it: a ring at a
+            // process that is not waiting is one atomic add (the doorbell).
+            for j in self.topo.at(k + 1, i).1.clone() {
+                self.ports.bells.ring(Who::Agent(j + 1));
+            }
+        }
         cmd.t_ns[2] = now_ns();
         self.ports.command.send_copy(cmd).or_wire("command send")?;
         self.stats.commands += 1;
@@ -400,21 +392,74 @@ impl Agent<'_> {
         self.cpu.mark(&mut self.stats, Some(phase::COMMAND));
         Ok(())
     }
+
+    /// My in-neighbours' terms for sample k: each one's errors (from its entry of the scene)
+    /// and acceleration (from its state for sample k; at sample 0, its initial command's,
+    /// which the plan gives), with its weight; and how many are missing links (no state
+    /// within the deadline, or no scene). A neighbour the camera does not see is left out
+    /// and is not missing (as in `formation::sim`).
+    #[allow(clippy::type_complexity)]
+    fn hear(
+        &mut self,
+        pose: &PoseV1,
+        in_nb: &[(usize, f64)],
+    ) -> Result<(Vec<(f64, AgentErrors<f64>, Vec4)>, u32), Error> {
+        let (k, plan, checks) = (pose.seq, self.plan, self.checks);
+        let until = Instant::now() + self.deadline;
+        let frames = &mut self.ports.frames;
+        let scene = (self.scene).find(
+            (pose, self.i),
+            self.deadline,
+            frames,
+            checks,
+            &mut self.stats,
+        )?;
+        self.cpu.mark(&mut self.stats, Some(phase::SCENE));
+        if k > 0 {
+            let left = until.saturating_duration_since(Instant::now());
+            let wake = &mut self.ports.wake;
+            (self.neighbours).collect(k, in_nb, left, wake, checks, &mut self.stats);
+        }
+        let mut heard = Vec::with_capacity(in_nb.len());
+        let mut missing = 0;
+        for &(j, w) in in_nb {
+            let u = match k {
+                0 => Some(formation::sim::PlantRobot::<f64>::initial(plan, j).cmd.u),
+                _ => self.neighbours.state(j, k).map(|s| s.u_prev),
+            };
+            match (scene, u) {
+                (true, Some(u)) => heard.extend(self.scene.errors_of(plan, j).map(|e| (w, e, u))),
+                _ => missing += 1,
+            }
+        }
+        self.cpu.mark(&mut self.stats, Some(phase::NEIGHBOURS));
+        Ok((heard, missing))
+    }
 }
 
-/// My state of the sample for my neighbours: my errors (eq. 5, 6) and last command, or
-/// invalid when my robot was not in its frame.
+/// My robot's measurement in its frame.
+fn measurement(pose: &PoseV1) -> Measurement<f64> {
+    Measurement {
+        pos: pose.pos,
+        th: pose.theta,
+        v: pose.speed,
+        vel: pose.vel,
+    }
+}
+
+/// My state for the next sample, for my neighbours: the acceleration of my command in force,
+/// and my errors of this sample (eq. 5, 6) when my robot was in its frame.
 fn state_message(stats: &StatusV2, own: Option<&AgentErrors<f64>>, prev: &Command<f64>) -> StateV1 {
     let mut state = zero_state();
     state.robot = stats.robot;
     state.run = stats.run;
-    state.seq = stats.seq;
+    state.seq = stats.seq + 1;
+    state.u_prev = prev.u;
     if let Some(o) = own {
         state.valid = 1;
         state.e = o.e;
         state.de = o.de;
         state.vm = o.vm;
-        state.u_prev = prev.u;
     }
     state
 }

@@ -1,24 +1,39 @@
 //! An agent's neighbours: a subscription to each current in-neighbour's state, moved when
-//! the topology switches, and the collection of their states of one sample within the
-//! deadline (a silent neighbour is a missing link for that sample, a_ij = 0).
+//! the topology switches, and the collection of their states for one sample within the
+//! deadline (a silent neighbour is a missing link for that sample, a_ij = 0). A neighbour
+//! sends its state for sample k just before its command of sample k - 1, so it is
+//! normally in before my frame of sample k comes.
 
 use iceoryx2::port::subscriber::Subscriber;
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 use wire::{Bell, Error, Ipc, Services, StateV1, StatusV2};
 
+/// How many samples' states of one neighbour are kept: its state for my next sample may
+/// come while I am still on this one.
+const KEPT: usize = 4;
+
 struct Neighbour {
     sub: Subscriber<Ipc, StateV1, ()>,
-    /// the latest valid message, by sequence number
-    latest: Option<StateV1>,
+    /// the valid messages of the last few samples, sample k's at `k % KEPT`
+    recent: [Option<StateV1>; KEPT],
+    /// the newest sample it sent a state for
+    newest: Option<u64>,
     /// false after it missed a deadline: not waited for until it speaks again
     live: bool,
 }
 
 impl Neighbour {
-    /// Whether its state of sample k (or a later one) is in.
+    /// Its state for sample k, if it came.
+    fn of(&self, k: u64) -> Option<&StateV1> {
+        self.recent[k as usize % KEPT]
+            .as_ref()
+            .filter(|s| s.seq == k)
+    }
+
+    /// Whether its state for sample k is in, or one for a later sample (k's will not come).
     fn has(&self, k: u64) -> bool {
-        self.latest.is_some_and(|l| l.seq >= k)
+        self.of(k).is_some() || self.newest.is_some_and(|l| l > k)
     }
 }
 
@@ -45,7 +60,8 @@ impl Neighbours {
                     .map_err(|e| format!("state {}: {e:?}", j + 1))?;
                 v.insert(Neighbour {
                     sub,
-                    latest: None,
+                    recent: [None; KEPT],
+                    newest: None,
                     live: true,
                 });
             }
@@ -53,9 +69,9 @@ impl Neighbours {
         Ok(())
     }
 
-    /// Takes every state the neighbours published (valid ones kept, by sequence number; the
-    /// rest counted as malformed), or, with `missing_for: Some(k)`, those of the neighbours
-    /// whose state of sample k is not in yet (the others' queues wait for the next call). A
+    /// Takes every state the neighbours published (valid ones kept, by sample; the rest
+    /// counted as malformed), or, with `missing_for: Some(k)`, those of the neighbours whose
+    /// state for sample k is not in yet (the others' queues wait for the next call). A
     /// neighbour that speaks is live again.
     pub fn take(&mut self, missing_for: Option<u64>, checks: Checks, stats: &mut StatusV2) {
         let (run, n, samples) = checks;
@@ -70,15 +86,14 @@ impl Neighbours {
                     continue;
                 }
                 nb.live = true;
-                if nb.latest.is_none_or(|l| st.seq >= l.seq) {
-                    nb.latest = Some(st);
-                }
+                nb.recent[st.seq as usize % KEPT] = Some(st);
+                nb.newest = nb.newest.max(Some(st.seq));
             }
         }
     }
 
-    /// Waits for the states of sample k of the live ones among `in_nb` until they are all in
-    /// or `deadline` passed; those still silent then are not waited for again until they
+    /// Waits for the states for sample k of the live ones among `in_nb` until they are all
+    /// in or `deadline` passed; those still silent then are not waited for again until they
     /// speak.
     pub fn collect(
         &mut self,
@@ -116,18 +131,8 @@ impl Neighbours {
         }
     }
 
-    /// The states of sample k of `in_nb` with their weights, and how many are missing (a
-    /// state of sample k without a frame of its own is a missing link, not a fault).
-    pub fn heard(&self, k: u64, in_nb: &[(usize, f64)]) -> (Vec<(f64, &StateV1)>, u32) {
-        let mut missing = 0u32;
-        let mut heard = Vec::with_capacity(in_nb.len());
-        for &(j, w) in in_nb {
-            match self.by_robot.get(&j).and_then(|nb| nb.latest.as_ref()) {
-                Some(st) if st.seq == k && st.valid == 1 => heard.push((w, st)),
-                Some(st) if st.seq == k => {}
-                _ => missing += 1,
-            }
-        }
-        (heard, missing)
+    /// Neighbour j's state for sample k, if it came.
+    pub fn state(&self, j: usize, k: u64) -> Option<&StateV1> {
+        self.by_robot.get(&j)?.of(k)
     }
 }

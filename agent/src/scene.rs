@@ -1,16 +1,22 @@
-//! The camera's whole frame (every robot's pose, `fm/scene`), read when the plan has a
-//! safety filter: the filter avoids every robot the camera sees, not only the neighbours.
+//! The camera's whole frame (every robot's measurement, `fm/scene`): the agent computes its
+//! neighbours' errors from it (as in the paper, each robot reads its neighbours' positions
+//! and velocities from the camera), and the safety filter avoids every robot in it.
 
 use formation::safety::{Outcome, SafetyFilter, SafetyParams};
-use formation::sim::{apply_safety, frame_pose, Command, FramePose, Measurement, Plan};
+use formation::sim::{
+    agent_errors, apply_safety, frame_pose, AgentErrors, Command, FramePose, Measurement, Plan,
+};
 use iceoryx2::port::subscriber::Subscriber;
-use wire::{Error, Ipc, OrWire, PoseV1, SceneV1, Services, StatusV2};
+use std::time::{Duration, Instant};
+use wire::{Bell, Error, Ipc, OrWire, PoseV1, ScenePose, SceneV1, Services, StatusV2};
 
 pub struct Scene {
     sub: Subscriber<Ipc, SceneV1, ()>,
     /// a valid scene of a later sample than the one served (real time: the camera was
     /// already on to the next frame)
     ahead: Option<SceneV1>,
+    /// the scene of the sample being served, once found
+    current: Option<SceneV1>,
     filter: SafetyFilter,
     poses: Vec<Option<FramePose<f64>>>,
 }
@@ -24,25 +30,49 @@ impl Scene {
                 .create()
                 .or_wire("scene")?,
             ahead: None,
+            current: None,
             filter: SafetyFilter::default(),
             poses: vec![None; n],
         })
     }
 
-    /// The scene of sample k whose entry of my robot is my own frame's pose (the camera
+    /// Finds the scene of my frame `pose` (robot i's), waiting for it at the agents' bell
+    /// until `deadline` from now: on one host it is already there (the camera sends it before
+    /// the frames); from another host it may come after my frame. Without it, nothing is
+    /// known of the other robots for this sample.
+    pub fn find(
+        &mut self,
+        (pose, i): (&PoseV1, usize),
+        deadline: Duration,
+        bell: &mut Bell,
+        checks: (u64, usize, u64),
+        stats: &mut StatusV2,
+    ) -> Result<bool, Error> {
+        let until = Instant::now() + deadline;
+        self.current = None;
+        loop {
+            self.current = self.of_sample((pose, i), checks, stats)?;
+            let now = Instant::now();
+            if self.current.is_some() || now >= until {
+                return Ok(self.current.is_some());
+            }
+            bell.wait((until - now).min(Duration::from_millis(2)));
+            stats.wakes += 1;
+        }
+    }
+
+    /// The scene of my frame's sample whose entry of my robot is my own frame (the camera
     /// builds both from one measurement: a scene that disagrees is not the camera's), if it
-    /// came (the camera sends it before the robots' frames). Scenes that fail their checks or
-    /// disagree are counted as malformed; one of a later sample is kept for it.
+    /// came. Scenes that fail their checks or disagree are counted as malformed; one of a
+    /// later sample is kept for it.
     fn of_sample(
         &mut self,
-        (k, i, own): (u64, usize, [f64; 3]),
+        (pose, i): (&PoseV1, usize),
         (run, n, samples): (u64, usize, u64),
         stats: &mut StatusV2,
     ) -> Result<Option<SceneV1>, Error> {
-        let mine = |s: &SceneV1| {
-            let e = &s.robots[i];
-            e.seen == 1 && [e.x, e.y, e.theta].map(f64::to_bits) == own.map(f64::to_bits)
-        };
+        let k = pose.seq;
+        let mine = |s: &SceneV1| s.robots[i].is_of(pose);
         let mut found = None;
         // a scene kept from an earlier look was checked when it came
         if let Some(s) = self.ahead.take() {
@@ -67,24 +97,36 @@ impl Scene {
         Ok(found)
     }
 
+    /// Robot j's errors (eq. 5, 6) from its entry of the scene found, as robot j's own agent
+    /// computes them from its frame; None without a scene or when j is not in it.
+    pub fn errors_of(&self, plan: &Plan, j: usize) -> Option<AgentErrors<f64>> {
+        let e: &ScenePose = &self.current.as_ref()?.robots[j];
+        (e.seen == 1).then(|| {
+            let m = Measurement {
+                pos: e.pos,
+                th: e.theta,
+                v: e.speed,
+                vel: e.vel,
+            };
+            agent_errors(plan, e.capture_seq as usize, j, &m)
+        })
+    }
+
     /// Agent i's command `c` for sample k (its frame `pose`, captured at `kc`) through the
-    /// safety filter against the scene of sample k, exactly as `formation::sim`'s kernel
-    /// filters it; without that scene the wheels stop (counted as infeasible: nothing is known
-    /// of the other robots).
+    /// safety filter against the scene found, exactly as `formation::sim`'s kernel filters
+    /// it; without that scene the wheels stop (counted as infeasible: nothing is known of the
+    /// other robots).
     pub fn filter(
         &mut self,
         plan: &Plan,
         s: &SafetyParams,
         (pose, i): (&PoseV1, usize),
-        checks: (u64, usize, u64),
         c: &mut Command<f64>,
-        stats: &mut StatusV2,
-    ) -> Result<(), Error> {
-        let own = [pose.pos[0], pose.pos[1], pose.theta];
+    ) {
         let kc = pose.capture_seq as usize;
-        let Some(scene) = self.of_sample((pose.seq, i, own), checks, stats)? else {
+        let Some(scene) = &self.current else {
             stop(c);
-            return Ok(());
+            return;
         };
         for (j, e) in scene.robots[..plan.n].iter().enumerate() {
             self.poses[j] = (e.seen == 1).then(|| {
@@ -94,12 +136,11 @@ impl Scene {
                     v: 0.0,
                     vel: [0.0; formation::reference::MAX_DIMS],
                 };
-                (m.pos[0], m.pos[1]) = (e.x, e.y);
+                (m.pos[0], m.pos[1]) = (e.pos[0], e.pos[1]);
                 frame_pose(plan, kc, j, &m)
             });
         }
         apply_safety(plan, s, &mut self.filter, i, &self.poses, c);
-        Ok(())
     }
 }
 

@@ -133,7 +133,7 @@ mod tests {
         );
         assert_eq!(
             size_of::<SceneV1>(),
-            2 * u32_ + 2 * u64_ + MAX_AGENTS * (2 * u32_ + 3 * f64_)
+            2 * u32_ + 2 * u64_ + MAX_AGENTS * (2 * u32_ + u64_ + v4 + 2 * f64_ + v4)
         );
         assert_eq!(
             size_of::<CommandV2>(),

@@ -101,12 +101,10 @@ impl Camera {
             }
             self.frames[i] = p;
         }
-        // The scene first (only the safety filter reads it): an agent that has its frame
-        // finds the scene of its sample there.
-        if plan.safety.is_some() {
-            let scene = SceneV1::of_frames(self.run, k as u64, &self.frames);
-            self.scene.send_copy(scene).or_wire("scene send")?;
-        }
+        // The scene first: an agent that has its frame finds the scene of its sample there
+        // (its neighbours' measurements).
+        let scene = SceneV1::of_frames(self.run, k as u64, &self.frames);
+        self.scene.send_copy(scene).or_wire("scene send")?;
         for (i, p) in self.frames.iter().enumerate() {
             self.poses[i].send_copy(*p).or_wire("pose send")?;
         }

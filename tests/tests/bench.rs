@@ -34,7 +34,7 @@ fn bench_reports_consistent_figures() {
     assert_eq!(cpu.len(), 4);
     let mean = cpu.iter().sum::<f64>() / 4.0;
     let ph = &v["agent_phase_cpu_us"];
-    let sum: f64 = ["pose", "state", "neighbours", "command"]
+    let sum: f64 = ["pose", "scene", "neighbours", "command"]
         .iter()
         .map(|k| ph[k].as_f64().unwrap())
         .sum();
@@ -51,8 +51,8 @@ fn bench_reports_consistent_figures() {
     let cold = &v["wake_hop_after_period_us"];
     assert!(cold["p50"].as_f64().unwrap() > 0.0, "{v}");
     assert!(cold["p50"].as_f64() <= cold["p99"].as_f64(), "{v}");
-    // The timeline: in every sample the first frame is in before the last, an agent sends its
-    // state after it has its frame and its command after its state, and the plant holds the
+    // The timeline: in every sample the first frame is in before the last, an agent has its
+    // neighbours' terms after it has its frame and sends its command after that, and the plant holds the
     // commands after they are sent; an order that holds sample by sample holds for every
     // percentile (up to the histogram's 3 significant digits).
     let tl = &v["timeline_us"];
@@ -61,7 +61,7 @@ fn bench_reports_consistent_figures() {
         let chain = [
             at("first_frame_in"),
             at("last_frame_in"),
-            at("last_state_out"),
+            at("last_neighbours_heard"),
             at("last_command_out"),
             v["iceoryx2_us"][q].as_f64().unwrap(),
         ];

@@ -98,19 +98,19 @@ fn malformed_messages_are_dropped_and_counted() {
         c.kind = 77;
         cmds.send_copy(c).unwrap();
         c.kind = command_kind::NEW;
-        c.version = 7;
+        c.version = WIRE_VERSION + 1;
         cmds.send_copy(c).unwrap();
         // control: a stop of another version and of another run must not stop anything
         let mut k = zero_control();
         k.op = control_op::STOP;
-        k.version = 9;
+        k.version = WIRE_VERSION + 2;
         control.send_copy(k).unwrap();
         k.version = WIRE_VERSION;
         k.run = run_id ^ 2;
         control.send_copy(k).unwrap();
         // status of a wrong version
         let mut st = zero_status();
-        st.version = 5;
+        st.version = WIRE_VERSION - 1;
         status.send_copy(st).unwrap();
         bells.ring_all_agents(n);
         bells.ring(Who::Plant);

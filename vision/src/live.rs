@@ -201,9 +201,9 @@ pub fn run(domain: &str, source: Source, report: Option<&std::path::Path>) -> Re
 struct Ports {
     control: ControlReader,
     poses: Vec<iceoryx2::port::publisher::Publisher<Ipc, PoseV1, ()>>,
-    /// every robot's frame in one message, for the agents' safety filter (None: the plan
-    /// has none)
-    scene: Option<iceoryx2::port::publisher::Publisher<Ipc, SceneV1, ()>>,
+    /// every robot's frame in one message: the agents compute their neighbours' errors from
+    /// it (and the safety filter avoids every robot in it)
+    scene: iceoryx2::port::publisher::Publisher<Ipc, SceneV1, ()>,
     bells: Doorbells,
     run: u64,
     /// the plan's number of samples
@@ -228,9 +228,7 @@ impl Ports {
     /// agent the plant waits for): a publisher gives its history to a new subscriber when it
     /// looks at its connections.
     fn offer_again(&self) {
-        if let Some(s) = &self.scene {
-            let _ = s.update_connections();
-        }
+        let _ = self.scene.update_connections();
         for p in &self.poses {
             let _ = p.update_connections();
         }
@@ -240,8 +238,10 @@ impl Ports {
     /// The scene first (an agent that has its frame finds the scene of its sample there),
     /// then each robot's frame.
     fn publish(&self, poses: &[PoseV1]) {
-        if let (Some(s), Some(p)) = (&self.scene, poses.first()) {
-            let _ = s.send_copy(SceneV1::of_frames(self.run, p.seq, poses));
+        if let Some(p) = poses.first() {
+            let _ = self
+                .scene
+                .send_copy(SceneV1::of_frames(self.run, p.seq, poses));
         }
         for (i, p) in poses.iter().enumerate() {
             let _ = self.poses[i].send_copy(*p);
@@ -273,10 +273,7 @@ fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Err
     let ports = Ports {
         control: ControlReader::open(&svc, run)?,
         poses: svc.pose_publishers()?,
-        scene: match exp.safety {
-            Some(_) => Some(svc.scene()?.publisher_builder().create().or_wire("scene")?),
-            None => None,
-        },
+        scene: svc.scene()?.publisher_builder().create().or_wire("scene")?,
         bells: Doorbells::open(&domain)?.0,
         run,
         samples: exp.samples as u64,

@@ -13,6 +13,7 @@
 //! | `fm/plan` | pub/sub, history 1 | [`PlanV1`] | supervisor | everyone |
 //! | `fm/control` | pub/sub, history 4 | [`ControlV1`] | ctl, supervisor, the pose source (sequenced) | agents, plant, supervisor |
 //! | `fm/pose/<i>` | pub/sub | [`PoseV1`] | plant-sim or vision | agent i, supervisor |
+//! | `fm/scene` | pub/sub, history 1 | [`SceneV1`] | plant-sim or vision | every agent |
 //! | `fm/state/<i>` | pub/sub | [`StateV1`] | agent i | agent i's current neighbours |
 //! | `fm/commands` | pub/sub | [`CommandV2`] | every agent | plant-sim |
 //! | `fm/record` | pub/sub | [`RecordV2`] | plant-sim | supervisor |
@@ -26,7 +27,7 @@
 
 /// The version every payload carries in its `version` field; a message with another version
 /// is dropped and counted. Raised whenever a payload's layout or the plan's encoding changes.
-pub const WIRE_VERSION: u32 = 6;
+pub const WIRE_VERSION: u32 = 7;
 
 /// Largest system the runtime sizes its services for.
 pub const MAX_AGENTS: usize = 64;

@@ -36,7 +36,10 @@ pub struct PoseV1 {
     pub hint_u: Vec4,
 }
 
-/// What agent i tells its neighbours about sample `seq` (eq. 5, 6).
+/// What agent i tells its neighbours for sample `seq`, sent just before its command of sample
+/// `seq - 1`: that it is alive, and the acceleration of the command in force (Ren's
+/// a_j of the previous sample). Its errors are not needed: each neighbour computes them from
+/// i's pose in the scene, with the same function on the same numbers.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("fm::StateV1")]
 #[repr(C)]
@@ -45,13 +48,14 @@ pub struct StateV1 {
     pub robot: u32,
     pub run: u64,
     pub seq: u64,
-    /// 0: no frame this sample; neighbours drop the link at once
+    /// 1: `e`, `de`, `vm` are the agent's errors of sample `seq - 1` (its robot was in that
+    /// frame); 0: it was not, they are zero
     pub valid: u32,
     pub _pad: u32,
     pub e: Vec4,
     pub de: Vec4,
     pub vm: Vec4,
-    /// the agent's last acceleration (Ren's a_j)
+    /// the acceleration of the agent's command in force (Ren's a_j)
     pub u_prev: Vec4,
 }
 
@@ -78,20 +82,57 @@ pub struct TruthV1 {
     pub theta: f64,
 }
 
-/// One robot's entry of a [`SceneV1`]: its pose as its own frame gives it.
+/// One robot's entry of a [`SceneV1`]: its measurement as its own frame ([`PoseV1`]) gives
+/// it, every field the same.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
 pub struct ScenePose {
     /// 0: not in this frame
     pub seen: u32,
     pub _pad: u32,
-    pub x: f64,
-    pub y: f64,
+    pub capture_seq: u64,
+    pub pos: Vec4,
     pub theta: f64,
+    pub speed: f64,
+    pub vel: Vec4,
 }
 
-/// Every robot's measured pose of the frame serving sample `seq` (what the camera sees of
-/// all of them), for the agents' safety filter; published before the robots' own frames.
+impl ScenePose {
+    /// The entry of a robot's frame.
+    pub fn of(p: &PoseV1) -> ScenePose {
+        ScenePose {
+            seen: p.seen,
+            _pad: 0,
+            capture_seq: p.capture_seq,
+            pos: p.pos,
+            theta: p.theta,
+            speed: p.speed,
+            vel: p.vel,
+        }
+    }
+
+    /// Whether it is, bit for bit, the measurement `p` carries.
+    pub fn is_of(&self, p: &PoseV1) -> bool {
+        let e = ScenePose::of(p);
+        self.seen == e.seen
+            && self.capture_seq == e.capture_seq
+            && (self.numbers().iter().zip(e.numbers())).all(|(a, b)| a.to_bits() == b.to_bits())
+    }
+
+    /// Its floating-point fields.
+    fn numbers(&self) -> [f64; 2 + 2 * MAX_DIMS] {
+        let mut out = [0.0; 2 + 2 * MAX_DIMS];
+        out[..MAX_DIMS].copy_from_slice(&self.pos);
+        out[MAX_DIMS..2 * MAX_DIMS].copy_from_slice(&self.vel);
+        out[2 * MAX_DIMS] = self.theta;
+        out[2 * MAX_DIMS + 1] = self.speed;
+        out
+    }
+}
+
+/// Every robot's measurement of the frame serving sample `seq` (what the camera sees of all
+/// of them): the agents compute their neighbours' errors from it, and the safety filter
+/// avoids every robot in it; published before the robots' own frames.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("fm::SceneV1")]
 #[repr(C)]
@@ -112,17 +153,10 @@ impl SceneV1 {
             n: poses.len() as u32,
             run,
             seq,
-            robots: [ScenePose {
-                seen: 0,
-                _pad: 0,
-                x: 0.0,
-                y: 0.0,
-                theta: 0.0,
-            }; crate::MAX_AGENTS],
+            robots: [ScenePose::of(&zero_pose()); crate::MAX_AGENTS],
         };
         for (e, p) in s.robots.iter_mut().zip(poses) {
-            e.seen = p.seen;
-            (e.x, e.y, e.theta) = (p.pos[0], p.pos[1], p.theta);
+            *e = ScenePose::of(p);
         }
         s
     }
@@ -139,7 +173,7 @@ impl SceneV1 {
         }
         check_seq("scene", self.seq, samples)?;
         for (i, e) in self.robots[..n].iter().enumerate() {
-            if e.seen > 1 || (e.seen == 1 && !finite(&[e.x, e.y, e.theta])) {
+            if e.seen > 1 || (e.seen == 1 && !finite(&e.numbers())) {
                 return Err(Malformed(format!("scene: robot {}'s entry", i + 1)));
             }
         }
@@ -167,7 +201,7 @@ pub struct CommandV2 {
     pub missing_neighbours: u32,
     /// the safety filter's outcome for this command (`formation::safety::Outcome::code`)
     pub safety: u32,
-    /// when the agent had this sample's frame, had sent its state, and sent this command
+    /// when the agent had this sample's frame, had its neighbours' terms, and sent this command
     /// ([`now_ns`]: the machine's monotonic clock); for the latency figures only, never read
     /// by the control
     pub t_ns: [u64; 3],
@@ -340,11 +374,12 @@ pub mod phase {
     /// from the end of the last sample to holding this sample's pose (waiting, waking,
     /// control, subscriptions)
     pub const POSE: usize = 0;
-    /// own errors, state published, listeners notified
-    pub const STATE: usize = 1;
-    /// waiting for the neighbours' states
+    /// own errors; the scene of the sample found (waited for when it is not in yet)
+    pub const SCENE: usize = 1;
+    /// the neighbours' states for the sample (waited for when not in yet), their errors
     pub const NEIGHBOURS: usize = 2;
-    /// control law, dynamic extension, command published, plant notified
+    /// control law, dynamic extension, command published, plant notified; my state for the
+    /// next sample published, its readers notified
     pub const COMMAND: usize = 3;
 }
 
@@ -489,8 +524,8 @@ impl StateV1 {
         if self.valid > 1 {
             return Err(Malformed("state: bad flag".into()));
         }
-        if self.valid == 1
-            && !(finite(&self.e) && finite(&self.de) && finite(&self.vm) && finite(&self.u_prev))
+        if !finite(&self.u_prev)
+            || (self.valid == 1 && !(finite(&self.e) && finite(&self.de) && finite(&self.vm)))
         {
             return Err(Malformed("state: non-finite value".into()));
         }
@@ -721,6 +756,14 @@ mod tests {
         assert!(st.validate(5, 4, 100).is_ok());
         st.seq = 100;
         assert!(st.validate(5, 4, 100).is_err());
+        // the acceleration is always used, the errors only when valid
+        st.seq = 99;
+        st.e[0] = f64::NAN;
+        assert!(st.validate(5, 4, 100).is_ok());
+        st.valid = 1;
+        assert!(st.validate(5, 4, 100).is_err());
+        (st.valid, st.e[0], st.u_prev[3]) = (0, 0.0, f64::INFINITY);
+        assert!(st.validate(5, 4, 100).is_err());
         let mut c = zero_command();
         c.robot = 4;
         c.run = 5;
@@ -750,16 +793,24 @@ mod tests {
     }
 
     /// Truth: a scene is the plan's (its run, its n, a sample of the plan) and every seen
-    /// entry is a finite pose; anything else would steer the safety filter.
+    /// entry is a finite measurement; anything else would steer the neighbours' laws and the
+    /// safety filter. An entry is its robot's frame, field for field.
     #[test]
     fn scenes_are_checked() {
         let mut frames = vec![zero_pose(); 4];
         for (i, f) in frames.iter_mut().enumerate() {
-            (f.seen, f.pos[0], f.theta) = (1, i as f64, 0.5);
+            (f.seen, f.pos[0], f.theta, f.speed) = (1, i as f64, 0.5, 0.25);
+            (f.capture_seq, f.vel[1]) = (97, -0.125);
         }
         let good = SceneV1::of_frames(5, 99, &frames);
         assert!(good.validate(5, 4, 100).is_ok());
-        assert_eq!((good.robots[3].x, good.robots[3].theta), (3.0, 0.5));
+        let e = good.robots[3];
+        assert_eq!((e.pos[0], e.theta, e.speed), (3.0, 0.5, 0.25));
+        assert_eq!((e.capture_seq, e.vel[1]), (97, -0.125));
+        assert!(e.is_of(&frames[3]) && !e.is_of(&frames[2]));
+        let mut other = frames[3];
+        other.vel[3] = -0.0; // one bit
+        assert!(!e.is_of(&other));
         assert_eq!(good.robots[4].seen, 0, "entries past n are empty");
         let bad = |f: &dyn Fn(&mut SceneV1)| {
             let mut s = good;
@@ -770,12 +821,14 @@ mod tests {
         assert!(bad(&|s| s.version += 1));
         assert!(bad(&|s| s.seq = 100));
         assert!(bad(&|s| s.n = 3));
-        assert!(bad(&|s| s.robots[2].x = f64::NAN));
+        assert!(bad(&|s| s.robots[2].pos[0] = f64::NAN));
         assert!(bad(&|s| s.robots[1].theta = f64::INFINITY));
+        assert!(bad(&|s| s.robots[1].speed = f64::NAN));
+        assert!(bad(&|s| s.robots[3].vel[3] = f64::NEG_INFINITY));
         assert!(bad(&|s| s.robots[0].seen = 2));
         // an unseen entry's numbers are not used
         let mut s = good;
-        (s.robots[2].seen, s.robots[2].x) = (0, f64::NAN);
+        (s.robots[2].seen, s.robots[2].pos[0]) = (0, f64::NAN);
         assert!(s.validate(5, 4, 100).is_ok());
         let mut s = good;
         s.n = 65;

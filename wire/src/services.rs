@@ -150,7 +150,7 @@ impl<'a> Services<'a> {
     }
 
     /// Every robot's pose of a frame (one publisher: the plant's camera or `vision`; the
-    /// agents with a safety filter read it).
+    /// agents read it: their neighbours' measurements, and the safety filter's).
     pub fn scene(&self) -> Result<PubSubFactory<Ipc, SceneV1, ()>, Error> {
         let n = self.limits.n;
         self.pubsub("fm/scene", 2, n + 4, 4, 1, true)

@@ -261,14 +261,14 @@ impl Measured {
         let q = |f: &Figures| json!({"p50": f.p50, "p99": f.p99});
         json!({
             "with_top_attached_us": self.monitored.as_ref().map(q),
-            "agent_phase_cpu_us": {"pose": phases[0], "state": phases[1], "neighbours": phases[2], "command": phases[3]},
+            "agent_phase_cpu_us": {"pose": phases[0], "scene": phases[1], "neighbours": phases[2], "command": phases[3]},
             "agent_wakes_per_sample": self.wakes(),
             "wake_hop_us": self.hop.0,
             "wake_hop_after_period_us": {"p50": self.cold.0, "p99": self.cold.1},
             "timeline_us": {
                 "first_frame_in": q(&tl[0]),
                 "last_frame_in": q(&tl[1]),
-                "last_state_out": q(&tl[2]),
+                "last_neighbours_heard": q(&tl[2]),
                 "last_command_out": q(&tl[3]),
             },
             "warm_up_us": self.rep.warm_up_us,
@@ -329,11 +329,11 @@ fn print_text(args: &BenchArgs, m: &Measured) {
         period_us
     );
     say!(args.json,
-        "  where an agent's CPU goes per sample: {:.1} us waking for its pose, {:.1} us errors + state out + listeners notified, {:.1} us waiting for neighbours, {:.1} us law + command out",
+        "  where an agent's CPU goes per sample: {:.1} us waking for its pose, {:.1} us own errors + the scene, {:.1} us neighbours' states and errors, {:.1} us law + command out + state for the next sample out",
         phases[0], phases[1], phases[2], phases[3]
     );
     say!(args.json,
-        "  a sample's timeline, p50 / p99 us after the poses are out: first agent has its frame {:.0} / {:.0}, the last {:.0} / {:.0}; last state out {:.0} / {:.0}; last command out {:.0} / {:.0}; the plant holds them all {:.0} / {:.0}",
+        "  a sample's timeline, p50 / p99 us after the poses are out: first agent has its frame {:.0} / {:.0}, the last {:.0} / {:.0}; the last has its neighbours' terms {:.0} / {:.0}; last command out {:.0} / {:.0}; the plant holds them all {:.0} / {:.0}",
         timeline[0].p50, timeline[0].p99, timeline[1].p50, timeline[1].p99,
         timeline[2].p50, timeline[2].p99, timeline[3].p50, timeline[3].p99, ours.p50, ours.p99
     );
