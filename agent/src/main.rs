@@ -288,6 +288,7 @@ impl Agent<'_> {
                     if at <= now {
                         warm_at = None;
                         self.neighbours.take(None, self.checks, &mut self.stats);
+                        self.scene.take(None, self.checks, &mut self.stats)?;
                         self.ports.warm_up();
                         continue; // and the frame and control, at the top
                     }

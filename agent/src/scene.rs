@@ -48,10 +48,13 @@ impl Scene {
         checks: (u64, usize, u64),
         stats: &mut StatusV2,
     ) -> Result<bool, Error> {
-        let until = Instant::now() + deadline;
         self.current = None;
+        if self.ahead.as_ref().is_some_and(|s| s.seq == pose.seq) {
+            self.current = self.ahead.take().filter(|s| s.robots[i].is_of(pose));
+        }
+        let until = Instant::now() + deadline;
         loop {
-            self.current = self.of_sample((pose, i), checks, stats)?;
+            self.take(Some((pose, i)), checks, stats)?;
             let now = Instant::now();
             if self.current.is_some() || now >= until {
                 return Ok(self.current.is_some());
@@ -61,40 +64,32 @@ impl Scene {
         }
     }
 
-    /// The scene of my frame's sample whose entry of my robot is my own frame (the camera
-    /// builds both from one measurement: a scene that disagrees is not the camera's), if it
-    /// came. Scenes that fail their checks or disagree are counted as malformed; one of a
-    /// later sample is kept for it.
-    fn of_sample(
+    /// Takes the scenes that came: with `mine: Some((pose, i))`, the one of my frame's sample
+    /// whose entry of my robot is my own frame (the camera builds both from one measurement:
+    /// a scene that disagrees is not the camera's) becomes the current one. Scenes that fail
+    /// their checks or disagree are counted as malformed; one of a later sample is kept for
+    /// it. Without `mine` (before a frame: the warm-up), only a later one is kept.
+    pub fn take(
         &mut self,
-        (pose, i): (&PoseV1, usize),
+        mine: Option<(&PoseV1, usize)>,
         (run, n, samples): (u64, usize, u64),
         stats: &mut StatusV2,
-    ) -> Result<Option<SceneV1>, Error> {
-        let k = pose.seq;
-        let mine = |s: &SceneV1| s.robots[i].is_of(pose);
-        let mut found = None;
-        // a scene kept from an earlier look was checked when it came
-        if let Some(s) = self.ahead.take() {
-            if s.seq > k {
-                self.ahead = Some(s);
-            } else if s.seq == k && mine(&s) {
-                found = Some(s);
-            }
-        }
+    ) -> Result<(), Error> {
+        let k = mine.map(|(p, _)| p.seq);
         while let Some(sample) = self.sub.receive().or_wire("scene")? {
             let s: &SceneV1 = &sample;
             if s.validate(run, n, samples).is_err() {
                 stats.malformed += 1;
-            } else if s.seq > k {
+            } else if k.is_none_or(|k| s.seq > k) {
                 self.ahead = Some(*s);
-            } else if s.seq == k && found.is_none() && mine(s) {
-                found = Some(*s);
-            } else if s.seq == k {
-                stats.malformed += 1;
+            } else if let Some((pose, i)) = mine.filter(|(p, _)| s.seq == p.seq) {
+                match self.current.is_none() && s.robots[i].is_of(pose) {
+                    true => self.current = Some(*s),
+                    false => stats.malformed += 1,
+                }
             }
         }
-        Ok(found)
+        Ok(())
     }
 
     /// Robot j's errors (eq. 5, 6) from its entry of the scene found, as robot j's own agent

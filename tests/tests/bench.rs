@@ -42,11 +42,12 @@ fn bench_reports_consistent_figures() {
         sum <= mean * 1.02 && sum >= mean * 0.8,
         "phases {sum} us vs CPU {mean} us per sample"
     );
-    // Every agent blocks at least once per sample (between samples: waiting for its pose).
-    assert!(
-        v["agent_wakes_per_sample"].as_f64().unwrap() >= 4.0 * 0.9,
-        "{v}"
-    );
+    // Every agent blocks at least once per sample (between samples: waiting for its pose),
+    // and at most twice: once for its warm-up and once for its frame. It never waits for its
+    // neighbours: their states for a sample were sent with their commands a period earlier,
+    // and their errors it computes from the scene (three waits per agent before that).
+    let wakes = v["agent_wakes_per_sample"].as_f64().unwrap();
+    assert!((4.0 * 0.9..=4.0 * 2.1).contains(&wakes), "{v}");
     assert!(v["wake_hop_us"].as_f64().unwrap() > 0.0);
     let cold = &v["wake_hop_after_period_us"];
     assert!(cold["p50"].as_f64().unwrap() > 0.0, "{v}");

@@ -238,14 +238,16 @@ fn check_timing(args: &RunArgs, lockstep: bool, period_us: f64) -> Result<(), In
 /// The warm-up an agent does before each frame in real time (`PlanWire::warm_up_us`).
 ///
 /// A thread woken after a whole period asleep runs late and finds cold caches; one woken
-/// shortly before its frame does not. With many agents the warm-ups themselves cost more
-/// CPU than they save (README, Speed): 1 ms ahead for up to 16 agents, none above; none in
-/// lockstep, where nothing is timed.
+/// shortly before its frame does not. The closer the better, as long as the warm-ups of all
+/// the agents are over before the frame (at 4 agents on 2 cores, 300 us ahead beat 1 ms and
+/// 500 us, and 150 us was too late: README, Speed). With many agents the warm-ups
+/// themselves cost more CPU than they save: 300 us ahead for up to 4 agents, 1 ms up to
+/// 16, none above; none in lockstep, where nothing is timed.
 pub fn default_warm_up_us(n: usize, lockstep: bool) -> u64 {
-    if lockstep || n > 16 {
-        0
-    } else {
-        1000
+    match (lockstep, n) {
+        (true, _) | (false, 17..) => 0,
+        (false, ..=4) => 300,
+        (false, _) => 1000,
     }
 }
 
