@@ -25,8 +25,12 @@ pub struct Link {
     port: Option<TTYPort>,
     /// answered within the link's timeout
     pub up: bool,
-    /// since when we wait for an answer (the last reply, or the port's opening)
+    /// since when we wait for an answer (the last reply, or the first command written after
+    /// the port opened)
     heard: Instant,
+    /// whether a command was written since the port opened: until then the robot has been
+    /// asked nothing, and its silence (a slow start-up before sample 0) does not lose it
+    asked: bool,
     next_try: Instant,
     /// the frames written lately: (sequence, when)
     sent: Vec<(u32, Instant)>,
@@ -65,6 +69,7 @@ impl Link {
             port: None,
             up: false,
             heard: now,
+            asked: false,
             next_try: now,
             sent: Vec::new(),
             last: None,
@@ -88,6 +93,7 @@ impl Link {
                 self.port = Some(p);
                 self.proto = protocol::for_kind(self.cfg.protocol);
                 self.heard = now;
+                self.asked = false;
                 self.why = None;
             }
             Err(e) => self.why = Some(e),
@@ -112,6 +118,9 @@ impl Link {
             Ok(n) if n == self.out.len() => {
                 self.bytes_out += n as u64;
                 let now = Instant::now();
+                if !self.asked {
+                    (self.asked, self.heard) = (true, now);
+                }
                 self.sent.retain(|(s, _)| seq.wrapping_sub(*s) < 16);
                 self.sent.push((seq, now));
                 Some(now)
@@ -131,7 +140,7 @@ impl Link {
         self.read(now);
         let was = self.up;
         let timeout = Duration::from_millis(params.lost_after_ms as u64);
-        self.up = self.port.is_some() && now.duration_since(self.heard) < timeout;
+        self.up = self.port.is_some() && (!self.asked || now.duration_since(self.heard) < timeout);
         match (was, self.up) {
             (true, false) => Change::Lost,
             (false, true) => Change::Back,
