@@ -287,9 +287,7 @@ impl Agent<'_> {
                     let now = Instant::now();
                     if at <= now {
                         warm_at = None;
-                        self.neighbours.take(None, self.checks, &mut self.stats);
-                        self.scene.take(None, self.checks, &mut self.stats)?;
-                        self.ports.warm_up();
+                        self.warm_up()?;
                         continue; // and the frame and control, at the top
                     }
                     limit = limit.min(at - now);
@@ -323,6 +321,15 @@ impl Agent<'_> {
                 last_status = Instant::now();
             }
         }
+    }
+
+    /// Before a frame: takes what came for it (the neighbours' states, a scene) and touches
+    /// the publishers, so that the frame finds them in the caches.
+    fn warm_up(&mut self) -> Result<(), Error> {
+        self.neighbours.take(None, self.checks, &mut self.stats);
+        self.scene.take(None, self.checks, &mut self.stats)?;
+        self.ports.warm_up();
+        Ok(())
     }
 
     fn status(&mut self) {
@@ -382,7 +389,7 @@ impl Agent<'_> {
             self.ports.state.send_copy(state).or_wire("state send")?;
             // Wake the agents that read it, should one be waiting for it: a ring at a
             // process that is not waiting is one atomic add (the doorbell).
-            for j in self.topo.at(k + 1, i).1.clone() {
+            for j in &self.topo.at(k + 1, i).1 {
                 self.ports.bells.ring(Who::Agent(j + 1));
             }
         }

@@ -749,21 +749,6 @@ mod tests {
         tr.x = 0.0;
         tr.seq = 100;
         assert!(tr.validate(5, 4, 100).is_err());
-        let mut st = zero_state();
-        st.robot = 1;
-        st.run = 5;
-        st.seq = 99;
-        assert!(st.validate(5, 4, 100).is_ok());
-        st.seq = 100;
-        assert!(st.validate(5, 4, 100).is_err());
-        // the acceleration is always used, the errors only when valid
-        st.seq = 99;
-        st.e[0] = f64::NAN;
-        assert!(st.validate(5, 4, 100).is_ok());
-        st.valid = 1;
-        assert!(st.validate(5, 4, 100).is_err());
-        (st.valid, st.e[0], st.u_prev[3]) = (0, 0.0, f64::INFINITY);
-        assert!(st.validate(5, 4, 100).is_err());
         let mut c = zero_command();
         c.robot = 4;
         c.run = 5;
@@ -790,6 +775,28 @@ mod tests {
         assert!(s.validate(6).is_err());
         s.version += 1;
         assert!(s.validate(5).is_err());
+    }
+
+    /// Truth: a state is of this run, of robots 1..=n, for a sample of the plan; its
+    /// acceleration (always used by Ren's law) is finite, its errors only when it says they
+    /// are valid.
+    #[test]
+    fn states_are_checked() {
+        let mut st = zero_state();
+        st.robot = 1;
+        st.run = 5;
+        st.seq = 99;
+        assert!(st.validate(5, 4, 100).is_ok());
+        st.seq = 100;
+        assert!(st.validate(5, 4, 100).is_err());
+        // the acceleration is always used, the errors only when valid
+        st.seq = 99;
+        st.e[0] = f64::NAN;
+        assert!(st.validate(5, 4, 100).is_ok());
+        st.valid = 1;
+        assert!(st.validate(5, 4, 100).is_err());
+        (st.valid, st.e[0], st.u_prev[3]) = (0, 0.0, f64::INFINITY);
+        assert!(st.validate(5, 4, 100).is_err());
     }
 
     /// Truth: a scene is the plan's (its run, its n, a sample of the plan) and every seen
