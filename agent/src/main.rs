@@ -11,6 +11,7 @@
 mod connect;
 mod neighbours;
 mod ports;
+mod profile;
 mod scene;
 mod topologies;
 
@@ -22,11 +23,12 @@ use formation::sim::{
 };
 use neighbours::{Checks, Neighbours};
 use ports::Ports;
+use profile::Cpu;
 use scene::Scene;
 use std::time::{Duration, Instant};
 use topologies::{Pair, Topologies};
 use wire::{
-    alive_nodes, claim, command_kind, cpu_ns, die_with_parent, gate, now_ns, phase,
+    alive_nodes, claim, command_kind, die_with_parent, gate, now_ns, phase,
     remove_domain_leftovers, role, status_kind, termination_requested, wait_for_plan, zero_command,
     zero_state, zero_status, CommandV2, Control, ControlReader, Domain, Error, OrWire, PlanWire,
     PoseV1, Services, StateV1, StatusV2, Vec4, Who,
@@ -186,28 +188,6 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Error> {
 /// How often an agent says hello again until its first frame comes.
 const HELLO_REPEAT: Duration = Duration::from_millis(10);
 
-/// Where the CPU time goes, per phase (`wire::phase`), counted from the first frame on: the
-/// control loop's cost, not start-up's.
-#[derive(Default)]
-struct Cpu {
-    start: Option<u64>,
-    last: u64,
-}
-
-impl Cpu {
-    /// Counts the time since the last mark to `phase` (none before the first frame).
-    fn mark(&mut self, stats: &mut StatusV2, phase: Option<usize>) -> u64 {
-        let now = cpu_ns();
-        match (self.start, phase) {
-            (None, _) => self.start = Some(now),
-            (Some(_), Some(p)) => stats.phase_cpu_ns[p] += now - self.last,
-            (Some(_), None) => {}
-        }
-        self.last = now;
-        now
-    }
-}
-
 /// One robot's controller at work.
 struct Agent<'a> {
     i: usize,
@@ -342,7 +322,7 @@ impl Agent<'_> {
     /// state for the next sample out to my listeners, my command out to the plant.
     fn sample(&mut self, pose: &PoseV1, t_frame: u64) -> Result<(), Error> {
         let (i, k, plan) = (self.i, pose.seq, self.plan);
-        self.cpu.mark(&mut self.stats, Some(phase::POSE));
+        self.cpu.mark(&mut self.stats, k, phase::POSE);
         self.stats.poses += 1;
         self.stats.seq = k;
         let in_nb = self.topo.at(k, i).0.clone();
@@ -397,7 +377,7 @@ impl Agent<'_> {
         self.ports.command.send_copy(cmd).or_wire("command send")?;
         self.stats.commands += 1;
         self.ports.bells.ring(Who::Plant);
-        self.cpu.mark(&mut self.stats, Some(phase::COMMAND));
+        self.cpu.mark(&mut self.stats, k, phase::COMMAND);
         Ok(())
     }
 
@@ -422,7 +402,7 @@ impl Agent<'_> {
             checks,
             &mut self.stats,
         )?;
-        self.cpu.mark(&mut self.stats, Some(phase::SCENE));
+        self.cpu.mark(&mut self.stats, k, phase::SCENE);
         if k > 0 {
             let left = until.saturating_duration_since(Instant::now());
             let wake = &mut self.ports.wake;
@@ -440,7 +420,7 @@ impl Agent<'_> {
                 _ => missing += 1,
             }
         }
-        self.cpu.mark(&mut self.stats, Some(phase::NEIGHBOURS));
+        self.cpu.mark(&mut self.stats, k, phase::NEIGHBOURS);
         Ok((heard, missing))
     }
 }

@@ -3,12 +3,22 @@
 
 use system_tests::*;
 
+/// Samples of the run measured.
+const SAMPLES: u64 = 180;
+
 #[test]
 fn bench_reports_consistent_figures() {
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let o = supervisor(
-        &["bench", "--agents", "4", "--samples", "90", "--json"],
+        &[
+            "bench",
+            "--agents",
+            "4",
+            "--samples",
+            &SAMPLES.to_string(),
+            "--json",
+        ],
         dir.path(),
     );
     assert!(o.status.success(), "{}", text(&o));
@@ -23,8 +33,10 @@ fn bench_reports_consistent_figures() {
             "{k}: {v}"
         );
     }
-    // The phases are a partition of the agent's CPU time per sample (what is left: the
-    // first sample's start-up, and the clock reads themselves).
+    // The phases are a partition of the agent's CPU time per sample, estimated from one
+    // sample in 8 (`agent/src/profile.rs`): ~90 profiled samples of the 4 agents, a few per
+    // cent of sampling error either way. What the estimate leaves out: the first samples'
+    // start-up and the clock reads of the profiled samples.
     let cpu: Vec<f64> = v["agent_cpu_us_per_sample"]
         .as_array()
         .unwrap()
@@ -39,7 +51,7 @@ fn bench_reports_consistent_figures() {
         .map(|k| ph[k].as_f64().unwrap())
         .sum();
     assert!(
-        sum <= mean * 1.02 && sum >= mean * 0.8,
+        sum <= mean * 1.1 && sum >= mean * 0.8,
         "phases {sum} us vs CPU {mean} us per sample"
     );
     // Every agent blocks at least once per sample (between samples: waiting for its pose),
@@ -73,7 +85,7 @@ fn bench_reports_consistent_figures() {
     }
     assert!(v["late_samples"].as_u64().is_some(), "{v}");
     // The run it measured is the one asked for: every sample recorded, 4 agents.
-    assert_eq!(v["samples"], 90, "{v}");
+    assert_eq!(v["samples"], SAMPLES, "{v}");
     assert_eq!(v["agents"], 4, "{v}");
     // The wake-ups compared: the three implementations, each measured (a round trip's half
     // is positive, its p50 below its p99).

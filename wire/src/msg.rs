@@ -362,7 +362,8 @@ pub struct StatusV2 {
     pub error_norm: f64,
     /// CPU time spent so far, ns
     pub cpu_ns: u64,
-    /// (agents) where that CPU time went, summed over the samples, ns: [`phase`]
+    /// (agents) where that CPU time went, summed over the samples, ns: [`phase`]; estimated
+    /// from the samples the agent profiles (one in 8, each counted 8 times)
     pub phase_cpu_ns: [u64; 4],
     /// (agents) blocking waits that returned, so far: each one a wake-up by another process
     /// or a timeout
