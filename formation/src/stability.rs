@@ -217,6 +217,25 @@ mod tests {
         }
     }
 
+    /// Truth: the spectrum of c E is c times E's (eq. 20's closed form, scaled), whatever the
+    /// scale of the matrix: the deflation tolerance follows the matrix's scale, so that a
+    /// matrix of large entries (gains in the thousands) converges as one of small entries does.
+    #[test]
+    fn eigenvalues_scale_with_the_matrix() {
+        let g = Gains::PAPER;
+        let n = 6;
+        let cycle: Vec<Complex<f64>> = (0..n)
+            .map(|k| Complex::new(2.0 - 2.0 * (2.0 * PI * k as f64 / n as f64).cos(), 0.0))
+            .collect();
+        let e = error_matrix(&g, &laplacian(&Topology::Ring.adjacency(n)), 2);
+        let want = closed_form_eigenvalues(&g, &cycle, 2);
+        for c in [1e-3, 1.0, 1e3, 1e6] {
+            let got = eigenvalues(&(&e * c));
+            let scaled: Vec<Complex<f64>> = want.iter().map(|z| z * c).collect();
+            assert_same_spectrum(&got, &scaled, 1e-7 * c.max(1.0));
+        }
+    }
+
     #[test]
     fn gershgorin_discs_are_tangent_to_the_imaginary_axis() {
         // Truth: -L of the ring of 4 has -2 on its diagonal and two 1s off it in each row:
