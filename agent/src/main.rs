@@ -18,8 +18,7 @@ mod topologies;
 use clap::Parser;
 use formation::experiment::Experiment;
 use formation::sim::{
-    agent_command, agent_errors, control_law, AgentErrors, Command, LaneGains, Measurement,
-    NeighbourState, Plan,
+    agent_command, agent_errors, control_law, AgentErrors, Command, LaneGains, NeighbourState, Plan,
 };
 use neighbours::{Checks, Neighbours};
 use ports::Ports;
@@ -31,7 +30,7 @@ use wire::{
     alive_nodes, claim, command_kind, die_with_parent, gate, now_ns, phase,
     remove_domain_leftovers, role, status_kind, termination_requested, wait_for_plan, zero_command,
     zero_state, zero_status, CommandV2, Control, ControlReader, Domain, Error, OrWire, PlanWire,
-    PoseV1, Services, StateV1, StatusV2, Vec4, Who,
+    PoseV1, ScenePose, Services, StateV1, StatusV2, Vec4, Who,
 };
 
 #[derive(Parser)]
@@ -330,7 +329,8 @@ impl Agent<'_> {
         // (Re)start: continue from the command the robot executes, if the source knows it.
         let mut prev_cmd = self.prev.unwrap_or_else(|| start_command(plan, i, pose));
         let kc = pose.capture_seq as usize;
-        let own = (pose.seen == 1).then(|| agent_errors(plan, kc, i, &measurement(pose)));
+        let own =
+            (pose.seen == 1).then(|| agent_errors(plan, kc, i, &ScenePose::of(pose).measurement()));
         let mut cmd = zero_command();
         cmd.robot = self.stats.robot;
         cmd.run = self.stats.run;
@@ -422,16 +422,6 @@ impl Agent<'_> {
         }
         self.cpu.mark(&mut self.stats, k, phase::NEIGHBOURS);
         Ok((heard, missing))
-    }
-}
-
-/// My robot's measurement in its frame.
-fn measurement(pose: &PoseV1) -> Measurement<f64> {
-    Measurement {
-        pos: pose.pos,
-        th: pose.theta,
-        v: pose.speed,
-        vel: pose.vel,
     }
 }
 

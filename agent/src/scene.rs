@@ -4,7 +4,7 @@
 
 use formation::safety::{Outcome, SafetyFilter, SafetyParams};
 use formation::sim::{
-    agent_errors, apply_safety, frame_pose, AgentErrors, Command, FramePose, Measurement, Plan,
+    agent_errors, apply_safety, frame_pose, AgentErrors, Command, FramePose, Plan,
 };
 use iceoryx2::port::subscriber::Subscriber;
 use std::time::{Duration, Instant};
@@ -96,15 +96,7 @@ impl Scene {
     /// computes them from its frame; None without a scene or when j is not in it.
     pub fn errors_of(&self, plan: &Plan, j: usize) -> Option<AgentErrors<f64>> {
         let e: &ScenePose = &self.current.as_ref()?.robots[j];
-        (e.seen == 1).then(|| {
-            let m = Measurement {
-                pos: e.pos,
-                th: e.theta,
-                v: e.speed,
-                vel: e.vel,
-            };
-            agent_errors(plan, e.capture_seq as usize, j, &m)
-        })
+        (e.seen == 1).then(|| agent_errors(plan, e.capture_seq as usize, j, &e.measurement()))
     }
 
     /// Agent i's command `c` for sample k (its frame `pose`, captured at `kc`) through the
@@ -124,16 +116,7 @@ impl Scene {
             return;
         };
         for (j, e) in scene.robots[..plan.n].iter().enumerate() {
-            self.poses[j] = (e.seen == 1).then(|| {
-                let mut m = Measurement {
-                    pos: [0.0; formation::reference::MAX_DIMS],
-                    th: e.theta,
-                    v: 0.0,
-                    vel: [0.0; formation::reference::MAX_DIMS],
-                };
-                (m.pos[0], m.pos[1]) = (e.pos[0], e.pos[1]);
-                frame_pose(plan, kc, j, &m)
-            });
+            self.poses[j] = (e.seen == 1).then(|| frame_pose(plan, kc, j, &e.measurement()));
         }
         apply_safety(plan, s, &mut self.filter, i, &self.poses, c);
     }

@@ -111,6 +111,16 @@ impl ScenePose {
         }
     }
 
+    /// The measurement it carries, as `formation::sim` takes it.
+    pub fn measurement(&self) -> formation::sim::Measurement<f64> {
+        formation::sim::Measurement {
+            pos: self.pos,
+            th: self.theta,
+            v: self.speed,
+            vel: self.vel,
+        }
+    }
+
     /// Whether it is, bit for bit, the measurement `p` carries.
     pub fn is_of(&self, p: &PoseV1) -> bool {
         let e = ScenePose::of(p);
