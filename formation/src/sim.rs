@@ -200,13 +200,14 @@ pub struct LaneGains<R> {
     pub delta: R,
 }
 
-impl LaneGains<f64> {
+impl<R: Lane> LaneGains<R> {
+    /// The gains `g` in every lane.
     pub fn of(g: &Gains) -> Self {
         LaneGains {
-            alpha: g.alpha,
-            beta: g.beta,
-            gamma: g.gamma,
-            delta: g.delta,
+            alpha: R::splat(g.alpha),
+            beta: R::splat(g.beta),
+            gamma: R::splat(g.gamma),
+            delta: R::splat(g.delta),
         }
     }
 }

@@ -1,13 +1,16 @@
 //! `supervisor bench`: the figures of the `formation` issue, printed, with the numpy peer run
 //! in the same process run for the ratio. Medians throughout (the machine is shared).
 
+mod flops;
+
 use crate::sweep::{self as driver, SweepConfig};
 use clap::Args;
 use formation::experiment::preset;
+use formation::lane::Lanes;
 use formation::metrics::Tally;
 use formation::sensing::NoiseParams;
 use formation::sim::{simulate, simulate_each, Batch, LaneGains, Plan, RobotSample};
-use formation::sweep::grid_values;
+use formation::sweep::{grid_values, LANES};
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::Command;
@@ -88,6 +91,7 @@ type Report = serde_json::Map<String, serde_json::Value>;
 pub fn run(args: &BenchSimArgs) -> Result<(), Error> {
     let mut report = Report::new();
     gain_search(args, &mut report)?;
+    kernel_vs_peak(args, &mut report)?;
     if args.full {
         full_grid(args, &mut report)?;
     }
@@ -183,6 +187,54 @@ fn gain_search(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
         report.insert("peer_line".into(), json!(peer_line));
         report.insert("ratio".into(), json!(ours / p));
     }
+    Ok(())
+}
+
+/// The sweep's kernel (`Batch::step` on `LANES` combinations, one thread, no pruning) against
+/// one core's vector peak: its operations per step counted on a [`flops::Counted`] lane, its
+/// steps timed on `Lanes<LANES>`. The peak: two floating-point vector instructions per cycle
+/// (this Xeon's two FP ports; the kernel's code has no fused multiply-add, Rust does not
+/// contract a * b + c) x the f64 lanes of the instructions this build uses x the clock.
+fn kernel_vs_peak(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
+    let exp = search_experiment()?;
+    let plan = Plan::new(&exp);
+    let mut b: Batch<flops::Counted> = Batch::new(&plan, LaneGains::of(&exp.gains));
+    let before = flops::counted();
+    for _ in 0..plan.samples {
+        b.step::<false>(&plan, &mut []);
+    }
+    let after = flops::counted();
+    let per_step = |x: u64, y: u64| (x - y) as f64 / plan.samples as f64;
+    let (arith, other) = (per_step(after.0, before.0), per_step(after.1, before.1));
+    let mut rates = Vec::new();
+    for _ in 0..args.repeats {
+        let mut b: Batch<Lanes<LANES>> = Batch::new(&plan, LaneGains::of(&exp.gains));
+        let t = Instant::now();
+        for _ in 0..plan.samples {
+            std::hint::black_box(b.step::<false>(&plan, &mut []));
+        }
+        rates.push((plan.samples * LANES) as f64 / t.elapsed().as_secs_f64());
+    }
+    let steps = median(rates);
+    let (lanes, isa) = flops::build_lanes();
+    let peak = flops::clock_ghz().map(|ghz| 2.0 * lanes as f64 * ghz);
+    let (gf, gops) = (arith * steps / 1e9, (arith + other) * steps / 1e9);
+    let share = |x: f64| peak.map_or(f64::NAN, |p| 100.0 * x / p);
+    say!(
+        args.json,
+        "sweep kernel, one core: {arith:.0} arithmetic + {other:.0} other FP operations per step of one simulation ({} robots); {steps:.0} steps/s: {gf:.2} GFLOP/s ({:.1} % of the peak), {gops:.2} G FP operations/s ({:.1} %); peak {} GFLOP/s = 2 FP ports x {lanes} lanes ({isa}) x {} GHz",
+        plan.n,
+        share(gf),
+        share(gops),
+        peak.map_or("unknown".into(), |p| format!("{p:.1}")),
+        flops::clock_ghz().map_or("unknown".into(), |f| format!("{f:.2}")),
+    );
+    report.insert(
+        "kernel_vs_peak".into(),
+        json!({"arith_per_step": arith, "other_per_step": other, "steps_per_s": steps,
+               "gflops": gf, "g_fp_ops": gops, "peak_gflops": peak, "lanes": lanes, "isa": isa,
+               "percent_of_peak_arith": share(gf), "percent_of_peak_all": share(gops)}),
+    );
     Ok(())
 }
 

@@ -813,6 +813,17 @@ fn the_gain_search_agrees_with_the_numpy_peer() {
         (peer_sum - our_sum).abs() < 2e-6,
         "peer {peer_sum} vs ours {our_sum}"
     );
+    // The kernel against the peak: the kernel selects instead of branching on lane values,
+    // so every step does the same operations and the count per step is a whole number; the
+    // rate is that count times the steps per second.
+    let k = &v["kernel_vs_peak"];
+    let f = |key: &str| k[key].as_f64().unwrap_or_else(|| panic!("{key}: {k}"));
+    for key in ["arith_per_step", "other_per_step"] {
+        assert!(f(key) > 100.0 && f(key).fract() == 0.0, "{key}: {k}");
+    }
+    let gf = f("arith_per_step") * f("steps_per_s") / 1e9;
+    assert!((f("gflops") - gf).abs() <= 1e-12 * gf, "{k}");
+    assert!([2.0, 4.0, 8.0].contains(&f("lanes")), "{k}");
 }
 
 /// numpy's `round(x, 4)` as Python prints it.
