@@ -394,9 +394,11 @@ fn an_observer_attached_to_a_running_system_changes_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path();
     let (d1, d2) = (domain("watch-a"), domain("watch-b"));
-    run_ok(&run_args("set1", &d1, "a", &["--duration", "300"]), p);
-    let sup = spawn_supervisor(&run_args("set1", &d2, "b", &["--duration", "300"]), p);
-    std::thread::sleep(std::time::Duration::from_millis(800));
+    run_ok(&run_args("set1", &d1, "a", &["--duration", "600"]), p);
+    let sup = spawn_supervisor(&run_args("set1", &d2, "b", &["--duration", "600"]), p);
+    // once it records (its first flush, 0.5 s into the samples), not after a guessed time:
+    // the run is then under way and has seconds to go
+    started(&p.join("b/samples.csv"));
     let w = std::process::Command::new(bin("supervisor"))
         .args(["watch", "--domain", &d2, "--mcap", "w.mcap"])
         .current_dir(p)
@@ -449,9 +451,11 @@ fn top_attached_to_a_running_system_shows_it_and_changes_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path();
     let (d1, d2) = (domain("top-a"), domain("top-b"));
-    run_ok(&run_args("set1", &d1, "a", &["--duration", "300"]), p);
-    let sup = spawn_supervisor(&run_args("set1", &d2, "b", &["--duration", "300"]), p);
-    std::thread::sleep(std::time::Duration::from_millis(800));
+    run_ok(&run_args("set1", &d1, "a", &["--duration", "1200"]), p);
+    let sup = spawn_supervisor(&run_args("set1", &d2, "b", &["--duration", "1200"]), p);
+    // once it records (its first flush, 0.5 s into the samples), not after a guessed time:
+    // the run is then under way and has seconds to go
+    started(&p.join("b/samples.csv"));
     let t = supervisor(&["top", "--domain", &d2, "--plain", "--for", "1"], p);
     assert!(t.status.success(), "{}", text(&t));
     let out = String::from_utf8_lossy(&t.stdout);
@@ -473,4 +477,15 @@ fn top_attached_to_a_running_system_shows_it_and_changes_nothing() {
         "top changed the run"
     );
     assert!(cleanup(&d1) && cleanup(&d2));
+}
+
+/// Waits until the run recording into `csv` has flushed its first samples.
+fn started(csv: &Path) {
+    assert!(
+        eventually(std::time::Duration::from_secs(30), || {
+            std::fs::read_to_string(csv).is_ok_and(|t| t.lines().count() > 1)
+        }),
+        "{} never got a sample",
+        csv.display()
+    );
 }
