@@ -285,3 +285,19 @@ fn two_mirrored_robots_ahead_meet_at_a_vertex() {
     assert!((f.v - v).abs() < 1e-9, "{} vs {v}", f.v);
     assert!(f.omega.abs() < 1e-9, "{}", f.omega);
 }
+
+/// Truth: samples.csv's `safety` column as README documents it (0 passed, 1 changed,
+/// 2 stopped); each code reads back as its outcome, and a code no outcome has reads as a
+/// pass (nothing to mark).
+#[test]
+fn outcome_codes_are_the_documented_ones() {
+    for (o, c) in [
+        (Outcome::Pass, 0),
+        (Outcome::Active, 1),
+        (Outcome::Infeasible, 2),
+    ] {
+        assert_eq!(o.code(), c, "{o:?}");
+        assert_eq!(Outcome::of_code(c), o);
+    }
+    assert_eq!(Outcome::of_code(7), Outcome::Pass);
+}
