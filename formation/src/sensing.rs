@@ -105,10 +105,6 @@ impl NoiseParams {
         velocity: VelocitySource::Camera,
         velocity_filter_s: 0.04,
     };
-
-    pub fn is_off(&self) -> bool {
-        *self == NoiseParams::OFF
-    }
 }
 
 impl Default for NoiseParams {
@@ -146,10 +142,10 @@ pub struct NoiseStream {
 
 impl NoiseStream {
     pub fn new(params: &NoiseParams, seed: u64, n: usize) -> NoiseStream {
-        let silent = params.is_off()
-            || params.position_sigma_m == 0.0
-                && params.heading_sigma_deg == 0.0
-                && params.drop_probability == 0.0;
+        // (`OFF` among them; the latency and the velocity source draw nothing)
+        let silent = params.position_sigma_m == 0.0
+            && params.heading_sigma_deg == 0.0
+            && params.drop_probability == 0.0;
         NoiseStream {
             rng: (!silent).then(|| ChaCha8Rng::seed_from_u64(seed)),
             normals: Normals::default(),
