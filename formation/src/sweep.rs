@@ -262,6 +262,30 @@ mod tests {
         assert_eq!(outs[0].samples_run, plan.samples);
     }
 
+    /// Truth: the exhaustive ranking orders ties by index (`TopK`), and the combinations
+    /// are evaluated in any order (rayon). A combination whose summed error equals the K-th
+    /// best's exactly may have the lower index and then belongs in the top K: a tie with the
+    /// bound is not outranked.
+    #[test]
+    fn a_tie_with_the_bound_is_kept_and_ranks_by_index() {
+        let mut f = preset("set1").unwrap();
+        f.duration_s = 5.0;
+        let exp = f.validate().unwrap();
+        let plan = Plan::new(&exp);
+        let g = exp.gains;
+        let first = evaluate(&plan, &[(5, g)], 1e9, || f64::INFINITY);
+        let mut top = TopK::new(1);
+        top.offer(first[0]);
+        let bound = top.bound();
+        assert_eq!(bound, first[0].summed_error_norm);
+        // the same gains under a lower index: the same arithmetic, the same sum to the bit
+        let again = evaluate(&plan, &[(2, g)], 1e9, || bound);
+        assert_eq!(again[0].status, Status::Kept, "{again:?}");
+        assert_eq!(again[0].summed_error_norm.to_bits(), bound.to_bits());
+        top.offer(again[0]);
+        assert_eq!(top.items()[0].index, 2);
+    }
+
     /// Truth: the check schedule. A bundle looks at its lanes every `CHECK_EVERY` samples and
     /// at the last: a lane abandoned (outranked under a tight bound, or saturated under a
     /// tight limit) has run a whole number of check periods, a kept one every sample.
