@@ -1,8 +1,8 @@
 //! Where an agent's CPU time goes, per phase of a sample (`wire::phase`).
 //!
-//! A CPU-clock read is a system call on a virtual machine (1.5-2.2 us here, against 30-50 ns
-//! for the monotonic clock), and four of them per sample were a measurable part of a
-//! 200 us sample at 4 agents. So one sample in [`EVERY`] is profiled: its four phases are
+//! A CPU-clock read is a system call on a virtual machine (microseconds, against tens of
+//! nanoseconds for the monotonic clock), and four of them per sample were a measurable part
+//! of a sample at 4 agents (README, Speed). So one sample in [`EVERY`] is profiled: its four phases are
 //! read, and each counts `EVERY` times, which keeps the per-sample averages the status
 //! reports unbiased. The total (`StatusV2::cpu_ns`) is still exact: it is read with the
 //! periodic status.
