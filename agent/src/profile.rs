@@ -4,8 +4,8 @@
 //! nanoseconds for the monotonic clock), and four of them per sample were a measurable part
 //! of a sample at 4 agents (README, Speed). So one sample in [`EVERY`] is profiled: its
 //! four phases are read, and each counts `EVERY` times, which keeps the per-sample averages
-//! the status reports unbiased. The total (`StatusV2::cpu_ns`) is still exact: it is read with the
-//! periodic status.
+//! the status reports unbiased. The total (`StatusV2::cpu_ns`) is still exact: it is read
+//! with the periodic status.
 
 use wire::{cpu_ns, phase, StatusV2};
 
