@@ -374,6 +374,16 @@ fn the_link_survives_a_fault_on_every_line() {
     let p = dir.path();
     let (input, cal) = camera_frames(p, 12);
     let robots = robots_toml(p, false);
+    // The faults are 2 and 3 s long; a link lost after 1 s (not 400 ms) tells them from a
+    // process held off its core for a few hundred ms on a loaded 2-core machine (the noisy
+    // robot was once lost 0.4 s before the end of a CI run, never to come back: 12 replies
+    // in a row corrupted at 3 % a byte would happen once in millions of runs).
+    let toml = std::fs::read_to_string(&robots).unwrap();
+    std::fs::write(
+        &robots,
+        toml.replace("lost_after_ms = 400", "lost_after_ms = 1000"),
+    )
+    .unwrap();
     let emu1 = emulator(&robots, 1, &["--slow-ms", "100"]);
     let emu2 = emulator(&robots, 2, &[]);
     let emu3 = emulator(&robots, 3, &[]);
