@@ -121,6 +121,8 @@ pub struct Children {
     agents: Vec<Option<Proc>>,
     /// (robot, sample time, done)
     kills: Vec<(usize, f64, bool)>,
+    /// the agents' processes a scripted kill hit, until they are seen to exit
+    killed: Vec<u32>,
     restarts: Vec<(usize, f64, bool)>,
     policy: RestartPolicy,
     /// every child's arguments start with these
@@ -178,6 +180,7 @@ impl Children {
             gateway_args,
             agents: Vec::with_capacity(p.n),
             kills: args.kill.iter().map(|&(k, t)| (k, t, false)).collect(),
+            killed: Vec::new(),
             restarts: args.restart.iter().map(|&(k, t)| (k, t, false)).collect(),
             policy: args.restart_policy,
             common,
@@ -235,12 +238,20 @@ impl Children {
         bells: &Doorbells,
     ) -> Result<(), Error> {
         for (k, at, done) in self.kills.iter_mut() {
-            if !*done && t >= *at {
-                *done = true;
-                if let Some(p) = self.agents[*k - 1].as_mut() {
-                    let _ = p.child.kill();
-                }
+            if *done || t < *at {
+                continue;
             }
+            match self.agents[*k - 1].as_mut() {
+                // Already hit by a kill and not yet seen to exit: this kill waits for the
+                // restart (two kills due in one look would otherwise hit one process).
+                Some(p) if self.killed.contains(&p.child.id()) => continue,
+                Some(p) => {
+                    let _ = p.child.kill();
+                    self.killed.push(p.child.id());
+                }
+                None => {}
+            }
+            *done = true;
         }
         for i in 0..self.agents.len() {
             let Some(st) = self.agents[i]
@@ -251,7 +262,9 @@ impl Children {
                 continue;
             };
             let Some(st) = st else { continue };
-            self.agents[i] = None;
+            if let Some(p) = self.agents[i].take() {
+                self.killed.retain(|&pid| pid != p.child.id());
+            }
             if stopping && st.success() {
                 continue; // it exited on the stop, as asked
             }
