@@ -217,7 +217,8 @@ fn kernel_vs_peak(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error>
     }
     let steps = median(rates);
     let (lanes, isa) = flops::build_lanes();
-    let peak = flops::clock_ghz().map(|ghz| 2.0 * lanes as f64 * ghz);
+    let clock = flops::clock_ghz();
+    let peak = clock.map(|ghz| 2.0 * lanes as f64 * ghz);
     let (gf, gops) = (arith * steps / 1e9, (arith + other) * steps / 1e9);
     let share = |x: f64| peak.map_or(f64::NAN, |p| 100.0 * x / p);
     say!(
@@ -227,7 +228,7 @@ fn kernel_vs_peak(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error>
         share(gf),
         share(gops),
         peak.map_or("unknown".into(), |p| format!("{p:.1}")),
-        flops::clock_ghz().map_or("unknown".into(), |f| format!("{f:.2}")),
+        clock.map_or("unknown".into(), |f| format!("{f:.2}")),
     );
     report.insert(
         "kernel_vs_peak".into(),
