@@ -34,9 +34,14 @@ fn bench_reports_consistent_figures() {
         );
     }
     // The phases are a partition of the agent's CPU time per sample, estimated from one
-    // sample in 8 (`agent/src/profile.rs`): ~90 profiled samples of the 4 agents, a few per
-    // cent of sampling error either way. What the estimate leaves out: the first samples'
-    // start-up and the clock reads of the profiled samples.
+    // sample in 8 (`agent/src/profile.rs`): ~90 profiled samples of the 4 agents. The estimate
+    // leaves out the first samples' start-up (low), and a profiled sample carries five
+    // CPU-clock reads the others do not: system calls on a virtual machine (0.6-2.2 us each
+    // on the machines measured), of which the calibration removes one read's direct cost but
+    // not what they disturb (caches, branch predictors), counted 8 times (high). Measured:
+    // 0.95-1.03 of the total on a quiet and on a loaded 2-core machine, 1.21 once in CI.
+    // `pose` (~3/4 of the sum) left out or counted twice is outside the bounds; the smaller
+    // phases are checked for being counted at all (none is zero).
     let cpu: Vec<f64> = v["agent_cpu_us_per_sample"]
         .as_array()
         .unwrap()
@@ -46,12 +51,14 @@ fn bench_reports_consistent_figures() {
     assert_eq!(cpu.len(), 4);
     let mean = cpu.iter().sum::<f64>() / 4.0;
     let ph = &v["agent_phase_cpu_us"];
-    let sum: f64 = ["pose", "scene", "neighbours", "command"]
+    let phases: Vec<f64> = ["pose", "scene", "neighbours", "command"]
         .iter()
         .map(|k| ph[k].as_f64().unwrap())
-        .sum();
+        .collect();
+    assert!(phases.iter().all(|&p| p > 0.0), "{ph}");
+    let sum: f64 = phases.iter().sum();
     assert!(
-        sum <= mean * 1.1 && sum >= mean * 0.8,
+        sum <= mean * 1.35 && sum >= mean * 0.8,
         "phases {sum} us vs CPU {mean} us per sample"
     );
     // Every agent blocks at least once per sample (between samples: waiting for its pose),
