@@ -58,11 +58,17 @@ impl Robot {
         }
     }
 
-    /// Its agent is being (re)started: wait for it, with the start-up patience.
+    /// Its agent is being (re)started: wait for it, with the start-up patience. Its first
+    /// answer is a rejoin whether or not its hello got here first: a new agent's status
+    /// publisher may not be connected to the plant by then (or ever), and a rejoin told by
+    /// the pid alone was lost so (two restarts, one rejoin). The pid is forgotten, so that
+    /// the new agent's hello, when it comes, is not a second reincarnation.
     pub fn expect(&mut self) {
         self.live = true;
         self.expecting = true;
         self.hello = true;
+        self.reincarnated = true;
+        self.agent_pid = None;
     }
 
     /// The answers of sample k: a robot that answered is heard (and rejoins if it was
@@ -175,5 +181,39 @@ impl Robot {
             missing_neighbours: a.missing_neighbours,
             hop_ns: a.hop_ns,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn robot() -> (Plan, Robot) {
+        let exp = formation::experiment::preset("set1")
+            .unwrap()
+            .validate()
+            .unwrap();
+        let plan = Plan::new(&exp);
+        let r = Robot::new(&plan, 0);
+        (plan, r)
+    }
+
+    /// Truth: a robot whose agent is restarted (the supervisor's expect) rejoins at that
+    /// agent's first answer, once, though no hello of the new agent ever arrived; an answer
+    /// without a restart is no rejoin.
+    #[test]
+    fn a_restarted_agent_rejoins_at_its_first_answer_without_its_hello() {
+        let (plan, mut r) = robot();
+        r.agent_pid = Some(100); // the first agent's hello
+        r.settle(&plan, 0, true, None, 6);
+        assert!(!r.rejoined, "a first agent's answer is no rejoin");
+        r.expect();
+        r.settle(&plan, 1, true, None, 6);
+        assert!(r.rejoined, "the restarted agent's first answer is a rejoin");
+        r.rejoined = false; // the record of sample 1 took it
+                            // the new agent's hello, late: not a second incarnation
+        r.agent_pid.get_or_insert(200);
+        r.settle(&plan, 2, true, None, 6);
+        assert!(!r.rejoined && !r.reincarnated);
     }
 }

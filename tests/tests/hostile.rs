@@ -87,9 +87,23 @@ fn forged_frames_and_control_are_refused_and_counted() {
         .unwrap();
     let (bells, agents) = Doorbells::open(&dom).unwrap();
     assert_eq!(agents, 4, "the doorbells say whose system they are");
+    // The injection ends after 1.5 s or at a quarter of the run, whichever is first: the
+    // forged frame of the last sample must stay beyond the reach of the agents' frame gate
+    // (8 samples past the last frame taken), and a lockstep run of these 18,000 samples can
+    // reach its end within 2 s of its start on a fast machine (it did, and the frame was
+    // taken). samples.csv tells the run's progress; it lags the run by at most half a second
+    // of it (flushed twice a second), so the real sample stays below 17,991 for machines up
+    // to twice as fast as that one.
+    let csv = dir.path().join("m/samples.csv");
+    let quarter = {
+        let s = std::fs::read(&csv).unwrap();
+        let rows = s.iter().filter(|&&b| b == b'\n').count() as u64;
+        s.len() as u64 / rows * (n * samples / 4) as u64
+    };
+    let early = || std::fs::metadata(&csv).is_ok_and(|m| m.len() < quarter);
     let mut sent = 0u64;
     let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_millis(1500) {
+    while t0.elapsed() < Duration::from_millis(1500) && early() {
         let mut p = zero_pose();
         p.robot = 1;
         p.run = run_id;
@@ -138,6 +152,10 @@ fn forged_frames_and_control_are_refused_and_counted() {
         std::thread::sleep(Duration::from_millis(3));
     }
     drop((pose, control, record, plans, bells));
+    assert!(
+        sent > 0,
+        "the run was a quarter done before the injection began"
+    );
     let o = run.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
     let s = summary(&dir.path().join("m"));
