@@ -56,6 +56,23 @@ impl AtomicFile {
     }
 }
 
+/// As a writer (the MCAP file's): what [`AtomicFile::write_all`] does, and the seek the
+/// MCAP writer makes to patch its chunk headers.
+impl std::io::Write for AtomicFile {
+    fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+        self.out.as_mut().expect("open until finished").write(bytes)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.out.as_mut().expect("open until finished").flush()
+    }
+}
+
+impl std::io::Seek for AtomicFile {
+    fn seek(&mut self, to: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.out.as_mut().expect("open until finished").seek(to)
+    }
+}
+
 impl Drop for AtomicFile {
     fn drop(&mut self) {
         if self.out.is_some() {

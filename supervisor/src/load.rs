@@ -84,10 +84,12 @@ pub fn check_memory(
     Ok(())
 }
 
-/// The bytes a robot and sample take in samples.csv and in run.mcap, rounded up from what
-/// runs write (set2: 366 and 1,010; 1,000 robots in a ring: 329 and 650).
+/// The bytes a robot and sample take in samples.csv and in run.mcap (its chunks
+/// zstd-compressed), rounded up with a margin from what runs write (samples.csv: set2 366,
+/// 1,000 robots in a ring 329; run.mcap: set1 205, set2 209, 1,000 in a ring 214, 64 in a
+/// full graph 227).
 pub const CSV_BYTES_PER_ROW: u64 = 400;
-pub const MCAP_BYTES_PER_ROW: u64 = 1100;
+pub const MCAP_BYTES_PER_ROW: u64 = 350;
 
 /// Refuses a run whose outputs would not fit on the output folder's filesystem, before
 /// anything starts (a run that fills the disk fails hours in, and takes the machine's other
@@ -125,8 +127,8 @@ fn disk_verdict(exp: &Experiment, mcap: bool, free: u64) -> Result<(), String> {
 mod disk_tests {
     use super::*;
 
-    /// Truth: 4 robots x 1885 samples x (400 + 1100) bytes = 11.31 MB: refused with 11 MB
-    /// free, taken with 12; without the recording 3.016 MB.
+    /// Truth: 4 robots x 1885 samples x (400 + 350) bytes = 5.655 MB: refused with 5 MB
+    /// free, taken with 6; without the recording 3.016 MB.
     #[test]
     fn the_outputs_must_fit_on_the_disk() {
         let exp = formation::experiment::preset("set1")
@@ -134,13 +136,13 @@ mod disk_tests {
             .validate()
             .unwrap();
         assert_eq!(exp.n * exp.samples, 4 * 1885);
-        let why = disk_verdict(&exp, true, 11_000_000).unwrap_err();
+        let why = disk_verdict(&exp, true, 5_000_000).unwrap_err();
         assert!(
             why.contains("0.0 GB free") && why.contains("--no-mcap"),
             "{why}"
         );
-        assert!(disk_verdict(&exp, true, 11_310_000).is_ok());
-        assert!(disk_verdict(&exp, true, 11_309_999).is_err());
+        assert!(disk_verdict(&exp, true, 5_655_000).is_ok());
+        assert!(disk_verdict(&exp, true, 5_654_999).is_err());
         assert!(disk_verdict(&exp, false, 3_016_000).is_ok());
         assert!(disk_verdict(&exp, false, 3_015_999).is_err());
     }

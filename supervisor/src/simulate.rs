@@ -9,10 +9,13 @@ use crate::traces::Traces;
 use crate::view::View;
 use formation::experiment::Experiment;
 use formation::metrics::{Metrics, Tally};
-use formation::sim::{simulate_each, LaneGains};
+use formation::sim::{simulate_each, LaneGains, RobotSample};
 use std::path::Path;
 
 type Error = Box<dyn std::error::Error>;
+
+/// Samples the recording's thread may be behind the kernel.
+const QUEUED: usize = 32;
 
 /// What the run leaves for the figures and the summary.
 pub struct Streamed {
@@ -33,26 +36,46 @@ pub fn stream(
     std::fs::create_dir_all(dir)?;
     let mut csv = AtomicFile::create(dir, "samples.csv")?;
     csv.write_all(output::csv_header(exp).as_bytes())?;
-    let mut view = match mcap {
+    let view = match mcap {
         Some(at) => Some(View::open(exp, Some(at), None, toml)?),
         None => None,
     };
     let mut tally = Tally::new(exp);
     let mut traces = Traces::new(exp.n, exp.samples);
     let mut row = String::with_capacity(300 * exp.n);
-    simulate_each(exp, &LaneGains::of(&exp.gains), |k, rs| {
-        row.clear();
-        output::csv_rows(&mut row, exp, k, rs);
-        csv.write_all(row.as_bytes())?;
-        if let Some(v) = &mut view {
-            v.sample(exp, k, rs, &|_| true);
-        }
-        tally.push(rs);
-        traces.push(rs);
-        Ok::<(), std::io::Error>(())
+    // The recording (encoding, compressing, writing run.mcap) on a thread of its own, fed
+    // each sample through a bounded queue: the kernel and samples.csv go on meanwhile, and
+    // wait for it only when it is QUEUED samples behind.
+    let view = std::thread::scope(|s| -> Result<Option<View>, Error> {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<(usize, Vec<RobotSample<f64>>)>(QUEUED);
+        let recorder = view.map(|mut v| {
+            s.spawn(move || {
+                for (k, rs) in rx {
+                    v.sample(exp, k, &rs, &|_| true);
+                }
+                v
+            })
+        });
+        let ran = simulate_each(exp, &LaneGains::of(&exp.gains), |k, rs| {
+            row.clear();
+            output::csv_rows(&mut row, exp, k, rs);
+            csv.write_all(row.as_bytes())?;
+            if recorder.is_some() && tx.send((k, rs.to_vec())).is_err() {
+                return Err(std::io::Error::other("the recording's thread stopped"));
+            }
+            tally.push(rs);
+            traces.push(rs);
+            Ok::<(), std::io::Error>(())
+        });
+        drop(tx);
+        let view = recorder
+            .map(|h| h.join().map_err(|_| "the recording's thread panicked"))
+            .transpose()?;
+        ran?;
+        Ok(view)
     })?;
     csv.finish()?;
-    if let Some(v) = view {
+    if let Some(mut v) = view {
         v.events(exp, &[]);
         v.close()?;
     }

@@ -16,6 +16,8 @@ struct Read {
     /// topic -> (log time, data)
     messages: BTreeMap<String, Vec<(u64, Vec<u8>)>>,
     attachments: Vec<(String, Vec<u8>)>,
+    /// each chunk's compression
+    compression: Vec<String>,
 }
 
 fn read(path: &Path) -> Read {
@@ -24,6 +26,7 @@ fn read(path: &Path) -> Read {
         channels: BTreeMap::new(),
         messages: BTreeMap::new(),
         attachments: vec![],
+        compression: vec![],
     };
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
@@ -48,6 +51,11 @@ fn read(path: &Path) -> Read {
     let summary = mcap::Summary::read(&bytes)
         .unwrap()
         .expect("a summary section");
+    r.compression = summary
+        .chunk_indexes
+        .iter()
+        .map(|c| c.compression.clone())
+        .collect();
     for a in summary.attachment_indexes {
         let at = mcap::read::attachment(&bytes, &a).unwrap();
         r.attachments.push((at.name, at.data.to_vec()));
@@ -152,6 +160,8 @@ fn a_simulation_opens_in_foxglove_with_what_samples_csv_holds() {
     let s = summary(&p.join("o"));
     let samples = s["samples"].as_u64().unwrap() as usize;
     let r = check_layout(&p.join("o"), 4, samples);
+    // every chunk zstd-compressed, and what it holds is what was written (below)
+    assert!(!r.compression.is_empty() && r.compression.iter().all(|c| c == "zstd"));
     // the plot channel carries samples.csv's numbers (error norm from ex, ey; the wheels)
     let rows = csv_rows(&p.join("o"));
     for i in 1..=4 {

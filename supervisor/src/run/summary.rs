@@ -153,7 +153,7 @@ pub fn write(
     let traces = Traces::of(&record);
     let summary = output::write_run(&p.dir, &exp_out, &traces, tally.series(), &m, Some(extra))
         .map_err(|err| format!("{}: cannot write outputs: {err}", p.dir.display()))?;
-    if let Some(v) = view {
+    if let Some(mut v) = view {
         let none: &[Value] = &[];
         v.events(
             &exp_out,

@@ -26,10 +26,13 @@ use foxglove::messages::{
     ArrowPrimitive, Color, LinePrimitive, Log, Point3, Pose, PoseInFrame, Quaternion, SceneEntity,
     SceneUpdate, SpherePrimitive, Timestamp, Vector3,
 };
-use foxglove::{Channel, Context, Encode, McapAttachment, Schema};
+use foxglove::{Context, Encode, Schema};
+use out::{Out, Topic};
 use serde_json::Value;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
+
+mod out;
 
 type Error = Box<dyn std::error::Error>;
 
@@ -85,59 +88,46 @@ impl Encode for RobotState {
     }
 }
 
+/// The view's topics.
 struct Channels {
-    pose: Vec<Channel<PoseInFrame>>,
-    desired: Vec<Channel<PoseInFrame>>,
-    state: Vec<Channel<RobotState>>,
-    scene: Channel<SceneUpdate>,
-    events: Channel<Log>,
+    pose: Vec<Topic>,
+    desired: Vec<Topic>,
+    state: Vec<Topic>,
+    scene: Topic,
+    events: Topic,
 }
 
 impl Channels {
-    fn open(ctx: &Arc<Context>, n: usize) -> Channels {
-        let per =
-            |what: &str| -> Vec<String> { (1..=n).map(|i| format!("/robot{i}/{what}")).collect() };
-        Channels {
-            pose: per("pose")
-                .into_iter()
-                .map(|t| ctx.channel_builder(t).build())
-                .collect(),
-            desired: per("desired")
-                .into_iter()
-                .map(|t| ctx.channel_builder(t).build())
-                .collect(),
-            state: per("state")
-                .into_iter()
-                .map(|t| ctx.channel_builder(t).build())
-                .collect(),
-            scene: ctx.channel_builder("/scene").build(),
-            events: ctx.channel_builder("/events").build(),
-        }
+    fn open(out: &mut Out, n: usize) -> Result<Channels, Error> {
+        let mut per = |what: &str| -> Result<Vec<Topic>, Error> {
+            (1..=n)
+                .map(|i| out.topic::<PoseInFrame>(&format!("/robot{i}/{what}")))
+                .collect()
+        };
+        let (pose, desired) = (per("pose")?, per("desired")?);
+        Ok(Channels {
+            pose,
+            desired,
+            state: (1..=n)
+                .map(|i| out.topic::<RobotState>(&format!("/robot{i}/state")))
+                .collect::<Result<_, _>>()?,
+            scene: out.topic::<SceneUpdate>("/scene")?,
+            events: out.topic::<Log>("/events")?,
+        })
     }
 }
-
-type Mcap = foxglove::McapWriterHandle<std::io::BufWriter<std::fs::File>>;
 
 /// Where a run is shown: its MCAP file (written under a temporary name, renamed when
 /// closed), and the live view's server.
 pub struct View {
     ch: Channels,
-    mcap: Option<(Mcap, PathBuf, PathBuf)>,
-    server: Option<foxglove::WebSocketServerHandle>,
+    out: Out,
     epoch: u64,
     /// `ctl` switches so far (from sample, topology): they replace the schedule
     switches: Vec<(u64, Topology)>,
     /// the links drawn for the graph in force, computed when it changes
     links: Option<(Topology, Vec<(usize, usize)>)>,
-    _ctx: Arc<Context>,
 }
-
-/// The MCAP file's chunk (uncompressed bytes): the writer keeps, until the file is closed,
-/// an index entry per chunk with an offset for every channel in it, so with 3n + 2 channels
-/// its memory grows as (file size / chunk) x n; 16 MiB instead of the crate's 1 MiB keeps
-/// that to a few MiB for 1,000 robots (a 1.7 GB file) and costs a viewer nothing (it reads a
-/// chunk at a time).
-const MCAP_CHUNK_BYTES: u64 = 16 << 20;
 
 /// The most links the scene draws: a full graph of 64 robots has 4,032. A denser graph is
 /// drawn without its links (a full graph of 1,000 robots would be a million lines in every
@@ -170,29 +160,35 @@ impl View {
         let epoch = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)?
             .as_nanos() as u64;
-        let ctx = Context::new();
-        let mcap = match mcap {
-            Some(path) => Some(open_mcap(&ctx, path, exp, toml, epoch)?),
+        let live = match live {
+            Some(addr) => {
+                let ctx = Context::new();
+                let server = serve(&ctx, addr)?;
+                Some((ctx, server))
+            }
             None => None,
         };
-        let server = match live {
-            Some(addr) => Some(serve(&ctx, addr)?),
-            None => None,
-        };
+        let meta = [
+            ("experiment", exp.name.clone()),
+            ("agents", exp.n.to_string()),
+            ("rate_hz", exp.rate_hz.to_string()),
+            ("epoch_unix_ns", epoch.to_string()),
+        ];
+        let meta = meta.map(|(k, v)| (k.to_string(), v)).into();
+        let attached = [("experiment.toml", "application/toml", toml.as_bytes())];
+        let mut out = Out::open(mcap, ("formation", meta), &attached, epoch, live)?;
         Ok(View {
-            ch: Channels::open(&ctx, exp.n),
-            mcap,
-            server,
+            ch: Channels::open(&mut out, exp.n)?,
+            out,
             epoch,
             switches: vec![],
             links: None,
-            _ctx: ctx,
         })
     }
 
     /// The live view's port (None without one).
     pub fn port(&self) -> Option<u16> {
-        self.server.as_ref().map(|s| s.port())
+        self.out.port()
     }
 
     /// A `ctl` switch to `topology` from sample `from` on.
@@ -220,11 +216,16 @@ impl View {
             self.links = Some((topology.clone(), drawn_links(topology, exp.n)));
         }
         let links = self.links.as_ref().map_or(&[][..], |(_, l)| &l[..]);
-        sample(&self.ch, exp, k, rs, live, links, self.epoch);
+        let mut to = To {
+            ch: &mut self.ch,
+            out: &mut self.out,
+            epoch: self.epoch,
+        };
+        to.sample(exp, k, rs, live, links);
     }
 
     /// The run's events (summary.json's; none for `simulate`) and the experiment's own.
-    pub fn events(&self, exp: &Experiment, run: &[Value]) {
+    pub fn events(&mut self, exp: &Experiment, run: &[Value]) {
         for e in events(exp, run) {
             let t = e["t"].as_f64().unwrap_or(0.0).max(0.0);
             let robot = e["robot"]
@@ -238,55 +239,15 @@ impl View {
                 file: String::new(),
                 line: 0,
             };
-            self.ch
-                .events
-                .log_with_time(&log, self.epoch + (t * 1e9).round() as u64);
+            let at = self.epoch + (t * 1e9).round() as u64;
+            self.out.log(&mut self.ch.events, &log, at);
         }
     }
 
     /// Closes the file (renamed to its name) and stops the live view.
     pub fn close(self) -> Result<(), Error> {
-        if let Some(s) = self.server {
-            s.stop().wait_blocking();
-        }
-        if let Some((mcap, tmp, path)) = self.mcap {
-            mcap.close()?;
-            std::fs::File::open(&tmp)?.sync_all()?;
-            std::fs::rename(&tmp, &path)?;
-        }
-        Ok(())
+        self.out.close()
     }
-}
-
-fn open_mcap(
-    ctx: &Arc<Context>,
-    path: &Path,
-    exp: &Experiment,
-    toml: &str,
-    epoch: u64,
-) -> Result<(Mcap, PathBuf, PathBuf), Error> {
-    let name = path.file_name().ok_or("not a file name")?.to_string_lossy();
-    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
-    let _ = std::fs::remove_file(&tmp);
-    let options = foxglove::McapWriteOptions::new().chunk_size(Some(MCAP_CHUNK_BYTES));
-    let mcap = foxglove::McapWriter::with_options(options)
-        .context(ctx)
-        .create_new_buffered_file(&tmp)?;
-    let meta = [
-        ("experiment", exp.name.clone()),
-        ("agents", exp.n.to_string()),
-        ("rate_hz", exp.rate_hz.to_string()),
-        ("epoch_unix_ns", epoch.to_string()),
-    ];
-    mcap.write_metadata("formation", meta.map(|(k, v)| (k.to_string(), v)).into())?;
-    mcap.attach(&McapAttachment {
-        log_time: epoch,
-        create_time: epoch,
-        name: "experiment.toml".into(),
-        media_type: "application/toml".into(),
-        data: std::borrow::Cow::Owned(toml.as_bytes().to_vec()),
-    })?;
-    Ok((mcap, tmp, path.to_path_buf()))
 }
 
 /// The live view's server on `addr` (`host:port`; port 0: any free one).
@@ -358,46 +319,55 @@ fn color(r: f64, g: f64, b: f64) -> Option<Color> {
     Some(Color { r, g, b, a: 1.0 })
 }
 
-/// Sample k: each robot's poses and state, and the scene.
-fn sample(
-    ch: &Channels,
-    exp: &Experiment,
-    k: usize,
-    rs: &[RobotSample<f64>],
-    live: &dyn Fn(usize) -> bool,
-    links: &[(usize, usize)],
+/// Where one sample goes.
+struct To<'a> {
+    ch: &'a mut Channels,
+    out: &'a mut Out,
     epoch: u64,
-) {
-    let t = sample_time(k, exp.rate_hz);
-    let at = epoch + (t * 1e9).round() as u64;
-    let ddr = exp.plant == PlantKind::Ddr;
-    let mut slots = Vec::with_capacity(exp.n);
-    for (i, r) in rs.iter().enumerate() {
-        let d = exp.reference.desired(i, t);
-        let heading = if ddr { r.th } else { r.vel[1].atan2(r.vel[0]) };
-        let frame = |p: Pose| PoseInFrame {
-            timestamp: Some(stamp(epoch, t)),
-            frame_id: "floor".into(),
-            pose: Some(p),
-        };
-        ch.pose[i].log_with_time(&frame(pose(r.pos[0], r.pos[1], heading)), at);
-        let slot = pose(d.pos[0], d.pos[1], d.vel[1].atan2(d.vel[0]));
-        ch.desired[i].log_with_time(&frame(slot), at);
-        slots.push((d.pos[0], d.pos[1]));
-        let state = RobotState {
-            t,
-            error_norm: r.err_norm,
-            wl: r.wl,
-            wr: r.wr,
-            saturated: r.saturated != 0.0,
-            safety: safety_word(r.safety),
-            live: live(i),
-            seen: r.seen,
-        };
-        ch.state[i].log_with_time(&state, at);
+}
+
+impl To<'_> {
+    /// Sample k: each robot's poses and state, and the scene.
+    fn sample(
+        &mut self,
+        exp: &Experiment,
+        k: usize,
+        rs: &[RobotSample<f64>],
+        live: &dyn Fn(usize) -> bool,
+        links: &[(usize, usize)],
+    ) {
+        let (epoch, t) = (self.epoch, sample_time(k, exp.rate_hz));
+        let at = epoch + (t * 1e9).round() as u64;
+        let ddr = exp.plant == PlantKind::Ddr;
+        let mut slots = Vec::with_capacity(exp.n);
+        for (i, r) in rs.iter().enumerate() {
+            let d = exp.reference.desired(i, t);
+            let heading = if ddr { r.th } else { r.vel[1].atan2(r.vel[0]) };
+            let frame = |p: Pose| PoseInFrame {
+                timestamp: Some(stamp(epoch, t)),
+                frame_id: "floor".into(),
+                pose: Some(p),
+            };
+            let here = frame(pose(r.pos[0], r.pos[1], heading));
+            self.out.log(&mut self.ch.pose[i], &here, at);
+            let slot = frame(pose(d.pos[0], d.pos[1], d.vel[1].atan2(d.vel[0])));
+            self.out.log(&mut self.ch.desired[i], &slot, at);
+            slots.push((d.pos[0], d.pos[1]));
+            let state = RobotState {
+                t,
+                error_norm: r.err_norm,
+                wl: r.wl,
+                wr: r.wr,
+                saturated: r.saturated != 0.0,
+                safety: safety_word(r.safety),
+                live: live(i),
+                seen: r.seen,
+            };
+            self.out.log(&mut self.ch.state[i], &state, at);
+        }
+        let scene = scene(exp, t, epoch, rs, &slots, links, live);
+        self.out.log(&mut self.ch.scene, &scene, at);
     }
-    ch.scene
-        .log_with_time(&scene(exp, t, epoch, rs, &slots, links, live), at);
 }
 
 /// The scene of one sample: robots, slots, centre, links.

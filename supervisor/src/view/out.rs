@@ -1,0 +1,177 @@
+//! Where the view's messages go: the MCAP file, written with the `mcap` crate directly, and
+//! the live view's WebSocket server (the foxglove SDK's). A message is encoded once, into
+//! one reused buffer, and the same bytes go to both: the SDK's context, with its channel and
+//! sink bookkeeping for every message, serves only the live view.
+
+use crate::files::AtomicFile;
+use foxglove::{Context, Encode, PartialMetadata, RawChannel, WebSocketServerHandle};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+type Error = Box<dyn std::error::Error>;
+
+/// The MCAP file's chunk (uncompressed bytes): the writer keeps, until the file is closed,
+/// an index entry per chunk with an offset for every channel in it, so with 3n + 2 channels
+/// its memory grows as (file size / chunk) x n; 16 MiB instead of the crate's 1 MiB keeps
+/// that to a few MiB for 1,000 robots (a 1.7 GB file) and costs a viewer nothing (it reads a
+/// chunk at a time).
+const MCAP_CHUNK_BYTES: u64 = 16 << 20;
+
+/// One topic: its channel in the file, in the live view, and the file's sequence number of
+/// its last message (counted from 1, per channel, as the MCAP specification suggests).
+pub struct Topic {
+    file: u16,
+    live: Option<Arc<RawChannel>>,
+    seq: u32,
+}
+
+/// The MCAP file, written under a temporary name and renamed to its own once closed (a run
+/// that fails first leaves no half file, as with samples.csv).
+struct File {
+    w: mcap::Writer<AtomicFile>,
+    path: PathBuf,
+}
+
+/// The file (if any) and the live view (if any).
+pub struct Out {
+    file: Option<File>,
+    live: Option<(Arc<Context>, WebSocketServerHandle)>,
+    buf: Vec<u8>,
+    /// the first message the file could not take
+    failed: Option<String>,
+}
+
+impl Out {
+    /// `file`: the MCAP file's path, its metadata (name, key-value pairs) and attachments
+    /// (name, media type, bytes) stamped `epoch`; `live`: the live view's context and server.
+    pub fn open(
+        file: Option<&Path>,
+        metadata: (&str, BTreeMap<String, String>),
+        attachments: &[(&str, &str, &[u8])],
+        epoch: u64,
+        live: Option<(Arc<Context>, WebSocketServerHandle)>,
+    ) -> Result<Out, Error> {
+        let file = match file {
+            Some(path) => Some(File::create(path, metadata, attachments, epoch)?),
+            None => None,
+        };
+        Ok(Out {
+            file,
+            live,
+            buf: Vec::with_capacity(1 << 16),
+            failed: None,
+        })
+    }
+
+    /// The live view's port (None without one).
+    pub fn port(&self) -> Option<u16> {
+        self.live.as_ref().map(|(_, s)| s.port())
+    }
+
+    /// A topic of messages of type `T`, on both outputs.
+    pub fn topic<T: Encode>(&mut self, name: &str) -> Result<Topic, Error> {
+        let (schema, encoding) = (T::get_schema(), T::get_message_encoding());
+        let file = match &mut self.file {
+            Some(f) => {
+                let id = match &schema {
+                    Some(s) => f.w.add_schema(&s.name, &s.encoding, &s.data)?,
+                    None => 0,
+                };
+                f.w.add_channel(id, name, &encoding, &BTreeMap::new())?
+            }
+            None => 0,
+        };
+        let live = match &self.live {
+            Some((ctx, _)) => Some(
+                foxglove::ChannelBuilder::new(name)
+                    .message_encoding(encoding)
+                    .schema(schema)
+                    .context(ctx)
+                    .build_raw()?,
+            ),
+            None => None,
+        };
+        Ok(Topic { file, live, seq: 0 })
+    }
+
+    /// `msg` on `topic`, logged at `at` (ns since the Unix epoch). A message the file cannot
+    /// take is an error of the run's recording, reported when the file is closed.
+    pub fn log<T: Encode>(&mut self, topic: &mut Topic, msg: &T, at: u64) {
+        let live = topic.live.as_ref().filter(|c| c.has_sinks());
+        if self.file.is_none() && live.is_none() {
+            return;
+        }
+        self.buf.clear();
+        if msg.encode(&mut self.buf).is_err() {
+            return;
+        }
+        topic.seq += 1;
+        if let Some(f) = &mut self.file {
+            let header = mcap::records::MessageHeader {
+                channel_id: topic.file,
+                sequence: topic.seq,
+                log_time: at,
+                publish_time: at,
+            };
+            if let Err(e) = f.w.write_to_known_channel(&header, &self.buf) {
+                self.failed.get_or_insert(e.to_string());
+            }
+        }
+        if let Some(c) = live {
+            c.log_with_meta(&self.buf, PartialMetadata::with_log_time(at));
+        }
+    }
+
+    /// Closes the file (synced, then renamed to its name) and stops the live view.
+    pub fn close(self) -> Result<(), Error> {
+        if let Some((_, s)) = self.live {
+            s.stop().wait_blocking();
+        }
+        if let Some(File { mut w, path }) = self.file {
+            if let Some(e) = self.failed {
+                return Err(format!("{}: {e}", path.display()).into());
+            }
+            w.finish()?;
+            w.into_inner().finish()?;
+        }
+        Ok(())
+    }
+}
+
+impl File {
+    fn create(
+        path: &Path,
+        (name, metadata): (&str, BTreeMap<String, String>),
+        attachments: &[(&str, &str, &[u8])],
+        epoch: u64,
+    ) -> Result<File, Error> {
+        let file_name = path.file_name().ok_or("not a file name")?.to_string_lossy();
+        let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
+        let out = AtomicFile::create(dir.unwrap_or(Path::new(".")), &file_name)?;
+        let mut w = mcap::WriteOptions::new()
+            .chunk_size(Some(MCAP_CHUNK_BYTES))
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(1)
+            .compression_threads(0)
+            .library(concat!("formation-supervisor/", env!("CARGO_PKG_VERSION")))
+            .create(out)?;
+        w.write_metadata(&mcap::records::Metadata {
+            name: name.into(),
+            metadata,
+        })?;
+        for &(name, media_type, data) in attachments {
+            w.attach(&mcap::Attachment {
+                log_time: epoch,
+                create_time: epoch,
+                name: name.into(),
+                media_type: media_type.into(),
+                data: std::borrow::Cow::Borrowed(data),
+            })?;
+        }
+        Ok(File {
+            w,
+            path: path.to_path_buf(),
+        })
+    }
+}
