@@ -341,6 +341,30 @@ mod tests {
         }
     }
 
+    /// Truth: the scalar compare-select, lane by lane, to the bit: ties of signed zeros
+    /// (max(0, -0) is the second operand, -0) and NaN (the second operand unless the first
+    /// compares greater) included; a sweep equals `simulate` to the bit only so.
+    #[test]
+    fn lane_max_and_min_agree_bitwise_with_scalar() {
+        let a = [0.0, -0.0, 1.0, f64::NAN, 2.0, -3.0, 0.0, 5.0];
+        let b = [-0.0, 0.0, 1.0, 1.0, f64::NAN, -3.0, 0.0, -5.0];
+        let (mx, mn) = (Lanes(a).max(Lanes(b)), Lanes(a).min(Lanes(b)));
+        for k in 0..8 {
+            assert_eq!(
+                mx.0[k].to_bits(),
+                Lane::max(a[k], b[k]).to_bits(),
+                "max {k}"
+            );
+            assert_eq!(
+                mn.0[k].to_bits(),
+                Lane::min(a[k], b[k]).to_bits(),
+                "min {k}"
+            );
+        }
+        assert_eq!(Lane::max(0.0f64, -0.0).to_bits(), (-0.0f64).to_bits());
+        assert_eq!(Lane::min(-0.0f64, 0.0).to_bits(), 0.0f64.to_bits());
+    }
+
     /// Truth: sin(h)/h from libm away from 0, and the Taylor series 1 - h^2/6 near it.
     #[test]
     fn sinc_is_smooth_through_zero() {
