@@ -304,3 +304,29 @@ fn a_record_is_empty_only_without_samples() {
     assert!(none.is_empty());
     assert_eq!(none.len(), 0);
 }
+
+/// Truth: a differential-drive robot's recorded velocity is v (cos th, sin th) in closed
+/// form, and its error's derivative that less the reference's velocity at the sample.
+#[test]
+fn a_ddr_records_its_velocity_from_its_speed_and_heading() {
+    use formation::experiment::PlantKind;
+    use formation::sim::{record_sample, PlantRobot};
+    let exp = preset("set2").unwrap().validate().unwrap();
+    assert_eq!(exp.plant, PlantKind::Ddr);
+    let plan = Plan::new(&exp);
+    let mut r = PlantRobot::<f64>::initial(&plan, 1);
+    let (v, th) = (0.3, 1.1f64);
+    r.v = v;
+    r.th = th;
+    let rec = record_sample(&plan, 5, 1, &r, true);
+    let want = [v * th.cos(), v * th.sin()];
+    let des = plan.desired(5, 1);
+    for d in 0..2 {
+        // (the kernel's sin and cos are within 2 ulp of libm's)
+        assert!((rec.vel[d] - want[d]).abs() < 1e-15, "velocity {d}");
+        assert!(
+            (rec.derr[d] - (want[d] - des.vel[d])).abs() < 1e-15,
+            "error derivative {d}"
+        );
+    }
+}
