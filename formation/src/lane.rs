@@ -314,10 +314,6 @@ pub fn sinc<R: Lane>(h: R, small_only: bool) -> R {
 mod tests {
     use super::*;
 
-    // Equivalent mutants (cargo-mutants), which no test can kill because no result changes:
-    // `>` made `>=` in `Lanes::max` (and `<` made `<=` in `min`): they differ only when the
-    // two are equal, where either is the answer (up to the sign of a zero).
-
     /// Truth: the platform's libm, correctly rounded to within an ulp on these arguments.
     #[test]
     fn sin_cos_matches_libm_within_two_ulp_over_many_turns() {
