@@ -210,6 +210,25 @@ mod tests {
         assert!((double.distance(&sd, &st) - 1e4).abs() < 1e-6);
     }
 
+    /// Truth: by hand, each robot's change against its own sample before: robot 1 moves
+    /// (1, 0) and robot 2 (0, 2) in one sample, so the RMS change over the 2 robot-pairs is
+    /// sqrt((1 + 4) / 2); the commands (columns 2, 3) likewise with 3 and 4: sqrt(25 / 2).
+    #[test]
+    fn each_robot_changes_against_itself() {
+        let s = vec![
+            [0.0, 0.0, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0],
+            [1.0, 0.0, 3.0, 0.0],
+            [0.0, 2.0, 0.0, 4.0],
+        ];
+        let st = ErrorStats::of(2, &s);
+        assert!((st.error_jitter_m - 2.5f64.sqrt()).abs() < 1e-15, "{st:?}");
+        assert!(
+            (st.command_jitter_m_s2 - 12.5f64.sqrt()).abs() < 1e-15,
+            "{st:?}"
+        );
+    }
+
     /// Truth: the sample standard deviation by hand: runs whose statistics are 1 and 3 have
     /// the mean 2 and the deviation sqrt(((1-2)^2 + (3-2)^2) / (2 - 1)) = sqrt(2) (the
     /// divisor K - 1, not K).
