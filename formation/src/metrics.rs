@@ -181,14 +181,13 @@ impl Tally {
             own.push(robots[*i].err_norm);
         }
         self.shape_sum += shape_error(robots, self.dims);
-        if self.n > 1 {
-            self.points.clear();
-            self.points
-                .extend(robots.iter().map(|r| [r.pos[0], r.pos[1]]));
-            self.min_distance = self
-                .min_distance
-                .min(safety::min_distance(&mut self.points));
-        }
+        // (one robot: no pair, `min_distance` is infinite and the minimum stays so)
+        self.points.clear();
+        self.points
+            .extend(robots.iter().map(|r| [r.pos[0], r.pos[1]]));
+        self.min_distance = self
+            .min_distance
+            .min(safety::min_distance(&mut self.points));
         let mut any = false;
         for (i, r) in robots.iter().enumerate() {
             let sat = self.ddr && r.saturated != 0.0;

@@ -418,3 +418,20 @@ pub fn min_distance(points: &mut [[f64; 2]]) -> f64 {
     }
     best
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Truth: from the centre of the rhombus (1, 0), (0, 1), (-1, 0), (0, -1) every edge's
+    /// closest point, its midpoint, is 1/sqrt(2) away: the tie goes to the first edge's,
+    /// (0.5, 0.5), as the function promises.
+    #[test]
+    fn a_tie_goes_to_the_first_edge() {
+        let rhombus = [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]];
+        assert_eq!(closest_on_boundary(&rhombus, [0.0, 0.0]), [0.5, 0.5]);
+        // and from outside, the one closest point: (2, 2) projects onto the first edge's
+        // midpoint as well
+        assert_eq!(closest_on_boundary(&rhombus, [2.0, 2.0]), [0.5, 0.5]);
+    }
+}

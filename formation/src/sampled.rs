@@ -295,6 +295,31 @@ pub fn delay_margin(
 mod tests {
     use super::*;
 
+    /// Truth: a velocity filter of 0 s is no filter, also written -0 (which the experiment
+    /// file's bound, 0 to 10 s inclusive, takes): the recurrence is the unfiltered one, bit
+    /// for bit, and finite.
+    #[test]
+    fn a_filter_of_minus_zero_seconds_is_no_filter() {
+        let at = |tau: f64| {
+            let s = SampledLoop {
+                plant: PlantKind::Ddr,
+                dt: 1.0 / 30.0,
+                latency: 1,
+                velocity: VelocitySource::Camera,
+                velocity_filter_s: tau,
+                command_latency: 1,
+                wheel_lag_s: 0.0,
+            };
+            recurrence(&s, &Gains::PAPER, C::new(2.0, 0.0))
+        };
+        let (zero, minus) = (at(0.0), at(-0.0));
+        assert!(zero.iter().all(|z| z.re.is_finite() && z.im.is_finite()));
+        assert!(zero
+            .iter()
+            .zip(minus.iter())
+            .all(|(a, b)| a.re.to_bits() == b.re.to_bits() && a.im.to_bits() == b.im.to_bits()));
+    }
+
     /// A DDR loop whose real Schur form keeps a 2x2 block with real roots (full graph,
     /// 4 frames of camera latency): nalgebra's reading of it gave NaN, which
     /// `stability::eigenvalues` sorted into a panic. Truth: every eigenvalue is finite and

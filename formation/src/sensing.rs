@@ -276,9 +276,10 @@ impl Normals {
 mod tests {
     use super::*;
 
-    // Equivalent mutant (cargo-mutants), which no test can kill: `u < drop_probability` made
+    // Equivalent mutants (cargo-mutants), which no test can kill: `u < drop_probability` made
     // `<=` in `realise` differs only when the uniform draw equals the probability exactly
-    // (for p = 0: a draw of exactly 0, one in 2^53 frames).
+    // (for p = 0: a draw of exactly 0, one in 2^53 frames); `samples * self.n` made `+` in
+    // `NoiseStream::push`'s `reserve_exact` changes a capacity, never a value.
 
     /// Truth: sample moments of 40,000 draws; standard error of sigma is sigma/sqrt(2N) = 0.35%.
     #[test]
