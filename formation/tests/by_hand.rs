@@ -321,11 +321,11 @@ fn a_ddr_records_its_velocity_from_its_speed_and_heading() {
     let rec = record_sample(&plan, 5, 1, &r, true);
     let want = [v * th.cos(), v * th.sin()];
     let des = plan.desired(5, 1);
-    for d in 0..2 {
+    for (d, w) in want.into_iter().enumerate() {
         // (the kernel's sin and cos are within 2 ulp of libm's)
-        assert!((rec.vel[d] - want[d]).abs() < 1e-15, "velocity {d}");
+        assert!((rec.vel[d] - w).abs() < 1e-15, "velocity {d}");
         assert!(
-            (rec.derr[d] - (want[d] - des.vel[d])).abs() < 1e-15,
+            (rec.derr[d] - (w - des.vel[d])).abs() < 1e-15,
             "error derivative {d}"
         );
     }
