@@ -99,22 +99,21 @@ struct Channels {
 
 impl Channels {
     fn open(out: &mut Out, n: usize) -> Result<Channels, Error> {
-        let mut per = |what: &str| -> Result<Vec<Topic>, Error> {
-            (1..=n)
-                .map(|i| out.topic::<PoseInFrame>(&format!("/robot{i}/{what}")))
-                .collect()
-        };
-        let (pose, desired) = (per("pose")?, per("desired")?);
         Ok(Channels {
-            pose,
-            desired,
-            state: (1..=n)
-                .map(|i| out.topic::<RobotState>(&format!("/robot{i}/state")))
-                .collect::<Result<_, _>>()?,
+            pose: per_robot::<PoseInFrame>(out, n, "pose")?,
+            desired: per_robot::<PoseInFrame>(out, n, "desired")?,
+            state: per_robot::<RobotState>(out, n, "state")?,
             scene: out.topic::<SceneUpdate>("/scene")?,
             events: out.topic::<Log>("/events")?,
         })
     }
+}
+
+/// `/robot<i>/<what>` for i = 1..=n.
+fn per_robot<T: Encode>(out: &mut Out, n: usize, what: &str) -> Result<Vec<Topic>, Error> {
+    (1..=n)
+        .map(|i| out.topic::<T>(&format!("/robot{i}/{what}")))
+        .collect()
 }
 
 /// Where a run is shown: its MCAP file (written under a temporary name, renamed when
