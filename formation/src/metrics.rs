@@ -353,4 +353,37 @@ mod tests {
         let (_, at) = recovery(&s, 10.0, 5.0, 6.0);
         assert_eq!(at, Some(6.0));
     }
+
+    /// Truth: counting by hand. On differential-drive robots a sample counts towards a
+    /// robot's saturation time when its wheels were saturated, and towards "any" when at
+    /// least one robot's were; 30 Hz, so k samples are k / 30 s.
+    #[test]
+    fn saturation_is_counted_per_robot_and_for_any() {
+        let exp = crate::experiment::preset("set1")
+            .unwrap()
+            .validate()
+            .unwrap();
+        assert_eq!(exp.plant, crate::experiment::PlantKind::Ddr);
+        let mut t = Tally::new(&exp);
+        let flags = [
+            [1.0, 0.0, 0.0, 0.0],
+            [1.0, 1.0, 0.0, 0.0],
+            [0.0; 4],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
+        for f in flags {
+            let robots: Vec<_> = (0..4)
+                .map(|i| RobotSample {
+                    pos: [i as f64, 0.0, 0.0, 0.0],
+                    saturated: f[i],
+                    ..RobotSample::zero()
+                })
+                .collect();
+            t.push(&robots);
+        }
+        let m = t.finish(&exp);
+        let want = [2.0, 1.0, 0.0, 1.0].map(|k| k / exp.rate_hz);
+        assert_eq!(m.saturation_s, want);
+        assert_eq!(m.saturation_any_s, 3.0 / exp.rate_hz);
+    }
 }

@@ -97,7 +97,8 @@ impl NaturalSpline {
             };
         }
         let i = match t.binary_search_by(|v| v.partial_cmp(&x).unwrap()) {
-            Ok(k) => k.min(n - 2),
+            // x < t[n - 1] here, so a knot it hits is at most n - 2
+            Ok(k) => k,
             Err(k) => k - 1,
         };
         let h = t[i + 1] - t[i];

@@ -88,3 +88,20 @@ fn any_window_width_gives_the_same_run() {
         }
     }
 }
+
+/// Truth: the plan's row count, n rows a sample. A whole plan is the largest allocation of
+/// a run held in memory, so its rows are reserved exactly (no doubling's slack of up to 2x).
+#[test]
+fn a_whole_plan_holds_no_more_rows_than_it_has() {
+    use formation::sim::Plan;
+    for exp in experiments() {
+        let plan = Plan::new(&exp);
+        let rows = exp.n * exp.samples;
+        assert_eq!(plan.desired.len(), rows, "{}", exp.name);
+        assert_eq!(plan.held.len(), rows, "{}", exp.name);
+        assert_eq!(plan.desired.capacity(), rows, "{}", exp.name);
+        assert_eq!(plan.held.capacity(), rows, "{}", exp.name);
+        assert_eq!(plan.noise.len(), rows, "{}", exp.name);
+        assert_eq!(plan.noise.capacity(), rows, "{}", exp.name);
+    }
+}
