@@ -93,9 +93,12 @@ pub fn csv_rows_with(
     let dims = exp.dims;
     let ddr = exp.plant == PlantKind::Ddr;
     let t = formation::sim::sample_time(k, exp.rate_hz);
+    let mut t_text = String::new();
+    let _ = write!(t_text, "{t}");
     for (i, r) in robots.iter().enumerate() {
         let des = exp.reference.desired(i, t);
-        let _ = write!(s, "{t},{}", i + 1);
+        s.push_str(&t_text);
+        let _ = write!(s, ",{}", i + 1);
         for d in 0..dims {
             put(s, r.pos[d]);
         }

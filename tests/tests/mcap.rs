@@ -220,13 +220,20 @@ fn a_killed_agent_shows_in_the_recording_at_its_agent_lost_sample() {
     );
     assert!(states(&r, 1).iter().all(|v| v["live"] == true));
     // the scene draws robot 2's links red (missing) from then on, grey before: set1's full
-    // graph has 3 links into and 3 out of robot 2, 12 in all
+    // graph has 3 links into and 3 out of robot 2, 12 in all, as segments of two line lists
     let red_links = |k: usize| -> usize {
         let u =
             foxglove::messages::SceneUpdate::decode(r.messages["/scene"][k].1.as_slice()).unwrap();
         let lines = &u.entities[0].lines;
-        assert_eq!(lines.len(), 12);
-        lines.iter().filter(|l| l.color.unwrap().r > 0.8).count()
+        assert_eq!(lines.len(), 2);
+        assert!(lines
+            .iter()
+            .all(|l| l.r#type == 2 && l.points.len() % 2 == 0));
+        let segments = |l: &foxglove::messages::LinePrimitive| l.points.len() / 2;
+        assert_eq!(lines.iter().map(segments).sum::<usize>(), 12);
+        let (grey, red) = (&lines[0], &lines[1]);
+        assert!(grey.color.unwrap().r < 0.8 && red.color.unwrap().r > 0.8);
+        segments(red)
     };
     assert_eq!(red_links(k_lost - 1), 0);
     assert_eq!(red_links(k_lost), 6, "the links of robot 2 missing");

@@ -6,8 +6,8 @@
 //! - `/robot<i>/pose`, `/robot<i>/desired`: `foxglove.PoseInFrame` in frame `floor` (the
 //!   robot's pose as recorded, its slot of the formation with the reference's heading);
 //! - `/scene`: `foxglove.SceneUpdate`: robots as arrows, slots as spheres, the formation's
-//!   centre, the links of the graph in force as lines (grey while both ends are live and
-//!   seen, red while one end is not: a missing link);
+//!   centre, the links of the graph in force as two line lists (grey: both ends live and
+//!   seen; red: one end is not, a missing link);
 //! - `/robot<i>/state`: JSON (`fm.RobotState`): error norm, wheel commands, saturation,
 //!   whether its agent answered, whether the camera saw it: the plot channels;
 //! - `/events`: `foxglove.Log`: every event of summary.json, topology switches and
@@ -83,8 +83,7 @@ impl Encode for RobotState {
         "json".into()
     }
     fn encode(&self, buf: &mut impl BufMut) -> Result<(), Self::Error> {
-        buf.put_slice(&serde_json::to_vec(self)?);
-        Ok(())
+        serde_json::to_writer(buf.writer(), self)
     }
 }
 
@@ -339,18 +338,19 @@ impl To<'_> {
         let at = epoch + (t * 1e9).round() as u64;
         let ddr = exp.plant == PlantKind::Ddr;
         let mut slots = Vec::with_capacity(exp.n);
+        // one message, its pose replaced for each robot
+        let mut msg = PoseInFrame {
+            timestamp: Some(stamp(epoch, t)),
+            frame_id: "floor".into(),
+            pose: None,
+        };
         for (i, r) in rs.iter().enumerate() {
             let d = exp.reference.desired(i, t);
             let heading = if ddr { r.th } else { r.vel[1].atan2(r.vel[0]) };
-            let frame = |p: Pose| PoseInFrame {
-                timestamp: Some(stamp(epoch, t)),
-                frame_id: "floor".into(),
-                pose: Some(p),
-            };
-            let here = frame(pose(r.pos[0], r.pos[1], heading));
-            self.out.log(&mut self.ch.pose[i], &here, at);
-            let slot = frame(pose(d.pos[0], d.pos[1], d.vel[1].atan2(d.vel[0])));
-            self.out.log(&mut self.ch.desired[i], &slot, at);
+            msg.pose = Some(pose(r.pos[0], r.pos[1], heading));
+            self.out.log(&mut self.ch.pose[i], &msg, at);
+            msg.pose = Some(pose(d.pos[0], d.pos[1], d.vel[1].atan2(d.vel[0])));
+            self.out.log(&mut self.ch.desired[i], &msg, at);
             slots.push((d.pos[0], d.pos[1]));
             let state = RobotState {
                 t,
@@ -438,7 +438,9 @@ fn dots(slots: &[(f64, f64)], centre: (f64, f64)) -> Vec<SpherePrimitive> {
     v
 }
 
-/// A line per link j -> i: grey, red and thicker while either end is not ok.
+/// The links j -> i as two line lists (segments j-i), the grey one of links whose ends are
+/// both ok and the red, thicker one of the rest (a missing link). Two primitives rather than
+/// one a link: a viewer draws a list in one call, and the file holds the points alone.
 fn lines(
     links: &[(usize, usize)],
     rs: &[RobotSample<f64>],
@@ -449,26 +451,25 @@ fn lines(
         y: rs[k].pos[1],
         z: 0.0,
     };
-    links
-        .iter()
-        .map(|&(j, i)| {
-            let up = ok(i) && ok(j);
-            LinePrimitive {
-                r#type: 2, // LINE_LIST
-                pose: Some(pose(0.0, 0.0, 0.0)),
-                thickness: if up { 0.01 } else { 0.02 },
-                scale_invariant: false,
-                points: vec![p(j), p(i)],
-                color: if up {
-                    color(0.5, 0.5, 0.5)
-                } else {
-                    color(0.9, 0.1, 0.1)
-                },
-                colors: vec![],
-                indices: vec![],
-            }
-        })
-        .collect()
+    let (mut up, mut down) = (vec![], vec![]);
+    for &(j, i) in links {
+        let to = if ok(i) && ok(j) { &mut up } else { &mut down };
+        to.extend([p(j), p(i)]);
+    }
+    let list = |points: Vec<Point3>, thickness: f64, c: Option<Color>| LinePrimitive {
+        r#type: 2, // LINE_LIST: each pair of points a segment
+        pose: Some(pose(0.0, 0.0, 0.0)),
+        thickness,
+        scale_invariant: false,
+        points,
+        color: c,
+        colors: vec![],
+        indices: vec![],
+    };
+    vec![
+        list(up, 0.01, color(0.5, 0.5, 0.5)),
+        list(down, 0.02, color(0.9, 0.1, 0.1)),
+    ]
 }
 
 #[cfg(test)]
@@ -484,5 +485,35 @@ mod tests {
         assert_eq!(drawn_links(&Topology::Full, 64).len(), 64 * 63);
         assert!(drawn_links(&Topology::Full, 65).is_empty());
         assert_eq!(drawn_links(&Topology::Ring, 1000).len(), 2000);
+    }
+
+    /// Truth: by hand, a ring of 4 (links j -> i for j = i +- 1) with robot 2 (index 1) not
+    /// ok: its 4 links (0-1, 2-1 into it, 1-0, 1-2 out) are red, the other 4 grey, each a
+    /// segment from robot j's position to robot i's.
+    #[test]
+    fn the_links_are_two_line_lists_split_by_their_ends() {
+        let links = drawn_links(&Topology::Ring, 4);
+        let rs: Vec<RobotSample<f64>> = (0..4)
+            .map(|i| RobotSample {
+                pos: [i as f64, 10.0 * i as f64, 0.0, 0.0],
+                ..RobotSample::zero()
+            })
+            .collect();
+        let l = lines(&links, &rs, &|i| i != 1);
+        assert_eq!(l.len(), 2);
+        let segs = |p: &LinePrimitive| -> Vec<(usize, usize)> {
+            p.points
+                .chunks(2)
+                .map(|s| (s[0].x as usize, s[1].x as usize))
+                .collect()
+        };
+        for p in &l {
+            assert!(p.points.iter().all(|q| q.y == 10.0 * q.x && q.z == 0.0));
+        }
+        let (mut grey, mut red) = (segs(&l[0]), segs(&l[1]));
+        grey.sort();
+        red.sort();
+        assert_eq!(red, [(0, 1), (1, 0), (1, 2), (2, 1)]);
+        assert_eq!(grey, [(0, 3), (2, 3), (3, 0), (3, 2)]);
     }
 }
