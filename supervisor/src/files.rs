@@ -56,20 +56,13 @@ impl AtomicFile {
     }
 }
 
-/// As a writer (the MCAP file's): what [`AtomicFile::write_all`] does, and the seek the
-/// MCAP writer makes to patch its chunk headers.
+/// As a writer (the MCAP file's): what [`AtomicFile::write_all`] does.
 impl std::io::Write for AtomicFile {
     fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
         self.out.as_mut().expect("open until finished").write(bytes)
     }
     fn flush(&mut self) -> std::io::Result<()> {
         self.out.as_mut().expect("open until finished").flush()
-    }
-}
-
-impl std::io::Seek for AtomicFile {
-    fn seek(&mut self, to: std::io::SeekFrom) -> std::io::Result<u64> {
-        self.out.as_mut().expect("open until finished").seek(to)
     }
 }
 

@@ -32,6 +32,7 @@ use serde_json::Value;
 use std::path::Path;
 use std::sync::Arc;
 
+mod mcap_file;
 mod out;
 
 type Error = Box<dyn std::error::Error>;

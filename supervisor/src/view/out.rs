@@ -1,8 +1,9 @@
-//! Where the view's messages go: the MCAP file, written with the `mcap` crate directly, and
-//! the live view's WebSocket server (the foxglove SDK's). A message is encoded once, into
+//! Where the view's messages go: the MCAP file (`mcap_file`'s writer), and the live view's
+//! WebSocket server (the foxglove SDK's). A message is encoded once, into
 //! one reused buffer, and the same bytes go to both: the SDK's context, with its channel and
 //! sink bookkeeping for every message, serves only the live view.
 
+use super::mcap_file::McapWriter;
 use crate::files::AtomicFile;
 use foxglove::{Context, Encode, PartialMetadata, RawChannel, WebSocketServerHandle};
 use std::collections::BTreeMap;
@@ -13,10 +14,13 @@ type Error = Box<dyn std::error::Error>;
 
 /// The MCAP file's chunk (uncompressed bytes): the writer keeps, until the file is closed,
 /// an index entry per chunk with an offset for every channel in it, so with 3n + 2 channels
-/// its memory grows as (file size / chunk) x n; 16 MiB instead of the crate's 1 MiB keeps
+/// its memory grows as (file size / chunk) x n; 16 MiB instead of the usual 1 MiB keeps
 /// that to a few MiB for 1,000 robots (a 1.7 GB file) and costs a viewer nothing (it reads a
 /// chunk at a time).
-const MCAP_CHUNK_BYTES: u64 = 16 << 20;
+const MCAP_CHUNK_BYTES: usize = 16 << 20;
+
+/// zstd's level for the chunks: its fastest positive level, a quarter of the bytes.
+const ZSTD_LEVEL: i32 = 1;
 
 /// One topic: its channel in the file, in the live view, and the file's sequence number of
 /// its last message (counted from 1, per channel, as the MCAP specification suggests).
@@ -29,7 +33,7 @@ pub struct Topic {
 /// The MCAP file, written under a temporary name and renamed to its own once closed (a run
 /// that fails first leaves no half file, as with samples.csv).
 struct File {
-    w: mcap::Writer<AtomicFile>,
+    w: McapWriter<AtomicFile>,
     path: PathBuf,
 }
 
@@ -78,7 +82,7 @@ impl Out {
                     Some(s) => f.w.add_schema(&s.name, &s.encoding, &s.data)?,
                     None => 0,
                 };
-                f.w.add_channel(id, name, &encoding, &BTreeMap::new())?
+                f.w.add_channel(id, name, &encoding)?
             }
             None => 0,
         };
@@ -108,13 +112,7 @@ impl Out {
         }
         topic.seq += 1;
         if let Some(f) = &mut self.file {
-            let header = mcap::records::MessageHeader {
-                channel_id: topic.file,
-                sequence: topic.seq,
-                log_time: at,
-                publish_time: at,
-            };
-            if let Err(e) = f.w.write_to_known_channel(&header, &self.buf) {
+            if let Err(e) = f.w.message(topic.file, topic.seq, at, &self.buf) {
                 self.failed.get_or_insert(e.to_string());
             }
         }
@@ -128,12 +126,11 @@ impl Out {
         if let Some((_, s)) = self.live {
             s.stop().wait_blocking();
         }
-        if let Some(File { mut w, path }) = self.file {
+        if let Some(File { w, path }) = self.file {
             if let Some(e) = self.failed {
                 return Err(format!("{}: {e}", path.display()).into());
             }
-            w.finish()?;
-            w.into_inner().finish()?;
+            w.finish()?.finish()?;
         }
         Ok(())
     }
@@ -149,25 +146,11 @@ impl File {
         let file_name = path.file_name().ok_or("not a file name")?.to_string_lossy();
         let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
         let out = AtomicFile::create(dir.unwrap_or(Path::new(".")), &file_name)?;
-        let mut w = mcap::WriteOptions::new()
-            .chunk_size(Some(MCAP_CHUNK_BYTES))
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_level(1)
-            .compression_threads(0)
-            .library(concat!("formation-supervisor/", env!("CARGO_PKG_VERSION")))
-            .create(out)?;
-        w.write_metadata(&mcap::records::Metadata {
-            name: name.into(),
-            metadata,
-        })?;
+        let library = concat!("formation-supervisor/", env!("CARGO_PKG_VERSION"));
+        let mut w = McapWriter::new(out, "", library, MCAP_CHUNK_BYTES, ZSTD_LEVEL)?;
+        w.metadata(name, &metadata)?;
         for &(name, media_type, data) in attachments {
-            w.attach(&mcap::Attachment {
-                log_time: epoch,
-                create_time: epoch,
-                name: name.into(),
-                media_type: media_type.into(),
-                data: std::borrow::Cow::Borrowed(data),
-            })?;
+            w.attach((epoch, epoch), name, media_type, data)?;
         }
         Ok(File {
             w,

@@ -1,0 +1,626 @@
+//! An MCAP file writer (https://mcap.dev/spec): the records of the MCAP format, a chunk at a
+//! time. A message is appended to the open chunk's buffer (its record framing and index
+//! entry are a few stores), and a chunk is compressed with zstd in one call when it is full.
+//! The `mcap` crate's writer streams every field of every record through the compressor,
+//! seven small writes a message, which cost more than the compression itself at 1,000 robots
+//! (5.7 million messages a run); the `mcap` crate reads these files (replay and the tests).
+//!
+//! Layout written: magic, Header, the data section (Schema and Channel records, Metadata,
+//! Attachments, then Chunks each followed by its Message Index records), Data End (with the
+//! data section's CRC), the summary (Schemas, Channels, Statistics, Chunk Indexes,
+//! Attachment Indexes, Metadata Indexes), the Summary Offsets, Footer (with the summary's
+//! CRC), magic. Every chunk carries its uncompressed CRC.
+
+use std::collections::BTreeMap;
+use std::io::{self, Write};
+
+const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+
+mod op {
+    pub const HEADER: u8 = 0x01;
+    pub const FOOTER: u8 = 0x02;
+    pub const SCHEMA: u8 = 0x03;
+    pub const CHANNEL: u8 = 0x04;
+    pub const MESSAGE: u8 = 0x05;
+    pub const CHUNK: u8 = 0x06;
+    pub const MESSAGE_INDEX: u8 = 0x07;
+    pub const CHUNK_INDEX: u8 = 0x08;
+    pub const ATTACHMENT: u8 = 0x09;
+    pub const ATTACHMENT_INDEX: u8 = 0x0A;
+    pub const STATISTICS: u8 = 0x0B;
+    pub const METADATA: u8 = 0x0C;
+    pub const METADATA_INDEX: u8 = 0x0D;
+    pub const SUMMARY_OFFSET: u8 = 0x0E;
+    pub const DATA_END: u8 = 0x0F;
+}
+
+/// Little-endian record fields appended to a buffer.
+trait Put {
+    fn u16(&mut self, x: u16);
+    fn u32(&mut self, x: u32);
+    fn u64(&mut self, x: u64);
+    /// a string: u32 length, bytes
+    fn str(&mut self, s: &str);
+    /// a record: opcode, u64 length, body
+    fn record(&mut self, opcode: u8, body: &[u8]);
+}
+
+impl Put for Vec<u8> {
+    fn u16(&mut self, x: u16) {
+        self.extend_from_slice(&x.to_le_bytes());
+    }
+    fn u32(&mut self, x: u32) {
+        self.extend_from_slice(&x.to_le_bytes());
+    }
+    fn u64(&mut self, x: u64) {
+        self.extend_from_slice(&x.to_le_bytes());
+    }
+    fn str(&mut self, s: &str) {
+        self.u32(s.len() as u32);
+        self.extend_from_slice(s.as_bytes());
+    }
+    fn record(&mut self, opcode: u8, body: &[u8]) {
+        self.push(opcode);
+        self.u64(body.len() as u64);
+        self.extend_from_slice(body);
+    }
+}
+
+/// A map of strings: u32 byte length, then key and value strings.
+fn string_map(b: &mut Vec<u8>, map: &BTreeMap<String, String>) {
+    let len: usize = map.iter().map(|(k, v)| 8 + k.len() + v.len()).sum();
+    b.u32(len as u32);
+    for (k, v) in map {
+        b.str(k);
+        b.str(v);
+    }
+}
+
+struct Schema {
+    name: String,
+    encoding: String,
+    data: Vec<u8>,
+}
+
+struct Channel {
+    schema: u16,
+    topic: String,
+    encoding: String,
+}
+
+/// The Chunk Index of a chunk written, without its compression (always zstd).
+struct ChunkIndex {
+    start: u64,
+    end: u64,
+    offset: u64,
+    length: u64,
+    message_indexes: Vec<(u16, u64)>,
+    message_index_length: u64,
+    compressed: u64,
+    uncompressed: u64,
+}
+
+/// The chunk being filled: its records, uncompressed, and each channel's index entries
+/// (log time, offset in the records).
+#[derive(Default)]
+struct OpenChunk {
+    records: Vec<u8>,
+    bounds: Option<(u64, u64)>,
+    index: Vec<Vec<(u64, u64)>>,
+}
+
+/// A file being written: every record through [`McapWriter::put`], so that `pos` and the data
+/// section's CRC follow every byte.
+pub struct McapWriter<W: Write> {
+    w: W,
+    pos: u64,
+    crc: crc32fast::Hasher,
+    chunk_bytes: usize,
+    zstd: zstd::bulk::Compressor<'static>,
+    schemas: Vec<Schema>,
+    channels: Vec<Channel>,
+    chunk: OpenChunk,
+    chunks: Vec<ChunkIndex>,
+    /// messages per channel (index: channel id - 1)
+    counts: Vec<u64>,
+    bounds: Option<(u64, u64)>,
+    /// (offset, length, log time, create time, data size, name, media type)
+    attachments: Vec<(u64, u64, u64, u64, u64, String, String)>,
+    /// (offset, length, name)
+    metadata: Vec<(u64, u64, String)>,
+}
+
+impl<W: Write> McapWriter<W> {
+    /// Starts the file: magic and Header (profile `profile`, library `library`); chunks of
+    /// about `chunk_bytes` uncompressed, compressed at zstd `level`.
+    pub fn new(
+        w: W,
+        profile: &str,
+        library: &str,
+        chunk_bytes: usize,
+        level: i32,
+    ) -> io::Result<Self> {
+        let mut m = McapWriter {
+            w,
+            pos: 0,
+            crc: crc32fast::Hasher::new(),
+            chunk_bytes,
+            zstd: zstd::bulk::Compressor::new(level)?,
+            schemas: vec![],
+            channels: vec![],
+            chunk: OpenChunk::default(),
+            chunks: vec![],
+            counts: vec![],
+            bounds: None,
+            attachments: vec![],
+            metadata: vec![],
+        };
+        m.put(MAGIC)?;
+        let mut b = vec![];
+        b.str(profile);
+        b.str(library);
+        m.put_record(op::HEADER, &b)?;
+        Ok(m)
+    }
+
+    /// Bytes to the file, counted and in the data section's CRC.
+    fn put(&mut self, bytes: &[u8]) -> io::Result<()> {
+        self.w.write_all(bytes)?;
+        self.crc.update(bytes);
+        self.pos += bytes.len() as u64;
+        Ok(())
+    }
+
+    fn put_record(&mut self, opcode: u8, body: &[u8]) -> io::Result<()> {
+        let mut b = Vec::with_capacity(9 + body.len());
+        b.record(opcode, body);
+        self.put(&b)
+    }
+
+    /// The id of the schema (name, encoding, data), written the first time it is seen.
+    pub fn add_schema(&mut self, name: &str, encoding: &str, data: &[u8]) -> io::Result<u16> {
+        let same = |s: &Schema| s.name == name && s.encoding == encoding && s.data == data;
+        if let Some(i) = self.schemas.iter().position(same) {
+            return Ok(i as u16 + 1);
+        }
+        let id = u16::try_from(self.schemas.len() + 1).map_err(|_| too_many("schemas"))?;
+        self.schemas.push(Schema {
+            name: name.into(),
+            encoding: encoding.into(),
+            data: data.to_vec(),
+        });
+        self.flush_chunk()?;
+        let b = schema_body(id, &self.schemas[id as usize - 1]);
+        self.put_record(op::SCHEMA, &b)?;
+        Ok(id)
+    }
+
+    /// A new channel of schema `schema` (0: none) on `topic`, its messages in `encoding`.
+    pub fn add_channel(&mut self, schema: u16, topic: &str, encoding: &str) -> io::Result<u16> {
+        let id = u16::try_from(self.channels.len() + 1).map_err(|_| too_many("channels"))?;
+        self.channels.push(Channel {
+            schema,
+            topic: topic.into(),
+            encoding: encoding.into(),
+        });
+        self.counts.push(0);
+        self.flush_chunk()?;
+        let b = channel_body(id, &self.channels[id as usize - 1]);
+        self.put_record(op::CHANNEL, &b)?;
+        Ok(id)
+    }
+
+    /// A Metadata record named `name`.
+    pub fn metadata(&mut self, name: &str, map: &BTreeMap<String, String>) -> io::Result<()> {
+        self.flush_chunk()?;
+        let mut b = vec![];
+        b.str(name);
+        string_map(&mut b, map);
+        let offset = self.pos;
+        self.put_record(op::METADATA, &b)?;
+        self.metadata.push((offset, self.pos - offset, name.into()));
+        Ok(())
+    }
+
+    /// An Attachment record (its CRC over its fields before the CRC).
+    pub fn attach(
+        &mut self,
+        at: (u64, u64),
+        name: &str,
+        media: &str,
+        data: &[u8],
+    ) -> io::Result<()> {
+        self.flush_chunk()?;
+        let mut b = vec![];
+        b.u64(at.0);
+        b.u64(at.1);
+        b.str(name);
+        b.str(media);
+        b.u64(data.len() as u64);
+        b.extend_from_slice(data);
+        let crc = crc32fast::hash(&b);
+        b.u32(crc);
+        let offset = self.pos;
+        self.put_record(op::ATTACHMENT, &b)?;
+        let row = (offset, self.pos - offset, at.0, at.1, data.len() as u64);
+        self.attachments
+            .push((row.0, row.1, row.2, row.3, row.4, name.into(), media.into()));
+        Ok(())
+    }
+
+    /// A message on `channel` (an id [`add_channel`](Self::add_channel) gave), sequence `seq`,
+    /// logged and published at `time` (ns).
+    pub fn message(&mut self, channel: u16, seq: u32, time: u64, data: &[u8]) -> io::Result<()> {
+        let slot = (channel as usize)
+            .checked_sub(1)
+            .filter(|&i| i < self.channels.len())
+            .ok_or_else(|| io::Error::other(format!("MCAP: no channel {channel}")))?;
+        let c = &mut self.chunk;
+        if c.index.len() < self.channels.len() {
+            c.index.resize(self.channels.len(), vec![]);
+        }
+        c.index[slot].push((time, c.records.len() as u64));
+        c.bounds = Some(
+            c.bounds
+                .map_or((time, time), |(a, b)| (a.min(time), b.max(time))),
+        );
+        let r = &mut c.records;
+        r.push(op::MESSAGE);
+        r.u64(22 + data.len() as u64);
+        r.u16(channel);
+        r.u32(seq);
+        r.u64(time);
+        r.u64(time);
+        r.extend_from_slice(data);
+        self.counts[slot] += 1;
+        self.bounds = Some(
+            self.bounds
+                .map_or((time, time), |(a, b)| (a.min(time), b.max(time))),
+        );
+        if c.records.len() >= self.chunk_bytes {
+            self.flush_chunk()?;
+        }
+        Ok(())
+    }
+
+    /// Writes the open chunk (if it holds anything) and its Message Index records.
+    fn flush_chunk(&mut self) -> io::Result<()> {
+        let Some((start, end)) = self.chunk.bounds else {
+            return Ok(());
+        };
+        let chunk = std::mem::take(&mut self.chunk);
+        let compressed = self.zstd.compress(&chunk.records)?;
+        // the record's head, then the compressed records as they are
+        let mut head = vec![];
+        head.u64(start);
+        head.u64(end);
+        head.u64(chunk.records.len() as u64);
+        head.u32(crc32fast::hash(&chunk.records));
+        head.str("zstd");
+        head.u64(compressed.len() as u64);
+        let mut b = vec![op::CHUNK];
+        b.u64((head.len() + compressed.len()) as u64);
+        b.extend_from_slice(&head);
+        let offset = self.pos;
+        self.put(&b)?;
+        self.put(&compressed)?;
+        let length = self.pos - offset;
+        let (indexes_at, mut message_indexes) = (self.pos, vec![]);
+        let mut b = vec![];
+        for (slot, entries) in chunk.index.iter().enumerate() {
+            if entries.is_empty() {
+                continue;
+            }
+            let id = slot as u16 + 1;
+            message_indexes.push((id, self.pos + b.len() as u64));
+            let mut body = Vec::with_capacity(6 + 16 * entries.len());
+            body.u16(id);
+            body.u32(16 * entries.len() as u32);
+            for &(t, at) in entries {
+                body.u64(t);
+                body.u64(at);
+            }
+            b.record(op::MESSAGE_INDEX, &body);
+        }
+        self.put(&b)?;
+        self.chunks.push(ChunkIndex {
+            start,
+            end,
+            offset,
+            length,
+            message_indexes,
+            message_index_length: self.pos - indexes_at,
+            compressed: compressed.len() as u64,
+            uncompressed: chunk.records.len() as u64,
+        });
+        // the buffer's allocation is kept for the next chunk
+        self.chunk.records = chunk.records;
+        self.chunk.records.clear();
+        Ok(())
+    }
+
+    /// Writes the last chunk, Data End, the summary, the Summary Offsets, Footer and magic;
+    /// returns the sink (not synced).
+    pub fn finish(mut self) -> io::Result<W> {
+        self.flush_chunk()?;
+        let mut b = vec![];
+        b.u32(self.crc.clone().finalize());
+        self.put_record(op::DATA_END, &b)?;
+        let summary_start = self.pos;
+        let (mut s, groups) = self.summary(summary_start);
+        let offsets_start = summary_start + s.len() as u64;
+        for (opcode, start, length) in groups {
+            let mut body = vec![opcode];
+            body.u64(start);
+            body.u64(length);
+            s.record(op::SUMMARY_OFFSET, &body);
+        }
+        s.push(op::FOOTER);
+        s.u64(20);
+        s.u64(summary_start);
+        s.u64(offsets_start);
+        let crc = crc32fast::hash(&s);
+        s.u32(crc);
+        s.extend_from_slice(MAGIC);
+        self.put(&s)?;
+        self.w.flush()?;
+        Ok(self.w)
+    }
+
+    /// The summary section's groups from `at` on, and each group's (opcode, start, length).
+    fn summary(&self, at: u64) -> (Vec<u8>, Vec<(u8, u64, u64)>) {
+        let mut s = vec![];
+        let mut groups = vec![];
+        let mut group = |s: &mut Vec<u8>, opcode: u8, records: Vec<Vec<u8>>| {
+            let start = at + s.len() as u64;
+            for r in &records {
+                s.record(opcode, r);
+            }
+            if !records.is_empty() {
+                groups.push((opcode, start, at + s.len() as u64 - start));
+            }
+        };
+        let schemas = self.schemas.iter().enumerate();
+        group(
+            &mut s,
+            op::SCHEMA,
+            schemas.map(|(i, x)| schema_body(i as u16 + 1, x)).collect(),
+        );
+        let channels = self.channels.iter().enumerate();
+        group(
+            &mut s,
+            op::CHANNEL,
+            channels
+                .map(|(i, c)| channel_body(i as u16 + 1, c))
+                .collect(),
+        );
+        group(&mut s, op::STATISTICS, vec![self.statistics()]);
+        group(
+            &mut s,
+            op::CHUNK_INDEX,
+            self.chunks.iter().map(chunk_index_body).collect(),
+        );
+        let attachments = self.attachments.iter().map(|a| {
+            let mut b = vec![];
+            for x in [a.0, a.1, a.2, a.3, a.4] {
+                b.u64(x);
+            }
+            b.str(&a.5);
+            b.str(&a.6);
+            b
+        });
+        group(&mut s, op::ATTACHMENT_INDEX, attachments.collect());
+        let metadata = self.metadata.iter().map(|(offset, length, name)| {
+            let mut b = vec![];
+            b.u64(*offset);
+            b.u64(*length);
+            b.str(name);
+            b
+        });
+        group(&mut s, op::METADATA_INDEX, metadata.collect());
+        (s, groups)
+    }
+
+    fn statistics(&self) -> Vec<u8> {
+        let (start, end) = self.bounds.unwrap_or((0, 0));
+        let mut b = vec![];
+        b.u64(self.counts.iter().sum());
+        b.u16(self.schemas.len() as u16);
+        b.u32(self.channels.len() as u32);
+        b.u32(self.attachments.len() as u32);
+        b.u32(self.metadata.len() as u32);
+        b.u32(self.chunks.len() as u32);
+        b.u64(start);
+        b.u64(end);
+        let counted: Vec<(usize, u64)> = self
+            .counts
+            .iter()
+            .copied()
+            .enumerate()
+            .filter(|&(_, c)| c > 0)
+            .collect();
+        b.u32(10 * counted.len() as u32);
+        for (slot, count) in counted {
+            b.u16(slot as u16 + 1);
+            b.u64(count);
+        }
+        b
+    }
+}
+
+fn too_many(what: &str) -> io::Error {
+    io::Error::other(format!("MCAP: more than 65,535 {what}"))
+}
+
+fn schema_body(id: u16, s: &Schema) -> Vec<u8> {
+    let mut b = vec![];
+    b.u16(id);
+    b.str(&s.name);
+    b.str(&s.encoding);
+    b.u32(s.data.len() as u32);
+    b.extend_from_slice(&s.data);
+    b
+}
+
+fn channel_body(id: u16, c: &Channel) -> Vec<u8> {
+    let mut b = vec![];
+    b.u16(id);
+    b.u16(c.schema);
+    b.str(&c.topic);
+    b.str(&c.encoding);
+    string_map(&mut b, &BTreeMap::new());
+    b
+}
+
+fn chunk_index_body(c: &ChunkIndex) -> Vec<u8> {
+    let mut b = vec![];
+    for x in [c.start, c.end, c.offset, c.length] {
+        b.u64(x);
+    }
+    b.u32(10 * c.message_indexes.len() as u32);
+    for &(id, at) in &c.message_indexes {
+        b.u16(id);
+        b.u64(at);
+    }
+    b.u64(c.message_index_length);
+    b.str("zstd");
+    b.u64(c.compressed);
+    b.u64(c.uncompressed);
+    b
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mcap::read::Options;
+
+    /// A message as sent: channel, time, data.
+    type Sent = (u16, u64, Vec<u8>);
+
+    /// A file of 3 channels (two sharing a schema, one without), metadata, an attachment and
+    /// 3,000 messages over chunks of 4 KiB (dozens of chunks).
+    fn file() -> (Vec<u8>, Vec<Sent>) {
+        let mut w = McapWriter::new(Vec::new(), "p", "lib", 4096, 1).unwrap();
+        let a = w.add_schema("A", "jsonschema", b"{}").unwrap();
+        assert_eq!(w.add_schema("A", "jsonschema", b"{}").unwrap(), a);
+        let b = w.add_schema("B", "protobuf", b"\x01\x02").unwrap();
+        let chans = [
+            w.add_channel(a, "/a", "json").unwrap(),
+            w.add_channel(b, "/b", "protobuf").unwrap(),
+            w.add_channel(0, "/raw", "cbor").unwrap(),
+        ];
+        let meta: BTreeMap<String, String> = [("k".to_string(), "v".to_string())].into();
+        w.metadata("m", &meta).unwrap();
+        w.attach((5, 6), "x.toml", "application/toml", b"a = 1")
+            .unwrap();
+        let mut sent = vec![];
+        for k in 0..1000u64 {
+            for (i, &c) in chans.iter().enumerate() {
+                let data = format!("{{\"k\":{k},\"i\":{i}}}").into_bytes();
+                w.message(c, k as u32 + 1, 1_000 + 10 * k, &data).unwrap();
+                sent.push((c, 1_000 + 10 * k, data));
+            }
+        }
+        assert!(w.message(4, 1, 0, b"").is_err(), "no channel 4");
+        (w.finish().unwrap(), sent)
+    }
+
+    /// Truth: the `mcap` crate's reader (an independent implementation of the
+    /// specification): the messages stream back in order, on their channels and schemas,
+    /// with every chunk's CRC checked; the attachment's CRC is checked as it is read.
+    #[test]
+    fn the_mcap_crate_reads_back_what_was_written() {
+        let (bytes, sent) = file();
+        let got: Vec<_> =
+            mcap::MessageStream::new_with_options(&bytes, Options::ValidateChunkCrcs.into())
+                .unwrap()
+                .map(|m| m.unwrap())
+                .collect();
+        assert_eq!(got.len(), sent.len());
+        for (m, (c, t, data)) in got.iter().zip(&sent) {
+            assert_eq!((m.channel.id, m.log_time, m.publish_time), (*c, *t, *t));
+            assert_eq!(&m.data[..], &data[..]);
+        }
+        let topic = |i: usize| &got[i].channel;
+        assert_eq!(
+            (topic(0).topic.as_str(), topic(0).message_encoding.as_str()),
+            ("/a", "json")
+        );
+        assert_eq!(topic(0).schema.as_ref().unwrap().name, "A");
+        assert_eq!(topic(1).schema.as_ref().unwrap().data.as_ref(), b"\x01\x02");
+        assert!(topic(2).schema.is_none());
+        assert_eq!(got[3].sequence, 2);
+        let s = mcap::Summary::read(&bytes).unwrap().unwrap();
+        let at = mcap::read::attachment(&bytes, &s.attachment_indexes[0]).unwrap();
+        assert_eq!(
+            (at.name.as_str(), &at.data[..], at.log_time),
+            ("x.toml", &b"a = 1"[..], 5)
+        );
+        let m = mcap::read::metadata(&bytes, &s.metadata_indexes[0]).unwrap();
+        assert_eq!(m.metadata["k"], "v");
+    }
+
+    /// Truth: the summary's figures counted from what was written, and the indexes the
+    /// crate's indexed reader follows: each message index entry leads to its message.
+    #[test]
+    fn the_summary_and_indexes_lead_to_every_message() {
+        let (bytes, sent) = file();
+        let s = mcap::Summary::read(&bytes).unwrap().unwrap();
+        let st = s.stats.as_ref().unwrap();
+        assert_eq!(st.message_count, 3000);
+        assert_eq!((st.schema_count, st.channel_count), (2, 3));
+        assert_eq!((st.attachment_count, st.metadata_count), (1, 1));
+        assert_eq!(st.chunk_count as usize, s.chunk_indexes.len());
+        assert!(
+            s.chunk_indexes.len() > 20,
+            "{} chunks",
+            s.chunk_indexes.len()
+        );
+        assert_eq!(
+            (st.message_start_time, st.message_end_time),
+            (1_000, 1_000 + 10 * 999)
+        );
+        assert!(st.channel_message_counts.values().all(|&c| c == 1000));
+        let mut found = vec![];
+        for ci in &s.chunk_indexes {
+            let streamed: Vec<_> = s
+                .stream_chunk(&bytes, ci)
+                .unwrap()
+                .map(|m| m.unwrap())
+                .collect();
+            assert_eq!(streamed.first().unwrap().log_time, ci.message_start_time);
+            assert_eq!(streamed.last().unwrap().log_time, ci.message_end_time);
+            for (channel, entries) in s.read_message_indexes(&bytes, ci).unwrap() {
+                for e in entries {
+                    let m = s.seek_message(&bytes, ci, &e).unwrap();
+                    assert_eq!((m.channel.id, m.log_time), (channel.id, e.log_time));
+                    found.push((m.channel.id, m.log_time, m.data.to_vec()));
+                }
+            }
+        }
+        found.sort();
+        let mut want = sent.clone();
+        want.sort();
+        assert_eq!(found, want);
+    }
+
+    /// Truth: the specification's CRC ranges, computed here from the bytes: Data End's is
+    /// of every byte before it, the Footer's of the summary through its own offset fields.
+    #[test]
+    fn the_data_and_summary_crcs_cover_their_ranges() {
+        let (bytes, _) = file();
+        let n = bytes.len();
+        assert_eq!(&bytes[..8], MAGIC);
+        assert_eq!(&bytes[n - 8..], MAGIC);
+        let footer = &bytes[n - 8 - 29..n - 8];
+        assert_eq!(footer[0], op::FOOTER);
+        let u64_at = |b: &[u8], i: usize| u64::from_le_bytes(b[i..i + 8].try_into().unwrap());
+        let summary_start = u64_at(footer, 9) as usize;
+        let crc = u32::from_le_bytes(footer[25..29].try_into().unwrap());
+        assert_eq!(crc, crc32fast::hash(&bytes[summary_start..n - 8 - 4]));
+        let data_end = summary_start - 13;
+        assert_eq!(bytes[data_end], op::DATA_END);
+        let crc = u32::from_le_bytes(bytes[data_end + 9..summary_start].try_into().unwrap());
+        assert_eq!(crc, crc32fast::hash(&bytes[..data_end]));
+    }
+}
