@@ -241,6 +241,12 @@ mod tests {
             assert!((v - 2f64.sqrt()).abs() < 1e-15, "{v}");
         }
         assert_eq!(ErrorStats::spread(&[at(5.0)]).1, at(0.0));
+        // three runs, 1, 2 and 6: mean 3, squares 4 + 1 + 9 = 14 over K - 1 = 2, so sqrt(7)
+        let (m, sd) = ErrorStats::spread(&[at(1.0), at(2.0), at(6.0)]);
+        assert_eq!(m, at(3.0));
+        for v in sd.as_array() {
+            assert!((v - 7f64.sqrt()).abs() < 1e-15, "{v}");
+        }
     }
 
     #[test]
