@@ -34,6 +34,26 @@ mod op {
     pub const DATA_END: u8 = 0x0F;
 }
 
+/// How large a chunk grows (uncompressed) before it is written: `per_channel` bytes a
+/// channel, within `min..=max`. The writer holds, until the file is closed, a chunk index
+/// with an offset for every channel in the chunk, so bytes a channel bound that memory to
+/// (file size / per_channel) offsets whatever the channels; `min` keeps a small run in
+/// several chunks, compressed while it goes on rather than all at its end.
+#[derive(Clone, Copy, Debug)]
+pub struct ChunkSize {
+    pub per_channel: usize,
+    pub min: usize,
+    pub max: usize,
+}
+
+impl ChunkSize {
+    fn of(&self, channels: usize) -> usize {
+        self.per_channel
+            .saturating_mul(channels)
+            .clamp(self.min, self.max)
+    }
+}
+
 /// Little-endian record fields appended to a buffer.
 trait Put {
     fn u16(&mut self, x: u16);
@@ -115,8 +135,10 @@ pub struct McapWriter<W: Write> {
     w: W,
     pos: u64,
     crc: crc32fast::Hasher,
-    chunk_bytes: usize,
-    zstd: zstd::bulk::Compressor<'static>,
+    size: ChunkSize,
+    zstd: Compressing,
+    /// the chunk being compressed: its bounds and index (its records are the worker's)
+    in_flight: Option<OpenChunk>,
     schemas: Vec<Schema>,
     channels: Vec<Channel>,
     chunk: OpenChunk,
@@ -132,20 +154,21 @@ pub struct McapWriter<W: Write> {
 
 impl<W: Write> McapWriter<W> {
     /// Starts the file: magic and Header (profile `profile`, library `library`); chunks of
-    /// about `chunk_bytes` uncompressed, compressed at zstd `level`.
+    /// of `chunk` uncompressed, compressed at zstd `level`.
     pub fn new(
         w: W,
         profile: &str,
         library: &str,
-        chunk_bytes: usize,
+        chunk: ChunkSize,
         level: i32,
     ) -> io::Result<Self> {
         let mut m = McapWriter {
             w,
             pos: 0,
             crc: crc32fast::Hasher::new(),
-            chunk_bytes,
-            zstd: zstd::bulk::Compressor::new(level)?,
+            size: chunk,
+            zstd: Compressing::start(level)?,
+            in_flight: None,
             schemas: vec![],
             channels: vec![],
             chunk: OpenChunk::default(),
@@ -189,7 +212,7 @@ impl<W: Write> McapWriter<W> {
             encoding: encoding.into(),
             data: data.to_vec(),
         });
-        self.flush_chunk()?;
+        self.settle()?;
         let b = schema_body(id, &self.schemas[id as usize - 1]);
         self.put_record(op::SCHEMA, &b)?;
         Ok(id)
@@ -204,7 +227,7 @@ impl<W: Write> McapWriter<W> {
             encoding: encoding.into(),
         });
         self.counts.push(0);
-        self.flush_chunk()?;
+        self.settle()?;
         let b = channel_body(id, &self.channels[id as usize - 1]);
         self.put_record(op::CHANNEL, &b)?;
         Ok(id)
@@ -212,7 +235,7 @@ impl<W: Write> McapWriter<W> {
 
     /// A Metadata record named `name`.
     pub fn metadata(&mut self, name: &str, map: &BTreeMap<String, String>) -> io::Result<()> {
-        self.flush_chunk()?;
+        self.settle()?;
         let mut b = vec![];
         b.str(name);
         string_map(&mut b, map);
@@ -230,7 +253,7 @@ impl<W: Write> McapWriter<W> {
         media: &str,
         data: &[u8],
     ) -> io::Result<()> {
-        self.flush_chunk()?;
+        self.settle()?;
         let mut b = vec![];
         b.u64(at.0);
         b.u64(at.1);
@@ -277,72 +300,82 @@ impl<W: Write> McapWriter<W> {
             self.bounds
                 .map_or((time, time), |(a, b)| (a.min(time), b.max(time))),
         );
-        if c.records.len() >= self.chunk_bytes {
+        if c.records.len() >= self.size.of(self.channels.len()) {
             self.flush_chunk()?;
         }
         Ok(())
     }
 
-    /// Writes the open chunk (if it holds anything) and its Message Index records.
+    /// Hands the open chunk (if it holds anything) to the compressing thread, once the one
+    /// before it is written: the next chunk fills while this one is compressed.
     fn flush_chunk(&mut self) -> io::Result<()> {
-        let Some((start, end)) = self.chunk.bounds else {
+        if self.chunk.bounds.is_none() {
+            return Ok(());
+        }
+        self.write_in_flight()?;
+        let mut chunk = std::mem::take(&mut self.chunk);
+        self.chunk.records = self.zstd.spare.take().unwrap_or_default();
+        let records = std::mem::take(&mut chunk.records);
+        self.zstd.to.send(records).map_err(|_| worker_gone())?;
+        self.in_flight = Some(chunk);
+        Ok(())
+    }
+
+    /// The open chunk and the one being compressed written out: everything so far is in
+    /// the file, in order.
+    fn settle(&mut self) -> io::Result<()> {
+        self.flush_chunk()?;
+        self.write_in_flight()
+    }
+
+    /// Writes the chunk being compressed (if any), once compressed, and its Message Index
+    /// records.
+    fn write_in_flight(&mut self) -> io::Result<()> {
+        let Some(chunk) = self.in_flight.take() else {
             return Ok(());
         };
-        let chunk = std::mem::take(&mut self.chunk);
-        let compressed = self.zstd.compress(&chunk.records)?;
+        let Compressed {
+            mut records,
+            crc,
+            zstd,
+        } = self.zstd.back.recv().map_err(|_| worker_gone())??;
+        let (start, end) = chunk.bounds.expect("a chunk in flight holds messages");
         // the record's head, then the compressed records as they are
         let mut head = vec![];
         head.u64(start);
         head.u64(end);
-        head.u64(chunk.records.len() as u64);
-        head.u32(crc32fast::hash(&chunk.records));
+        head.u64(records.len() as u64);
+        head.u32(crc);
         head.str("zstd");
-        head.u64(compressed.len() as u64);
+        head.u64(zstd.len() as u64);
         let mut b = vec![op::CHUNK];
-        b.u64((head.len() + compressed.len()) as u64);
+        b.u64((head.len() + zstd.len()) as u64);
         b.extend_from_slice(&head);
         let offset = self.pos;
         self.put(&b)?;
-        self.put(&compressed)?;
+        self.put(&zstd)?;
         let length = self.pos - offset;
-        let (indexes_at, mut message_indexes) = (self.pos, vec![]);
-        let mut b = vec![];
-        for (slot, entries) in chunk.index.iter().enumerate() {
-            if entries.is_empty() {
-                continue;
-            }
-            let id = slot as u16 + 1;
-            message_indexes.push((id, self.pos + b.len() as u64));
-            let mut body = Vec::with_capacity(6 + 16 * entries.len());
-            body.u16(id);
-            body.u32(16 * entries.len() as u32);
-            for &(t, at) in entries {
-                body.u64(t);
-                body.u64(at);
-            }
-            b.record(op::MESSAGE_INDEX, &body);
-        }
-        self.put(&b)?;
+        let (message_indexes, bytes) = message_indexes(&chunk.index, self.pos);
+        self.put(&bytes)?;
         self.chunks.push(ChunkIndex {
             start,
             end,
             offset,
             length,
             message_indexes,
-            message_index_length: self.pos - indexes_at,
-            compressed: compressed.len() as u64,
-            uncompressed: chunk.records.len() as u64,
+            message_index_length: bytes.len() as u64,
+            compressed: zstd.len() as u64,
+            uncompressed: records.len() as u64,
         });
-        // the buffer's allocation is kept for the next chunk
-        self.chunk.records = chunk.records;
-        self.chunk.records.clear();
+        records.clear();
+        self.zstd.spare = Some(records);
         Ok(())
     }
 
     /// Writes the last chunk, Data End, the summary, the Summary Offsets, Footer and magic;
     /// returns the sink (not synced).
     pub fn finish(mut self) -> io::Result<W> {
-        self.flush_chunk()?;
+        self.settle()?;
         let mut b = vec![];
         b.u32(self.crc.clone().finalize());
         self.put_record(op::DATA_END, &b)?;
@@ -448,6 +481,75 @@ impl<W: Write> McapWriter<W> {
     }
 }
 
+/// The Message Index records of a chunk's `index` (entries per channel id - 1), written at
+/// file offset `at`: each channel's record offset, and the records' bytes.
+fn message_indexes(index: &[Vec<(u64, u64)>], at: u64) -> (Vec<(u16, u64)>, Vec<u8>) {
+    let (mut offsets, mut b) = (vec![], vec![]);
+    for (slot, entries) in index.iter().enumerate() {
+        if entries.is_empty() {
+            continue;
+        }
+        let id = slot as u16 + 1;
+        offsets.push((id, at + b.len() as u64));
+        let mut body = Vec::with_capacity(6 + 16 * entries.len());
+        body.u16(id);
+        body.u32(16 * entries.len() as u32);
+        for &(t, offset) in entries {
+            body.u64(t);
+            body.u64(offset);
+        }
+        b.record(op::MESSAGE_INDEX, &body);
+    }
+    (offsets, b)
+}
+
+/// A chunk's records compressed: the records (their buffer, for the next chunk), their CRC,
+/// the zstd frame.
+struct Compressed {
+    records: Vec<u8>,
+    crc: u32,
+    zstd: Vec<u8>,
+}
+
+/// The thread that compresses chunks, one at a time, in the order given.
+struct Compressing {
+    to: std::sync::mpsc::Sender<Vec<u8>>,
+    back: std::sync::mpsc::Receiver<io::Result<Compressed>>,
+    /// a records buffer back from the thread, for the chunk after next
+    spare: Option<Vec<u8>>,
+}
+
+impl Compressing {
+    fn start(level: i32) -> io::Result<Compressing> {
+        let mut zstd = zstd::bulk::Compressor::new(level)?;
+        let (to, rx) = std::sync::mpsc::channel::<Vec<u8>>();
+        let (tx, back) = std::sync::mpsc::channel();
+        std::thread::Builder::new()
+            .name("mcap-zstd".into())
+            .spawn(move || {
+                for records in rx {
+                    let done = zstd.compress(&records).map(|zstd| Compressed {
+                        crc: crc32fast::hash(&records),
+                        records,
+                        zstd,
+                    });
+                    if tx.send(done).is_err() {
+                        return;
+                    }
+                }
+            })?;
+        Ok(Compressing {
+            to,
+            back,
+            spare: None,
+        })
+    }
+}
+
+fn worker_gone() -> io::Error {
+    io::Error::other("MCAP: the compressing thread stopped")
+}
+
 fn too_many(what: &str) -> io::Error {
     io::Error::other(format!("MCAP: more than 65,535 {what}"))
 }
@@ -494,13 +596,35 @@ mod tests {
     use super::*;
     use mcap::read::Options;
 
+    /// Chunks of 4 KiB.
+    const SMALL: ChunkSize = ChunkSize {
+        per_channel: 1024,
+        min: 4096,
+        max: 4096,
+    };
+
+    /// Truth: the rule, per_channel x channels within min..=max.
+    #[test]
+    fn a_chunk_grows_with_the_channels_within_its_bounds() {
+        let c = ChunkSize {
+            per_channel: 4096,
+            min: 1 << 20,
+            max: 16 << 20,
+        };
+        assert_eq!(c.of(14), 1 << 20);
+        assert_eq!(c.of(1000), 4096 * 1000);
+        assert_eq!(c.of(3002), 4096 * 3002);
+        assert_eq!(c.of(5000), 16 << 20);
+        assert_eq!(c.of(usize::MAX), 16 << 20);
+    }
+
     /// A message as sent: channel, time, data.
     type Sent = (u16, u64, Vec<u8>);
 
     /// A file of 3 channels (two sharing a schema, one without), metadata, an attachment and
     /// 3,000 messages over chunks of 4 KiB (dozens of chunks).
     fn file() -> (Vec<u8>, Vec<Sent>) {
-        let mut w = McapWriter::new(Vec::new(), "p", "lib", 4096, 1).unwrap();
+        let mut w = McapWriter::new(Vec::new(), "p", "lib", SMALL, 1).unwrap();
         let a = w.add_schema("A", "jsonschema", b"{}").unwrap();
         assert_eq!(w.add_schema("A", "jsonschema", b"{}").unwrap(), a);
         let b = w.add_schema("B", "protobuf", b"\x01\x02").unwrap();

@@ -3,7 +3,7 @@
 //! one reused buffer, and the same bytes go to both: the SDK's context, with its channel and
 //! sink bookkeeping for every message, serves only the live view.
 
-use super::mcap_file::McapWriter;
+use super::mcap_file::{ChunkSize, McapWriter};
 use crate::files::AtomicFile;
 use foxglove::{Context, Encode, PartialMetadata, RawChannel, WebSocketServerHandle};
 use std::collections::BTreeMap;
@@ -12,12 +12,16 @@ use std::sync::Arc;
 
 type Error = Box<dyn std::error::Error>;
 
-/// The MCAP file's chunk (uncompressed bytes): the writer keeps, until the file is closed,
-/// an index entry per chunk with an offset for every channel in it, so with 3n + 2 channels
-/// its memory grows as (file size / chunk) x n; 16 MiB instead of the usual 1 MiB keeps
-/// that to a few MiB for 1,000 robots (a 1.7 GB file) and costs a viewer nothing (it reads a
-/// chunk at a time).
-const MCAP_CHUNK_BYTES: usize = 16 << 20;
+/// The MCAP file's chunks (uncompressed bytes): 4 KiB a channel, so that the writer's chunk
+/// indexes (an offset for every channel in a chunk, kept until the file closes) take about
+/// 1/256 of the recording whatever the robots (1,000 robots, 3,002 channels: 12 MiB chunks,
+/// 5 MB of index for 1.3 GB); at least 1 MiB, so that a small run is compressed while it
+/// goes on, at most 16 MiB.
+const MCAP_CHUNK: ChunkSize = ChunkSize {
+    per_channel: 4 << 10,
+    min: 1 << 20,
+    max: 16 << 20,
+};
 
 /// zstd's level for the chunks: its fastest positive level, a quarter of the bytes.
 const ZSTD_LEVEL: i32 = 1;
@@ -147,7 +151,7 @@ impl File {
         let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
         let out = AtomicFile::create(dir.unwrap_or(Path::new(".")), &file_name)?;
         let library = concat!("formation-supervisor/", env!("CARGO_PKG_VERSION"));
-        let mut w = McapWriter::new(out, "", library, MCAP_CHUNK_BYTES, ZSTD_LEVEL)?;
+        let mut w = McapWriter::new(out, "", library, MCAP_CHUNK, ZSTD_LEVEL)?;
         w.metadata(name, &metadata)?;
         for &(name, media_type, data) in attachments {
             w.attach((epoch, epoch), name, media_type, data)?;
