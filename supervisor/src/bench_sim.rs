@@ -193,8 +193,9 @@ fn gain_search(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
 /// The sweep's kernel (`Batch::step` on `LANES` combinations, one thread, no pruning) against
 /// one core's vector peak: its operations per step counted on a [`flops::Counted`] lane, its
 /// steps timed on `Lanes<LANES>`. The peak: two floating-point vector instructions per cycle
-/// (this Xeon's two FP ports; the kernel's code has no fused multiply-add, Rust does not
-/// contract a * b + c) x the f64 lanes of the instructions this build uses x the clock.
+/// (two FP ports; the kernel's code has no fused multiply-add, Rust does not contract
+/// a * b + c) x the f64 lanes of the instructions this build uses x the clock measured (the
+/// nominal one where it cannot be).
 fn kernel_vs_peak(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
     let exp = search_experiment()?;
     let plan = Plan::new(&exp);
@@ -217,23 +218,26 @@ fn kernel_vs_peak(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error>
     }
     let steps = median(rates);
     let (lanes, isa) = flops::build_lanes();
-    let clock = flops::clock_ghz();
+    let nominal = flops::clock_ghz();
+    let clock = flops::measured_clock_ghz().or(nominal);
     let peak = clock.map(|ghz| 2.0 * lanes as f64 * ghz);
     let (gf, gops) = (arith * steps / 1e9, (arith + other) * steps / 1e9);
     let share = |x: f64| peak.map_or(f64::NAN, |p| 100.0 * x / p);
     say!(
         args.json,
-        "sweep kernel, one core: {arith:.0} arithmetic + {other:.0} other FP operations per step of one simulation ({} robots); {steps:.0} steps/s: {gf:.2} GFLOP/s ({:.1} % of the peak), {gops:.2} G FP operations/s ({:.1} %); peak {} GFLOP/s = 2 FP ports x {lanes} lanes ({isa}) x {} GHz",
+        "sweep kernel, one core: {arith:.0} arithmetic + {other:.0} other FP operations per step of one simulation ({} robots); {steps:.0} steps/s: {gf:.2} GFLOP/s ({:.1} % of the peak), {gops:.2} G FP operations/s ({:.1} %); peak {} GFLOP/s = 2 FP ports x {lanes} lanes ({isa}) x {} GHz measured (nominal {} GHz)",
         plan.n,
         share(gf),
         share(gops),
         peak.map_or("unknown".into(), |p| format!("{p:.1}")),
         clock.map_or("unknown".into(), |f| format!("{f:.2}")),
+        nominal.map_or("unknown".into(), |f| format!("{f:.2}")),
     );
     report.insert(
         "kernel_vs_peak".into(),
         json!({"arith_per_step": arith, "other_per_step": other, "steps_per_s": steps,
                "gflops": gf, "g_fp_ops": gops, "peak_gflops": peak, "lanes": lanes, "isa": isa,
+               "clock_ghz": clock, "nominal_clock_ghz": nominal,
                "percent_of_peak_arith": share(gf), "percent_of_peak_all": share(gops)}),
     );
     Ok(())

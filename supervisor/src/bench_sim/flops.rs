@@ -131,6 +131,42 @@ pub fn build_lanes() -> (usize, &'static str) {
     }
 }
 
+/// The clock a core runs at now, GHz, measured: a chain of dependent integer additions
+/// retires one a cycle on every x86-64 core (an addition's latency is one cycle), so
+/// additions per nanosecond are the clock, turbo included, which the nominal clock of
+/// /proc/cpuinfo is not (2.6 GHz there against 3.4 measured on an EPYC VM). The best of five
+/// chains of 0.4 billion (about 0.1 s each), the machine's other work slowing it only down.
+#[cfg(target_arch = "x86_64")]
+pub fn measured_clock_ghz() -> Option<f64> {
+    const ROUNDS: u64 = 50_000_000;
+    let mut best = 0.0f64;
+    for _ in 0..5 {
+        let mut x = 0u64;
+        let t = std::time::Instant::now();
+        for _ in 0..ROUNDS {
+            // SAFETY: register arithmetic only, no memory, no flags relied on.
+            unsafe {
+                std::arch::asm!(
+                    "add {0}, 1", "add {0}, 1", "add {0}, 1", "add {0}, 1",
+                    "add {0}, 1", "add {0}, 1", "add {0}, 1", "add {0}, 1",
+                    inout(reg) x,
+                    options(nomem, nostack),
+                );
+            }
+        }
+        let ns = t.elapsed().as_nanos() as f64;
+        std::hint::black_box(x);
+        best = best.max(8.0 * ROUNDS as f64 / ns);
+    }
+    Some(best)
+}
+
+/// Not measured off x86-64.
+#[cfg(not(target_arch = "x86_64"))]
+pub fn measured_clock_ghz() -> Option<f64> {
+    None
+}
+
 /// The cores' nominal clock, GHz, from /proc/cpuinfo ("@ 2.00GHz" in the model name, else the
 /// first "cpu MHz").
 pub fn clock_ghz() -> Option<f64> {
