@@ -11,6 +11,24 @@ use std::path::Path;
 const W: u32 = 1000;
 const H: u32 = 800;
 
+/// The most robots a legend names one by one; beyond that one entry stands for them all
+/// (a thousand names would cover the figure).
+const MAX_LEGEND_ROBOTS: usize = 12;
+
+/// The legend's name for robot i's line, `drawn` of the `n` robots drawn: each robot by its
+/// number up to [`MAX_LEGEND_ROBOTS`], else one name, on the first, for all of them.
+fn legend_name(i: usize, drawn: usize, n: usize) -> Option<String> {
+    if drawn <= MAX_LEGEND_ROBOTS {
+        Some(format!("robot {}", i + 1))
+    } else if i > 0 {
+        None
+    } else if drawn < n {
+        Some(format!("robots 1-{drawn} of {n}, a colour each"))
+    } else {
+        Some(format!("robots 1-{n}, a colour each"))
+    }
+}
+
 fn colour(i: usize) -> RGBColor {
     const P: [RGBColor; 8] = [
         RGBColor(31, 119, 180),
@@ -176,11 +194,13 @@ fn robot_path(chart: &mut Chart, i: usize, want: &[(f64, f64)], tr: &Traces) -> 
     let path: Vec<(f64, f64)> = tr.path(i).collect();
     let dashed = DashedLineSeries::new(want.iter().copied(), 6, 5, c.mix(0.45).stroke_width(1));
     chart.draw_series(dashed).map_err(|e| e.to_string())?;
-    chart
+    let line = chart
         .draw_series(LineSeries::new(path.iter().copied(), c.stroke_width(2)))
-        .map_err(|e| e.to_string())?
-        .label(format!("robot {}", i + 1))
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        .map_err(|e| e.to_string())?;
+    if let Some(name) = legend_name(i, tr.robots(), tr.robots()) {
+        line.label(name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
     let (s, e) = (path[0], path[path.len() - 1]);
     chart
         .draw_series([
@@ -382,20 +402,22 @@ impl Panel<'_> {
     {
         let (exp, tr) = (self.exp, self.tr);
         let t = |k: usize| sample_time(k, exp.rate_hz);
-        for i in 0..tr.robots().min(MAX_ERROR_LINES) {
+        let drawn = tr.robots().min(MAX_ERROR_LINES);
+        for i in 0..drawn {
             let c = colour(i);
-            chart
+            let line = chart
                 .draw_series(LineSeries::new(
                     tr.error(i)
                         .enumerate()
                         .map(|(k, e)| (t(k), (e * 1e3).max(floor))),
                     c.mix(0.8).stroke_width(1),
                 ))
-                .map_err(|e| e.to_string())?
-                .label(format!("robot {}", i + 1))
-                .legend(move |(x, y)| {
+                .map_err(|e| e.to_string())?;
+            if let Some(name) = legend_name(i, drawn, tr.robots()) {
+                line.label(name).legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
                 });
+            }
         }
         chart
             .draw_series(LineSeries::new(
@@ -415,6 +437,29 @@ impl Panel<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Truth: the rule by hand: 4 robots are named one by one; 1,000 get one name, on the
+    /// first line; the error figure's 64 lines of 1,000 robots say so.
+    #[test]
+    fn a_legend_names_a_few_robots_and_summarises_many() {
+        let names = |drawn, n| -> Vec<(usize, String)> {
+            (0..drawn)
+                .filter_map(|i| legend_name(i, drawn, n).map(|s| (i, s)))
+                .collect()
+        };
+        let four = names(4, 4);
+        assert_eq!(four.len(), 4);
+        assert_eq!(four[3], (3, "robot 4".to_string()));
+        assert_eq!(names(12, 12).len(), 12);
+        assert_eq!(
+            names(1000, 1000),
+            [(0, "robots 1-1000, a colour each".to_string())]
+        );
+        assert_eq!(
+            names(64, 1000),
+            [(0, "robots 1-64 of 1000, a colour each".to_string())]
+        );
+    }
 
     /// Truth: equal metres per pixel on both axes, the box inside, centred.
     #[test]
