@@ -194,8 +194,15 @@ fn robot_path(chart: &mut Chart, i: usize, want: &[(f64, f64)], tr: &Traces) -> 
     let path: Vec<(f64, f64)> = tr.path(i).collect();
     let dashed = DashedLineSeries::new(want.iter().copied(), 6, 5, c.mix(0.45).stroke_width(1));
     chart.draw_series(dashed).map_err(|e| e.to_string())?;
+    // many robots' paths fill the floor whatever their width: 1 px, drawn as lines, not
+    // as the polygons of a wider stroke
+    let width = if tr.robots() > MAX_LEGEND_ROBOTS {
+        1
+    } else {
+        2
+    };
     let line = chart
-        .draw_series(LineSeries::new(path.iter().copied(), c.stroke_width(2)))
+        .draw_series(LineSeries::new(path.iter().copied(), c.stroke_width(width)))
         .map_err(|e| e.to_string())?;
     if let Some(name) = legend_name(i, tr.robots(), tr.robots()) {
         line.label(name)
