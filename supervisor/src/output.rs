@@ -95,8 +95,10 @@ pub fn csv_rows_with(
     let t = formation::sim::sample_time(k, exp.rate_hz);
     let mut t_text = String::new();
     let _ = write!(t_text, "{t}");
-    for (i, r) in robots.iter().enumerate() {
-        let des = exp.reference.desired(i, t);
+    // every slot at once: the centre once a sample, not once a robot
+    let mut desired = vec![Default::default(); robots.len()];
+    exp.reference.desired_all(t, &mut desired);
+    for ((i, r), des) in robots.iter().enumerate().zip(&desired) {
         s.push_str(&t_text);
         let _ = write!(s, ",{}", i + 1);
         for d in 0..dims {

@@ -345,8 +345,10 @@ impl To<'_> {
             frame_id: "floor".into(),
             pose: None,
         };
-        for (i, r) in rs.iter().enumerate() {
-            let d = exp.reference.desired(i, t);
+        // every slot at once: the centre once a sample, not once a robot
+        let mut desired = vec![Default::default(); rs.len()];
+        exp.reference.desired_all(t, &mut desired);
+        for ((i, r), d) in rs.iter().enumerate().zip(&desired) {
             let heading = if ddr { r.th } else { r.vel[1].atan2(r.vel[0]) };
             msg.pose = Some(pose(r.pos[0], r.pos[1], heading));
             self.out.log(&mut self.ch.pose[i], &msg, at);
