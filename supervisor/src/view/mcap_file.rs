@@ -146,15 +146,14 @@ pub struct McapWriter<W: Write> {
     /// messages per channel (index: channel id - 1)
     counts: Vec<u64>,
     bounds: Option<(u64, u64)>,
-    /// (offset, length, log time, create time, data size, name, media type)
-    attachments: Vec<(u64, u64, u64, u64, u64, String, String)>,
-    /// (offset, length, name)
-    metadata: Vec<(u64, u64, String)>,
+    /// the Attachment Index and Metadata Index records' bodies, for the summary
+    attachments: Vec<Vec<u8>>,
+    metadata: Vec<Vec<u8>>,
 }
 
 impl<W: Write> McapWriter<W> {
     /// Starts the file: magic and Header (profile `profile`, library `library`); chunks of
-    /// of `chunk` uncompressed, compressed at zstd `level`.
+    /// `chunk` uncompressed, compressed at zstd `level`.
     pub fn new(
         w: W,
         profile: &str,
@@ -241,7 +240,11 @@ impl<W: Write> McapWriter<W> {
         string_map(&mut b, map);
         let offset = self.pos;
         self.put_record(op::METADATA, &b)?;
-        self.metadata.push((offset, self.pos - offset, name.into()));
+        let mut index = vec![];
+        index.u64(offset);
+        index.u64(self.pos - offset);
+        index.str(name);
+        self.metadata.push(index);
         Ok(())
     }
 
@@ -265,9 +268,13 @@ impl<W: Write> McapWriter<W> {
         b.u32(crc);
         let offset = self.pos;
         self.put_record(op::ATTACHMENT, &b)?;
-        let row = (offset, self.pos - offset, at.0, at.1, data.len() as u64);
-        self.attachments
-            .push((row.0, row.1, row.2, row.3, row.4, name.into(), media.into()));
+        let mut index = vec![];
+        for x in [offset, self.pos - offset, at.0, at.1, data.len() as u64] {
+            index.u64(x);
+        }
+        index.str(name);
+        index.str(media);
+        self.attachments.push(index);
         Ok(())
     }
 
@@ -283,10 +290,7 @@ impl<W: Write> McapWriter<W> {
             c.index.resize(self.channels.len(), vec![]);
         }
         c.index[slot].push((time, c.records.len() as u64));
-        c.bounds = Some(
-            c.bounds
-                .map_or((time, time), |(a, b)| (a.min(time), b.max(time))),
-        );
+        widen(&mut c.bounds, time);
         let r = &mut c.records;
         r.push(op::MESSAGE);
         r.u64(22 + data.len() as u64);
@@ -296,10 +300,7 @@ impl<W: Write> McapWriter<W> {
         r.u64(time);
         r.extend_from_slice(data);
         self.counts[slot] += 1;
-        self.bounds = Some(
-            self.bounds
-                .map_or((time, time), |(a, b)| (a.min(time), b.max(time))),
-        );
+        widen(&mut self.bounds, time);
         if c.records.len() >= self.size.of(self.channels.len()) {
             self.flush_chunk()?;
         }
@@ -433,24 +434,8 @@ impl<W: Write> McapWriter<W> {
             op::CHUNK_INDEX,
             self.chunks.iter().map(chunk_index_body).collect(),
         );
-        let attachments = self.attachments.iter().map(|a| {
-            let mut b = vec![];
-            for x in [a.0, a.1, a.2, a.3, a.4] {
-                b.u64(x);
-            }
-            b.str(&a.5);
-            b.str(&a.6);
-            b
-        });
-        group(&mut s, op::ATTACHMENT_INDEX, attachments.collect());
-        let metadata = self.metadata.iter().map(|(offset, length, name)| {
-            let mut b = vec![];
-            b.u64(*offset);
-            b.u64(*length);
-            b.str(name);
-            b
-        });
-        group(&mut s, op::METADATA_INDEX, metadata.collect());
+        group(&mut s, op::ATTACHMENT_INDEX, self.attachments.clone());
+        group(&mut s, op::METADATA_INDEX, self.metadata.clone());
         (s, groups)
     }
 
@@ -548,6 +533,11 @@ impl Compressing {
 
 fn worker_gone() -> io::Error {
     io::Error::other("MCAP: the compressing thread stopped")
+}
+
+/// `bounds` (first, last time) widened to take `time`.
+fn widen(bounds: &mut Option<(u64, u64)>, time: u64) {
+    *bounds = Some(bounds.map_or((time, time), |(a, b)| (a.min(time), b.max(time))));
 }
 
 fn too_many(what: &str) -> io::Error {
@@ -746,5 +736,44 @@ mod tests {
         assert_eq!(bytes[data_end], op::DATA_END);
         let crc = u32::from_le_bytes(bytes[data_end + 9..summary_start].try_into().unwrap());
         assert_eq!(crc, crc32fast::hash(&bytes[..data_end]));
+    }
+
+    /// A disk that fills after `left` bytes.
+    struct Full {
+        left: usize,
+    }
+
+    impl Write for Full {
+        fn write(&mut self, b: &[u8]) -> io::Result<usize> {
+            if b.len() > self.left {
+                return Err(io::Error::new(io::ErrorKind::StorageFull, "disk full"));
+            }
+            self.left -= b.len();
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    /// Truth: the sink's own error. A disk that fills mid-run makes a write or the finish
+    /// fail with it (never a panic, never a hang on the compressing thread).
+    #[test]
+    fn a_full_disk_is_an_error_of_the_writer() {
+        let mut w = McapWriter::new(Full { left: 20_000 }, "", "lib", SMALL, 1).unwrap();
+        let c = w.add_channel(0, "/x", "json").unwrap();
+        let mut failed = None;
+        for k in 0..100_000u64 {
+            let data = format!("{{\"k\":{k},\"pad\":\"{k:0>40}\"}}");
+            if let Err(e) = w.message(c, k as u32 + 1, k, data.as_bytes()) {
+                failed = Some(e);
+                break;
+            }
+        }
+        let e = match failed {
+            Some(e) => e,
+            None => w.finish().err().expect("the disk was full"),
+        };
+        assert_eq!(e.kind(), io::ErrorKind::StorageFull, "{e}");
     }
 }

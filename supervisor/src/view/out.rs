@@ -115,9 +115,10 @@ impl Out {
             return;
         }
         topic.seq += 1;
-        if let Some(f) = &mut self.file {
+        // after the file's first error nothing more is written to it (the run goes on)
+        if let Some(f) = self.file.as_mut().filter(|_| self.failed.is_none()) {
             if let Err(e) = f.w.message(topic.file, topic.seq, at, &self.buf) {
-                self.failed.get_or_insert(e.to_string());
+                self.failed = Some(e.to_string());
             }
         }
         if let Some(c) = live {
