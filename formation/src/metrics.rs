@@ -354,36 +354,65 @@ mod tests {
         assert_eq!(at, Some(6.0));
     }
 
-    /// Truth: counting by hand. On differential-drive robots a sample counts towards a
-    /// robot's saturation time when its wheels were saturated, and towards "any" when at
-    /// least one robot's were; 30 Hz, so k samples are k / 30 s.
-    #[test]
-    fn saturation_is_counted_per_robot_and_for_any() {
+    /// set1's figures of samples of 4 robots apart on a line, `set(r, x)` giving robot i its
+    /// value `rows[k][i]` at sample k.
+    fn set1_tally(
+        rows: &[[f64; 4]],
+        set: impl Fn(&mut RobotSample<f64>, f64),
+    ) -> (Experiment, Metrics) {
         let exp = crate::experiment::preset("set1")
             .unwrap()
             .validate()
             .unwrap();
-        assert_eq!(exp.plant, crate::experiment::PlantKind::Ddr);
         let mut t = Tally::new(&exp);
+        for row in rows {
+            let robots: Vec<_> = (0..4)
+                .map(|i| {
+                    let mut r = RobotSample {
+                        pos: [i as f64, 0.0, 0.0, 0.0],
+                        ..RobotSample::zero()
+                    };
+                    set(&mut r, row[i]);
+                    r
+                })
+                .collect();
+            t.push(&robots);
+        }
+        let m = t.finish(&exp);
+        (exp, m)
+    }
+
+    /// Truth: counting by hand. On differential-drive robots (set1's) a sample counts
+    /// towards a robot's saturation time when its wheels were saturated, and towards "any"
+    /// when at least one robot's were; 30 Hz, so k samples are k / 30 s.
+    #[test]
+    fn saturation_is_counted_per_robot_and_for_any() {
         let flags = [
             [1.0, 0.0, 0.0, 0.0],
             [1.0, 1.0, 0.0, 0.0],
             [0.0; 4],
             [0.0, 0.0, 0.0, 1.0],
         ];
-        for f in flags {
-            let robots: Vec<_> = (0..4)
-                .map(|i| RobotSample {
-                    pos: [i as f64, 0.0, 0.0, 0.0],
-                    saturated: f[i],
-                    ..RobotSample::zero()
-                })
-                .collect();
-            t.push(&robots);
-        }
-        let m = t.finish(&exp);
+        let (exp, m) = set1_tally(&flags, |r, x| r.saturated = x);
+        assert_eq!(exp.plant, crate::experiment::PlantKind::Ddr);
         let want = [2.0, 1.0, 0.0, 1.0].map(|k| k / exp.rate_hz);
         assert_eq!(m.saturation_s, want);
         assert_eq!(m.saturation_any_s, 3.0 / exp.rate_hz);
+    }
+
+    /// Truth: counting by hand. A sample counts towards a robot's safety-active time when
+    /// the filter changed its command (code 1), and towards its infeasible samples when it
+    /// stopped it (code 2).
+    #[test]
+    fn safety_outcomes_are_counted_per_robot() {
+        let codes = [
+            [1.0, 0.0, 2.0, 0.0],
+            [1.0, 1.0, 2.0, 0.0],
+            [0.0, 1.0, 1.0, 0.0],
+        ];
+        let (exp, m) = set1_tally(&codes, |r, x| r.safety = x);
+        let want = [2.0, 2.0, 1.0, 0.0].map(|k| k / exp.rate_hz);
+        assert_eq!(m.safety_active_s, want);
+        assert_eq!(m.safety_infeasible_samples, [0, 0, 2, 0]);
     }
 }
