@@ -81,9 +81,9 @@ fn main() -> std::process::ExitCode {
         return std::process::ExitCode::from(2);
     }
     let gateway = match args.connect.as_deref().map(|ep| connect::join(&domain, ep)) {
-        Some(Err(e)) => {
+        Some(Err((code, e))) => {
             eprintln!("agent {}: {e}", args.id);
-            return std::process::ExitCode::from(1);
+            return std::process::ExitCode::from(code);
         }
         Some(Ok(g)) => g,
         None => None,

@@ -27,6 +27,7 @@ struct Run {
 pub struct Bridge<'a> {
     node: &'a Node<Ipc>,
     domain: Domain,
+    endpoints: Vec<String>,
     plan: Route<PlanV1>,
     run: Option<Run>,
     wake_bells: WakeBells,
@@ -62,10 +63,18 @@ fn routes(svc: &Services, n: usize) -> Result<BTreeMap<String, Box<dyn Way>>, Er
 }
 
 impl<'a> Bridge<'a> {
-    pub fn new(node: &'a Node<Ipc>, domain: &Domain, wake_bells: WakeBells) -> Result<Self, Error> {
+    /// `endpoints`: how this gateway reaches the other hosts (`wire::endpoint_words`),
+    /// written in the remote nodes' file for an `agent --connect` to check.
+    pub fn new(
+        node: &'a Node<Ipc>,
+        domain: &Domain,
+        endpoints: Vec<String>,
+        wake_bells: WakeBells,
+    ) -> Result<Self, Error> {
         Ok(Bridge {
             node,
             domain: domain.clone(),
+            endpoints,
             plan: Route::new("plan", &Services::plan(node)?, Ring::Nobody)?,
             run: None,
             wake_bells,
@@ -180,7 +189,8 @@ impl<'a> Bridge<'a> {
             return Ok(());
         }
         let nodes: Vec<RemoteNode> = self.remote.iter().cloned().collect();
-        write_remote_nodes(&self.domain, &nodes).map_err(|e| format!("remote nodes file: {e}"))?;
+        write_remote_nodes(&self.domain, &self.endpoints, &nodes)
+            .map_err(|e| format!("remote nodes file: {e}"))?;
         self.remote_changed = false;
         Ok(())
     }

@@ -134,8 +134,9 @@ fn serve(domain: &Domain, host: &str, ep: &Endpoints) -> Result<routes::Counts, 
     // the plan's service first (agents started after the gateway find it made), then this
     // host's processes are told a gateway is here (a process waiting for the plan waits on
     // while the other hosts are not reached yet), before Zenoh, which takes longer
-    let mut bridge = bridge::Bridge::new(&node, domain, wake_bells)?;
-    wire::write_remote_nodes(domain, &[]).map_err(|e| format!("remote nodes file: {e}"))?;
+    let words = wire::endpoint_words(&ep.listen, &ep.connect);
+    let mut bridge = bridge::Bridge::new(&node, domain, words.clone(), wake_bells)?;
+    wire::write_remote_nodes(domain, &words, &[]).map_err(|e| format!("remote nodes file: {e}"))?;
     let mut z = Zenoh::open(domain, host, ep, tx, wake)?;
     tracing::info!(domain = %domain.0, host, ?ep, "gateway up");
     let mut bell: Option<(Bell, u64)> = None;

@@ -619,3 +619,40 @@ fn forged_frames_in_real_time_change_nothing() {
     drop(node);
     assert!(cleanup(&d));
 }
+
+/// Truth: the endpoints this host's gateway was started with, which it writes beside the
+/// other hosts' nodes. An agent told to join the system at one endpoint does not take this
+/// host's gateway of another system (here one listening at another port) for its own: exit
+/// status 2 naming that gateway's endpoint, before it claims its robot.
+#[test]
+fn an_agent_does_not_join_another_systems_gateway() {
+    let _serial = serial();
+    let d = domain("other-gw");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let mut gw = std::process::Command::new(bin("gateway"))
+        .args(["--domain", &d, "--host", "a", "--listen", &listen])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let prefix = Domain::parse(&d).unwrap().prefix();
+    assert!(eventually(Duration::from_secs(10), || {
+        wire::gateway_endpoints(&prefix).is_some()
+    }));
+    let other = format!("tcp/127.0.0.1:{}", port.wrapping_add(1).max(1));
+    let o = std::process::Command::new(bin("agent"))
+        .args(["--domain", &d, "--id", "1", "--connect", &other])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("joins another system"), "{err}");
+    assert!(err.contains(&format!("listen={listen}")), "{err}");
+    sigint(gw.id());
+    assert!(gw.wait().unwrap().success());
+    assert!(cleanup(&d));
+}

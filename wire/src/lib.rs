@@ -60,8 +60,8 @@ pub use os::{
 };
 pub use plan::{PlanV1, PlanWire, PoseSource, SwitchWire, PLAN_BYTES};
 pub use remote::{
-    gateway_alive, gateway_joined, plain_word, remote_nodes, remote_nodes_path,
-    remove_remote_nodes, write_remote_nodes, RemoteNode,
+    endpoint_words, gateway_alive, gateway_endpoints, gateway_joined, joins, plain_word,
+    remote_nodes, remote_nodes_path, remove_remote_nodes, write_remote_nodes, RemoteNode,
 };
 pub use services::{service_name, wait_for_plan, Error, Existing, Limits, OrWire, Services};
 pub use topology::{control_topology, topology_control, topology_kind};

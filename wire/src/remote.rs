@@ -39,17 +39,48 @@ pub fn plain_word(s: &str) -> bool {
             .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'-' | b'_' | b'.'))
 }
 
-fn text(gateway_pid: u32, nodes: &[RemoteNode]) -> String {
-    let mut t = format!("gateway {gateway_pid}\n");
+/// How a gateway reaches the other hosts, as its file's first line names it after its pid:
+/// `listen=ENDPOINT` or `connect=ENDPOINT` words (an endpoint has no blanks).
+pub fn endpoint_words(listen: &[String], connect: &[String]) -> Vec<String> {
+    let l = listen.iter().map(|e| format!("listen={e}"));
+    l.chain(connect.iter().map(|e| format!("connect={e}")))
+        .collect()
+}
+
+/// Whether a gateway of endpoint words `words` joins the system at `endpoint`: it connects
+/// there, or it is the host that listens there.
+pub fn joins(words: &[String], endpoint: &str) -> bool {
+    words.iter().any(|w| {
+        w.strip_prefix("connect=")
+            .or_else(|| w.strip_prefix("listen="))
+            == Some(endpoint)
+    })
+}
+
+fn text(gateway_pid: u32, endpoints: &[String], nodes: &[RemoteNode]) -> String {
+    let mut t = format!("gateway {gateway_pid}");
+    for e in endpoints {
+        t.push(' ');
+        t.push_str(e);
+    }
+    t.push('\n');
     for n in nodes {
         t.push_str(&format!("{} {} {}\n", n.name, n.pid, n.host));
     }
     t
 }
 
-fn parse(t: &str) -> Option<(i32, Vec<RemoteNode>)> {
+/// The file's gateway: its pid and endpoint words.
+struct Gateway {
+    pid: i32,
+    endpoints: Vec<String>,
+}
+
+fn parse(t: &str) -> Option<(Gateway, Vec<RemoteNode>)> {
     let mut lines = t.lines();
-    let pid = lines.next()?.strip_prefix("gateway ")?.parse().ok()?;
+    let mut first = lines.next()?.strip_prefix("gateway ")?.split(' ');
+    let pid = first.next()?.parse().ok()?;
+    let endpoints = first.map(String::from).collect();
     let nodes = lines
         .filter_map(|l| {
             let mut w = l.split(' ');
@@ -61,12 +92,16 @@ fn parse(t: &str) -> Option<(i32, Vec<RemoteNode>)> {
             })
         })
         .collect();
-    Some((pid, nodes))
+    Some((Gateway { pid, endpoints }, nodes))
 }
 
 /// Writes the domain's remote nodes (the gateway's only): under a temporary name of this
 /// process, created anew (never through a planted file), then renamed over the old.
-pub fn write_remote_nodes(domain: &Domain, nodes: &[RemoteNode]) -> std::io::Result<()> {
+pub fn write_remote_nodes(
+    domain: &Domain,
+    endpoints: &[String],
+    nodes: &[RemoteNode],
+) -> std::io::Result<()> {
     use std::os::unix::fs::OpenOptionsExt;
     let path = remote_nodes_path(&domain.prefix());
     let tmp = path.with_extension(format!("{}.tmp", std::process::id()));
@@ -77,7 +112,7 @@ pub fn write_remote_nodes(domain: &Domain, nodes: &[RemoteNode]) -> std::io::Res
         .mode(0o600)
         .custom_flags(libc::O_NOFOLLOW)
         .open(&tmp)?;
-    f.write_all(text(std::process::id(), nodes).as_bytes())?;
+    f.write_all(text(std::process::id(), endpoints, nodes).as_bytes())?;
     drop(f);
     std::fs::rename(&tmp, &path)
 }
@@ -124,11 +159,21 @@ fn read_file(prefix: &str) -> Option<String> {
     (ok && f.take(MAX_BYTES).read_to_string(&mut t).is_ok()).then_some(t)
 }
 
+/// The file's gateway and nodes, if it is a good file of a live gateway.
+fn read_live(prefix: &str) -> Option<(Gateway, Vec<RemoteNode>)> {
+    let (g, nodes) = parse(&read_file(prefix)?)?;
+    // SAFETY: kill(2) with signal 0 only checks that the process exists.
+    (g.pid > 0 && unsafe { libc::kill(g.pid, 0) } == 0).then_some((g, nodes))
+}
+
 /// The file's nodes, if it is a good file of a live gateway.
 fn read(prefix: &str) -> Option<Vec<RemoteNode>> {
-    let (pid, nodes) = parse(&read_file(prefix)?)?;
-    // SAFETY: kill(2) with signal 0 only checks that the process exists.
-    (pid > 0 && unsafe { libc::kill(pid, 0) } == 0).then_some(nodes)
+    read_live(prefix).map(|(_, nodes)| nodes)
+}
+
+/// The endpoint words of the live gateway of the domain of file prefix `prefix`, if any.
+pub fn gateway_endpoints(prefix: &str) -> Option<Vec<String>> {
+    read_live(prefix).map(|(g, _)| g.endpoints)
 }
 
 #[cfg(test)]
@@ -149,9 +194,9 @@ mod tests {
         let d = Domain::parse(&format!("remote_t{}", std::process::id())).unwrap();
         let nodes = vec![node("agent-3", 41, "b"), node("supervisor", 7, "a")];
         assert!(!gateway_joined(&d.prefix()));
-        write_remote_nodes(&d, &[]).unwrap();
+        write_remote_nodes(&d, &[], &[]).unwrap();
         assert!(gateway_joined(&d.prefix()));
-        write_remote_nodes(&d, &nodes).unwrap();
+        write_remote_nodes(&d, &[], &nodes).unwrap();
         assert_eq!(remote_nodes(&d.prefix()), nodes);
         remove_remote_nodes(&d);
         assert!(remote_nodes(&d.prefix()).is_empty());
@@ -183,5 +228,25 @@ mod tests {
         assert!(!gateway_joined(&d.prefix()));
         let _ = std::fs::remove_file(&path);
         let _ = std::fs::remove_file(&good);
+    }
+
+    /// Truth: the words as written, read back while their writer (this process) lives;
+    /// the rule by hand: a gateway joins the system where it connects or that it is.
+    #[test]
+    fn a_gateway_says_which_system_it_joins() {
+        let d = Domain::parse(&format!("remote_e{}", std::process::id())).unwrap();
+        let words = endpoint_words(&[], &["tcp/10.0.0.1:7447".to_string()]);
+        assert_eq!(words, ["connect=tcp/10.0.0.1:7447"]);
+        write_remote_nodes(&d, &words, &[node("agent-3", 41, "b")]).unwrap();
+        assert_eq!(gateway_endpoints(&d.prefix()), Some(words.clone()));
+        assert_eq!(remote_nodes(&d.prefix()), [node("agent-3", 41, "b")]);
+        remove_remote_nodes(&d);
+        assert_eq!(gateway_endpoints(&d.prefix()), None);
+        assert!(joins(&words, "tcp/10.0.0.1:7447"));
+        assert!(!joins(&words, "tcp/10.0.0.2:7447"));
+        assert!(!joins(&words, "tcp/10.0.0.1:744"));
+        let host_a = endpoint_words(&["tcp/10.0.0.1:7447".to_string()], &[]);
+        assert!(joins(&host_a, "tcp/10.0.0.1:7447"));
+        assert!(!joins(&[], "tcp/10.0.0.1:7447"));
     }
 }
