@@ -107,7 +107,9 @@ impl Out {
     /// take is an error of the run's recording, reported when the file is closed.
     pub fn log<T: Encode>(&mut self, topic: &mut Topic, msg: &T, at: u64) {
         let live = topic.live.as_ref().filter(|c| c.has_sinks());
-        if self.file.is_none() && live.is_none() {
+        // after the file's first error nothing more is written to it (the run goes on)
+        let to_file = self.file.is_some() && self.failed.is_none();
+        if !to_file && live.is_none() {
             return;
         }
         self.buf.clear();
@@ -115,8 +117,7 @@ impl Out {
             return;
         }
         topic.seq += 1;
-        // after the file's first error nothing more is written to it (the run goes on)
-        if let Some(f) = self.file.as_mut().filter(|_| self.failed.is_none()) {
+        if let Some(f) = self.file.as_mut().filter(|_| to_file) {
             if let Err(e) = f.w.message(topic.file, topic.seq, at, &self.buf) {
                 self.failed = Some(e.to_string());
             }
