@@ -282,3 +282,28 @@ fn a_syntax_error_names_its_line_and_column() {
         assert!(e.reason.contains(at), "{text:?}: {}", e.reason);
     }
 }
+
+/// Truth: README's rule, a centre either through waypoints or on a circle: waypoints with
+/// the circle's radius, or its rate, or both, are refused by the waypoints' key; waypoints
+/// alone are taken.
+#[test]
+fn waypoints_take_no_circle_key() {
+    let mut f = preset("set1").unwrap();
+    f.trajectory.waypoints = Some(vec![vec![0.0, 0.0, 0.0], vec![1.0, 1.0, 1.0]]);
+    for (radius, rate, ok) in [
+        (None, None, true),
+        (Some(0.5), None, false),
+        (None, Some(0.3), false),
+        (Some(0.5), Some(0.3), false),
+    ] {
+        f.trajectory.centre_radius = radius;
+        f.trajectory.centre_rate = rate;
+        match f.validate() {
+            Ok(_) => assert!(ok, "{radius:?} {rate:?} taken"),
+            Err(e) => {
+                assert!(!ok, "{radius:?} {rate:?} refused: {e:?}");
+                assert_eq!(e.key, "trajectory.waypoints");
+            }
+        }
+    }
+}
