@@ -1,6 +1,7 @@
 //! An MCAP file writer (https://mcap.dev/spec): the records of the MCAP format, a chunk at a
 //! time. A message is appended to the open chunk's buffer (its record framing and index
-//! entry are a few stores), and a chunk is compressed with zstd in one call when it is full.
+//! entry are a few stores), and a full chunk is compressed with zstd in one call, on a thread
+//! of its own while the next chunk fills.
 //! The `mcap` crate's writer streams every field of every record through the compressor,
 //! seven small writes a message, which cost more than the compression itself at 1,000 robots
 //! (5.7 million messages a run); the `mcap` crate reads these files (replay and the tests).
