@@ -266,12 +266,22 @@ mod tests {
 
     /// Truth: finite differences and continuity. Beyond its end knots the spline continues as
     /// the straight line of the end's value and slope (C1 at the knot, no curvature after),
-    /// on knots where the end pieces are curved (their m are not zero inside).
+    /// on knots where the end pieces are curved (their m are not zero inside); 4 and 5 knots
+    /// (the last piece's first knot n - 2 is n / 2 for 4 knots, not for 5).
     #[test]
     fn the_spline_continues_straight_with_the_end_slope() {
-        let (t, y) = ([0.0, 1.0, 2.5, 4.0], [0.0, 2.0, -1.0, 3.0]);
-        let s = NaturalSpline::new(&t, &y);
-        for (knot, out) in [(0.0, -1.0), (4.0, 1.0)] {
+        let four = (&[0.0, 1.0, 2.5, 4.0][..], &[0.0, 2.0, -1.0, 3.0][..]);
+        let five = (
+            &[0.0, 1.0, 2.5, 4.0, 5.0][..],
+            &[0.0, 2.0, -1.0, 3.0, 1.0][..],
+        );
+        for (t, y) in [four, five] {
+            continues_straight(&NaturalSpline::new(t, y), t[t.len() - 1]);
+        }
+    }
+
+    fn continues_straight(s: &NaturalSpline, last: f64) {
+        for (knot, out) in [(0.0, -1.0), (last, 1.0)] {
             let eps = 1e-6;
             let inside = s.eval(knot - out * eps);
             let at = s.eval(knot);
