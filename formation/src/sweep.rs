@@ -329,6 +329,9 @@ mod tests {
         }
     }
 
+    // Equivalent mutant (cargo-mutants), which no test can kill: `offer`'s `<` made `<=`
+    // differs only for an outcome whose (summed error, index) equals a kept one's, and the
+    // sweep offers each combination's index once.
     #[test]
     fn top_k_keeps_the_lowest_and_reports_its_bound() {
         let mk = |i: usize, c: f64| Outcome {
