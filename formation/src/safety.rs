@@ -423,6 +423,12 @@ pub fn min_distance(points: &mut [[f64; 2]]) -> f64 {
 mod tests {
     use super::*;
 
+    // Equivalent mutant (cargo-mutants), which no test can kill: `closest_on_boundary`'s
+    // `ee > 0.0` made `>=` skips a degenerate edge (a repeated vertex p: 0 / 0 makes its
+    // point NaN) instead of offering p; but p is where the next edge starts, whose closest
+    // point is then p itself (t clamped to 0, exactly p) or strictly closer, and a single
+    // vertex is the initial answer already.
+
     /// Truth: from the centre of the rhombus (1, 0), (0, 1), (-1, 0), (0, -1) every edge's
     /// closest point, its midpoint, is 1/sqrt(2) away: the tie goes to the first edge's,
     /// (0.5, 0.5), as the function promises.
