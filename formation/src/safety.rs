@@ -426,8 +426,9 @@ mod tests {
     // Equivalent mutant (cargo-mutants), which no test can kill: `closest_on_boundary`'s
     // `ee > 0.0` made `>=` skips a degenerate edge (a repeated vertex p: 0 / 0 makes its
     // point NaN) instead of offering p; but p is where the next edge starts, whose closest
-    // point is then p itself (t clamped to 0, exactly p) or strictly closer, and a single
-    // vertex is the initial answer already.
+    // point is then p itself (t clamped to 0, exactly p) or closer in exact arithmetic (so
+    // the two can differ only by the rounding of a point on the next edge as close as p),
+    // and a single vertex is the initial answer already.
 
     /// Truth: from the centre of the rhombus (1, 0), (0, 1), (-1, 0), (0, -1) every edge's
     /// closest point, its midpoint, is 1/sqrt(2) away: the tie goes to the first edge's,
