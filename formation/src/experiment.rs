@@ -834,11 +834,21 @@ impl ExperimentFile {
             .enumerate()
             .map(|(i, o)| {
                 let d = reference.desired(i, 0.0);
-                InitialFile {
-                    position: vec![d.pos[0] + o[0], d.pos[1] + o[1]],
-                    velocity: None,
-                    heading: Some(d.vel[1].atan2(d.vel[0])),
-                    speed: Some((d.vel[0] * d.vel[0] + d.vel[1] * d.vel[1]).sqrt()),
+                let position = vec![d.pos[0] + o[0], d.pos[1] + o[1]];
+                // the slot's velocity, in the form each plant starts from
+                match self.plant {
+                    PlantKind::DoubleIntegrator => InitialFile {
+                        position,
+                        velocity: Some(vec![d.vel[0], d.vel[1]]),
+                        heading: None,
+                        speed: None,
+                    },
+                    PlantKind::Ddr => InitialFile {
+                        position,
+                        velocity: None,
+                        heading: Some(d.vel[1].atan2(d.vel[0])),
+                        speed: Some((d.vel[0] * d.vel[0] + d.vel[1] * d.vel[1]).sqrt()),
+                    },
                 }
             })
             .collect();

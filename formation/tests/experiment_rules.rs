@@ -137,6 +137,27 @@ fn each_plant_takes_its_own_start_state() {
     assert_eq!(f.validate().unwrap_err().key, "initial[0].velocity");
 }
 
+/// Truth by hand: set1's slot 1 at t = 0 is (0.7 + 0.2, 0) moving at 0.1 rad/s, so at
+/// (0, 0.09) m/s. Starting on the slots gives each plant that state in its own form: a DDR
+/// heading pi/2 at 0.09 m/s, a double integrator the velocity itself (before, a double
+/// integrator was given a heading and refused its own start).
+#[test]
+fn a_start_on_the_slots_takes_each_plants_form() {
+    for plant in [PlantKind::Ddr, PlantKind::DoubleIntegrator] {
+        let mut f = preset("set1").unwrap();
+        f.plant = plant;
+        f.start_at_slots(false).unwrap();
+        let e = f.validate().unwrap_or_else(|e| panic!("{plant:?}: {e:?}"));
+        let i = &e.initial[0];
+        assert!((i.position[0] - 0.9).abs() < 1e-15 && i.position[1].abs() < 1e-15);
+        assert!(i.velocity[0].abs() < 1e-15 && (i.velocity[1] - 0.09).abs() < 1e-15);
+        if plant == PlantKind::Ddr {
+            assert!((i.heading - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
+            assert!((i.speed - 0.09).abs() < 1e-15);
+        }
+    }
+}
+
 /// Truth: README's experiment-file section: a `[robot]` key left out takes its documented
 /// default (wheel radius 0.05 m, axle 0.20 m, wheel limit 6.9 rad/s, v_min 0.001 m/s).
 #[test]

@@ -159,6 +159,29 @@ pub fn eventually(timeout: Duration, mut f: impl FnMut() -> bool) -> bool {
     f()
 }
 
+/// The latest sample time in a run's samples.csv (0 before its first flush; a run flushes
+/// it every 0.5 s).
+pub fn recorded_to(csv: &Path) -> f64 {
+    let t = std::fs::read_to_string(csv).unwrap_or_default();
+    t.lines()
+        .filter_map(|l| l.split(',').next()?.parse::<f64>().ok())
+        .fold(0.0, f64::max)
+}
+
+/// Waits (up to 30 s) until a run has recorded past sample time `t`: the system is up and
+/// driving, whatever a loaded machine made its start-up cost.
+pub fn wait_recorded(csv: &Path, t: f64) -> bool {
+    eventually(Duration::from_secs(30), || recorded_to(csv) > t)
+}
+
+/// Waits (up to 5 s) until process `pid` is gone and reaped (no /proc entry, not even a
+/// zombie's), so that whoever checks it for liveness sees it dead.
+pub fn reaped(pid: u32) -> bool {
+    eventually(Duration::from_secs(5), || {
+        !Path::new(&format!("/proc/{pid}")).exists()
+    })
+}
+
 /// Waits until the supervisor, the plant and `agents` agents of domain `d` are running.
 pub fn all_up(d: &str, agents: usize) -> bool {
     let needle = format!("--domain {d}");

@@ -133,7 +133,8 @@ fn a_killed_link_leaves_every_robot_stopped_by_its_watchdog() {
         &["--realtime", "--duration", "6", "--robots", &robots],
     );
     let sup = spawn_supervisor(&args, p);
-    std::thread::sleep(Duration::from_secs(3));
+    // driving for a second and a half (recorded), whatever the start-up cost
+    assert!(wait_recorded(&p.join("o/samples.csv"), 1.5));
     let link = pids_with(&format!("robot-link run --domain {d}"));
     assert_eq!(link.len(), 1, "one link: {link:?}");
     // SAFETY: kill(2) on the link's pid, found just now.
@@ -208,7 +209,7 @@ fn a_link_started_by_hand_takes_over_a_killed_one() {
         &["--realtime", "--duration", "10", "--robots", &robots],
     );
     let sup = spawn_supervisor(&args, p);
-    std::thread::sleep(Duration::from_secs(3));
+    assert!(wait_recorded(&p.join("o/samples.csv"), 1.5));
     let by_hand = || {
         Command::new(bin("robot-link"))
             .args(["run", "--domain", &d])
@@ -228,6 +229,8 @@ fn a_link_started_by_hand_takes_over_a_killed_one() {
     assert_eq!(link.len(), 1, "the run's link: {link:?}");
     // SAFETY: kill(2) on the link's pid, found just now.
     unsafe { libc::kill(link[0] as i32, libc::SIGKILL) };
+    assert!(reaped(link[0]), "the killed link is still there");
+    // a second with no link (the stimulus: the robots' watchdogs must stop them)
     std::thread::sleep(Duration::from_secs(1));
     let mut hand = by_hand();
     let o = sup.wait_with_output().unwrap();
@@ -393,7 +396,9 @@ fn the_link_survives_a_fault_on_every_line() {
     }
     let d = domain("faults");
     let sup = live_run(p, &d, &input, &cal, &robots);
-    std::thread::sleep(Duration::from_secs(4));
+    // the faults begin once the robots have been driving for 2 s (recorded); their lengths
+    // (2 s silent, 3 s unplugged) are the stimulus, timed on the wall clock on purpose
+    assert!(wait_recorded(&p.join("o/samples.csv"), 2.0));
     signal(&emu2, libc::SIGKILL); // unplugged
     signal(&emu3, libc::SIGSTOP); // silent
     std::thread::sleep(Duration::from_secs(2));
@@ -487,7 +492,7 @@ fn a_stalled_camera_stops_even_a_robot_without_a_watchdog() {
     }
     let d = domain("blind");
     let sup = live_run(p, &d, &input, &cal, &robots);
-    std::thread::sleep(Duration::from_secs(4));
+    assert!(wait_recorded(&p.join("o/samples.csv"), 2.0));
     let vision = pids_with(&format!("--domain {d}"))
         .into_iter()
         .filter(|&pid| {

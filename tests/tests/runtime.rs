@@ -438,9 +438,13 @@ fn ctl_switch_and_stop_in_real_time_leave_true_events() {
         text(&o)
     );
     assert!(!dir.path().join("second").exists());
-    std::thread::sleep(Duration::from_millis(1000));
+    // a second of driving, the switch, a second of it in force, the stop: waits on the
+    // recording, not the clock, so a slow start-up on a loaded machine shortens nothing
+    let csv = dir.path().join("r/samples.csv");
+    assert!(wait_recorded(&csv, 1.0), "the run is not recording");
     ctl(&d, &["topology", "star"], dir.path());
-    std::thread::sleep(Duration::from_millis(1000));
+    let switched_by = recorded_to(&csv) + 0.5; // at most one flush behind the plant
+    assert!(wait_recorded(&csv, switched_by + 1.0));
     ctl(&d, &["stop"], dir.path());
     let o = run.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
@@ -577,14 +581,8 @@ fn agent_started_by_hand_joins() {
     // The robot is stopped at the latest at 5.2 s of sample time, and lockstep holds the
     // sample meanwhile: once the recording (flushed every 0.5 s) is past 10 s, it is stopped.
     let csv = dir.path().join("h/samples.csv");
-    let recorded_to = || -> f64 {
-        let t = std::fs::read_to_string(&csv).unwrap_or_default();
-        t.lines()
-            .filter_map(|l| l.split(',').next()?.parse::<f64>().ok())
-            .fold(0.0, f64::max)
-    };
     assert!(
-        eventually(Duration::from_secs(30), || recorded_to() > 10.0),
+        wait_recorded(&csv, 10.0),
         "the run did not get past the kill"
     );
     // One robot, one controller: a second agent for robot 2 (whose agent runs) is refused.
@@ -598,6 +596,7 @@ fn agent_started_by_hand_joins() {
         "{}",
         text(&o)
     );
+    let started_after = recorded_to(&csv);
     let mut agent = Command::new(bin("agent"))
         .args(["--id", "3", "--domain", &d])
         .spawn()
@@ -606,8 +605,33 @@ fn agent_started_by_hand_joins() {
     assert!(o.status.success(), "{}", text(&o));
     let _ = agent.wait(); // it exits on the supervisor's stop
     let s = summary(&dir.path().join("h"));
-    assert_eq!(events(&s, "robot-stopped").len(), 1, "{}", s["events"]);
-    assert_eq!(events(&s, "agent-rejoined").len(), 1, "{}", s["events"]);
+    let stopped = events(&s, "robot-stopped");
+    let rejoined = events(&s, "agent-rejoined");
+    assert_eq!(stopped.len(), 1, "{}", s["events"]);
+    assert_eq!(rejoined.len(), 1, "{}", s["events"]);
+    // It joins after it was started (the recording had reached `started_after` then), and
+    // robot 3's wheels, still while stopped, turn again once its agent is back.
+    let t_stop = stopped[0]["t"].as_f64().unwrap();
+    let t_join = rejoined[0]["t"].as_f64().unwrap();
+    assert!(
+        t_join >= started_after,
+        "joined at {t_join} s, started after {started_after} s"
+    );
+    let wheels = robot_wheels(&csv, 3);
+    let mut still = wheels.iter().filter(|w| w.0 > t_stop + 0.1 && w.0 < t_join);
+    assert!(
+        still.clone().count() > 30,
+        "robot 3 was stopped from {t_stop} to {t_join} s"
+    );
+    assert!(
+        still.all(|w| w.1 == 0.0 && w.2 == 0.0),
+        "robot 3 moved while stopped"
+    );
+    let mut turning = wheels.iter().filter(|w| w.0 > t_join + 1.0);
+    assert!(
+        turning.clone().count() > 30 && turning.all(|w| w.1 != 0.0 || w.2 != 0.0),
+        "robot 3's wheels do not turn after it rejoined at {t_join} s"
+    );
 }
 
 /// SIGKILL of the supervisor. Real time: the agents and the plant carry on with the plan they
@@ -836,7 +860,7 @@ fn ctl_status_watch_refreshes_until_interrupted() {
         &run_args("set1", &d, "o", &["--realtime", "--duration", "6"]),
         dir.path(),
     );
-    std::thread::sleep(Duration::from_secs(2));
+    assert!(all_up(&d, 4));
     let w = Command::new(bin("supervisor"))
         .args(["ctl", "--domain", &d, "status", "--watch"])
         .stdout(std::process::Stdio::piped())

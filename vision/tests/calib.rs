@@ -280,6 +280,13 @@ fn replay_of_an_image_sequence_is_repeatable_and_accurate() {
             (x - t.x).hypot(y - t.y) < 3e-3,
             "frame {k} robot {robot}: ({x}, {y}) vs {t:?}"
         );
+        // the heading too, across the +-pi wrap (robot 2 faces 3.1 rad)
+        let theta: f64 = r[5].parse().unwrap();
+        let h = wrap(theta - t.theta).abs().to_degrees();
+        assert!(
+            h < 1.0,
+            "frame {k} robot {robot}: heading off by {h:.3} deg"
+        );
     }
 }
 

@@ -451,7 +451,19 @@ mod tests {
                 std::thread::spawn(move || bell.wait(Duration::from_secs(10)))
             })
             .collect();
-        std::thread::sleep(Duration::from_millis(100));
+        // all three asleep first: a ring before a wait ends it at once, without the one
+        // futex wake for every waiter this checks
+        let t_wait = Instant::now();
+        while bells.slot(Who::Agents).waiting.load(SeqCst) < 3
+            && t_wait.elapsed() < Duration::from_secs(5)
+        {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        assert_eq!(
+            bells.slot(Who::Agents).waiting.load(SeqCst),
+            3,
+            "not all waited"
+        );
         let t0 = Instant::now();
         bells.ring(Who::Agents);
         for w in waiters {
