@@ -241,7 +241,7 @@ pub fn of_run(exp: &Experiment) -> Metrics {
     let mut t = Tally::new(exp);
     let gains = crate::sim::LaneGains::of(&exp.gains);
     let done: Result<(), std::convert::Infallible> =
-        crate::sim::simulate_each(exp, &gains, |_, rs| {
+        crate::sim::simulate_each(exp, &gains, |_, rs, _| {
             t.push(rs);
             Ok(())
         });

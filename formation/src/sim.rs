@@ -161,6 +161,12 @@ impl Plan {
         }
     }
 
+    /// Every robot's reference at t_k (robot i's at `[i]`).
+    pub fn desired_row(&self, k: usize) -> &[Desired] {
+        let at = (k - self.base) * self.n;
+        &self.desired[at..at + self.n]
+    }
+
     /// Robot i's reference at t_k.
     #[inline(always)]
     pub fn desired(&self, k: usize, i: usize) -> &Desired {
@@ -949,14 +955,15 @@ pub fn simulate_plan(plan: &Plan, gains: &LaneGains<f64>) -> Record {
     }
 }
 
-/// Runs `exp`, handing each sample's records to `each(k, robots)` as it is made (robot i's
-/// at `robots[i]`) and keeping none of them: the plan is a [`PlanWindow`], so memory does
+/// Runs `exp`, handing each sample's records to `each(k, robots, desired)` as it is made
+/// (robot i's record at `robots[i]`, its reference at t_k at `desired[i]`, the plan's own row)
+/// and keeping none of them: the plan is a [`PlanWindow`], so memory does
 /// not grow with the run's length. Stops at the first error `each` returns. The records are
 /// `simulate`'s, bit for bit.
 pub fn simulate_each<E>(
     exp: &Experiment,
     gains: &LaneGains<f64>,
-    mut each: impl FnMut(usize, &[RobotSample<f64>]) -> Result<(), E>,
+    mut each: impl FnMut(usize, &[RobotSample<f64>], &[Desired]) -> Result<(), E>,
 ) -> Result<(), E> {
     let mut window = PlanWindow::new(exp, PlanWindow::WIDTH);
     let mut out = vec![RobotSample::zero(); exp.n];
@@ -964,7 +971,7 @@ pub fn simulate_each<E>(
     for k in 0..exp.samples {
         window.reach(exp, k);
         batch.step::<true>(&window.plan, &mut out);
-        each(k, &out)?;
+        each(k, &out, window.plan.desired_row(k))?;
     }
     Ok(())
 }

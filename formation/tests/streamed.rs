@@ -3,7 +3,9 @@
 //! records must be the same bit for bit.
 
 use formation::experiment::{preset, Experiment};
-use formation::sim::{simulate, simulate_each, Batch, LaneGains, PlanWindow, RobotSample};
+use formation::sim::{
+    sample_time, simulate, simulate_each, Batch, LaneGains, PlanWindow, RobotSample,
+};
 
 /// Every number of a record, as bits.
 fn bits(r: &RobotSample<f64>) -> Vec<u64> {
@@ -49,15 +51,23 @@ fn a_streamed_run_is_the_whole_plans_bit_for_bit() {
     for exp in experiments() {
         let whole = simulate(&exp);
         let mut k_seen = 0;
-        let same: Result<(), String> = simulate_each(&exp, &LaneGains::of(&exp.gains), |k, rs| {
-            k_seen += 1;
-            for (i, r) in rs.iter().enumerate() {
-                if bits(r) != bits(&whole.at(k)[i]) {
-                    return Err(format!("{}: sample {k} robot {i}", exp.name));
+        let mut slots = vec![Default::default(); exp.n];
+        let same: Result<(), String> =
+            simulate_each(&exp, &LaneGains::of(&exp.gains), |k, rs, des| {
+                k_seen += 1;
+                for (i, r) in rs.iter().enumerate() {
+                    if bits(r) != bits(&whole.at(k)[i]) {
+                        return Err(format!("{}: sample {k} robot {i}", exp.name));
+                    }
                 }
-            }
-            Ok(())
-        });
+                // the references handed along are every slot at t_k, as the reference makes them
+                exp.reference
+                    .desired_all(sample_time(k, exp.rate_hz), &mut slots);
+                if des != &slots[..] {
+                    return Err(format!("{}: sample {k}'s references", exp.name));
+                }
+                Ok(())
+            });
         same.unwrap();
         assert_eq!(k_seen, exp.samples, "{}", exp.name);
     }

@@ -8,6 +8,7 @@ use clap::Args;
 use formation::experiment::preset;
 use formation::lane::Lanes;
 use formation::metrics::Tally;
+use formation::reference::Desired;
 use formation::sensing::NoiseParams;
 use formation::sim::{simulate, simulate_each, Batch, LaneGains, Plan, RobotSample};
 use formation::sweep::{grid_values, LANES};
@@ -328,7 +329,7 @@ fn command_vs_kernel(args: &BenchSimArgs, report: &mut Report) -> Result<(), Err
         for _ in 0..reps {
             let t = Instant::now();
             let none: Result<(), std::convert::Infallible> =
-                simulate_each(&exp, &LaneGains::of(&exp.gains), |_, rs| {
+                simulate_each(&exp, &LaneGains::of(&exp.gains), |_, rs, _| {
                     std::hint::black_box(rs);
                     Ok(())
                 });
@@ -368,7 +369,7 @@ fn command_vs_kernel(args: &BenchSimArgs, report: &mut Report) -> Result<(), Err
 }
 
 /// What takes a run's samples one by one.
-type Consumer<'a> = dyn FnMut(usize, &[RobotSample<f64>]) -> std::io::Result<()> + 'a;
+type Consumer<'a> = dyn FnMut(usize, &[RobotSample<f64>], &[Desired]) -> std::io::Result<()> + 'a;
 
 /// The kernel with one of the command's consumers at a time: samples.csv's rows, run.mcap,
 /// the tally and the traces; then the figures alone. Seconds, once each.
@@ -384,20 +385,20 @@ fn command_parts(
     };
     let mut csv = crate::files::AtomicFile::create(dir.path(), "samples.csv")?;
     let mut row = String::new();
-    let csv_s = timed(&mut |k, rs| {
+    let csv_s = timed(&mut |k, rs, desired| {
         row.clear();
-        output::csv_rows(&mut row, exp, k, rs);
+        output::csv_rows(&mut row, exp, k, rs, desired);
         csv.write_all(row.as_bytes())
     })?;
     csv.finish()?;
     let mut view = View::open(exp, Some(&dir.path().join("run.mcap")), None, "")?;
-    let mcap_s = timed(&mut |k, rs| {
-        view.sample(exp, k, rs, &|_| true);
+    let mcap_s = timed(&mut |k, rs, desired| {
+        view.sample(exp, k, rs, desired, &|_| true);
         Ok(())
     })?;
     view.close()?;
     let (mut tally, mut traces) = (Tally::new(exp), Traces::new(exp.n, exp.samples));
-    let figures_data_s = timed(&mut |_, rs| {
+    let figures_data_s = timed(&mut |_, rs, _| {
         tally.push(rs);
         traces.push(rs);
         Ok(())

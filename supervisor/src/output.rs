@@ -6,6 +6,7 @@ use crate::files::write_atomic;
 use crate::traces::Traces;
 use formation::experiment::{Experiment, PlantKind};
 use formation::metrics::Metrics;
+use formation::reference::Desired;
 use formation::sim::RobotSample;
 use serde_json::{json, Value};
 use std::fmt::Write as _;
@@ -77,17 +78,34 @@ fn put(s: &mut String, x: f64) {
 }
 
 /// The rows of sample k (one per robot, robots numbered from 1).
-pub fn csv_rows(s: &mut String, exp: &Experiment, k: usize, robots: &[RobotSample<f64>]) {
-    csv_rows_with(s, exp, k, robots, |_, _| {});
+pub fn csv_rows(
+    s: &mut String,
+    exp: &Experiment,
+    k: usize,
+    robots: &[RobotSample<f64>],
+    desired: &[Desired],
+) {
+    csv_rows_with(s, exp, k, robots, desired, |_, _| {});
 }
 
-/// The rows of sample k, `more(i, row)` appending robot i's further columns (`run
-/// --robots`: the link's) at the end of its row.
+/// Every robot's reference at sample k (robot i's at `[i]`): the slots the rows and the view
+/// show, computed at once (the centre once a sample, not once a robot). `simulate` has them
+/// from its plan instead.
+pub fn desired_at(exp: &Experiment, k: usize) -> Vec<Desired> {
+    let mut desired = vec![Desired::default(); exp.n];
+    let t = formation::sim::sample_time(k, exp.rate_hz);
+    exp.reference.desired_all(t, &mut desired);
+    desired
+}
+
+/// The rows of sample k (`desired`: every robot's reference at t_k), `more(i, row)`
+/// appending robot i's further columns (`run --robots`: the link's) at the end of its row.
 pub fn csv_rows_with(
     s: &mut String,
     exp: &Experiment,
     k: usize,
     robots: &[RobotSample<f64>],
+    desired: &[Desired],
     mut more: impl FnMut(usize, &mut String),
 ) {
     let dims = exp.dims;
@@ -95,10 +113,7 @@ pub fn csv_rows_with(
     let t = formation::sim::sample_time(k, exp.rate_hz);
     let mut t_text = String::new();
     let _ = write!(t_text, "{t}");
-    // every slot at once: the centre once a sample, not once a robot
-    let mut desired = vec![Default::default(); robots.len()];
-    exp.reference.desired_all(t, &mut desired);
-    for ((i, r), des) in robots.iter().enumerate().zip(&desired) {
+    for ((i, r), des) in robots.iter().enumerate().zip(desired) {
         s.push_str(&t_text);
         let _ = write!(s, ",{}", i + 1);
         for d in 0..dims {

@@ -9,6 +9,7 @@ use crate::traces::Traces;
 use crate::view::View;
 use formation::experiment::Experiment;
 use formation::metrics::{Metrics, Tally};
+use formation::reference::Desired;
 use formation::sim::{simulate_each, LaneGains, RobotSample};
 use std::path::Path;
 
@@ -16,6 +17,9 @@ type Error = Box<dyn std::error::Error>;
 
 /// Samples the recording's thread may be behind the kernel.
 const QUEUED: usize = 32;
+
+/// A sample on its way to the recording's thread: k, the records, the references at t_k.
+type Queued = (usize, Vec<RobotSample<f64>>, Vec<Desired>);
 
 /// What the run leaves for the figures and the summary.
 pub struct Streamed {
@@ -47,20 +51,21 @@ pub fn stream(
     // each sample through a bounded queue: the kernel and samples.csv go on meanwhile, and
     // wait for it only when it is QUEUED samples behind.
     let view = std::thread::scope(|s| -> Result<Option<View>, Error> {
-        let (tx, rx) = std::sync::mpsc::sync_channel::<(usize, Vec<RobotSample<f64>>)>(QUEUED);
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Queued>(QUEUED);
         let recorder = view.map(|mut v| {
             s.spawn(move || {
-                for (k, rs) in rx {
-                    v.sample(exp, k, &rs, &|_| true);
+                for (k, rs, desired) in rx {
+                    v.sample(exp, k, &rs, &desired, &|_| true);
                 }
                 v
             })
         });
-        let ran = simulate_each(exp, &LaneGains::of(&exp.gains), |k, rs| {
+        // the plan's references at t_k go along: each is computed once, by the kernel's plan
+        let ran = simulate_each(exp, &LaneGains::of(&exp.gains), |k, rs, desired| {
             row.clear();
-            output::csv_rows(&mut row, exp, k, rs);
+            output::csv_rows(&mut row, exp, k, rs, desired);
             csv.write_all(row.as_bytes())?;
-            if recorder.is_some() && tx.send((k, rs.to_vec())).is_err() {
+            if recorder.is_some() && tx.send((k, rs.to_vec(), desired.to_vec())).is_err() {
                 return Err(std::io::Error::other("the recording's thread stopped"));
             }
             tally.push(rs);

@@ -93,7 +93,8 @@ pub fn watch(domain: &str, live: Option<&str>, mcap: Option<&Path>) -> Result<()
             }
             let slot = pending.remove(&k).expect("present");
             let (rs, live): (Vec<_>, Vec<bool>) = slot.into_iter().flatten().unzip();
-            view.sample(&exp, k as usize, &rs, &|i| live[i]);
+            let desired = crate::output::desired_at(&exp, k as usize);
+            view.sample(&exp, k as usize, &rs, &desired, &|i| live[i]);
             next = Some(k + 1);
         }
         if next == Some(samples) {

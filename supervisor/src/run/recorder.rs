@@ -323,15 +323,16 @@ impl Recorder {
             let slot = self.pending.remove(&seq).expect("present");
             let k = seq as usize;
             let (rs, live): (Vec<RobotSample<f64>>, Vec<bool>) = slot.into_iter().flatten().unzip();
+            let desired = output::desired_at(&self.exp, k);
             if let Some(v) = &mut self.view {
-                v.sample(&self.exp, k, &rs, &|i| live[i]);
+                v.sample(&self.exp, k, &rs, &desired, &|i| live[i]);
             }
             self.row.clear();
             let link = self
                 .link
                 .as_mut()
                 .map(|l| l.remove(&seq).unwrap_or_default());
-            output::csv_rows_with(&mut self.row, &self.exp, k, &rs, |i, row| {
+            output::csv_rows_with(&mut self.row, &self.exp, k, &rs, &desired, |i, row| {
                 if let Some(link) = &link {
                     link_columns(row, link.get(i).copied().flatten());
                 }

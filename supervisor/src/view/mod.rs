@@ -19,6 +19,7 @@
 //! date of the run; the sample time itself is in each message (`t`, the Log's name).
 
 use formation::experiment::{Experiment, PlantKind};
+use formation::reference::Desired;
 use formation::sim::{sample_time, RobotSample};
 use formation::topology::Topology;
 use foxglove::bytes::BufMut;
@@ -195,12 +196,14 @@ impl View {
         self.switches.push((from, topology));
     }
 
-    /// Sample k: robot i's record `rs[i]`, `live(i)`: its agent answered.
+    /// Sample k: robot i's record `rs[i]`, its reference at t_k `desired[i]`, `live(i)`: its
+    /// agent answered.
     pub fn sample(
         &mut self,
         exp: &Experiment,
         k: usize,
         rs: &[RobotSample<f64>],
+        desired: &[Desired],
         live: &dyn Fn(usize) -> bool,
     ) {
         let scheduled =
@@ -220,7 +223,7 @@ impl View {
             out: &mut self.out,
             epoch: self.epoch,
         };
-        to.sample(exp, k, rs, live, links);
+        to.sample(exp, k, rs, desired, live, links);
     }
 
     /// The run's events (summary.json's; none for `simulate`) and the experiment's own.
@@ -332,6 +335,7 @@ impl To<'_> {
         exp: &Experiment,
         k: usize,
         rs: &[RobotSample<f64>],
+        desired: &[Desired],
         live: &dyn Fn(usize) -> bool,
         links: &[(usize, usize)],
     ) {
@@ -345,10 +349,7 @@ impl To<'_> {
             frame_id: "floor".into(),
             pose: None,
         };
-        // every slot at once: the centre once a sample, not once a robot
-        let mut desired = vec![Default::default(); rs.len()];
-        exp.reference.desired_all(t, &mut desired);
-        for ((i, r), d) in rs.iter().enumerate().zip(&desired) {
+        for ((i, r), d) in rs.iter().enumerate().zip(desired) {
             let heading = if ddr { r.th } else { r.vel[1].atan2(r.vel[0]) };
             msg.pose = Some(pose(r.pos[0], r.pos[1], heading));
             self.out.log(&mut self.ch.pose[i], &msg, at);
