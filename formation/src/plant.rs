@@ -193,6 +193,24 @@ pub fn double_integrator_exact<R: Lane>(p: R, v: R, u: R, dt: f64) -> (R, R) {
 mod tests {
     use super::*;
 
+    /// Truth: the closed forms of the held-input lag over one sample, end = exp(-dt / tau)
+    /// and mean = (tau / dt)(1 - end), by hand for tau = dt (1/e and 1 - 1/e); tau = 0 is
+    /// "no lag", None (the kernel then skips the lag, it does not multiply by 0).
+    #[test]
+    fn lag_factors_are_the_closed_forms_and_none_without_a_lag() {
+        let dt = 1.0 / 30.0;
+        let f = LagFactors::of(dt, dt).unwrap();
+        let e = (-1.0f64).exp();
+        assert!(
+            (f.end - e).abs() < 1e-15 && (f.mean - (1.0 - e)).abs() < 1e-15,
+            "{f:?}"
+        );
+        assert_eq!(LagFactors::of(0.0, dt), None);
+        // a step from 0 to 1: the value at the end and the mean over the sample
+        let (mean, end) = f.step(0.0, 1.0);
+        assert!((end - (1.0 - e)).abs() < 1e-15 && (mean - e).abs() < 1e-15);
+    }
+
     /// Truth: the DDR model (28) differentiated by hand, x'' = a cos th - v w sin th,
     /// y'' = a sin th + v w cos th; composed with the map (34) it must give back (ux, uy).
     #[test]

@@ -231,7 +231,8 @@ pub fn spectral_radius(s: &SampledLoop, g: &Gains, mu: C) -> f64 {
 
 /// The distinct eigenvalues mu of a Laplacian, the modes of the loop: a symmetric L (an
 /// undirected graph) by the symmetric eigensolver (real, exact multiplicities), any other by
-/// the real Schur form. Imaginary parts below 1e-12 of the scale are rounding and dropped;
+/// the real Schur form. Imaginary parts below 1e-12 of the scale are rounding and dropped, as
+/// are a symmetric L's eigenvalues that close to 0 (its consensus-free mode is 0 exactly);
 /// eigenvalues within 1e-9 of each other are one mode.
 pub fn laplacian_modes(l: &DMatrix<f64>) -> Vec<C> {
     let scale = l.amax().max(1.0);

@@ -160,4 +160,16 @@ fn the_modes_are_the_distinct_eigenvalues() {
     let cycle = laplacian_modes(&laplacian(&a));
     let want = [(0.0, 0.0), (1.0, -1.0), (1.0, 1.0), (2.0, 0.0)];
     assert!(close(&cycle, &want), "{cycle:?}");
+    // An undirected graph's consensus-free mode (the eigenvector 1, mu = 0) is 0 exactly,
+    // not the eigensolver's rounding of it: that mode is the tracking loop alone.
+    for t in Topology::NAMED.iter().filter(|t| **t != Topology::None) {
+        for n in [4, 5, 7] {
+            let modes = laplacian_modes(&laplacian(&t.adjacency(n)));
+            assert_eq!(
+                modes[0],
+                Complex::new(0.0, 0.0),
+                "{t:?}, n = {n}: {modes:?}"
+            );
+        }
+    }
 }
