@@ -75,12 +75,34 @@ fn io_err<E: std::fmt::Display>(e: E) -> std::io::Error {
     std::io::Error::other(format!("plot: {e}"))
 }
 
+/// The labels' font (Debian's `fonts-dejavu-core`, which `scripts/setup.sh` installs), read
+/// from its file and rasterised by ab_glyph: looking a font up through fontconfig parses the
+/// system's whole font configuration at every start, which was a sixth of a small run's
+/// command.
+const FONT_FILE: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
+
+/// Registers [`FONT_FILE`] as "sans-serif" once per process (the later calls give the first
+/// one's result).
+fn register_font() -> std::io::Result<()> {
+    static DONE: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    let done = DONE.get_or_init(|| {
+        let bytes = std::fs::read(FONT_FILE).map_err(|e| {
+            format!("the figures' font {FONT_FILE}: {e} (apt-get install fonts-dejavu-core)")
+        })?;
+        // the font table keeps the bytes for the process's life
+        plotters::style::register_font("sans-serif", FontStyle::Normal, bytes.leak())
+            .map_err(|_| format!("the figures' font {FONT_FILE}: not a TrueType font"))
+    });
+    done.clone().map_err(std::io::Error::other)
+}
+
 /// Draws into an RGB buffer and writes it as PNG through `write_atomic`.
 fn render(
     dir: &Path,
     name: &str,
     draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>) -> Result<(), String>,
 ) -> std::io::Result<()> {
+    register_font()?;
     let mut buf = vec![0u8; (W * H * 3) as usize];
     {
         let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
