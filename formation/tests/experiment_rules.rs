@@ -158,6 +158,26 @@ fn a_start_on_the_slots_takes_each_plants_form() {
     }
 }
 
+/// Truth: README's experiment-file section: a robot the file gives no `[[initial]]` starts
+/// 4 cm off its slot at 2.4 i rad from +x (robot i, 1-based), with the slot's velocity;
+/// slot i of set1 at t = 0 is 0.7 (1, 0) + 0.2 (cos phi_i, sin phi_i), phi_i = pi (i - 1) / 2.
+#[test]
+fn a_robot_left_out_of_initial_starts_4_cm_off_its_slot() {
+    let mut f = preset("set1").unwrap();
+    f.initial.clear();
+    let e = f.validate().unwrap();
+    for (k, st) in e.initial.iter().enumerate() {
+        let (i, phi) = ((k + 1) as f64, std::f64::consts::FRAC_PI_2 * k as f64);
+        let slot = [0.7 + 0.2 * phi.cos(), 0.2 * phi.sin()];
+        let want = [
+            slot[0] + 0.04 * (2.4 * i).cos(),
+            slot[1] + 0.04 * (2.4 * i).sin(),
+        ];
+        let off = (st.position[0] - want[0]).hypot(st.position[1] - want[1]);
+        assert!(off < 1e-12, "robot {i}: {:?} vs {want:?}", st.position);
+    }
+}
+
 /// Truth: README's experiment-file section: a `[robot]` key left out takes its documented
 /// default (wheel radius 0.05 m, axle 0.20 m, wheel limit 6.9 rad/s, v_min 0.001 m/s).
 #[test]
