@@ -108,6 +108,7 @@ pub fn csv_rows_with(
     desired: &[Desired],
     mut more: impl FnMut(usize, &mut String),
 ) {
+    assert_eq!(desired.len(), robots.len(), "a reference per robot");
     let dims = exp.dims;
     let ddr = exp.plant == PlantKind::Ddr;
     let t = formation::sim::sample_time(k, exp.rate_hz);

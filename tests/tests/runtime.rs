@@ -610,7 +610,7 @@ fn agent_started_by_hand_joins() {
     assert_eq!(stopped.len(), 1, "{}", s["events"]);
     assert_eq!(rejoined.len(), 1, "{}", s["events"]);
     // It joins after it was started (the recording had reached `started_after` then), and
-    // robot 3's wheels, still while stopped, turn again once its agent is back.
+    // robot 3's wheels are at rest while it is stopped and turn again once its agent is back.
     let t_stop = stopped[0]["t"].as_f64().unwrap();
     let t_join = rejoined[0]["t"].as_f64().unwrap();
     assert!(

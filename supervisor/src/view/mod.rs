@@ -349,6 +349,7 @@ impl To<'_> {
             frame_id: "floor".into(),
             pose: None,
         };
+        assert_eq!(desired.len(), rs.len(), "a reference per robot");
         for ((i, r), d) in rs.iter().enumerate().zip(desired) {
             let heading = if ddr { r.th } else { r.vel[1].atan2(r.vel[0]) };
             msg.pose = Some(pose(r.pos[0], r.pos[1], heading));
