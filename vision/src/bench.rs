@@ -164,10 +164,15 @@ fn measure_ours(det: &Detector, map: &FloorMap, frames: &Frames, side: f64) -> R
 /// Accuracy against the true poses: (position RMS m, heading RMS deg, found, missed, false).
 fn accuracy(t: &Tally, frames: &Frames) -> (f64, f64, usize, usize, usize) {
     let (mut pos_sq, mut head_sq, mut found, mut missed) = (0.0, 0.0, 0, 0);
+    // (frame, marker) -> the first pose measured for it
+    let mut by_key = std::collections::HashMap::with_capacity(t.found.len());
+    for (f, id, p) in &t.found {
+        by_key.entry((*f, *id)).or_insert(p);
+    }
     for (k, robots) in frames.robots.iter().enumerate() {
         for (truth, m) in robots {
-            match t.found.iter().find(|(f, id, _)| *f == k && *id == m.id) {
-                Some((_, _, p)) => {
+            match by_key.get(&(k, m.id)) {
+                Some(p) => {
                     found += 1;
                     pos_sq += (p.x - truth.x).powi(2) + (p.y - truth.y).powi(2);
                     head_sq += wrap(p.theta - truth.theta).powi(2);
