@@ -260,13 +260,18 @@ fn lockstep_across_two_hosts_reproduces_simulate_exactly() {
     let _serial = serial();
     let Some(h) = hosts_or_skip(1) else { return };
     let dir = tempfile::tempdir().unwrap();
-    let d = domain("hosts");
     let exp = ["-e", "set1", "--duration", "10"];
     let mut sim = vec!["simulate", "--out", "sim", "--no-mcap"];
     sim.extend(exp);
     run_ok(&sim, dir.path());
-    // host b run as a service, then by hand with `agent --connect`
-    for how in [HostB::Service, HostB::ByHand] {
+    // host b run as a service, then by hand with `agent --connect`, each in a domain of its
+    // own: nothing the first left on host b (its /dev/shm, a gateway still closing) is in
+    // the second's way, as for any two tests
+    for (how, name) in [
+        (HostB::Service, "hosts-service"),
+        (HostB::ByHand, "hosts-hand"),
+    ] {
+        let d = domain(name);
         let (out, ended, log) = run_across(&h, &d, dir.path(), &exp, how, || {});
         assert!(out.contains("host b: agent --domain"), "{out}");
         assert!(ended && log.matches("ok=true").count() == 2, "{log}");
