@@ -4,7 +4,8 @@
 //! than their payload, another run's pose, robot 4's pose on robot 3's service, a state past
 //! the plan's samples, a command with a wheel beyond any limit, a message of no service.
 //!
-//! Usage: `forge DOMAIN ENDPOINT SECONDS`; prints how many rounds it sent.
+//! Usage: `forge DOMAIN ENDPOINT SECONDS` (SECONDS from the first plan it hears); prints how
+//! many rounds it sent.
 
 use std::time::{Duration, Instant};
 use wire::{command_kind, zero_command, zero_pose, zero_state, CommandV2, PoseV1, StateV1};
@@ -49,10 +50,22 @@ fn main() {
     let s = zenoh::open(c).wait().expect("zenoh");
     let root = format!("fm/{domain}/msg");
     let plans = s.declare_subscriber(format!("{root}/plan")).wait().unwrap();
+    // SECONDS from the first plan heard, not from this start: the run's start-up and
+    // Zenoh's reconnection to a gateway not yet listening take what a loaded machine makes
+    // them take (up to LEARN_WITHIN)
+    const LEARN_WITHIN: Duration = Duration::from_secs(60);
     let t0 = Instant::now();
+    let mut learned: Option<Instant> = None;
     let mut run = None;
     let mut rounds = 0;
-    while t0.elapsed() < Duration::from_secs_f64(secs) {
+    loop {
+        let done = match learned {
+            Some(t) => t.elapsed() >= Duration::from_secs_f64(secs),
+            None => t0.elapsed() >= LEARN_WITHIN,
+        };
+        if done {
+            break;
+        }
         while let Ok(Some(p)) = plans.try_recv() {
             let b = p.payload().to_bytes();
             run = b
@@ -60,6 +73,7 @@ fn main() {
                 .map(|r| u64::from_le_bytes(r.try_into().unwrap()));
         }
         if let Some(run) = run {
+            learned.get_or_insert_with(Instant::now);
             for (service, b) in forgeries(run) {
                 s.put(format!("{root}/{service}"), b).wait().unwrap();
             }
