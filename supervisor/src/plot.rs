@@ -77,8 +77,7 @@ fn io_err<E: std::fmt::Display>(e: E) -> std::io::Error {
 
 /// The labels' font (Debian's `fonts-dejavu-core`, which `scripts/setup.sh` installs), read
 /// from its file and rasterised by ab_glyph: looking a font up through fontconfig parses the
-/// system's whole font configuration at every start, which was a sixth of a small run's
-/// command.
+/// system's whole font configuration at every start (the cost is in ARCHITECTURE.md).
 const FONT_FILE: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
 
 /// Registers [`FONT_FILE`] as "sans-serif" once per process (the later calls give the first
