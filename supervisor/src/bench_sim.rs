@@ -1,7 +1,9 @@
 //! `supervisor bench`: the figures of the `formation` issue, printed, with the numpy peer run
 //! in the same process run for the ratio. Medians throughout (the machine is shared).
 
+mod child;
 mod flops;
+mod lockstep;
 
 use crate::sweep::{self as driver, SweepConfig};
 use clap::Args;
@@ -99,6 +101,7 @@ pub fn run(args: &BenchSimArgs) -> Result<(), Error> {
     one_set2_run(args, &mut report)?;
     ring_of_50(args, &mut report)?;
     command_vs_kernel(args, &mut report)?;
+    lockstep::lockstep_vs_simulate(args.json, args.repeats, &mut report)?;
     if args.json {
         println!(
             "{}",
@@ -425,23 +428,15 @@ fn command_parts(
 /// resident memory, bytes.
 fn simulate_child(n: usize, bare: bool) -> Result<(f64, f64), Error> {
     let dir = tempfile::tempdir()?;
-    let mut cmd = Command::new(std::env::current_exe()?);
-    cmd.args(["simulate", "-e", "set2", "--out"])
-        .arg(dir.path());
+    let out = dir.path().to_str().ok_or("temporary folder not UTF-8")?;
+    let n_text = n.to_string();
+    let mut args = vec!["simulate", "-e", "set2", "--out", out];
     if n != 4 {
-        cmd.args(["--agents", &n.to_string(), "--topology", "ring"]);
+        args.extend(["--agents", n_text.as_str(), "--topology", "ring"]);
     }
     if bare {
-        cmd.arg("--no-mcap");
+        args.push("--no-mcap");
     }
-    let t = Instant::now();
-    let child = cmd.stdout(std::process::Stdio::null()).spawn()?;
-    let mut status = 0;
-    // SAFETY: a zeroed rusage filled by wait4 for our own child.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    let pid = child.id() as libc::pid_t;
-    if unsafe { libc::wait4(pid, &mut status, 0, &mut usage) } != pid || status != 0 {
-        return Err(format!("simulate with {n} robots failed (status {status})").into());
-    }
-    Ok((t.elapsed().as_secs_f64(), usage.ru_maxrss as f64 * 1024.0))
+    let u = child::run_self(&args)?;
+    Ok((u.wall_s, u.peak_bytes))
 }
