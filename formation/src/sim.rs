@@ -747,6 +747,25 @@ impl<T: Copy> CommandPipe<T> {
         std::mem::replace(&mut self.slots[(k % self.d) * self.n + i], sent)
     }
 
+    /// `pass` for the kernel, by reference: robot i's command sent at sample k goes in and,
+    /// where one comes out, it becomes `held`, the command in force. Two copies of a
+    /// command at most, where `pass` and its caller's match make up to four (a command of
+    /// eight lanes is half a kilobyte).
+    #[inline(always)]
+    pub fn pass_to(&mut self, k: usize, i: usize, sent: &Option<T>, held: &mut T) {
+        if self.d == 0 {
+            if let Some(c) = sent {
+                *held = *c;
+            }
+            return;
+        }
+        let slot = &mut self.slots[(k % self.d) * self.n + i];
+        if let Some(c) = slot {
+            *held = *c;
+        }
+        *slot = *sent;
+    }
+
     /// Robot i forgets what was on its way to it (it was stopped).
     pub fn clear(&mut self, i: usize) {
         for slot in self.slots.iter_mut().skip(i).step_by(self.n.max(1)) {
@@ -853,11 +872,10 @@ impl<R: Lane> Batch<R> {
                 })
             });
             let u = control_law(p, &self.gains, kc, i, own, heard);
-            let mut c = agent_command(p, &self.sent[i], own, u);
+            let c = self.new_cmd[i].insert(agent_command(p, &self.sent[i], own, u));
             if let Some(s) = &p.safety {
-                apply_safety(p, s, &mut self.filter, i, &self.poses, &mut c);
+                apply_safety(p, s, &mut self.filter, i, &self.poses, c);
             }
-            self.new_cmd[i] = Some(c);
         }
     }
 
@@ -875,12 +893,11 @@ impl<R: Lane> Batch<R> {
         let mut any_sat = z.lt(z);
         let ddr = p.plant == PlantKind::Ddr;
         for i in 0..n {
-            if let Some(c) = self.new_cmd[i] {
-                self.sent[i] = c;
+            if let Some(c) = &self.new_cmd[i] {
+                self.sent[i] = *c;
             }
-            if let Some(c) = self.pipe.pass(k, i, self.new_cmd[i]) {
-                self.robots[i].cmd = c;
-            }
+            self.pipe
+                .pass_to(k, i, &self.new_cmd[i], &mut self.robots[i].cmd);
             let r = &self.robots[i];
             if RECORD {
                 out[i] = record_sample(p, k, i, r, self.errors[i].is_some());

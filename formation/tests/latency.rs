@@ -224,3 +224,42 @@ fn a_cleared_pipe_delivers_nothing_of_what_was_on_its_way() {
     assert_eq!(p.pass(3, 0, None), None, "11 was dropped");
     assert_eq!(p.pass(4, 0, None), Some(12));
 }
+
+/// Truth: the pipe's definition again, written out by hand per sample: with a latency of d,
+/// what was sent at k is in force from k + d, and a sample in which nothing arrives keeps
+/// the command in force. `pass_to` (the kernel's, by reference) must give that for d = 0, 1,
+/// 2 on a sequence with gaps, as `pass` does.
+#[test]
+fn pass_to_holds_what_arrives_and_keeps_the_command_in_force_otherwise() {
+    // sent by robot 0 at samples 0..8 (None: no frame, nothing sent)
+    let sent = [
+        Some(1),
+        None,
+        Some(3),
+        Some(4),
+        None,
+        None,
+        Some(7),
+        Some(8),
+    ];
+    for d in 0..3usize {
+        let mut pipe = formation::sim::CommandPipe::new(1, d);
+        let mut reference = formation::sim::CommandPipe::new(1, d);
+        let mut held = 0;
+        for (k, s) in sent.iter().enumerate() {
+            pipe.pass_to(k, 0, s, &mut held);
+            // by hand: the latest command sent at or before k - d, else the initial 0
+            let by_hand = (0..=k)
+                .rev()
+                .filter(|&j| j + d <= k)
+                .find_map(|j| sent[j])
+                .unwrap_or(0);
+            assert_eq!(held, by_hand, "d = {d}, k = {k}");
+            let arrived = reference.pass(k, 0, *s);
+            assert!(
+                arrived.is_none() || arrived == Some(held),
+                "d = {d}, k = {k}"
+            );
+        }
+    }
+}
