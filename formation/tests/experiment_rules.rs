@@ -175,6 +175,45 @@ fn a_robot_left_out_of_initial_starts_4_cm_off_its_slot() {
         ];
         let off = (st.position[0] - want[0]).hypot(st.position[1] - want[1]);
         assert!(off < 1e-12, "robot {i}: {:?} vs {want:?}", st.position);
+        // moving as its slot moves at t = 0: the slot's velocity by a central difference
+        // of its positions (error O(h^2), ~1e-11 here)
+        let h = 1e-4;
+        let (a, b) = (
+            e.reference.desired(k, h).pos,
+            e.reference.desired(k, -h).pos,
+        );
+        let v = [(a[0] - b[0]) / (2.0 * h), (a[1] - b[1]) / (2.0 * h)];
+        assert!(
+            (st.speed - v[0].hypot(v[1])).abs() < 1e-9,
+            "robot {i}: {st:?} {v:?}"
+        );
+        assert!(
+            (st.heading - v[1].atan2(v[0])).abs() < 1e-8,
+            "robot {i}: {st:?}"
+        );
+        for d in 0..2 {
+            assert!(
+                (st.velocity[d] - v[d]).abs() < 1e-9,
+                "robot {i}: {st:?} {v:?}"
+            );
+        }
+    }
+}
+
+/// Truth: README's experiment-file section: 1 to 4096 robots; 0 and 4097 are refused
+/// naming `agents`, before anything else is looked at.
+#[test]
+fn the_number_of_robots_is_bounded_on_both_sides() {
+    for (n, ok) in [(0usize, false), (1, true), (4096, true), (4097, false)] {
+        let mut f = preset("set1").unwrap();
+        f.set_agents(n);
+        match f.validate() {
+            Ok(e) => assert!(ok && e.n == n, "{n} robots taken"),
+            Err(err) => {
+                assert!(!ok, "{n} robots refused: {err}");
+                assert!(err.to_string().contains("agents"), "{n}: {err}");
+            }
+        }
     }
 }
 
