@@ -592,6 +592,24 @@ fn sweep_best_equals_simulate_with_those_gains() {
     }
 }
 
+/// The user + system CPU seconds process `pid` has used so far (all its threads), from
+/// /proc/PID/stat's utime and stime (fields 14 and 15, in clock ticks).
+fn cpu_seconds(pid: u32) -> f64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    // the fields after the command name, which is in parentheses and may hold spaces
+    let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    let f: Vec<f64> = rest
+        .split_whitespace()
+        .map(|x| x.parse().unwrap_or(0.0))
+        .collect();
+    // SAFETY: sysconf with a valid name.
+    let ticks = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    // after ')' the fields are numbered from 3 (state): utime is the 12th, stime the 13th
+    f.get(11)
+        .zip(f.get(12))
+        .map_or(0.0, |(u, s)| (u + s) / ticks)
+}
+
 /// Ctrl-C during a sweep: it stops, prints the best found so far, writes the CSV, and exits
 /// non-zero (the result is partial).
 #[test]
@@ -604,7 +622,14 @@ fn sweep_cancelled_with_sigint_prints_the_best_so_far() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(700));
+    // Interrupted once it has spent 0.3 s of CPU: its handler is set before any work (the
+    // experiment and plan take milliseconds) and its bundles take milliseconds each, so by
+    // then the sweep is running and has results, however loaded the machine.
+    let t0 = std::time::Instant::now();
+    while cpu_seconds(child.id()) < 0.3 {
+        assert!(t0.elapsed().as_secs() < 60, "the sweep never got going");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
     // SAFETY: kill(2) with our child's pid and a signal number.
     let rc = unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
     assert_eq!(rc, 0, "SIGINT not delivered");
