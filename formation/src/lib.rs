@@ -18,9 +18,11 @@
 //! | [`sweep`] | the gain search's grid and bundled evaluation | section 5.1.2 |
 //! | [`fit`] | a run's error statistics, the lab-model parameters a fit varies | |
 //! | [`lane`] | scalar/SIMD arithmetic shared by the simulator and the sweep | |
+//! | [`isa`] | the vector instructions the sweep's kernel runs on, chosen at run time | |
 
 pub mod experiment;
 pub mod fit;
+pub mod isa;
 pub mod lane;
 pub mod limits;
 pub mod metrics;

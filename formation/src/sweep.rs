@@ -13,6 +13,7 @@
 
 // Loops index lanes are indexed across parallel arrays (status, cost, saturation).
 #![allow(clippy::needless_range_loop)]
+use crate::isa::Isa;
 use crate::lane::Lanes;
 use crate::sim::{Batch, LaneGains, Plan};
 use crate::stability::Gains;
@@ -73,11 +74,59 @@ pub struct Outcome {
 
 /// Simulates up to [`LANES`] combinations of one plan together. `bound()` gives the current
 /// K-th best summed error (infinity while fewer than K are kept); it is read as the run goes.
+/// Runs on the widest vector instructions this CPU has (the same bits on any, `isa.rs`).
 pub fn evaluate(
     plan: &Plan,
     combos: &[(usize, Gains)],
     saturation_limit_s: f64,
     bound: impl Fn() -> f64,
+) -> Vec<Outcome> {
+    evaluate_on(Isa::best(), plan, combos, saturation_limit_s, &bound)
+}
+
+/// [`evaluate`] on the instruction set `isa`, which this CPU must have (panics otherwise).
+pub fn evaluate_on(
+    isa: Isa,
+    plan: &Plan,
+    combos: &[(usize, Gains)],
+    saturation_limit_s: f64,
+    bound: &dyn Fn() -> f64,
+) -> Vec<Outcome> {
+    assert!(
+        isa.available(),
+        "{} is not available on this CPU",
+        isa.name()
+    );
+    match isa {
+        // SAFETY: the CPU has the instructions (checked just above).
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { evaluate_avx2(plan, combos, saturation_limit_s, bound) },
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { evaluate_avx512(plan, combos, saturation_limit_s, bound) },
+        _ => evaluate_lanes(plan, combos, saturation_limit_s, bound),
+    }
+}
+
+/// The kernel compiled again with AVX2 (everything it calls is `#[inline(always)]`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn evaluate_avx2(p: &Plan, c: &[(usize, Gains)], s: f64, b: &dyn Fn() -> f64) -> Vec<Outcome> {
+    evaluate_lanes(p, c, s, b)
+}
+
+/// The kernel compiled again with AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn evaluate_avx512(p: &Plan, c: &[(usize, Gains)], s: f64, b: &dyn Fn() -> f64) -> Vec<Outcome> {
+    evaluate_lanes(p, c, s, b)
+}
+
+#[inline(always)]
+fn evaluate_lanes(
+    plan: &Plan,
+    combos: &[(usize, Gains)],
+    saturation_limit_s: f64,
+    bound: &dyn Fn() -> f64,
 ) -> Vec<Outcome> {
     assert!(!combos.is_empty() && combos.len() <= LANES);
     let lane = |f: fn(&Gains) -> f64| {
@@ -211,10 +260,17 @@ mod tests {
     }
 
     /// Truth: `simulate` of the same experiment with those gains. The kernel is the same and
-    /// runs the same IEEE operations in the same order, so the figures agree to the bit.
+    /// runs the same IEEE operations in the same order, so the figures agree to the bit, on
+    /// every instruction set this CPU has (`isa.rs`: none of them changes a bit). set1 and
+    /// set3 have the lab's camera (noise, drops, latency, filtered velocity); `swap` has the
+    /// safety filter on.
     #[test]
     fn sweep_figures_equal_simulate_for_the_same_gains() {
-        for name in ["set1", "set3"] {
+        let isas: Vec<Isa> = Isa::ALL.into_iter().filter(|i| i.available()).collect();
+        for (name, isa) in ["set1", "set3", "swap"]
+            .into_iter()
+            .flat_map(|n| isas.iter().map(move |&i| (n, i)))
+        {
             let mut f = preset(name).unwrap();
             f.duration_s = 45.0;
             let exp = f.validate().unwrap();
@@ -224,7 +280,7 @@ mod tests {
                 .iter()
                 .map(|&i| (i, combination(&v, i)))
                 .collect();
-            let outs = evaluate(&plan, &combos, 1e9, || f64::INFINITY);
+            let outs = evaluate_on(isa, &plan, &combos, 1e9, &|| f64::INFINITY);
             for o in outs {
                 let mut e = exp.clone();
                 e.gains = o.gains;
@@ -233,7 +289,7 @@ mod tests {
                 assert_eq!(
                     o.mean_error_norm_m.to_bits(),
                     m.mean_error_norm_m.to_bits(),
-                    "{name} {:?}",
+                    "{name} on {isa:?}: {:?}",
                     o.gains
                 );
                 assert_eq!(o.saturation_s, m.saturation_any_s);

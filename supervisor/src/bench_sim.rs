@@ -8,12 +8,13 @@ mod lockstep;
 use crate::sweep::{self as driver, SweepConfig};
 use clap::Args;
 use formation::experiment::preset;
-use formation::lane::Lanes;
+use formation::isa::Isa;
 use formation::metrics::Tally;
 use formation::reference::Desired;
 use formation::sensing::NoiseParams;
 use formation::sim::{simulate, simulate_each, Batch, LaneGains, Plan, RobotSample};
-use formation::sweep::{grid_values, LANES};
+use formation::stability::Gains;
+use formation::sweep::{evaluate_on, grid_values, LANES};
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::Command;
@@ -194,12 +195,13 @@ fn gain_search(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
     Ok(())
 }
 
-/// The sweep's kernel (`Batch::step` on `LANES` combinations, one thread, no pruning) against
-/// one core's vector peak: its operations per step counted on a [`flops::Counted`] lane, its
-/// steps timed on `Lanes<LANES>`. The peak: two floating-point vector instructions per cycle
-/// (two FP ports; the kernel's code has no fused multiply-add, Rust does not contract
-/// a * b + c) x the f64 lanes of the instructions this build uses x the clock measured (the
-/// nominal one where it cannot be).
+/// The sweep's kernel (`LANES` combinations through `formation::sweep::evaluate_on`, one
+/// thread, no pruning) against one core's vector peak, on each instruction set this CPU has
+/// (the sweep runs the widest): its operations per step counted on a [`flops::Counted`]
+/// lane, its steps timed. The peak: two floating-point vector instructions per cycle (two FP
+/// ports; the kernel's code has no fused multiply-add, Rust does not contract a * b + c) x
+/// the f64 lanes of the instruction set x the clock measured (the nominal one where it
+/// cannot be).
 fn kernel_vs_peak(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
     let exp = search_experiment()?;
     let plan = Plan::new(&exp);
@@ -211,39 +213,45 @@ fn kernel_vs_peak(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error>
     let after = flops::counted();
     let per_step = |x: u64, y: u64| (x - y) as f64 / plan.samples as f64;
     let (arith, other) = (per_step(after.0, before.0), per_step(after.1, before.1));
-    let mut rates = Vec::new();
-    for _ in 0..args.repeats {
-        let mut b: Batch<Lanes<LANES>> = Batch::new(&plan, LaneGains::of(&exp.gains));
-        let t = Instant::now();
-        for _ in 0..plan.samples {
-            std::hint::black_box(b.step::<false>(&plan, &mut []));
-        }
-        rates.push((plan.samples * LANES) as f64 / t.elapsed().as_secs_f64());
-    }
-    let steps = median(rates);
-    let (lanes, isa) = flops::build_lanes();
     let nominal = flops::clock_ghz();
     let clock = flops::measured_clock_ghz().or(nominal);
-    let peak = clock.map(|ghz| 2.0 * lanes as f64 * ghz);
-    let (gf, gops) = (arith * steps / 1e9, (arith + other) * steps / 1e9);
-    let share = |x: f64| peak.map_or(f64::NAN, |p| 100.0 * x / p);
-    say!(
-        args.json,
-        "sweep kernel, one core: {arith:.0} arithmetic + {other:.0} other FP operations per step of one simulation ({} robots); {steps:.0} steps/s: {gf:.2} GFLOP/s ({:.1} % of the peak), {gops:.2} G FP operations/s ({:.1} %); peak {} GFLOP/s = 2 FP ports x {lanes} lanes ({isa}) x {} GHz measured (nominal {} GHz)",
-        plan.n,
-        share(gf),
-        share(gops),
-        peak.map_or("unknown".into(), |p| format!("{p:.1}")),
-        clock.map_or("unknown".into(), |f| format!("{f:.2}")),
-        nominal.map_or("unknown".into(), |f| format!("{f:.2}")),
-    );
-    report.insert(
-        "kernel_vs_peak".into(),
-        json!({"arith_per_step": arith, "other_per_step": other, "steps_per_s": steps,
-               "gflops": gf, "g_fp_ops": gops, "peak_gflops": peak, "lanes": lanes, "isa": isa,
-               "clock_ghz": clock, "nominal_clock_ghz": nominal,
-               "percent_of_peak_arith": share(gf), "percent_of_peak_all": share(gops)}),
-    );
+    let combos: Vec<(usize, Gains)> = (0..LANES).map(|l| (l, exp.gains)).collect();
+    let mut per_isa = Vec::new();
+    for isa in Isa::ALL.into_iter().filter(|i| i.available()) {
+        let mut rates = Vec::new();
+        for _ in 0..args.repeats {
+            let t = Instant::now();
+            std::hint::black_box(evaluate_on(isa, &plan, &combos, 1e9, &|| f64::INFINITY));
+            rates.push((plan.samples * LANES) as f64 / t.elapsed().as_secs_f64());
+        }
+        let steps = median(rates);
+        let (lanes, name) = flops::isa_lanes(isa);
+        let peak = clock.map(|ghz| 2.0 * lanes as f64 * ghz);
+        let (gf, gops) = (arith * steps / 1e9, (arith + other) * steps / 1e9);
+        let share = |x: f64| peak.map_or(f64::NAN, |p| 100.0 * x / p);
+        say!(
+            args.json,
+            "sweep kernel on {name}{}, one core: {arith:.0} arithmetic + {other:.0} other FP operations per step of one simulation ({} robots); {steps:.0} steps/s: {gf:.2} GFLOP/s ({:.1} % of the peak), {gops:.2} G FP operations/s ({:.1} %); peak {} GFLOP/s = 2 FP ports x {lanes} lanes x {} GHz measured (nominal {} GHz)",
+            if isa == Isa::best() { " (the sweep's)" } else { "" },
+            plan.n,
+            share(gf),
+            share(gops),
+            peak.map_or("unknown".into(), |p| format!("{p:.1}")),
+            clock.map_or("unknown".into(), |f| format!("{f:.2}")),
+            nominal.map_or("unknown".into(), |f| format!("{f:.2}")),
+        );
+        per_isa.push(json!({"arith_per_step": arith, "other_per_step": other,
+            "steps_per_s": steps, "gflops": gf, "g_fp_ops": gops, "peak_gflops": peak,
+            "lanes": lanes, "isa": name, "clock_ghz": clock, "nominal_clock_ghz": nominal,
+            "percent_of_peak_arith": share(gf), "percent_of_peak_all": share(gops)}));
+    }
+    // the sweep's own (the widest) first-level, every one under `per_isa`
+    let mut best = per_isa
+        .last()
+        .cloned()
+        .expect("the build's own always runs");
+    best["per_isa"] = json!(per_isa);
+    report.insert("kernel_vs_peak".into(), best);
     Ok(())
 }
 

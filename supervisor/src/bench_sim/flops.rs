@@ -3,6 +3,7 @@
 //! on a [`Counted`] lane that counts every operation it is asked for), how fast the kernel
 //! runs them, and what the cores could do at most with the instructions the build uses.
 
+use formation::isa::Isa;
 use formation::lane::Lane;
 use std::cell::Cell;
 use std::ops::{Add, Div, Mul, Neg, Sub};
@@ -117,6 +118,15 @@ impl Lane for Counted {
     }
     fn set_mask_lane(m: &mut bool, _l: usize, b: bool) {
         *m = b;
+    }
+}
+
+/// The f64 lanes of a register of `isa`, and its name.
+pub fn isa_lanes(isa: Isa) -> (usize, &'static str) {
+    match isa {
+        Isa::Build => build_lanes(),
+        Isa::Avx2 => (4, "AVX2"),
+        Isa::Avx512 => (8, "AVX-512"),
     }
 }
 
