@@ -400,6 +400,28 @@ mod tests {
         assert_eq!(m.saturation_any_s, 3.0 / exp.rate_hz);
     }
 
+    /// Truth: by hand, (1/n) sum_i ||e_i|| of each sample pushed, in order (the summand of
+    /// eq. 39, what error.png draws).
+    #[test]
+    fn the_series_is_each_samples_mean_error_norm() {
+        let exp = crate::experiment::preset("set1")
+            .unwrap()
+            .validate()
+            .unwrap();
+        let mut t = Tally::new(&exp);
+        for row in [[1.0, 2.0, 3.0, 4.0], [0.0, 0.0, 0.0, 8.0], [0.5; 4]] {
+            let robots: Vec<_> = row
+                .iter()
+                .map(|&e| RobotSample {
+                    err_norm: e,
+                    ..RobotSample::zero()
+                })
+                .collect();
+            t.push(&robots);
+        }
+        assert_eq!(t.series(), [2.5, 2.0, 0.5]);
+    }
+
     /// Truth: counting by hand. A sample counts towards a robot's safety-active time when
     /// the filter changed its command (code 1), and towards its infeasible samples when it
     /// stopped it (code 2).
