@@ -31,6 +31,9 @@ pub struct SweepResult {
     pub diverged: usize,
     /// samples simulated / (combinations x samples per run)
     pub work_fraction: f64,
+    /// the same with each bundle's dead lanes counted until its last lane stopped (the
+    /// kernel's actual work)
+    pub bundle_fraction: f64,
     pub seconds: f64,
     pub cancelled: bool,
 }
@@ -60,6 +63,8 @@ struct Shared {
     /// kept, saturated, outranked, diverged
     counts: [AtomicUsize; 4],
     samples_run: AtomicU64,
+    /// samples the bundles stepped, LANES lanes each, dead lanes included
+    bundle_samples: AtomicU64,
     evaluated: AtomicUsize,
 }
 
@@ -70,6 +75,7 @@ impl Shared {
             bound_bits: AtomicU64::new(f64::INFINITY.to_bits()),
             counts: Default::default(),
             samples_run: AtomicU64::new(0),
+            bundle_samples: AtomicU64::new(0),
             evaluated: AtomicUsize::new(0),
         }
     }
@@ -92,6 +98,9 @@ impl Shared {
             self.counts[slot].fetch_add(1, Ordering::Relaxed);
         }
         self.samples_run.fetch_add(ran, Ordering::Relaxed);
+        let widest = outs.iter().map(|o| o.samples_run as u64).max().unwrap_or(0);
+        self.bundle_samples
+            .fetch_add(widest * formation::sweep::LANES as u64, Ordering::Relaxed);
         self.evaluated.fetch_add(outs.len(), Ordering::Relaxed);
         if outs
             .iter()
@@ -179,6 +188,8 @@ pub fn run(exp: &Experiment, cfg: &SweepConfig, cancel: &AtomicBool) -> SweepRes
         diverged: count(3),
         work_fraction: shared.samples_run.load(Ordering::Relaxed) as f64
             / (ev.max(1) as f64 * plan.samples as f64),
+        bundle_fraction: shared.bundle_samples.load(Ordering::Relaxed) as f64
+            / (ev.max(1) as f64 * plan.samples as f64),
         seconds: t0.elapsed().as_secs_f64(),
         cancelled: cancel.load(Ordering::Relaxed),
     }
@@ -247,6 +258,7 @@ pub fn json(r: &SweepResult, values: &[f64]) -> serde_json::Value {
         "outranked": r.outranked,
         "diverged": r.diverged,
         "work_fraction": r.work_fraction,
+        "bundle_fraction": r.bundle_fraction,
         "seconds": r.seconds,
         "cancelled": r.cancelled,
         "best": r.best.iter().map(|o| serde_json::json!({
@@ -275,12 +287,13 @@ pub fn lines(r: &SweepResult) -> Vec<String> {
             }
         ),
         format!(
-            "  kept {}  saturated {}  outranked {}  diverged {}  (simulated {:.1}% of all samples)",
+            "  kept {}  saturated {}  outranked {}  diverged {}  (simulated {:.1}% of all samples; the bundles, dead lanes included, {:.1}%)",
             r.kept,
             r.saturated,
             r.outranked,
             r.diverged,
-            r.work_fraction * 100.0
+            r.work_fraction * 100.0,
+            r.bundle_fraction * 100.0
         ),
     ];
     out.push(match r.best.first() {
