@@ -219,19 +219,34 @@ pub fn wait_for_plan(
     let mut sub = subscribe()?;
     let t0 = std::time::Instant::now();
     let (mut looked, mut subscribed) = (t0, t0);
+    let mut undecodable = 0u64;
     loop {
         while let Some(s) = sub.receive().map_err(e("fm/plan receive"))? {
-            if let Ok(p) = PlanWire::decode(&s) {
-                return Ok(Some(p));
+            match PlanWire::decode(&s) {
+                Ok(p) => return Ok(Some(p)),
+                Err(_) => undecodable += 1,
             }
         }
+        // what the waiter saw, for its log: who publishes the plan here, who else is there
+        let gave_up = |why: &str| {
+            let d = plan.dynamic_config();
+            tracing::warn!(
+                why,
+                waited_s = t0.elapsed().as_secs_f64(),
+                publishers = d.number_of_publishers(),
+                subscribers = d.number_of_subscribers(),
+                undecodable,
+                "no plan: stopped waiting"
+            );
+            Ok(None)
+        };
         if t0.elapsed() > timeout {
-            return Ok(None);
+            return gave_up("timeout");
         }
         if looked.elapsed() > std::time::Duration::from_millis(500) {
             let prefix = node.config().global.prefix.to_string();
             if !supervisor_alive(node) && !crate::remote::gateway_joined(&prefix) {
-                return Ok(None);
+                return gave_up("no supervisor here, and no gateway joined to another host");
             }
             looked = std::time::Instant::now();
         }
