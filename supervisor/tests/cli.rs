@@ -849,6 +849,32 @@ fn the_gain_search_agrees_with_the_numpy_peer() {
     let gf = f("arith_per_step") * f("steps_per_s") / 1e9;
     assert!((f("gflops") - gf).abs() <= 1e-12 * gf, "{k}");
     assert!([2.0, 4.0, 8.0].contains(&f("lanes")), "{k}");
+    // every instruction set the CPU has is timed, the build's first; the sweep's (the
+    // widest) is the one reported at the top, and each rate is its count times its steps
+    let per = k["per_isa"].as_array().expect("per_isa");
+    assert!(!per.is_empty(), "{k}");
+    for p in per {
+        let g = p["arith_per_step"].as_f64().unwrap() * p["steps_per_s"].as_f64().unwrap() / 1e9;
+        assert!(
+            (p["gflops"].as_f64().unwrap() - g).abs() <= 1e-12 * g,
+            "{p}"
+        );
+    }
+    assert_eq!(per.last().unwrap()["lanes"], k["lanes"], "{k}");
+    // lockstep against simulate: set1's 1885 samples, the ratio the quotient of the two
+    // commands' per-sample wall times
+    let l = &v["lockstep_set1"];
+    assert_eq!(l["samples"], 1885, "{l}");
+    let wall = |c: &str| {
+        l[c]["wall_s"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{c}: {l}"))
+    };
+    let ratio = l["ratio"].as_f64().unwrap();
+    assert!(
+        (ratio - wall("run_per_sample") / wall("simulate_per_sample")).abs() <= 1e-12 * ratio,
+        "{l}"
+    );
 }
 
 /// numpy's `round(x, 4)` as Python prints it.
