@@ -173,3 +173,13 @@ fn the_modes_are_the_distinct_eigenvalues() {
         }
     }
 }
+
+/// Truth: `laplacian_modes`' documented rule, "a symmetric L's eigenvalues below 1e-12 of the
+/// scale are 0": strictly below. A 1x1 symmetric matrix's eigenvalue is its entry, exactly,
+/// so an entry at the threshold (scale 1) stays and one just under it is snapped to 0.
+#[test]
+fn only_eigenvalues_strictly_below_the_threshold_are_snapped_to_zero() {
+    let one = |x: f64| laplacian_modes(&nalgebra::DMatrix::from_element(1, 1, x));
+    assert_eq!(one(1e-12), [Complex::new(1e-12, 0.0)]);
+    assert_eq!(one(0.99e-12), [Complex::new(0.0, 0.0)]);
+}
