@@ -266,6 +266,28 @@ fn a_recordings_estimate_is_its_samples_bytes() {
     }
 }
 
+/// Truth: the memory a plan is refused by is what a plan's per-sample tables hold, counted
+/// from a plan itself: its references, camera noise and held flags (one each per robot and
+/// sample), its centre motions and topology segments (one each per sample).
+#[test]
+fn a_plans_estimate_is_its_tables_bytes() {
+    use std::mem::size_of_val;
+    for (name, n) in [("set1", 4), ("set2", 7)] {
+        let mut f = preset(name).unwrap();
+        f.set_agents(n);
+        f.duration_s = 3.0;
+        let exp = f.validate().unwrap();
+        let p = formation::sim::Plan::new(&exp);
+        let held = size_of_val(&p.desired[..])
+            + size_of_val(&p.noise[..])
+            + size_of_val(&p.held[..])
+            + size_of_val(&p.centre_motion[..])
+            + size_of_val(&p.segment_of_sample[..]);
+        assert_eq!(p.desired.len(), n * exp.samples, "{name}");
+        assert_eq!(formation::sim::Plan::bytes_for(&exp), held as u64, "{name}");
+    }
+}
+
 /// Truth: the unicycle's fast sinc (`small_turns`) is allowed exactly when the wheel limit
 /// bounds the half-turn of a sample, R w_max dt / L, by pi/4 (`unicycle_exact`'s condition).
 /// By hand for set1's robot, and for robots whose limit allows a half-turn of 0.5 and 1.0
