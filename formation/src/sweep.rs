@@ -107,7 +107,8 @@ pub fn evaluate_on(
     }
 }
 
-/// The kernel compiled again with AVX2 (everything it calls is `#[inline(always)]`).
+/// The kernel compiled again with AVX2: what it inlines (the whole step but the safety
+/// filter's per-lane search, which runs as compiled for the build) takes the set's registers.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn evaluate_avx2(p: &Plan, c: &[(usize, Gains)], s: f64, b: &dyn Fn() -> f64) -> Vec<Outcome> {
