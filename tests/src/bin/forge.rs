@@ -47,6 +47,14 @@ fn main() {
         .unwrap();
     c.insert_json5("scouting/multicast/enabled", "false")
         .unwrap();
+    // Retried as the gateways retry (`gateway/src/transport.rs`): host a's gateway listens
+    // only once the run starts, after this; with Zenoh's default backoff (1 s, doubling) a
+    // lockstep run could be over before the forger's next try.
+    c.insert_json5(
+        "connect/retry",
+        "{period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2}",
+    )
+    .unwrap();
     let s = zenoh::open(c).wait().expect("zenoh");
     let root = format!("fm/{domain}/msg");
     let plans = s.declare_subscriber(format!("{root}/plan")).wait().unwrap();
