@@ -391,12 +391,20 @@ fn planted_doorbell_files_are_never_adopted() {
 
 /// Truth: every agent-lost is followed by its agent-rejoined, also when the agent comes
 /// back before its robot is stopped (here at once: lockstep, restarted on failure, the
-/// plant waits for it, so it misses no sample at all).
+/// plant waits for it, so it misses no sample at all), and when two kills fall due in one
+/// look of the supervisor (both at 1 s: the second waits for the first's rejoin; before,
+/// it hit the restarted agent before its first answer: two lost, one rejoined).
 #[test]
 fn an_agent_back_within_the_stop_threshold_rejoins() {
     let _serial = serial();
+    for (out, second) in [("m", "1@0.5"), ("same", "1@1")] {
+        killed_twice_rejoins_twice(out, second);
+    }
+}
+
+fn killed_twice_rejoins_twice(out: &str, second: &str) {
     let dir = tempfile::tempdir().unwrap();
-    let d = domain("rejoin");
+    let d = domain(&format!("rejoin-{out}"));
     let o = supervisor(
         &[
             "run",
@@ -407,9 +415,9 @@ fn an_agent_back_within_the_stop_threshold_rejoins() {
             "--domain",
             &d,
             "--out",
-            "m",
+            out,
             "--kill",
-            "1@0.5",
+            second,
             "--kill",
             "1@1",
             "--restart-policy",
@@ -420,7 +428,7 @@ fn an_agent_back_within_the_stop_threshold_rejoins() {
         dir.path(),
     );
     assert!(o.status.success(), "{}", text(&o));
-    let s = summary(&dir.path().join("m"));
+    let s = summary(&dir.path().join(out));
     let lost = events(&s, "agent-lost");
     let back = events(&s, "agent-rejoined");
     assert_eq!(lost.len(), 2, "{}", s["events"]);

@@ -241,10 +241,15 @@ impl Children {
             if *done || t < *at {
                 continue;
             }
+            let rejoining = events.awaiting_rejoin(*k - 1);
             match self.agents[*k - 1].as_mut() {
                 // Already hit by a kill and not yet seen to exit: this kill waits for the
                 // restart (two kills due in one look would otherwise hit one process).
                 Some(p) if self.killed.contains(&p.child.id()) => continue,
+                // Restarted and not yet rejoined: the kill waits for the rejoin, so that every
+                // agent-lost has its agent-rejoined (two kills due in one look would otherwise
+                // lose the new agent before its first answer).
+                Some(_) if rejoining => continue,
                 Some(p) => {
                     let _ = p.child.kill();
                     self.killed.push(p.child.id());

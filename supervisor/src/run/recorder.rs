@@ -71,6 +71,11 @@ impl Events {
             "exit": format!("unreachable on host {host}")}));
     }
 
+    /// Whether agent i was lost and has not rejoined since.
+    pub fn awaiting_rejoin(&self, i: usize) -> bool {
+        self.awaiting_rejoin[i]
+    }
+
     /// Agent i exited (status `st`) when the recording was at sample time t.
     pub fn agent_lost(&mut self, i: usize, t: f64, st: &ExitStatus) {
         self.lost_pending[i] = Some(self.list.len());
