@@ -100,7 +100,7 @@ impl Shared {
         self.samples_run.fetch_add(ran, Ordering::Relaxed);
         let widest = outs.iter().map(|o| o.samples_run as u64).max().unwrap_or(0);
         self.bundle_samples
-            .fetch_add(widest * formation::sweep::LANES as u64, Ordering::Relaxed);
+            .fetch_add(widest * LANES as u64, Ordering::Relaxed);
         self.evaluated.fetch_add(outs.len(), Ordering::Relaxed);
         if outs
             .iter()
@@ -315,5 +315,38 @@ pub fn lines(r: &SweepResult) -> Vec<String> {
 pub fn print(r: &SweepResult) {
     for l in lines(r) {
         println!("{l}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Truth: counted by hand. A bundle of three combinations that ran 10, 40 and 20 samples
+    /// stepped all `LANES` lanes for 40 samples (until its last lane stopped): 70 lane
+    /// samples simulated, 40 x LANES stepped.
+    #[test]
+    fn a_bundle_counts_its_dead_lanes_until_its_last_one_stops() {
+        let shared = Shared::new(3);
+        let out = |samples_run| Outcome {
+            index: 0,
+            gains: Gains {
+                alpha: 0.5,
+                beta: 0.5,
+                gamma: 0.5,
+                delta: 0.5,
+            },
+            status: Status::Outranked,
+            summed_error_norm: 1.0,
+            mean_error_norm_m: f64::NAN,
+            saturation_s: 0.0,
+            samples_run,
+        };
+        shared.take(&[out(10), out(40), out(20)], &ProgressBar::hidden());
+        assert_eq!(shared.samples_run.load(Ordering::Relaxed), 70);
+        assert_eq!(
+            shared.bundle_samples.load(Ordering::Relaxed),
+            40 * LANES as u64
+        );
     }
 }
