@@ -997,6 +997,11 @@ pub fn to_toml(f: &ExperimentFile) -> String {
 mod tests {
     use super::*;
 
+    // Equivalent mutant (cargo-mutants), which no test can kill: `use_swap`'s opposite slot
+    // `(i + 2) % 4` made `(i - 2) % 4`. The release profile (README's test command, and
+    // `--profile mutants`) wraps on overflow, and 4 divides 2^64, so the wrapped difference
+    // leaves the same remainder for every i (a debug build would panic at i < 2 instead).
+
     #[test]
     fn every_preset_validates_and_round_trips_through_toml() {
         for (name, _) in PRESETS {

@@ -229,6 +229,20 @@ mod tests {
         );
     }
 
+    /// Truth: a change is a difference, so a robot standing still at an error and a command
+    /// away from 0 in both coordinates changes by 0 over any span (a sum of the two samples
+    /// would not).
+    #[test]
+    fn a_robot_standing_still_away_from_zero_does_not_change() {
+        let s = vec![[1.5, -2.0, 0.5, 3.0]; 2 * (SLOW + 3)];
+        let st = ErrorStats::of(2, &s);
+        assert_eq!(st.error_jitter_m, 0.0, "{st:?}");
+        assert_eq!(st.error_drift_m, 0.0, "{st:?}");
+        assert_eq!(st.command_jitter_m_s2, 0.0, "{st:?}");
+        assert_eq!(st.command_drift_m_s2, 0.0, "{st:?}");
+        assert!((st.mean_error_norm_m - 2.5).abs() < 1e-15, "{st:?}");
+    }
+
     /// Truth: the sample standard deviation by hand: runs whose statistics are 1 and 3 have
     /// the mean 2 and the deviation sqrt(((1-2)^2 + (3-2)^2) / (2 - 1)) = sqrt(2) (the
     /// divisor K - 1, not K).

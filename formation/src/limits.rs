@@ -249,5 +249,8 @@ mod tests {
         assert_eq!(name_from_stem(""), "experiment");
         assert_eq!(name_from_stem(&long).len(), MAX_NAME_LEN);
         assert_eq!(check_name(&name_from_stem("a/../b c")), Ok(()));
+        // "1 to 64 characters": 64 is taken, 65 is not
+        assert_eq!(check_name(&"x".repeat(MAX_NAME_LEN)), Ok(()));
+        assert!(check_name(&"x".repeat(MAX_NAME_LEN + 1)).is_err());
     }
 }

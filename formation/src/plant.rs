@@ -126,9 +126,12 @@ pub fn dynamic_extension<R: Lane>(ux: R, uy: R, cos_th: R, sin_th: R, v: R, v_mi
 /// Eq. 35: wheel speeds (rad/s) for body speeds v (m/s) and omega (rad/s).
 #[inline(always)]
 pub fn wheel_speeds<R: Lane>(v: R, omega: R, p: &RobotParams) -> (R, R) {
-    let two_r = R::splat(2.0 * p.wheel_radius);
-    let wl = (R::splat(2.0) * v - omega * R::splat(p.axle_length)) / two_r;
-    let wr = (R::splat(2.0) * v + omega * R::splat(p.axle_length)) / two_r;
+    // times 1 / (2 R), a constant of the robot, rather than divided by it: a vector division
+    // ties up the divider for many cycles, and this is on the kernel's path twice per robot
+    // and sample
+    let per_two_r = R::splat(1.0 / (2.0 * p.wheel_radius));
+    let wl = (R::splat(2.0) * v - omega * R::splat(p.axle_length)) * per_two_r;
+    let wr = (R::splat(2.0) * v + omega * R::splat(p.axle_length)) * per_two_r;
     (wl, wr)
 }
 
@@ -138,7 +141,7 @@ pub fn body_speeds<R: Lane>(wl: R, wr: R, p: &RobotParams) -> (R, R) {
     let r = R::splat(p.wheel_radius);
     (
         r * (wr + wl) * R::splat(0.5),
-        r * (wr - wl) / R::splat(p.axle_length),
+        r * (wr - wl) * R::splat(1.0 / p.axle_length),
     )
 }
 

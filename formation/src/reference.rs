@@ -254,6 +254,11 @@ impl Reference {
 mod tests {
     use super::*;
 
+    // Equivalent mutant (cargo-mutants), which no test can kill: the normal acceleration's
+    // `2 r' theta' + r theta''` made `2 r' theta' - r theta''` in `desired_with_centre`.
+    // theta(t) is linear in t, so theta'' is 0 and the term adds or subtracts a zero. The
+    // general form stays so that the derivative of the frame holds for any theta(t).
+
     /// Truth: the definition phi_i = 2 pi (i - 1) / n.
     #[test]
     fn default_slots_are_evenly_spread_from_zero() {

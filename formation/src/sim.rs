@@ -471,6 +471,8 @@ where
                     sum = sum + R::splat(w) * term;
                 }
                 sum = sum + gr * (R::splat(ddc[d]) - g0 * e[d] - g1 * (vi[d] - R::splat(dc[d])));
+                // eq. 43's denominator is 0 with no reference gain and no neighbour heard:
+                // nothing to follow, so no acceleration (not 0/0)
                 u[d] = if k_i > 0.0 { sum / R::splat(k_i) } else { z };
             }
         }

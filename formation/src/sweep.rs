@@ -200,42 +200,94 @@ fn evaluate_lanes(
         .collect()
 }
 
-/// The best K kept outcomes, lowest summed error first.
+/// The best K kept outcomes: ranked by summed error, then by index. A heap of at most K
+/// with the worst on top, so that an offer costs O(log K) whatever K (a sweep may be asked
+/// for its whole grid ranked: 810,000), and the best so far beside it.
 #[derive(Clone, Debug)]
 pub struct TopK {
     k: usize,
-    items: Vec<Outcome>,
+    heap: std::collections::BinaryHeap<Ranked>,
+    best: Option<Outcome>,
 }
+
+/// An outcome ordered by its rank: (summed error, index), lower is better.
+#[derive(Clone, Copy, Debug)]
+struct Ranked(Outcome);
+
+impl Ranked {
+    fn key(&self) -> (f64, usize) {
+        (self.0.summed_error_norm, self.0.index)
+    }
+}
+
+impl Ord for Ranked {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        let ((a, i), (b, j)) = (self.key(), o.key());
+        a.total_cmp(&b).then(i.cmp(&j))
+    }
+}
+
+impl PartialOrd for Ranked {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+
+impl PartialEq for Ranked {
+    fn eq(&self, o: &Self) -> bool {
+        self.cmp(o).is_eq()
+    }
+}
+
+impl Eq for Ranked {}
 
 impl TopK {
     pub fn new(k: usize) -> Self {
         TopK {
             k: k.max(1),
-            items: Vec::new(),
+            heap: Default::default(),
+            best: None,
         }
     }
+
+    /// Takes `o` if it is kept and ranks among the best K so far.
     pub fn offer(&mut self, o: Outcome) {
         if o.status != Status::Kept {
             return;
         }
-        let pos = self
-            .items
-            .partition_point(|x| (x.summed_error_norm, x.index) < (o.summed_error_norm, o.index));
-        if pos < self.k {
-            self.items.insert(pos, o);
-            self.items.truncate(self.k);
+        let r = Ranked(o);
+        if self.heap.len() == self.k {
+            match self.heap.peek() {
+                Some(worst) if r < *worst => {
+                    self.heap.pop();
+                }
+                _ => return,
+            }
         }
+        if self.best.is_none_or(|b| r < Ranked(b)) {
+            self.best = Some(o);
+        }
+        self.heap.push(r);
     }
+
     /// The K-th best summed error, or infinity while fewer than K are kept.
     pub fn bound(&self) -> f64 {
-        if self.items.len() < self.k {
-            f64::INFINITY
-        } else {
-            self.items[self.k - 1].summed_error_norm
+        match self.heap.peek() {
+            Some(worst) if self.heap.len() == self.k => worst.0.summed_error_norm,
+            _ => f64::INFINITY,
         }
     }
-    pub fn items(&self) -> &[Outcome] {
-        &self.items
+
+    /// The best so far.
+    pub fn best(&self) -> Option<&Outcome> {
+        self.best.as_ref()
+    }
+
+    /// The best K so far, best first.
+    pub fn items(&self) -> Vec<Outcome> {
+        let mut v: Vec<Ranked> = self.heap.iter().copied().collect();
+        v.sort();
+        v.into_iter().map(|r| r.0).collect()
     }
 }
 
@@ -258,6 +310,18 @@ mod tests {
             (g.alpha, g.beta, g.gamma, g.delta),
             (v[4], v[3], v[2], v[1])
         );
+    }
+
+    /// Truth by hand: three values strictly inside (0.4, 1.2) split it into four equal steps
+    /// of 0.2, so they are 0.6, 0.8, 1.0 (a range that does not start at 0 tells `hi - lo`
+    /// from `hi + lo`).
+    #[test]
+    fn grid_of_a_range_away_from_zero_splits_it_evenly() {
+        let v = grid_values(3, 0.4, 1.2);
+        for (got, want) in v.iter().zip([0.6, 0.8, 1.0]) {
+            assert!((got - want).abs() < 1e-15, "{v:?}");
+        }
+        assert_eq!(v.len(), 3);
     }
 
     /// Truth: `simulate` of the same experiment with those gains. The kernel is the same and
@@ -386,9 +450,10 @@ mod tests {
         }
     }
 
-    // Equivalent mutant (cargo-mutants), which no test can kill: `offer`'s `<` made `<=`
-    // differs only for an outcome whose (summed error, index) equals a kept one's, and the
-    // sweep offers each combination's index once.
+    // Equivalent mutants (cargo-mutants), which no test can kill: either of `offer`'s `<`
+    // (against the worst kept, against the best) made `<=` differs only for an outcome whose
+    // (summed error, index) equals a kept one's, and then swaps it for its equal; the sweep
+    // offers each combination's index once.
     #[test]
     fn top_k_keeps_the_lowest_and_reports_its_bound() {
         let mk = |i: usize, c: f64| Outcome {
@@ -414,5 +479,81 @@ mod tests {
             vec![1, 2]
         );
         assert_eq!(t.bound(), 2.0);
+    }
+
+    /// Truth: the definition, sort and cut. Outcomes with many ties (summed errors drawn
+    /// from 20 values), some offered twice and some not kept, offered in a scrambled order
+    /// to a top K for K = 1, 7, 100 and more than were offered: the items are the kept ones
+    /// sorted by (summed error, index) and cut to K, the bound the K-th summed error (or
+    /// infinity), the best the first. Then the whole of a 30^4 grid ranked (K = 810,000),
+    /// which a sorted insertion (the code before) would take about an hour for: 810,000
+    /// inserts moving half a list of 88-byte outcomes each.
+    #[test]
+    fn top_k_is_sort_and_cut_for_any_k() {
+        let mk = |i: usize, c: f64, kept: bool| Outcome {
+            index: i,
+            gains: Gains::PAPER,
+            status: if kept {
+                Status::Kept
+            } else {
+                Status::Outranked
+            },
+            summed_error_norm: c,
+            mean_error_norm_m: c,
+            saturation_s: 0.0,
+            samples_run: 1,
+        };
+        let mut x = 12345u64;
+        let mut next = || {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (x >> 33) as usize
+        };
+        let offers: Vec<Outcome> = (0..500)
+            .map(|_| {
+                let i = next() % 300;
+                mk(i, (next() % 20) as f64 * 0.5, next() % 5 != 0)
+            })
+            .collect();
+        for k in [1, 7, 100, 1000] {
+            let mut t = TopK::new(k);
+            for o in &offers {
+                t.offer(*o);
+            }
+            let mut want: Vec<(f64, usize)> = offers
+                .iter()
+                .filter(|o| o.status == Status::Kept)
+                .map(|o| (o.summed_error_norm, o.index))
+                .collect();
+            want.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            want.truncate(k);
+            let got: Vec<(f64, usize)> = t
+                .items()
+                .iter()
+                .map(|o| (o.summed_error_norm, o.index))
+                .collect();
+            assert_eq!(got, want, "k {k}");
+            let bound = if want.len() == k {
+                want[k - 1].0
+            } else {
+                f64::INFINITY
+            };
+            assert_eq!(t.bound(), bound, "k {k}");
+            assert_eq!(
+                t.best().map(|o| (o.summed_error_norm, o.index)),
+                want.first().copied()
+            );
+        }
+        let n = 30usize.pow(4);
+        let mut all = TopK::new(n);
+        for i in 0..n {
+            all.offer(mk(i, ((i * 7919) % 1000) as f64, true));
+        }
+        let items = all.items();
+        assert_eq!(items.len(), n);
+        assert!(items
+            .windows(2)
+            .all(|w| (w[0].summed_error_norm, w[0].index) < (w[1].summed_error_norm, w[1].index)));
     }
 }

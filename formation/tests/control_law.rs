@@ -129,3 +129,21 @@ fn rens_law_is_eq_43_with_the_previous_accelerations() {
     assert!(((u2[0] - u[0]) - 2.0 * 0.01 / 3.0).abs() < 1e-15);
     assert_eq!(u2[1], u[1]);
 }
+
+/// Eq. 43's denominator sum_j a_ij + g_ir is 0 for an agent with g_ir = 0 that hears no
+/// neighbour: nothing to follow, u = 0 (the choice the paper leaves open), finite.
+#[test]
+fn rens_law_with_no_reference_gain_and_no_neighbour_is_no_acceleration() {
+    let mut f = preset("set1").unwrap();
+    f.controller = ControllerKind::Ren;
+    f.ren = Some(RenFile {
+        gamma0: Some(0.5),
+        gamma1: Some(2.0),
+        reference_gain: Some(0.0),
+    });
+    let p = Plan::new(&f.validate().unwrap());
+    let g = LaneGains::of(&Gains::PAPER);
+    let me = own(v(0.01, 0.02), v(0.0, 0.0), v(0.05, -0.01));
+    let u = control_law(&p, &g, 90, 2, &me, std::iter::empty());
+    assert_eq!(u, [0.0; MAX_DIMS]);
+}

@@ -387,3 +387,61 @@ fn waypoints_take_no_circle_key() {
         }
     }
 }
+
+/// Truth: README's rule that the waypoints' times increase strictly (a spline through them
+/// is a function of time): a time going back, or repeated, is refused by the row that breaks
+/// the order; increasing times are taken.
+#[test]
+fn waypoint_times_must_increase_strictly() {
+    let mut f = preset("set1").unwrap();
+    f.trajectory.centre_radius = None;
+    f.trajectory.centre_rate = None;
+    for (times, bad_row) in [
+        ([0.0, 1.0, 2.0], None),
+        ([0.0, 2.0, 1.0], Some(2)),
+        ([0.0, 1.0, 1.0], Some(2)),
+        ([1.0, 0.5, 2.0], Some(1)),
+    ] {
+        let rows = times.iter().map(|&t| vec![t, t, -t]).collect();
+        f.trajectory.waypoints = Some(rows);
+        match (f.validate(), bad_row) {
+            (Ok(_), None) => {}
+            (Err(e), Some(k)) => {
+                assert_eq!(e.key, format!("trajectory.waypoints[{k}]"), "{times:?}");
+                assert!(e.reason.contains("increase"), "{times:?}: {}", e.reason);
+            }
+            (r, want) => panic!("{times:?}: {r:?}, wanted the refusal of row {want:?}"),
+        }
+    }
+}
+
+/// Truth: the `swap` preset as its documentation states it, from its own trajectory keys:
+/// a fixed centre c (the circle's radius is 0), radius r = radius + radius_amplitude at
+/// t = 0, default slots at theta0 + 2 pi j / 4; robot i starts at rest on slot i + 2 (mod 4),
+/// the one opposite its own, facing c: its heading's direction is (c - p) / |c - p|.
+#[test]
+fn the_swap_starts_each_robot_opposite_its_slot_facing_the_centre() {
+    let f = preset("swap").unwrap();
+    let tr = &f.trajectory;
+    assert_eq!(tr.centre_radius, Some(0.0));
+    assert!(tr.slots.is_none(), "the truth below is the default slots");
+    let c = tr.centre.clone().unwrap_or(vec![0.0, 0.0]);
+    let r = tr.radius + tr.radius_amplitude;
+    assert_eq!(f.initial.len(), 4);
+    for (i, ini) in f.initial.iter().enumerate() {
+        let a = tr.theta0 + std::f64::consts::FRAC_PI_2 * ((i + 2) % 4) as f64;
+        let p = &ini.position;
+        let want = [c[0] + r * a.cos(), c[1] + r * a.sin()];
+        assert!(
+            (p[0] - want[0]).abs() < 1e-12 && (p[1] - want[1]).abs() < 1e-12,
+            "robot {i}: at {p:?}, wanted {want:?}"
+        );
+        let h = ini.heading.expect("a DDR start has a heading");
+        let to_c = [(c[0] - p[0]) / r, (c[1] - p[1]) / r];
+        assert!(
+            (h.cos() - to_c[0]).abs() < 1e-12 && (h.sin() - to_c[1]).abs() < 1e-12,
+            "robot {i}: heading {h} does not face the centre"
+        );
+        assert_eq!(ini.speed, Some(0.0), "robot {i}");
+    }
+}

@@ -137,3 +137,42 @@ fn lanes_filter_as_one_run_does() {
         }
     }
 }
+
+/// Truth: the geometry of `an_infeasible_configuration_stops_the_wheels`, in the closed loop:
+/// robot 1 starts with robots 2 and 3 0.12 m away on either side, inside the 0.15 m radius,
+/// so no command keeps both barriers; its first sample is recorded as stopped (code 2, not 1
+/// or 0: "filtered" and "stopped" are apart in samples.csv's `safety`) with its wheels at 0,
+/// and the metrics count it.
+#[test]
+fn a_robot_squeezed_at_the_start_is_recorded_stopped() {
+    let mut f = with_seed("set1", 1, Some(SafetyParams::LAB));
+    let at = |x: f64, y: f64, heading: f64| formation::experiment::InitialFile {
+        position: vec![x, y],
+        velocity: None,
+        heading: Some(heading),
+        speed: Some(0.0),
+    };
+    f.initial = vec![
+        at(0.0, 0.0, 0.0),
+        at(-0.12, 0.0, 0.0),
+        at(0.12, 0.0, std::f64::consts::PI),
+        at(1.5, 1.5, 0.0),
+    ];
+    let exp = f.validate().unwrap();
+    let rec = simulate(&exp);
+    // the first sample whose records show a command (the lab model's latencies before it)
+    let shows_a_command = |k: usize| rec.at(k).iter().any(|r| r.safety != 0.0 || r.wl != 0.0);
+    let k0 = (0..rec.len()).find(|&k| shows_a_command(k)).unwrap();
+    let first = rec.at(k0)[0];
+    assert_eq!(first.safety, Outcome::Infeasible.code() as f64);
+    assert_eq!((first.wl, first.wr), (0.0, 0.0));
+    let m = compute(&exp, &rec);
+    // the metrics count every sample robot 1's records show stopped, counted here by hand
+    let stopped = (0..rec.len())
+        .filter(|&k| rec.at(k)[0].safety == Outcome::Infeasible.code() as f64)
+        .count() as u64;
+    assert!(
+        stopped >= 1 && m.safety_infeasible_samples[0] == stopped,
+        "{m:?}"
+    );
+}

@@ -96,6 +96,7 @@ fn the_spectral_radius_is_the_kernels_growth_per_sample() {
             ("ring", 2, 0),
             ("tree", 0, 3),
             ("full", 6, 1),
+            ("ring", 0, 0), // no latency at all: the histories hold only the position
         ] {
             let f = experiment(plant, topology, cam, radio);
             let (want, got) = (predicted(&f), measured(&f));

@@ -18,6 +18,8 @@ pub struct Robot {
     pub live: bool,
     pub stopped: bool,
     pub rejoined: bool,
+    /// the rejoin is a new agent's (record_flag::NEW_AGENT)
+    pub rejoined_new: bool,
     pub hello: bool,
     /// the pid of its agent's last hello
     pub agent_pid: Option<u32>,
@@ -51,6 +53,7 @@ impl Robot {
             live: true,
             stopped: false,
             rejoined: false,
+            rejoined_new: false,
             hello: false,
             agent_pid: None,
             reincarnated: false,
@@ -89,6 +92,7 @@ impl Robot {
             // back after a stop, or a new agent (one that came back before its robot was
             // stopped is a rejoin too)
             if self.stopped || self.reincarnated {
+                self.rejoined_new = self.reincarnated;
                 self.stopped = false;
                 self.reincarnated = false;
                 self.rejoined = true;
@@ -150,12 +154,13 @@ impl Robot {
             (a.answered, record_flag::ANSWERED),
             (self.stopped, record_flag::STOPPED),
             (self.rejoined, record_flag::REJOINED),
+            (self.rejoined && self.rejoined_new, record_flag::NEW_AGENT),
         ] {
             if on {
                 flags |= f;
             }
         }
-        self.rejoined = false;
+        (self.rejoined, self.rejoined_new) = (false, false);
         RecordV2 {
             version: WIRE_VERSION,
             robot: (i + 1) as u32,
@@ -210,10 +215,52 @@ mod tests {
         r.expect();
         r.settle(&plan, 1, true, None, 6);
         assert!(r.rejoined, "the restarted agent's first answer is a rejoin");
+        assert!(r.rejoined_new, "of a new agent");
         r.rejoined = false; // the record of sample 1 took it
                             // the new agent's hello, late: not a second incarnation
         r.agent_pid.get_or_insert(200);
         r.settle(&plan, 2, true, None, 6);
         assert!(!r.rejoined && !r.reincarnated);
+    }
+
+    /// Truth: an agent silent past the deadline has its robot stopped; its own next answer is
+    /// a rejoin of the same agent (no NEW_AGENT in the record), a new agent's after a stop is
+    /// a rejoin with NEW_AGENT. (The supervisor tells them apart when the records come in after
+    /// it saw the agent exit.)
+    #[test]
+    fn a_rejoin_says_whether_a_new_agent_answered() {
+        let (plan, mut r) = robot();
+        let flags_of = |r: &mut Robot, k: usize| {
+            r.settle(&plan, k, true, None, 2);
+            let a = Answer {
+                answered: true,
+                new_command: false,
+                missing_neighbours: 0,
+                hop_ns: [0; 3],
+            };
+            let l = Loop {
+                run: 1,
+                loop_ns: 0,
+                late: 0,
+                malformed: 0,
+            };
+            let f = r.record(&plan, k, 0, true, a, l).flags;
+            (f & record_flag::REJOINED, f & record_flag::NEW_AGENT)
+        };
+        r.agent_pid = Some(100);
+        assert_eq!(flags_of(&mut r, 0), (0, 0));
+        for k in 1..=4 {
+            r.settle(&plan, k, false, None, 2);
+        }
+        assert!(r.stopped, "silent for 4 samples, 2 allowed");
+        assert_eq!(flags_of(&mut r, 5), (record_flag::REJOINED, 0));
+        for k in 6..=9 {
+            r.settle(&plan, k, false, None, 2);
+        }
+        r.agent_pid = Some(200);
+        r.reincarnated = true; // the new agent's hello (side.rs)
+        let new = (record_flag::REJOINED, record_flag::NEW_AGENT);
+        assert_eq!(flags_of(&mut r, 10), new);
+        assert_eq!(flags_of(&mut r, 11), (0, 0));
     }
 }

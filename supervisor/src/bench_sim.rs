@@ -255,9 +255,9 @@ fn kernel_vs_peak(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error>
     Ok(())
 }
 
-/// The full paper grid (30^4).
+/// The full paper grid (30^4): on the gain search's experiment (noise off, the peer's), and
+/// on set1 as `supervisor sweep -e set1` runs it (the preset's lab camera noise and robot).
 fn full_grid(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
-    let exp = search_experiment()?;
     let cfg = SweepConfig {
         values: grid_values(30, 0.0, 1.0),
         top: 10,
@@ -265,17 +265,27 @@ fn full_grid(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
         progress: false,
     };
     let never = AtomicBool::new(false);
-    let r = driver::run(&exp, &cfg, &never);
-    say!(
-        args.json,
-        "full grid 30^4 = {}: {:.2} s",
-        r.combinations,
-        r.seconds
-    );
-    for l in driver::lines(&r) {
-        say!(args.json, "{l}");
+    let runs = [
+        ("noise off", "sweep_full_seconds", search_experiment()?),
+        (
+            "set1 as `supervisor sweep -e set1` runs it: the lab's camera noise",
+            "sweep_full_default_seconds",
+            preset("set1").expect("preset").validate()?,
+        ),
+    ];
+    for (what, key, exp) in runs {
+        let r = driver::run(&exp, &cfg, &never);
+        say!(
+            args.json,
+            "full grid 30^4 = {} ({what}): {:.2} s",
+            r.combinations,
+            r.seconds
+        );
+        for l in driver::lines(&r) {
+            say!(args.json, "{l}");
+        }
+        report.insert(key.into(), json!(r.seconds));
     }
-    report.insert("sweep_full_seconds".into(), json!(r.seconds));
     Ok(())
 }
 

@@ -16,7 +16,7 @@ pub fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> std::io::Result<Pat
 /// [`AtomicFile::finish`]: a reader never sees half of it, and a run that fails or is
 /// dropped first leaves the previous file as it was (the temporary one removed).
 pub struct AtomicFile {
-    out: Option<std::io::BufWriter<std::fs::File>>,
+    out: Option<std::io::BufWriter<Writeback>>,
     tmp: PathBuf,
     path: PathBuf,
 }
@@ -32,7 +32,10 @@ impl AtomicFile {
             .create_new(true)
             .open(&tmp)?;
         Ok(AtomicFile {
-            out: Some(std::io::BufWriter::with_capacity(1 << 20, f)),
+            out: Some(std::io::BufWriter::with_capacity(
+                1 << 20,
+                Writeback::new(f),
+            )),
             tmp,
             path,
         })
@@ -50,7 +53,7 @@ impl AtomicFile {
     pub fn finish(mut self) -> std::io::Result<PathBuf> {
         let out = self.out.take().expect("open until finished");
         let f = out.into_inner().map_err(|e| e.into_error())?;
-        f.sync_all()?;
+        f.file.sync_all()?;
         std::fs::rename(&self.tmp, &self.path)?;
         Ok(self.path.clone())
     }
@@ -63,6 +66,62 @@ impl std::io::Write for AtomicFile {
     }
     fn flush(&mut self) -> std::io::Result<()> {
         self.out.as_mut().expect("open until finished").flush()
+    }
+}
+
+/// Bytes written between two requests to start their write-out.
+const WRITEBACK_EVERY: u64 = 8 << 20;
+
+/// A file whose written bytes are handed to the disk as they go (every
+/// [`WRITEBACK_EVERY`] bytes, `sync_file_range(SYNC_FILE_RANGE_WRITE)`, which starts the
+/// write-out and does not wait for it): the disk writes while the run computes, and the
+/// fsync that makes the file durable finds little left to write. That fsync, not this hint,
+/// is what durability rests on; a filesystem that refuses the hint is written as before.
+struct Writeback {
+    file: std::fs::File,
+    /// bytes written so far
+    written: u64,
+    /// bytes whose write-out has been requested
+    started: u64,
+}
+
+impl Writeback {
+    fn new(file: std::fs::File) -> Writeback {
+        Writeback {
+            file,
+            written: 0,
+            started: 0,
+        }
+    }
+}
+
+/// The range (offset, length) to hand to the disk once `written` bytes are in the file and
+/// the first `started` are handed already: None until [`WRITEBACK_EVERY`] more are in.
+fn writeback_due(written: u64, started: u64) -> Option<(u64, u64)> {
+    (written - started >= WRITEBACK_EVERY).then_some((started, written - started))
+}
+
+impl std::io::Write for Writeback {
+    fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+        let n = self.file.write(bytes)?;
+        self.written += n as u64;
+        if let Some((at, len)) = writeback_due(self.written, self.started) {
+            use std::os::fd::AsRawFd as _;
+            // SAFETY: sync_file_range(2) on this open file's descriptor, a range within it.
+            unsafe {
+                libc::sync_file_range(
+                    self.file.as_raw_fd(),
+                    at as libc::off64_t,
+                    len as libc::off64_t,
+                    libc::SYNC_FILE_RANGE_WRITE,
+                )
+            };
+            self.started = self.written;
+        }
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.file.flush()
     }
 }
 
@@ -141,6 +200,36 @@ fn check_out_path(flag: &str, dir: &Path) -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Truth: the disk is handed the bytes in whole ranges of WRITEBACK_EVERY: after 3.5 x
+    /// WRITEBACK_EVERY bytes written in 1 MiB writes (as the buffer hands them), the first 3
+    /// ranges are handed and the last half waits for the fsync.
+    #[test]
+    fn written_bytes_are_handed_to_the_disk_in_whole_ranges() {
+        use std::io::Write as _;
+        let dir = tempfile::tempdir().unwrap();
+        let mut w = Writeback::new(std::fs::File::create(dir.path().join("f")).unwrap());
+        let e = WRITEBACK_EVERY;
+        let mib = vec![7u8; 1 << 20];
+        while w.written < 7 * e / 2 {
+            w.write_all(&mib).unwrap();
+            assert_eq!(w.started % e, 0, "a whole range at a time");
+        }
+        assert_eq!((w.written, w.started), (7 * e / 2, 3 * e));
+        assert_eq!(writeback_due(e - 1, 0), None);
+        assert_eq!(writeback_due(e, 0), Some((0, e)));
+    }
+
+    /// Truth: a file of several write-back ranges (and a ragged end) reads back as written.
+    #[test]
+    fn a_file_handed_out_in_ranges_reads_back_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let bytes: Vec<u8> = (0..(5 * WRITEBACK_EVERY / 2 + 12_345))
+            .map(|i| (i * 7 % 251) as u8)
+            .collect();
+        let at = write_atomic(dir.path(), "big.bin", &bytes).unwrap();
+        assert_eq!(std::fs::read(at).unwrap(), bytes);
+    }
 
     /// Truth: the file's name holds the old bytes until `finish`, the new ones after; one
     /// dropped unfinished leaves the old file and no temporary one; a link planted at the

@@ -12,6 +12,8 @@ use std::time::Instant;
 
 use crate::load::InputError;
 
+mod order;
+
 pub struct SweepConfig {
     /// the values every gain takes (the grid is their 4-fold product)
     pub values: Vec<f64>,
@@ -112,7 +114,7 @@ impl Shared {
             }
             self.bound_bits
                 .store(t.bound().to_bits(), Ordering::Relaxed);
-            if let Some(b) = t.items().first() {
+            if let Some(b) = t.best() {
                 bar.set_message(format!("best {:.3} mm", b.mean_error_norm_m * 1e3));
             }
         }
@@ -134,52 +136,85 @@ fn progress_bar(show: bool, total: usize) -> ProgressBar {
     b
 }
 
-/// The order of the v^4 combinations: those on a coarse sub-grid first (they find a good
-/// K-th best early, so that the rest are abandoned from their first samples on), then the
-/// rest; each combination once.
-fn coarse_first(v: usize) -> [Vec<usize>; 2] {
-    let total = v * v * v * v;
-    let c = v.min(3);
-    let picks: Vec<usize> = (0..c).map(|j| ((2 * j + 1) * v) / (2 * c)).collect();
-    let on_coarse = |i: usize| {
-        let (a, b, c, d) = (i / (v * v * v), (i / (v * v)) % v, (i / v) % v, i % v);
-        [a, b, c, d].iter().all(|x| picks.contains(x))
-    };
-    let first = (0..total).filter(|&i| on_coarse(i)).collect();
-    let rest = (0..total).filter(|&i| !on_coarse(i)).collect();
-    [first, rest]
+/// Runs `order`'s combinations in bundles of LANES, on every core. With `keep_lifetimes`, returns
+/// each combination's (index, lifetime), else nothing. The lifetime is the samples it ran
+/// when its gains ended it (saturated, diverged), the whole run when the bound did or nothing
+/// did: where the bound ends a combination depends on when in the coarse pass the bound
+/// came down, not on its gains.
+fn run_bundles(
+    (plan, cfg, shared, bar): (&Plan, &SweepConfig, &Shared, &ProgressBar),
+    order: &[usize],
+    keep_lifetimes: bool,
+    cancel: &AtomicBool,
+) -> Vec<(usize, usize)> {
+    order
+        .par_chunks(LANES)
+        .flat_map_iter(|chunk| {
+            if cancel.load(Ordering::Relaxed) {
+                return vec![];
+            }
+            let combos: Vec<(usize, Gains)> = chunk
+                .iter()
+                .map(|&i| (i, combination(&cfg.values, i)))
+                .collect();
+            let outs = evaluate(plan, &combos, cfg.saturation_limit_s, || shared.bound());
+            shared.take(&outs, bar);
+            let life = |o: &Outcome| match o.status {
+                Status::Saturated | Status::Diverged => o.samples_run,
+                Status::Kept | Status::Outranked => plan.samples,
+            };
+            let kept = outs.iter().filter(|_| keep_lifetimes);
+            kept.map(|o| (o.index, life(o))).collect()
+        })
+        .collect()
+}
+
+/// The gain to bundle the rest of the grid along: the one over which the coarse
+/// sub-grid's lifetimes change least (`order::steadiest_gain`); delta, the grid's own
+/// order, when the coarse pass was cancelled.
+fn bundle_gain(v: usize, picks: &[usize], coarse: &[(usize, usize)]) -> usize {
+    if coarse.len() < picks.len().pow(4) {
+        return 3;
+    }
+    let lifetimes: std::collections::HashMap<usize, usize> = coarse.iter().copied().collect();
+    let at = |p: [usize; 4]| order::index_of(v, p.map(|j| picks[j]));
+    order::steadiest_gain(picks.len(), |p| lifetimes[&at(p)] as f64)
 }
 
 /// Runs the sweep. `cancel` is polled between bundles.
 pub fn run(exp: &Experiment, cfg: &SweepConfig, cancel: &AtomicBool) -> SweepResult {
     let t0 = Instant::now();
     let plan = Plan::new(exp);
-    let values = &cfg.values;
-    let v = values.len();
+    let v = cfg.values.len();
     let total = v * v * v * v;
     let shared = Shared::new(cfg.top);
     let bar = progress_bar(cfg.progress, total);
-    for order in coarse_first(v) {
-        order.par_chunks(LANES).for_each(|chunk| {
-            if cancel.load(Ordering::Relaxed) {
-                return;
-            }
-            let combos: Vec<(usize, Gains)> =
-                chunk.iter().map(|&i| (i, combination(values, i))).collect();
-            let outs = evaluate(&plan, &combos, cfg.saturation_limit_s, || shared.bound());
-            shared.take(&outs, &bar);
-        });
+    let picks = order::coarse_picks(v);
+    let coarse = order::coarse(v, &picks);
+    let with = (&plan, cfg, &shared, &bar);
+    let lifetimes = run_bundles(with, &coarse, true, cancel);
+    let along = bundle_gain(v, &picks, &lifetimes);
+    tracing::debug!(
+        gain = ["alpha", "beta", "gamma", "delta"][along],
+        "the rest bundled along"
+    );
+    for start in (0..v * v * v).step_by(order::SLAB) {
+        if cancel.load(Ordering::Relaxed) {
+            break;
+        }
+        let slab = start..(start + order::SLAB).min(v * v * v);
+        run_bundles(
+            with,
+            &order::rest_slab(v, &picks, along, slab),
+            false,
+            cancel,
+        );
     }
     bar.finish_and_clear();
     let ev = shared.evaluated.load(Ordering::Relaxed);
     let count = |k: usize| shared.counts[k].load(Ordering::Relaxed);
     SweepResult {
-        best: shared
-            .top
-            .into_inner()
-            .expect("lock not poisoned")
-            .items()
-            .to_vec(),
+        best: shared.top.into_inner().expect("lock not poisoned").items(),
         combinations: total,
         evaluated: ev,
         kept: count(0),
@@ -348,5 +383,90 @@ mod tests {
             shared.bundle_samples.load(Ordering::Relaxed),
             40 * LANES as u64
         );
+    }
+
+    /// Truth: an exhaustive evaluation. Every combination of a 5^4 grid run to its end with
+    /// no bound (`evaluate` with an infinite bound, in grid order), the kept ones ranked:
+    /// the sweep's top 10 must be those, in that order, with the same figures, whatever order
+    /// its driver ran them in. With the lab's camera noise, set1's lanes saturate at different
+    /// times and the driver bundles along another gain than delta (checked, so that the test
+    /// covers the reordering).
+    #[test]
+    fn the_sweep_in_its_order_finds_what_an_exhaustive_one_does() {
+        let mut f = formation::experiment::preset("set1").unwrap();
+        f.noise = formation::sensing::NoiseParams::LAB;
+        let exp = f.validate().unwrap();
+        let values = formation::sweep::grid_values(5, 0.0, 1.0);
+        let cfg = SweepConfig {
+            values: values.clone(),
+            top: 10,
+            saturation_limit_s: 0.5,
+            progress: false,
+        };
+        let plan = Plan::new(&exp);
+        let shared = Shared::new(cfg.top);
+        let (bar, never) = (ProgressBar::hidden(), AtomicBool::new(false));
+        let picks = order::coarse_picks(5);
+        let coarse = order::coarse(5, &picks);
+        let lifetimes = run_bundles((&plan, &cfg, &shared, &bar), &coarse, true, &never);
+        assert_ne!(bundle_gain(5, &picks, &lifetimes), 3, "bundled along delta");
+
+        let got = run(&exp, &cfg, &never);
+        let mut all = TopK::new(10);
+        for chunk in (0..625).collect::<Vec<_>>().chunks(LANES) {
+            let combos: Vec<(usize, Gains)> = chunk
+                .iter()
+                .map(|&i| (i, combination(&values, i)))
+                .collect();
+            for o in evaluate(&plan, &combos, 0.5, || f64::INFINITY) {
+                all.offer(o);
+            }
+        }
+        let key = |o: &Outcome| {
+            (
+                o.index,
+                o.summed_error_norm.to_bits(),
+                o.saturation_s.to_bits(),
+            )
+        };
+        let want: Vec<_> = all.items().iter().map(key).collect();
+        assert_eq!(got.best.iter().map(key).collect::<Vec<_>>(), want);
+        assert_eq!(got.evaluated, 625);
+    }
+
+    /// The process's peak resident memory so far (VmHWM), bytes. The kernel sums its RSS
+    /// counters per CPU lazily, so two reads may differ by a few pages either way.
+    fn peak_bytes() -> u64 {
+        let status = std::fs::read_to_string("/proc/self/status").unwrap();
+        let line = status.lines().find(|l| l.starts_with("VmHWM:")).unwrap();
+        let kb: u64 = line.split_whitespace().nth(1).unwrap().parse().unwrap();
+        kb * 1024
+    }
+
+    /// Truth: the order is made a slab at a time. The largest grid the CLI takes (200^4 =
+    /// 1.6 billion combinations), cancelled before it starts, returns having evaluated
+    /// nothing and with the process's peak memory grown by far less than the 12.8 GB that
+    /// the grid's order made at once would take (the bound, 1 GB, leaves room for the
+    /// tests running beside it).
+    #[test]
+    fn the_largest_grid_takes_the_memory_of_a_slab() {
+        let exp = formation::experiment::preset("set1")
+            .unwrap()
+            .validate()
+            .unwrap();
+        let cfg = SweepConfig {
+            values: formation::sweep::grid_values(200, 0.0, 1.0),
+            top: 10,
+            saturation_limit_s: 0.5,
+            progress: false,
+        };
+        let before = peak_bytes();
+        let r = run(&exp, &cfg, &AtomicBool::new(true));
+        assert_eq!((r.evaluated, r.combinations), (0, 200usize.pow(4)));
+        assert!(r.cancelled);
+        // Saturating: a later read may come out a few pages below an earlier one (a fresh-clone
+        // CI run read 16 KiB less, and the subtraction overflowed).
+        let grown = peak_bytes().saturating_sub(before);
+        assert!(grown < 1 << 30, "peak memory grew by {grown} bytes");
     }
 }

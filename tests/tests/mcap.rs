@@ -213,10 +213,18 @@ fn a_killed_agent_shows_in_the_recording_at_its_agent_lost_sample() {
     assert_eq!(lost.len(), 1);
     let k_lost = (lost[0]["t"].as_f64().unwrap() * 30.0).round() as usize;
     let live: Vec<bool> = states(&r, 2).iter().map(|v| v["live"] == true).collect();
-    assert!(live[..k_lost].iter().all(|&l| l), "live before the loss");
+    let silent: Vec<usize> = (0..live.len()).filter(|&k| !live[k]).collect();
+    let why = format!(
+        "agent-lost at sample {k_lost}, silent {silent:?}, {}",
+        s["events"]
+    );
+    assert!(
+        live[..k_lost].iter().all(|&l| l),
+        "live before the loss: {why}"
+    );
     assert!(
         live[k_lost..].iter().all(|&l| !l),
-        "not live from the agent-lost sample on"
+        "not live from the agent-lost sample on: {why}"
     );
     assert!(states(&r, 1).iter().all(|v| v["live"] == true));
     // the scene draws robot 2's links red (missing) from then on, grey before: set1's full

@@ -229,6 +229,9 @@ pub mod record_flag {
     pub const NEW_COMMAND: u32 = 8;
     /// the robot's agent answered this sample (a new command or a hold)
     pub const ANSWERED: u32 = 16;
+    /// with REJOINED: the answer is a new agent's (a restart, or one started by hand), not
+    /// the same agent's back from a stall
+    pub const NEW_AGENT: u32 = 32;
 }
 
 /// The plant's ground-truth record of robot i at sample `seq` (what `samples.csv` holds).

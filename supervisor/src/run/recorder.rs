@@ -76,10 +76,19 @@ impl Events {
         self.awaiting_rejoin[i]
     }
 
-    /// Agent i exited (status `st`) when the recording was at sample time t.
+    /// Agent i exited (status `st`) when the recording was at sample time t: lost at the
+    /// first sample of the unanswered run its robot's records end with. Records of samples
+    /// the recording has not completed may come in before or after the exit is seen, some
+    /// answered (sent before it died), some not (late under load, then dead), so the time is
+    /// settled as they come, until it rejoins. (An agent lost again before it rejoined starts
+    /// a new run: its robot's records have been unanswered since the earlier loss.)
     pub fn agent_lost(&mut self, i: usize, t: f64, st: &ExitStatus) {
+        if self.awaiting_rejoin[i] {
+            self.unanswered_since[i] = None;
+        }
         self.lost_pending[i] = Some(self.list.len());
         self.awaiting_rejoin[i] = true;
+        let t = self.unanswered_since[i].unwrap_or(t);
         self.list
             .push(json!({"t": t, "kind": "agent-lost", "robot": i + 1, "exit": format!("{st}")}));
     }
@@ -88,10 +97,10 @@ impl Events {
     /// rejoined.
     fn record(&mut self, i: usize, t: f64, flags: u32) {
         if flags & record_flag::ANSWERED == 0 {
-            if let Some(e) = self.lost_pending[i].take() {
-                self.list[e]["t"] = json!(t);
+            let since = *self.unanswered_since[i].get_or_insert(t);
+            if let Some(e) = self.lost_pending[i] {
+                self.list[e]["t"] = json!(since);
             }
-            self.unanswered_since[i].get_or_insert(t);
             if let Some(host) = self.unreachable[i].take() {
                 self.push_unreachable(i, t, &host);
             }
@@ -106,7 +115,17 @@ impl Events {
         }
         // (the plant flags a rejoin after a stop and at a new agent's first answer, which
         // may be the same one: one event)
-        if flags & record_flag::REJOINED != 0 && (self.stopped[i] || self.awaiting_rejoin[i]) {
+        let rejoined = flags & record_flag::REJOINED != 0;
+        // The agent seen to exit answered again after a stall, in a record that came in
+        // after its exit was seen: that stop's rejoin, not the loss's, which only a new agent
+        // ends.
+        let dead_agents_own = self.lost_pending[i].is_some() && flags & record_flag::NEW_AGENT == 0;
+        if rejoined && dead_agents_own {
+            if std::mem::take(&mut self.stopped[i]) {
+                self.list
+                    .push(json!({"t": t, "kind": "agent-rejoined", "robot": i + 1}));
+            }
+        } else if rejoined && (self.stopped[i] || self.awaiting_rejoin[i]) {
             self.stopped[i] = false;
             self.awaiting_rejoin[i] = false;
             // lost without missing a sample (restarted within the plant's deadline)
@@ -459,5 +478,84 @@ mod tests {
         assert!(slow.warned, "1 s behind: said during the run");
         assert!(on_time.lag_s.abs() < 1e-9 && !on_time.warned);
         assert!(slow.summary().contains("behind real time by up to 1.50 s"));
+    }
+
+    /// The agent-lost time is the first sample of the unanswered run robot 2's records end
+    /// with, however the records and the exit interleave: the records of a sample still
+    /// incomplete may come in before the exit is seen, and one unanswered (the agent late
+    /// under load) may be followed by answers it sent before it died. Truth: the records, by
+    /// hand.
+    #[test]
+    fn an_agent_is_lost_where_its_robots_records_stop_being_answered() {
+        use std::os::unix::process::ExitStatusExt;
+        let killed = ExitStatus::from_raw(9);
+        let (t, answered) = (|k: usize| sample_time(k, 30.0), record_flag::ANSWERED);
+        let lost_t = |ev: &Events, e: usize| ev.list[e]["t"].as_f64().unwrap();
+        // each case: robot 2's records of samples 10.., `true` answered, and after how many
+        // of them the exit is seen; the truth: the sample its final unanswered run starts at
+        let cases: [(&[bool], usize, usize); 5] = [
+            (&[true, false, false], 1, 11),              // the exit seen first
+            (&[true, false, false, false], 3, 11),       // seen two samples late
+            (&[true, false, true, false, false], 1, 13), // late once, then answers, then dead
+            (&[true, false, true, false, false], 2, 13), // the late record before the exit
+            (&[true, false, true, false, false], 4, 13), // the exit seen after all but one
+        ];
+        for (records, seen_after, truth) in cases {
+            let mut ev = Events::new(2);
+            for (k, &a) in records.iter().enumerate() {
+                if k == seen_after {
+                    ev.agent_lost(1, t(10 + k), &killed);
+                }
+                ev.record(1, t(10 + k), if a { answered } else { 0 });
+            }
+            assert_eq!(
+                lost_t(&ev, 0),
+                t(truth),
+                "{records:?}, seen after {seen_after}"
+            );
+        }
+        // the dead agent back from a stall before it died, its records in after the exit was
+        // seen (stopped at 13, answers at 15-16, dead from 17, stopped again at 19): the stop's
+        // rejoin at 15, the loss at 17; a new agent's rejoin (NEW_AGENT) then ends the loss
+        let mut ev = Events::new(2);
+        ev.agent_lost(1, t(10), &killed);
+        for k in 10..22 {
+            let f = match k {
+                10 | 16 => answered,
+                15 => answered | record_flag::REJOINED,
+                13 | 14 | 19 | 20 => record_flag::STOPPED,
+                21 => answered | record_flag::REJOINED | record_flag::NEW_AGENT,
+                _ => 0,
+            };
+            ev.record(1, t(k), f);
+        }
+        let got: Vec<(String, f64)> = (ev.sorted().iter())
+            .map(|e| {
+                (
+                    e["kind"].as_str().unwrap().to_string(),
+                    e["t"].as_f64().unwrap(),
+                )
+            })
+            .collect();
+        let want = [
+            ("robot-stopped", 13),
+            ("agent-rejoined", 15),
+            ("agent-lost", 17),
+            ("robot-stopped", 19),
+            ("agent-rejoined", 21),
+        ]
+        .map(|(kind, k)| (kind.to_string(), t(k)));
+        assert_eq!(got, want);
+        // lost again before it rejoined (a new agent that died before its first answer): from
+        // the next unanswered record on, not the earlier loss's time (one event per exit)
+        let mut ev = Events::new(2);
+        for k in 10..13 {
+            ev.record(1, t(k), if k == 10 { answered } else { 0 });
+        }
+        ev.agent_lost(1, t(12), &killed);
+        ev.agent_lost(1, t(14), &killed);
+        ev.record(1, t(15), 0);
+        assert_eq!(ev.list.len(), 2);
+        assert_eq!((lost_t(&ev, 0), lost_t(&ev, 1)), (t(11), t(15)));
     }
 }

@@ -1,7 +1,7 @@
 //! An MCAP file writer (https://mcap.dev/spec): the records of the MCAP format, a chunk at a
 //! time. A message is appended to the open chunk's buffer (its record framing and index
 //! entry are a few stores), and a full chunk is compressed with zstd in one call, on a thread
-//! of its own while the next chunk fills.
+//! of its own while the next chunks fill (two at most in flight).
 //! The `mcap` crate's writer streams every field of every record through the compressor,
 //! seven small writes a message, which cost more than the compression itself at 1,000 robots
 //! (5.7 million messages a run); the `mcap` crate reads these files (replay and the tests).
@@ -138,8 +138,9 @@ pub struct McapWriter<W: Write> {
     crc: crc32fast::Hasher,
     size: ChunkSize,
     zstd: Compressing,
-    /// the chunk being compressed: its bounds and index (its records are the worker's)
-    in_flight: Option<OpenChunk>,
+    /// the chunks being compressed, oldest first: their bounds and indexes (their records
+    /// are the worker's); at most [`IN_FLIGHT`]
+    in_flight: std::collections::VecDeque<OpenChunk>,
     schemas: Vec<Schema>,
     channels: Vec<Channel>,
     chunk: OpenChunk,
@@ -168,7 +169,7 @@ impl<W: Write> McapWriter<W> {
             crc: crc32fast::Hasher::new(),
             size: chunk,
             zstd: Compressing::start(level)?,
-            in_flight: None,
+            in_flight: Default::default(),
             schemas: vec![],
             channels: vec![],
             chunk: OpenChunk::default(),
@@ -308,32 +309,38 @@ impl<W: Write> McapWriter<W> {
         Ok(())
     }
 
-    /// Hands the open chunk (if it holds anything) to the compressing thread, once the one
-    /// before it is written: the next chunk fills while this one is compressed.
+    /// Hands the open chunk (if it holds anything) to the compressing thread, once fewer
+    /// than [`IN_FLIGHT`] are there (the oldest written first): the next chunks fill while
+    /// these are compressed.
     fn flush_chunk(&mut self) -> io::Result<()> {
         if self.chunk.bounds.is_none() {
             return Ok(());
         }
-        self.write_in_flight()?;
+        if self.in_flight.len() >= IN_FLIGHT {
+            self.write_in_flight()?;
+        }
         let mut chunk = std::mem::take(&mut self.chunk);
-        self.chunk.records = self.zstd.spare.take().unwrap_or_default();
+        self.chunk.records = self.zstd.spare.pop().unwrap_or_default();
         let records = std::mem::take(&mut chunk.records);
         self.zstd.to.send(records).map_err(|_| worker_gone())?;
-        self.in_flight = Some(chunk);
+        self.in_flight.push_back(chunk);
         Ok(())
     }
 
-    /// The open chunk and the one being compressed written out: everything so far is in
-    /// the file, in order.
+    /// The open chunk and those being compressed written out: everything so far is in the
+    /// file, in order.
     fn settle(&mut self) -> io::Result<()> {
         self.flush_chunk()?;
-        self.write_in_flight()
+        while !self.in_flight.is_empty() {
+            self.write_in_flight()?;
+        }
+        Ok(())
     }
 
-    /// Writes the chunk being compressed (if any), once compressed, and its Message Index
-    /// records.
+    /// Writes the oldest chunk being compressed (if any), once compressed, and its Message
+    /// Index records.
     fn write_in_flight(&mut self) -> io::Result<()> {
-        let Some(chunk) = self.in_flight.take() else {
+        let Some(chunk) = self.in_flight.pop_front() else {
             return Ok(());
         };
         let Compressed {
@@ -370,7 +377,7 @@ impl<W: Write> McapWriter<W> {
             uncompressed: records.len() as u64,
         });
         records.clear();
-        self.zstd.spare = Some(records);
+        self.zstd.spare.push(records);
         Ok(())
     }
 
@@ -497,12 +504,17 @@ struct Compressed {
     zstd: Vec<u8>,
 }
 
+/// Chunks handed to the compressing thread and not yet written: two, so that the thread
+/// filling chunks never waits for a compression that a moment's preemption delayed (on 2
+/// cores the run, its recording and this thread share them), for one more chunk's memory.
+const IN_FLIGHT: usize = 2;
+
 /// The thread that compresses chunks, one at a time, in the order given.
 struct Compressing {
     to: std::sync::mpsc::Sender<Vec<u8>>,
     back: std::sync::mpsc::Receiver<io::Result<Compressed>>,
-    /// a records buffer back from the thread, for the chunk after next
-    spare: Option<Vec<u8>>,
+    /// records buffers back from the thread, for the next chunks
+    spare: Vec<Vec<u8>>,
 }
 
 impl Compressing {
@@ -527,7 +539,7 @@ impl Compressing {
         Ok(Compressing {
             to,
             back,
-            spare: None,
+            spare: vec![],
         })
     }
 }
