@@ -71,9 +71,11 @@ fn closed_loop(epuck_first: bool, tag: &str) {
         (plain - linked).abs() < 2e-3,
         "final error {linked} m through the link, {plain} m without"
     );
-    // every robot, every sample: sent, answered (the echo of a recent frame), up
+    // every robot, every sample it sent: all four robots, answered (the echo of a recent
+    // frame), up. The link acts on the newest complete frame, so on a loaded machine it may
+    // skip one (the robots hold the last command, well within its time-to-live): a few.
     let rows = link_rows(&p.join("linked"));
-    assert_eq!(rows.len(), 4 * 300);
+    let mut sent = std::collections::BTreeMap::<u64, usize>::new();
     for r in &rows {
         assert_eq!(r["link_state"], "up", "{r:?}");
         let (seq, echo): (u64, u64) = (r["seq"].parse().unwrap(), r["echo_seq"].parse().unwrap());
@@ -82,24 +84,47 @@ fn closed_loop(epuck_first: bool, tag: &str) {
             "robot {} answers late: {r:?}",
             r["robot"]
         );
+        *sent.entry(seq).or_default() += 1;
     }
-    // samples.csv holds what was sent with the sample: the link's columns, every row
+    assert!(
+        sent.values().all(|&c| c == 4),
+        "a frame is sent to all: {sent:?}"
+    );
+    let skipped: Vec<u64> = (0..300).filter(|k| !sent.contains_key(k)).collect();
+    assert!(skipped.len() <= 10, "frames skipped: {skipped:?}");
+    // samples.csv holds what was sent with the sample: the link's columns, every row; a
+    // sample without them is one the link skipped (or recorded too late), and counted
     let csv = std::fs::read_to_string(p.join("linked/samples.csv")).unwrap();
     let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
     let (state, sent_wl) = (col("link_state"), col("sent_wl"));
     assert_eq!(csv.lines().count(), 1 + 4 * 300);
+    let mut empty = std::collections::BTreeSet::new();
     for line in csv.lines().skip(1) {
         let c: Vec<&str> = line.split(',').collect();
         assert_eq!(c.len(), head.len(), "{line}");
+        let k: u64 = ((c[0].parse::<f64>().unwrap()) * 30.0).round() as u64;
+        if c[state].is_empty() {
+            empty.insert(k);
+            continue;
+        }
         assert_eq!(c[state], "up", "{line}");
-        let k: usize = ((c[0].parse::<f64>().unwrap()) * 30.0).round() as usize;
         let r = rows
             .iter()
             .find(|r| r["seq"] == k.to_string() && r["robot"] == c[1])
             .unwrap();
         assert_eq!(c[sent_wl], r["sent_wl"], "the same command in both files");
     }
+    assert!(
+        skipped.iter().all(|k| empty.contains(k)),
+        "{skipped:?} {empty:?}"
+    );
+    assert!(
+        empty.len() <= 10,
+        "samples without the link's record: {empty:?}"
+    );
+    let counted = summary(&p.join("linked"))["link_unrecorded_samples"].as_u64();
+    assert_eq!(counted, Some(empty.len() as u64), "{empty:?}");
     // the e-puck2's encoders are its motor steps: turning forward, they count up
     let last = rows.iter().rev().find(|r| r["robot"] == "1").unwrap();
     assert!(last["counts_l"].parse::<i64>().unwrap() > 100, "{last:?}");

@@ -222,6 +222,9 @@ pub struct Recorder {
     pub hops_ns: Vec<Option<[u64; 4]>>,
     pub late_samples: u64,
     pub pace: Pace,
+    /// `--robots`: samples written without the link's record of some robot (the link skipped
+    /// the frame: it acts on the newest complete one; or its record came too late)
+    pub link_unrecorded: u64,
     /// `--robots`: what the link sent each robot, by sample, until the sample is written
     link: Option<BTreeMap<u64, Vec<Option<LinkV1>>>>,
 }
@@ -266,6 +269,7 @@ impl Recorder {
             hops_ns: vec![None; exp.samples],
             late_samples: 0,
             pace: Pace::default(),
+            link_unrecorded: 0,
             link: robots.then(BTreeMap::new),
         })
     }
@@ -355,7 +359,10 @@ impl Recorder {
             let link = self
                 .link
                 .as_mut()
-                .map(|l| l.remove(&seq).unwrap_or_default());
+                .map(|l| l.remove(&seq).unwrap_or_else(|| vec![None; rs.len()]));
+            if let Some(link) = &link {
+                self.link_unrecorded += link.iter().any(|l| l.is_none()) as u64;
+            }
             output::csv_rows_with(&mut self.row, &self.exp, k, &rs, &desired, |i, row| {
                 if let Some(link) = &link {
                     link_columns(row, link.get(i).copied().flatten());
@@ -557,5 +564,42 @@ mod tests {
         ev.record(1, t(15), 0);
         assert_eq!(ev.list.len(), 2);
         assert_eq!((lost_t(&ev, 0), lost_t(&ev, 1)), (t(11), t(15)));
+    }
+
+    /// A sample the link sent nothing for (it skipped the frame: it acts on the newest
+    /// complete one) is written with the link's columns empty and counted. Truth: link
+    /// records given for samples 0 and 2 only, so sample 1's four rows have six empty
+    /// columns and the count is 1.
+    #[test]
+    fn a_sample_the_link_skipped_is_written_empty_and_counted() {
+        let exp = formation::experiment::preset("set1")
+            .unwrap()
+            .validate()
+            .unwrap();
+        let dir = std::env::temp_dir().join(format!("recorder-link-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut rec = Recorder::create(&exp, 7, true, &dir, true).unwrap();
+        for k in 0..3u64 {
+            for robot in 1..=4u32 {
+                let mut r = wire::zero_record();
+                (r.robot, r.run, r.seq) = (robot, 7, k);
+                rec.take(&r);
+                let mut l = wire::zero_link();
+                (l.robot, l.run, l.seq) = (robot, 7, k);
+                if k != 1 {
+                    rec.take_link(&l);
+                }
+            }
+        }
+        rec.write_complete(true).unwrap();
+        rec.close().unwrap();
+        assert_eq!(rec.link_unrecorded, 1);
+        let csv = std::fs::read_to_string(dir.join("samples.csv")).unwrap();
+        let rows: Vec<&str> = csv.lines().skip(1).collect();
+        assert_eq!(rows.len(), 12);
+        for (j, row) in rows.iter().enumerate() {
+            assert_eq!(row.ends_with(",,,,,,"), j / 4 == 1, "row {j}: {row}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -69,6 +69,9 @@ fn extra(p: &Prepared, rec: Recorder, done: usize, wall_s: f64, quiet: bool) -> 
     let plant_malformed = rec.statuses.plant_malformed;
     extra.insert("samples_recorded".into(), json!(done));
     extra.insert("late_agent_samples".into(), json!(rec.late_samples));
+    if p.plan.robots.is_some() {
+        extra.insert("link_unrecorded_samples".into(), json!(rec.link_unrecorded));
+    }
     extra.insert("wall_s".into(), json!(wall_s));
     if !p.lockstep {
         // how far the recording fell behind the plan's clock (0: it kept up)
