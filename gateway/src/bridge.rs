@@ -29,6 +29,8 @@ pub struct Bridge<'a> {
     domain: Domain,
     endpoints: Vec<String>,
     plan: Route<PlanV1>,
+    /// the plan's service, to see that it still lists this gateway's publisher
+    plan_service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, PlanV1, ()>,
     run: Option<Run>,
     wake_bells: WakeBells,
     pub counts: Counts,
@@ -71,17 +73,24 @@ impl<'a> Bridge<'a> {
         endpoints: Vec<String>,
         wake_bells: WakeBells,
     ) -> Result<Self, Error> {
+        let plan_service = Services::plan(node)?;
         Ok(Bridge {
             node,
             domain: domain.clone(),
             endpoints,
-            plan: Route::new("plan", &Services::plan(node)?, Ring::Nobody)?,
+            plan: Route::new("plan", &plan_service, Ring::Nobody)?,
+            plan_service,
             run: None,
             wake_bells,
             counts: Counts::default(),
             remote: BTreeSet::new(),
             remote_changed: false,
         })
+    }
+
+    /// Whether the plan's service still lists a publisher (this gateway's, at least).
+    pub fn plan_published(&self) -> bool {
+        self.plan_service.dynamic_config().number_of_publishers() > 0
     }
 
     /// The run's bells and id, once a plan is known.

@@ -101,12 +101,25 @@ fn main() -> std::process::ExitCode {
         );
         return std::process::ExitCode::from(2);
     };
-    let result = serve(&domain, &host, &ep);
+    let mut result = serve(&domain, &host, &ep);
+    for _ in 0..MAX_REJOINS {
+        if !matches!(result, Ok(Served::PortsLost)) {
+            break;
+        }
+        result = serve(&domain, &host, &ep);
+    }
     wire::remove_remote_nodes(&domain);
     // the last process of a domain on this host to leave removes its files from /dev/shm
     wire::remove_domain_leftovers(&domain);
     match result {
-        Ok(c) => {
+        Ok(Served::PortsLost) => {
+            eprintln!(
+                "gateway: its ports were removed {} times over",
+                MAX_REJOINS + 1
+            );
+            std::process::ExitCode::from(1)
+        }
+        Ok(Served::Ended(c)) => {
             tracing::info!(?c, "gateway exiting");
             std::process::ExitCode::SUCCESS
         }
@@ -117,9 +130,23 @@ fn main() -> std::process::ExitCode {
     }
 }
 
+/// How `serve` ended.
+enum Served {
+    /// asked to end, with what it carried
+    Ended(routes::Counts),
+    /// the plan's service no longer lists this gateway's publisher: another process of the
+    /// domain took the gateway's node for dead and removed its ports (seen with agents
+    /// joining by hand while the gateway started). What it published would reach nobody
+    /// (this host's agents would wait for the plan for ever), so it joins anew.
+    PortsLost,
+}
+
+/// How often a gateway joins anew before it gives up.
+const MAX_REJOINS: usize = 5;
+
 /// The loop: wait at the gateway's bell (every ring of this host, and every arrival), carry
 /// in what arrived, carry out what is new here, announce this host's nodes.
-fn serve(domain: &Domain, host: &str, ep: &Endpoints) -> Result<routes::Counts, Error> {
+fn serve(domain: &Domain, host: &str, ep: &Endpoints) -> Result<Served, Error> {
     let node = domain.node(role::GATEWAY)?;
     // a gateway killed before this one left its ports in the services' limits
     let _ = node.try_cleanup_dead_nodes();
@@ -158,10 +185,18 @@ fn serve(domain: &Domain, host: &str, ep: &Endpoints) -> Result<routes::Counts, 
             }
         }
         if announced.elapsed() >= ANNOUNCE {
+            if !bridge.plan_published() {
+                tracing::warn!("this gateway's ports were removed from the services: joining anew");
+                // Their slots in the services may be other processes' ports by now: dropping
+                // these would remove those, so they are left as they are.
+                std::mem::forget(bridge);
+                std::mem::forget(node);
+                return Ok(Served::PortsLost);
+            }
             z.announce(&local_nodes(domain))?;
             bridge.publish_remote_nodes()?;
             announced = Instant::now();
         }
     }
-    Ok(bridge.counts)
+    Ok(Served::Ended(bridge.counts))
 }
