@@ -134,8 +134,8 @@ fn main() -> std::process::ExitCode {
 enum Served {
     /// asked to end, with what it carried
     Ended(routes::Counts),
-    /// the plan's service no longer lists this gateway's publisher: another process of the
-    /// domain took the gateway's node for dead and removed its ports (seen with agents
+    /// the plan's service no longer lists this gateway's publisher, or its node is no longer
+    /// listed: another process of the domain took the gateway's node for dead and removed it (seen with agents
     /// joining by hand while the gateway started). What it published would reach nobody
     /// (this host's agents would wait for the plan for ever), so it joins anew.
     PortsLost,
@@ -185,7 +185,8 @@ fn serve(domain: &Domain, host: &str, ep: &Endpoints) -> Result<Served, Error> {
             }
         }
         if announced.elapsed() >= ANNOUNCE {
-            if !bridge.plan_published() {
+            let here = local_nodes(domain);
+            if !bridge.plan_published() || !listed(&here) {
                 tracing::warn!("this gateway's ports were removed from the services: joining anew");
                 // Their slots in the services may be other processes' ports by now: dropping
                 // these would remove those, so they are left as they are.
@@ -193,10 +194,18 @@ fn serve(domain: &Domain, host: &str, ep: &Endpoints) -> Result<Served, Error> {
                 std::mem::forget(node);
                 return Ok(Served::PortsLost);
             }
-            z.announce(&local_nodes(domain))?;
+            z.announce(&here)?;
             bridge.publish_remote_nodes()?;
             announced = Instant::now();
         }
     }
     Ok(Served::Ended(bridge.counts))
+}
+
+/// Whether this process's gateway node is among the domain's live nodes here with its
+/// details (a node iceoryx2 took for dead has lost them, or is gone from the list).
+fn listed(here: &[(String, i32)]) -> bool {
+    let me = std::process::id() as i32;
+    here.iter()
+        .any(|(name, pid)| name == role::GATEWAY && *pid == me)
 }
