@@ -103,7 +103,7 @@ fn main() -> std::process::ExitCode {
     };
     let mut result = serve(&domain, &host, &ep);
     for _ in 0..MAX_REJOINS {
-        if !matches!(result, Ok(Served::PortsLost)) {
+        if !matches!(result, Ok(Served::NodeLost)) {
             break;
         }
         result = serve(&domain, &host, &ep);
@@ -112,9 +112,9 @@ fn main() -> std::process::ExitCode {
     // the last process of a domain on this host to leave removes its files from /dev/shm
     wire::remove_domain_leftovers(&domain);
     match result {
-        Ok(Served::PortsLost) => {
+        Ok(Served::NodeLost) => {
             eprintln!(
-                "gateway: its ports were removed {} times over",
+                "gateway: its iceoryx2 node was removed {} times over",
                 MAX_REJOINS + 1
             );
             std::process::ExitCode::from(1)
@@ -134,11 +134,11 @@ fn main() -> std::process::ExitCode {
 enum Served {
     /// asked to end, with what it carried
     Ended(routes::Counts),
-    /// the plan's service no longer lists this gateway's publisher, or its node is no longer
-    /// listed: another process of the domain took the gateway's node for dead and removed it (seen with agents
-    /// joining by hand while the gateway started). What it published would reach nobody
-    /// (this host's agents would wait for the plan for ever), so it joins anew.
-    PortsLost,
+    /// the plan's service no longer lists this gateway's publisher, or iceoryx2 no longer
+    /// lists its node: another process of the domain took the node for dead and removed it
+    /// (seen with agents joining by hand while the gateway started). What it published would
+    /// reach nobody (this host's agents would wait for the plan for ever): it joins anew.
+    NodeLost,
 }
 
 /// How often a gateway joins anew before it gives up.
@@ -187,12 +187,12 @@ fn serve(domain: &Domain, host: &str, ep: &Endpoints) -> Result<Served, Error> {
         if announced.elapsed() >= ANNOUNCE {
             let here = local_nodes(domain);
             if !bridge.plan_published() || !listed(&here) {
-                tracing::warn!("this gateway's ports were removed from the services: joining anew");
+                tracing::warn!("this gateway's iceoryx2 node was removed: joining anew");
                 // Their slots in the services may be other processes' ports by now: dropping
                 // these would remove those, so they are left as they are.
                 std::mem::forget(bridge);
                 std::mem::forget(node);
-                return Ok(Served::PortsLost);
+                return Ok(Served::NodeLost);
             }
             z.announce(&here)?;
             bridge.publish_remote_nodes()?;
