@@ -29,7 +29,7 @@ use topologies::{Pair, Topologies};
 use wire::{
     alive_nodes, claim, command_kind, die_with_parent, gate, now_ns, phase,
     remove_domain_leftovers, role, status_kind, termination_requested, wait_for_plan, zero_command,
-    zero_state, zero_status, CommandV2, Control, ControlReader, Domain, Error, OrWire, PlanWire,
+    zero_state, zero_status, CommandV3, Control, ControlReader, Domain, Error, OrWire, PlanWire,
     PoseV1, ScenePose, Services, StateV1, StatusV2, Vec4, Who,
 };
 
@@ -335,6 +335,7 @@ impl Agent<'_> {
         cmd.robot = self.stats.robot;
         cmd.run = self.stats.run;
         cmd.seq = k;
+        cmd.pid = std::process::id();
         cmd.kind = command_kind::HOLD;
         cmd.t_ns = [t_frame, now_ns(), 0];
         if let Some(own) = &own {
@@ -443,7 +444,7 @@ fn state_message(stats: &StatusV2, own: Option<&AgentErrors<f64>>, prev: &Comman
 }
 
 /// A new wheel command on the wire.
-fn fill_command(cmd: &mut CommandV2, c: &Command<f64>, missing: u32) {
+fn fill_command(cmd: &mut CommandV3, c: &Command<f64>, missing: u32) {
     cmd.kind = command_kind::NEW;
     cmd.u = c.u;
     cmd.v_cmd = c.v_cmd;

@@ -7,14 +7,14 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use std::time::Instant;
 use wire::{
-    cpu_ns, gate, Bell, CommandV2, ControlReader, Domain, Doorbells, Error, Ipc, OrWire, PlanV1,
+    cpu_ns, gate, Bell, CommandV3, ControlReader, Domain, Doorbells, Error, Ipc, OrWire, PlanV1,
     PlanWire, PoseV1, Services, StateV1, StatusV2, Who,
 };
 
 pub struct Ports {
     pub pose: Subscriber<Ipc, PoseV1, ()>,
     pub state: Publisher<Ipc, StateV1, ()>,
-    pub command: Publisher<Ipc, CommandV2, ()>,
+    pub command: Publisher<Ipc, CommandV3, ()>,
     status: Publisher<Ipc, StatusV2, ()>,
     pub control: ControlReader,
     plan: Subscriber<Ipc, PlanV1, ()>,

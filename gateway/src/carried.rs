@@ -3,7 +3,7 @@
 //! on arrival the same checks its local readers make.
 
 use std::fmt::Debug;
-use wire::{CommandV2, ControlV1, Malformed, PlanV1, PlanWire, PoseV1, SceneV1, StateV1, StatusV2};
+use wire::{CommandV3, ControlV1, Malformed, PlanV1, PlanWire, PoseV1, SceneV1, StateV1, StatusV2};
 
 /// What a payload from another host is checked against: the run it must be of.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -59,7 +59,7 @@ impl Carried for SceneV1 {
         self.validate(c.run, c.n, c.samples)
     }
 }
-impl Carried for CommandV2 {
+impl Carried for CommandV3 {
     fn check(&self, c: &RunContext) -> Result<(), Malformed> {
         self.validate(c.run, c.n, c.max_wheel_speed)
     }
@@ -136,8 +136,8 @@ mod tests {
             2 * u32_ + 2 * u64_ + MAX_AGENTS * (2 * u32_ + u64_ + v4 + 2 * f64_ + v4)
         );
         assert_eq!(
-            size_of::<CommandV2>(),
-            2 * u32_ + 2 * u64_ + 2 * u32_ + v4 + 4 * f64_ + 2 * u32_ + 3 * u64_
+            size_of::<CommandV3>(),
+            2 * u32_ + 2 * u64_ + 2 * u32_ + v4 + 4 * f64_ + 4 * u32_ + 3 * u64_
         );
         assert_eq!(
             size_of::<StatusV2>(),
@@ -166,7 +166,7 @@ mod tests {
         assert_eq!((q.robot, q.pos), (3, p.pos));
         let mut c = zero_command();
         c.t_ns = [0, 0, 7 << 56]; // its last byte (little-endian) not zero
-        assert_eq!(to_bytes(&c).len(), size_of::<CommandV2>());
+        assert_eq!(to_bytes(&c).len(), size_of::<CommandV3>());
         assert_eq!(round_trip(c).t_ns, [0, 0, 7 << 56]);
         let s = zero_status();
         assert_eq!(to_bytes(&round_trip(s)), to_bytes(&s));

@@ -8,7 +8,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::update_connections::UpdateConnections;
 use robot_link::robot::Robot;
 use wire::{
-    zero_pose, CommandV2, Doorbells, Error, Ipc, OrWire, PlanWire, PoseSource, PoseV1, SceneV1,
+    zero_pose, CommandV3, Doorbells, Error, Ipc, OrWire, PlanWire, PoseSource, PoseV1, SceneV1,
     Services, TruthV1, Who, WIRE_VERSION,
 };
 
@@ -70,7 +70,7 @@ impl Camera {
         plan: &Plan,
         k: usize,
         robots: &[Robot],
-        sent: &[Option<CommandV2>],
+        sent: &[Option<CommandV3>],
     ) -> Result<(), Error> {
         let (n, ring) = (self.n, self.ring);
         self.history[(k % ring) * n..(k % ring + 1) * n]

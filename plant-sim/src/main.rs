@@ -22,7 +22,7 @@ use robot_link::side;
 use std::time::{Duration, Instant};
 use wire::{
     claim, die_with_parent, now_ns, remove_domain_leftovers, role, termination_requested,
-    wait_for_plan, CommandV2, Domain, Doorbells, Error, PoseSource, Services, Who,
+    wait_for_plan, CommandV3, Domain, Doorbells, Error, PoseSource, Services, Who,
 };
 
 #[derive(Parser)]
@@ -148,10 +148,10 @@ fn run(args: &Args) -> Result<(), Error> {
 struct World {
     camera: Camera,
     robots: Vec<Robot>,
-    radio: CommandPipe<CommandV2>,
+    radio: CommandPipe<CommandV3>,
     /// each robot's newest command, on its way or in force (what a restarted agent goes on
     /// from); None after a stop
-    sent: Vec<Option<CommandV2>>,
+    sent: Vec<Option<CommandV3>>,
 }
 
 /// The plan's clock: in real time sample k is due at `start + k * period`.
@@ -203,7 +203,7 @@ fn sample(
     let mut late = 0u32;
     for (i, r) in robots.iter_mut().enumerate() {
         let arriving = radio.pass(k, i, a.new_cmd[i]);
-        late += r.settle(plan, k, a.answered[i], arriving, silence) as u32;
+        late += r.settle(plan, k, a.answered_by(i), arriving, silence) as u32;
         sent[i] = a.new_cmd[i].or(sent[i]);
         if r.stopped {
             radio.clear(i); // a stopped robot drives on nothing that was on its way

@@ -4,7 +4,7 @@
 use formation::experiment::PlantKind;
 use formation::safety::Outcome;
 use formation::sim::{record_sample, Command, Plan, PlantRobot};
-use wire::{record_flag, CommandV2, RecordV2, WIRE_VERSION};
+use wire::{record_flag, CommandV3, RecordV2, WIRE_VERSION};
 
 /// An agent silent for longer than this (sample time) gets its robot stopped.
 pub const SILENCE_S: f64 = 0.2;
@@ -21,9 +21,9 @@ pub struct Robot {
     /// the rejoin is a new agent's (record_flag::NEW_AGENT)
     pub rejoined_new: bool,
     pub hello: bool,
-    /// the pid of its agent's last hello
+    /// the pid its agent's last answer carried
     pub agent_pid: Option<u32>,
-    /// a new agent said hello since the robot was last answered: its first answer is a rejoin
+    /// a new agent is being started (the supervisor's expect): its first answer is a rejoin
     pub reincarnated: bool,
     /// being (re)started: waited for with the start-up patience
     pub expecting: bool,
@@ -62,33 +62,35 @@ impl Robot {
     }
 
     /// Its agent is being (re)started: wait for it, with the start-up patience. Its first
-    /// answer is a rejoin whether or not its hello got here first: a new agent's status
-    /// publisher may not be connected to the plant by then (or ever), and a rejoin told by
-    /// the pid alone was lost so (two restarts, one rejoin). The pid is forgotten, so that
-    /// the new agent's hello, when it comes, is not a second reincarnation.
+    /// answer is a rejoin of a new agent, whatever pid it carries.
     pub fn expect(&mut self) {
         self.live = true;
         self.expecting = true;
         self.hello = true;
         self.reincarnated = true;
-        self.agent_pid = None;
     }
 
-    /// The answers of sample k: a robot that answered is heard (and rejoins if it was
-    /// stopped); a live one that did not is not waited for again until it speaks (returns
-    /// true: late); a new command is held; a robot silent for more than `silence` samples is
-    /// stopped, wheels at zero, never left driving.
+    /// The answers of sample k (`answered_by`: the pid of the agent that answered): a robot
+    /// that answered is heard (and rejoins if it was stopped); a live one that did not is not
+    /// waited for again until it speaks (returns true: late); a new command is held; a robot
+    /// silent for more than `silence` samples is stopped, wheels at zero, never left driving.
     pub fn settle(
         &mut self,
         plan: &Plan,
         k: usize,
-        answered: bool,
-        new_cmd: Option<CommandV2>,
+        answered_by: Option<u32>,
+        new_cmd: Option<CommandV3>,
         silence: usize,
     ) -> bool {
         let mut late = false;
-        if answered {
+        if let Some(pid) = answered_by {
             self.expecting = false;
+            // An answer from another process than the last one's is a new agent's (restarted,
+            // or started by hand), whether or not its hello came first.
+            if self.agent_pid.is_some_and(|p| p != pid) {
+                self.reincarnated = true;
+            }
+            self.agent_pid = Some(pid);
             // back after a stop, or a new agent (one that came back before its robot was
             // stopped is a rejoin too)
             if self.stopped || self.reincarnated {
@@ -203,64 +205,61 @@ mod tests {
         (plan, r)
     }
 
+    /// Robot 1's record flags (REJOINED, NEW_AGENT) at sample k after an answer by `pid`.
+    fn flags_of(plan: &Plan, r: &mut Robot, k: usize, pid: u32) -> (u32, u32) {
+        r.settle(plan, k, Some(pid), None, 2);
+        let a = Answer {
+            answered: true,
+            new_command: false,
+            missing_neighbours: 0,
+            hop_ns: [0; 3],
+        };
+        let l = Loop {
+            run: 1,
+            loop_ns: 0,
+            late: 0,
+            malformed: 0,
+        };
+        let f = r.record(plan, k, 0, true, a, l).flags;
+        (f & record_flag::REJOINED, f & record_flag::NEW_AGENT)
+    }
+
+    const NEW: (u32, u32) = (record_flag::REJOINED, record_flag::NEW_AGENT);
+
     /// Truth: a robot whose agent is restarted (the supervisor's expect) rejoins at that
-    /// agent's first answer, once, though no hello of the new agent ever arrived; an answer
-    /// without a restart is no rejoin.
+    /// agent's first answer, once, as a new agent's, though no hello of it ever arrived; an
+    /// answer without a restart is no rejoin.
     #[test]
     fn a_restarted_agent_rejoins_at_its_first_answer_without_its_hello() {
         let (plan, mut r) = robot();
-        r.agent_pid = Some(100); // the first agent's hello
-        r.settle(&plan, 0, true, None, 6);
-        assert!(!r.rejoined, "a first agent's answer is no rejoin");
+        assert_eq!(flags_of(&plan, &mut r, 0, 100), (0, 0), "a first answer");
         r.expect();
-        r.settle(&plan, 1, true, None, 6);
-        assert!(r.rejoined, "the restarted agent's first answer is a rejoin");
-        assert!(r.rejoined_new, "of a new agent");
-        r.rejoined = false; // the record of sample 1 took it
-                            // the new agent's hello, late: not a second incarnation
-        r.agent_pid.get_or_insert(200);
-        r.settle(&plan, 2, true, None, 6);
-        assert!(!r.rejoined && !r.reincarnated);
+        assert_eq!(flags_of(&plan, &mut r, 1, 200), NEW);
+        assert_eq!(flags_of(&plan, &mut r, 2, 200), (0, 0));
+        assert!(!r.reincarnated);
     }
 
     /// Truth: an agent silent past the deadline has its robot stopped; its own next answer is
-    /// a rejoin of the same agent (no NEW_AGENT in the record), a new agent's after a stop is
-    /// a rejoin with NEW_AGENT. (The supervisor tells them apart when the records come in after
-    /// it saw the agent exit.)
+    /// a rejoin of the same agent (no NEW_AGENT in the record); another process's answer after
+    /// a stop is one rejoin with NEW_AGENT, told by the pid its command carries, with no
+    /// hello and no expect (an agent started by hand whose hello comes late or never is not
+    /// the old agent's rejoin, and its late hello is not a second one). (The supervisor tells
+    /// the two kinds apart when the records come in after it saw the agent exit.)
     #[test]
     fn a_rejoin_says_whether_a_new_agent_answered() {
         let (plan, mut r) = robot();
-        let flags_of = |r: &mut Robot, k: usize| {
-            r.settle(&plan, k, true, None, 2);
-            let a = Answer {
-                answered: true,
-                new_command: false,
-                missing_neighbours: 0,
-                hop_ns: [0; 3],
-            };
-            let l = Loop {
-                run: 1,
-                loop_ns: 0,
-                late: 0,
-                malformed: 0,
-            };
-            let f = r.record(&plan, k, 0, true, a, l).flags;
-            (f & record_flag::REJOINED, f & record_flag::NEW_AGENT)
-        };
-        r.agent_pid = Some(100);
-        assert_eq!(flags_of(&mut r, 0), (0, 0));
+        assert_eq!(flags_of(&plan, &mut r, 0, 100), (0, 0));
         for k in 1..=4 {
-            r.settle(&plan, k, false, None, 2);
+            r.settle(&plan, k, None, None, 2);
         }
         assert!(r.stopped, "silent for 4 samples, 2 allowed");
-        assert_eq!(flags_of(&mut r, 5), (record_flag::REJOINED, 0));
+        assert_eq!(flags_of(&plan, &mut r, 5, 100), (record_flag::REJOINED, 0));
         for k in 6..=9 {
-            r.settle(&plan, k, false, None, 2);
+            r.settle(&plan, k, None, None, 2);
         }
-        r.agent_pid = Some(200);
-        r.reincarnated = true; // the new agent's hello (side.rs)
-        let new = (record_flag::REJOINED, record_flag::NEW_AGENT);
-        assert_eq!(flags_of(&mut r, 10), new);
-        assert_eq!(flags_of(&mut r, 11), (0, 0));
+        assert_eq!(flags_of(&plan, &mut r, 10, 200), NEW);
+        assert_eq!(flags_of(&plan, &mut r, 11, 200), (0, 0));
+        // a new agent before the old one's robot was stopped is a rejoin too
+        assert_eq!(flags_of(&plan, &mut r, 12, 300), NEW);
     }
 }

@@ -101,7 +101,7 @@ fn sample(
     let a = side.collect(plan, k as usize, robots, now_ns(), || false, |_| {})?;
     let late = (0..n).filter(|&i| robots[i].live && !a.answered[i]).count() as u32;
     for (i, r) in robots.iter_mut().enumerate() {
-        r.settle(plan, k as usize, a.answered[i], a.new_cmd[i], silence);
+        r.settle(plan, k as usize, a.answered_by(i), a.new_cmd[i], silence);
         if !camera {
             continue; // the plant records its truth
         }

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use wire::{
     command_kind, control_op, cpu_ns, now_ns, status_kind, termination_requested, topology_control,
-    zero_status, Bell, CommandV2, Control, ControlReader, ControlV1, Doorbells, Error, Ipc, OrWire,
+    zero_status, Bell, CommandV3, Control, ControlReader, ControlV1, Doorbells, Error, Ipc, OrWire,
     PlanWire, PoseSource, RecordV2, Services, StatusV2, Who,
 };
 
@@ -23,7 +23,7 @@ pub struct Side {
     pub n: usize,
     /// how long a live agent's command is waited for
     deadline: Duration,
-    commands: Subscriber<Ipc, CommandV2, ()>,
+    commands: Subscriber<Ipc, CommandV3, ()>,
     status_pub: Publisher<Ipc, StatusV2, ()>,
     status_sub: Subscriber<Ipc, StatusV2, ()>,
     pub record: Publisher<Ipc, RecordV2, ()>,
@@ -48,13 +48,22 @@ pub struct Side {
 /// What the agents answered in one sample.
 pub struct Answers {
     pub answered: Vec<bool>,
+    /// per robot: the pid of the agent that answered (meaningful where `answered`)
+    pub by: Vec<u32>,
     pub missing_neighbours: Vec<u32>,
-    pub new_cmd: Vec<Option<CommandV2>>,
+    pub new_cmd: Vec<Option<CommandV3>>,
     /// wall time from the poses out to the last answer (or the give-up), ns
     pub loop_ns: u64,
     /// per robot: wall time from the poses out to its agent having the frame, having sent
     /// its state, having sent its command (from the command's times), ns
     pub hop_ns: Vec<[u64; 3]>,
+}
+
+impl Answers {
+    /// The pid of the agent that answered for robot i, if one did.
+    pub fn answered_by(&self, i: usize) -> Option<u32> {
+        self.answered[i].then_some(self.by[i])
+    }
 }
 
 impl Side {
@@ -135,8 +144,8 @@ impl Side {
         self.stop
     }
 
-    /// Hellos and status: who is up (an agent with a new pid is a new incarnation), and who
-    /// speaks again after it was given up on.
+    /// Hellos and status: who is up, and who speaks again after it was given up on. (A new
+    /// incarnation is told by the pid its commands carry, not by its hello: see `Robot`.)
     fn drain_status(&mut self, robots: &mut [Robot]) {
         let (run, n) = (self.run, self.n);
         while let Ok(Some(s)) = self.status_sub.receive() {
@@ -154,10 +163,6 @@ impl Side {
             if st.kind == status_kind::AGENT && st.robot >= 1 && st.robot as usize <= n {
                 let r = &mut robots[st.robot as usize - 1];
                 r.hello = true;
-                if r.agent_pid.is_some_and(|p| p != st.pid) {
-                    r.reincarnated = true;
-                }
-                r.agent_pid = Some(st.pid);
                 if st.exiting == 0 && !r.live && r.last_heard.is_some() {
                     r.live = true;
                 }
@@ -264,6 +269,7 @@ impl Side {
         let (run, n) = (self.run, self.n);
         let mut a = Answers {
             answered: vec![false; n],
+            by: vec![0; n],
             missing_neighbours: vec![0; n],
             new_cmd: vec![None; n],
             loop_ns: 0,
@@ -286,6 +292,7 @@ impl Side {
                 robots[i].live = true; // it speaks again: wait for it from now on
                 if c.seq == k as u64 {
                     a.answered[i] = true;
+                    a.by[i] = c.pid;
                     a.missing_neighbours[i] = c.missing_neighbours;
                     // (times from another process: one before the poses went out or a
                     // minute after is not a time of this sample, and counts as unknown)

@@ -59,7 +59,7 @@ pub struct StateV1 {
     pub u_prev: Vec4,
 }
 
-/// Kinds of [`CommandV2`].
+/// Kinds of [`CommandV3`].
 pub mod command_kind {
     /// a new command computed from the frame of `seq`
     pub const NEW: u32 = 1;
@@ -193,9 +193,9 @@ impl SceneV1 {
 
 /// Agent i's wheel command for sample `seq`, echoing the pose's sequence number.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("fm::CommandV2")]
+#[type_name("fm::CommandV3")]
 #[repr(C)]
-pub struct CommandV2 {
+pub struct CommandV3 {
     pub version: u32,
     pub robot: u32,
     pub run: u64,
@@ -211,6 +211,11 @@ pub struct CommandV2 {
     pub missing_neighbours: u32,
     /// the safety filter's outcome for this command (`formation::safety::Outcome::code`)
     pub safety: u32,
+    /// the process id of the agent that sent it: the plant tells a new agent's first answer
+    /// (a rejoin of a new agent) from the answers of the one it heard before by this, not by
+    /// the agent's hello, which may come later or never (a status publisher not yet connected)
+    pub pid: u32,
+    pub _pad: u32,
     /// when the agent had this sample's frame, had its neighbours' terms, and sent this command
     /// ([`now_ns`]: the machine's monotonic clock); for the latency figures only, never read
     /// by the control
@@ -564,9 +569,12 @@ impl StatusV2 {
     }
 }
 
-impl CommandV2 {
+impl CommandV3 {
     pub fn validate(&self, run: u64, n: usize, max_wheel_speed: f64) -> Result<(), Malformed> {
         check_header("command", self.version, self.run, self.robot, run, n)?;
+        if self.pid == 0 {
+            return Err(Malformed("command: no sender (pid 0)".into()));
+        }
         match self.kind {
             command_kind::HOLD => Ok(()),
             command_kind::NEW => {
@@ -655,8 +663,8 @@ pub fn zero_record() -> RecordV2 {
     }
 }
 
-pub fn zero_command() -> CommandV2 {
-    CommandV2 {
+pub fn zero_command() -> CommandV3 {
+    CommandV3 {
         version: WIRE_VERSION,
         robot: 0,
         run: 0,
@@ -670,6 +678,8 @@ pub fn zero_command() -> CommandV2 {
         wr: 0.0,
         missing_neighbours: 0,
         safety: 0,
+        pid: 0,
+        _pad: 0,
         t_ns: [0; 3],
     }
 }
@@ -767,6 +777,8 @@ mod tests {
         c.robot = 4;
         c.run = 5;
         c.kind = command_kind::NEW;
+        assert!(c.validate(5, 4, 6.9).is_err(), "no sender");
+        c.pid = 4242;
         assert!(c.validate(5, 4, 6.9).is_ok());
         c.wl = 7.0;
         assert!(c.validate(5, 4, 6.9).is_err());

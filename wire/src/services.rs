@@ -3,7 +3,7 @@
 
 use crate::domain::supervisor_alive;
 use crate::msg::{
-    CommandV2, ControlV1, LinkV1, PoseV1, RecordV2, SceneV1, StateV1, StatusV2, TruthV1,
+    CommandV3, ControlV1, LinkV1, PoseV1, RecordV2, SceneV1, StateV1, StatusV2, TruthV1,
 };
 use crate::plan::{PlanV1, PlanWire};
 use crate::{Ipc, MAX_AGENTS};
@@ -115,7 +115,7 @@ impl<'a> Services<'a> {
         let n = self.limits.n;
         self.pubsub(&format!("fm/state/{robot}"), 4, n + 4, 8, 0, true)
     }
-    pub fn commands(&self) -> Result<PubSubFactory<Ipc, CommandV2, ()>, Error> {
+    pub fn commands(&self) -> Result<PubSubFactory<Ipc, CommandV3, ()>, Error> {
         let n = self.limits.n;
         self.pubsub("fm/commands", 2 * n + 4, 4, 8 * n + 8, 0, true)
     }

@@ -8,7 +8,7 @@
 //! many rounds it sent.
 
 use std::time::{Duration, Instant};
-use wire::{command_kind, zero_command, zero_pose, zero_state, CommandV2, PoseV1, StateV1};
+use wire::{command_kind, zero_command, zero_pose, zero_state, CommandV3, PoseV1, StateV1};
 use zenoh::Wait;
 
 fn bytes<T>(v: &T) -> Vec<u8> {
@@ -26,8 +26,9 @@ fn forgeries(run: u64) -> Vec<(&'static str, Vec<u8>)> {
     (wrong_robot.robot, wrong_robot.run) = (4, run);
     let mut late: StateV1 = zero_state();
     (late.robot, late.run, late.seq) = (3, run, u64::MAX / 2);
-    let mut fast: CommandV2 = zero_command();
+    let mut fast: CommandV3 = zero_command();
     (fast.robot, fast.run, fast.kind, fast.wl) = (3, run, command_kind::NEW, 1e9);
+    fast.pid = std::process::id(); // from a sender: refused for its wheel alone
     vec![
         ("pose/3", vec![7u8; std::mem::size_of::<PoseV1>() + 1]),
         ("pose/3", bytes(&other_run)),
