@@ -277,7 +277,7 @@ mod tests {
     use super::*;
 
     // Equivalent mutants (cargo-mutants), which no test can kill: `u < drop_probability` made
-    // `<=` in `realise` differs only when the uniform draw equals the probability exactly
+    // `<=` in `NoiseStream::push` differs only when the uniform draw equals the probability exactly
     // (for p = 0: a draw of exactly 0, one in 2^53 frames); the polar method's `s < 1.0` made
     // `<=` differs only on a pair on the unit circle to the last bit (about one in 10^16
     // draws), where it returns 0 and its spare 0 instead of drawing again.

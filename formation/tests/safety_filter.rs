@@ -301,3 +301,19 @@ fn outcome_codes_are_the_documented_ones() {
     }
     assert_eq!(Outcome::of_code(7), Outcome::Pass);
 }
+
+/// Truth: `HalfPlane::holds`' documented rule, a . u >= b - TOLERANCE * scale with scale =
+/// 1 + |b| + |a0 u0| + |a1 u1|, worked by hand for terms of 1e6: scale = 2e6 + 1, so the
+/// band is 2.000001e-3 below b. Each term counts: the same shortfalls against b alone
+/// (scale 1e6 + 1) would fail both.
+#[test]
+fn a_constraint_holds_within_its_tolerance_scaled_by_its_terms() {
+    use formation::safety::TOLERANCE;
+    assert_eq!(TOLERANCE, 1e-9);
+    for (a, u) in [([1.0, 0.0], [1e6, 0.0]), ([0.0, 2.0], [0.0, 5e5])] {
+        let inside = HalfPlane { a, b: 1e6 + 1.9e-3 };
+        let outside = HalfPlane { a, b: 1e6 + 2.1e-3 };
+        assert!(inside.holds(u), "{a:?}: 1.9e-3 short holds");
+        assert!(!outside.holds(u), "{a:?}: 2.1e-3 short fails");
+    }
+}

@@ -15,13 +15,24 @@ use nalgebra::Complex;
 /// radio latency `radio`; each robot starts `off[i]` metres ahead of its slot along the
 /// motion (x), at the reference's velocity.
 fn experiment(plant: PlantKind, topology: &str, cam: usize, radio: usize) -> ExperimentFile {
+    experiment_with(plant, topology, cam, radio, VelocitySource::Camera)
+}
+
+/// `experiment`, with the velocity measured by `velocity`.
+fn experiment_with(
+    plant: PlantKind,
+    topology: &str,
+    cam: usize,
+    radio: usize,
+    velocity: VelocitySource,
+) -> ExperimentFile {
     let mut f = preset("set1").unwrap();
     f.plant = plant;
     f.set_topology(topology);
     f.duration_s = 60.0;
     f.noise = NoiseParams {
         latency_frames: cam,
-        velocity: VelocitySource::Camera,
+        velocity,
         velocity_filter_s: 0.05,
         ..NoiseParams::OFF
     };
@@ -110,6 +121,24 @@ fn the_spectral_radius_is_the_kernels_growth_per_sample() {
     assert!(seen_unstable, "an unstable case is among them");
 }
 
+/// Truth: the kernel's own growth rate, as above, with the velocity read from the encoders
+/// (of the sample the frame was captured in, so camera latency delays it too): with no
+/// latency the encoders' reading is the one of this sample; with latency, the one `cam`
+/// samples before.
+#[test]
+fn the_spectral_radius_is_the_kernels_growth_with_encoder_velocity() {
+    for plant in [PlantKind::DoubleIntegrator, PlantKind::Ddr] {
+        for (topology, cam, radio) in [("ring", 0, 0), ("full", 2, 1), ("tree", 4, 0)] {
+            let f = experiment_with(plant, topology, cam, radio, VelocitySource::Encoder);
+            let (want, got) = (predicted(&f), measured(&f));
+            assert!(
+                (want - got).abs() < 2e-3,
+                "{plant:?} {topology} camera {cam} radio {radio}: predicted {want}, kernel {got}"
+            );
+        }
+    }
+}
+
 /// Truth: the kernel at the margin. With the predicted delay margin L of camera latency the
 /// kernel's error decays; with L + 1 it grows.
 #[test]
@@ -183,4 +212,19 @@ fn only_eigenvalues_strictly_below_the_threshold_are_snapped_to_zero() {
     let one = |x: f64| laplacian_modes(&nalgebra::DMatrix::from_element(1, 1, x));
     assert_eq!(one(1e-12), [Complex::new(1e-12, 0.0)]);
     assert_eq!(one(0.99e-12), [Complex::new(0.0, 0.0)]);
+    // The scale is the largest entry: beside 1e6 (a diagonal matrix's eigenvalues are its
+    // entries, exactly) the threshold is 1e-6, so 0.5e-6 is snapped and 2e-6 stays.
+    let diag = |x: f64| {
+        laplacian_modes(&nalgebra::DMatrix::from_diagonal(
+            &nalgebra::DVector::from_vec(vec![1e6, x]),
+        ))
+    };
+    assert_eq!(
+        diag(0.5e-6),
+        [Complex::new(0.0, 0.0), Complex::new(1e6, 0.0)]
+    );
+    assert_eq!(
+        diag(2e-6),
+        [Complex::new(2e-6, 0.0), Complex::new(1e6, 0.0)]
+    );
 }
