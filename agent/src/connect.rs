@@ -1,6 +1,8 @@
 //! `agent --connect tcp/ADDR:PORT`: an agent that joins a system from another machine by
 //! hand. Unless a gateway of the domain already runs on this host, it starts one (connected
-//! to the supervisor's host's gateway, ending with the agent) and waits until it is up.
+//! to the supervisor's host's gateway) and waits until it is up. That gateway serves every
+//! agent of the domain on this host and ends once none is left (`gateway --while-agents`),
+//! not with the agent that started it: killing that agent leaves the others connected.
 
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -12,8 +14,7 @@ const GATEWAY_UP: Duration = Duration::from_secs(5);
 /// Why an agent cannot join: the exit status, the message.
 pub type Refused = (u8, String);
 
-/// This host's gateway to `endpoint`: the one already running (None), or one started now
-/// (it ends with this agent: for several agents on one host, run `gateway` as a service).
+/// This host's gateway to `endpoint`: the one already running (None), or one started now.
 /// A running gateway that joins another system (it connects elsewhere, or is not the host
 /// listening at `endpoint`) is refused, exit status 2: its robots are another system's.
 pub fn join(domain: &Domain, endpoint: &str) -> Result<Option<Child>, Refused> {
@@ -56,7 +57,7 @@ fn start(domain: &Domain, endpoint: &str) -> Result<Option<Child>, String> {
                 &domain.0,
                 "--connect",
                 endpoint,
-                "--die-with-parent",
+                "--while-agents",
             ])
             .stdin(Stdio::null())
             .spawn()
@@ -81,13 +82,4 @@ fn start(domain: &Domain, endpoint: &str) -> Result<Option<Child>, String> {
     }
     tracing::info!(started = child.is_some(), endpoint, "gateway up");
     Ok(child)
-}
-
-/// Stops the gateway this agent started (after the agent's last message has gone out).
-pub fn leave(gateway: Option<Child>) {
-    let Some(mut g) = gateway else { return };
-    std::thread::sleep(Duration::from_millis(50));
-    // SAFETY: kill(2) on the pid of a child not yet reaped.
-    unsafe { libc::kill(g.id() as libc::pid_t, libc::SIGTERM) };
-    let _ = g.wait();
 }

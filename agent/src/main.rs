@@ -117,7 +117,8 @@ fn main() -> std::process::ExitCode {
     tracing::info!(robot = args.id, pid = std::process::id(), domain = %domain.0, "agent started");
     let result = run(&args, &domain);
     tracing::info!(robot = args.id, ok = result.is_ok(), "agent exiting");
-    connect::leave(gateway);
+    // (a gateway this agent started ends by itself once no agent is left on this host)
+    drop(gateway);
     drop(claimed);
     // The last process of a domain to leave removes its files from /dev/shm.
     remove_domain_leftovers(&domain);

@@ -9,6 +9,7 @@
 
 mod bridge;
 mod carried;
+mod lifetime;
 mod routes;
 mod transport;
 
@@ -40,6 +41,10 @@ struct Args {
     /// Exit when the parent process dies (set by `supervisor run`)
     #[arg(long)]
     die_with_parent: bool,
+    /// Exit once no agent of the domain is left on this host (set by `agent --connect`: the
+    /// gateway serves every agent here, not only the one that started it)
+    #[arg(long)]
+    while_agents: bool,
     #[command(flatten)]
     log: wire::LogArgs,
 }
@@ -101,12 +106,15 @@ fn main() -> std::process::ExitCode {
         );
         return std::process::ExitCode::from(2);
     };
-    let mut result = serve(&domain, &host, &ep);
+    let mut lifetime = args
+        .while_agents
+        .then(|| lifetime::WhileAgents::new(Instant::now()));
+    let mut result = serve(&domain, &host, &ep, lifetime.as_mut());
     for _ in 0..MAX_REJOINS {
         if !matches!(result, Ok(Served::NodeLost)) {
             break;
         }
-        result = serve(&domain, &host, &ep);
+        result = serve(&domain, &host, &ep, lifetime.as_mut());
     }
     wire::remove_remote_nodes(&domain);
     // the last process of a domain on this host to leave removes its files from /dev/shm
@@ -145,8 +153,14 @@ enum Served {
 const MAX_REJOINS: usize = 5;
 
 /// The loop: wait at the gateway's bell (every ring of this host, and every arrival), carry
-/// in what arrived, carry out what is new here, announce this host's nodes.
-fn serve(domain: &Domain, host: &str, ep: &Endpoints) -> Result<Served, Error> {
+/// in what arrived, carry out what is new here, announce this host's nodes; until asked to
+/// end, or (`lifetime`) until this host's agents are gone.
+fn serve(
+    domain: &Domain,
+    host: &str,
+    ep: &Endpoints,
+    mut lifetime: Option<&mut lifetime::WhileAgents>,
+) -> Result<Served, Error> {
     let node = domain.node(role::GATEWAY)?;
     // a gateway killed before this one left its ports in the services' limits
     let _ = node.try_cleanup_dead_nodes();
@@ -197,6 +211,10 @@ fn serve(domain: &Domain, host: &str, ep: &Endpoints) -> Result<Served, Error> {
             z.announce(&here)?;
             bridge.publish_remote_nodes()?;
             announced = Instant::now();
+            if lifetime.as_mut().is_some_and(|l| l.over(&here, announced)) {
+                tracing::info!("no agent of the domain is left on this host");
+                break;
+            }
         }
     }
     Ok(Served::Ended(bridge.counts))

@@ -397,6 +397,48 @@ fn a_killed_gateway_on_either_host_is_survived() {
     }
 }
 
+/// Host b by hand (two agents with `--connect`, one of which started the host's gateway):
+/// the agent that started it SIGKILLed mid-run, the gateway serves on for the other, whose
+/// robot is never stopped and whose agent ends with the run. Truth: the runtime's rules (a
+/// robot is stopped only when its own agent falls silent); the killed agent's robot is.
+#[test]
+fn a_hand_started_gateway_outlives_the_agent_that_started_it() {
+    let _serial = serial();
+    let Some(h) = hosts_or_skip(5) else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("starter");
+    let exp = ["-e", "set1", "--duration", "6", "--realtime"];
+    let mut killed = 0;
+    let (_, _, log) = run_across(&h, &d, dir.path(), &exp, HostB::ByHand, || {
+        let gw = pid_of("gateway", &["--domain", &d, "--connect"]).expect("b's gateway runs");
+        let stat = std::fs::read_to_string(format!("/proc/{gw}/stat")).unwrap();
+        // (pid (comm) state ppid ...: the comm is "gateway", no spaces)
+        let ppid: u32 = stat.split(' ').nth(3).unwrap().parse().unwrap();
+        let cmd = std::fs::read(format!("/proc/{ppid}/cmdline")).unwrap();
+        let words: Vec<String> = cmd
+            .split(|&c| c == 0)
+            .map(|w| String::from_utf8_lossy(w).into_owned())
+            .collect();
+        let id = words
+            .iter()
+            .position(|w| w == "--id")
+            .expect("an agent started it");
+        killed = words[id + 1].parse().unwrap();
+        sigkill(ppid);
+    });
+    assert!([3, 4].contains(&killed), "{killed}");
+    let other = 7 - killed;
+    assert_eq!(log.matches("ok=true").count(), 1, "{log}");
+    let s = summary(&dir.path().join("run"));
+    let (stopped, _) = stops_and_rejoins(&s);
+    let robots: Vec<u64> = stopped.iter().map(|e| e.0).collect();
+    assert_eq!(
+        robots,
+        [killed],
+        "robot {other} was stopped too: {stopped:?}\n{log}"
+    );
+}
+
 /// Truth: the checks a local reader makes, which a gateway makes on everything from another
 /// host. A hostile peer on host b's side of the link (`forge`: plain Zenoh, in the domain's
 /// key space) publishes, all through the run, bytes longer than their payload, another

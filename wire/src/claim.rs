@@ -47,6 +47,12 @@ pub mod role {
     pub fn agent(k: usize) -> String {
         format!("agent-{k}")
     }
+
+    /// Whether a node name is a robot's controller's (`agent(k)` for some k).
+    pub fn is_agent(name: &str) -> bool {
+        name.strip_prefix("agent-")
+            .is_some_and(|k| !k.is_empty() && k.bytes().all(|b| b.is_ascii_digit()))
+    }
 }
 
 /// Claims `role` in `domain`; `Err(Taken)` if another live process holds it.
