@@ -166,8 +166,10 @@ mod tests {
         assert_eq!((q.robot, q.pos), (3, p.pos));
         let mut c = zero_command();
         c.t_ns = [0, 0, 7 << 56]; // its last byte (little-endian) not zero
+        c.pid = 0xdead_beef; // the sender by which the plant knows a new agent
         assert_eq!(to_bytes(&c).len(), size_of::<CommandV3>());
-        assert_eq!(round_trip(c).t_ns, [0, 0, 7 << 56]);
+        let back = round_trip(c);
+        assert_eq!((back.t_ns, back.pid), ([0, 0, 7 << 56], 0xdead_beef));
         let s = zero_status();
         assert_eq!(to_bytes(&round_trip(s)), to_bytes(&s));
         // the control's 32 KiB adjacency, empty: only its header crosses

@@ -90,6 +90,7 @@ fn malformed_messages_are_dropped_and_counted() {
         let mut c = zero_command();
         c.robot = 1;
         c.run = run_id;
+        c.pid = std::process::id(); // from a sender: each is refused for its own fault
         c.kind = command_kind::NEW;
         c.seq = k_now;
         c.wl = 1e9;
@@ -117,7 +118,7 @@ fn malformed_messages_are_dropped_and_counted() {
         sent += 1;
         std::thread::sleep(Duration::from_millis(2));
     }
-    drop((pose, state, cmds, control, status, bells));
+    drop((pose, state, cmds, control, status, bells, now));
     let o = run.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
     assert!(sent > 100);
@@ -167,5 +168,5 @@ fn malformed_messages_are_dropped_and_counted() {
     let b = std::fs::read(dir.path().join("sim/samples.csv")).unwrap();
     assert!(a == b, "a malformed message changed the run");
     drop(node);
-    cleanup(&d);
+    assert!(cleanup(&d), "left in /dev/shm: {:?}", shm_files(&d));
 }

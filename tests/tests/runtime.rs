@@ -457,7 +457,7 @@ fn ctl_switch_and_stop_in_real_time_leave_true_events() {
     let segs = s["segments"].as_array().unwrap();
     assert_eq!(segs.len(), 2, "{segs:?}");
     assert!(s["duration_s"].as_f64().unwrap() < 20.0);
-    cleanup(&d);
+    assert!(cleanup(&d), "left in /dev/shm: {:?}", shm_files(&d));
 }
 
 /// Real time, set1 (full topology): after `ctl topology ring`, an agent killed and started
@@ -502,12 +502,13 @@ fn an_agent_started_after_a_ctl_switch_uses_the_switched_topology() {
     let _ = supervisor(&["ctl", "--domain", &d, "stop"], dir.path());
     let _ = run.wait_with_output();
     let _ = agent.wait();
-    cleanup(&d);
+    let clean = cleanup(&d);
     assert!(ok, "the new agent did not report: {seen:?}");
     assert_eq!(seen.len(), 4, "{seen:?}");
     for (robot, _, nb) in &seen {
         assert_eq!(nb, "2", "robot {robot} has {nb} neighbours: {seen:?}");
     }
+    assert!(clean, "left in /dev/shm: {:?}", shm_files(&d));
 }
 
 /// Real time: the plant SIGKILLed mid-run ends the run with an error that names it (exit 1,

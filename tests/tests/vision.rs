@@ -458,7 +458,7 @@ fn a_free_running_image_sequence_publishes_what_vision_poses_measures() {
     }
     drop((subs, plan_pub, status_pub, svc));
     drop(node);
-    cleanup(&d2);
+    assert!(cleanup(&d2), "left in /dev/shm: {:?}", shm_files(&d2));
     assert!(shm_files(&d1).is_empty());
 }
 

@@ -59,16 +59,19 @@ proptest! {
 
     #[test]
     fn commands(robot in prop_oneof![0u32..6, any::<u32>()], kind in 0u32..4,
+                pid in prop_oneof![Just(0u32), any::<u32>()],
                 wl in num(), wr in num(), v in num()) {
         let mut c = zero_command();
-        (c.run, c.robot, c.kind, c.wl, c.wr, c.v_cmd) = (RUN, robot, kind, wl, wr, v);
-        if c.validate(RUN, N, 6.9).is_ok() {
-            prop_assert!((1..=N as u32).contains(&c.robot));
-            prop_assert!(c.kind == command_kind::NEW || c.kind == command_kind::HOLD);
-            if c.kind == command_kind::NEW {
-                prop_assert!(wl.abs() <= 6.9 && wr.abs() <= 6.9 && v.is_finite());
-            }
-        }
+        (c.run, c.robot, c.kind, c.pid) = (RUN, robot, kind, pid);
+        (c.wl, c.wr, c.v_cmd) = (wl, wr, v);
+        // Truth: the rule restated, both ways (so it cannot hold by nothing being accepted):
+        // one of robots 1..=N, a sender, and a hold, or a new command of finite numbers
+        // with both wheels within the limit.
+        let drivable = v.is_finite() && wl.abs() <= 6.9 && wr.abs() <= 6.9;
+        let sound = (1..=N as u32).contains(&robot)
+            && pid != 0
+            && (kind == command_kind::HOLD || (kind == command_kind::NEW && drivable));
+        prop_assert_eq!(c.validate(RUN, N, 6.9).is_ok(), sound);
     }
 
     /// Truth: a plan of arbitrary bytes and length never decodes to a panic, and a decoded
