@@ -10,7 +10,8 @@ use wire::{
 
 const RUN: u64 = 77;
 const N: usize = 4;
-const SAMPLES: u64 = 1000;
+// longer than the most frames between a capture and its use, so that the bound is tried
+const SAMPLES: u64 = 3000;
 
 fn small_or_any() -> impl Strategy<Value = u64> {
     prop_oneof![0..SAMPLES + 10, any::<u64>()]
@@ -21,12 +22,12 @@ fn num() -> impl Strategy<Value = f64> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(512))]
+    #![proptest_config(ProptestConfig::with_cases(4096))]
 
     #[test]
-    fn poses(version in prop_oneof![Just(WIRE_VERSION), any::<u32>()],
-             run in prop_oneof![Just(RUN), any::<u64>()],
-             robot in prop_oneof![0u32..6, any::<u32>()],
+    fn poses(version in prop_oneof![3 => Just(WIRE_VERSION), 1 => any::<u32>()],
+             run in prop_oneof![3 => Just(RUN), 1 => any::<u64>()],
+             robot in prop_oneof![3 => 0u32..6, 1 => any::<u32>()],
              seq in small_or_any(), capture in small_or_any(), seen in 0u32..3,
              x in num(), theta in num(), t in num()) {
         let mut p = zero_pose();
@@ -35,14 +36,19 @@ proptest! {
         p.pos[0] = x;
         p.theta = theta;
         p.t = t;
-        if p.validate(RUN, N, SAMPLES).is_ok() {
-            prop_assert_eq!(p.version, WIRE_VERSION);
-            prop_assert_eq!(p.run, RUN);
-            prop_assert!((1..=N as u32).contains(&p.robot));
-            prop_assert!(p.seq < SAMPLES && p.capture_seq <= p.seq);
-            prop_assert!(p.seen <= 1);
-            prop_assert!(p.seen == 0 || (x.is_finite() && theta.is_finite() && t.is_finite()));
-        }
+        // Truth: the rule restated, both ways: this version and run, one of robots 1..=N, a
+        // sample of the plan captured at most 1,000 frames before it, and finite numbers
+        // when the robot was seen.
+        let measured = x.is_finite() && theta.is_finite() && t.is_finite();
+        let sound = version == WIRE_VERSION
+            && run == RUN
+            && (1..=N as u32).contains(&robot)
+            && seq < SAMPLES
+            && capture <= seq
+            && seq - capture <= 1000
+            && seen <= 1
+            && (seen == 0 || measured);
+        prop_assert_eq!(p.validate(RUN, N, SAMPLES).is_ok(), sound);
     }
 
     #[test]
@@ -51,10 +57,13 @@ proptest! {
         let mut s = zero_state();
         (s.run, s.robot, s.seq, s.valid) = (RUN, robot, seq, valid);
         s.e[1] = e;
-        if s.validate(RUN, N, SAMPLES).is_ok() {
-            prop_assert!((1..=N as u32).contains(&s.robot) && s.seq < SAMPLES && s.valid <= 1);
-            prop_assert!(s.valid == 0 || e.is_finite());
-        }
+        // Truth: the rule restated, both ways: one of robots 1..=N, a sample of the plan,
+        // and finite errors when they are valid.
+        let sound = (1..=N as u32).contains(&robot)
+            && seq < SAMPLES
+            && valid <= 1
+            && (valid == 0 || e.is_finite());
+        prop_assert_eq!(s.validate(RUN, N, SAMPLES).is_ok(), sound);
     }
 
     #[test]
