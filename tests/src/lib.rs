@@ -117,6 +117,7 @@ pub fn shm_files(domain: &str) -> Vec<String> {
 /// Removes what a test's processes left in the domain (after SIGKILLs, stale resources).
 /// A process that is being torn down after a SIGKILL still holds its node for a moment (its
 /// command line is already gone): tries again for up to 3 s; true if nothing is left.
+#[must_use = "a test asserts what it waited for"]
 pub fn cleanup(domain: &str) -> bool {
     let Ok(d) = wire::Domain::parse(domain) else {
         return false;
@@ -148,6 +149,7 @@ pub fn pids_with(needle: &str) -> Vec<u32> {
 }
 
 /// Waits until `f` holds or `timeout` passes; returns whether it held.
+#[must_use = "a test asserts what it waited for"]
 pub fn eventually(timeout: Duration, mut f: impl FnMut() -> bool) -> bool {
     let t0 = Instant::now();
     while t0.elapsed() < timeout {
@@ -170,6 +172,7 @@ pub fn recorded_to(csv: &Path) -> f64 {
 
 /// Waits (up to 30 s) until a run has recorded past sample time `t`: the system is up and
 /// driving, whatever a loaded machine made its start-up cost.
+#[must_use = "a test asserts what it waited for"]
 pub fn wait_recorded(csv: &Path, t: f64) -> bool {
     eventually(Duration::from_secs(30), || recorded_to(csv) > t)
 }
@@ -183,6 +186,7 @@ pub fn reaped(pid: u32) -> bool {
 }
 
 /// Waits until the supervisor, the plant and `agents` agents of domain `d` are running.
+#[must_use = "a test asserts what it waited for"]
 pub fn all_up(d: &str, agents: usize) -> bool {
     let needle = format!("--domain {d}");
     eventually(Duration::from_secs(10), || {
