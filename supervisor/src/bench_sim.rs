@@ -37,9 +37,10 @@ pub struct BenchSimArgs {
     #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../bench/peers/sweep_numpy.py"))]
     pub peer: PathBuf,
     /// Python with numpy for the peer (`apt-get install python3-numpy`; skipped with a note
-    /// when it cannot run)
-    #[arg(long, default_value = "python3")]
-    pub python: String,
+    /// when it cannot run) [default: the first of python3 on the PATH and /usr/bin/python3
+    /// that imports numpy]
+    #[arg(long)]
+    pub python: Option<String>,
     /// Print JSON
     #[arg(long)]
     pub json: bool,
@@ -67,11 +68,14 @@ fn peer_grid(per: usize) -> Vec<f64> {
 
 /// Runs the peer once; returns (simulations/s, its stdout line).
 fn run_peer(args: &BenchSimArgs) -> Result<(f64, String), String> {
-    let out = Command::new(&args.python)
+    let python = (args.python.as_deref())
+        .or_else(|| wire::python_with("numpy"))
+        .unwrap_or(wire::PYTHONS[0]);
+    let out = Command::new(python)
         .arg(&args.peer)
         .arg(args.values.to_string())
         .output()
-        .map_err(|e| format!("cannot start {}: {e}", args.python))?;
+        .map_err(|e| format!("cannot start {python}: {e}"))?;
     let text = String::from_utf8_lossy(&out.stdout).trim().to_string();
     if !out.status.success() {
         return Err(format!(

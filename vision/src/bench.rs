@@ -54,9 +54,10 @@ pub struct BenchArgs {
     #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../bench/peers/detect_opencv.py"))]
     peer: PathBuf,
     /// Python with OpenCV for the peer (`apt-get install python3-opencv`; skipped with a note
-    /// when it cannot run)
-    #[arg(long, default_value = "python3")]
-    python: String,
+    /// when it cannot run) [default: the first of python3 on the PATH and /usr/bin/python3
+    /// that imports cv2]
+    #[arg(long)]
+    python: Option<String>,
     /// Do not run the peer
     #[arg(long)]
     no_peer: bool,
@@ -209,13 +210,16 @@ fn run_peer(
     map: &FloorMap,
     frames: &Frames,
 ) -> std::result::Result<(String, Tally), String> {
-    let mut child = Command::new(&a.python)
+    let python = (a.python.as_deref())
+        .or_else(|| wire::python_with("cv2"))
+        .unwrap_or(wire::PYTHONS[0]);
+    let mut child = Command::new(python)
         .arg(&a.peer)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .map_err(|e| format!("cannot start {}: {e}", a.python))?;
+        .map_err(|e| format!("cannot start {python}: {e}"))?;
     let mut input = child.stdin.take().expect("piped");
     let sent = (|| -> std::io::Result<()> {
         writeln!(input, "{}", peer_header(a, map, frames))?;

@@ -82,3 +82,49 @@ pub fn find_binary(name: &str) -> Option<std::path::PathBuf> {
         .map(|d| d.join(name));
     beside.into_iter().chain(on_path).find(|p| p.is_file())
 }
+
+/// The interpreters a benchmark's Python peer is tried with, in order: the PATH's `python3`,
+/// then Debian's, where `scripts/setup.sh` installs the peers' modules (a `python3` of pyenv
+/// or a virtualenv earlier on the PATH may not have them).
+pub const PYTHONS: [&str; 2] = ["python3", "/usr/bin/python3"];
+
+/// The first of [`PYTHONS`] that imports `module` (`numpy`, `cv2`), or None.
+pub fn python_with(module: &str) -> Option<&'static str> {
+    PYTHONS.into_iter().find(|py| {
+        std::process::Command::new(py)
+            .args(["-c", &format!("import {module}")])
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Truth: what the interpreter itself says: the one chosen imports the module (asked
+    /// again, and the one before it in the list does not); a module no Python has is found
+    /// in none.
+    #[test]
+    fn a_peer_gets_the_first_python_that_has_its_module() {
+        let imports = |py: &str, m: &str| {
+            std::process::Command::new(py)
+                .args(["-c", &format!("import {m}")])
+                .output()
+                .is_ok_and(|o| o.status.success())
+        };
+        assert_eq!(python_with("no_such_module_of_formation"), None);
+        for m in ["sys", "numpy"] {
+            let Some(py) = python_with(m) else {
+                assert!(PYTHONS.iter().all(|p| !imports(p, m)), "{m}");
+                continue;
+            };
+            assert!(imports(py, m), "{py} {m}");
+            let at = PYTHONS.iter().position(|p| *p == py).unwrap();
+            assert!(PYTHONS[..at].iter().all(|p| !imports(p, m)), "{py} {m}");
+        }
+    }
+}
