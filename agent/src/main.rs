@@ -336,7 +336,7 @@ impl Agent<'_> {
         cmd.robot = self.stats.robot;
         cmd.run = self.stats.run;
         cmd.seq = k;
-        cmd.pid = std::process::id();
+        cmd.pid = self.stats.pid; // this process's, read once (getpid is a system call)
         cmd.kind = command_kind::HOLD;
         cmd.t_ns = [t_frame, now_ns(), 0];
         if let Some(own) = &own {

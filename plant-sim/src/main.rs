@@ -203,7 +203,7 @@ fn sample(
     let mut late = 0u32;
     for (i, r) in robots.iter_mut().enumerate() {
         let arriving = radio.pass(k, i, a.new_cmd[i]);
-        late += r.settle(plan, k, a.answered_by(i), arriving, silence) as u32;
+        late += r.settle(plan, k, a.answered_by[i], arriving, silence) as u32;
         sent[i] = a.new_cmd[i].or(sent[i]);
         if r.stopped {
             radio.clear(i); // a stopped robot drives on nothing that was on its way

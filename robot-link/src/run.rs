@@ -99,9 +99,9 @@ fn sample(
     let n = plan.n;
     let silence = (SILENCE_S * plan.rate_hz).floor() as usize;
     let a = side.collect(plan, k as usize, robots, now_ns(), || false, |_| {})?;
-    let late = (0..n).filter(|&i| robots[i].live && !a.answered[i]).count() as u32;
+    let late = (0..n).filter(|&i| robots[i].live && !a.answered(i)).count() as u32;
     for (i, r) in robots.iter_mut().enumerate() {
-        r.settle(plan, k as usize, a.answered_by(i), a.new_cmd[i], silence);
+        r.settle(plan, k as usize, a.answered_by[i], a.new_cmd[i], silence);
         if !camera {
             continue; // the plant records its truth
         }

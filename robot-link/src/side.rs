@@ -47,9 +47,8 @@ pub struct Side {
 
 /// What the agents answered in one sample.
 pub struct Answers {
-    pub answered: Vec<bool>,
-    /// per robot: the pid of the agent that answered (meaningful where `answered`)
-    pub by: Vec<u32>,
+    /// per robot: the pid of the agent that answered this sample, None if none did
+    pub answered_by: Vec<Option<u32>>,
     pub missing_neighbours: Vec<u32>,
     pub new_cmd: Vec<Option<CommandV3>>,
     /// wall time from the poses out to the last answer (or the give-up), ns
@@ -60,9 +59,9 @@ pub struct Answers {
 }
 
 impl Answers {
-    /// The pid of the agent that answered for robot i, if one did.
-    pub fn answered_by(&self, i: usize) -> Option<u32> {
-        self.answered[i].then_some(self.by[i])
+    /// Whether robot i's agent answered this sample.
+    pub fn answered(&self, i: usize) -> bool {
+        self.answered_by[i].is_some()
     }
 }
 
@@ -236,7 +235,7 @@ impl Side {
             i,
             seen,
             Answer {
-                answered: a.answered[i],
+                answered: a.answered(i),
                 new_command: a.new_cmd[i].is_some(),
                 missing_neighbours: a.missing_neighbours[i],
                 hop_ns: a.hop_ns[i],
@@ -268,8 +267,7 @@ impl Side {
     ) -> Result<Answers, Error> {
         let (run, n) = (self.run, self.n);
         let mut a = Answers {
-            answered: vec![false; n],
-            by: vec![0; n],
+            answered_by: vec![None; n],
             missing_neighbours: vec![0; n],
             new_cmd: vec![None; n],
             loop_ns: 0,
@@ -291,8 +289,7 @@ impl Side {
                 let i = c.robot as usize - 1;
                 robots[i].live = true; // it speaks again: wait for it from now on
                 if c.seq == k as u64 {
-                    a.answered[i] = true;
-                    a.by[i] = c.pid;
+                    a.answered_by[i] = Some(c.pid);
                     a.missing_neighbours[i] = c.missing_neighbours;
                     // (times from another process: one before the poses went out or a
                     // minute after is not a time of this sample, and counts as unknown)
@@ -306,7 +303,7 @@ impl Side {
                     }
                 }
             }
-            let pending = (0..n).filter(|&i| robots[i].live && !a.answered[i]).count();
+            let pending = (0..n).filter(|&i| robots[i].live && !a.answered(i)).count();
             let now = Instant::now();
             if pending == 0 || now >= until || give_up() {
                 break;
@@ -319,7 +316,7 @@ impl Side {
                 break;
             }
             for (i, r) in robots.iter().enumerate() {
-                if r.expecting && !a.answered[i] {
+                if r.expecting && !a.answered(i) {
                     offer_again(i);
                 }
             }

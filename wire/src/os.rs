@@ -90,33 +90,33 @@ pub const PYTHONS: [&str; 2] = ["python3", "/usr/bin/python3"];
 
 /// The first of [`PYTHONS`] that imports `module` (`numpy`, `cv2`), or None.
 pub fn python_with(module: &str) -> Option<&'static str> {
-    PYTHONS.into_iter().find(|py| {
-        std::process::Command::new(py)
-            .args(["-c", &format!("import {module}")])
-            .stdin(std::process::Stdio::null())
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .status()
-            .is_ok_and(|s| s.success())
-    })
+    PYTHONS.into_iter().find(|py| imports(py, module))
+}
+
+/// Whether the interpreter `python` runs and imports `module`.
+fn imports(python: &str, module: &str) -> bool {
+    std::process::Command::new(python)
+        .args(["-c", &format!("import {module}")])
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// Truth: what the interpreter itself says: the one chosen imports the module (asked
-    /// again, and the one before it in the list does not); a module no Python has is found
-    /// in none.
+    /// Truth: what the interpreters themselves say (`imports`: their exit status): the one
+    /// chosen imports the module and none before it in the list does; a module no Python
+    /// has is found in none, nor is any module in an interpreter that does not exist.
     #[test]
     fn a_peer_gets_the_first_python_that_has_its_module() {
-        let imports = |py: &str, m: &str| {
-            std::process::Command::new(py)
-                .args(["-c", &format!("import {m}")])
-                .output()
-                .is_ok_and(|o| o.status.success())
-        };
+        assert!(!imports("/nonexistent/python3", "sys"));
         assert_eq!(python_with("no_such_module_of_formation"), None);
+        // scripts/setup.sh installs Debian's python3 (with python3-numpy)
+        assert!(python_with("sys").is_some(), "no Python found");
         for m in ["sys", "numpy"] {
             let Some(py) = python_with(m) else {
                 assert!(PYTHONS.iter().all(|p| !imports(p, m)), "{m}");
