@@ -290,6 +290,19 @@ pub struct AgentErrors<R> {
     pub cs: (R, R),
 }
 
+impl<R: Lane> AgentErrors<R> {
+    /// All zero: a placeholder for errors not computed yet.
+    pub fn zero() -> Self {
+        let z = [R::splat(0.0); MAX_DIMS];
+        AgentErrors {
+            e: z,
+            de: z,
+            vm: z,
+            cs: (z[0], z[0]),
+        }
+    }
+}
+
 /// What a neighbour j contributes to agent i's law: its errors and its last acceleration.
 #[derive(Clone, Copy, Debug)]
 pub struct NeighbourState<'a, R> {
@@ -754,7 +767,7 @@ impl<T: Copy> CommandPipe<T> {
     /// command at most, where `pass` and its caller's match make up to four (a command of
     /// eight lanes is half a kilobyte).
     #[inline(always)]
-    pub fn pass_to(&mut self, k: usize, i: usize, sent: &Option<T>, held: &mut T) {
+    pub fn pass_to(&mut self, k: usize, i: usize, sent: Option<&T>, held: &mut T) {
         if self.d == 0 {
             if let Some(c) = sent {
                 *held = *c;
@@ -765,7 +778,7 @@ impl<T: Copy> CommandPipe<T> {
         if let Some(c) = slot {
             *held = *c;
         }
-        *slot = *sent;
+        *slot = sent.copied();
     }
 
     /// Robot i forgets what was on its way to it (it was stopped).
@@ -788,12 +801,18 @@ pub struct Batch<R: Lane> {
     camera_vel: Vec<CameraVelocity<R>>,
     /// the command each agent last sent (its speed command integrates from it; Ren's a_j)
     sent: Vec<Command<R>>,
+    /// the command each agent sends this sample, where `sends`: the neighbours still read
+    /// `sent` while it is computed; the two swap at the end of the control step
+    next: Vec<Command<R>>,
+    sends: Vec<bool>,
     pipe: CommandPipe<Command<R>>,
-    errors: Vec<Option<AgentErrors<R>>>,
+    /// each agent's errors of this sample, where `seen` (held in place, not as `Option`s:
+    /// a bundle's errors are hundreds of bytes, and an `Option` is built aside and copied in)
+    errors: Vec<AgentErrors<R>>,
+    seen: Vec<bool>,
     /// the measured poses of the frame (the safety filter's view)
     poses: Vec<Option<FramePose<R>>>,
     filter: SafetyFilter,
-    new_cmd: Vec<Option<Command<R>>>,
     /// samples each robot spent with its wheels at the limit
     pub saturated_samples: Vec<R>,
     pub k: usize,
@@ -811,12 +830,14 @@ impl<R: Lane> Batch<R> {
                 .collect(),
             camera_vel: (0..n).map(|i| initial_velocity(plan, i)).collect(),
             sent: robots.iter().map(|r| r.cmd).collect(),
+            next: robots.iter().map(|r| r.cmd).collect(),
+            sends: vec![false; n],
             pipe: CommandPipe::new(n, plan.robot.command_latency_frames),
             robots,
-            errors: vec![None; n],
+            errors: vec![AgentErrors::zero(); n],
+            seen: vec![false; n],
             poses: vec![None; n],
             filter: SafetyFilter::default(),
-            new_cmd: vec![None; n],
             saturated_samples: vec![R::splat(0.0); n],
             k: 0,
         }
@@ -832,21 +853,21 @@ impl<R: Lane> Batch<R> {
         }
         let kc = k.wrapping_sub(p.latency);
         for i in 0..n {
-            self.errors[i] = if p.seen(k, i) {
-                let truth = if p.latency > 0 {
-                    &self.history[(kc % ring) * n + i]
-                } else {
-                    &self.robots[i]
-                };
-                let m = observe(p, kc, i, truth, &mut self.camera_vel[i]);
-                if p.safety.is_some() {
-                    self.poses[i] = Some(frame_pose(p, kc, i, &m));
-                }
-                Some(agent_errors(p, kc, i, &m))
-            } else {
+            self.seen[i] = p.seen(k, i);
+            if !self.seen[i] {
                 self.poses[i] = None;
-                None
+                continue;
+            }
+            let truth = if p.latency > 0 {
+                &self.history[(kc % ring) * n + i]
+            } else {
+                &self.robots[i]
             };
+            let m = observe(p, kc, i, truth, &mut self.camera_vel[i]);
+            if p.safety.is_some() {
+                self.poses[i] = Some(frame_pose(p, kc, i, &m));
+            }
+            self.errors[i] = agent_errors(p, kc, i, &m);
         }
     }
 
@@ -856,29 +877,26 @@ impl<R: Lane> Batch<R> {
     fn control(&mut self, p: &Plan, k: usize) {
         let kc = k.wrapping_sub(p.latency);
         let nbrs = &p.neighbours[p.segment_of_sample[k] as usize];
+        let (errors, seen, sent) = (&self.errors, &self.seen, &self.sent);
         for i in 0..p.n {
-            self.new_cmd[i] = None;
-            let Some(own) = &self.errors[i] else { continue };
-            let (errors, sent) = (&self.errors, &self.sent);
-            let heard = nbrs[i].iter().filter_map(|&(j, w)| {
-                errors[j].as_ref().map(|ej| {
-                    (
-                        w,
-                        NeighbourState {
-                            e: &ej.e,
-                            de: &ej.de,
-                            vm: &ej.vm,
-                            u_prev: &sent[j].u,
-                        },
-                    )
-                })
+            self.sends[i] = seen[i];
+            if !seen[i] {
+                self.next[i] = sent[i]; // nothing sent: the last one stays the last sent
+                continue;
+            }
+            let heard = nbrs[i].iter().filter(|&&(j, _)| seen[j]).map(|&(j, w)| {
+                let ej = &errors[j];
+                let (e, de, vm, u_prev) = (&ej.e, &ej.de, &ej.vm, &sent[j].u);
+                (w, NeighbourState { e, de, vm, u_prev })
             });
+            let own = &errors[i];
             let u = control_law(p, &self.gains, kc, i, own, heard);
-            let c = self.new_cmd[i].insert(agent_command(p, &self.sent[i], own, u));
+            self.next[i] = agent_command(p, &sent[i], own, u);
             if let Some(s) = &p.safety {
-                apply_safety(p, s, &mut self.filter, i, &self.poses, c);
+                apply_safety(p, s, &mut self.filter, i, &self.poses, &mut self.next[i]);
             }
         }
+        std::mem::swap(&mut self.sent, &mut self.next);
     }
 
     /// Advances one sample of `p` (the plan it was made for, or a window of it holding
@@ -895,14 +913,11 @@ impl<R: Lane> Batch<R> {
         let mut any_sat = z.lt(z);
         let ddr = p.plant == PlantKind::Ddr;
         for i in 0..n {
-            if let Some(c) = &self.new_cmd[i] {
-                self.sent[i] = *c;
-            }
-            self.pipe
-                .pass_to(k, i, &self.new_cmd[i], &mut self.robots[i].cmd);
+            let sent = self.sends[i].then_some(&self.sent[i]);
+            self.pipe.pass_to(k, i, sent, &mut self.robots[i].cmd);
             let r = &self.robots[i];
             if RECORD {
-                out[i] = record_sample(p, k, i, r, self.errors[i].is_some());
+                out[i] = record_sample(p, k, i, r, self.seen[i]);
                 sum_norm = sum_norm + out[i].err_norm;
             } else {
                 sum_norm = sum_norm + true_error(p, k, i, r).1;

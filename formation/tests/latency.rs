@@ -247,7 +247,7 @@ fn pass_to_holds_what_arrives_and_keeps_the_command_in_force_otherwise() {
         let mut reference = formation::sim::CommandPipe::new(1, d);
         let mut held = 0;
         for (k, s) in sent.iter().enumerate() {
-            pipe.pass_to(k, 0, s, &mut held);
+            pipe.pass_to(k, 0, s.as_ref(), &mut held);
             // by hand: the latest command sent at or before k - d, else the initial 0
             let by_hand = (0..=k)
                 .rev()
