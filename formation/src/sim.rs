@@ -733,8 +733,8 @@ pub struct StepOut<R> {
 }
 
 /// The commands on their way to the robots (the radio link's latency of d samples): what
-/// robot i's agent sent at sample k comes out at k + d. One per robot; `T` is the kernel's
-/// `Command` or the wire's.
+/// robot i's agent sent at sample k comes out at k + d. One per robot, for the plant's
+/// commands off the wire (the kernel's [`SentRing`] keeps the same rule on its own history).
 #[derive(Clone, Debug)]
 pub struct CommandPipe<T> {
     n: usize,
@@ -762,30 +762,65 @@ impl<T: Copy> CommandPipe<T> {
         std::mem::replace(&mut self.slots[(k % self.d) * self.n + i], sent)
     }
 
-    /// `pass` for the kernel, by reference: robot i's command sent at sample k goes in and,
-    /// where one comes out, it becomes `held`, the command in force. Two copies of a
-    /// command at most, where `pass` and its caller's match make up to four (a command of
-    /// eight lanes is half a kilobyte).
-    #[inline(always)]
-    pub fn pass_to(&mut self, k: usize, i: usize, sent: Option<&T>, held: &mut T) {
-        if self.d == 0 {
-            if let Some(c) = sent {
-                *held = *c;
-            }
-            return;
-        }
-        let slot = &mut self.slots[(k % self.d) * self.n + i];
-        if let Some(c) = slot {
-            *held = *c;
-        }
-        *slot = sent.copied();
-    }
-
     /// Robot i forgets what was on its way to it (it was stopped).
     pub fn clear(&mut self, i: usize) {
         for slot in self.slots.iter_mut().skip(i).step_by(self.n.max(1)) {
             *slot = None;
         }
+    }
+}
+
+/// The commands of the kernel's last samples, a row of n per sample in a ring: what each
+/// agent sent at sample k (or its last one again, where it sent none), which it integrates
+/// from and its neighbours read at k + 1 (Ren's a_j). It is the radio's pipe too: what was
+/// sent at k - d arrives at k ([`CommandPipe`]'s rule), so a command is copied once, into
+/// the robot, and not through a pipe's slots as well (a bundle's command is half a kilobyte).
+#[derive(Clone, Debug)]
+pub struct SentRing<T> {
+    n: usize,
+    /// the radio's latency d, in samples
+    delay: usize,
+    /// rows: d + 1, at least 2 (the last sample's and this one's)
+    ring: usize,
+    rows: Vec<T>,
+    /// whether the agent sent that command (else it is its last one, kept)
+    sends: Vec<bool>,
+}
+
+impl<T: Copy> SentRing<T> {
+    /// Before sample 0 every agent's last command is `first(i)`, and none is on its way.
+    pub fn new(n: usize, delay: usize, first: impl Fn(usize) -> T) -> Self {
+        let ring = (delay + 1).max(2);
+        SentRing {
+            n,
+            delay,
+            ring,
+            rows: (0..ring).flat_map(|_| (0..n).map(&first)).collect(),
+            sends: vec![false; ring * n],
+        }
+    }
+
+    /// Sample k's row to fill (commands and whether each was sent) beside the row of the
+    /// sample before it, to read.
+    #[inline(always)]
+    pub fn last_and_this(&mut self, k: usize) -> (&[T], &mut [T], &mut [bool]) {
+        let (n, this, last) = (self.n, k % self.ring, (k + self.ring - 1) % self.ring);
+        let sends = &mut self.sends[this * n..][..n];
+        if last < this {
+            let (a, b) = self.rows.split_at_mut(this * n);
+            (&a[last * n..][..n], &mut b[..n], sends)
+        } else {
+            let (a, b) = self.rows.split_at_mut(last * n);
+            (&b[..n], &mut a[this * n..][..n], sends)
+        }
+    }
+
+    /// What arrives at robot i at sample k (once row k is filled): what its agent sent at
+    /// k - d, if it sent one.
+    #[inline(always)]
+    pub fn arrived(&self, k: usize, i: usize) -> Option<&T> {
+        let a = (k.checked_sub(self.delay)? % self.ring) * self.n + i;
+        self.sends[a].then(|| &self.rows[a])
     }
 }
 
@@ -799,13 +834,8 @@ pub struct Batch<R: Lane> {
     history: Vec<PlantRobot<R>>,
     /// the camera's velocity estimate of each robot
     camera_vel: Vec<CameraVelocity<R>>,
-    /// the command each agent last sent (its speed command integrates from it; Ren's a_j)
-    sent: Vec<Command<R>>,
-    /// the command each agent sends this sample, where `sends`: the neighbours still read
-    /// `sent` while it is computed; the two swap at the end of the control step
-    next: Vec<Command<R>>,
-    sends: Vec<bool>,
-    pipe: CommandPipe<Command<R>>,
+    /// the commands the agents sent, and those on their way to the robots
+    sent: SentRing<Command<R>>,
     /// each agent's errors of this sample, where `seen` (held in place, not as `Option`s:
     /// a bundle's errors are hundreds of bytes, and an `Option` is built aside and copied in)
     errors: Vec<AgentErrors<R>>,
@@ -829,10 +859,7 @@ impl<R: Lane> Batch<R> {
                 .flat_map(|_| robots.iter().copied())
                 .collect(),
             camera_vel: (0..n).map(|i| initial_velocity(plan, i)).collect(),
-            sent: robots.iter().map(|r| r.cmd).collect(),
-            next: robots.iter().map(|r| r.cmd).collect(),
-            sends: vec![false; n],
-            pipe: CommandPipe::new(n, plan.robot.command_latency_frames),
+            sent: SentRing::new(n, plan.robot.command_latency_frames, |i| robots[i].cmd),
             robots,
             errors: vec![AgentErrors::zero(); n],
             seen: vec![false; n],
@@ -877,11 +904,12 @@ impl<R: Lane> Batch<R> {
     fn control(&mut self, p: &Plan, k: usize) {
         let kc = k.wrapping_sub(p.latency);
         let nbrs = &p.neighbours[p.segment_of_sample[k] as usize];
-        let (errors, seen, sent) = (&self.errors, &self.seen, &self.sent);
+        let (errors, seen) = (&self.errors, &self.seen);
+        let (sent, next, sends) = self.sent.last_and_this(k);
         for i in 0..p.n {
-            self.sends[i] = seen[i];
+            sends[i] = seen[i];
             if !seen[i] {
-                self.next[i] = sent[i]; // nothing sent: the last one stays the last sent
+                next[i] = sent[i]; // nothing sent: the last one stays the last sent
                 continue;
             }
             let heard = nbrs[i].iter().filter(|&&(j, _)| seen[j]).map(|&(j, w)| {
@@ -891,12 +919,11 @@ impl<R: Lane> Batch<R> {
             });
             let own = &errors[i];
             let u = control_law(p, &self.gains, kc, i, own, heard);
-            self.next[i] = agent_command(p, &sent[i], own, u);
+            next[i] = agent_command(p, &sent[i], own, u);
             if let Some(s) = &p.safety {
-                apply_safety(p, s, &mut self.filter, i, &self.poses, &mut self.next[i]);
+                apply_safety(p, s, &mut self.filter, i, &self.poses, &mut next[i]);
             }
         }
-        std::mem::swap(&mut self.sent, &mut self.next);
     }
 
     /// Advances one sample of `p` (the plan it was made for, or a window of it holding
@@ -913,8 +940,10 @@ impl<R: Lane> Batch<R> {
         let mut any_sat = z.lt(z);
         let ddr = p.plant == PlantKind::Ddr;
         for i in 0..n {
-            let sent = self.sends[i].then_some(&self.sent[i]);
-            self.pipe.pass_to(k, i, sent, &mut self.robots[i].cmd);
+            // what was sent d samples ago arrives (none: the robot keeps the one it has)
+            if let Some(c) = self.sent.arrived(k, i) {
+                self.robots[i].cmd = *c;
+            }
             let r = &self.robots[i];
             if RECORD {
                 out[i] = record_sample(p, k, i, r, self.seen[i]);

@@ -226,12 +226,13 @@ fn a_cleared_pipe_delivers_nothing_of_what_was_on_its_way() {
 }
 
 /// Truth: the pipe's definition again, written out by hand per sample: with a latency of d,
-/// what was sent at k is in force from k + d, and a sample in which nothing arrives keeps
-/// the command in force. `pass_to` (the kernel's, by reference) must give that for d = 0, 1,
-/// 2 on a sequence with gaps, as `pass` does.
+/// what was sent at k arrives at k + d, and a sample in which nothing arrives keeps the
+/// command in force; and `CommandPipe::pass`, the plant's, on the same sequence. The
+/// kernel's `SentRing` must give both for d = 0..3 on a sequence with gaps, and hand its
+/// agent the last command it sent (or its first) as the one to integrate from.
 #[test]
-fn pass_to_holds_what_arrives_and_keeps_the_command_in_force_otherwise() {
-    // sent by robot 0 at samples 0..8 (None: no frame, nothing sent)
+fn the_kernels_ring_delivers_as_the_pipe_does() {
+    // sent by robot 1 (of 2) at samples 0..9 (None: no frame, nothing sent)
     let sent = [
         Some(1),
         None,
@@ -241,13 +242,22 @@ fn pass_to_holds_what_arrives_and_keeps_the_command_in_force_otherwise() {
         None,
         Some(7),
         Some(8),
+        None,
     ];
-    for d in 0..3usize {
-        let mut pipe = formation::sim::CommandPipe::new(1, d);
-        let mut reference = formation::sim::CommandPipe::new(1, d);
-        let mut held = 0;
+    for d in 0..4usize {
+        let mut ring = formation::sim::SentRing::new(2, d, |i| 100 + i as i32);
+        let mut pipe = formation::sim::CommandPipe::new(2, d);
+        let (mut held, mut last) = (0, 101);
         for (k, s) in sent.iter().enumerate() {
-            pipe.pass_to(k, 0, s.as_ref(), &mut held);
+            let (before, this, sends) = ring.last_and_this(k);
+            assert_eq!(before[1], last, "d = {d}, k = {k}: the last one sent");
+            (this[0], sends[0]) = (-1, false);
+            this[1] = s.unwrap_or(before[1]);
+            sends[1] = s.is_some();
+            last = this[1];
+            if let Some(&c) = ring.arrived(k, 1) {
+                held = c;
+            }
             // by hand: the latest command sent at or before k - d, else the initial 0
             let by_hand = (0..=k)
                 .rev()
@@ -255,11 +265,12 @@ fn pass_to_holds_what_arrives_and_keeps_the_command_in_force_otherwise() {
                 .find_map(|j| sent[j])
                 .unwrap_or(0);
             assert_eq!(held, by_hand, "d = {d}, k = {k}");
-            let arrived = reference.pass(k, 0, *s);
-            assert!(
-                arrived.is_none() || arrived == Some(held),
+            assert_eq!(
+                ring.arrived(k, 1).copied(),
+                pipe.pass(k, 1, *s),
                 "d = {d}, k = {k}"
             );
+            assert_eq!(ring.arrived(k, 0), None, "robot 0 sent nothing");
         }
     }
 }
