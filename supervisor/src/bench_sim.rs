@@ -66,11 +66,8 @@ fn peer_grid(per: usize) -> Vec<f64> {
         .collect()
 }
 
-/// Runs the peer once; returns (simulations/s, its stdout line).
-fn run_peer(args: &BenchSimArgs) -> Result<(f64, String), String> {
-    let python = (args.python.as_deref())
-        .or_else(|| wire::python_with("numpy"))
-        .unwrap_or(wire::PYTHONS[0]);
+/// Runs the peer once with `python`; returns (simulations/s, its stdout line).
+fn run_peer(args: &BenchSimArgs, python: &str) -> Result<(f64, String), String> {
     let out = Command::new(python)
         .arg(&args.peer)
         .arg(args.values.to_string())
@@ -173,8 +170,11 @@ fn gain_search(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
     );
     let mut peer_rates = Vec::new();
     let mut peer_line = String::new();
+    let python = (args.python.as_deref())
+        .or_else(|| wire::python_with("numpy"))
+        .unwrap_or(wire::PYTHONS[0]);
     for _ in 0..args.repeats.clamp(1, 3) {
-        match run_peer(args) {
+        match run_peer(args, python) {
             Ok((r, line)) => {
                 peer_rates.push(r);
                 peer_line = line;

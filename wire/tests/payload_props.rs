@@ -5,13 +5,13 @@
 use proptest::prelude::*;
 use wire::{
     command_kind, control_op, control_topology, zero_command, zero_control, zero_pose, zero_state,
-    PlanWire, WIRE_VERSION,
+    PlanWire, MAX_LATENCY_FRAMES, WIRE_VERSION,
 };
 
 const RUN: u64 = 77;
 const N: usize = 4;
 // longer than the most frames between a capture and its use, so that the bound is tried
-const SAMPLES: u64 = 3000;
+const SAMPLES: u64 = 3 * MAX_LATENCY_FRAMES;
 
 fn small_or_any() -> impl Strategy<Value = u64> {
     prop_oneof![0..SAMPLES + 10, any::<u64>()]
@@ -37,15 +37,15 @@ proptest! {
         p.theta = theta;
         p.t = t;
         // Truth: the rule restated, both ways: this version and run, one of robots 1..=N, a
-        // sample of the plan captured at most 1,000 frames before it, and finite numbers
-        // when the robot was seen.
+        // sample of the plan captured at most MAX_LATENCY_FRAMES before it, and finite
+        // numbers when the robot was seen.
         let measured = x.is_finite() && theta.is_finite() && t.is_finite();
         let sound = version == WIRE_VERSION
             && run == RUN
             && (1..=N as u32).contains(&robot)
             && seq < SAMPLES
             && capture <= seq
-            && seq - capture <= 1000
+            && seq - capture <= MAX_LATENCY_FRAMES
             && seen <= 1
             && (seen == 0 || measured);
         prop_assert_eq!(p.validate(RUN, N, SAMPLES).is_ok(), sound);
