@@ -18,8 +18,12 @@ use crate::lane::Lanes;
 use crate::sim::{Batch, LaneGains, Plan};
 use crate::stability::Gains;
 
-/// Combinations per bundle (8 doubles = one AVX-512 register, two AVX2 ones).
-pub const LANES: usize = 8;
+/// Combinations per bundle: 16 doubles, two AVX-512 registers, four AVX2 ones. Wider than
+/// one register on purpose: a step's work that is not lane arithmetic (the plan's tables and
+/// their indices, the neighbour lists, the loops' counters and branches) is done once per
+/// bundle, so more lanes share it; the cost is dead lanes (a bundle steps until its last lane
+/// ends), which the sweep's order keeps few (`supervisor::sweep::order`).
+pub const LANES: usize = 16;
 
 /// How often (in samples) a bundle checks whether its lanes can be abandoned.
 const CHECK_EVERY: usize = 16;
