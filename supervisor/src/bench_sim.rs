@@ -19,7 +19,7 @@ use serde_json::json;
 use std::path::PathBuf;
 use std::process::Command;
 use std::sync::atomic::AtomicBool;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 #[derive(Args, Debug)]
 pub struct BenchSimArgs {
@@ -202,7 +202,7 @@ fn gain_search(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
 /// The sweep's kernel (`LANES` combinations through `formation::sweep::evaluate_on`, one
 /// thread, no pruning) against one core's vector peak, on each instruction set this CPU has
 /// (the sweep runs the widest): its operations per step counted on a [`flops::Counted`]
-/// lane, its steps timed. The peak: two floating-point vector instructions per cycle (two FP
+/// lane, its steps timed (over windows of [`KERNEL_WINDOW`]). The peak: two floating-point vector instructions per cycle (two FP
 /// ports; the kernel's code has no fused multiply-add, Rust does not contract a * b + c) x
 /// the f64 lanes of the instruction set x the clock measured (the nominal one where it
 /// cannot be).
@@ -222,13 +222,9 @@ fn kernel_vs_peak(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error>
     let combos: Vec<(usize, Gains)> = (0..LANES).map(|l| (l, exp.gains)).collect();
     let mut per_isa = Vec::new();
     for isa in Isa::ALL.into_iter().filter(|i| i.available()) {
-        let mut rates = Vec::new();
-        for _ in 0..args.repeats {
-            let t = Instant::now();
-            std::hint::black_box(evaluate_on(isa, &plan, &combos, 1e9, &|| f64::INFINITY));
-            rates.push((plan.samples * LANES) as f64 / t.elapsed().as_secs_f64());
-        }
-        let steps = median(rates);
+        let run = || std::hint::black_box(evaluate_on(isa, &plan, &combos, 1e9, &|| f64::INFINITY));
+        let steps =
+            median(rates_over(args.repeats, KERNEL_WINDOW, run)) * (plan.samples * LANES) as f64;
         let (lanes, name) = flops::isa_lanes(isa);
         let peak = clock.map(|ghz| 2.0 * lanes as f64 * ghz);
         let (gf, gops) = (arith * steps / 1e9, (arith + other) * steps / 1e9);
@@ -257,6 +253,29 @@ fn kernel_vs_peak(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error>
     best["per_isa"] = json!(per_isa);
     report.insert("kernel_vs_peak".into(), best);
     Ok(())
+}
+
+/// How long one timed repetition of the kernel runs: a bundle's run is a few milliseconds,
+/// too short to time alone on a shared host (a clock step-up, a preemption).
+const KERNEL_WINDOW: Duration = Duration::from_millis(250);
+
+/// `f`'s rate, calls per second, over `repeats` windows of at least `window` each (the number
+/// of calls a window makes set by a first, untimed call).
+fn rates_over<T>(repeats: usize, window: Duration, f: impl Fn() -> T) -> Vec<f64> {
+    let t = Instant::now();
+    f();
+    let calls = (window.as_secs_f64() / t.elapsed().as_secs_f64())
+        .ceil()
+        .max(1.0) as usize;
+    (0..repeats)
+        .map(|_| {
+            let t = Instant::now();
+            for _ in 0..calls {
+                f();
+            }
+            calls as f64 / t.elapsed().as_secs_f64()
+        })
+        .collect()
 }
 
 /// The full paper grid (30^4): on the gain search's experiment (noise off, the peer's), and
