@@ -197,6 +197,13 @@ pub fn sample_time(k: usize, rate_hz: f64) -> f64 {
     k as f64 / rate_hz
 }
 
+/// The first sample whose time is t or later: where a scripted event at time t (`--kill`,
+/// `--restart`) lands. A time given as k / rate lands on k (the 1e-9 of a sample forgives
+/// its rounding).
+pub fn first_sample_at(t: f64, rate_hz: f64) -> u64 {
+    (t * rate_hz - 1e-9).ceil().max(0.0) as u64
+}
+
 /// The gains, one value per lane.
 #[derive(Clone, Copy, Debug)]
 pub struct LaneGains<R> {

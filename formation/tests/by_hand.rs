@@ -352,3 +352,20 @@ fn a_ddr_records_its_velocity_from_its_speed_and_heading() {
         );
     }
 }
+
+/// Truth, by hand: a scripted event at time t lands on the first sample k with k / rate >= t,
+/// and a time written as k / rate (rounded as a decimal is) lands on k itself.
+#[test]
+fn a_scripted_time_lands_on_the_first_sample_at_or_after_it() {
+    use formation::sim::{first_sample_at, sample_time};
+    assert_eq!(first_sample_at(1.5, 30.0), 45);
+    assert_eq!(first_sample_at(1.51, 30.0), 46);
+    assert_eq!(first_sample_at(0.1, 30.0), 3);
+    assert_eq!(first_sample_at(0.0, 30.0), 0);
+    assert_eq!(first_sample_at(-2.0, 30.0), 0);
+    for k in 0..2000 {
+        let t = sample_time(k, 30.0);
+        assert_eq!(first_sample_at(t, 30.0), k as u64, "t = {t}");
+        assert!(sample_time(first_sample_at(t, 30.0) as usize, 30.0) >= t);
+    }
+}

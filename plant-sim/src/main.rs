@@ -21,8 +21,9 @@ use robot_link::robot::{Robot, SILENCE_S};
 use robot_link::side;
 use std::time::{Duration, Instant};
 use wire::{
-    claim, die_with_parent, now_ns, remove_domain_leftovers, role, termination_requested,
-    wait_for_plan, CommandV3, Domain, Doorbells, Error, PoseSource, Services, Who,
+    claim, die_with_parent, now_ns, process_gone, remove_domain_leftovers, role,
+    termination_requested, wait_for_plan, CommandV3, Domain, Doorbells, Error, PlanWire,
+    PoseSource, Services, Who,
 };
 
 #[derive(Parser)]
@@ -127,6 +128,7 @@ fn run(args: &Args) -> Result<(), Error> {
                 r.expect();
             }
         }
+        hold_for_kills(&pw, k, &mut world.robots);
         wait_until_due(&mut side, &mut world.robots, &clock, k);
         if side.stop {
             break;
@@ -159,6 +161,32 @@ struct Clock {
     start: Instant,
     period: Duration,
     lockstep: bool,
+}
+
+/// Lockstep: where the plan has the supervisor kill an agent at sample k, the sample is held
+/// until that agent's process is gone (the supervisor, whose recording can run far behind,
+/// kills it once it has recorded the samples before k, and records it lost at k when it
+/// reaps it), for at most the plant's deadline; the robot is not waited for from then on.
+fn hold_for_kills(pw: &PlanWire, k: usize, robots: &mut [Robot]) {
+    if !pw.lockstep {
+        return;
+    }
+    let until = Instant::now() + Duration::from_micros(pw.deadline_us);
+    for &(robot, _) in pw.kills.iter().filter(|e| e.1 == k as u64) {
+        let Some(r) = (robot as usize)
+            .checked_sub(1)
+            .and_then(|i| robots.get_mut(i))
+        else {
+            continue;
+        };
+        let Some(pid) = r.agent_pid else { continue };
+        while !process_gone(pid) && Instant::now() < until && !termination_requested() {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        if process_gone(pid) {
+            r.live = false;
+        }
+    }
 }
 
 /// Control, and in real time the wait until sample k is due.

@@ -196,6 +196,61 @@ fn a_simulation_opens_in_foxglove_with_what_samples_csv_holds() {
     assert_eq!(r.attachments[0].1, cfg.stdout);
 }
 
+/// The sample of the run's one agent-lost event (summary.json's, at 30 Hz).
+fn lost_at(s: &Value) -> usize {
+    let lost = events(s, "agent-lost");
+    assert_eq!(lost.len(), 1, "{}", s["events"]);
+    (lost[0]["t"].as_f64().unwrap() * 30.0).round() as usize
+}
+
+/// Truth: robot `i` is live (its agent answered) in every sample before `k_lost` and in none
+/// from it on.
+fn live_until(r: &Read, i: usize, k_lost: usize, why: &str) {
+    let live: Vec<bool> = states(r, i).iter().map(|v| v["live"] == true).collect();
+    let silent: Vec<usize> = (0..live.len()).filter(|&k| !live[k]).collect();
+    let why = format!("agent-lost at sample {k_lost}, silent {silent:?}, {why}");
+    assert!(
+        live[..k_lost].iter().all(|&l| l),
+        "live before the loss: {why}"
+    );
+    assert!(
+        live[k_lost..].iter().all(|&l| !l),
+        "not live from the agent-lost sample on: {why}"
+    );
+}
+
+/// In lockstep a scripted kill lands at its sample however far behind the supervisor's
+/// recording (which decides the kill) runs: the plant holds that sample until the agent is
+/// gone. The supervisor is stopped (SIGSTOP) for a second once the samples start: without
+/// the hold, the 180 samples of the run are over by then and the kill comes after them.
+/// Truth: `--kill 2@4.5` at 30 Hz is sample 135, the first whose time is >= 4.5 s.
+#[test]
+fn a_scripted_kill_lands_at_its_sample_however_late_the_supervisor_is() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path();
+    let d = domain("mcap-late");
+    let args = run_args("set1", &d, "o", &["--duration", "6", "--kill", "2@4.5"]);
+    let run = spawn_supervisor(&args, p);
+    let log = p.join("o/logs/plant-sim.log");
+    let started = || std::fs::read_to_string(&log).is_ok_and(|t| t.contains("samples start"));
+    assert!(eventually(std::time::Duration::from_secs(30), started));
+    let pid = run.id() as libc::pid_t;
+    // SAFETY: kill(2) on our child, which is not reaped before `wait` below.
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    std::thread::sleep(std::time::Duration::from_secs(1));
+    // SAFETY: as above.
+    unsafe { libc::kill(pid, libc::SIGCONT) };
+    let out = run.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let s = summary(&p.join("o"));
+    let k_lost = lost_at(&s);
+    assert_eq!(k_lost, 135, "{}", s["events"]);
+    let r = check_layout(&p.join("o"), 4, 180);
+    live_until(&r, 2, k_lost, &s["events"].to_string());
+    assert!(cleanup(&d));
+}
+
 #[test]
 fn a_killed_agent_shows_in_the_recording_at_its_agent_lost_sample() {
     let _serial = serial();
@@ -209,23 +264,8 @@ fn a_killed_agent_shows_in_the_recording_at_its_agent_lost_sample() {
     let s = summary(&p.join("o"));
     let samples = s["samples_recorded"].as_u64().unwrap() as usize;
     let r = check_layout(&p.join("o"), 4, samples);
-    let lost = events(&s, "agent-lost");
-    assert_eq!(lost.len(), 1);
-    let k_lost = (lost[0]["t"].as_f64().unwrap() * 30.0).round() as usize;
-    let live: Vec<bool> = states(&r, 2).iter().map(|v| v["live"] == true).collect();
-    let silent: Vec<usize> = (0..live.len()).filter(|&k| !live[k]).collect();
-    let why = format!(
-        "agent-lost at sample {k_lost}, silent {silent:?}, {}",
-        s["events"]
-    );
-    assert!(
-        live[..k_lost].iter().all(|&l| l),
-        "live before the loss: {why}"
-    );
-    assert!(
-        live[k_lost..].iter().all(|&l| !l),
-        "not live from the agent-lost sample on: {why}"
-    );
+    let k_lost = lost_at(&s);
+    live_until(&r, 2, k_lost, &s["events"].to_string());
     assert!(states(&r, 1).iter().all(|v| v["live"] == true));
     // the scene draws robot 2's links red (missing) from then on, grey before: set1's full
     // graph has 3 links into and 3 out of robot 2, 12 in all, as segments of two line lists

@@ -375,6 +375,7 @@ fn a_free_running_image_sequence_publishes_what_vision_poses_measures() {
         poses: wire::PoseSource::Camera,
         warm_up_us: 0,
         expect: vec![],
+        kills: vec![],
         switches: vec![],
         robots: None,
     }

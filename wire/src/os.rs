@@ -28,6 +28,14 @@ pub fn termination_requested() -> bool {
     iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
 }
 
+/// Whether process `pid` is gone. A killed child its parent has not reaped yet (a zombie)
+/// is not: `supervisor run` records an agent lost when it reaps it.
+pub fn process_gone(pid: u32) -> bool {
+    // SAFETY: kill(2) with signal 0 sends nothing; it only looks whether the process exists.
+    let r = unsafe { libc::kill(pid as libc::pid_t, 0) };
+    r == -1 && std::io::Error::last_os_error().raw_os_error() == Some(libc::ESRCH)
+}
+
 /// CPU time of this process so far, ns.
 pub fn cpu_ns() -> u64 {
     clock_ns(libc::CLOCK_PROCESS_CPUTIME_ID)

@@ -56,6 +56,10 @@ pub struct PlanWire {
     /// restarted agent, so that in lockstep it holds that very sample for it, however far
     /// behind the supervisor's recording (which starts the agent) runs
     pub expect: Vec<(u32, u64)>,
+    /// scripted kills (`--kill K@T`): (robot, sample) at which the supervisor kills the
+    /// agent, so that in lockstep the plant holds that very sample until the agent is gone,
+    /// however far behind the supervisor's recording (which decides the kill) runs
+    pub kills: Vec<(u32, u64)>,
     /// the topology switches `ctl` asked for so far, as the pose source assigned them (each
     /// replaces the schedule from its sample on), so that an agent (re)started after a switch
     /// uses the topology in force, not the schedule's; the most recent ones if they would
@@ -206,6 +210,7 @@ mod tests {
             poses: PoseSource::Vision,
             warm_up_us: 1000,
             expect: vec![(2, 450)],
+            kills: vec![(3, 120)],
             switches: vec![],
             robots: None,
         };
@@ -237,6 +242,7 @@ mod tests {
             poses: PoseSource::Plant,
             warm_up_us: 0,
             expect: vec![],
+            kills: vec![],
             switches: vec![],
             robots: None,
         };

@@ -96,6 +96,7 @@ proptest! {
             poses: wire::PoseSource::Plant,
             warm_up_us: 0,
             expect: vec![],
+            kills: vec![],
             switches: vec![],
             robots: None,
         }

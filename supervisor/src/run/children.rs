@@ -119,11 +119,11 @@ pub struct Children {
     gateway_args: Vec<String>,
     /// agent i's process (None: dead, not restarted, or on another host)
     agents: Vec<Option<Proc>>,
-    /// (robot, sample time, done)
-    kills: Vec<(usize, f64, bool)>,
+    /// (robot, sample, done): the plan's, which the plant holds in lockstep
+    kills: Vec<(usize, u64, bool)>,
     /// the agents' processes a scripted kill hit, until they are seen to exit
     killed: Vec<u32>,
-    restarts: Vec<(usize, f64, bool)>,
+    restarts: Vec<(usize, u64, bool)>,
     policy: RestartPolicy,
     /// every child's arguments start with these
     common: Vec<String>,
@@ -179,9 +179,9 @@ impl Children {
             gateway,
             gateway_args,
             agents: Vec::with_capacity(p.n),
-            kills: args.kill.iter().map(|&(k, t)| (k, t, false)).collect(),
+            kills: scripted(&p.plan.kills),
             killed: Vec::new(),
-            restarts: args.restart.iter().map(|&(k, t)| (k, t, false)).collect(),
+            restarts: scripted(&p.plan.expect),
             policy: args.restart_policy,
             common,
             logs: logs.to_path_buf(),
@@ -226,19 +226,19 @@ impl Children {
         Ok(())
     }
 
-    /// At sample time t: the scripted kills, the agents that exited (lost, and restarted by
-    /// the policy), the scripted restarts. `stopping`: a `ctl stop` is under way (an agent
-    /// that exits cleanly on it is not lost).
+    /// With `done` samples recorded (sample time t): the scripted kills and restarts due by
+    /// then, the agents that exited (lost, and restarted by the policy). `stopping`: a `ctl
+    /// stop` is under way (an agent that exits cleanly on it is not lost).
     pub fn tend_agents(
         &mut self,
-        t: f64,
+        (recorded, t): (u64, f64),
         stopping: bool,
         events: &mut Events,
         control: &ControlPub,
         bells: &Doorbells,
     ) -> Result<(), Error> {
         for (k, at, done) in self.kills.iter_mut() {
-            if *done || t < *at {
+            if *done || recorded < *at {
                 continue;
             }
             let rejoining = events.awaiting_rejoin(*k - 1);
@@ -281,7 +281,7 @@ impl Children {
         }
         for r in 0..self.restarts.len() {
             let (k, at, done) = self.restarts[r];
-            if !done && t >= at {
+            if !done && recorded >= at {
                 self.restarts[r].2 = true;
                 if self.agents[k - 1].is_none() {
                     self.restart_agent(k - 1, control, bells)?;
@@ -404,6 +404,14 @@ impl Children {
             let _ = g.child.wait();
         }
     }
+}
+
+/// The plan's scripted events (robot, sample) as (robot, sample, done).
+fn scripted(events: &[(u32, u64)]) -> Vec<(usize, u64, bool)> {
+    events
+        .iter()
+        .map(|&(k, s)| (k as usize, s, false))
+        .collect()
 }
 
 /// How long a child has to stop once asked before it is killed (the camera: to close its

@@ -321,7 +321,14 @@ fn watch(
         }
         stopping |= take_control(p, ports, rec, &mut w.switches)?;
         let t = rec.now_t();
-        children.tend_agents(t, stopping, &mut rec.events, &ports.control_pub, bells)?;
+        let recorded = (rec.done() as u64, t);
+        children.tend_agents(
+            recorded,
+            stopping,
+            &mut rec.events,
+            &ports.control_pub,
+            bells,
+        )?;
         remote.tend(&p.domain, &mut rec.events);
         // A process that subscribed since is handed the plan (the service's history) now,
         // not at the next send: start-up waited up to 200 ms for it.

@@ -90,12 +90,9 @@ pub fn prepare(args: &RunArgs) -> Result<Prepared, Box<dyn std::error::Error>> {
         warm_up_us: args
             .warm_up_us
             .unwrap_or_else(|| default_warm_up_us(exp.n, lockstep)),
-        // the sample the supervisor starts the agent at: the first whose time is >= T
-        expect: args
-            .restart
-            .iter()
-            .map(|&(k, t)| (k as u32, (t * exp.rate_hz - 1e-9).ceil().max(0.0) as u64))
-            .collect(),
+        // the samples the supervisor starts and kills the agents at
+        expect: scripted(&args.restart, exp.rate_hz),
+        kills: scripted(&args.kill, exp.rate_hz),
         switches: Vec::new(),
         robots,
     };
@@ -233,6 +230,12 @@ fn check_timing(args: &RunArgs, lockstep: bool, period_us: f64) -> Result<(), In
         )));
     }
     Ok(())
+}
+
+/// Scripted events `K@T` as (robot, the first sample whose time is >= T).
+fn scripted(events: &[(usize, f64)], rate_hz: f64) -> Vec<(u32, u64)> {
+    let at = |t| formation::sim::first_sample_at(t, rate_hz);
+    events.iter().map(|&(k, t)| (k as u32, at(t))).collect()
 }
 
 /// The warm-up an agent does before each frame in real time (`PlanWire::warm_up_us`).
