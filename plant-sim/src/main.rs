@@ -179,7 +179,11 @@ fn hold_for_kills(pw: &PlanWire, k: usize, robots: &mut [Robot]) {
         else {
             continue;
         };
-        let Some(pid) = r.agent_pid else { continue };
+        // one being restarted is killed only once it rejoined (the supervisor's rule), and
+        // one already gone needs no hold
+        let Some(pid) = r.agent_pid.filter(|&p| !r.expecting && !process_gone(p)) else {
+            continue;
+        };
         while !process_gone(pid) && Instant::now() < until && !termination_requested() {
             std::thread::sleep(Duration::from_millis(1));
         }
