@@ -128,7 +128,7 @@ fn run(args: &Args) -> Result<(), Error> {
                 r.expect();
             }
         }
-        hold_for_kills(&pw, k, &mut world.robots);
+        hold_for_kills(&pw, k, &world.robots);
         wait_until_due(&mut side, &mut world.robots, &clock, k);
         if side.stop {
             break;
@@ -166,17 +166,15 @@ struct Clock {
 /// Lockstep: where the plan has the supervisor kill an agent at sample k, the sample is held
 /// until that agent's process is gone (the supervisor, whose recording can run far behind,
 /// kills it once it has recorded the samples before k, and records it lost at k when it
-/// reaps it), for at most the plant's deadline; the robot is not waited for from then on.
-fn hold_for_kills(pw: &PlanWire, k: usize, robots: &mut [Robot]) {
+/// reaps it), for at most the plant's deadline. The sample then waits for the robot's agent
+/// as for any live one (up to the deadline), so that one restarted on failure answers it.
+fn hold_for_kills(pw: &PlanWire, k: usize, robots: &[Robot]) {
     if !pw.lockstep {
         return;
     }
     let until = Instant::now() + Duration::from_micros(pw.deadline_us);
     for &(robot, _) in pw.kills.iter().filter(|e| e.1 == k as u64) {
-        let Some(r) = (robot as usize)
-            .checked_sub(1)
-            .and_then(|i| robots.get_mut(i))
-        else {
+        let Some(r) = (robot as usize).checked_sub(1).and_then(|i| robots.get(i)) else {
             continue;
         };
         // one being restarted is killed only once it rejoined (the supervisor's rule), and
@@ -186,9 +184,6 @@ fn hold_for_kills(pw: &PlanWire, k: usize, robots: &mut [Robot]) {
         };
         while !process_gone(pid) && Instant::now() < until && !termination_requested() {
             std::thread::sleep(Duration::from_millis(1));
-        }
-        if process_gone(pid) {
-            r.live = false;
         }
     }
 }

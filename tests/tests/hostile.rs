@@ -642,9 +642,9 @@ fn an_agent_does_not_join_another_systems_gateway() {
         .unwrap()
         .port();
     let listen = format!("tcp/127.0.0.1:{port}");
-    let mut gw = std::process::Command::new(bin("gateway"))
+    let gw = std::process::Command::new(bin("gateway"))
         .args(["--domain", &d, "--host", "a", "--listen", &listen])
-        .stderr(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     let prefix = Domain::parse(&d).unwrap().prefix();
@@ -661,6 +661,8 @@ fn an_agent_does_not_join_another_systems_gateway() {
     assert!(err.contains("joins another system"), "{err}");
     assert!(err.contains(&format!("listen={listen}")), "{err}");
     sigint(gw.id());
-    assert!(gw.wait().unwrap().success());
+    let out = gw.wait_with_output().unwrap();
+    let why = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "gateway: {}\n{why}", out.status);
     assert!(cleanup(&d));
 }
