@@ -202,10 +202,10 @@ fn gain_search(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
 /// The sweep's kernel (`LANES` combinations through `formation::sweep::evaluate_on`, one
 /// thread, no pruning) against one core's vector peak, on each instruction set this CPU has
 /// (the sweep runs the widest): its operations per step counted on a [`flops::Counted`]
-/// lane, its steps timed (over windows of [`KERNEL_WINDOW`]). The peak: two floating-point vector instructions per cycle (two FP
-/// ports; the kernel's code has no fused multiply-add, Rust does not contract a * b + c) x
-/// the f64 lanes of the instruction set x the clock measured (the nominal one where it
-/// cannot be).
+/// lane, its steps timed (over windows of [`KERNEL_WINDOW`]). The peak: two floating-point
+/// vector instructions per cycle (two FP ports; the kernel's code has no fused multiply-add,
+/// Rust does not contract a * b + c) x the f64 lanes of the instruction set x the clock
+/// measured (the nominal one where it cannot be).
 fn kernel_vs_peak(args: &BenchSimArgs, report: &mut Report) -> Result<(), Error> {
     let exp = search_experiment()?;
     let plan = Plan::new(&exp);

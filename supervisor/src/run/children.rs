@@ -226,9 +226,10 @@ impl Children {
         Ok(())
     }
 
-    /// With `done` samples recorded (sample time t): the scripted kills and restarts due by
-    /// then, the agents that exited (lost, and restarted by the policy). `stopping`: a `ctl
-    /// stop` is under way (an agent that exits cleanly on it is not lost).
+    /// With `recorded` samples in the recording (sample time t): the scripted kills and
+    /// restarts due by then (the plan's samples), the agents that exited (lost, and restarted
+    /// by the policy). `stopping`: a `ctl stop` is under way (an agent that exits cleanly on it
+    /// is not lost).
     pub fn tend_agents(
         &mut self,
         (recorded, t): (u64, f64),
