@@ -297,28 +297,8 @@ fn watch(
             break;
         }
         ports.wake.wait(Duration::from_millis(20));
-        // Records, in order; a sample is complete when all n robots are in.
-        while let Some(s) = ports.record.receive().or_wire("record")? {
-            rec.take(&s);
-        }
-        drain_link(ports, rec)?;
-        rec.write_complete(false)?;
-        if let Some(why) = children.tend_link(rec.now_t())? {
-            eprintln!("warning: {why}");
-            let t = rec.now_t();
-            rec.events
-                .link(serde_json::json!({"t": t, "kind": "robot-link-failed", "robot": null}));
-        }
-        if let Some(why) = children.tend_gateway(rec.now_t())? {
-            eprintln!("warning: {why}; restarted");
-            let t = rec.now_t();
-            rec.events
-                .link(serde_json::json!({"t": t, "kind": "gateway-restarted", "robot": null}));
-        }
-        // Status: malformed messages each agent incarnation dropped.
-        while let Some(s) = ports.status.receive().or_wire("status")? {
-            rec.statuses.note(&s, p.run_id());
-        }
+        take_messages(p, ports, rec)?;
+        tend_link_and_gateway(children, rec)?;
         stopping |= take_control(p, ports, rec, &mut w.switches)?;
         let t = rec.now_t();
         let recorded = (rec.done() as u64, t);
@@ -338,27 +318,58 @@ fn watch(
             let _ = ports.plan.send_copy(p.plan_msg);
             last_plan = Instant::now();
         }
-        if rec.done() >= p.exp.samples {
+        if rec.done() >= p.exp.samples || run_over(children, t, &mut w.failed)? {
             break;
-        }
-        match children.ended(t)? {
-            Some(Ended::CameraDone) => break,
-            Some(Ended::CameraFailed(why)) => {
-                w.failed = Some(why);
-                break;
-            }
-            // what it sent is still recorded: drained below
-            Some(Ended::PlantFailed(why)) => w.failed = Some(why),
-            None => {}
-        }
-        if children
-            .plant_done_at
-            .is_some_and(|t| t.elapsed() > Duration::from_millis(500))
-        {
-            break; // the plant ended; what it sent is in
         }
     }
     Ok(w)
+}
+
+/// The records (in order; a sample is complete when all n robots are in), the link's, the
+/// samples now complete written out, and the statuses (malformed messages each agent
+/// incarnation dropped).
+fn take_messages(p: &Prepared, ports: &mut Ports, rec: &mut Recorder) -> Result<(), Error> {
+    while let Some(s) = ports.record.receive().or_wire("record")? {
+        rec.take(&s);
+    }
+    drain_link(ports, rec)?;
+    rec.write_complete(false)?;
+    while let Some(s) = ports.status.receive().or_wire("status")? {
+        rec.statuses.note(&s, p.run_id());
+    }
+    Ok(())
+}
+
+/// The robot link and the gateway: one that failed is restarted, with its event.
+fn tend_link_and_gateway(children: &mut Children, rec: &mut Recorder) -> Result<(), Error> {
+    let t = rec.now_t();
+    let event = |kind: &str| serde_json::json!({"t": t, "kind": kind, "robot": null});
+    if let Some(why) = children.tend_link(t)? {
+        eprintln!("warning: {why}");
+        rec.events.link(event("robot-link-failed"));
+    }
+    if let Some(why) = children.tend_gateway(t)? {
+        eprintln!("warning: {why}; restarted");
+        rec.events.link(event("gateway-restarted"));
+    }
+    Ok(())
+}
+
+/// Whether a child's end ends the run: the camera done or failed, or the plant ended half a
+/// second ago (what it sent is in by then); a failure goes to `failed`.
+fn run_over(children: &mut Children, t: f64, failed: &mut Option<String>) -> Result<bool, Error> {
+    match children.ended(t)? {
+        Some(Ended::CameraDone) => return Ok(true),
+        Some(Ended::CameraFailed(why)) => {
+            *failed = Some(why);
+            return Ok(true);
+        }
+        // what it sent is still recorded: drained before the run ends
+        Some(Ended::PlantFailed(why)) => *failed = Some(why),
+        None => {}
+    }
+    let plant_done = children.plant_done_at;
+    Ok(plant_done.is_some_and(|at| at.elapsed() > Duration::from_millis(500)))
 }
 
 /// Control: a `ctl stop` (returns true: the processes exit as asked, none of them is lost),
