@@ -781,7 +781,7 @@ impl<T: Copy> CommandPipe<T> {
 /// agent sent at sample k (or its last one again, where it sent none), which it integrates
 /// from and its neighbours read at k + 1 (Ren's a_j). It is the radio's pipe too: what was
 /// sent at k - d arrives at k ([`CommandPipe`]'s rule), so a command is copied once, into
-/// the robot, and not through a pipe's slots as well (a bundle's command is half a kilobyte).
+/// the robot, and not through a pipe's slots as well (a bundle's command is a kilobyte).
 #[derive(Clone, Debug)]
 pub struct SentRing<T> {
     n: usize,
@@ -843,10 +843,9 @@ pub struct Batch<R: Lane> {
     camera_vel: Vec<CameraVelocity<R>>,
     /// the commands the agents sent, and those on their way to the robots
     sent: SentRing<Command<R>>,
-    /// each agent's errors of this sample, where `seen` (held in place, not as `Option`s:
-    /// a bundle's errors are hundreds of bytes, and an `Option` is built aside and copied in)
+    /// each agent's errors of this sample, where the plan has it seen (held in place, not as
+    /// `Option`s: a bundle's errors are kilobytes, and an `Option` is built aside and copied in)
     errors: Vec<AgentErrors<R>>,
-    seen: Vec<bool>,
     /// the measured poses of the frame (the safety filter's view)
     poses: Vec<Option<FramePose<R>>>,
     filter: SafetyFilter,
@@ -869,7 +868,6 @@ impl<R: Lane> Batch<R> {
             sent: SentRing::new(n, plan.robot.command_latency_frames, |i| robots[i].cmd),
             robots,
             errors: vec![AgentErrors::zero(); n],
-            seen: vec![false; n],
             poses: vec![None; n],
             filter: SafetyFilter::default(),
             saturated_samples: vec![R::splat(0.0); n],
@@ -887,8 +885,7 @@ impl<R: Lane> Batch<R> {
         }
         let kc = k.wrapping_sub(p.latency);
         for i in 0..n {
-            self.seen[i] = p.seen(k, i);
-            if !self.seen[i] {
+            if !p.seen(k, i) {
                 self.poses[i] = None;
                 continue;
             }
@@ -911,15 +908,15 @@ impl<R: Lane> Batch<R> {
     fn control(&mut self, p: &Plan, k: usize) {
         let kc = k.wrapping_sub(p.latency);
         let nbrs = &p.neighbours[p.segment_of_sample[k] as usize];
-        let (errors, seen) = (&self.errors, &self.seen);
+        let (errors, seen) = (&self.errors, |j| p.seen(k, j));
         let (sent, next, sends) = self.sent.last_and_this(k);
         for i in 0..p.n {
-            sends[i] = seen[i];
-            if !seen[i] {
+            sends[i] = seen(i);
+            if !seen(i) {
                 next[i] = sent[i]; // nothing sent: the last one stays the last sent
                 continue;
             }
-            let heard = nbrs[i].iter().filter(|&&(j, _)| seen[j]).map(|&(j, w)| {
+            let heard = nbrs[i].iter().filter(|&&(j, _)| seen(j)).map(|&(j, w)| {
                 let ej = &errors[j];
                 let (e, de, vm, u_prev) = (&ej.e, &ej.de, &ej.vm, &sent[j].u);
                 (w, NeighbourState { e, de, vm, u_prev })
@@ -953,7 +950,7 @@ impl<R: Lane> Batch<R> {
             }
             let r = &self.robots[i];
             if RECORD {
-                out[i] = record_sample(p, k, i, r, self.seen[i]);
+                out[i] = record_sample(p, k, i, r, p.seen(k, i));
                 sum_norm = sum_norm + out[i].err_norm;
             } else {
                 sum_norm = sum_norm + true_error(p, k, i, r).1;
