@@ -164,7 +164,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Error> {
         topo: Topologies::new(&exp),
         subscribed: None,
         stats: zero_status(),
-        cpu: Cpu::default(),
+        cpu: Cpu::for_robot(me - 1),
         prev: None,
         scene: Scene::open(&svc, n)?,
     };
@@ -243,19 +243,30 @@ impl Agent<'_> {
         // Status once a second at the plan's rate, the agents in turn (not all in one sample).
         let every = exp.rate_hz.round().max(1.0) as u64;
         let me = self.i as u64 + 1;
+        // The plan, for a switch missed on control: looked at twice in each period of its
+        // republishing, not at every sample (an empty look is a walk over its connections),
+        // the agents in turn.
+        let plan_every = (exp.rate_hz * wire::PLAN_REPUBLISH.as_secs_f64() / 2.0).max(1.0) as u64;
+        // Whether to look for a frame and control before waiting. Not right after a sample:
+        // the agents' bell counts every ring since its last wait returned, and each frame
+        // and control message is rung after it is out, so one published since ends the
+        // next wait at once, and the look after that wait takes it.
+        let mut look = true;
         loop {
             if termination_requested() {
                 return Ok(());
             }
-            let frame = self
-                .ports
-                .newest_frame(&gate, self.checks, &mut self.stats)?;
+            let frame = match look {
+                true => (self.ports).newest_frame(&gate, self.checks, &mut self.stats)?,
+                false => None,
+            };
             // Control after the frame: the pose source publishes a topology switch before
             // the frame it applies to, so none slips past the frame read here.
-            if drain_control(&self.ports.control, &mut self.topo, &mut self.stats)? {
+            if look && drain_control(&self.ports.control, &mut self.topo, &mut self.stats)? {
                 return Ok(());
             }
             let Some(pose) = frame else {
+                look = true;
                 // Between samples: block until the frames are out (or it is time to warm up).
                 // Before the first frame the hello is repeated until the samples start: one
                 // sent before the plant subscribed is lost, and the plant waits for it.
@@ -292,7 +303,10 @@ impl Agent<'_> {
             gate.took(pose.seq, frame_at);
             let k = pose.seq;
             self.sample(&pose, t_frame)?;
-            self.ports.drain_plan(&mut self.topo, &mut self.stats)?;
+            look = false;
+            if (k + me).is_multiple_of(plan_every) {
+                self.ports.drain_plan(&mut self.topo, &mut self.stats)?;
+            }
             // A switch the plan brought: subscribe now to the neighbours of the next samples.
             self.subscribe_for(k + 1)?;
             self.stats.neighbours = self.topo.at(k + 1, self.i).0.len() as u32;

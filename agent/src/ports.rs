@@ -85,8 +85,8 @@ impl Ports {
         Ok(frame)
     }
 
-    /// The plan (republished every 200 ms): it brings a switch I missed on control, which
-    /// happens only to an agent subscribing during a switch.
+    /// The plan (republished every `wire::PLAN_REPUBLISH`): it brings a switch I missed on
+    /// control, which happens only to an agent subscribing during a switch.
     pub fn drain_plan(&self, topo: &mut Topologies<'_>, stats: &mut StatusV2) -> Result<(), Error> {
         while let Some(m) = self.plan.receive().or_wire("plan")? {
             match PlanWire::decode(&m) {

@@ -4,8 +4,10 @@
 //! nanoseconds for the monotonic clock), and four of them per sample were a measurable part
 //! of a sample at 4 agents (README, Speed). So one sample in [`EVERY`] is profiled: its
 //! four phases are read, and each counts `EVERY` times, which keeps the per-sample averages
-//! the status reports unbiased. The total (`StatusV2::cpu_ns`) is still exact: it is read
-//! with the periodic status.
+//! the status reports unbiased. The agents take their turns (robot i's samples are those
+//! with k + i a multiple of `EVERY`), so that a sample carries the readings of an `EVERY`th
+//! of the agents instead of every agent's once in `EVERY` samples. The total
+//! (`StatusV2::cpu_ns`) is still exact: it is read with the periodic status.
 
 use wire::{cpu_ns, phase, StatusV2};
 
@@ -23,10 +25,13 @@ pub struct Cpu {
     /// what one reading of the CPU clock costs: each phase holds one, which the samples not
     /// profiled do not have
     read_ns: u64,
+    /// this agent's turn: sample k is profiled when k + turn is a multiple of `EVERY`
+    turn: u64,
 }
 
-impl Default for Cpu {
-    fn default() -> Cpu {
+impl Cpu {
+    /// The profile of robot `i`'s agent (i from 0), which takes its turn `i`.
+    pub fn for_robot(i: usize) -> Cpu {
         // The least of several differences between consecutive readings: one reading's cost,
         // as little disturbed by the scheduler as this process can see.
         let mut then = cpu_ns();
@@ -41,18 +46,17 @@ impl Default for Cpu {
             last: 0,
             open: None,
             read_ns,
+            turn: i as u64 % EVERY,
         }
     }
-}
 
-impl Cpu {
     /// Marks the end of `phase` of sample `k`: adds the time since the last mark when sample
     /// `k` is profiled. The last mark of the sample before a profiled one opens it, so that
     /// its first phase (from the end of the last sample to the pose) counts too; a sample
     /// nothing opened (the first one served, or one after a missed frame) is not profiled:
     /// the first sample's start-up, counted `EVERY` times, would swamp the figures.
     pub fn mark(&mut self, stats: &mut StatusV2, k: u64, phase: usize) {
-        let opens = phase == phase::COMMAND && (k + 1).is_multiple_of(EVERY);
+        let opens = phase == phase::COMMAND && (k + 1 + self.turn).is_multiple_of(EVERY);
         let counts = self.open == Some(k);
         if self.start.is_some() && !counts && !opens {
             return;
@@ -96,7 +100,7 @@ mod tests {
     #[test]
     fn only_opened_samples_count() {
         let mut stats = wire::zero_status();
-        let mut cpu = Cpu::default();
+        let mut cpu = Cpu::for_robot(0);
         for k in 0..8 {
             marks(&mut cpu, &mut stats, k);
         }
@@ -121,5 +125,27 @@ mod tests {
             marks(&mut cpu, &mut stats, k);
         }
         assert!(stats.phase_cpu_ns.iter().zip(after8).all(|(&x, y)| x > y));
+    }
+
+    /// Truth: robot i's turn. Robot 3 (i = 2) profiles the samples k with k + 2 a multiple of
+    /// 8: sample 6, not 8; and of any 8 robots, each sample is profiled by exactly one.
+    #[test]
+    fn the_agents_take_turns() {
+        let mut stats = wire::zero_status();
+        let mut cpu = Cpu::for_robot(2);
+        for k in 0..6 {
+            marks(&mut cpu, &mut stats, k);
+        }
+        assert_eq!(stats.phase_cpu_ns, [0; 4], "samples 0-5 are not robot 3's");
+        marks(&mut cpu, &mut stats, 6);
+        let after6 = stats.phase_cpu_ns;
+        assert!(after6.iter().all(|&x| x > 0), "{after6:?}");
+        marks(&mut cpu, &mut stats, 7);
+        marks(&mut cpu, &mut stats, 8);
+        assert_eq!(stats.phase_cpu_ns, after6, "sample 8 is robot 1's");
+        for k in 20..28u64 {
+            let turns = (0..8u64).filter(|i| (k + i).is_multiple_of(EVERY)).count();
+            assert_eq!(turns, 1, "sample {k}");
+        }
     }
 }

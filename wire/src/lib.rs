@@ -58,7 +58,7 @@ pub use os::{
     cpu_ns, die_with_parent, find_binary, now_ns, process_gone, python_with, read_config_file,
     termination_requested, thread_cpu_ns, PYTHONS,
 };
-pub use plan::{PlanV1, PlanWire, PoseSource, SwitchWire, PLAN_BYTES};
+pub use plan::{PlanV1, PlanWire, PoseSource, SwitchWire, PLAN_BYTES, PLAN_REPUBLISH};
 pub use remote::{
     endpoint_words, gateway_alive, gateway_endpoints, gateway_joined, joins, plain_word,
     remote_nodes, remote_nodes_path, remove_remote_nodes, write_remote_nodes, RemoteNode,

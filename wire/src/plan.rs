@@ -10,6 +10,11 @@ use serde::{Deserialize, Serialize};
 /// Largest encoded plan (the experiment file as TOML plus the run's settings).
 pub const PLAN_BYTES: usize = 64 * 1024;
 
+/// How often the supervisor publishes the plan again during a run: for agents started by
+/// hand, and for an agent that missed a topology switch on control (one subscribing during
+/// the switch), which looks at the plan once in this period (`agent`).
+pub const PLAN_REPUBLISH: std::time::Duration = std::time::Duration::from_millis(200);
+
 /// The plan: the experiment and the run's settings, postcard-encoded.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("fm::PlanV1")]

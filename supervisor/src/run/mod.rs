@@ -313,7 +313,7 @@ fn watch(
         // A process that subscribed since is handed the plan (the service's history) now,
         // not at the next send: start-up waited up to 200 ms for it.
         let _ = ports.plan.update_connections();
-        if last_plan.elapsed() > Duration::from_millis(200) {
+        if last_plan.elapsed() > wire::PLAN_REPUBLISH {
             // Republished so that agents started by hand find it.
             let _ = ports.plan.send_copy(p.plan_msg);
             last_plan = Instant::now();
