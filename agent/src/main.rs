@@ -55,6 +55,10 @@ struct Args {
     /// How long to wait for the plan, seconds
     #[arg(long, default_value_t = 60.0)]
     plan_timeout: f64,
+    /// Run on one processor only: the (id - 1)th of those this process may use, modulo
+    /// their number (`supervisor run --pin-agents`)
+    #[arg(long)]
+    pin: bool,
     #[command(flatten)]
     log: wire::LogArgs,
 }
@@ -138,6 +142,10 @@ fn main() -> std::process::ExitCode {
 
 fn run(args: &Args, domain: &Domain) -> Result<(), Error> {
     let me = args.id;
+    if args.pin {
+        let cpu = wire::pin_to_one_cpu(me.saturating_sub(1)).map_err(|e| format!("--pin: {e}"))?;
+        tracing::info!(robot = me, cpu, "pinned");
+    }
     let node = domain.node(&format!("agent-{me}"))?;
     let Some(pw) = wait_for_plan(&node, Duration::from_secs_f64(args.plan_timeout))? else {
         return Err("no plan arrived (is the supervisor running in this domain?)".into());

@@ -118,3 +118,37 @@ fn bench_reports_consistent_figures() {
         ]
     );
 }
+
+/// With `--pin-agents` the peer runs twice, unpinned and pinned as the agents are: both
+/// figures are there and ordered (p50 <= p99 <= max), and the report says the agents were
+/// pinned.
+#[test]
+fn bench_with_pinned_agents_reports_the_peer_both_ways() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let o = supervisor(
+        &[
+            "bench",
+            "--agents",
+            "4",
+            "--samples",
+            "90",
+            "--pin-agents",
+            "--json",
+        ],
+        dir.path(),
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON document");
+    assert_eq!(v["pin_agents"], true, "{v}");
+    for k in ["iceoryx2_us", "udp_us", "udp_pinned_us"] {
+        let f = |q: &str| v[k][q].as_f64().unwrap();
+        assert!(
+            f("p50") > 0.0 && f("p50") <= f("p99") && f("p99") <= f("max"),
+            "{k}: {v}"
+        );
+    }
+    let report = String::from_utf8_lossy(&o.stderr);
+    assert!(report.contains("each pinned to one processor"), "{report}");
+    assert!(report.contains("UDP pinned"), "{report}");
+}

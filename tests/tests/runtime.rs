@@ -919,3 +919,47 @@ fn each_run_logs_its_lifecycle_in_fresh_files() {
     assert!(!log("agent-1").contains("INFO"), "{}", log("agent-1"));
     assert!(cleanup(&d));
 }
+
+/// The processors listed in a `Cpus_allowed_list` line of /proc/<pid>/status ("0-3,6").
+fn allowed_cpus(status: &str) -> Vec<usize> {
+    let list = status
+        .lines()
+        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+        .expect("a Cpus_allowed_list line")
+        .trim();
+    let mut out = Vec::new();
+    for part in list.split(',') {
+        let (a, b) = part.split_once('-').unwrap_or((part, part));
+        out.extend(a.parse::<usize>().unwrap()..=b.parse::<usize>().unwrap());
+    }
+    out
+}
+
+/// Truth: the rule `--pin-agents` states, read back from the kernel's own account of each
+/// process (/proc/<pid>/status, not the call that set it): robot i's agent may run on one
+/// processor only, the (i - 1)th of those this test (and so the supervisor) may use, modulo
+/// their number; and the run goes on, agents pinned, to its end.
+#[test]
+fn pinned_agents_each_run_on_their_one_processor() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let d = domain("pin");
+    let mine = allowed_cpus(&std::fs::read_to_string("/proc/self/status").unwrap());
+    let run = start_realtime(
+        &d,
+        &["-e", "set1", "--duration", "3", "--pin-agents"],
+        dir.path(),
+    );
+    for i in 1..=4usize {
+        let pids = pids_with(&format!("--domain {d} --pin --id {i}"));
+        assert_eq!(pids.len(), 1, "agent {i}: {pids:?}");
+        let status = std::fs::read_to_string(format!("/proc/{}/status", pids[0])).unwrap();
+        let want = mine[(i - 1) % mine.len()];
+        assert_eq!(allowed_cpus(&status), vec![want], "agent {i}");
+    }
+    let o = run.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let s = summary(&dir.path().join("r"));
+    assert_eq!(events(&s, "agent-lost").len(), 0, "{s}");
+    assert!(cleanup(&d));
+}

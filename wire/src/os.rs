@@ -14,6 +14,39 @@ pub fn die_with_parent() {
     }
 }
 
+/// Pins the calling thread to one of the processors it may run on: the `index`th of them,
+/// modulo their number, so that agents pinned by their robot's index spread evenly over the
+/// cores. Returns that processor's number.
+///
+/// Why: a frame wakes every agent at once, and the kernel queues most of them on the core of
+/// the process that woke them; the other core, once its few are done, does not take queued
+/// ones that ran there a moment ago (they count as cache-hot), and idles while the first
+/// still has a queue (`perf sched` with 64 agents on 2 cores: README, Speed).
+pub fn pin_to_one_cpu(index: usize) -> std::io::Result<usize> {
+    let size = std::mem::size_of::<libc::cpu_set_t>();
+    // SAFETY: an all-zero cpu_set_t is the empty set; sched_getaffinity writes at most
+    // `size` bytes into it.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    if unsafe { libc::sched_getaffinity(0, size, &mut set) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    // SAFETY: CPU_ISSET reads a bit of a valid set, below CPU_SETSIZE.
+    let allowed: Vec<usize> = (0..libc::CPU_SETSIZE as usize)
+        .filter(|&c| unsafe { libc::CPU_ISSET(c, &set) })
+        .collect();
+    let Some(&cpu) = allowed.get(index % allowed.len().max(1)) else {
+        return Err(std::io::Error::other("no processor is allowed"));
+    };
+    // SAFETY: as above; CPU_SET writes a bit below CPU_SETSIZE of a valid set, and
+    // sched_setaffinity reads `size` bytes of it.
+    let mut one: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    unsafe { libc::CPU_SET(cpu, &mut one) };
+    if unsafe { libc::sched_setaffinity(0, size, &one) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(cpu)
+}
+
 /// The machine's monotonic clock (`CLOCK_MONOTONIC`), ns: the same clock in every process,
 /// so that times taken by two processes subtract. Only for latency figures and deadlines,
 /// never for the control law, whose time comes from the samples.
@@ -133,6 +166,34 @@ mod tests {
             assert!(imports(py, m), "{py} {m}");
             let at = PYTHONS.iter().position(|p| *p == py).unwrap();
             assert!(PYTHONS[..at].iter().all(|p| !imports(p, m)), "{py} {m}");
+        }
+    }
+
+    /// The processors the calling thread may run on, as the kernel has them now.
+    fn allowed_now() -> Vec<usize> {
+        // SAFETY: as in `pin_to_one_cpu`.
+        let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+        let size = std::mem::size_of::<libc::cpu_set_t>();
+        assert_eq!(unsafe { libc::sched_getaffinity(0, size, &mut set) }, 0);
+        (0..libc::CPU_SETSIZE as usize)
+            .filter(|&c| unsafe { libc::CPU_ISSET(c, &set) })
+            .collect()
+    }
+
+    /// Truth: the kernel's account of the thread after the call (its affinity read back).
+    /// A thread pinned with index k may run on the (k mod m)th of the m processors it was
+    /// allowed, and only there; indices past m wrap around. (`tests/runtime.rs` reads the
+    /// agents' through /proc.)
+    #[test]
+    fn a_pinned_thread_runs_on_its_one_processor() {
+        let allowed = allowed_now();
+        for k in [0, 1, allowed.len(), 2 * allowed.len() + 1] {
+            let (cpu, now) =
+                std::thread::spawn(move || (pin_to_one_cpu(k).unwrap(), allowed_now()))
+                    .join()
+                    .unwrap();
+            assert_eq!(cpu, allowed[k % allowed.len()], "index {k}");
+            assert_eq!(now, vec![cpu], "index {k}");
         }
     }
 }

@@ -32,6 +32,9 @@ pub struct BenchArgs {
     /// Agents' warm-up before each frame, microseconds (default: as `run`'s)
     #[arg(long)]
     pub warm_up_us: Option<u64>,
+    /// Pin each agent to one processor, as `run --pin-agents`, and each UDP thread the same
+    #[arg(long)]
+    pub pin_agents: bool,
     /// Also run it again with `supervisor top` attached, and compare
     #[arg(long)]
     pub monitor: bool,
@@ -79,10 +82,17 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     };
     // The first samples include the processes' first touches of their pages: drop 1 s.
     let warm = (args.rate as usize).min(rep.loop_ns.len() / 4);
-    let udp_ns = udp::pattern(&exp, args.samples, args.rate)?;
+    // The peer as it runs best here (unpinned), and pinned as the agents are when they are.
+    let udp_ns = udp::pattern(&exp, args.samples, args.rate, false)?;
+    let udp_pinned = match args.pin_agents {
+        true => Some(udp::pattern(&exp, args.samples, args.rate, true)?),
+        false => None,
+    };
+    let tail = |ns: &[u64]| figures(&ns[warm.min(ns.len() / 4)..]);
     let m = Measured {
         ours: figures(&rep.loop_ns[warm..]),
-        udp: figures(&udp_ns[warm.min(udp_ns.len() / 4)..]),
+        udp: tail(&udp_ns),
+        udp_pinned: udp_pinned.as_deref().map(tail),
         hop: udp::wake_hop_us(Duration::from_micros(200), 2000)?,
         // A thread asleep for a whole period, as an agent is between samples.
         cold: udp::wake_hop_us(Duration::from_secs_f64(1.0 / args.rate), 60)?,
@@ -173,6 +183,7 @@ fn run_system(
         restart_policy: RestartPolicy::Never,
         deadline_ms: None,
         warm_up_us: args.warm_up_us,
+        pin_agents: args.pin_agents,
         poses: run::Poses::Plant,
         robots: None,
         hosts: args.hosts.clone(),
@@ -221,6 +232,8 @@ struct Measured {
     monitored: Option<Figures>,
     ours: Figures,
     udp: Figures,
+    /// the peer with each thread pinned as the agents are (`--pin-agents`)
+    udp_pinned: Option<Figures>,
     /// the timeline of a sample (wall time after the poses are out), over the measured ones
     timeline: Vec<Figures>,
     /// a wake-up after 200 us asleep, after a whole period asleep: (p50, p99) us
@@ -275,6 +288,8 @@ impl Measured {
             "agents": args.agents, "topology": args.topology, "samples": self.rep.samples, "rate_hz": args.rate,
             "iceoryx2_us": {"p50": ours.p50, "p99": ours.p99, "p999": ours.p999, "max": ours.max},
             "udp_us": {"p50": udp.p50, "p99": udp.p99, "p999": udp.p999, "max": udp.max},
+            "pin_agents": args.pin_agents,
+            "udp_pinned_us": self.udp_pinned.as_ref().map(|u| json!({"p50": u.p50, "p99": u.p99, "p999": u.p999, "max": u.max})),
             "ratio_udp_over_iceoryx2_p50": udp.p50 / ours.p50,
             "late_samples": self.rep.late_samples,
             "missing_neighbour_samples": self.rep.missing_neighbour_samples,
@@ -297,8 +312,9 @@ fn print_text(args: &BenchArgs, m: &Measured) {
     let period_us = 1e6 / args.rate;
     let warm_up_us = rep.warm_up_us;
     say!(args.json,
-        "control loop, {} agents, {} topology, {} samples at {} Hz (real time, separate processes; agents warm up {warm_up_us} us before their frame)",
-        args.agents, args.topology, rep.samples, args.rate
+        "control loop, {} agents, {} topology, {} samples at {} Hz (real time, separate processes; agents warm up {warm_up_us} us before their frame{})",
+        args.agents, args.topology, rep.samples, args.rate,
+        if args.pin_agents { ", each pinned to one processor" } else { "" }
     );
     say!(args.json, "                 p50        p99        p99.9      max       (us, pose published -> all commands held)");
     say!(
@@ -310,12 +326,23 @@ fn print_text(args: &BenchArgs, m: &Measured) {
         ours.max
     );
     say!(args.json, "  UDP       {:>9.1}  {:>9.1}  {:>9.1}  {:>9.1}   (127.0.0.1, blocking sockets, one thread per agent)", udp.p50, udp.p99, udp.p999, udp.max);
+    if let Some(u) = &m.udp_pinned {
+        say!(args.json, "  UDP pinned{:>9.1}  {:>9.1}  {:>9.1}  {:>9.1}   (each thread on one processor, as the agents are)", u.p50, u.p99, u.p999, u.max);
+    }
     say!(
         args.json,
         "  ratio UDP/iceoryx2: p50 {:.2}x, p99 {:.2}x",
         udp.p50 / ours.p50,
         udp.p99 / ours.p99
     );
+    if let Some(u) = &m.udp_pinned {
+        say!(
+            args.json,
+            "  ratio UDP pinned/iceoryx2: p50 {:.2}x, p99 {:.2}x",
+            u.p50 / ours.p50,
+            u.p99 / ours.p99
+        );
+    }
     if let Some(t) = &m.monitored {
         say!(args.json, "  with `top` attached (a second run): p50 {:.1} us, p99 {:.1} us ({:.2}x, {:.2}x of the run without)", t.p50, t.p99, t.p50 / ours.p50, t.p99 / ours.p99);
     }

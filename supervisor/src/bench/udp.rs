@@ -89,11 +89,16 @@ struct UdpAgent {
     addrs: Vec<SocketAddr>,
     plant: SocketAddr,
     gains: LaneGains<f64>,
+    /// pinned to a processor as agent i's process is (`--pin-agents`)
+    pin: bool,
 }
 
 impl UdpAgent {
     fn serve(self, sock: UdpSocket, barrier: &Barrier) -> std::io::Result<()> {
         let (plan, i) = (&*self.plan, self.i);
+        if self.pin {
+            wire::pin_to_one_cpu(i)?;
+        }
         sock.set_read_timeout(Some(Duration::from_secs(2)))?;
         let gains = &self.gains;
         let mut prev = PlantRobot::<f64>::initial(plan, i).cmd;
@@ -163,8 +168,9 @@ impl UdpAgent {
 
 /// The tick pattern over UDP for `samples` samples at `rate` Hz: a plant thread sends each
 /// agent its pose, agents exchange their errors with their neighbours and send their
-/// command back; returns the plant's loop time per sample, ns.
-pub fn pattern(exp: &Experiment, samples: usize, rate: f64) -> Result<Vec<u64>, Error> {
+/// command back (with `pin`, agent i's thread on one processor, as `--pin-agents` pins agent
+/// i's process); returns the plant's loop time per sample, ns.
+pub fn pattern(exp: &Experiment, samples: usize, rate: f64, pin: bool) -> Result<Vec<u64>, Error> {
     let n = exp.n;
     let plan = Arc::new(Plan::new(exp));
     let nbrs = exp.schedule.segments[0].topology.neighbours(n);
@@ -189,6 +195,7 @@ pub fn pattern(exp: &Experiment, samples: usize, rate: f64) -> Result<Vec<u64>, 
             addrs: addrs.clone(),
             plant: plant_sock.local_addr()?,
             gains: LaneGains::of(&exp.gains),
+            pin,
         };
         let barrier = barrier.clone();
         handles.push(std::thread::spawn(move || agent.serve(sock, &barrier)));

@@ -65,6 +65,11 @@ pub struct RunArgs {
     /// frame will need, microseconds; 0: never (default: 1000 up to 16 agents, else 0)
     #[arg(long)]
     pub warm_up_us: Option<u64>,
+    /// Pin robot i's agent to one processor, the (i - 1)th of those allowed modulo their
+    /// number (agent `--pin`): a frame wakes every agent at once, and with more agents than
+    /// cores the kernel's placement leaves a core idle while another has a queue
+    #[arg(long)]
+    pub pin_agents: bool,
     /// Who measures the robots: the plant's own camera model (`plant`); `vision-synthetic`:
     /// the vision process renders the plant's ground truth as the overhead camera would see
     /// it and detects the markers (the closed loop through real detection); `vision-replay`:

@@ -127,6 +127,8 @@ pub struct Children {
     policy: RestartPolicy,
     /// every child's arguments start with these
     common: Vec<String>,
+    /// the agents' own (`--pin`)
+    agent_args: Vec<String>,
     logs: PathBuf,
     poses: PoseSource,
     /// the last EXPECT request's number
@@ -184,6 +186,10 @@ impl Children {
             restarts: scripted(&p.plan.expect),
             policy: args.restart_policy,
             common,
+            agent_args: match args.pin_agents {
+                true => vec!["--pin".into()],
+                false => vec![],
+            },
             logs: logs.to_path_buf(),
             poses: p.poses,
             request: 0,
@@ -202,6 +208,7 @@ impl Children {
 
     fn spawn_agent(&self, i: usize) -> Result<Proc, Error> {
         let mut a = self.common.clone();
+        a.extend(self.agent_args.iter().cloned());
         a.extend(["--id".into(), (i + 1).to_string()]);
         spawn(&format!("agent-{}", i + 1), &a, &self.logs)
     }
