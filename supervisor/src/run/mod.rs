@@ -75,7 +75,7 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Error> {
     let mut ports = Ports::open(&node, &p, &bells)?;
     let mut children = Children::start(args, &p, &logs)?;
     if let Some(h) = &p.hosts {
-        eprint!("{}", plan::remote_commands(h, &p.domain));
+        eprint!("{}", plan::remote_commands(h, &p.domain, args.pin_agents));
     }
     let robots = p.plan.robots.is_some();
     let mut rec = Recorder::create(&p.exp, p.run_id(), p.lockstep, &p.dir, robots)?;

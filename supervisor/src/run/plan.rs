@@ -132,9 +132,11 @@ fn hosts_file(args: &RunArgs, n: usize) -> Result<Option<HostsFile>, InputError>
 }
 
 /// What to run on each other host (printed when the run starts): its gateway, connected to
-/// this host's, and the agents of its robots.
-pub fn remote_commands(h: &HostsFile, domain: &Domain) -> String {
+/// this host's, and the agents of its robots (`pin`: each pinned, by its robot's number, to
+/// one of that host's processors).
+pub fn remote_commands(h: &HostsFile, domain: &Domain, pin: bool) -> String {
     let d = &domain.0;
+    let pin = if pin { " --pin" } else { "" };
     let mut t = String::new();
     for r in &h.remote {
         t.push_str(&format!(
@@ -142,7 +144,10 @@ pub fn remote_commands(h: &HostsFile, domain: &Domain) -> String {
             r.name, r.name, h.listen
         ));
         for k in &r.robots {
-            t.push_str(&format!("host {}: agent --domain {d} --id {k}\n", r.name));
+            t.push_str(&format!(
+                "host {}: agent --domain {d}{pin} --id {k}\n",
+                r.name
+            ));
         }
     }
     t
@@ -264,4 +269,32 @@ pub fn bin(name: &str) -> Result<PathBuf, InputError> {
                  --path {name}`)"
         ))
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Truth: the hosts file's own lines (robots 3 and 4 on host b) and the agent's flags:
+    /// each remote robot gets one agent line, with `--pin` exactly when the agents are pinned.
+    #[test]
+    fn remote_agents_are_told_to_pin_when_the_run_pins() {
+        let text = "host = \"a\"\nlisten = \"tcp/10.0.0.1:7447\"\n\
+                    [[remote]]\nname = \"b\"\nrobots = [3, 4]\n";
+        let h = HostsFile::parse(text, 4).unwrap();
+        let d = Domain("lab".into());
+        let pinned = remote_commands(&h, &d, true);
+        let free = remote_commands(&h, &d, false);
+        for k in [3, 4] {
+            let line = format!("host b: agent --domain lab --pin --id {k}\n");
+            assert!(pinned.contains(&line), "{pinned}");
+            let line = format!("host b: agent --domain lab --id {k}\n");
+            assert!(free.contains(&line), "{free}");
+        }
+        assert_eq!(pinned.matches("agent --").count(), 2, "{pinned}");
+        assert!(!free.contains("--pin"), "{free}");
+        assert!(
+            pinned.contains("host b: gateway --domain lab --host b --connect tcp/10.0.0.1:7447")
+        );
+    }
 }
