@@ -193,6 +193,60 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Error> {
     Ok(())
 }
 
+/// The rhythm of an agent's loop: which frames it takes, when it last had one, when it warms
+/// up, and which samples are its turn for its status and for a look at the plan.
+struct Pace {
+    period: Duration,
+    gate: gate::FrameGate,
+    last_frame_at: Option<Instant>,
+    plant_missing_since: Option<Instant>,
+    last_status: Instant,
+    /// real time: wake this long before the next frame is due (a period after this one came)
+    /// and touch the ports the frame will need, so that it finds them warm
+    warm_up: Option<Duration>,
+    warm_at: Option<Instant>,
+    /// status once a second at the plan's rate, the agents in turn (not all in one sample)
+    status_every: u64,
+    /// the plan, for a switch missed on control: looked at twice in each period of its
+    /// republishing, not at every sample (an empty look is a walk over its connections), the
+    /// agents in turn
+    plan_every: u64,
+    /// my robot's number, from 1: my turn
+    me: u64,
+}
+
+impl Pace {
+    fn new(pw: &PlanWire, exp: &Experiment, i: usize) -> Pace {
+        let period = Duration::from_secs_f64(1.0 / exp.rate_hz);
+        // a live agent is served at most one sample per period (real time) or per deadline
+        // (lockstep: the plant waits that long for it)
+        let step = match pw.lockstep {
+            true => Duration::from_micros(pw.deadline_us).min(period),
+            false => period,
+        };
+        Pace {
+            period,
+            gate: gate::FrameGate::new(step),
+            last_frame_at: None,
+            plant_missing_since: None,
+            last_status: Instant::now(),
+            warm_up: (!pw.lockstep && pw.warm_up_us > 0)
+                .then(|| Duration::from_micros(pw.warm_up_us)),
+            warm_at: None,
+            status_every: exp.rate_hz.round().max(1.0) as u64,
+            plan_every: (exp.rate_hz * wire::PLAN_REPUBLISH.as_secs_f64() / 2.0).max(1.0) as u64,
+            me: i as u64 + 1,
+        }
+    }
+
+    /// Frame `seq` taken at `at`.
+    fn took(&mut self, seq: u64, at: Instant) {
+        self.last_frame_at = Some(at);
+        self.warm_at = self.warm_up.map(|w| at + self.period.saturating_sub(w));
+        self.gate.took(seq, at);
+    }
+}
+
 /// How often an agent says hello again until its first frame comes.
 const HELLO_REPEAT: Duration = Duration::from_millis(10);
 
@@ -232,29 +286,7 @@ impl Agent<'_> {
     /// The control loop: a sample per frame until a stop, the end of the node, or the end of
     /// the plant.
     fn serve(&mut self, pw: &PlanWire, exp: &Experiment, domain: &Domain) -> Result<(), Error> {
-        let period = Duration::from_secs_f64(1.0 / exp.rate_hz);
-        // a live agent is served at most one sample per period (real time) or per deadline
-        // (lockstep: the plant waits that long for it)
-        let step = match pw.lockstep {
-            true => Duration::from_micros(pw.deadline_us).min(period),
-            false => period,
-        };
-        let mut gate = gate::FrameGate::new(step);
-        let mut last_frame_at: Option<Instant> = None;
-        let mut plant_missing_since: Option<Instant> = None;
-        let mut last_status = Instant::now();
-        // Real time: wake once `warm_up` before the next frame is due (a period after this
-        // one came) and touch the ports the frame will need, so that it finds them warm.
-        let warm_up =
-            (!pw.lockstep && pw.warm_up_us > 0).then(|| Duration::from_micros(pw.warm_up_us));
-        let mut warm_at: Option<Instant> = None;
-        // Status once a second at the plan's rate, the agents in turn (not all in one sample).
-        let every = exp.rate_hz.round().max(1.0) as u64;
-        let me = self.i as u64 + 1;
-        // The plan, for a switch missed on control: looked at twice in each period of its
-        // republishing, not at every sample (an empty look is a walk over its connections),
-        // the agents in turn.
-        let plan_every = (exp.rate_hz * wire::PLAN_REPUBLISH.as_secs_f64() / 2.0).max(1.0) as u64;
+        let mut pace = Pace::new(pw, exp, self.i);
         // Whether to look for a frame and control before waiting. Not right after a sample:
         // the agents' bell counts every ring since its last wait returned, and each frame
         // and control message is rung after it is out, so one published since ends the
@@ -265,7 +297,7 @@ impl Agent<'_> {
                 return Ok(());
             }
             let frame = match look {
-                true => (self.ports).newest_frame(&gate, self.checks, &mut self.stats)?,
+                true => (self.ports).newest_frame(&pace.gate, self.checks, &mut self.stats)?,
                 false => None,
             };
             // Control after the frame: the pose source publishes a topology switch before
@@ -273,56 +305,73 @@ impl Agent<'_> {
             if look && drain_control(&self.ports.control, &mut self.topo, &mut self.stats)? {
                 return Ok(());
             }
+            look = true;
             let Some(pose) = frame else {
-                look = true;
-                // Between samples: block until the frames are out (or it is time to warm up).
-                // Before the first frame the hello is repeated until the samples start: one
-                // sent before the plant subscribed is lost, and the plant waits for it.
-                let mut limit = match last_frame_at {
-                    None => HELLO_REPEAT,
-                    Some(_) => Duration::from_millis(50),
-                };
-                if let Some(at) = warm_at {
-                    let now = Instant::now();
-                    if at <= now {
-                        warm_at = None;
-                        self.warm_up()?;
-                        continue; // and the frame and control, at the top
-                    }
-                    limit = limit.min(at - now);
+                match self.between_samples(&mut pace, domain)? {
+                    true => continue,
+                    false => return Ok(()), // the plan is done (or its plant died)
                 }
-                self.ports.frames.wait(limit);
-                self.stats.wakes += 1;
-                if plant_gone(domain, &mut last_frame_at, &mut plant_missing_since) {
-                    return Ok(()); // the plan is done (or its plant died), nobody stopped me
-                }
-                if last_frame_at.is_none() && last_status.elapsed() >= HELLO_REPEAT {
-                    self.ports.send_status(&mut self.stats, None, false, true);
-                    last_status = Instant::now();
-                } else if last_status.elapsed() > Duration::from_millis(500) {
-                    self.status();
-                    last_status = Instant::now();
-                }
-                continue;
             };
             let (t_frame, frame_at) = (now_ns(), Instant::now());
-            last_frame_at = Some(frame_at);
-            warm_at = warm_up.map(|w| frame_at + period.saturating_sub(w));
-            gate.took(pose.seq, frame_at);
-            let k = pose.seq;
+            pace.took(pose.seq, frame_at);
             self.sample(&pose, t_frame)?;
+            self.after_sample(&mut pace, pose.seq)?;
             look = false;
-            if (k + me).is_multiple_of(plan_every) {
-                self.ports.drain_plan(&mut self.topo, &mut self.stats)?;
-            }
-            // A switch the plan brought: subscribe now to the neighbours of the next samples.
-            self.subscribe_for(k + 1)?;
-            self.stats.neighbours = self.topo.at(k + 1, self.i).0.len() as u32;
-            if k % every == me % every || last_status.elapsed() > Duration::from_millis(500) {
-                self.status();
-                last_status = Instant::now();
-            }
         }
+    }
+
+    /// Between samples: blocks until the frames are out (or it is time to warm up). Before
+    /// the first frame the hello is repeated until the samples start: one sent before the
+    /// plant subscribed is lost, and the plant waits for it. False once the plant is gone
+    /// and nobody stopped me.
+    fn between_samples(&mut self, pace: &mut Pace, domain: &Domain) -> Result<bool, Error> {
+        let mut limit = match pace.last_frame_at {
+            None => HELLO_REPEAT,
+            Some(_) => Duration::from_millis(50),
+        };
+        if let Some(at) = pace.warm_at {
+            let now = Instant::now();
+            if at <= now {
+                pace.warm_at = None;
+                self.warm_up()?;
+                return Ok(true); // and the frame and control, at the top
+            }
+            limit = limit.min(at - now);
+        }
+        self.ports.frames.wait(limit);
+        self.stats.wakes += 1;
+        if plant_gone(
+            domain,
+            &mut pace.last_frame_at,
+            &mut pace.plant_missing_since,
+        ) {
+            return Ok(false);
+        }
+        if pace.last_frame_at.is_none() && pace.last_status.elapsed() >= HELLO_REPEAT {
+            self.ports.send_status(&mut self.stats, None, false, true);
+            pace.last_status = Instant::now();
+        } else if pace.last_status.elapsed() > Duration::from_millis(500) {
+            self.status();
+            pace.last_status = Instant::now();
+        }
+        Ok(true)
+    }
+
+    /// After sample k: the plan (in my turn), the neighbours of the next samples, my status
+    /// (in my turn, or when half a second passed without one).
+    fn after_sample(&mut self, pace: &mut Pace, k: u64) -> Result<(), Error> {
+        if (k + pace.me).is_multiple_of(pace.plan_every) {
+            self.ports.drain_plan(&mut self.topo, &mut self.stats)?;
+        }
+        // A switch the plan brought: subscribe now to the neighbours of the next samples.
+        self.subscribe_for(k + 1)?;
+        self.stats.neighbours = self.topo.at(k + 1, self.i).0.len() as u32;
+        let every = pace.status_every;
+        if k % every == pace.me % every || pace.last_status.elapsed() > Duration::from_millis(500) {
+            self.status();
+            pace.last_status = Instant::now();
+        }
+        Ok(())
     }
 
     /// Before a frame: takes what came for it (the neighbours' states, a scene) and touches
