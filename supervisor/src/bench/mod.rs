@@ -301,9 +301,59 @@ impl Measured {
     }
 }
 
+/// The latency table: ours, the UDP peer (and pinned, with `--pin-agents`), and each peer's
+/// ratio to ours.
+fn print_latencies(json: bool, m: &Measured) {
+    let ours = &m.ours;
+    say!(
+        json,
+        "  iceoryx2  {:>9.1}  {:>9.1}  {:>9.1}  {:>9.1}",
+        ours.p50,
+        ours.p99,
+        ours.p999,
+        ours.max
+    );
+    let peers = [
+        (
+            "UDP       ",
+            "UDP",
+            Some(&m.udp),
+            "127.0.0.1, blocking sockets, one thread per agent",
+        ),
+        (
+            "UDP pinned",
+            "UDP pinned",
+            m.udp_pinned.as_ref(),
+            "each thread on one processor, as the agents are",
+        ),
+    ];
+    for (label, _, f, what) in &peers {
+        if let Some(u) = f {
+            say!(
+                json,
+                "  {label}{:>9.1}  {:>9.1}  {:>9.1}  {:>9.1}   ({what})",
+                u.p50,
+                u.p99,
+                u.p999,
+                u.max
+            );
+        }
+    }
+    for (_, name, f, _) in &peers {
+        if let Some(u) = f {
+            say!(
+                json,
+                "  ratio {name}/iceoryx2: p50 {:.2}x, p99 {:.2}x",
+                u.p50 / ours.p50,
+                u.p99 / ours.p99
+            );
+        }
+    }
+}
+
 /// The text report (on stderr with `--json`).
 fn print_text(args: &BenchArgs, m: &Measured) {
-    let (ours, udp, timeline, rep) = (&m.ours, &m.udp, &m.timeline, &m.rep);
+    let (ours, timeline, rep) = (&m.ours, &m.timeline, &m.rep);
     let cpu = m.cpu();
     let cpu_mean = cpu.iter().sum::<f64>() / cpu.len().max(1) as f64;
     let cpu_max = cpu.iter().cloned().fold(0.0, f64::max);
@@ -317,32 +367,7 @@ fn print_text(args: &BenchArgs, m: &Measured) {
         if args.pin_agents { ", each pinned to one processor" } else { "" }
     );
     say!(args.json, "                 p50        p99        p99.9      max       (us, pose published -> all commands held)");
-    say!(
-        args.json,
-        "  iceoryx2  {:>9.1}  {:>9.1}  {:>9.1}  {:>9.1}",
-        ours.p50,
-        ours.p99,
-        ours.p999,
-        ours.max
-    );
-    say!(args.json, "  UDP       {:>9.1}  {:>9.1}  {:>9.1}  {:>9.1}   (127.0.0.1, blocking sockets, one thread per agent)", udp.p50, udp.p99, udp.p999, udp.max);
-    if let Some(u) = &m.udp_pinned {
-        say!(args.json, "  UDP pinned{:>9.1}  {:>9.1}  {:>9.1}  {:>9.1}   (each thread on one processor, as the agents are)", u.p50, u.p99, u.p999, u.max);
-    }
-    say!(
-        args.json,
-        "  ratio UDP/iceoryx2: p50 {:.2}x, p99 {:.2}x",
-        udp.p50 / ours.p50,
-        udp.p99 / ours.p99
-    );
-    if let Some(u) = &m.udp_pinned {
-        say!(
-            args.json,
-            "  ratio UDP pinned/iceoryx2: p50 {:.2}x, p99 {:.2}x",
-            u.p50 / ours.p50,
-            u.p99 / ours.p99
-        );
-    }
+    print_latencies(args.json, m);
     if let Some(t) = &m.monitored {
         say!(args.json, "  with `top` attached (a second run): p50 {:.1} us, p99 {:.1} us ({:.2}x, {:.2}x of the run without)", t.p50, t.p99, t.p50 / ours.p50, t.p99 / ours.p99);
     }
