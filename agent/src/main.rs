@@ -174,7 +174,8 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Error> {
         stats: zero_status(),
         cpu: Cpu::for_robot(me - 1),
         prev: None,
-        scene: Scene::open(&svc, n)?,
+        scene: Scene::open(&svc, n, plan.safety.is_some())?,
+        buffers: Default::default(),
     };
     a.stats.kind = status_kind::AGENT;
     a.stats.robot = me as u32;
@@ -247,6 +248,9 @@ impl Pace {
     }
 }
 
+/// The longest an agent goes without sending its status.
+const STATUS_AT_LEAST: Duration = Duration::from_millis(500);
+
 /// How often an agent says hello again until its first frame comes.
 const HELLO_REPEAT: Duration = Duration::from_millis(10);
 
@@ -269,7 +273,12 @@ struct Agent<'a> {
     prev: Option<Command<f64>>,
     /// every robot's measurement of the frame, and the plan's safety filter
     scene: Scene,
+    /// a sample's in-neighbours and their terms, kept from one sample to the next
+    buffers: (Vec<(usize, f64)>, Vec<Heard>),
 }
+
+/// A neighbour's terms for my control law: its weight, its errors, its acceleration.
+type Heard = (f64, AgentErrors<f64>, Vec4);
 
 impl Agent<'_> {
     /// Subscribes to the in-neighbours of samples k and k + 1, if they changed.
@@ -293,7 +302,9 @@ impl Agent<'_> {
         // next wait at once, and the look after that wait takes it.
         let mut look = true;
         loop {
-            if termination_requested() {
+            // (right after a sample, straight to the wait: a signal ends it, and the look
+            // after it asks)
+            if look && termination_requested() {
                 return Ok(());
             }
             let frame = match look {
@@ -302,7 +313,10 @@ impl Agent<'_> {
             };
             // Control after the frame: the pose source publishes a topology switch before
             // the frame it applies to, so none slips past the frame read here.
-            if look && drain_control(&self.ports.control, &mut self.topo, &mut self.stats)? {
+            if look
+                && self.ports.control_news()
+                && drain_control(&self.ports.control, &mut self.topo, &mut self.stats)?
+            {
                 return Ok(());
             }
             look = true;
@@ -314,7 +328,7 @@ impl Agent<'_> {
             };
             let (t_frame, frame_at) = (now_ns(), Instant::now());
             pace.took(pose.seq, frame_at);
-            self.sample(&pose, t_frame)?;
+            self.sample(&pose, (t_frame, frame_at))?;
             self.after_sample(&mut pace, pose.seq)?;
             look = false;
         }
@@ -340,19 +354,22 @@ impl Agent<'_> {
         }
         self.ports.frames.wait(limit);
         self.stats.wakes += 1;
+        let now = Instant::now();
         if plant_gone(
             domain,
+            now,
             &mut pace.last_frame_at,
             &mut pace.plant_missing_since,
         ) {
             return Ok(false);
         }
-        if pace.last_frame_at.is_none() && pace.last_status.elapsed() >= HELLO_REPEAT {
+        let quiet = now.saturating_duration_since(pace.last_status);
+        if pace.last_frame_at.is_none() && quiet >= HELLO_REPEAT {
             self.ports.send_status(&mut self.stats, None, false, true);
-            pace.last_status = Instant::now();
-        } else if pace.last_status.elapsed() > Duration::from_millis(500) {
+            pace.last_status = now;
+        } else if quiet > STATUS_AT_LEAST {
             self.status();
-            pace.last_status = Instant::now();
+            pace.last_status = now;
         }
         Ok(true)
     }
@@ -362,14 +379,19 @@ impl Agent<'_> {
     fn after_sample(&mut self, pace: &mut Pace, k: u64) -> Result<(), Error> {
         if (k + pace.me).is_multiple_of(pace.plan_every) {
             self.ports.drain_plan(&mut self.topo, &mut self.stats)?;
+            self.ports.look_at_control_anyway();
         }
         // A switch the plan brought: subscribe now to the neighbours of the next samples.
         self.subscribe_for(k + 1)?;
         self.stats.neighbours = self.topo.at(k + 1, self.i).0.len() as u32;
         let every = pace.status_every;
-        if k % every == pace.me % every || pace.last_status.elapsed() > Duration::from_millis(500) {
+        // (the time of my frame stands for now: a sample is short)
+        let at = pace.last_frame_at.unwrap_or_else(Instant::now);
+        if k % every == pace.me % every
+            || at.saturating_duration_since(pace.last_status) > STATUS_AT_LEAST
+        {
             self.status();
-            pace.last_status = Instant::now();
+            pace.last_status = at;
         }
         Ok(())
     }
@@ -391,12 +413,14 @@ impl Agent<'_> {
     /// One sample: my errors, my neighbours' from the scene with their accelerations from
     /// their states (within the deadline), the control law and the dynamic extension, my
     /// state for the next sample out to my listeners, my command out to the plant.
-    fn sample(&mut self, pose: &PoseV1, t_frame: u64) -> Result<(), Error> {
+    fn sample(&mut self, pose: &PoseV1, (t_frame, frame_at): (u64, Instant)) -> Result<(), Error> {
         let (i, k, plan) = (self.i, pose.seq, self.plan);
         self.cpu.mark(&mut self.stats, k, phase::POSE);
         self.stats.poses += 1;
         self.stats.seq = k;
-        let in_nb = self.topo.at(k, i).0.clone();
+        // (the buffers of every sample, lent out for this one)
+        let (mut in_nb, mut heard) = std::mem::take(&mut self.buffers);
+        in_nb.clone_from(&self.topo.at(k, i).0);
         self.subscribe_for(k)?;
         // (Re)start: continue from the command the robot executes, if the source knows it.
         let mut prev_cmd = self.prev.unwrap_or_else(|| start_command(plan, i, pose));
@@ -409,9 +433,9 @@ impl Agent<'_> {
         cmd.seq = k;
         cmd.pid = self.stats.pid; // this process's, read once (getpid is a system call)
         cmd.kind = command_kind::HOLD;
-        cmd.t_ns = [t_frame, now_ns(), 0];
+        cmd.t_ns = [t_frame, t_frame, 0]; // a hold has no neighbours' terms
         if let Some(own) = &own {
-            let (heard, missing) = self.hear(pose, &in_nb)?;
+            let missing = self.hear(pose, (&in_nb, frame_at), &mut heard)?;
             cmd.t_ns[1] = now_ns();
             let nstates = heard.iter().map(|(w, e, u)| {
                 let s = NeighbourState {
@@ -432,6 +456,7 @@ impl Agent<'_> {
             self.stats.error_norm = own.e[..plan.dims].iter().map(|x| x * x).sum::<f64>().sqrt();
         }
         self.prev = Some(prev_cmd);
+        self.buffers = (in_nb, heard);
         // Subscribed to the next samples' neighbours before my command lets the plant on to
         // the next frame (lockstep): none of their states for it is sent before I listen.
         self.subscribe_for(k + 1)?;
@@ -454,34 +479,34 @@ impl Agent<'_> {
         Ok(())
     }
 
-    /// My in-neighbours' terms for sample k: each one's errors (from its entry of the scene)
-    /// and acceleration (from its state for sample k; at sample 0, its initial command's,
-    /// which the plan gives), with its weight; and how many are missing links (no state
-    /// within the deadline, or no scene). A neighbour the camera does not see is left out
-    /// and is not missing (as in `formation::sim`).
-    #[allow(clippy::type_complexity)]
+    /// My in-neighbours' terms for sample k into `heard`: each one's errors (from its entry
+    /// of the scene) and acceleration (from its state for sample k; at sample 0, its initial
+    /// command's, which the plan gives), with its weight; returns how many are missing links
+    /// (no state within the deadline from my frame, taken at `frame_at`, or no scene). A
+    /// neighbour the camera does not see is left out and is not missing (as in
+    /// `formation::sim`).
     fn hear(
         &mut self,
         pose: &PoseV1,
-        in_nb: &[(usize, f64)],
-    ) -> Result<(Vec<(f64, AgentErrors<f64>, Vec4)>, u32), Error> {
+        (in_nb, frame_at): (&[(usize, f64)], Instant),
+        heard: &mut Vec<Heard>,
+    ) -> Result<u32, Error> {
         let (k, plan, checks) = (pose.seq, self.plan, self.checks);
-        let until = Instant::now() + self.deadline;
+        let until = frame_at + self.deadline;
         let frames = &mut self.ports.frames;
         let scene = (self.scene).find(
-            (pose, self.i),
-            self.deadline,
+            (pose, self.i, in_nb),
+            until,
             frames,
             checks,
             &mut self.stats,
         )?;
         self.cpu.mark(&mut self.stats, k, phase::SCENE);
         if k > 0 {
-            let left = until.saturating_duration_since(Instant::now());
             let wake = &mut self.ports.wake;
-            (self.neighbours).collect(k, in_nb, left, wake, checks, &mut self.stats);
+            (self.neighbours).collect(k, in_nb, until, wake, checks, &mut self.stats);
         }
-        let mut heard = Vec::with_capacity(in_nb.len());
+        heard.clear();
         let mut missing = 0;
         for &(j, w) in in_nb {
             let u = match k {
@@ -494,7 +519,7 @@ impl Agent<'_> {
             }
         }
         self.cpu.mark(&mut self.stats, k, phase::NEIGHBOURS);
-        Ok((heard, missing))
+        Ok(missing)
     }
 }
 
@@ -542,16 +567,17 @@ const PARTITION_GRACE: Duration = Duration::from_secs(30);
 /// missing, for [`PARTITION_GRACE`].
 fn plant_gone(
     domain: &Domain,
+    now: Instant,
     last_frame_at: &mut Option<Instant>,
     missing_since: &mut Option<Instant>,
 ) -> bool {
     let Some(at) = *last_frame_at else {
         return false;
     };
-    if at.elapsed() < QUIET {
+    if now.saturating_duration_since(at) < QUIET {
         return false;
     }
-    *last_frame_at = Some(Instant::now()); // look again a second later
+    *last_frame_at = Some(now); // look again a second later
     let here = alive_nodes(domain)
         .iter()
         .any(|(name, _)| name == "plant-sim");

@@ -93,18 +93,17 @@ impl Neighbours {
     }
 
     /// Waits for the states for sample k of the live ones among `in_nb` until they are all
-    /// in or `deadline` passed; those still silent then are not waited for again until they
+    /// in or it is `until`; those still silent then are not waited for again until they
     /// speak.
     pub fn collect(
         &mut self,
         k: u64,
         in_nb: &[(usize, f64)],
-        deadline: Duration,
+        until: Instant,
         wake: &mut Bell,
         checks: Checks,
         stats: &mut StatusV2,
     ) {
-        let until = Instant::now() + deadline;
         loop {
             self.take(Some(k), checks, stats);
             let waiting = in_nb

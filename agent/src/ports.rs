@@ -23,6 +23,11 @@ pub struct Ports {
     pub frames: Bell,
     /// my own: my neighbours' states; control
     pub wake: Bell,
+    /// the last plan message looked at (version, run, body)
+    plan_learned: Option<(u32, u64, Vec<u8>)>,
+    /// the count of control messages at my last look at control (`Doorbells::control_news`);
+    /// None: look at the next chance whatever the count
+    control_seen: Option<u32>,
 }
 
 impl Ports {
@@ -57,6 +62,8 @@ impl Ports {
             frames: bells.bell(Who::Agents),
             wake: bells.bell(Who::Agent(me)),
             bells,
+            plan_learned: None,
+            control_seen: None,
         })
     }
 
@@ -87,8 +94,24 @@ impl Ports {
 
     /// The plan (republished every `wire::PLAN_REPUBLISH`): it brings a switch I missed on
     /// control, which happens only to an agent subscribing during a switch.
-    pub fn drain_plan(&self, topo: &mut Topologies<'_>, stats: &mut StatusV2) -> Result<(), Error> {
+    /// A republished plan is the last one learned again, byte for byte, until something
+    /// changed: only a new one is decoded.
+    pub fn drain_plan(
+        &mut self,
+        topo: &mut Topologies<'_>,
+        stats: &mut StatusV2,
+    ) -> Result<(), Error> {
         while let Some(m) = self.plan.receive().or_wire("plan")? {
+            let body = m.bytes.get(..m.len as usize).unwrap_or(&m.bytes);
+            let seen = (m.version, m.run, body);
+            if self
+                .plan_learned
+                .as_ref()
+                .is_some_and(|l| seen == (l.0, l.1, &l.2[..]))
+            {
+                continue;
+            }
+            self.plan_learned = Some((m.version, m.run, body.to_vec()));
             match PlanWire::decode(&m) {
                 Ok(p) if p.run == stats.run => stats.malformed += topo.learn_plan(&p),
                 Ok(_) => {} // another run's plan: not for me
@@ -96,6 +119,21 @@ impl Ports {
             }
         }
         Ok(())
+    }
+
+    /// Whether control may have news for me: its count moved since my last look (then this
+    /// is that look), or a look is due whatever the count ([`Ports::look_at_control_anyway`]).
+    pub fn control_news(&mut self) -> bool {
+        let now = self.bells.control_news();
+        let news = self.control_seen != Some(now);
+        self.control_seen = Some(now);
+        news
+    }
+
+    /// The next chance looks at control even if its count did not move: for a message whose
+    /// sender did not count it (not one of this system's processes).
+    pub fn look_at_control_anyway(&mut self) {
+        self.control_seen = None;
     }
 
     /// Touches the publishers a frame will need, so that it finds them in the caches.

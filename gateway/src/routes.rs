@@ -23,7 +23,7 @@ pub enum Ring {
     Plant,
     /// a status (an agent's hello among them): the supervisor's and the plant's
     Status,
-    /// control: everyone's
+    /// control: everyone's, and the count of control messages the agents look at
     Everyone,
 }
 
@@ -113,6 +113,7 @@ fn ring(r: Ring, bells: &Doorbells, n: usize) {
             bells.ring_inbound(Who::Plant);
         }
         Ring::Everyone => {
+            bells.note_control();
             for who in [Who::Plant, Who::Vision, Who::Supervisor, Who::Agents] {
                 bells.ring_inbound(who);
             }

@@ -73,7 +73,11 @@ const _: () = assert!(HEADER + SLOTS * std::mem::size_of::<Slot>() <= BYTES);
 /// "fmbells\0": what a doorbell file starts with.
 const MAGIC: u64 = u64::from_le_bytes(*b"fmbells\0");
 /// The layout of the slots after the header; a file of another layout is refused.
-const LAYOUT: u32 = 2;
+const LAYOUT: u32 = 3;
+/// The slot after the bells' (nobody waits at it) whose counter counts the control messages
+/// published for the agents: an agent looks at control only when it moved.
+const CONTROL_NEWS: usize = MAX_AGENTS + 5;
+const _: () = assert!(CONTROL_NEWS < SLOTS);
 
 /// The file's first bytes: whose file it is and how it is laid out. Written once, by the
 /// process that creates the file (before any other can know it exists), and checked by every
@@ -283,10 +287,27 @@ impl Doorbells {
     /// own, so that it reaches an agent between samples as well as one waiting for its
     /// neighbours.
     pub fn ring_all_agents(&self, n: usize) {
+        self.note_control();
         self.ring(Who::Agents);
         for k in 1..=n.clamp(1, MAX_AGENTS) {
             self.ring(Who::Agent(k));
         }
+    }
+
+    /// Counts a control message just published for the agents ([`Doorbells::control_news`]).
+    pub fn note_control(&self) {
+        self.control_counter().fetch_add(1, SeqCst);
+    }
+
+    /// How many control messages for the agents were published so far (wrapping): one
+    /// published before its count moved is seen by a look at control after the count was read.
+    pub fn control_news(&self) -> u32 {
+        self.control_counter().load(SeqCst)
+    }
+
+    fn control_counter(&self) -> &AtomicU32 {
+        // SAFETY: CONTROL_NEWS < SLOTS: a slot inside the mapping, as in `slot`.
+        unsafe { &(*self.map.base.add(HEADER).cast::<Slot>().add(CONTROL_NEWS)).rung }
     }
 
     /// A stop for the whole domain: every bell (the agents', the plant's, the camera's, the
@@ -406,6 +427,27 @@ mod tests {
             "woken, not timed out"
         );
         h.join().unwrap();
+        std::fs::remove_file(doorbell_path(&d)).unwrap();
+    }
+
+    /// Truth: the count of control messages moves by one for each control message rung to
+    /// the agents (directly, or within a stop for everyone), seen by another opener of the
+    /// file, and not for the other rings (a frame, a state, a command).
+    #[test]
+    fn control_for_the_agents_is_counted_and_nothing_else_is() {
+        let d = domain("news");
+        let bells = Doorbells::create(&d, 4).unwrap();
+        let (other, _) = Doorbells::open(&d).unwrap();
+        let c0 = other.control_news();
+        for who in [Who::Agents, Who::Agent(2), Who::Plant, Who::Supervisor] {
+            bells.ring(who);
+        }
+        assert_eq!(other.control_news(), c0);
+        bells.ring_all_agents(4);
+        assert_eq!(other.control_news(), c0.wrapping_add(1));
+        bells.ring_everyone(4);
+        other.note_control();
+        assert_eq!(bells.control_news(), c0.wrapping_add(3));
         std::fs::remove_file(doorbell_path(&d)).unwrap();
     }
 

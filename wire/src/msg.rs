@@ -174,6 +174,12 @@ impl SceneV1 {
     /// A scene this run's camera could have sent: of this run and its n, a sample of the plan,
     /// every seen entry finite.
     pub fn validate(&self, run: u64, n: usize, samples: u64) -> Result<(), Malformed> {
+        self.validate_header(run, n, samples)?;
+        (0..n).try_for_each(|i| self.check_entry(i))
+    }
+
+    /// Its header checks of [`SceneV1::validate`]: of this run and its n, a sample of the plan.
+    pub fn validate_header(&self, run: u64, n: usize, samples: u64) -> Result<(), Malformed> {
         check_version_run("scene", self.version, self.run, run)?;
         if self.n as usize != n || n > crate::MAX_AGENTS {
             return Err(Malformed(format!(
@@ -181,13 +187,16 @@ impl SceneV1 {
                 self.n
             )));
         }
-        check_seq("scene", self.seq, samples)?;
-        for (i, e) in self.robots[..n].iter().enumerate() {
-            if e.seen > 1 || (e.seen == 1 && !finite(&e.numbers())) {
-                return Err(Malformed(format!("scene: robot {}'s entry", i + 1)));
-            }
+        check_seq("scene", self.seq, samples)
+    }
+
+    /// Robot i + 1's entry is one a camera could have sent: seen or not, and finite if seen.
+    pub fn check_entry(&self, i: usize) -> Result<(), Malformed> {
+        let e = &self.robots[i];
+        match e.seen > 1 || (e.seen == 1 && !finite(&e.numbers())) {
+            true => Err(Malformed(format!("scene: robot {}'s entry", i + 1))),
+            false => Ok(()),
         }
-        Ok(())
     }
 }
 
@@ -859,6 +868,15 @@ mod tests {
         assert!(bad(&|s| s.robots[1].speed = f64::NAN));
         assert!(bad(&|s| s.robots[3].vel[3] = f64::NEG_INFINITY));
         assert!(bad(&|s| s.robots[0].seen = 2));
+        // the checks one by one: the header's, and each entry's on its own (an agent checks
+        // the entries it uses); validate is the header's and every entry's
+        let mut s = good;
+        s.robots[2].pos[1] = f64::NAN;
+        assert!(s.validate_header(5, 4, 100).is_ok() && s.check_entry(2).is_err());
+        assert!([0, 1, 3].iter().all(|&j| s.check_entry(j).is_ok()));
+        assert!(s.validate(5, 4, 100).is_err());
+        s.seq = 100;
+        assert!(s.validate_header(5, 4, 100).is_err() && s.check_entry(0).is_ok());
         // an unseen entry's numbers are not used
         let mut s = good;
         (s.robots[2].seen, s.robots[2].pos[0]) = (0, f64::NAN);

@@ -31,6 +31,9 @@ impl Limits {
     }
 }
 
+/// How many scenes a subscriber may hold at once (the agent's current, ahead and incoming).
+const SCENES_HELD: usize = 3;
+
 pub fn service_name(s: &str) -> ServiceName {
     ServiceName::new(s).expect("service names here are valid")
 }
@@ -75,6 +78,20 @@ impl<'a> Services<'a> {
         history: usize,
         safe_overflow: bool,
     ) -> Result<PubSubFactory<Ipc, T, ()>, Error> {
+        let q = (buffer, history, 2);
+        self.pubsub_holding(name, publishers, subscribers, q, safe_overflow)
+    }
+
+    /// As [`Services::pubsub`], with each subscriber holding up to `borrowed` samples at once
+    /// (`q`: buffer, history, borrowed).
+    fn pubsub_holding<T: Debug + ZeroCopySend>(
+        &self,
+        name: &str,
+        publishers: usize,
+        subscribers: usize,
+        (buffer, history, borrowed): (usize, usize, usize),
+        safe_overflow: bool,
+    ) -> Result<PubSubFactory<Ipc, T, ()>, Error> {
         self.node
             .service_builder(&service_name(name))
             .publish_subscribe::<T>()
@@ -82,7 +99,7 @@ impl<'a> Services<'a> {
             .max_subscribers(subscribers)
             .subscriber_max_buffer_size(buffer)
             .history_size(history)
-            .subscriber_max_borrowed_samples(2)
+            .subscriber_max_borrowed_samples(borrowed)
             .max_nodes(self.limits.nodes())
             .enable_safe_overflow(safe_overflow)
             .open_or_create()
@@ -153,7 +170,9 @@ impl<'a> Services<'a> {
     /// agents read it: their neighbours' measurements, and the safety filter's).
     pub fn scene(&self) -> Result<PubSubFactory<Ipc, SceneV1, ()>, Error> {
         let n = self.limits.n;
-        self.pubsub("fm/scene", 2, n + 4, 4, 1, true)
+        // an agent reads its scene in place: it holds the one it serves, one ahead, and the
+        // one it is receiving (`SCENES_HELD`)
+        self.pubsub_holding("fm/scene", 2, n + 4, (4, 1, SCENES_HELD), true)
     }
 
     pub fn truth(&self) -> Result<PubSubFactory<Ipc, TruthV1, ()>, Error> {
