@@ -143,9 +143,21 @@ mod tests {
         marks(&mut cpu, &mut stats, 7);
         marks(&mut cpu, &mut stats, 8);
         assert_eq!(stats.phase_cpu_ns, after6, "sample 8 is robot 1's");
-        for k in 20..28u64 {
-            let turns = (0..8u64).filter(|i| (k + i).is_multiple_of(EVERY)).count();
-            assert_eq!(turns, 1, "sample {k}");
+        // Eight robots' profiles over the same samples: each sample after the first (which
+        // nothing opened) is profiled by exactly one of them.
+        let mut robots: Vec<_> = (0..8)
+            .map(|i| (Cpu::for_robot(i), wire::zero_status()))
+            .collect();
+        for k in 0..18u64 {
+            let before: Vec<_> = robots.iter().map(|r| r.1.phase_cpu_ns).collect();
+            for (cpu, stats) in robots.iter_mut() {
+                marks(cpu, stats, k);
+            }
+            let profiled = robots
+                .iter()
+                .zip(&before)
+                .filter(|(r, b)| r.1.phase_cpu_ns != **b);
+            assert_eq!(profiled.count(), (k >= 1) as usize, "sample {k}");
         }
     }
 }

@@ -207,3 +207,18 @@ pub fn sigint(pid: u32) {
         libc::kill(pid as i32, libc::SIGINT);
     }
 }
+
+/// The processors listed in a `Cpus_allowed_list` line of /proc/<pid>/status ("0-3,6").
+pub fn allowed_cpus(status: &str) -> Vec<usize> {
+    let list = status
+        .lines()
+        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+        .expect("a Cpus_allowed_list line")
+        .trim();
+    let mut out = Vec::new();
+    for part in list.split(',') {
+        let (a, b) = part.split_once('-').unwrap_or((part, part));
+        out.extend(a.parse::<usize>().unwrap()..=b.parse::<usize>().unwrap());
+    }
+    out
+}

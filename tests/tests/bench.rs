@@ -120,8 +120,9 @@ fn bench_reports_consistent_figures() {
 }
 
 /// With `--pin-agents` the peer runs twice, unpinned and pinned as the agents are: both
-/// figures are there and ordered (p50 <= p99 <= max), and the report says the agents were
-/// pinned.
+/// figures are there and ordered (p50 <= p99 <= max), the report says the agents were
+/// pinned, and the kernel's account of each pinned peer thread (its affinity read back at its
+/// end) is the one processor `--pin-agents` gives agent i.
 #[test]
 fn bench_with_pinned_agents_reports_the_peer_both_ways() {
     let _serial = serial();
@@ -147,6 +148,15 @@ fn bench_with_pinned_agents_reports_the_peer_both_ways() {
             f("p50") > 0.0 && f("p50") <= f("p99") && f("p99") <= f("max"),
             "{k}: {v}"
         );
+    }
+    // The peer's threads as the kernel had them at their end: thread i on the (i mod m)th
+    // of the m processors this test (and so the supervisor it started) may use, alone.
+    let mine = allowed_cpus(&std::fs::read_to_string("/proc/self/status").unwrap());
+    let cpus = v["udp_pinned_cpus"].as_array().expect("udp_pinned_cpus");
+    assert_eq!(cpus.len(), 4, "{v}");
+    for (i, c) in cpus.iter().enumerate() {
+        let want = serde_json::json!([mine[i % mine.len()]]);
+        assert_eq!(c, &want, "UDP thread {i}: {v}");
     }
     let report = String::from_utf8_lossy(&o.stderr);
     assert!(report.contains("each pinned to one processor"), "{report}");

@@ -920,21 +920,6 @@ fn each_run_logs_its_lifecycle_in_fresh_files() {
     assert!(cleanup(&d));
 }
 
-/// The processors listed in a `Cpus_allowed_list` line of /proc/<pid>/status ("0-3,6").
-fn allowed_cpus(status: &str) -> Vec<usize> {
-    let list = status
-        .lines()
-        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
-        .expect("a Cpus_allowed_list line")
-        .trim();
-    let mut out = Vec::new();
-    for part in list.split(',') {
-        let (a, b) = part.split_once('-').unwrap_or((part, part));
-        out.extend(a.parse::<usize>().unwrap()..=b.parse::<usize>().unwrap());
-    }
-    out
-}
-
 /// Truth: the rule `--pin-agents` states, read back from the kernel's own account of each
 /// process (/proc/<pid>/status, not the call that set it): robot i's agent may run on one
 /// processor only, the (i - 1)th of those this test (and so the supervisor) may use, modulo

@@ -55,8 +55,8 @@ pub use hosts::{check_endpoint, HostsFile, RemoteHost};
 pub use log::LogArgs;
 pub use msg::*;
 pub use os::{
-    cpu_ns, die_with_parent, find_binary, now_ns, pin_to_one_cpu, process_gone, python_with,
-    read_config_file, termination_requested, thread_cpu_ns, PYTHONS,
+    allowed_cpus, cpu_ns, die_with_parent, find_binary, now_ns, pin_to_one_cpu, process_gone,
+    python_with, read_config_file, termination_requested, thread_cpu_ns, PYTHONS,
 };
 pub use plan::{PlanV1, PlanWire, PoseSource, SwitchWire, PLAN_BYTES, PLAN_REPUBLISH};
 pub use remote::{

@@ -24,16 +24,7 @@ pub fn die_with_parent() {
 /// still has a queue (`perf sched` with 64 agents on 2 cores: README, Speed).
 pub fn pin_to_one_cpu(index: usize) -> std::io::Result<usize> {
     let size = std::mem::size_of::<libc::cpu_set_t>();
-    // SAFETY: an all-zero cpu_set_t is the empty set; sched_getaffinity writes at most
-    // `size` bytes into it.
-    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
-    if unsafe { libc::sched_getaffinity(0, size, &mut set) } != 0 {
-        return Err(std::io::Error::last_os_error());
-    }
-    // SAFETY: CPU_ISSET reads a bit of a valid set, below CPU_SETSIZE.
-    let allowed: Vec<usize> = (0..libc::CPU_SETSIZE as usize)
-        .filter(|&c| unsafe { libc::CPU_ISSET(c, &set) })
-        .collect();
+    let allowed = allowed_cpus()?;
     let Some(&cpu) = allowed.get(index % allowed.len().max(1)) else {
         return Err(std::io::Error::other("no processor is allowed"));
     };
@@ -45,6 +36,21 @@ pub fn pin_to_one_cpu(index: usize) -> std::io::Result<usize> {
         return Err(std::io::Error::last_os_error());
     }
     Ok(cpu)
+}
+
+/// The processors the calling thread may run on, as the kernel has them now, ascending.
+pub fn allowed_cpus() -> std::io::Result<Vec<usize>> {
+    let size = std::mem::size_of::<libc::cpu_set_t>();
+    // SAFETY: an all-zero cpu_set_t is the empty set; sched_getaffinity writes at most
+    // `size` bytes into it.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    if unsafe { libc::sched_getaffinity(0, size, &mut set) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    // SAFETY: CPU_ISSET reads a bit of a valid set, below CPU_SETSIZE.
+    Ok((0..libc::CPU_SETSIZE as usize)
+        .filter(|&c| unsafe { libc::CPU_ISSET(c, &set) })
+        .collect())
 }
 
 /// The machine's monotonic clock (`CLOCK_MONOTONIC`), ns: the same clock in every process,
@@ -169,27 +175,16 @@ mod tests {
         }
     }
 
-    /// The processors the calling thread may run on, as the kernel has them now.
-    fn allowed_now() -> Vec<usize> {
-        // SAFETY: as in `pin_to_one_cpu`.
-        let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
-        let size = std::mem::size_of::<libc::cpu_set_t>();
-        assert_eq!(unsafe { libc::sched_getaffinity(0, size, &mut set) }, 0);
-        (0..libc::CPU_SETSIZE as usize)
-            .filter(|&c| unsafe { libc::CPU_ISSET(c, &set) })
-            .collect()
-    }
-
     /// Truth: the kernel's account of the thread after the call (its affinity read back).
     /// A thread pinned with index k may run on the (k mod m)th of the m processors it was
     /// allowed, and only there; indices past m wrap around. (`tests/runtime.rs` reads the
     /// agents' through /proc.)
     #[test]
     fn a_pinned_thread_runs_on_its_one_processor() {
-        let allowed = allowed_now();
+        let allowed = allowed_cpus().unwrap();
         for k in [0, 1, allowed.len(), 2 * allowed.len() + 1] {
             let (cpu, now) =
-                std::thread::spawn(move || (pin_to_one_cpu(k).unwrap(), allowed_now()))
+                std::thread::spawn(move || (pin_to_one_cpu(k).unwrap(), allowed_cpus().unwrap()))
                     .join()
                     .unwrap();
             assert_eq!(cpu, allowed[k % allowed.len()], "index {k}");

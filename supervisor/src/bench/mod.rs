@@ -83,7 +83,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     // The first samples include the processes' first touches of their pages: drop 1 s.
     let warm = (args.rate as usize).min(rep.loop_ns.len() / 4);
     // The peer as it runs best here (unpinned), and pinned as the agents are when they are.
-    let udp_ns = udp::pattern(&exp, args.samples, args.rate, false)?;
+    let udp_ns = udp::pattern(&exp, args.samples, args.rate, false)?.loop_ns;
     let udp_pinned = match args.pin_agents {
         true => Some(udp::pattern(&exp, args.samples, args.rate, true)?),
         false => None,
@@ -92,7 +92,8 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     let m = Measured {
         ours: figures(&rep.loop_ns[warm..]),
         udp: tail(&udp_ns),
-        udp_pinned: udp_pinned.as_deref().map(tail),
+        udp_pinned: udp_pinned.as_ref().map(|p| tail(&p.loop_ns)),
+        udp_pinned_cpus: udp_pinned.map(|p| p.cpus),
         hop: udp::wake_hop_us(Duration::from_micros(200), 2000)?,
         // A thread asleep for a whole period, as an agent is between samples.
         cold: udp::wake_hop_us(Duration::from_secs_f64(1.0 / args.rate), 60)?,
@@ -234,6 +235,8 @@ struct Measured {
     udp: Figures,
     /// the peer with each thread pinned as the agents are (`--pin-agents`)
     udp_pinned: Option<Figures>,
+    /// the processors each of its threads was allowed (the kernel's account, at its end)
+    udp_pinned_cpus: Option<Vec<Vec<usize>>>,
     /// the timeline of a sample (wall time after the poses are out), over the measured ones
     timeline: Vec<Figures>,
     /// a wake-up after 200 us asleep, after a whole period asleep: (p50, p99) us
@@ -290,6 +293,7 @@ impl Measured {
             "udp_us": {"p50": udp.p50, "p99": udp.p99, "p999": udp.p999, "max": udp.max},
             "pin_agents": args.pin_agents,
             "udp_pinned_us": self.udp_pinned.as_ref().map(|u| json!({"p50": u.p50, "p99": u.p99, "p999": u.p999, "max": u.max})),
+            "udp_pinned_cpus": self.udp_pinned_cpus,
             "ratio_udp_over_iceoryx2_p50": udp.p50 / ours.p50,
             "late_samples": self.rep.late_samples,
             "missing_neighbour_samples": self.rep.missing_neighbour_samples,

@@ -94,7 +94,9 @@ struct UdpAgent {
 }
 
 impl UdpAgent {
-    fn serve(self, sock: UdpSocket, barrier: &Barrier) -> std::io::Result<()> {
+    /// Serves until the end; returns the processors its thread was allowed at the end (the
+    /// kernel's account: one, when pinned).
+    fn serve(self, sock: UdpSocket, barrier: &Barrier) -> std::io::Result<Vec<usize>> {
         let (plan, i) = (&*self.plan, self.i);
         if self.pin {
             wire::pin_to_one_cpu(i)?;
@@ -113,7 +115,7 @@ impl UdpAgent {
             }
             let k = word(&buf, 1);
             if k == u64::MAX {
-                return Ok(());
+                return wire::allowed_cpus();
             }
             let st = PlantRobot::<f64>::initial(plan, i);
             let m = Measurement {
@@ -166,11 +168,19 @@ impl UdpAgent {
     }
 }
 
+/// What the tick pattern measured.
+pub struct Pattern {
+    /// the plant's loop time per sample, ns
+    pub loop_ns: Vec<u64>,
+    /// the processors each agent's thread was allowed at its end
+    pub cpus: Vec<Vec<usize>>,
+}
+
 /// The tick pattern over UDP for `samples` samples at `rate` Hz: a plant thread sends each
 /// agent its pose, agents exchange their errors with their neighbours and send their
 /// command back (with `pin`, agent i's thread on one processor, as `--pin-agents` pins agent
-/// i's process); returns the plant's loop time per sample, ns.
-pub fn pattern(exp: &Experiment, samples: usize, rate: f64, pin: bool) -> Result<Vec<u64>, Error> {
+/// i's process).
+pub fn pattern(exp: &Experiment, samples: usize, rate: f64, pin: bool) -> Result<Pattern, Error> {
     let n = exp.n;
     let plan = Arc::new(Plan::new(exp));
     let nbrs = exp.schedule.segments[0].topology.neighbours(n);
@@ -210,10 +220,15 @@ pub fn pattern(exp: &Experiment, samples: usize, rate: f64, pin: bool) -> Result
     for a in &addrs {
         plant_sock.send_to(&p, a)?;
     }
-    for h in handles {
-        let _ = h.join();
-    }
-    out
+    // (a thread that failed reports no processor: the plant's loop has its error)
+    let cpus = handles
+        .into_iter()
+        .map(|h| h.join().ok().and_then(|r| r.ok()).unwrap_or_default())
+        .collect();
+    Ok(Pattern {
+        loop_ns: out?,
+        cpus,
+    })
 }
 
 /// The plant's side: at each tick every pose out, then until every command is in.
