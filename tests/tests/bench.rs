@@ -25,6 +25,19 @@ fn bench_reports_consistent_figures() {
     // With --json, stdout is one JSON document and nothing else (the report is on stderr).
     let out = String::from_utf8(o.stdout).unwrap();
     let v: serde_json::Value = serde_json::from_str(&out).expect("stdout is one JSON document");
+    percentiles_are_ordered(&v);
+    phases_partition_the_agents_cpu(&v);
+    wake_ups_are_one_or_two_per_agent(&v);
+    timeline_is_in_causal_order(&v);
+    assert!(v["late_samples"].as_u64().is_some(), "{v}");
+    // The run it measured is the one asked for: every sample recorded, 4 agents.
+    assert_eq!(v["samples"], SAMPLES, "{v}");
+    assert_eq!(v["agents"], 4, "{v}");
+    wake_ups_of_the_three_kinds_are_measured(&v);
+}
+
+/// Each latency's percentiles are positive and ordered (p50 <= p99 <= p999 <= max).
+fn percentiles_are_ordered(v: &serde_json::Value) {
     for k in ["iceoryx2_us", "udp_us"] {
         let f = |q: &str| v[k][q].as_f64().unwrap();
         assert!(f("p50") > 0.0, "{k}: {v}");
@@ -33,17 +46,20 @@ fn bench_reports_consistent_figures() {
             "{k}: {v}"
         );
     }
-    // The phases are a partition of the agent's CPU time per sample, estimated from one
-    // sample in 8 (`agent/src/profile.rs`): ~90 profiled samples of the 4 agents. The estimate
-    // leaves out the first samples' start-up (low), and a profiled sample carries five
-    // CPU-clock reads the others do not: system calls on a virtual machine (0.6-2.2 us each
-    // on the machines measured), of which the calibration removes one read's direct cost but
-    // not what they disturb (caches, branch predictors), counted 8 times (high). Measured:
-    // 0.95-1.03 of the total on a quiet and on a loaded 2-core machine, 1.21 once in CI, and
-    // 0.65 once in CI on a host so contended that the agents' CPU per sample was 4x its usual
-    // (319 us): ~22 profiled samples per agent are a small sample of so uneven a load.
-    // `pose` (~3/4 of the sum) left out (~0.25) or counted twice (~1.75) is still outside the
-    // bounds; the smaller phases are checked for being counted at all (none is zero).
+}
+
+/// The phases are a partition of the agent's CPU time per sample, estimated from one
+/// sample in 8 (`agent/src/profile.rs`): ~90 profiled samples of the 4 agents. The estimate
+/// leaves out the first samples' start-up (low), and a profiled sample carries five
+/// CPU-clock reads the others do not: system calls on a virtual machine (0.6-2.2 us each
+/// on the machines measured), of which the calibration removes one read's direct cost but
+/// not what they disturb (caches, branch predictors), counted 8 times (high). Measured:
+/// 0.95-1.03 of the total on a quiet and on a loaded 2-core machine, 1.21 once in CI, and
+/// 0.65 once in CI on a host so contended that the agents' CPU per sample was 4x its usual
+/// (319 us): ~22 profiled samples per agent are a small sample of so uneven a load.
+/// `pose` (~3/4 of the sum) left out (~0.25) or counted twice (~1.75) is still outside the
+/// bounds; the smaller phases are checked for being counted at all (none is zero).
+fn phases_partition_the_agents_cpu(v: &serde_json::Value) {
     let cpu: Vec<f64> = v["agent_cpu_us_per_sample"]
         .as_array()
         .unwrap()
@@ -63,20 +79,26 @@ fn bench_reports_consistent_figures() {
         sum <= mean * 1.5 && sum >= mean * 0.5,
         "phases {sum} us vs CPU {mean} us per sample"
     );
-    // Every agent blocks at least once per sample (between samples: waiting for its pose),
-    // and at most twice: once for its warm-up and once for its frame. It never waits for its
-    // neighbours: their states for a sample were sent with their commands a period earlier,
-    // and their errors it computes from the scene (three waits per agent before that).
+}
+
+/// Every agent blocks at least once per sample (between samples: waiting for its pose),
+/// and at most twice: once for its warm-up and once for its frame. It never waits for its
+/// neighbours: their states for a sample were sent with their commands a period earlier,
+/// and their errors it computes from the scene (three waits per agent before that).
+fn wake_ups_are_one_or_two_per_agent(v: &serde_json::Value) {
     let wakes = v["agent_wakes_per_sample"].as_f64().unwrap();
     assert!((4.0 * 0.9..=4.0 * 2.1).contains(&wakes), "{v}");
     assert!(v["wake_hop_us"].as_f64().unwrap() > 0.0);
     let cold = &v["wake_hop_after_period_us"];
     assert!(cold["p50"].as_f64().unwrap() > 0.0, "{v}");
     assert!(cold["p50"].as_f64() <= cold["p99"].as_f64(), "{v}");
-    // The timeline: in every sample the first frame is in before the last, an agent has its
-    // neighbours' terms after it has its frame and sends its command after that, and the plant holds the
-    // commands after they are sent; an order that holds sample by sample holds for every
-    // percentile (up to the histogram's 3 significant digits).
+}
+
+/// The timeline: in every sample the first frame is in before the last, an agent has its
+/// neighbours' terms after it has its frame and sends its command after that, and the plant holds the
+/// commands after they are sent; an order that holds sample by sample holds for every
+/// percentile (up to the histogram's 3 significant digits).
+fn timeline_is_in_causal_order(v: &serde_json::Value) {
     let tl = &v["timeline_us"];
     for q in ["p50", "p99"] {
         let at = |k: &str| tl[k][q].as_f64().unwrap();
@@ -92,12 +114,11 @@ fn bench_reports_consistent_figures() {
             assert!(w[0] <= w[1] * 1.002, "{q}: {chain:?}");
         }
     }
-    assert!(v["late_samples"].as_u64().is_some(), "{v}");
-    // The run it measured is the one asked for: every sample recorded, 4 agents.
-    assert_eq!(v["samples"], SAMPLES, "{v}");
-    assert_eq!(v["agents"], 4, "{v}");
-    // The wake-ups compared: the three implementations, each measured (a round trip's half
-    // is positive, its p50 below its p99).
+}
+
+/// The wake-ups compared: the three implementations, each measured (a round trip's half
+/// is positive, its p50 below its p99).
+fn wake_ups_of_the_three_kinds_are_measured(v: &serde_json::Value) {
     let kinds: Vec<&str> = v["wake_us"]
         .as_array()
         .unwrap()
