@@ -114,20 +114,8 @@ fn killed_agent_stops_its_robot_and_neighbours_carry_on() {
         ((t_lost - last_heard) * rate - 1.0).abs() < 1e-6,
         "agent lost at {t_lost} s, it last answered at {last_heard} s"
     );
-    // From then on its wheels are at zero.
     let csv = std::fs::read_to_string(dir.path().join("k/samples.csv")).unwrap();
-    let h: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
-    let col = |c: &str| h.iter().position(|x| *x == c).unwrap();
-    let mut after = 0;
-    for l in csv.lines().skip(1) {
-        let f: Vec<&str> = l.split(',').collect();
-        let t: f64 = f[0].parse().unwrap();
-        if f[1] == "2" && t >= t_stop {
-            assert_eq!((f[col("wl")], f[col("wr")]), ("0", "0"), "t = {t}");
-            after += 1;
-        }
-    }
-    assert!(after > 1000);
+    robot_2_stands_from(&csv, t_stop);
     let msgs = s["messages"].as_array().unwrap();
     for r in [0, 2] {
         assert!(
@@ -138,7 +126,36 @@ fn killed_agent_stops_its_robot_and_neighbours_carry_on() {
         );
     }
     assert_eq!(msgs[3]["samples_missing_neighbours"], 0); // robot 4 does not listen to 2
-                                                          // The rest keep converging: robot 4's error at the end is small.
+    robot_4_converges(&csv);
+    assert!(shm_files(&d).is_empty());
+}
+
+/// The index of column `name` in samples.csv's header.
+fn column(csv: &str, name: &str) -> usize {
+    let header = csv.lines().next().unwrap();
+    header.split(',').position(|x| x == name).unwrap()
+}
+
+/// From `t_stop` on robot 2's wheels are at zero in samples.csv (and it has over 1000 such
+/// samples).
+fn robot_2_stands_from(csv: &str, t_stop: f64) {
+    let col = |c: &str| column(csv, c);
+    let mut after = 0;
+    for l in csv.lines().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        let t: f64 = f[0].parse().unwrap();
+        if f[1] == "2" && t >= t_stop {
+            assert_eq!((f[col("wl")], f[col("wr")]), ("0", "0"), "t = {t}");
+            after += 1;
+        }
+    }
+    assert!(after > 1000);
+}
+
+/// The robots that do not listen to robot 2 keep converging: robot 4's error on the last row
+/// of samples.csv is under 1 cm.
+fn robot_4_converges(csv: &str) {
+    let col = |c: &str| column(csv, c);
     let last: Vec<&str> = csv.lines().last().unwrap().split(',').collect();
     assert_eq!(last[1], "4");
     let (ex, ey): (f64, f64) = (
@@ -149,7 +166,6 @@ fn killed_agent_stops_its_robot_and_neighbours_carry_on() {
         (ex * ex + ey * ey).sqrt() < 0.01,
         "robot 4 ends {ex}, {ey} off"
     );
-    assert!(shm_files(&d).is_empty());
 }
 
 /// With on-failure restart the killed agent comes back and its robot keeps being commanded;
@@ -635,10 +651,10 @@ fn agent_started_by_hand_joins() {
     );
 }
 
-/// SIGKILL of the supervisor. Real time: the agents and the plant carry on with the plan they
-/// hold, and `ctl stop` still stops them. Lockstep: the children exit within a second.
+/// SIGKILL of the supervisor in real time: the agents and the plant carry on with the plan
+/// they hold, and `ctl stop` still stops them; the recording up to the kill is on disk.
 #[test]
-fn supervisor_killed() {
+fn supervisor_killed_in_real_time_leaves_the_run_to_ctl() {
     let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let d = domain("svkill-rt");
@@ -701,7 +717,14 @@ fn supervisor_killed() {
     // The recording up to the kill is on disk.
     let csv = std::fs::read_to_string(dir.path().join("rt/samples.csv")).unwrap();
     assert!(csv.lines().count() > 4 * 10);
+}
 
+/// SIGKILL of the supervisor in lockstep: the children exit within a second and leave no
+/// shared memory.
+#[test]
+fn supervisor_killed_in_lockstep_ends_its_children() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
     let d = domain("svkill-ls");
     let run = spawn_supervisor(
         &[
