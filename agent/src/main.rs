@@ -30,7 +30,7 @@ use wire::{
     alive_nodes, claim, command_kind, die_with_parent, gate, now_ns, phase,
     remove_domain_leftovers, role, status_kind, termination_requested, wait_for_plan, zero_command,
     zero_state, zero_status, CommandV3, Control, ControlReader, Domain, Error, OrWire, PlanWire,
-    PoseV1, ScenePose, Services, StateV1, StatusV2, Vec4, Who,
+    PoseV1, ScenePose, Services, StateV1, StatusV3, Vec4, Who,
 };
 
 #[derive(Parser)]
@@ -267,7 +267,7 @@ struct Agent<'a> {
     topo: Topologies<'a>,
     /// the topologies the subscriptions are for: they change only when the topology does
     subscribed: Option<Pair>,
-    stats: StatusV2,
+    stats: StatusV3,
     cpu: Cpu,
     /// the command in force (None: none yet, the robot's or the plan's is taken)
     prev: Option<Command<f64>>,
@@ -319,8 +319,14 @@ impl Agent<'_> {
             {
                 return Ok(());
             }
+            let just_served = !look;
             look = true;
             let Some(pose) = frame else {
+                if just_served {
+                    // (the next sample's first phase, if it is profiled: see `profile.rs`)
+                    let next = self.stats.seq + 1;
+                    self.cpu.mark(&mut self.stats, next, phase::TO_WAIT);
+                }
                 match self.between_samples(&mut pace, domain)? {
                     true => continue,
                     false => return Ok(()), // the plan is done (or its plant died)
@@ -525,7 +531,7 @@ impl Agent<'_> {
 
 /// My state for the next sample, for my neighbours: the acceleration of my command in force,
 /// and my errors of this sample (eq. 5, 6) when my robot was in its frame.
-fn state_message(stats: &StatusV2, own: Option<&AgentErrors<f64>>, prev: &Command<f64>) -> StateV1 {
+fn state_message(stats: &StatusV3, own: Option<&AgentErrors<f64>>, prev: &Command<f64>) -> StateV1 {
     let mut state = zero_state();
     state.robot = stats.robot;
     state.run = stats.run;
@@ -595,7 +601,7 @@ fn plant_gone(
 fn drain_control(
     control: &ControlReader,
     topo: &mut Topologies<'_>,
-    stats: &mut StatusV2,
+    stats: &mut StatusV3,
 ) -> Result<bool, Error> {
     while let Some(c) = control.next()? {
         match c {

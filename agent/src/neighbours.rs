@@ -7,7 +7,7 @@
 use iceoryx2::port::subscriber::Subscriber;
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
-use wire::{Bell, Error, Ipc, Services, StateV1, StatusV2};
+use wire::{Bell, Error, Ipc, Services, StateV1, StatusV3};
 
 /// How many samples' states of one neighbour are kept: its state for my next sample may
 /// come while I am still on this one.
@@ -73,7 +73,7 @@ impl Neighbours {
     /// counted as malformed), or, with `missing_for: Some(k)`, those of the neighbours whose
     /// state for sample k is not in yet (the others' queues wait for the next call). A
     /// neighbour that speaks is live again.
-    pub fn take(&mut self, missing_for: Option<u64>, checks: Checks, stats: &mut StatusV2) {
+    pub fn take(&mut self, missing_for: Option<u64>, checks: Checks, stats: &mut StatusV3) {
         let (run, n, samples) = checks;
         for (j, nb) in self.by_robot.iter_mut() {
             if missing_for.is_some_and(|k| nb.has(k)) {
@@ -102,7 +102,7 @@ impl Neighbours {
         until: Instant,
         wake: &mut Bell,
         checks: Checks,
-        stats: &mut StatusV2,
+        stats: &mut StatusV3,
     ) {
         loop {
             self.take(Some(k), checks, stats);

@@ -8,14 +8,14 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use std::time::Instant;
 use wire::{
     cpu_ns, gate, Bell, CommandV3, ControlReader, Domain, Doorbells, Error, Ipc, OrWire, PlanV1,
-    PlanWire, PoseV1, Services, StateV1, StatusV2, Who,
+    PlanWire, PoseV1, Services, StateV1, StatusV3, Who,
 };
 
 pub struct Ports {
     pub pose: Subscriber<Ipc, PoseV1, ()>,
     pub state: Publisher<Ipc, StateV1, ()>,
     pub command: Publisher<Ipc, CommandV3, ()>,
-    status: Publisher<Ipc, StatusV2, ()>,
+    status: Publisher<Ipc, StatusV3, ()>,
     pub control: ControlReader,
     plan: Subscriber<Ipc, PlanV1, ()>,
     pub bells: Doorbells,
@@ -73,7 +73,7 @@ impl Ports {
         &self,
         gate: &gate::FrameGate,
         (run, n, samples): (u64, usize, u64),
-        stats: &mut StatusV2,
+        stats: &mut StatusV3,
     ) -> Result<Option<PoseV1>, Error> {
         let me = stats.robot as usize;
         let mut frame: Option<PoseV1> = None;
@@ -99,7 +99,7 @@ impl Ports {
     pub fn drain_plan(
         &mut self,
         topo: &mut Topologies<'_>,
-        stats: &mut StatusV2,
+        stats: &mut StatusV3,
     ) -> Result<(), Error> {
         while let Some(m) = self.plan.receive().or_wire("plan")? {
             let body = m.bytes.get(..m.len as usize).unwrap_or(&m.bytes);
@@ -146,7 +146,7 @@ impl Ports {
     /// (the plant waits for the one and stops waiting for this agent at the other); the
     /// periodic ones are read when they next look, so that they never wake a process in the
     /// middle of a sample. CPU time is counted from `cpu0` (the first frame) on.
-    pub fn send_status(&self, stats: &mut StatusV2, cpu0: Option<u64>, exiting: bool, ring: bool) {
+    pub fn send_status(&self, stats: &mut StatusV3, cpu0: Option<u64>, exiting: bool, ring: bool) {
         stats.exiting = exiting as u32;
         stats.cpu_ns = cpu0.map_or(0, |c| cpu_ns() - c);
         let _ = self.status.send_copy(*stats);

@@ -3,13 +3,15 @@
 //! A CPU-clock read is a system call on a virtual machine (microseconds, against tens of
 //! nanoseconds for the monotonic clock), and four of them per sample were a measurable part
 //! of a sample at 4 agents (README, Speed). So one sample in [`EVERY`] is profiled: its
-//! four phases are read, and each counts `EVERY` times, which keeps the per-sample averages
-//! the status reports unbiased. The agents take their turns (robot i's samples are those
+//! phases are read, and each counts `EVERY` times, which keeps the per-sample averages the
+//! status reports unbiased. A profiled sample's first phase (`TO_WAIT`) is counted before
+//! its frame is seen: when that frame never comes (a missed sample), that phase stays in the
+//! sums with no sample to go with it, a rare and small bias. The agents take their turns (robot i's samples are those
 //! with k + i a multiple of `EVERY`), so that a sample carries the readings of an `EVERY`th
 //! of the agents instead of every agent's once in `EVERY` samples. The total
-//! (`StatusV2::cpu_ns`) is still exact: it is read with the periodic status.
+//! (`StatusV3::cpu_ns`) is still exact: it is read with the periodic status.
 
-use wire::{cpu_ns, phase, StatusV2};
+use wire::{cpu_ns, phase, StatusV3};
 
 /// One sample in this many is profiled.
 pub const EVERY: u64 = 8;
@@ -55,7 +57,7 @@ impl Cpu {
     /// its first phase (from the end of the last sample to the pose) counts too; a sample
     /// nothing opened (the first one served, or one after a missed frame) is not profiled:
     /// the first sample's start-up, counted `EVERY` times, would swamp the figures.
-    pub fn mark(&mut self, stats: &mut StatusV2, k: u64, phase: usize) {
+    pub fn mark(&mut self, stats: &mut StatusV3, k: u64, phase: usize) {
         let opens = phase == phase::COMMAND && (k + 1 + self.turn).is_multiple_of(EVERY);
         let counts = self.open == Some(k);
         if self.start.is_some() && !counts && !opens {
@@ -88,8 +90,15 @@ mod tests {
         }
     }
 
-    fn marks(cpu: &mut Cpu, stats: &mut StatusV2, k: u64) {
-        for p in [phase::POSE, phase::SCENE, phase::NEIGHBOURS, phase::COMMAND] {
+    fn marks(cpu: &mut Cpu, stats: &mut StatusV3, k: u64) {
+        // in the order a sample makes them (`main.rs`)
+        for p in [
+            phase::TO_WAIT,
+            phase::POSE,
+            phase::SCENE,
+            phase::NEIGHBOURS,
+            phase::COMMAND,
+        ] {
             work();
             cpu.mark(stats, k, p);
         }
@@ -105,7 +114,8 @@ mod tests {
             marks(&mut cpu, &mut stats, k);
         }
         assert_eq!(
-            stats.phase_cpu_ns, [0; 4],
+            stats.phase_cpu_ns,
+            [0; phase::COUNT],
             "the first sample served is not profiled"
         );
         marks(&mut cpu, &mut stats, 8);
@@ -136,7 +146,11 @@ mod tests {
         for k in 0..6 {
             marks(&mut cpu, &mut stats, k);
         }
-        assert_eq!(stats.phase_cpu_ns, [0; 4], "samples 0-5 are not robot 3's");
+        assert_eq!(
+            stats.phase_cpu_ns,
+            [0; phase::COUNT],
+            "samples 0-5 are not robot 3's"
+        );
         marks(&mut cpu, &mut stats, 6);
         let after6 = stats.phase_cpu_ns;
         assert!(after6.iter().all(|&x| x > 0), "{after6:?}");

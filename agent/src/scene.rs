@@ -9,7 +9,7 @@ use formation::sim::{
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::sample::Sample;
 use std::time::{Duration, Instant};
-use wire::{Bell, Error, Ipc, OrWire, PoseV1, ScenePose, SceneV1, Services, StatusV2};
+use wire::{Bell, Error, Ipc, OrWire, PoseV1, ScenePose, SceneV1, Services, StatusV3};
 
 /// A scene as the camera's publisher wrote it: read in place (it is a few kB), never copied.
 type SceneSample = Sample<Ipc, SceneV1, ()>;
@@ -57,7 +57,7 @@ impl Scene {
         until: Instant,
         bell: &mut Bell,
         checks: (u64, usize, u64),
-        stats: &mut StatusV2,
+        stats: &mut StatusV3,
     ) -> Result<bool, Error> {
         self.current = None;
         if self.ahead.as_ref().is_some_and(|s| s.seq == mine.0.seq) {
@@ -88,7 +88,7 @@ impl Scene {
         &mut self,
         mine: Option<Mine<'_>>,
         (run, n, samples): (u64, usize, u64),
-        stats: &mut StatusV2,
+        stats: &mut StatusV3,
     ) -> Result<(), Error> {
         let k = mine.map(|(p, _, _)| p.seq);
         while let Some(sample) = self.sub.receive().or_wire("scene")? {
@@ -114,7 +114,7 @@ impl Scene {
         s: SceneSample,
         mine: Mine<'_>,
         count_disagreeing: bool,
-        stats: &mut StatusV2,
+        stats: &mut StatusV3,
     ) -> Option<SceneSample> {
         match judge(&s, mine, self.uses_all) {
             Verdict::Use => return Some(s),

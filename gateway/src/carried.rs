@@ -3,7 +3,7 @@
 //! on arrival the same checks its local readers make.
 
 use std::fmt::Debug;
-use wire::{CommandV3, ControlV1, Malformed, PlanV1, PlanWire, PoseV1, SceneV1, StateV1, StatusV2};
+use wire::{CommandV3, ControlV1, Malformed, PlanV1, PlanWire, PoseV1, SceneV1, StateV1, StatusV3};
 
 /// What a payload from another host is checked against: the run it must be of.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -64,7 +64,7 @@ impl Carried for CommandV3 {
         self.validate(c.run, c.n, c.max_wheel_speed)
     }
 }
-impl Carried for StatusV2 {
+impl Carried for StatusV3 {
     fn check(&self, c: &RunContext) -> Result<(), Malformed> {
         self.validate(c.run)
     }
@@ -140,7 +140,7 @@ mod tests {
             2 * u32_ + 2 * u64_ + 2 * u32_ + v4 + 4 * f64_ + 4 * u32_ + 3 * u64_
         );
         assert_eq!(
-            size_of::<StatusV2>(),
+            size_of::<StatusV3>(),
             4 * u32_ + 2 * u64_ + 4 * u32_ + 4 * u64_ + f64_ + u64_ + 4 * u64_ + u64_
         );
         assert_eq!(

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use wire::{
     command_kind, control_op, cpu_ns, now_ns, status_kind, termination_requested, topology_control,
     zero_status, Bell, CommandV3, Control, ControlReader, ControlV1, Doorbells, Error, Ipc, OrWire,
-    PlanWire, PoseSource, RecordV2, Services, StatusV2, Who,
+    PlanWire, PoseSource, RecordV2, Services, StatusV3, Who,
 };
 
 /// How long to wait at start for every agent's hello, and for a restarting agent.
@@ -24,8 +24,8 @@ pub struct Side {
     /// how long a live agent's command is waited for
     deadline: Duration,
     commands: Subscriber<Ipc, CommandV3, ()>,
-    status_pub: Publisher<Ipc, StatusV2, ()>,
-    status_sub: Subscriber<Ipc, StatusV2, ()>,
+    status_pub: Publisher<Ipc, StatusV3, ()>,
+    status_sub: Subscriber<Ipc, StatusV3, ()>,
     pub record: Publisher<Ipc, RecordV2, ()>,
     control: ControlReader,
     control_pub: Publisher<Ipc, ControlV1, ()>,

@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 use wire::{
     control_op, now_ns, remove_domain_leftovers, status_kind, topology_control, zero_control,
-    Domain, Doorbells, Error, Existing, Ipc, OrWire, StatusV2, Who, WIRE_VERSION,
+    Domain, Doorbells, Error, Existing, Ipc, OrWire, StatusV3, Who, WIRE_VERSION,
 };
 
 #[derive(Subcommand, Debug, Clone)]
@@ -34,9 +34,9 @@ pub enum CtlCommand {
 fn statuses(
     node: &iceoryx2::node::Node<Ipc>,
     wait: Duration,
-) -> Result<BTreeMap<(u32, u32), StatusV2>, Error> {
+) -> Result<BTreeMap<(u32, u32), StatusV3>, Error> {
     let ex = Existing { node };
-    let mut seen: BTreeMap<(u32, u32), StatusV2> = BTreeMap::new();
+    let mut seen: BTreeMap<(u32, u32), StatusV3> = BTreeMap::new();
     let Some(status) = ex.status()? else {
         return Ok(seen); // no system in the domain
     };
@@ -88,7 +88,7 @@ fn parse_topology(s: &str) -> Result<Topology, InputError> {
 }
 
 /// The statuses as JSON: the plant's and each agent's, with their units in the names.
-fn status_json(seen: &BTreeMap<(u32, u32), StatusV2>) -> serde_json::Value {
+fn status_json(seen: &BTreeMap<(u32, u32), StatusV3>) -> serde_json::Value {
     let agents: Vec<_> = seen
         .iter()
         .filter(|((kind, _), _)| *kind == status_kind::AGENT)
@@ -170,7 +170,7 @@ fn watch(domain: &Domain, node: &Node<Ipc>) -> Result<(), Error> {
     Ok(())
 }
 
-fn print_table(seen: &BTreeMap<(u32, u32), StatusV2>) {
+fn print_table(seen: &BTreeMap<(u32, u32), StatusV3>) {
     println!("robot  pid      sample   |e| (mm)  nbrs  poses   commands  missing  malformed");
     for ((kind, robot), s) in seen {
         if *kind == status_kind::AGENT {

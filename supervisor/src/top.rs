@@ -6,7 +6,7 @@
 
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
-use wire::{status_kind, Control, ControlReader, OrWire, Services, StatusV2};
+use wire::{status_kind, Control, ControlReader, OrWire, Services, StatusV3};
 
 type Error = Box<dyn std::error::Error>;
 
@@ -92,12 +92,12 @@ fn quantile(xs: &[u64], p: f64) -> Option<f64> {
 /// The system as `top` hears it.
 struct Listener {
     state: TopState,
-    last: Vec<Option<(StatusV2, Instant)>>,
+    last: Vec<Option<(StatusV3, Instant)>>,
     loops: VecDeque<(Instant, u64)>,
 }
 
 impl Listener {
-    fn status(&mut self, st: &StatusV2, now: Instant) {
+    fn status(&mut self, st: &StatusV3, now: Instant) {
         if st.kind != status_kind::AGENT || st.robot == 0 || st.robot as usize > self.last.len() {
             return;
         }

@@ -50,7 +50,7 @@ fn percentiles_are_ordered(v: &serde_json::Value) {
 
 /// The phases are a partition of the agent's CPU time per sample, estimated from one
 /// sample in 8 (`agent/src/profile.rs`): ~90 profiled samples of the 4 agents. The estimate
-/// leaves out the first samples' start-up (low), and a profiled sample carries five
+/// leaves out the first samples' start-up (low), and a profiled sample carries six
 /// CPU-clock reads the others do not: system calls on a virtual machine (0.6-2.2 us each
 /// on the machines measured), of which the calibration removes one read's direct cost but
 /// not what they disturb (caches, branch predictors), counted 8 times (high). Measured:
@@ -69,7 +69,7 @@ fn phases_partition_the_agents_cpu(v: &serde_json::Value) {
     assert_eq!(cpu.len(), 4);
     let mean = cpu.iter().sum::<f64>() / 4.0;
     let ph = &v["agent_phase_cpu_us"];
-    let phases: Vec<f64> = ["pose", "scene", "neighbours", "command"]
+    let phases: Vec<f64> = wire::phase::NAMES
         .iter()
         .map(|k| ph[k].as_f64().unwrap())
         .collect();

@@ -17,7 +17,7 @@
 //! | `fm/state/<i>` | pub/sub | [`StateV1`] | agent i | agent i's current neighbours |
 //! | `fm/commands` | pub/sub | [`CommandV3`] | every agent | plant-sim |
 //! | `fm/record` | pub/sub | [`RecordV2`] | plant-sim | supervisor |
-//! | `fm/status` | pub/sub | [`StatusV2`] | agents, plant-sim | supervisor, ctl |
+//! | `fm/status` | pub/sub | [`StatusV3`] | agents, plant-sim | supervisor, ctl |
 //! | `fm/truth` | pub/sub | [`TruthV1`] | plant-sim (camera in the loop) | vision |
 //!
 //! Wake-ups do not use iceoryx2 events: every process has a doorbell (a futex word) in the
@@ -27,7 +27,7 @@
 
 /// The version every payload carries in its `version` field; a message with another version
 /// is dropped and counted. Raised whenever a payload's layout or the plan's encoding changes.
-pub const WIRE_VERSION: u32 = 8;
+pub const WIRE_VERSION: u32 = 9;
 
 /// Largest system the runtime sizes its services for.
 pub const MAX_AGENTS: usize = 64;

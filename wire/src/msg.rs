@@ -285,7 +285,7 @@ pub struct RecordV2 {
     pub hop_ns: [u64; 3],
 }
 
-/// Who sends a [`StatusV2`].
+/// Who sends a [`StatusV3`].
 pub mod status_kind {
     pub const AGENT: u32 = 1;
     pub const PLANT: u32 = 2;
@@ -366,9 +366,9 @@ pub fn zero_link() -> LinkV1 {
 
 /// Periodic status of a process (and its final one, with `exiting = 1`).
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("fm::StatusV2")]
+#[type_name("fm::StatusV3")]
 #[repr(C)]
-pub struct StatusV2 {
+pub struct StatusV3 {
     pub version: u32,
     pub kind: u32,
     pub robot: u32,
@@ -391,16 +391,16 @@ pub struct StatusV2 {
     pub cpu_ns: u64,
     /// (agents) where that CPU time went, summed over the samples, ns: [`phase`]; estimated
     /// from the samples the agent profiles (one in 8, each counted 8 times)
-    pub phase_cpu_ns: [u64; 4],
+    pub phase_cpu_ns: [u64; phase::COUNT],
     /// (agents) blocking waits that returned, so far: each one a wake-up by another process
     /// or a timeout
     pub wakes: u64,
 }
 
-/// The phases of an agent's sample, as [`StatusV2::phase_cpu_ns`] counts them.
+/// The phases of an agent's sample, as [`StatusV3::phase_cpu_ns`] counts them.
 pub mod phase {
-    /// from the end of the last sample to holding this sample's pose (waiting, waking,
-    /// control, subscriptions)
+    /// from the wait for this sample's frame to holding its pose (the wait's return, the
+    /// wake-up, the frame's receive, control)
     pub const POSE: usize = 0;
     /// own errors; the scene of the sample found (waited for when it is not in yet)
     pub const SCENE: usize = 1;
@@ -409,6 +409,13 @@ pub mod phase {
     /// control law, dynamic extension, command published, plant notified; my state for the
     /// next sample published, its readers notified
     pub const COMMAND: usize = 3;
+    /// from the last sample's command out to the wait for this one's frame (the plan in its
+    /// turn, the next subscriptions, the status in its turn)
+    pub const TO_WAIT: usize = 4;
+    /// How many phases there are.
+    pub const COUNT: usize = 5;
+    /// Each phase's name, at its index (the keys `supervisor bench --json` reports them by).
+    pub const NAMES: [&str; COUNT] = ["pose", "scene", "neighbours", "command", "to_wait"];
 }
 
 /// Operations of [`ControlV1`].
@@ -570,7 +577,7 @@ impl RecordV2 {
     }
 }
 
-impl StatusV2 {
+impl StatusV3 {
     /// A status of this run (its robot is checked by kind: the plant's and the camera's
     /// carry none).
     pub fn validate(&self, run: u64) -> Result<(), Malformed> {
@@ -693,8 +700,8 @@ pub fn zero_command() -> CommandV3 {
     }
 }
 
-pub fn zero_status() -> StatusV2 {
-    StatusV2 {
+pub fn zero_status() -> StatusV3 {
+    StatusV3 {
         version: WIRE_VERSION,
         kind: 0,
         robot: 0,
@@ -711,7 +718,7 @@ pub fn zero_status() -> StatusV2 {
         commands: 0,
         error_norm: 0.0,
         cpu_ns: 0,
-        phase_cpu_ns: [0; 4],
+        phase_cpu_ns: [0; phase::COUNT],
         wakes: 0,
     }
 }

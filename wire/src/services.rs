@@ -3,7 +3,7 @@
 
 use crate::domain::supervisor_alive;
 use crate::msg::{
-    CommandV3, ControlV1, LinkV1, PoseV1, RecordV2, SceneV1, StateV1, StatusV2, TruthV1,
+    CommandV3, ControlV1, LinkV1, PoseV1, RecordV2, SceneV1, StateV1, StatusV3, TruthV1,
 };
 use crate::plan::{PlanV1, PlanWire};
 use crate::{Ipc, MAX_AGENTS};
@@ -147,7 +147,7 @@ impl<'a> Services<'a> {
         let n = self.limits.n;
         self.pubsub("fm/link", 2, 2, 256 * n, 0, true)
     }
-    pub fn status(&self) -> Result<PubSubFactory<Ipc, StatusV2, ()>, Error> {
+    pub fn status(&self) -> Result<PubSubFactory<Ipc, StatusV3, ()>, Error> {
         let n = self.limits.n;
         // subscribers: the plant, the link, the supervisor, `ctl`, `top`, tests
         self.pubsub("fm/status", 2 * n + 4, 8, 8 * n + 8, 0, true)
@@ -213,7 +213,7 @@ impl Existing<'_> {
     pub fn control(&self) -> Result<Option<PubSubFactory<Ipc, ControlV1, ()>>, Error> {
         self.pubsub("fm/control")
     }
-    pub fn status(&self) -> Result<Option<PubSubFactory<Ipc, StatusV2, ()>>, Error> {
+    pub fn status(&self) -> Result<Option<PubSubFactory<Ipc, StatusV3, ()>>, Error> {
         self.pubsub("fm/status")
     }
 }

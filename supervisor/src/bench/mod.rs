@@ -14,6 +14,7 @@ use clap::Args;
 use hdrhistogram::Histogram;
 use serde_json::{json, Value};
 use std::time::Duration;
+use wire::phase;
 
 #[derive(Args, Debug)]
 pub struct BenchArgs {
@@ -257,9 +258,9 @@ impl Measured {
     }
 
     /// An agent's CPU time per sample in each phase, us, averaged over the agents.
-    fn phases(&self) -> [f64; 4] {
+    fn phases(&self) -> [f64; phase::COUNT] {
         let k = self.rep.agent_phase_ns_per_sample.len().max(1) as f64;
-        let mut m = [0.0; 4];
+        let mut m = [0.0; phase::COUNT];
         for ph in &self.rep.agent_phase_ns_per_sample {
             for (a, b) in m.iter_mut().zip(ph) {
                 *a += b / 1e3 / k;
@@ -277,7 +278,7 @@ impl Measured {
         let q = |f: &Figures| json!({"p50": f.p50, "p99": f.p99});
         json!({
             "with_top_attached_us": self.monitored.as_ref().map(q),
-            "agent_phase_cpu_us": {"pose": phases[0], "scene": phases[1], "neighbours": phases[2], "command": phases[3]},
+            "agent_phase_cpu_us": phase::NAMES.iter().zip(phases).map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>(),
             "agent_wakes_per_sample": self.wakes(),
             "wake_hop_us": self.hop.0,
             "wake_hop_after_period_us": {"p50": self.cold.0, "p99": self.cold.1},
@@ -385,8 +386,8 @@ fn print_text(args: &BenchArgs, m: &Measured) {
         period_us
     );
     say!(args.json,
-        "  where an agent's CPU goes per sample: {:.1} us waking for its pose, {:.1} us own errors + the scene, {:.1} us neighbours' states and errors, {:.1} us law + command out + state for the next sample out",
-        phases[0], phases[1], phases[2], phases[3]
+        "  where an agent's CPU goes per sample: {:.1} us from its last command to its wait (plan, subscriptions, status), {:.1} us waiting and waking for its pose, {:.1} us own errors + the scene, {:.1} us neighbours' states and errors, {:.1} us law + command out + state for the next sample out",
+        phases[phase::TO_WAIT], phases[phase::POSE], phases[phase::SCENE], phases[phase::NEIGHBOURS], phases[phase::COMMAND]
     );
     say!(args.json,
         "  a sample's timeline, p50 / p99 us after the poses are out: first agent has its frame {:.0} / {:.0}, the last {:.0} / {:.0}; the last has its neighbours' terms {:.0} / {:.0}; last command out {:.0} / {:.0}; the plant holds them all {:.0} / {:.0}",

@@ -33,7 +33,7 @@ use std::time::{Duration, Instant};
 use wire::{
     alive_nodes, claim, control_op, remove_domain_leftovers, role, termination_requested,
     topology_control, zero_control, Bell, Claim, Control, ControlReader, ControlV1, Domain,
-    Doorbells, Ipc, LinkV1, OrWire, PlanV1, RecordV2, Services, StatusV2, Who,
+    Doorbells, Ipc, LinkV1, OrWire, PlanV1, RecordV2, Services, StatusV3, Who,
 };
 
 type Error = Box<dyn std::error::Error>;
@@ -49,7 +49,7 @@ pub struct RunReport {
     /// per agent: CPU time of its control loop per sample, ns
     pub agent_cpu_ns_per_sample: Vec<f64>,
     /// per agent: that CPU time per phase of the sample (`wire::phase`), ns
-    pub agent_phase_ns_per_sample: Vec<[f64; 4]>,
+    pub agent_phase_ns_per_sample: Vec<[f64; wire::phase::COUNT]>,
     /// per agent: blocking waits that returned, per sample
     pub agent_wakes_per_sample: Vec<f64>,
     /// per sample, over the agents that answered it: wall time from publishing the poses to
@@ -205,7 +205,7 @@ fn admit(domain: &Domain) -> Result<Claim, InputError> {
 struct Ports {
     plan: Publisher<Ipc, PlanV1, ()>,
     record: Subscriber<Ipc, RecordV2, ()>,
-    status: Subscriber<Ipc, StatusV2, ()>,
+    status: Subscriber<Ipc, StatusV3, ()>,
     control: ControlReader,
     control_pub: Publisher<Ipc, ControlV1, ()>,
     /// the supervisor's bell: records, statuses, control

@@ -13,7 +13,7 @@ use std::io::{BufWriter, Write};
 use std::path::Path;
 use std::process::ExitStatus;
 use std::time::{Duration, Instant};
-use wire::{record_flag, status_kind, LinkV1, RecordV2, StatusV2};
+use wire::{record_flag, status_kind, LinkV1, RecordV2, StatusV3};
 
 type Error = Box<dyn std::error::Error>;
 
@@ -167,7 +167,7 @@ impl Events {
 /// The last status of every agent incarnation (pid: malformed messages dropped, CPU time)
 /// and the plant's malformed count.
 pub struct Statuses {
-    pub incarnation: Vec<BTreeMap<u32, StatusV2>>,
+    pub incarnation: Vec<BTreeMap<u32, StatusV3>>,
     pub malformed: Vec<u64>,
     pub plant_malformed: u64,
 }
@@ -181,7 +181,7 @@ impl Statuses {
         }
     }
 
-    pub fn note(&mut self, st: &StatusV2, run: u64) {
+    pub fn note(&mut self, st: &StatusV3, run: u64) {
         let n = self.incarnation.len();
         if st.validate(run).is_err() {
             return;

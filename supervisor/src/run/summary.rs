@@ -114,7 +114,7 @@ fn report(p: &Prepared, rec: &Recorder) -> RunReport {
         agent_phase_ns_per_sample: inc
             .iter()
             .map(|m| {
-                let mut ph = [0.0; 4];
+                let mut ph = [0.0; wire::phase::COUNT];
                 for v in m.values() {
                     for (q, x) in ph.iter_mut().zip(v.phase_cpu_ns) {
                         *q += per_sample(x);
