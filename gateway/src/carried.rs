@@ -116,7 +116,7 @@ pub fn from_bytes<T: Carried>(bytes: &[u8]) -> Result<T, Malformed> {
 mod tests {
     use super::*;
     use std::mem::size_of;
-    use wire::{zero_command, zero_control, zero_pose, zero_status, MAX_AGENTS, PLAN_BYTES};
+    use wire::{phase, zero_command, zero_control, zero_pose, zero_status, MAX_AGENTS, PLAN_BYTES};
 
     /// Truth: each payload's size is the sum of its fields' sizes, written out by hand from
     /// the struct definitions; a field added with implicit padding breaks it.
@@ -141,7 +141,7 @@ mod tests {
         );
         assert_eq!(
             size_of::<StatusV3>(),
-            4 * u32_ + 2 * u64_ + 4 * u32_ + 4 * u64_ + f64_ + u64_ + 4 * u64_ + u64_
+            4 * u32_ + 2 * u64_ + 4 * u32_ + 4 * u64_ + f64_ + u64_ + phase::COUNT * u64_ + u64_
         );
         assert_eq!(
             size_of::<ControlV1>(),
