@@ -319,14 +319,8 @@ impl Agent<'_> {
             {
                 return Ok(());
             }
-            let just_served = !look;
             look = true;
             let Some(pose) = frame else {
-                if just_served {
-                    // (the next sample's first phase, if it is profiled: see `profile.rs`)
-                    let next = self.stats.seq + 1;
-                    self.cpu.mark(&mut self.stats, next, phase::TO_WAIT);
-                }
                 match self.between_samples(&mut pace, domain)? {
                     true => continue,
                     false => return Ok(()), // the plan is done (or its plant died)
@@ -399,6 +393,8 @@ impl Agent<'_> {
             self.status();
             pace.last_status = at;
         }
+        // (the next sample's first phase, if it is profiled: see `profile.rs`)
+        self.cpu.mark(&mut self.stats, k + 1, phase::TO_WAIT);
         Ok(())
     }
 

@@ -6,10 +6,11 @@
 //! phases are read, and each counts `EVERY` times, which keeps the per-sample averages the
 //! status reports unbiased. A profiled sample's first phase (`TO_WAIT`) is counted before
 //! its frame is seen: when that frame never comes (a missed sample), that phase stays in the
-//! sums with no sample to go with it, a rare and small bias. The agents take their turns (robot i's samples are those
-//! with k + i a multiple of `EVERY`), so that a sample carries the readings of an `EVERY`th
-//! of the agents instead of every agent's once in `EVERY` samples. The total
-//! (`StatusV3::cpu_ns`) is still exact: it is read with the periodic status.
+//! sums with no sample to go with it, a rare and small bias. The agents take their turns
+//! (robot i's samples are those with k + i a multiple of `EVERY`), so that a sample carries
+//! the readings of an `EVERY`th of the agents instead of every agent's once in `EVERY`
+//! samples. The total (`StatusV3::cpu_ns`) is still exact: it is read with the periodic
+//! status.
 
 use wire::{cpu_ns, phase, StatusV3};
 
