@@ -181,6 +181,12 @@ enum Command {
     /// Cost of the safety filter per agent per sample, 4 and 64 robots in range, against the
     /// same QP solved by enumerating its KKT points
     BenchSafety(bench_safety::BenchSafetyArgs),
+    /// One waiter of `bench`'s rounds of bare wake-ups, as its own process
+    #[command(hide = true)]
+    BenchWaiter {
+        #[arg(long)]
+        domain: String,
+    },
 }
 
 fn parse_range(s: &str) -> Result<(f64, f64), String> {
@@ -345,6 +351,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         Command::Bench(args) => bench::run(&args)?,
         Command::BenchSim(args) => bench_sim::run(&args)?,
         Command::BenchSafety(args) => bench_safety::run(&args)?,
+        Command::BenchWaiter { domain } => bench::waiter_process(&domain)?,
         Command::Run(args) => {
             run::run(&args)?;
         }

@@ -34,6 +34,7 @@ fn bench_reports_consistent_figures() {
     assert_eq!(v["samples"], SAMPLES, "{v}");
     assert_eq!(v["agents"], 4, "{v}");
     wake_ups_of_the_three_kinds_are_measured(&v);
+    the_shapes_are_measured_as_they_are(&v);
 }
 
 /// Each latency's percentiles are positive and ordered (p50 <= p99 <= p999 <= max).
@@ -138,6 +139,43 @@ fn wake_ups_of_the_three_kinds_are_measured(v: &serde_json::Value) {
             "iceoryx2 event, semaphore"
         ]
     );
+}
+
+/// The shapes compared: the UDP peer's threads report a CPU time per sample for each of the
+/// 4 agents; the bare rounds of wake-ups ran as threads of one process (one pid, the
+/// supervisor's) and as 4 processes (4 pids, none of them the supervisor's), and in each
+/// the kernel counted about one blocking wait per waiter and round (the truth of "each ring
+/// woke each waiter once": a waiter blocks after each answer, and the next ring comes only
+/// when every answer is in; a few more come from its start and end).
+fn the_shapes_are_measured_as_they_are(v: &serde_json::Value) {
+    let udp_cpu = v["udp_cpu_us_per_sample"].as_array().unwrap();
+    assert_eq!(udp_cpu.len(), 4, "{v}");
+    assert!(udp_cpu.iter().all(|c| c.as_f64().unwrap() > 0.0), "{v}");
+    let floor = v["floor_round_us"].as_array().unwrap();
+    let shapes: Vec<&str> = floor.iter().map(|f| f["shape"].as_str().unwrap()).collect();
+    assert_eq!(shapes, ["threads", "processes"]);
+    let pids = |f: &serde_json::Value| -> Vec<u64> {
+        let (p50, p99) = (f["p50"].as_f64().unwrap(), f["p99"].as_f64().unwrap());
+        assert!(p50 > 0.0 && p50 <= p99, "{f}");
+        let waits = f["waits_per_round"].as_f64().unwrap();
+        assert!((0.9..=1.5).contains(&waits), "{f}");
+        f["pids"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p.as_u64().unwrap())
+            .collect()
+    };
+    let (threads, processes) = (pids(&floor[0]), pids(&floor[1]));
+    assert!(
+        threads.len() == 4 && threads.iter().all(|&p| p == threads[0]),
+        "{v}"
+    );
+    let mut distinct = processes.clone();
+    distinct.sort_unstable();
+    distinct.dedup();
+    assert_eq!(distinct.len(), 4, "{v}");
+    assert!(!processes.contains(&threads[0]), "{v}");
 }
 
 /// With `--pin-agents` the peer runs twice, unpinned and pinned as the agents are: both

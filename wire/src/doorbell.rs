@@ -338,6 +338,12 @@ pub struct Bell {
 }
 
 impl Bell {
+    /// The bell's count when the last wait returned (wrapping): the rings this waiter has
+    /// seen, for one that counts its answers.
+    pub fn count(&self) -> u32 {
+        self.last
+    }
+
     /// Waits until the bell rings (or rang since the last wait returned), at most `timeout`;
     /// true if it rang.
     pub fn wait(&mut self, timeout: Duration) -> bool {

@@ -5,8 +5,11 @@
 //! sends them to its neighbours, waits for theirs, computes its command and sends it; the
 //! loop ends when the plant holds every robot's command. Measured by the plant's clock.
 
+mod floor;
 mod udp;
 mod wake;
+
+pub use floor::waiter_process;
 
 use crate::load::{ExperimentArgs, InputError, ModelArgs};
 use crate::run::{self, RestartPolicy, RunArgs, RunReport};
@@ -84,7 +87,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     // The first samples include the processes' first touches of their pages: drop 1 s.
     let warm = (args.rate as usize).min(rep.loop_ns.len() / 4);
     // The peer as it runs best here (unpinned), and pinned as the agents are when they are.
-    let udp_ns = udp::pattern(&exp, args.samples, args.rate, false)?.loop_ns;
+    let udp = udp::pattern(&exp, args.samples, args.rate, false)?;
     let udp_pinned = match args.pin_agents {
         true => Some(udp::pattern(&exp, args.samples, args.rate, true)?),
         false => None,
@@ -92,7 +95,8 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     let tail = |ns: &[u64]| figures(&ns[warm.min(ns.len() / 4)..]);
     let m = Measured {
         ours: figures(&rep.loop_ns[warm..]),
-        udp: tail(&udp_ns),
+        udp: tail(&udp.loop_ns),
+        udp_cpu_us: udp.cpu_ns_per_sample.iter().map(|c| c / 1e3).collect(),
         udp_pinned: udp_pinned.as_ref().map(|p| tail(&p.loop_ns)),
         udp_pinned_cpus: udp_pinned.map(|p| p.cpus),
         hop: udp::wake_hop_us(Duration::from_micros(200), 2000)?,
@@ -109,6 +113,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             })
             .collect(),
         wakes: wake::compare()?,
+        floor: floor::measure(args.agents)?,
         monitored: monitored.map(|r| figures(&r.loop_ns[warm.min(r.loop_ns.len() / 4)..])),
         rep,
     };
@@ -245,6 +250,10 @@ struct Measured {
     cold: (f64, f64),
     /// the doorbells against iceoryx2's events
     wakes: Vec<wake::WakeFigures>,
+    /// each UDP peer thread's CPU time per sample, us
+    udp_cpu_us: Vec<f64>,
+    /// n wake-ups per round as threads and as processes
+    floor: Vec<floor::Floor>,
 }
 
 impl Measured {
@@ -302,6 +311,11 @@ impl Measured {
             "wake_us": self.wakes.iter().map(|w| json!({
                 "kind": w.name, "p50": w.hop_us.0, "p99": w.hop_us.1, "idle_ring_ns": w.idle_ring_ns,
             })).collect::<Vec<_>>(),
+            "udp_cpu_us_per_sample": self.udp_cpu_us,
+            "floor_round_us": self.floor.iter().map(|f| {
+                let r = figures(&f.round_ns);
+                json!({"shape": f.shape, "p50": r.p50, "p99": r.p99, "waits_per_round": f.waits_per_round, "pids": f.pids})
+            }).collect::<Vec<_>>(),
         })
     }
 }
@@ -410,6 +424,38 @@ fn print_text(args: &BenchArgs, m: &Measured) {
             w.hop_us.0,
             w.hop_us.1,
             w.idle_ring_ns
+        );
+    }
+    print_shape(args, m);
+}
+
+/// The cost of the runtime's shape against the peer's: their CPU per agent-sample, and the
+/// rounds of bare wake-ups as threads and as processes.
+fn print_shape(args: &BenchArgs, m: &Measured) {
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    say!(args.json,
+        "  CPU per agent-sample: the agents {:.1} us (each process's clock), the UDP peer's threads {:.1} us (each thread's clock)",
+        mean(&m.cpu()), mean(&m.udp_cpu_us)
+    );
+    let f: Vec<Figures> = m.floor.iter().map(|f| figures(&f.round_ns)).collect();
+    say!(args.json,
+        "  the floor of the shape: one ring wakes {} waiters, each rings back once, nothing else ({} rounds, {} ms apart), p50 / p99 us per round:",
+        args.agents, floor::ROUNDS, floor::PAUSE.as_millis()
+    );
+    for (s, r) in m.floor.iter().zip(&f) {
+        say!(
+            args.json,
+            "    {:<10} {:>7.1} / {:>7.1} us ({:.2} blocking waits per waiter and round)",
+            s.shape,
+            r.p50,
+            r.p99,
+            s.waits_per_round
+        );
+    }
+    if let [t, p] = &f[..] {
+        say!(args.json,
+            "    one process per robot: {:.0} us more per round at p50 than one thread per robot ({:.2}x)",
+            p.p50 - t.p50, p.p50 / t.p50
         );
     }
 }

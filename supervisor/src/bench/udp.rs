@@ -93,10 +93,17 @@ struct UdpAgent {
     pin: bool,
 }
 
+/// What one agent thread of the pattern reports at its end.
+struct Served {
+    /// the processors it was allowed (the kernel's account: one, when pinned)
+    cpus: Vec<usize>,
+    /// its CPU time per sample, ns (the thread's clock, from the first pose on)
+    cpu_ns_per_sample: f64,
+}
+
 impl UdpAgent {
-    /// Serves until the end; returns the processors its thread was allowed at the end (the
-    /// kernel's account: one, when pinned).
-    fn serve(self, sock: UdpSocket, barrier: &Barrier) -> std::io::Result<Vec<usize>> {
+    /// Serves until the end.
+    fn serve(self, sock: UdpSocket, barrier: &Barrier) -> std::io::Result<Served> {
         let (plan, i) = (&*self.plan, self.i);
         if self.pin {
             wire::pin_to_one_cpu(i)?;
@@ -107,6 +114,7 @@ impl UdpAgent {
         let mut buf = [0u8; 512];
         let mut states: States = vec![None; plan.n];
         barrier.wait();
+        let (cpu0, mut samples) = (wire::thread_cpu_ns(), 0u64);
         loop {
             let (len, _) = sock.recv_from(&mut buf)?;
             if len < 9 || buf[0] != b'P' {
@@ -115,8 +123,13 @@ impl UdpAgent {
             }
             let k = word(&buf, 1);
             if k == u64::MAX {
-                return wire::allowed_cpus();
+                return Ok(Served {
+                    cpus: wire::allowed_cpus()?,
+                    cpu_ns_per_sample: (wire::thread_cpu_ns() - cpu0) as f64
+                        / samples.max(1) as f64,
+                });
             }
+            samples += 1;
             let st = PlantRobot::<f64>::initial(plan, i);
             let m = Measurement {
                 pos: st.pos,
@@ -174,6 +187,8 @@ pub struct Pattern {
     pub loop_ns: Vec<u64>,
     /// the processors each agent's thread was allowed at its end
     pub cpus: Vec<Vec<usize>>,
+    /// each agent thread's CPU time per sample, ns (0: a thread that failed)
+    pub cpu_ns_per_sample: Vec<f64>,
 }
 
 /// The tick pattern over UDP for `samples` samples at `rate` Hz: a plant thread sends each
@@ -221,13 +236,20 @@ pub fn pattern(exp: &Experiment, samples: usize, rate: f64, pin: bool) -> Result
         plant_sock.send_to(&p, a)?;
     }
     // (a thread that failed reports no processor: the plant's loop has its error)
-    let cpus = handles
+    let served: Vec<Option<Served>> = handles
         .into_iter()
-        .map(|h| h.join().ok().and_then(|r| r.ok()).unwrap_or_default())
+        .map(|h| h.join().ok().and_then(|r| r.ok()))
         .collect();
     Ok(Pattern {
         loop_ns: out?,
-        cpus,
+        cpu_ns_per_sample: served
+            .iter()
+            .map(|s| s.as_ref().map_or(0.0, |s| s.cpu_ns_per_sample))
+            .collect(),
+        cpus: served
+            .into_iter()
+            .map(|s| s.map(|s| s.cpus).unwrap_or_default())
+            .collect(),
     })
 }
 
