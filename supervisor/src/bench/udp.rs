@@ -65,6 +65,17 @@ fn state_message(k: u64, i: usize, e: &[f64; 4], de: &[f64; 4]) -> [u8; 81] {
     msg
 }
 
+/// An agent's command of sample k: `C`, k, robot, the wheel speeds.
+fn command_message(k: u64, i: usize, wl: f64, wr: f64) -> [u8; 33] {
+    let mut c = [0u8; 33];
+    c[0] = b'C';
+    c[1..9].copy_from_slice(&k.to_le_bytes());
+    c[9..17].copy_from_slice(&(i as u64).to_le_bytes());
+    c[17..25].copy_from_slice(&wl.to_le_bytes());
+    c[25..33].copy_from_slice(&wr.to_le_bytes());
+    c
+}
+
 /// The neighbours' latest states: (sample, e and de), by robot.
 type States = Vec<Option<(u64, [f64; 8])>>;
 
@@ -170,13 +181,7 @@ impl UdpAgent {
             });
             let u = control_law(plan, gains, 0, i, &own, heard);
             prev = agent_command(plan, &prev, &own, u);
-            let mut c = [0u8; 33];
-            c[0] = b'C';
-            c[1..9].copy_from_slice(&k.to_le_bytes());
-            c[9..17].copy_from_slice(&(i as u64).to_le_bytes());
-            c[17..25].copy_from_slice(&prev.wl.to_le_bytes());
-            c[25..33].copy_from_slice(&prev.wr.to_le_bytes());
-            sock.send_to(&c, self.plant)?;
+            sock.send_to(&command_message(k, i, prev.wl, prev.wr), self.plant)?;
         }
     }
 }
