@@ -23,7 +23,7 @@ const SILENCE: Duration = Duration::from_secs(5);
 /// One shape's rounds.
 pub struct Floor {
     pub shape: &'static str,
-    /// the round's wall time, ring to the last answer held: all samples, ns
+    /// each round's wall time, from the ring to the last answer held, ns
     pub round_ns: Vec<u64>,
     /// the kernel's count of each waiter's blocking waits over the whole measurement
     /// (voluntary context switches), per round: ~1 when each round woke each waiter once
