@@ -437,6 +437,9 @@ fn a_hand_started_gateway_outlives_the_agent_that_started_it() {
         [killed],
         "robot {other} was stopped too: {stopped:?}\n{log}"
     );
+    // The SIGKILLed agent's node is stale and the others ended together: whoever looks next
+    // removes it all (its host's processes share this /dev/shm).
+    assert!(cleanup(&d), "left in /dev/shm: {:?}", shm_files(&d));
 }
 
 /// Truth: the checks a local reader makes, which a gateway makes on everything from another
