@@ -28,7 +28,7 @@ pub struct Floor {
     /// the kernel's count of each waiter's blocking waits over the whole measurement
     /// (voluntary context switches), per round: ~1 when each round woke each waiter once
     pub waits_per_round: f64,
-    /// the waiters' process ids (threads: this process's, n times)
+    /// the waiters' process ids
     pub pids: Vec<u32>,
 }
 
@@ -103,19 +103,21 @@ fn threads(bells: &Doorbells, n: usize) -> Result<Floor, Error> {
                 // SAFETY: a zeroed rusage filled by getrusage for the calling thread.
                 let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
                 unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut ru) };
-                ru.ru_nvcsw as f64
+                (std::process::id(), ru.ru_nvcsw as f64)
             })
         })
         .collect();
     let ns = rounds(bells, back, n);
     stop.store(true, Ordering::SeqCst);
     bells.ring(Who::Agents);
-    let waits: Vec<f64> = handles.into_iter().filter_map(|h| h.join().ok()).collect();
+    // (each waiter's process id as the waiter saw it, and its count of blocking waits)
+    let (pids, waits): (Vec<u32>, Vec<f64>) =
+        handles.into_iter().filter_map(|h| h.join().ok()).unzip();
     Ok(Floor {
         shape: "threads",
         round_ns: ns?,
         waits_per_round: per_round(&waits, n)?,
-        pids: vec![std::process::id(); n],
+        pids,
     })
 }
 

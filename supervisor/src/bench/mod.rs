@@ -374,7 +374,7 @@ fn print_latencies(json: bool, m: &Measured) {
 fn print_text(args: &BenchArgs, m: &Measured) {
     let (ours, timeline, rep) = (&m.ours, &m.timeline, &m.rep);
     let cpu = m.cpu();
-    let cpu_mean = cpu.iter().sum::<f64>() / cpu.len().max(1) as f64;
+    let cpu_mean = mean(&cpu);
     let cpu_max = cpu.iter().cloned().fold(0.0, f64::max);
     let phases = m.phases();
     let (hop, cold, wakes) = (m.hop, m.cold, m.wakes());
@@ -432,7 +432,6 @@ fn print_text(args: &BenchArgs, m: &Measured) {
 /// The cost of the runtime's shape against the peer's: their CPU per agent-sample, and the
 /// rounds of bare wake-ups as threads and as processes.
 fn print_shape(args: &BenchArgs, m: &Measured) {
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     say!(args.json,
         "  CPU per agent-sample: the agents {:.1} us (each process's clock), the UDP peer's threads {:.1} us (each thread's clock)",
         mean(&m.cpu()), mean(&m.udp_cpu_us)
@@ -458,4 +457,9 @@ fn print_shape(args: &BenchArgs, m: &Measured) {
             p.p50 - t.p50, p.p50 / t.p50
         );
     }
+}
+
+/// The mean of `v` (0 when empty).
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
 }
