@@ -6,20 +6,17 @@
 
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-use wire::{gateway_alive, gateway_endpoints, joins, Domain};
+use wire::{gateway_alive, gateway_endpoints, joins, Domain, Error, Refused};
 
 /// How long the gateway has to come up (it makes the plan's service and says it is here).
 const GATEWAY_UP: Duration = Duration::from_secs(5);
 
-/// Why an agent cannot join: the exit status, the message.
-pub type Refused = (u8, String);
-
 /// This host's gateway to `endpoint`: the one already running (None), or one started now.
 /// A running gateway that joins another system (it connects elsewhere, or is not the host
-/// listening at `endpoint`) is refused, exit status 2: its robots are another system's.
-pub fn join(domain: &Domain, endpoint: &str) -> Result<Option<Child>, Refused> {
+/// listening at `endpoint`) is [`Refused`] (exit status 2): its robots are another system's.
+pub fn join(domain: &Domain, endpoint: &str) -> Result<Option<Child>, Error> {
     if gateway_endpoints(&domain.prefix()).is_none() {
-        let started = start(domain, endpoint).map_err(|e| (1, e))?;
+        let started = start(domain, endpoint)?;
         if started.is_some() {
             return Ok(started);
         }
@@ -27,22 +24,18 @@ pub fn join(domain: &Domain, endpoint: &str) -> Result<Option<Child>, Refused> {
     // a gateway another process started (before this agent, or at the same moment)
     match gateway_endpoints(&domain.prefix()) {
         Some(words) if joins(&words, endpoint) => Ok(None),
-        Some(words) => Err((
-            2,
-            format!(
-                "--connect {endpoint}: this host's gateway of domain {} joins another system \
-                 ({}); stop it, or give its endpoint",
-                domain.0,
-                words.join(" ")
-            ),
-        )),
-        None => Err((
-            1,
-            format!(
-                "--connect: this host's gateway of domain {} went away",
-                domain.0
-            ),
-        )),
+        Some(words) => Err(Refused(format!(
+            "--connect {endpoint}: this host's gateway of domain {} joins another system \
+             ({}); stop it, or give its endpoint",
+            domain.0,
+            words.join(" ")
+        ))
+        .into()),
+        None => Err(format!(
+            "--connect: this host's gateway of domain {} went away",
+            domain.0
+        )
+        .into()),
     }
 }
 

@@ -27,10 +27,10 @@ use scene::Scene;
 use std::time::{Duration, Instant};
 use topologies::{Pair, Topologies};
 use wire::{
-    alive_nodes, claim, command_kind, die_with_parent, gate, now_ns, phase,
-    remove_domain_leftovers, role, status_kind, termination_requested, wait_for_plan, zero_command,
-    zero_state, zero_status, CommandV3, Control, ControlReader, Domain, Error, OrWire, PlanWire,
-    PoseV1, ScenePose, Services, StateV1, StatusV3, Vec4, Who,
+    alive_nodes, claim, command_kind, gate, now_ns, phase, role, run_member, status_kind,
+    termination_requested, wait_for_plan, zero_command, zero_state, zero_status, Claim, CommandV3,
+    Control, ControlReader, Domain, Error, MemberArgs, OrWire, PlanWire, PoseV1, Refused,
+    ScenePose, Services, StateV1, StatusV3, Vec4, Who,
 };
 
 #[derive(Parser)]
@@ -42,19 +42,12 @@ struct Args {
     /// Robot number, from 1
     #[arg(long)]
     id: usize,
-    /// iceoryx2 domain (isolates independent systems on one machine)
-    #[arg(long, default_value = "main")]
-    domain: String,
-    /// Exit when the parent process dies (set by `supervisor run` in lockstep mode)
-    #[arg(long)]
-    die_with_parent: bool,
+    #[command(flatten)]
+    member: MemberArgs,
     /// Join from another machine: start this host's gateway (unless one runs), connected to
     /// the gateway of the supervisor's host at tcp/ADDR:PORT
     #[arg(long, value_name = "tcp/ADDR:PORT")]
     connect: Option<String>,
-    /// How long to wait for the plan, seconds
-    #[arg(long, default_value_t = 60.0)]
-    plan_timeout: f64,
     /// Run on one processor only: the (id - 1)th of those this process may use, modulo
     /// their number (`supervisor run --pin-agents`)
     #[arg(long)]
@@ -70,35 +63,33 @@ fn main() -> std::process::ExitCode {
         eprintln!("agent: --id 0: robots are numbered from 1");
         return std::process::ExitCode::from(2);
     }
-    if args.die_with_parent {
-        die_with_parent();
-    }
-    let domain = match Domain::parse(&args.domain) {
-        Ok(d) => d,
-        Err(e) => {
-            eprintln!("agent {}: --domain: {e}", args.id);
-            return std::process::ExitCode::from(2);
+    let who = format!("agent {}", args.id);
+    run_member("agent", &who, &args.member, |domain| {
+        if let Some(Err(e)) = args.connect.as_deref().map(wire::check_endpoint) {
+            return Err(Refused(format!("--connect {e}")).into());
         }
-    };
-    if let Some(Err(e)) = args.connect.as_deref().map(wire::check_endpoint) {
-        eprintln!("agent {}: --connect {e}", args.id);
-        return std::process::ExitCode::from(2);
-    }
-    let gateway = match args.connect.as_deref().map(|ep| connect::join(&domain, ep)) {
-        Some(Err((code, e))) => {
-            eprintln!("agent {}: {e}", args.id);
-            return std::process::ExitCode::from(code);
-        }
-        Some(Ok(g)) => g,
-        None => None,
-    };
-    // One robot, one controller: two agents would both command its wheels. The claim is
-    // atomic (of two agents started at once for one robot, one gets it) and held for life
-    // (across hosts, a node of that name the gateway knows on another host also counts).
-    let mine = role::agent(args.id);
-    let claimed = claim(&domain, &mine);
+        let gateway = match args.connect.as_deref() {
+            Some(ep) => connect::join(domain, ep)?,
+            None => None,
+        };
+        let claimed = take_robot(domain, args.id)?;
+        tracing::info!(robot = args.id, pid = std::process::id(), domain = %domain.0, "agent started");
+        let result = run(&args, domain);
+        // (a gateway this agent started ends by itself once no agent is left on this host)
+        drop(gateway);
+        drop(claimed);
+        result
+    })
+}
+
+/// One robot, one controller: two agents would both command its wheels. The claim is atomic
+/// (of two agents started at once for one robot, one gets it) and held for life (across
+/// hosts, a node of that name the gateway knows on another host also counts).
+fn take_robot(domain: &Domain, id: usize) -> Result<Claim, Refused> {
+    let mine = role::agent(id);
+    let claimed = claim(domain, &mine);
     let holder = || {
-        alive_nodes(&domain)
+        alive_nodes(domain)
             .into_iter()
             .find(|(name, _)| *name == mine)
     };
@@ -110,32 +101,14 @@ fn main() -> std::process::ExitCode {
         std::thread::sleep(std::time::Duration::from_millis(50));
         held = holder();
     }
-    if let (Err(_), _) | (_, Some(_)) = (&claimed, &held) {
-        let pid = held.map_or("unknown".into(), |(_, pid)| pid.to_string());
-        eprintln!(
-            "agent {}: robot {} already has an agent in domain {} (pid {pid})",
-            args.id, args.id, domain.0
-        );
-        return std::process::ExitCode::from(2);
-    }
-    tracing::info!(robot = args.id, pid = std::process::id(), domain = %domain.0, "agent started");
-    let result = run(&args, &domain);
-    tracing::info!(robot = args.id, ok = result.is_ok(), "agent exiting");
-    // (a gateway this agent started ends by itself once no agent is left on this host)
-    drop(gateway);
-    drop(claimed);
-    // The last process of a domain to leave removes its files from /dev/shm.
-    remove_domain_leftovers(&domain);
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("agent {}: {e}", args.id);
-            // A robot number the plan does not have is the user's mistake; the rest is not.
-            std::process::ExitCode::from(if e.to_string().starts_with("--id") {
-                2
-            } else {
-                1
-            })
+    match (claimed, held) {
+        (Ok(c), None) => Ok(c),
+        (_, held) => {
+            let pid = held.map_or("unknown".into(), |(_, pid)| pid.to_string());
+            Err(Refused(format!(
+                "robot {id} already has an agent in domain {} (pid {pid})",
+                domain.0
+            )))
         }
     }
 }
@@ -147,13 +120,13 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Error> {
         tracing::info!(robot = me, cpu, "pinned");
     }
     let node = domain.node(&format!("agent-{me}"))?;
-    let Some(pw) = wait_for_plan(&node, Duration::from_secs_f64(args.plan_timeout))? else {
+    let Some(pw) = wait_for_plan(&node, args.member.plan_timeout(60.0)?)? else {
         return Err("no plan arrived (is the supervisor running in this domain?)".into());
     };
     let exp = pw.experiment()?;
     let (n, run) = (exp.n, pw.run);
     if me < 1 || me > n {
-        return Err(format!("--id {me}: this system has robots 1..={n}").into());
+        return Err(Refused(format!("--id {me}: this system has robots 1..={n}")).into());
     }
     tracing::info!(robot = me, run = %format!("{run:x}"), n, experiment = %exp.name, "plan received");
     let svc = Services::new(&node, n);

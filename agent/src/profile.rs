@@ -2,7 +2,7 @@
 //!
 //! A CPU-clock read is a system call on a virtual machine (microseconds, against tens of
 //! nanoseconds for the monotonic clock), and four of them per sample were a measurable part
-//! of a sample at 4 agents (README, Speed). So one sample in [`EVERY`] is profiled: its
+//! of a sample at 4 agents (docs/performance.md). So one sample in [`EVERY`] is profiled: its
 //! phases are read, and each counts `EVERY` times, which keeps the per-sample averages the
 //! status reports unbiased. A profiled sample's first phase (`TO_WAIT`) is counted before
 //! its frame is seen: when that frame never comes (a missed sample), that phase stays in the

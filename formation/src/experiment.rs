@@ -14,6 +14,7 @@ use std::f64::consts::PI;
 /// One revolution of the virtual centre at 0.1 rad/s: the paper's experiment length.
 pub const REVOLUTION_S: f64 = 2.0 * PI / 0.1;
 
+/// `plant`: the robots' model the simulator integrates.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum PlantKind {
@@ -23,6 +24,7 @@ pub enum PlantKind {
     DoubleIntegrator,
 }
 
+/// `controller`: the control law every agent runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ControllerKind {
@@ -36,6 +38,7 @@ pub enum ControllerKind {
 }
 
 impl ControllerKind {
+    /// The name as the experiment file spells it (`proposed`, `tracking`, `ren`), for the summary.
     pub fn name(self) -> &'static str {
         match self {
             ControllerKind::Proposed => "proposed",
@@ -46,6 +49,7 @@ impl ControllerKind {
 }
 
 impl PlantKind {
+    /// The name as the experiment file spells it (`ddr`, `double-integrator`), for the summary.
     pub fn name(self) -> &'static str {
         match self {
             PlantKind::Ddr => "ddr",
@@ -61,22 +65,29 @@ pub struct TrajectoryFile {
     /// centre of the centre's circle (m coordinates; default the origin)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub centre: Option<Vec<f64>>,
+    /// radius of the centre's circle, m (required unless `waypoints` is given)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub centre_radius: Option<f64>,
     /// rad/s
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub centre_rate: Option<f64>,
+    /// the centre's phase on its circle at t = 0, rad (default 0)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub centre_phase: Option<f64>,
     /// rows `[t, x, y, ...]`: the centre passes through them (C2 natural cubic spline)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub waypoints: Option<Vec<Vec<f64>>>,
+    /// theta(0): the formation's rotation at t = 0, rad (default 0)
     #[serde(default)]
     pub theta0: f64,
+    /// rad/s: theta(t) = theta0 + theta_rate t
     pub theta_rate: f64,
+    /// r0, m: r(t) = radius + radius_amplitude cos(radius_rate t)
     pub radius: f64,
+    /// A of r(t), m (default 0: a constant radius)
     #[serde(default)]
     pub radius_amplitude: f64,
+    /// rad/s, of r(t)'s oscillation (default 0)
     #[serde(default)]
     pub radius_rate: f64,
     /// phi_i in radians, one per robot (default 2 pi (i-1)/n)
@@ -84,19 +95,25 @@ pub struct TrajectoryFile {
     pub slots: Option<Vec<f64>>,
 }
 
+/// `[[topology]]`: one segment of the schedule, in force from `start_s` until the next starts.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TopologyFile {
+    /// when the segment starts, s (the first at 0, then strictly increasing)
     pub start_s: f64,
+    /// `full`, `ring`, `tree` (the path 1-2-..-n), `star`, `none` or `custom`
     pub kind: String,
     /// rows of a_ij for `kind = "custom"`
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adjacency: Option<Vec<Vec<f64>>>,
 }
 
+/// `[[initial]]`: one robot's start, in robot order (robot 1 first); a robot left out starts
+/// 4 cm off its slot.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct InitialFile {
+    /// m, one coordinate per dimension
     pub position: Vec<f64>,
     /// double integrator (default: the desired velocity at t = 0)
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -109,12 +126,15 @@ pub struct InitialFile {
     pub speed: Option<f64>,
 }
 
+/// `[[perturbation]]`: a robot held still over (start_s, end_s) (eq. 42).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PerturbationFile {
     /// numbered from 1
     pub robot: usize,
+    /// when the robot is stopped, s
     pub start_s: f64,
+    /// when it is let go, s (after start_s)
     pub end_s: f64,
 }
 
@@ -124,10 +144,13 @@ pub struct PerturbationFile {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RenFile {
+    /// position gain of (43), 1/s^2 (default `gains.alpha`)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gamma0: Option<f64>,
+    /// velocity gain of (43), 1/s (default `gains.beta`)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gamma1: Option<f64>,
+    /// g_ir, the weight of the reference in (43) (default 1: every robot sees it)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reference_gain: Option<f64>,
 }
@@ -136,31 +159,47 @@ pub struct RenFile {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ExperimentFile {
+    /// names the output folder: a plain file name (default `experiment`)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub name: Option<String>,
+    /// n, the number of robots: 1 to 4096
     pub agents: usize,
+    /// the run's length, s (the presets: one revolution, [`REVOLUTION_S`])
     pub duration_s: f64,
+    /// the camera's rate, Hz: control is sampled and held
     pub rate_hz: f64,
+    /// `ddr` (eq. 34-35) or `double-integrator` (eq. 1)
     pub plant: PlantKind,
+    /// the number of dimensions m (default 2; a DDR needs 2)
     #[serde(default = "two")]
     pub dimensions: usize,
+    /// `proposed` (eq. 2-4), `tracking` (eq. 3) or `ren` (eq. 43)
     pub controller: ControllerKind,
+    /// the camera noise's seed (default 0)
     #[serde(default)]
     pub seed: u64,
+    /// `[gains]`: alpha, beta (tracking, eq. 3) and gamma, delta (consensus, eq. 4)
     pub gains: Gains,
+    /// `[ren]`: Ren's controller's gains (each defaults as [`RenFile`] says)
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ren: Option<RenFile>,
+    /// `[trajectory]`: the formation reference
     pub trajectory: TrajectoryFile,
+    /// `[[topology]]`: the topology schedule, at least one segment
     pub topology: Vec<TopologyFile>,
+    /// `[[initial]]`: the robots' starts, robot 1 first (default: 4 cm off each slot)
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub initial: Vec<InitialFile>,
+    /// `[robot]`: the differential-drive robot's geometry, limits and delays
     #[serde(default)]
     pub robot: RobotParams,
+    /// `[noise]`: the camera's noise and delay (default: a perfect camera)
     #[serde(default)]
     pub noise: NoiseParams,
     /// the safety filter: on when the section is there
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub safety: Option<SafetyParams>,
+    /// `[[perturbation]]`: robots held still (eq. 42); none by default
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub perturbation: Vec<PerturbationFile>,
 }
@@ -173,7 +212,9 @@ fn two() -> usize {
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[error("key `{key}`: {reason}")]
 pub struct ConfigError {
+    /// the key's dotted path (`gains.alpha`, `topology[1].kind`), or `(file)` for a syntax error
     pub key: String,
+    /// why the value is refused
     pub reason: String,
 }
 
@@ -228,49 +269,76 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, Confi
 /// Initial state of one robot, validated.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Initial {
+    /// m (coordinates beyond `dims` unused)
     pub position: [f64; MAX_DIMS],
+    /// m/s (a DDR's: its speed along its heading)
     pub velocity: [f64; MAX_DIMS],
+    /// rad, from +x (DDR)
     pub heading: f64,
+    /// m/s, along the heading (DDR)
     pub speed: f64,
 }
 
 /// Ren's controller parameters, validated.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RenParams {
+    /// position gain, 1/s^2
     pub gamma0: f64,
+    /// velocity gain, 1/s
     pub gamma1: f64,
+    /// g_ir, the weight of the reference
     pub reference_gain: f64,
 }
 
 /// Robot k (0-based) held still over (start_s, end_s) (eq. 42).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Perturbation {
+    /// 0-based
     pub robot: usize,
+    /// when the robot is stopped, s
     pub start_s: f64,
+    /// when it is let go, s
     pub end_s: f64,
 }
 
 /// A validated experiment: everything the simulator needs, nothing it must check again.
 #[derive(Clone, Debug)]
 pub struct Experiment {
+    /// names the output folder (a plain file name)
     pub name: String,
+    /// the number of robots, 1 to 4096
     pub n: usize,
+    /// the number of dimensions m: 2 to `MAX_DIMS` (2 for a DDR)
     pub dims: usize,
+    /// the run's length, s
     pub duration_s: f64,
+    /// the camera's sample rate, Hz
     pub rate_hz: f64,
     /// round(duration_s * rate_hz); sample k is taken at t_k = k / rate_hz
     pub samples: usize,
+    /// the robots' model
     pub plant: PlantKind,
+    /// the control law
     pub controller: ControllerKind,
+    /// eq. 3, 4 (gamma = delta = 0 for the tracking controller)
     pub gains: Gains,
+    /// eq. 43's gains, defaults settled (used by the `ren` controller only)
     pub ren: RenParams,
+    /// the formation reference: the centre's path, rotation, radius and slots (eq. 38, 40, 41)
     pub reference: Reference,
+    /// the topology in force over time
     pub schedule: Schedule,
+    /// one per robot, robot 1 first
     pub initial: Vec<Initial>,
+    /// the robots' geometry, wheel limit and delays (DDR)
     pub robot: RobotParams,
+    /// the camera's noise and delay
     pub noise: NoiseParams,
+    /// the safety filter's parameters (None: off)
     pub safety: Option<SafetyParams>,
+    /// robots held still (eq. 42), in file order
     pub perturbations: Vec<Perturbation>,
+    /// the camera noise's seed
     pub seed: u64,
 }
 

@@ -25,6 +25,7 @@ use crate::sim::Record;
 /// A run's error statistics (SI units).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct ErrorStats {
+    /// eq. 39: the mean over robots and samples of the error norm, m
     pub mean_error_norm_m: f64,
     /// RMS of the error's change over one sample
     pub error_jitter_m: f64,
@@ -70,6 +71,7 @@ impl ErrorStats {
         }
     }
 
+    /// From a recorded run: its errors (ex, ey) and commanded accelerations (ux, uy).
     pub fn of_record(rec: &Record) -> ErrorStats {
         let samples: Vec<ErrorSample> = rec
             .samples
@@ -138,9 +140,13 @@ impl ErrorStats {
 /// The parameters a fit varies.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Candidate {
+    /// the camera's position noise (standard deviation), m
     pub position_sigma_m: f64,
+    /// the camera velocity's low-pass time constant, s
     pub velocity_filter_s: f64,
+    /// each wheel's first-order lag, s
     pub wheel_lag_s: f64,
+    /// the camera's latency, frames
     pub latency_frames: usize,
 }
 

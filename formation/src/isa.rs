@@ -46,6 +46,7 @@ impl Isa {
             .expect("the build's own is always available")
     }
 
+    /// The name shown in messages (`AVX2`, `AVX-512`, or the build's own).
     pub fn name(self) -> &'static str {
         match self {
             Isa::Build => "the build's",

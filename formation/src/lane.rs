@@ -26,21 +26,31 @@ pub trait Lane:
 {
     /// Element-wise boolean.
     type Mask: Copy + std::fmt::Debug;
+    /// Every element `x`.
     fn splat(x: f64) -> Self;
+    /// Element-wise square root (exactly rounded).
     fn sqrt(self) -> Self;
+    /// Element-wise absolute value.
     fn abs(self) -> Self;
+    /// Element-wise `self < other`.
     fn lt(self, other: Self) -> Self::Mask;
+    /// `a` where the mask holds, `b` elsewhere.
     fn select(mask: Self::Mask, a: Self, b: Self) -> Self;
+    /// Element-wise `a | b`.
     fn mask_or(a: Self::Mask, b: Self::Mask) -> Self::Mask;
     /// 1.0 where the mask holds, 0.0 elsewhere.
     fn mask_to_unit(mask: Self::Mask) -> Self;
+    /// Element-wise larger of the two (a compare-select: `other` where either is NaN).
     fn max(self, other: Self) -> Self;
+    /// Element-wise smaller of the two (a compare-select: `other` where either is NaN).
     fn min(self, other: Self) -> Self;
     /// How many numbers one value holds.
     const WIDTH: usize;
     /// Number `l` of the bundle (the number itself for an `f64`).
     fn lane(self, l: usize) -> f64;
+    /// Sets number `l` of the bundle to `x` (the number itself for an `f64`).
     fn set_lane(&mut self, l: usize, x: f64);
+    /// Sets element `l` of the mask to `b`.
     fn set_mask_lane(m: &mut Self::Mask, l: usize, b: bool);
     /// Round to the nearest integer (ties to even), exact for |x| < 2^51.
     #[inline(always)]

@@ -9,13 +9,20 @@ use crate::sim::{sample_time, Record, RobotSample};
 /// Error figures of one topology segment (Table 2).
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct SegmentMetrics {
+    /// the topology's kind (`full`, `ring`, `tree`, `star`, `none`, `custom`)
     pub topology: String,
+    /// when the segment starts, s
     pub start_s: f64,
+    /// when it ends (the next segment's start, or the run's end), s
     pub end_s: f64,
+    /// eq. 39 over the segment's samples, m
     pub mean_error_norm_m: f64,
+    /// eq. 39 over the segment's last 10 s, m (Table 2's)
     pub last10s_mean_error_norm_m: f64,
 }
 
+/// The figures the paper reports for one run (summary.json's): the errors, saturation, the
+/// safety filter's work and the recovery from a perturbation.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct Metrics {
     /// eq. 39: mean over samples and agents of ||xi_i - xi_iD||
@@ -45,7 +52,9 @@ pub struct Metrics {
     /// the same rule on the perturbed robot's own error norm (the consensus spreads one
     /// robot's error over its neighbours, so the mean alone can hide how fast it comes back)
     pub robot_recovery_time_s: Option<f64>,
+    /// the time at which the perturbed robot's recovery begins (start + robot_recovery_time_s)
     pub robot_recovered_at_s: Option<f64>,
+    /// Table 2's figures per topology segment, in schedule order
     pub segments: Vec<SegmentMetrics>,
 }
 
@@ -147,6 +156,7 @@ pub struct Tally {
 }
 
 impl Tally {
+    /// An empty tally for a run of `exp`.
     pub fn new(exp: &Experiment) -> Tally {
         let n = exp.n;
         Tally {

@@ -83,7 +83,9 @@ impl RobotParams {
 /// sample's end, `mean` = (tau / dt) (1 - exp(-dt / tau)) its mean over the sample.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LagFactors {
+    /// exp(-dt / tau): the share of the gap w0 - w_cmd left at the sample's end
     pub end: f64,
+    /// (tau / dt) (1 - exp(-dt / tau)): the gap's mean share over the sample
     pub mean: f64,
 }
 

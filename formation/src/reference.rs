@@ -22,8 +22,11 @@ pub struct Desired {
 /// A scalar function of time with its first two derivatives.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Jet {
+    /// the value at t
     pub value: f64,
+    /// the first derivative, per s
     pub d1: f64,
+    /// the second derivative, per s^2
     pub d2: f64,
 }
 
@@ -76,6 +79,8 @@ impl NaturalSpline {
         }
     }
 
+    /// The spline's value and first two derivatives at time `x`, s (outside the knots the
+    /// linear continuation).
     pub fn eval(&self, x: f64) -> Jet {
         let n = self.t.len();
         let (t, y, m) = (&self.t, &self.y, &self.m);
@@ -120,9 +125,13 @@ pub enum CentrePath {
     /// c(t) = centre + radius [cos(rate t + phase), sin(rate t + phase)] (eq. 38 with
     /// centre 0, radius 0.7, rate 0.1); coordinates beyond the second stay at `centre`.
     Circle {
+        /// the circle's centre, m (the paper: the origin)
         centre: Vector,
+        /// the circle's radius, m (the paper: 0.7)
         radius: f64,
+        /// the angular rate along the circle, rad/s (the paper: 0.1)
         rate: f64,
+        /// the angle on the circle at t = 0, rad
         phase: f64,
     },
     /// A natural cubic spline per coordinate through user waypoints (the paper's future work:
@@ -133,12 +142,19 @@ pub enum CentrePath {
 /// theta(t) = theta0 + theta_rate t and r(t) = r0 + A cos(radius_rate t) (eq. 40, 41).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Reference {
+    /// c(t), the path of the formation's virtual centre
     pub centre: CentrePath,
+    /// m: coordinates per agent, 2 to [`MAX_DIMS`]
     pub dims: usize,
+    /// theta at t = 0, rad (eq. 40)
     pub theta0: f64,
+    /// the formation's turn rate dtheta/dt, rad/s (eq. 40)
     pub theta_rate: f64,
+    /// r0, the radius about which r(t) oscillates, m (eq. 41)
     pub radius: f64,
+    /// A, the amplitude of r(t)'s oscillation, m (eq. 41; 0: a constant radius)
     pub radius_amplitude: f64,
+    /// the angular rate of r(t)'s oscillation, rad/s (eq. 41)
     pub radius_rate: f64,
     /// phi_i, one per agent (default 2 pi (i-1)/n)
     pub slots: Vec<f64>,

@@ -101,11 +101,15 @@ impl SafetyParams {
 /// A robot's measured pose in a frame, and its reference velocity at the frame's time.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pose {
+    /// measured x of the robot's centre, m
     pub x: f64,
+    /// measured y of the robot's centre, m
     pub y: f64,
+    /// measured heading, rad
     pub theta: f64,
     /// the formation reference's velocity of this robot (eq. 38's derivative), m/s
     pub vx: f64,
+    /// the same velocity's y component, m/s
     pub vy: f64,
 }
 
@@ -129,6 +133,8 @@ impl Outcome {
             Outcome::Infeasible => 2,
         }
     }
+    /// The outcome of a recorded code (the inverse of [`Outcome::code`]); a code it does not
+    /// know reads as `Pass`.
     pub fn of_code(c: u32) -> Outcome {
         match c {
             1 => Outcome::Active,
@@ -141,17 +147,24 @@ impl Outcome {
 /// The filtered command: body speeds, the limited wheel speeds, and the outcome.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Filtered {
+    /// speed along the heading, m/s
     pub v: f64,
+    /// turn rate, rad/s
     pub omega: f64,
+    /// left wheel speed, rad/s, within the limit
     pub wl: f64,
+    /// right wheel speed, rad/s, within the limit
     pub wr: f64,
+    /// what the filter did to the command
     pub outcome: Outcome,
 }
 
 /// a . u >= b
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct HalfPlane {
+    /// a: the constraint's coefficients on u = (ux, uy)
     pub a: [f64; 2],
+    /// b: the least a . u may be
     pub b: f64,
 }
 

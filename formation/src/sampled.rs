@@ -28,11 +28,15 @@ use nalgebra::{Complex, DMatrix};
 /// The sampled loop's settings: what the experiment says of sampling, sensing and robots.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SampledLoop {
+    /// the robots' model: DDR or double integrator
     pub plant: PlantKind,
+    /// the sample period, s
     pub dt: f64,
     /// camera: frames between capture and use
     pub latency: usize,
+    /// where the controller's velocity comes from: the encoders or the camera
     pub velocity: VelocitySource,
+    /// camera velocity: the time constant of its low-pass filter, s (0: none)
     pub velocity_filter_s: f64,
     /// radio: samples between a command and its robot acting on it
     pub command_latency: usize,
@@ -41,6 +45,7 @@ pub struct SampledLoop {
 }
 
 impl SampledLoop {
+    /// The loop of experiment `exp`: its sample rate, its `[noise]` and its `[robot]`.
     pub fn of(exp: &crate::experiment::Experiment) -> SampledLoop {
         SampledLoop {
             plant: exp.plant,

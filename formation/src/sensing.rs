@@ -58,6 +58,8 @@ pub enum VelocitySource {
 }
 
 impl NoiseParams {
+    /// No noise (the default): every frame exact, none dropped, no latency, the velocity from
+    /// the encoders.
     pub const OFF: NoiseParams = NoiseParams {
         position_sigma_m: 0.0,
         heading_sigma_deg: 0.0,
@@ -95,7 +97,7 @@ impl NoiseParams {
     ///   0.05 m/s^2 on set2's path), which the law turns into a position error of about
     ///   beta / alpha = 4.5 s times that velocity error: 0.1 s puts set2 at 11 mm for every
     ///   topology, above the paper's 6-10 mm. The filter and the position noise are the
-    ///   values of the model chosen against the paper's figures (README says how); the
+    ///   values of the model chosen against the paper's figures (docs/experiments.md says how); the
     ///   others follow from its setup.
     pub const LAB: NoiseParams = NoiseParams {
         position_sigma_m: 1.25e-3,
@@ -116,9 +118,13 @@ impl Default for NoiseParams {
 /// One robot's camera reading errors for one frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct FrameNoise {
+    /// error on the measured x, m
     pub dx: f64,
+    /// error on the measured y, m
     pub dy: f64,
+    /// error on the measured heading, rad
     pub dtheta: f64,
+    /// the robot is missing from this frame
     pub dropped: bool,
 }
 
@@ -141,6 +147,8 @@ pub struct NoiseStream {
 }
 
 impl NoiseStream {
+    /// The stream of the experiment's `seed` for `n` robots, from its first frame. With no
+    /// noise in `params` it draws nothing.
     pub fn new(params: &NoiseParams, seed: u64, n: usize) -> NoiseStream {
         // (`OFF` among them; the latency and the velocity source draw nothing)
         let silent = params.position_sigma_m == 0.0
@@ -196,6 +204,7 @@ pub struct CameraVelocity<R> {
 }
 
 impl<R: Lane> CameraVelocity<R> {
+    /// An estimate that reports `initial_velocity`, m/s, until the robot's second frame.
     pub fn new(initial_velocity: [R; MAX_DIMS]) -> Self {
         CameraVelocity {
             last: None,

@@ -34,14 +34,23 @@ use crate::stability::Gains;
 /// Everything every lane of a run shares, computed once.
 #[derive(Clone, Debug)]
 pub struct Plan {
+    /// number of robots
     pub n: usize,
+    /// m: coordinates per robot (2 for a DDR)
     pub dims: usize,
+    /// samples in the run
     pub samples: usize,
+    /// the sample rate (the camera's frame rate), Hz
     pub rate_hz: f64,
+    /// the sample period 1 / rate_hz, s
     pub dt: f64,
+    /// the robots' model: DDR or double integrator
     pub plant: PlantKind,
+    /// the control law: proposed (eq. 2-4), tracking only, or Ren's (eq. 43)
     pub controller: ControllerKind,
+    /// the DDR's physical parameters (`[robot]`)
     pub robot: RobotParams,
+    /// Ren's controller's parameters (eq. 43)
     pub ren: RenParams,
     /// the first sample whose rows `desired`, `noise` and `held` hold (0 for a whole run's
     /// plan; a window of a streamed run holds the rows from `base` on, see [`PlanWindow`])
@@ -52,7 +61,10 @@ pub struct Plan {
     pub centre_motion: Vec<(Vector, Vector)>,
     /// the camera's error on the frame captured at k: `noise[(k - base) * n + i]`
     pub noise: Vec<FrameNoise>,
+    /// the camera's latency, frames: at sample k the controllers use the frame captured at
+    /// k - latency
     pub latency: usize,
+    /// where the controllers' velocity comes from: the encoders or the camera
     pub velocity: VelocitySource,
     /// the camera velocity's filter time constant, s
     pub velocity_filter_s: f64,
@@ -64,9 +76,11 @@ pub struct Plan {
     pub safety: Option<SafetyParams>,
     /// robot i held still over [t_k, t_k+1): `held[(k - base) * n + i]`
     pub held: Vec<bool>,
+    /// the topology segment in force at sample k (an index into `neighbours`)
     pub segment_of_sample: Vec<u32>,
     /// per topology segment, per robot: in-neighbours (j, a_ij) in ascending j
     pub neighbours: Vec<Vec<Vec<(usize, f64)>>>,
+    /// each robot's state at t = 0 (`[[initial]]`)
     pub initial: Vec<Initial>,
     /// |omega dt / 2| <= pi/4 is guaranteed by the wheel limit (see `unicycle_exact`)
     pub small_turns: bool,
@@ -84,6 +98,7 @@ impl Plan {
         pairs * per_pair as u64 + exp.samples as u64 * per_sample as u64
     }
 
+    /// The whole run's plan of `exp`: every sample's reference, camera noise and holds.
     pub fn new(exp: &Experiment) -> Plan {
         let mut plan = Plan::without_rows(exp);
         plan.noise = realise(&exp.noise, exp.seed, exp.n, exp.samples);
@@ -207,9 +222,13 @@ pub fn first_sample_at(t: f64, rate_hz: f64) -> u64 {
 /// The gains, one value per lane.
 #[derive(Clone, Copy, Debug)]
 pub struct LaneGains<R> {
+    /// alpha: the tracking gain on the position error, 1/s^2 (eq. 3)
     pub alpha: R,
+    /// beta: the tracking gain on the velocity error, 1/s (eq. 3)
     pub beta: R,
+    /// gamma: the consensus gain on the position errors, 1/s^2 (eq. 4)
     pub gamma: R,
+    /// delta: the consensus gain on the velocity errors, 1/s (eq. 4)
     pub delta: R,
 }
 
@@ -228,14 +247,17 @@ impl<R: Lane> LaneGains<R> {
 /// The true state of one robot (the plant's side), and the command it is executing.
 #[derive(Clone, Copy, Debug)]
 pub struct PlantRobot<R: Lane> {
+    /// true position, m
     pub pos: [R; MAX_DIMS],
     /// true velocity (double integrator)
     pub vel: [R; MAX_DIMS],
     /// DDR true heading, and speed over the last interval (what the wheel encoders report)
     pub th: R,
+    /// DDR: true speed over the last interval, m/s
     pub v: R,
     /// DDR: the wheels' true speeds (they follow the command's with the wheel lag)
     pub wl: R,
+    /// DDR: the right wheel's true speed, rad/s (the left's is `wl`)
     pub wr: R,
     /// the command in force: held until the next one arrives
     pub cmd: Command<R>,
@@ -248,13 +270,17 @@ pub struct Command<R: Lane> {
     pub u: [R; MAX_DIMS],
     /// DDR: the agent's speed command (integrated a), turn rate, limited wheel speeds
     pub v_cmd: R,
+    /// DDR: turn rate, rad/s (eq. 34)
     pub omega: R,
+    /// DDR: left wheel speed, rad/s, after the limit (eq. 35)
     pub wl: R,
+    /// DDR: right wheel speed, rad/s, after the limit (eq. 35)
     pub wr: R,
     /// where the nominal wheel speeds exceeded the limit
     pub saturated: R::Mask,
     /// where the safety filter changed the command, and where it stopped the wheels
     pub filtered: R::Mask,
+    /// where the safety filter found no feasible command and stopped the wheels
     pub stopped: R::Mask,
 }
 
@@ -267,6 +293,8 @@ impl Command<f64> {
             _ => Outcome::Pass,
         }
     }
+    /// Records the safety filter's outcome `o` for this command (the inverse of
+    /// [`Command::safety`]).
     pub fn set_safety(&mut self, o: Outcome) {
         self.filtered = o == Outcome::Active;
         self.stopped = o == Outcome::Infeasible;
@@ -277,6 +305,7 @@ impl Command<f64> {
 /// (camera velocity) its velocity estimate.
 #[derive(Clone, Copy, Debug)]
 pub struct Measurement<R> {
+    /// measured position (true plus the camera's noise), m
     pub pos: [R; MAX_DIMS],
     /// DDR: measured heading; double integrator: unused
     pub th: R,
@@ -289,7 +318,9 @@ pub struct Measurement<R> {
 /// What agent i computes from its measurement and shares with its neighbours (eq. 5, 6).
 #[derive(Clone, Copy, Debug)]
 pub struct AgentErrors<R> {
+    /// e_i: measured position less the reference's, m (eq. 5)
     pub e: [R; MAX_DIMS],
+    /// de_i: measured velocity less the reference's, m/s (eq. 6)
     pub de: [R; MAX_DIMS],
     /// measured velocity (Ren's v_i)
     pub vm: [R; MAX_DIMS],
@@ -313,8 +344,11 @@ impl<R: Lane> AgentErrors<R> {
 /// What a neighbour j contributes to agent i's law: its errors and its last acceleration.
 #[derive(Clone, Copy, Debug)]
 pub struct NeighbourState<'a, R> {
+    /// e_j, neighbour j's position error, m (eq. 5)
     pub e: &'a [R; MAX_DIMS],
+    /// de_j, its velocity error, m/s (eq. 6)
     pub de: &'a [R; MAX_DIMS],
+    /// its measured velocity (Ren's v_j), m/s
     pub vm: &'a [R; MAX_DIMS],
     /// a_j of the previous sample (Ren)
     pub u_prev: &'a [R; MAX_DIMS],
@@ -687,24 +721,33 @@ pub fn record_sample<R: Lane>(
 /// One robot at one sample, as recorded.
 #[derive(Clone, Copy, Debug)]
 pub struct RobotSample<R> {
+    /// true position, m
     pub pos: [R; MAX_DIMS],
+    /// true velocity, m/s (a DDR's: its speed along its heading)
     pub vel: [R; MAX_DIMS],
+    /// DDR: true heading, rad
     pub th: R,
+    /// DDR: speed over the last interval, m/s
     pub v: R,
     /// true position error against the reference at t_k (metrics)
     pub err: [R; MAX_DIMS],
     /// true velocity error
     pub derr: [R; MAX_DIMS],
+    /// ||e_i||, the norm of `err`, m (eq. 39's summand)
     pub err_norm: R,
     /// commanded acceleration in force (new if `seen`, else held)
     pub u: [R; MAX_DIMS],
+    /// DDR: turn rate command in force, rad/s
     pub omega: R,
+    /// DDR: left wheel speed command in force, after the limit, rad/s
     pub wl: R,
+    /// DDR: right wheel speed command in force, after the limit, rad/s
     pub wr: R,
     /// 1.0 where the wheel command in force hit the limit
     pub saturated: R,
     /// the safety filter's outcome code for the command in force (`safety::Outcome::code`)
     pub safety: R,
+    /// whether the camera saw the robot in this sample's frame (else its command is held)
     pub seen: bool,
 }
 
@@ -751,6 +794,8 @@ pub struct CommandPipe<T> {
 }
 
 impl<T: Copy> CommandPipe<T> {
+    /// An empty pipe for `n` robots with a latency of `d` samples (0: a command passes at
+    /// once).
     pub fn new(n: usize, d: usize) -> Self {
         CommandPipe {
             n,
@@ -851,6 +896,7 @@ pub struct Batch<R: Lane> {
     filter: SafetyFilter,
     /// samples each robot spent with its wheels at the limit
     pub saturated_samples: Vec<R>,
+    /// the next sample to step
     pub k: usize,
 }
 
@@ -975,9 +1021,13 @@ impl<R: Lane> Batch<R> {
 
 /// A whole run, recorded: `samples[k * n + i]`.
 pub struct Record {
+    /// number of robots
     pub n: usize,
+    /// m: coordinates per robot
     pub dims: usize,
+    /// the sample rate, Hz
     pub rate_hz: f64,
+    /// robot i's record at sample k: `samples[k * n + i]`
     pub samples: Vec<RobotSample<f64>>,
 }
 
@@ -987,15 +1037,19 @@ impl Record {
         exp.n as u64 * exp.samples as u64 * std::mem::size_of::<RobotSample<f64>>() as u64
     }
 
+    /// t_k = k / rate, s: the time of sample k.
     pub fn time(&self, k: usize) -> f64 {
         sample_time(k, self.rate_hz)
     }
+    /// The number of samples recorded.
     pub fn len(&self) -> usize {
         self.samples.len() / self.n
     }
+    /// Whether no sample was recorded.
     pub fn is_empty(&self) -> bool {
         self.samples.is_empty()
     }
+    /// Every robot's record at sample k (robot i's at `[i]`).
     pub fn at(&self, k: usize) -> &[RobotSample<f64>] {
         &self.samples[k * self.n..(k + 1) * self.n]
     }
@@ -1049,6 +1103,7 @@ pub fn simulate_each<E>(
 /// whole plan's bit for bit: the same functions, the camera's noise from the same stream in
 /// the same order.
 pub struct PlanWindow {
+    /// the plan, holding the rows of samples from `plan.base` on
     pub plan: Plan,
     noise: NoiseStream,
     width: usize,

@@ -7,9 +7,13 @@ use nalgebra::{Complex, DMatrix};
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Gains {
+    /// alpha > 0: the tracking gain on the position error, 1/s^2 (eq. 3)
     pub alpha: f64,
+    /// beta > 0: the tracking gain on the velocity error, 1/s (eq. 3)
     pub beta: f64,
+    /// gamma >= 0: the consensus gain on the position errors, 1/s^2 (eq. 4)
     pub gamma: f64,
+    /// delta >= 0: the consensus gain on the velocity errors, 1/s (eq. 4)
     pub delta: f64,
 }
 
@@ -125,7 +129,9 @@ pub fn closed_form_eigenvalues(
 /// A Gershgorin disc: every eigenvalue of a matrix lies in the union of its row discs.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Disc {
+    /// the disc's centre, on the real axis
     pub centre: f64,
+    /// its radius
     pub radius: f64,
 }
 
@@ -147,13 +153,21 @@ pub fn gershgorin_discs_neg_laplacian(l: &DMatrix<f64>) -> Vec<Disc> {
 /// Everything `supervisor stability` reports for one topology.
 #[derive(Clone, Debug)]
 pub struct StabilityReport {
+    /// the eigenvalues of E (eq. 11), sorted by real then imaginary part
     pub eigenvalues: Vec<Complex<f64>>,
+    /// the eigenvalues of the Laplacian L, sorted alike
     pub laplacian_eigenvalues: Vec<Complex<f64>>,
+    /// the largest real part of E's eigenvalues, 1/s: the error decays as
+    /// exp(max_real_part t)
     pub max_real_part: f64,
+    /// whether every eigenvalue of E has a negative real part
     pub stable: bool,
+    /// the Gershgorin discs of -L (the paper's Figure 1)
     pub gershgorin: Vec<Disc>,
 }
 
+/// The stability of gains `g` on the topology of `adjacency` for agents in `m` dimensions:
+/// E's spectrum (eq. 11), L's, and the Gershgorin discs of -L.
 pub fn analyse(g: &Gains, adjacency: &DMatrix<f64>, m: usize) -> StabilityReport {
     let l = crate::topology::laplacian(adjacency);
     let ev = eigenvalues(&error_matrix(g, &l, m));

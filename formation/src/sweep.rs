@@ -61,10 +61,14 @@ pub enum Status {
     Diverged,
 }
 
+/// One gain combination's result: how it ended and what it cost.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Outcome {
+    /// its index in the grid ([`combination`])
     pub index: usize,
+    /// its gains
     pub gains: Gains,
+    /// why it ended
     pub status: Status,
     /// sum over samples of (1/n) sum_i ||e_i|| (the paper's "error norm summation"), so far
     pub summed_error_norm: f64,
@@ -246,6 +250,7 @@ impl PartialEq for Ranked {
 impl Eq for Ranked {}
 
 impl TopK {
+    /// An empty ranking that keeps the best `k` (at least 1).
     pub fn new(k: usize) -> Self {
         TopK {
             k: k.max(1),

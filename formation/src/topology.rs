@@ -33,6 +33,8 @@ impl Topology {
         Topology::None,
     ];
 
+    /// The kind's name as experiment files and `ctl` give it (`custom` for an explicit
+    /// adjacency).
     pub fn name(&self) -> &'static str {
         match self {
             Topology::Full => "full",
@@ -185,7 +187,9 @@ impl Topology {
 /// `adjacency[i][j]`) and why.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TopologyError {
+    /// where: `kind`, `adjacency`, `adjacency[i]` or `adjacency[i][j]`
     pub at: String,
+    /// what is wrong, for the user to read
     pub why: String,
 }
 
@@ -204,17 +208,21 @@ pub fn laplacian(a: &DMatrix<f64>) -> DMatrix<f64> {
 /// One topology in force from `start_s` until the next segment starts (or the run ends).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Segment {
+    /// when the segment comes into force, s from the start of the run
     pub start_s: f64,
+    /// the topology in force
     pub topology: Topology,
 }
 
 /// Segments sorted by start time, the first starting at 0.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Schedule {
+    /// in order of start time, the first at 0 s
     pub segments: Vec<Segment>,
 }
 
 impl Schedule {
+    /// One topology for the whole run.
     pub fn constant(topology: Topology) -> Self {
         Schedule {
             segments: vec![Segment {

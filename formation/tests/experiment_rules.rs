@@ -1,7 +1,7 @@
 //! The experiment file's rules that a plausible bug would break silently: names the file
 //! format uses, the presets the paper defines (Table 3's six switch pairs, not more), the
 //! per-robot lists that must have one entry per robot, and which start state a plant takes.
-//! The truth is the paper's experiment list and the file format README documents.
+//! The truth is the paper's experiment list and the file format docs/file-formats.md documents.
 
 use formation::experiment::{
     parse, preset, to_toml, ControllerKind, InitialFile, PerturbationFile, PlantKind,
@@ -158,7 +158,7 @@ fn a_start_on_the_slots_takes_each_plants_form() {
     }
 }
 
-/// Truth: README's experiment-file section: a robot the file gives no `[[initial]]` starts
+/// Truth: docs/file-formats.md's experiment.toml: a robot the file gives no `[[initial]]` starts
 /// 4 cm off its slot at 2.4 i rad from +x (robot i, 1-based), with the slot's velocity;
 /// slot i of set1 at t = 0 is 0.7 (1, 0) + 0.2 (cos phi_i, sin phi_i), phi_i = pi (i - 1) / 2.
 #[test]
@@ -200,7 +200,7 @@ fn a_robot_left_out_of_initial_starts_4_cm_off_its_slot() {
     }
 }
 
-/// Truth: README's experiment-file section: 1 to 4096 robots; 0 and 4097 are refused
+/// Truth: docs/file-formats.md's experiment.toml: 1 to 4096 robots; 0 and 4097 are refused
 /// naming `agents`, before anything else is looked at.
 #[test]
 fn the_number_of_robots_is_bounded_on_both_sides() {
@@ -217,7 +217,7 @@ fn the_number_of_robots_is_bounded_on_both_sides() {
     }
 }
 
-/// Truth: README's experiment-file section: a `[robot]` key left out takes its documented
+/// Truth: docs/file-formats.md's experiment.toml: a `[robot]` key left out takes its documented
 /// default (wheel radius 0.05 m, axle 0.20 m, wheel limit 6.9 rad/s, v_min 0.001 m/s).
 #[test]
 fn robot_keys_left_out_take_their_documented_defaults() {
@@ -245,7 +245,7 @@ fn robot_keys_left_out_take_their_documented_defaults() {
     }
 }
 
-/// Truth: README's controllers: `proposed` is eq. 2-4 with the file's four gains; `tracking`
+/// Truth: docs/file-formats.md's controllers: `proposed` is eq. 2-4 with the file's four gains; `tracking`
 /// is eq. 3 alone, so its consensus gains are zero whatever the file says.
 #[test]
 fn the_gains_reach_the_experiment_and_tracking_drops_the_consensus() {
@@ -287,7 +287,7 @@ fn a_perturbation_names_a_robot_of_the_experiment() {
     }
 }
 
-/// Truth: `[safety]` with no keys is the documented defaults (`SafetyParams::LAB`, README's
+/// Truth: `[safety]` with no keys is the documented defaults (`SafetyParams::LAB`, docs/file-formats.md's
 /// experiment file), and it turns the filter on; without the section it is off.
 #[test]
 fn an_empty_safety_section_takes_the_defaults() {
@@ -363,7 +363,7 @@ fn a_syntax_error_names_its_line_and_column() {
     }
 }
 
-/// Truth: README's rule, a centre either through waypoints or on a circle: waypoints with
+/// Truth: docs/file-formats.md's rule, a centre either through waypoints or on a circle: waypoints with
 /// the circle's radius, or its rate, or both, are refused by the waypoints' key; waypoints
 /// alone are taken.
 #[test]
@@ -388,7 +388,7 @@ fn waypoints_take_no_circle_key() {
     }
 }
 
-/// Truth: README's rule that the waypoints' times increase strictly (a spline through them
+/// Truth: docs/file-formats.md's rule that the waypoints' times increase strictly (a spline through them
 /// is a function of time): a time going back, or repeated, is refused by the row that breaks
 /// the order; increasing times are taken.
 #[test]

@@ -38,7 +38,7 @@ fn mean_errors(name: &str, topology: &str) -> Vec<f64> {
 /// Table 1 (mean error norm over the whole run, mm): set1 full 3.24, ring 1.71, tree 1.57;
 /// set2 full 10.09, ring 6.74, tree 6.34.
 /// - full > ring > tree on both sets, each gap larger than either topology's standard
-///   deviation over 5 seeds (on set2 full > ring only just: README says so), and full > ring
+///   deviation over 5 seeds (on set2 full > ring only just: docs/experiments.md says so), and full > ring
 ///   seed by seed;
 /// - every set2 figure at least twice its set1 figure;
 /// - every figure within a factor of 2 of the paper's.
@@ -144,7 +144,7 @@ fn table_3_second_segments_follow_their_new_topology() {
 /// consensus adds gamma times its degree to its restoring gain). Mean recovery time over 20
 /// seeds (the calm rule on a noisy error is noisy, 2 s per seed). The mean error norm over
 /// all robots does not keep that order (the consensus moves the neighbours toward the held
-/// robot, so the mean hides it): README says so.
+/// robot, so the mean hides it): docs/experiments.md says so.
 #[test]
 fn the_perturbed_robot_recovers_faster_with_more_neighbours() {
     let recovery = |controller: ControllerKind, topology: &str| {

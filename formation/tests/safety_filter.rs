@@ -286,7 +286,7 @@ fn two_mirrored_robots_ahead_meet_at_a_vertex() {
     assert!(f.omega.abs() < 1e-9, "{}", f.omega);
 }
 
-/// Truth: samples.csv's `safety` column as README documents it (0 passed, 1 changed,
+/// Truth: samples.csv's `safety` column as docs/file-formats.md documents it (0 passed, 1 changed,
 /// 2 stopped); each code reads back as its outcome, and a code no outcome has reads as a
 /// pass (nothing to mark).
 #[test]

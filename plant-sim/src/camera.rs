@@ -5,10 +5,9 @@
 use formation::sensing::CameraVelocity;
 use formation::sim::{initial_velocity, observe, sample_time, Plan, PlantRobot};
 use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::update_connections::UpdateConnections;
-use robot_link::robot::Robot;
+use robot_side::robot::Robot;
 use wire::{
-    zero_pose, CommandV3, Doorbells, Error, Ipc, OrWire, PlanWire, PoseSource, PoseV1, SceneV1,
+    zero_pose, CommandV3, Doorbells, Error, FramePublisher, Ipc, OrWire, PlanWire, PoseV1,
     Services, TruthV1, Who, WIRE_VERSION,
 };
 
@@ -20,9 +19,8 @@ pub struct Camera {
     ring: usize,
     /// the camera's velocity estimate of each robot
     velocity: Vec<CameraVelocity<f64>>,
-    poses: Vec<Publisher<Ipc, PoseV1, ()>>,
-    /// every robot's frame in one message, for the agents' safety filter
-    scene: Publisher<Ipc, SceneV1, ()>,
+    /// the scene and every robot's frame, in the agents' order
+    out: FramePublisher,
     /// this sample's frames
     frames: Vec<PoseV1>,
     /// `vision` is the camera: it gets the truth and publishes the poses
@@ -38,7 +36,7 @@ impl Camera {
         robots: &[Robot],
         bells: &Doorbells,
     ) -> Result<Camera, Error> {
-        let truth = match pw.poses == PoseSource::Vision {
+        let truth = match pw.poses.renders_truth() {
             true => Some(svc.truth()?.publisher_builder().create().or_wire("truth")?),
             false => None,
         };
@@ -54,8 +52,7 @@ impl Camera {
                 .collect(),
             ring,
             velocity: (0..plan.n).map(|i| initial_velocity(plan, i)).collect(),
-            poses: svc.pose_publishers()?,
-            scene: svc.scene()?.publisher_builder().create().or_wire("scene")?,
+            out: FramePublisher::create(svc, bells, pw.run)?,
             frames: vec![zero_pose(); plan.n],
             truth,
             bells: bells.clone(),
@@ -101,16 +98,7 @@ impl Camera {
             }
             self.frames[i] = p;
         }
-        // The scene first: an agent that has its frame finds the scene of its sample there
-        // (its neighbours' measurements).
-        let scene = SceneV1::of_frames(self.run, k as u64, &self.frames);
-        self.scene.send_copy(scene).or_wire("scene send")?;
-        for (i, p) in self.frames.iter().enumerate() {
-            self.poses[i].send_copy(*p).or_wire("pose send")?;
-        }
-        // One ring for every agent, after the last frame: one wake-up syscall.
-        self.bells.ring(Who::Agents);
-        Ok(())
+        self.out.publish(&self.frames)
     }
 
     /// Robot i's frame of sample k: what the camera saw `latency` samples ago, or unseen.
@@ -145,17 +133,12 @@ impl Camera {
     /// connections; `vision` does the same for its own).
     pub fn offer_again(&self, i: usize) {
         if self.truth.is_none() {
-            let _ = self.scene.update_connections();
-            let _ = self.poses[i].update_connections();
-            self.bells.ring(Who::Agents);
+            self.out.offer_again(Some(i));
         }
     }
 
     /// Looks at every publisher's connections (for agents that came back).
     pub fn refresh(&self) {
-        for p in &self.poses {
-            let _ = p.update_connections();
-        }
-        let _ = self.scene.update_connections();
+        self.out.refresh();
     }
 }

@@ -9,7 +9,7 @@ use formation::sim::Plan;
 use robot_link::config::RobotsFile;
 use robot_link::emulator::{answer, Emulated};
 use robot_link::pty::Pty;
-use robot_link::robot::Robot;
+use robot_side::robot::Robot;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex};

@@ -17,13 +17,12 @@ use camera::Camera;
 use clap::Parser;
 use formation::sim::{plant_advance, CommandPipe, Plan};
 use hosted::Hosted;
-use robot_link::robot::{Robot, SILENCE_S};
-use robot_link::side;
+use robot_side::robot::{Robot, SILENCE_S};
+use robot_side::side;
 use std::time::{Duration, Instant};
 use wire::{
-    claim, die_with_parent, now_ns, process_gone, remove_domain_leftovers, role,
-    termination_requested, wait_for_plan, CommandV3, Domain, Doorbells, Error, PlanWire,
-    PoseSource, Services, Who,
+    claim, now_ns, process_gone, role, run_member, termination_requested, wait_for_plan, CommandV3,
+    Domain, Doorbells, Error, MemberArgs, PlanWire, Refused, Services, Who,
 };
 
 #[derive(Parser)]
@@ -32,15 +31,8 @@ use wire::{
     about = "Simulated differential-drive robots and overhead camera, publishing poses"
 )]
 struct Args {
-    /// iceoryx2 domain (isolates independent systems on one machine)
-    #[arg(long, default_value = "main")]
-    domain: String,
-    /// Exit when the parent process dies (set by `supervisor run` in lockstep mode)
-    #[arg(long)]
-    die_with_parent: bool,
-    /// How long to wait for the plan, seconds
-    #[arg(long, default_value_t = 30.0)]
-    plan_timeout: f64,
+    #[command(flatten)]
+    member: MemberArgs,
     #[command(flatten)]
     log: wire::LogArgs,
 }
@@ -48,54 +40,30 @@ struct Args {
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
     args.log.init();
-    if args.die_with_parent {
-        die_with_parent();
-    }
-    // One plant per domain: a second would publish frames to the same agents and take
-    // their commands (the claim is atomic and held for the process's life).
-    let claimed = match Domain::parse(&args.domain).map(|d| claim(&d, role::PLANT)) {
-        Ok(Ok(c)) => c,
-        Ok(Err(e)) => {
-            eprintln!("plant-sim: {e}: one plant per domain");
-            return std::process::ExitCode::from(2);
-        }
-        Err(e) => {
-            eprintln!("plant-sim: --domain: {e}");
-            return std::process::ExitCode::from(2);
-        }
-    };
-    tracing::info!(pid = std::process::id(), domain = %args.domain, "plant-sim started");
-    let result = run(&args);
-    tracing::info!(ok = result.is_ok(), "plant-sim exiting");
-    drop(claimed);
-    // The last process of a domain to leave removes its files from /dev/shm.
-    if let Ok(d) = Domain::parse(&args.domain) {
-        remove_domain_leftovers(&d);
-    }
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("plant-sim: {e}");
-            std::process::ExitCode::from(1)
-        }
-    }
+    run_member("plant-sim", "plant-sim", &args.member, |domain| {
+        // One plant per domain: a second would publish frames to the same agents and take
+        // their commands (the claim is atomic and held for the process's life).
+        let _claimed = claim(domain, role::PLANT)
+            .map_err(|e| Refused(format!("{e}: one plant per domain")))?;
+        tracing::info!(pid = std::process::id(), domain = %domain.0, "plant-sim started");
+        run(&args, domain)
+    })
 }
 
-fn run(args: &Args) -> Result<(), Error> {
-    let domain = Domain::parse(&args.domain)?;
+fn run(args: &Args, domain: &Domain) -> Result<(), Error> {
     let node = domain.node("plant-sim")?;
-    let Some(pw) = wait_for_plan(&node, Duration::from_secs_f64(args.plan_timeout))? else {
+    let Some(pw) = wait_for_plan(&node, args.member.plan_timeout(30.0)?)? else {
         return Err("no plan arrived (is the supervisor running in this domain?)".into());
     };
     let exp = pw.experiment()?;
     let plan = Plan::new(&exp);
     tracing::info!(run = %format!("{:x}", pw.run), n = plan.n, experiment = %exp.name, robots = pw.robots.is_some(), "plan received");
     let svc = Services::new(&node, plan.n);
-    if pw.poses == PoseSource::Camera {
+    if pw.poses.live_camera() {
         return Err("with a live camera the robots are real: robot-link is their side".into());
     }
     let mut hosted = Hosted::open(pw.robots.as_deref(), &plan)?;
-    let (bells, _) = Doorbells::open(&domain)?;
+    let (bells, _) = Doorbells::open(domain)?;
     let mut side = side::Side::open(&svc, &bells, &pw, plan.n)?;
     let robots: Vec<Robot> = (0..plan.n).map(|i| Robot::new(&plan, i)).collect();
     let mut world = World {

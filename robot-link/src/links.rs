@@ -5,7 +5,7 @@ use formation::sim::Plan;
 use iceoryx2::port::publisher::Publisher;
 use robot_link::config::{LinkParams, RobotsFile};
 use robot_link::port::{Change, Link};
-use robot_link::robot::Robot;
+use robot_side::robot::Robot;
 use std::time::{Duration, Instant};
 use wire::{link_state, zero_link, Error, Ipc, LinkV1, OrWire, Services};
 

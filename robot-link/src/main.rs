@@ -15,10 +15,7 @@ use formation::sim::Plan;
 use robot_link::config::RobotsFile;
 use std::process::ExitCode;
 use std::time::Duration;
-use wire::{
-    claim, die_with_parent, remove_domain_leftovers, role, wait_for_plan, Domain, Error,
-    PoseSource, Services,
-};
+use wire::{claim, role, run_member, wait_for_plan, Domain, Error, MemberArgs, Refused, Services};
 
 #[derive(Parser)]
 #[command(
@@ -36,15 +33,8 @@ struct Cli {
 enum Cmd {
     /// Join a run: send each robot its command in force, record what was sent
     Run {
-        /// iceoryx2 domain (isolates independent systems on one machine)
-        #[arg(long, default_value = "main")]
-        domain: String,
-        /// Exit when the parent process dies
-        #[arg(long)]
-        die_with_parent: bool,
-        /// How long to wait for the plan, seconds
-        #[arg(long, default_value_t = 30.0)]
-        plan_timeout: f64,
+        #[command(flatten)]
+        member: MemberArgs,
     },
     /// Time the link on a pseudo-terminal: command held -> frame written -> echo read, per
     /// protocol, against a plain echo of the same bytes
@@ -83,16 +73,9 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     cli.log.init();
     match cli.cmd {
-        Cmd::Run {
-            domain,
-            die_with_parent: d,
-            plan_timeout,
-        } => {
-            if d {
-                die_with_parent();
-            }
-            join(&domain, plan_timeout)
-        }
+        Cmd::Run { member } => run_member("robot-link", "robot-link", &member, |domain| {
+            serve(domain, member.plan_timeout(30.0)?)
+        }),
         Cmd::Bench { frames, json } => bench_cmd(frames.max(10), json),
         Cmd::Emulate {
             robots,
@@ -192,45 +175,13 @@ fn load(path: &str) -> Result<RobotsFile, String> {
 }
 
 /// `run`: the claim (the plant's role with a live camera, the link's beside a simulated
-/// plant), the plan, the loop.
-fn join(domain: &str, plan_timeout: f64) -> ExitCode {
-    let d = match Domain::parse(domain) {
-        Ok(d) => d,
-        Err(e) => {
-            eprintln!("robot-link: --domain: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    let result = serve(&d, plan_timeout);
-    remove_domain_leftovers(&d);
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("robot-link: {e}");
-            // a role held by another is refused like a bad argument (the agent's rule)
-            ExitCode::from(if e.is::<Refused>() { 2 } else { 1 })
-        }
-    }
-}
-
-/// The robots' side of the domain is another process's.
-#[derive(Debug)]
-struct Refused(String);
-
-impl std::fmt::Display for Refused {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for Refused {}
-
-fn serve(domain: &Domain, plan_timeout: f64) -> Result<(), Error> {
+/// plant; a role held by another is [`Refused`], the agent's rule), the plan, the loop.
+fn serve(domain: &Domain, plan_timeout: Duration) -> Result<(), Error> {
     let node = domain.node("robot-link")?;
-    let Some(pw) = wait_for_plan(&node, Duration::from_secs_f64(plan_timeout))? else {
+    let Some(pw) = wait_for_plan(&node, plan_timeout)? else {
         return Err("no plan arrived (is the supervisor running in this domain?)".into());
     };
-    let camera = pw.poses == PoseSource::Camera;
+    let camera = pw.poses.live_camera();
     let _claim = claim(domain, if camera { role::PLANT } else { role::LINK })
         .map_err(|e| Refused(format!("{e}: one robots' side per domain")))?;
     let exp = pw.experiment()?;

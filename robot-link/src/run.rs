@@ -10,12 +10,12 @@
 use crate::links::Links;
 use formation::sim::Plan;
 use robot_link::config::RobotsFile;
-use robot_link::robot::{Robot, SILENCE_S};
-use robot_link::side::Side;
+use robot_side::robot::{Robot, SILENCE_S};
+use robot_side::side::Side;
 use std::time::{Duration, Instant};
 use wire::{
-    gate, now_ns, termination_requested, Domain, Doorbells, Error, Ipc, OrWire, PlanWire,
-    PoseSource, PoseV1, Services, Who,
+    gate, now_ns, termination_requested, Domain, Doorbells, Error, Ipc, OrWire, PlanWire, PoseV1,
+    Services, Who,
 };
 
 type Node = iceoryx2::node::Node<Ipc>;
@@ -34,7 +34,7 @@ pub fn run(
         .collect::<Result<_, _>>()?;
     let (bells, _) = Doorbells::open(domain)?;
     let mut side = Side::open(svc, &bells, pw, n)?;
-    let camera = pw.poses == PoseSource::Camera;
+    let camera = pw.poses.live_camera();
     if !camera {
         side = side.beside_plant();
     }

@@ -1,6 +1,6 @@
 //! robots.toml's rules, and the mapping of the controller's wheel speeds onto a robot's own
 //! wheels. Truth: the closed forms of eq. 35 (v = R (wr + wl) / 2, omega = R (wr - wl) / L)
-//! worked by hand, and the file's rules as README states them.
+//! worked by hand, and the file's rules as docs/file-formats.md states them.
 
 use robot_link::config::{ProtocolKind, RobotsFile};
 

@@ -6,7 +6,9 @@ use crate::msg::{flags, Command, Report, MAX_TTL_MS};
 /// The wheel speeds the motors are to hold now, milliradians per second.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Wheels {
+    /// the left wheel's speed, mrad/s
     pub left_mrad_s: i32,
+    /// the right wheel's speed, mrad/s
     pub right_mrad_s: i32,
 }
 
@@ -28,6 +30,9 @@ pub struct Firmware {
 }
 
 impl Firmware {
+    /// A robot that has obeyed no command yet (wheels stopped), with its motors' limit
+    /// `max_mrad_s`, mrad/s: a command beyond it is clipped, and the report says so. `const`,
+    /// so that the firmware can hold it in a static.
     pub const fn new(max_mrad_s: i32) -> Firmware {
         Firmware {
             decoder: Decoder::new(),

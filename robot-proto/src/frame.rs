@@ -53,6 +53,8 @@ impl<T: DeserializeOwned> Default for Decoder<T> {
 }
 
 impl<T: DeserializeOwned> Decoder<T> {
+    /// An empty decoder, waiting for a frame's first byte (`const`: a robot holds it in a
+    /// static).
     pub const fn new() -> Self {
         Decoder {
             buf: [0; MAX_FRAME],

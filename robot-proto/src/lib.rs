@@ -9,6 +9,7 @@
 //! time-to-live and no longer (the watchdog), an older or repeated sequence is ignored.
 //! The protocol's text is `docs/robot-protocol.md`.
 #![no_std]
+#![warn(missing_docs)]
 
 mod firmware;
 mod frame;

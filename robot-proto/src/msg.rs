@@ -13,6 +13,7 @@ pub struct Command {
     pub seq: u32,
     /// wheel angular speeds, milliradians per second, at the wheel (signs already applied)
     pub left_mrad_s: i32,
+    /// the right wheel's, as `left_mrad_s`
     pub right_mrad_s: i32,
     /// the robot stops its wheels if no newer valid frame arrives within this, ms;
     /// 0 stops at once, above [`MAX_TTL_MS`] counts as [`MAX_TTL_MS`]
@@ -26,6 +27,7 @@ pub struct Report {
     pub seq: u32,
     /// encoder pulses counted since power-up (wrapping), per wheel
     pub left_counts: i32,
+    /// the right wheel's, as `left_counts`
     pub right_counts: i32,
     /// [`flags`]
     pub flags: u8,

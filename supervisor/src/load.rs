@@ -248,7 +248,7 @@ pub struct ExperimentArgs {
     /// Seed of the camera noise
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Camera model: lab (the presets'), paper, or off (perfect); see `[noise]` in README
+    /// Camera model: lab (the presets'), paper, or off (perfect); see `[noise]` in docs/file-formats.md
     #[arg(long, value_enum)]
     pub noise: Option<NoiseArg>,
 }

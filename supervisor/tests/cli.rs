@@ -775,8 +775,8 @@ fn a_best_gain_on_the_edge_of_the_grid_is_warned_about() {
     assert!(stderr(&o).contains("--range"), "{}", stderr(&o));
 }
 
-/// Truth: the shipped example experiment validates and runs as the README says, and its
-/// custom topology and perturbation are what the summary reports.
+/// Truth: the shipped example experiment validates and runs as docs/getting-started.md says,
+/// and its custom topology and perturbation are what the summary reports.
 #[test]
 fn the_shipped_example_experiment_runs() {
     let dir = tempfile::tempdir().unwrap();
@@ -888,16 +888,17 @@ fn round4(x: f64) -> String {
     }
 }
 
-/// Truth: README's table of the paper's experiments is what the code computes: each row's
+/// Truth: the experiments' table (docs/experiments.md) is what the code computes: each row's
 /// command, run with the lab model over 5 seeds (`--seeds 5`: mean ± standard deviation) and
 /// with a perfect camera (`--noise off`), gives the mean error norm (eq. 39) printed there, to
-/// the digits printed. A change that moves a figure fails here until README says the new one.
+/// the digits printed. A change that moves a figure fails here until the table says the new one.
 #[test]
-fn the_readme_results_table_is_what_the_code_computes() {
+fn the_experiments_table_is_what_the_code_computes() {
     let dir = tempfile::tempdir().unwrap();
-    let readme =
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../README.md"))
-            .unwrap();
+    let readme = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/experiments.md"),
+    )
+    .unwrap();
     let shown = |x: f64, like: &str| {
         let decimals = like.split('.').nth(1).map_or(0, str::len);
         format!("{:.decimals$}", x * 1e3)

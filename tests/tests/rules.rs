@@ -62,3 +62,81 @@ fn the_code_keeps_its_grep_rules() {
     }
     assert!(broken.is_empty(), "{}", broken.join("\n"));
 }
+
+/// GitHub's anchor of a Markdown heading: lower case, spaces as `-`, punctuation other than
+/// `-` and `_` dropped.
+fn anchor(heading: &str) -> String {
+    heading
+        .trim()
+        .to_lowercase()
+        .chars()
+        .filter_map(|c| match c {
+            ' ' => Some('-'),
+            c if c.is_alphanumeric() || c == '-' || c == '_' => Some(c),
+            _ => None,
+        })
+        .collect()
+}
+
+/// The relative links `](target)` of a Markdown text (not web addresses).
+fn relative_links(text: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for (i, _) in text.match_indices("](") {
+        let rest = &text[i + 2..];
+        let Some(end) = rest.find(')') else { continue };
+        let target = &rest[..end];
+        if !target.contains("://") && !target.starts_with("mailto:") && !target.is_empty() {
+            out.push(target.to_string());
+        }
+    }
+    out
+}
+
+/// Truth: the files of the repository. Every relative link of README.md, ARCHITECTURE.md,
+/// CHANGELOG.md and docs/ names a file that exists, and a `#part` names one of its headings.
+#[test]
+fn every_link_of_the_docs_resolves() {
+    let mut broken = Vec::new();
+    for f in sources().into_iter().filter(|f| {
+        f.extension().is_some_and(|e| e == "md")
+            && !f.components().any(|c| c.as_os_str() == "target")
+    }) {
+        let text = std::fs::read_to_string(&f).unwrap();
+        for link in relative_links(&text) {
+            let (path, part) = link.split_once('#').unwrap_or((&link, ""));
+            let file = if path.is_empty() {
+                f.clone()
+            } else {
+                f.parent().unwrap().join(path)
+            };
+            if !file.exists() {
+                broken.push(format!("{}: {link}: no such file", f.display()));
+                continue;
+            }
+            if part.is_empty() || file.is_dir() {
+                continue;
+            }
+            let target = std::fs::read_to_string(&file).unwrap_or_default();
+            let headings: Vec<String> = target
+                .lines()
+                .filter(|l| l.starts_with('#'))
+                .map(|l| anchor(l.trim_start_matches('#')))
+                .collect();
+            if !headings.iter().any(|h| h == part) {
+                broken.push(format!("{}: {link}: no heading #{part}", f.display()));
+            }
+        }
+    }
+    assert!(broken.is_empty(), "{}", broken.join("\n"));
+}
+
+/// The anchors as GitHub makes them (the truth: GitHub's rendering of these headings).
+#[test]
+fn anchors_are_githubs() {
+    assert_eq!(anchor(" robots.toml"), "robotstoml");
+    assert_eq!(anchor(" The gain search"), "the-gain-search");
+    assert_eq!(
+        anchor(" Where the control loop's time goes"),
+        "where-the-control-loops-time-goes"
+    );
+}

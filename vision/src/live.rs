@@ -24,12 +24,11 @@ use crate::geometry::{wrap, FloorMap, MarkerMount, Pose};
 use crate::synthetic::{render, FloorCamera, Imperfections};
 use formation::sensing::CameraVelocity;
 use formation::sim::start_velocity;
-use iceoryx2::port::update_connections::UpdateConnections;
 use opencv::prelude::*;
 use std::time::{Duration, Instant};
 use wire::{
     claim, role, status_kind, termination_requested, wait_for_plan, zero_pose, zero_status,
-    Control, ControlReader, Domain, Doorbells, Error, Ipc, OrWire, PoseSource, PoseV1, SceneV1,
+    Control, ControlReader, Domain, Doorbells, Error, FramePublisher, OrWire, PoseV1, Refused,
     Services, TruthV1, Who,
 };
 
@@ -188,9 +187,14 @@ impl Measurer {
 
 /// Runs the camera; with `report`, writes the pose error against ground truth there (JSON)
 /// when the run ends (in step with the plant only: free running has no truth).
-pub fn run(domain: &str, source: Source, report: Option<&std::path::Path>) -> Result<(), Error> {
+pub fn run(
+    domain: &Domain,
+    source: Source,
+    plan_timeout: Duration,
+    report: Option<&std::path::Path>,
+) -> Result<(), Error> {
     let mut errors = Errors::default();
-    let r = run_loop(domain, source, &mut errors);
+    let r = run_loop(domain, source, plan_timeout, &mut errors);
     if let Some(p) = report {
         std::fs::write(p, errors.json()).map_err(|e| format!("{}: {e}", p.display()))?;
     }
@@ -200,10 +204,9 @@ pub fn run(domain: &str, source: Source, report: Option<&std::path::Path>) -> Re
 /// The ports every mode uses.
 struct Ports {
     control: ControlReader,
-    poses: Vec<iceoryx2::port::publisher::Publisher<Ipc, PoseV1, ()>>,
-    /// every robot's frame in one message: the agents compute their neighbours' errors from
-    /// it (and the safety filter avoids every robot in it)
-    scene: iceoryx2::port::publisher::Publisher<Ipc, SceneV1, ()>,
+    /// the scene (every robot's frame in one message: the agents compute their neighbours'
+    /// errors from it, and the safety filter avoids every robot in it) and each robot's frame
+    out: FramePublisher,
     bells: Doorbells,
     run: u64,
     /// the plan's number of samples
@@ -228,53 +231,46 @@ impl Ports {
     /// agent the plant waits for): a publisher gives its history to a new subscriber when it
     /// looks at its connections.
     fn offer_again(&self) {
-        let _ = self.scene.update_connections();
-        for p in &self.poses {
-            let _ = p.update_connections();
-        }
-        self.bells.ring(Who::Agents);
+        self.out.offer_again(None);
     }
 
     /// The scene first (an agent that has its frame finds the scene of its sample there),
-    /// then each robot's frame.
+    /// then each robot's frame, then one ring. A send that fails is not retried: the
+    /// agents take the next frame.
     fn publish(&self, poses: &[PoseV1]) {
-        if let Some(p) = poses.first() {
-            let _ = self
-                .scene
-                .send_copy(SceneV1::of_frames(self.run, p.seq, poses));
-        }
-        for (i, p) in poses.iter().enumerate() {
-            let _ = self.poses[i].send_copy(*p);
-        }
-        // one ring for every agent, after the last frame
-        self.bells.ring(Who::Agents);
+        let _ = self.out.publish(poses);
     }
 }
 
-fn run_loop(domain: &str, source: Source, errors: &mut Errors) -> Result<(), Error> {
-    let domain = Domain::parse(domain)?;
+fn run_loop(
+    domain: &Domain,
+    source: Source,
+    plan_timeout: Duration,
+    errors: &mut Errors,
+) -> Result<(), Error> {
     // One camera per domain (atomic, held for the process's life).
-    let _claim = claim(&domain, role::CAMERA).map_err(|e| format!("{e}: one camera per domain"))?;
+    let _claim =
+        claim(domain, role::CAMERA).map_err(|e| Refused(format!("{e}: one camera per domain")))?;
     let node = domain.node("vision")?;
-    let Some(pw) = wait_for_plan(&node, Duration::from_secs(30))? else {
+    let Some(pw) = wait_for_plan(&node, plan_timeout)? else {
         return Err("no plan arrived (is the supervisor running in this domain?)".into());
     };
     let exp = pw.experiment()?;
     let (n, run) = (exp.n, pw.run);
     tracing::info!(run = %format!("{run:x}"), n, experiment = %exp.name, "vision: plan received");
     let in_step = !matches!(source, Source::Live(..));
-    if in_step && pw.poses != PoseSource::Vision {
+    if in_step && !pw.poses.renders_truth() {
         return Err("the plan does not take the poses from a camera following the plant (run the supervisor with --poses vision-synthetic or vision-replay)".into());
     }
-    if !in_step && pw.poses != PoseSource::Camera {
+    if !in_step && !pw.poses.live_camera() {
         return Err("the plan does not take the poses from a live camera (run the supervisor with --realtime --poses camera)".into());
     }
     let svc = Services::new(&node, n);
+    let bells = Doorbells::open(domain)?.0;
     let ports = Ports {
         control: ControlReader::open(&svc, run)?,
-        poses: svc.pose_publishers()?,
-        scene: svc.scene()?.publisher_builder().create().or_wire("scene")?,
-        bells: Doorbells::open(&domain)?.0,
+        out: FramePublisher::create(&svc, &bells, run)?,
+        bells,
         run,
         samples: exp.samples as u64,
     };

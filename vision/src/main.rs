@@ -76,11 +76,8 @@ struct RunArgs {
     /// --replay: the one recorded beside the frames)
     #[arg(long)]
     calibration: Option<std::path::PathBuf>,
-    #[arg(long, default_value = "main")]
-    domain: String,
-    /// Exit when the parent process dies (set by `supervisor run` in lockstep mode)
-    #[arg(long)]
-    die_with_parent: bool,
+    #[command(flatten)]
+    member: wire::MemberArgs,
     /// (synthetic) blur sigma, pixels
     #[arg(long, default_value_t = 0.8)]
     blur: f64,
@@ -105,17 +102,27 @@ struct RunArgs {
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     cli.log.init();
-    match run(cli) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("vision: {e}");
-            std::process::ExitCode::from(2)
-        }
+    match cli.command {
+        Cmd::Run(a) => wire::run_member("vision", "vision", &a.member, |domain| {
+            // The source is opened before anything else: a missing camera or file is refused
+            // at once, and the running system never hears of this process.
+            let source = open_source(&a).map_err(|e| wire::Refused(e.to_string()))?;
+            let timeout = a.member.plan_timeout(30.0)?;
+            vision::live::run(domain, source, timeout, a.report.as_deref())
+        }),
+        command => match tool(command) {
+            Ok(()) => std::process::ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("vision: {e}");
+                std::process::ExitCode::from(2)
+            }
+        },
     }
 }
 
-fn run(cli: Cli) -> Result<()> {
-    match cli.command {
+/// The commands that are tools, not members of a running system.
+fn tool(command: Cmd) -> Result<()> {
+    match command {
         Cmd::Calibrate {
             frame,
             reference,
@@ -144,15 +151,7 @@ fn run(cli: Cli) -> Result<()> {
                 None => print!("{csv}"),
             }
         }
-        Cmd::Run(a) => {
-            // The source is opened before anything else: a missing camera or file is an error
-            // at once, and the running system never hears of this process.
-            let source = open_source(&a)?;
-            if a.die_with_parent {
-                wire::die_with_parent();
-            }
-            vision::live::run(&a.domain, source, a.report.as_deref())?;
-        }
+        Cmd::Run(_) => unreachable!("`main` runs a member process"),
         Cmd::Bench(a) => bench::bench(&a)?,
     }
     Ok(())

@@ -6,8 +6,8 @@
 //! symlink can be planted at it and nothing is left behind.
 //!
 //! (Any local user can bind a name in the abstract namespace of the network namespace, and
-//! so keep a domain's role taken: a denial of service, never a way in; see README's
-//! "Security" section.)
+//! so keep a domain's role taken: a denial of service, never a way in; see
+//! docs/security.md.)
 
 use crate::Domain;
 use std::os::linux::net::SocketAddrExt;
@@ -33,6 +33,7 @@ impl std::error::Error for Taken {}
 
 /// Names of the roles.
 pub mod role {
+    /// `supervisor run`: publishes the plan, starts the processes, records the run
     pub const SUPERVISOR: &str = "supervisor";
     /// `plant-sim`: the simulated robots, or the robots' side of a live run
     pub const PLANT: &str = "plant";

@@ -15,11 +15,24 @@ pub enum Control {
     Stop,
     /// `ctl` asks for this topology; the pose source assigns it a sample and republishes it
     /// as a switch with the same `request` (by which `ctl` knows its answer)
-    TopologyRequest { request: u64, topology: Topology },
+    TopologyRequest {
+        /// the request's unique id ([`ControlV1::request`])
+        request: u64,
+        /// the topology asked for
+        topology: Topology,
+    },
     /// a topology in force from sample `from_seq` on, as the pose source assigned it
-    Topology { from_seq: u64, topology: Topology },
+    Topology {
+        /// the first sample it is in force for
+        from_seq: u64,
+        /// the topology in force from then on
+        topology: Topology,
+    },
     /// robot `robot`'s agent is being (re)started: the plant waits for it again
-    Expect { robot: usize },
+    Expect {
+        /// the robot, from 1
+        robot: usize,
+    },
     /// an operation this version does not act on
     Other,
 }
@@ -74,8 +87,11 @@ impl ControlV1 {
 
 /// Reads a control subscription as one process of a run takes it.
 pub struct ControlReader {
+    /// the subscription to `fm/control`
     pub sub: Subscriber<Ipc, ControlV1, ()>,
+    /// the run it reads for (a message of another run is malformed)
     pub run: u64,
+    /// the run's number of robots (a topology for another n is malformed)
     pub n: usize,
 }
 

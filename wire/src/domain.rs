@@ -18,6 +18,8 @@ pub const ICEORYX2_ROOT: &str = "/dev/shm/iceoryx2-fm/";
 pub struct Domain(pub String);
 
 impl Domain {
+    /// A domain name as given (`--domain`): 1 to 32 letters, digits, '-' or '_' (it becomes part
+    /// of file names).
     pub fn parse(s: &str) -> Result<Domain, String> {
         let ok = !s.is_empty()
             && s.len() <= 32
@@ -43,6 +45,8 @@ impl Domain {
         Domain::parse(name).ok()
     }
 
+    /// The iceoryx2 configuration of this domain: its prefix, and its folders under
+    /// [`ICEORYX2_ROOT`].
     pub fn config(&self) -> Config {
         let mut c = Config::default();
         c.global.prefix = FileName::new(self.prefix().as_bytes())

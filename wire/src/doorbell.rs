@@ -6,7 +6,7 @@
 //! a notify is a `sendto` even when nobody waits, and a wait about six syscalls; its
 //! semaphore-based one is a `sem_post` per notify and a semaphore per listener (no shared
 //! bell for every agent). Here ringing a bell nobody waits at is one atomic add, and a wait
-//! is one `futex` call. `supervisor bench` measures the three (`wire::wake`; README, Speed).
+//! is one `futex` call. `supervisor bench` measures the three (`wire::wake`; docs/performance.md).
 //!
 //! Protocol (a seqlock-like counter): the ringer publishes its message, then increments the
 //! slot's counter and wakes the waiters if the slot says someone waits. A waiter remembers
@@ -29,8 +29,11 @@ pub enum Who {
     /// sample, after the last frame, and one `futex` wake reaches every waiting agent (a bell
     /// per agent would cost the pose source a wake-up call per agent).
     Agents,
+    /// the plant (`plant-sim`, or the robots' side of a live run): the agents' commands
     Plant,
+    /// the camera (`vision`): the plant's ground truth of a sample
     Vision,
+    /// the supervisor: records, statuses, and requests for the plan
     Supervisor,
     /// the host's gateway (`gateway`): once one has joined, every ring also rings it, so that
     /// it looks for what to carry to the other hosts

@@ -17,6 +17,7 @@ pub const SLACK: u64 = 8;
 /// How long frames may be refused before the gate follows them.
 pub const REANCHOR: Duration = Duration::from_secs(1);
 
+/// What a reader does with a frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Verdict {
     /// the next frame to use
@@ -27,6 +28,7 @@ pub enum Verdict {
     Refused,
 }
 
+/// A reader's gate: the last frame it took, and how fast the pose source may serve them.
 pub struct FrameGate {
     step: Duration,
     /// the last frame taken and when
@@ -34,6 +36,8 @@ pub struct FrameGate {
 }
 
 impl FrameGate {
+    /// A gate for a source that serves at most one sample per `step` (the period in real time;
+    /// in lockstep, the deadline if shorter); it takes any first frame.
     pub fn new(step: Duration) -> FrameGate {
         FrameGate {
             step: step.max(Duration::from_micros(1)),

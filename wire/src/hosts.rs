@@ -36,6 +36,7 @@ fn default_host() -> String {
     "main".into()
 }
 
+/// A hosts.toml: the supervisor's host, where its gateway listens, and the other hosts.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct HostsFile {
@@ -44,12 +45,15 @@ pub struct HostsFile {
     pub host: String,
     /// where the supervisor's gateway listens
     pub listen: String,
+    /// the other hosts (at least one), each with the robots whose agents run there
     pub remote: Vec<RemoteHost>,
 }
 
+/// A host other than the supervisor's (a `[[remote]]`) and the robots whose agents run there.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct RemoteHost {
+    /// its name: 1 to 64 letters, digits, '-', '_' or '.'; one per host
     pub name: String,
     /// the robots whose agents run there
     pub robots: Vec<usize>,
@@ -68,6 +72,7 @@ impl HostsFile {
         HostsFile::parse(&text, n).map_err(|e| format!("{at}: {e}"))
     }
 
+    /// Parses and checks a hosts file's text for a system of n robots; errors name the key.
     pub fn parse(text: &str, n: usize) -> Result<HostsFile, ConfigError> {
         let f: HostsFile = parse_toml(text)?;
         f.validate(n)?;

@@ -24,6 +24,7 @@
 //! domain's `/dev/shm/fm_<domain>_doorbells` ([`Doorbells`]), and the agents share one more
 //! for their frames; a publisher rings the bells of the processes that read what it
 //! published.
+#![warn(missing_docs)]
 
 /// The version every payload carries in its `version` field; a message with another version
 /// is dropped and counted. Raised whenever a payload's layout or the plan's encoding changes.
@@ -36,9 +37,11 @@ mod claim;
 mod control;
 mod domain;
 mod doorbell;
+mod frames;
 pub mod gate;
 mod hosts;
 mod log;
+mod member;
 mod msg;
 mod os;
 mod plan;
@@ -51,8 +54,10 @@ pub use claim::{claim, role, Claim, Taken};
 pub use control::{Control, ControlReader};
 pub use domain::{alive_nodes, local_nodes, remove_domain_leftovers, Domain, ICEORYX2_ROOT};
 pub use doorbell::{doorbell_path, Bell, Doorbells, Who};
+pub use frames::FramePublisher;
 pub use hosts::{check_endpoint, HostsFile, RemoteHost};
 pub use log::LogArgs;
+pub use member::{exit_status, run_member, MemberArgs, Refused};
 pub use msg::*;
 pub use os::{
     allowed_cpus, cpu_ns, die_with_parent, find_binary, now_ns, pin_to_one_cpu, process_gone,
@@ -66,5 +71,8 @@ pub use remote::{
 pub use services::{service_name, wait_for_plan, Error, Existing, Limits, OrWire, Services};
 pub use topology::{control_topology, topology_control, topology_kind};
 
+/// The iceoryx2 service type of every service here (inter-process, in shared memory).
 pub type Ipc = iceoryx2::prelude::ipc::Service;
+/// A vector on the wire, in `formation`'s up to four dimensions (unused ones 0): a position
+/// (m), a velocity (m/s) or an acceleration (m/s^2), as the field says.
 pub type Vec4 = [f64; formation::reference::MAX_DIMS];

@@ -7,6 +7,7 @@
 use clap::Args;
 use tracing_subscriber::EnvFilter;
 
+/// Every binary's `-v`/`-q` flags: its log level, one step up or down per flag.
 #[derive(Args, Clone, Copy, Debug, Default)]
 pub struct LogArgs {
     /// More log lines (-v debug, -vv trace); RUST_LOG overrides

@@ -11,9 +11,11 @@ use iceoryx2::prelude::*;
 #[type_name("fm::PoseV1")]
 #[repr(C)]
 pub struct PoseV1 {
+    /// the wire version: [`WIRE_VERSION`] (a message of another is dropped)
     pub version: u32,
     /// robot number, from 1
     pub robot: u32,
+    /// the run's id (the plan's `run`): a message of another run is dropped
     pub run: u64,
     /// the sample this frame serves (k)
     pub seq: u64,
@@ -23,8 +25,11 @@ pub struct PoseV1 {
     pub t: f64,
     /// 0: the robot is not in this frame (dropped): the agent sends no new command
     pub seen: u32,
+    /// padding, always 0
     pub _pad: u32,
+    /// measured position (true plus the camera's noise), m
     pub pos: Vec4,
+    /// measured heading, rad (DDR; double integrator: unused)
     pub theta: f64,
     /// encoder speed (plant-sim) or speed estimated from the track (vision)
     pub speed: f64,
@@ -33,6 +38,7 @@ pub struct PoseV1 {
     /// the robot's newest command, executing or still on its way over the radio (NaN when
     /// unknown, as from a camera): lets an agent that (re)starts continue from it
     pub hint_v_cmd: f64,
+    /// the acceleration of that command, m/s^2 (NaN when unknown)
     pub hint_u: Vec4,
 }
 
@@ -44,16 +50,24 @@ pub struct PoseV1 {
 #[type_name("fm::StateV1")]
 #[repr(C)]
 pub struct StateV1 {
+    /// the wire version: [`WIRE_VERSION`] (a message of another is dropped)
     pub version: u32,
+    /// the agent's robot, from 1
     pub robot: u32,
+    /// the run's id (the plan's `run`): a message of another run is dropped
     pub run: u64,
+    /// the sample this state is for (its neighbours use it in their law of `seq`)
     pub seq: u64,
     /// 1: `e`, `de`, `vm` are the agent's errors of sample `seq - 1` (its robot was in that
     /// frame); 0: it was not, they are zero
     pub valid: u32,
+    /// padding, always 0
     pub _pad: u32,
+    /// e_i: measured position less the reference's, m (eq. 5)
     pub e: Vec4,
+    /// de_i: measured velocity less the reference's, m/s (eq. 6)
     pub de: Vec4,
+    /// measured velocity (Ren's v_i), m/s
     pub vm: Vec4,
     /// the acceleration of the agent's command in force (Ren's a_j)
     pub u_prev: Vec4,
@@ -73,12 +87,19 @@ pub mod command_kind {
 #[type_name("fm::TruthV1")]
 #[repr(C)]
 pub struct TruthV1 {
+    /// the wire version: [`WIRE_VERSION`] (a message of another is dropped)
     pub version: u32,
+    /// robot number, from 1
     pub robot: u32,
+    /// the run's id (the plan's `run`): a message of another run is dropped
     pub run: u64,
+    /// the sample whose capture this is
     pub seq: u64,
+    /// true position, x, m
     pub x: f64,
+    /// true position, y, m
     pub y: f64,
+    /// true heading, rad
     pub theta: f64,
 }
 
@@ -89,11 +110,17 @@ pub struct TruthV1 {
 pub struct ScenePose {
     /// 0: not in this frame
     pub seen: u32,
+    /// padding, always 0
     pub _pad: u32,
+    /// the sample at which it was captured (k - latency)
     pub capture_seq: u64,
+    /// measured position, m
     pub pos: Vec4,
+    /// measured heading, rad (DDR)
     pub theta: f64,
+    /// encoder speed (plant-sim) or speed estimated from the track (vision), m/s
     pub speed: f64,
+    /// velocity (double integrator), m/s
     pub vel: Vec4,
 }
 
@@ -147,11 +174,15 @@ impl ScenePose {
 #[type_name("fm::SceneV1")]
 #[repr(C)]
 pub struct SceneV1 {
+    /// the wire version: [`WIRE_VERSION`] (a message of another is dropped)
     pub version: u32,
     /// how many entries of `robots` are the plan's (robot i at index i - 1)
     pub n: u32,
+    /// the run's id (the plan's `run`): a message of another run is dropped
     pub run: u64,
+    /// the sample this frame serves (k)
     pub seq: u64,
+    /// every robot's entry, robot i at index i - 1; those past `n` unused (not seen)
     pub robots: [ScenePose; crate::MAX_AGENTS],
 }
 
@@ -205,16 +236,27 @@ impl SceneV1 {
 #[type_name("fm::CommandV3")]
 #[repr(C)]
 pub struct CommandV3 {
+    /// the wire version: [`WIRE_VERSION`] (a message of another is dropped)
     pub version: u32,
+    /// the agent's robot, from 1
     pub robot: u32,
+    /// the run's id (the plan's `run`): a message of another run is dropped
     pub run: u64,
+    /// the sample it answers (its pose's `seq`)
     pub seq: u64,
+    /// a new command or a hold: [`command_kind`]
     pub kind: u32,
+    /// 1 when the nominal wheel speeds exceeded the limit
     pub saturated: u32,
+    /// the planar acceleration u_i, m/s^2 (the double integrator applies it; Ren's a_j)
     pub u: Vec4,
+    /// DDR: the speed command (the integrated acceleration), m/s
     pub v_cmd: f64,
+    /// DDR: turn rate, rad/s (eq. 34)
     pub omega: f64,
+    /// DDR: left wheel speed, rad/s, after the limit (eq. 35)
     pub wl: f64,
+    /// DDR: right wheel speed, rad/s, after the limit (eq. 35)
     pub wr: f64,
     /// how many neighbours' states were missing (deadline) for this sample
     pub missing_neighbours: u32,
@@ -224,9 +266,10 @@ pub struct CommandV3 {
     /// (a rejoin of a new agent) from the answers of the one it heard before by this, not by
     /// the agent's hello, which may come later or never (a status publisher not yet connected)
     pub pid: u32,
+    /// padding, always 0
     pub _pad: u32,
     /// when the agent had this sample's frame, had its neighbours' terms, and sent this command
-    /// ([`now_ns`]: the machine's monotonic clock); for the latency figures only, never read
+    /// ([`now_ns`](crate::now_ns): the machine's monotonic clock); for the latency figures only, never read
     /// by the control
     pub t_ns: [u64; 3],
 }
@@ -253,22 +296,39 @@ pub mod record_flag {
 #[type_name("fm::RecordV2")]
 #[repr(C)]
 pub struct RecordV2 {
+    /// the wire version: [`WIRE_VERSION`] (a message of another is dropped)
     pub version: u32,
+    /// robot number, from 1
     pub robot: u32,
+    /// the run's id (the plan's `run`): a message of another run is dropped
     pub run: u64,
+    /// the sample recorded (k)
     pub seq: u64,
+    /// what happened to the robot this sample: [`record_flag`] bits
     pub flags: u32,
+    /// 1 when the wheel command in force hit the limit
     pub saturated: u32,
+    /// true position, m (with a live camera: the measured one)
     pub pos: Vec4,
+    /// true velocity, m/s (a DDR's: its speed along its heading)
     pub vel: Vec4,
+    /// DDR: true heading, rad
     pub theta: f64,
+    /// DDR: speed over the last interval, m/s
     pub v: f64,
+    /// true position error against the reference, m (eq. 5)
     pub err: Vec4,
+    /// true velocity error against the reference, m/s (eq. 6)
     pub derr: Vec4,
+    /// ||e_i||, the norm of `err`, m (eq. 39's summand)
     pub err_norm: f64,
+    /// commanded acceleration in force, m/s^2 (new if seen, else held)
     pub u: Vec4,
+    /// DDR: turn rate command in force, rad/s
     pub omega: f64,
+    /// DDR: left wheel speed command in force, after the limit, rad/s
     pub wl: f64,
+    /// DDR: right wheel speed command in force, after the limit, rad/s
     pub wr: f64,
     /// wall time from publishing this sample's poses to holding every live agent's command
     pub loop_ns: u64,
@@ -287,7 +347,9 @@ pub struct RecordV2 {
 
 /// Who sends a [`StatusV3`].
 pub mod status_kind {
+    /// an agent: robot `robot`'s controller
     pub const AGENT: u32 = 1;
+    /// `plant-sim`: the simulated robots, or the robots' side of a live run
     pub const PLANT: u32 = 2;
     /// the synthetic camera, once it listens to the ground truth
     pub const VISION: u32 = 3;
@@ -301,9 +363,13 @@ pub mod status_kind {
 #[type_name("fm::LinkV1")]
 #[repr(C)]
 pub struct LinkV1 {
+    /// the wire version: [`WIRE_VERSION`] (a message of another is dropped)
     pub version: u32,
+    /// robot number, from 1
     pub robot: u32,
+    /// the run's id (the plan's `run`): a message of another run is dropped
     pub run: u64,
+    /// the sample of the command sent
     pub seq: u64,
     /// [`link_state`]
     pub state: u32,
@@ -336,6 +402,8 @@ pub mod link_state {
 }
 
 impl LinkV1 {
+    /// A link record of this run: a robot of the plan, a sample of the plan, a known state,
+    /// finite speeds.
     pub fn validate(&self, run: u64, n: usize, samples: u64) -> Result<(), Malformed> {
         check_header("link", self.version, self.run, self.robot, run, n)?;
         check_seq("link", self.seq, samples)?;
@@ -346,6 +414,7 @@ impl LinkV1 {
     }
 }
 
+/// A link record with every number zero.
 pub fn zero_link() -> LinkV1 {
     LinkV1 {
         version: WIRE_VERSION,
@@ -369,21 +438,33 @@ pub fn zero_link() -> LinkV1 {
 #[type_name("fm::StatusV3")]
 #[repr(C)]
 pub struct StatusV3 {
+    /// the wire version: [`WIRE_VERSION`] (a message of another is dropped)
     pub version: u32,
+    /// who sends it: [`status_kind`]
     pub kind: u32,
+    /// an agent's robot, from 1; 0 for the plant's and the camera's
     pub robot: u32,
+    /// 1: the process's final status, it is exiting
     pub exiting: u32,
+    /// the run's id (the plan's `run`): a message of another run is dropped
     pub run: u64,
+    /// the last sample the process served (an agent's last frame, the plant's sample)
     pub seq: u64,
+    /// the sender's process id (tells a restarted agent's statuses from its earlier one's)
     pub pid: u32,
     /// number of robots in the system (so that a tool can learn n from any status)
     pub agents: u32,
+    /// (agents) how many neighbours the agent listens to in the topology in force
     pub neighbours: u32,
+    /// padding, always 0
     pub _pad: u32,
     /// samples with a neighbour missing, so far
     pub samples_missing_neighbours: u64,
+    /// malformed messages dropped so far
     pub malformed: u64,
+    /// (agents) frames served so far
     pub poses: u64,
+    /// (agents) commands sent so far
     pub commands: u64,
     /// |e_i| of the last sample
     pub error_norm: f64,
@@ -435,19 +516,26 @@ pub mod control_op {
 #[type_name("fm::ControlV1")]
 #[repr(C)]
 pub struct ControlV1 {
+    /// the wire version: [`WIRE_VERSION`] (a message of another is dropped)
     pub version: u32,
+    /// what it asks: [`control_op`]
     pub op: u32,
+    /// the run it is for; 0: any (from `ctl`, which may not know the run)
     pub run: u64,
     /// a unique id of the request (so a request and its assignment can be matched)
     pub request: u64,
+    /// TOPOLOGY: the first sample the topology is in force for
     pub from_seq: u64,
     /// EXPECT: the robot, from 1
     pub robot: u32,
     /// number of robots the adjacency below is for
     pub n: u32,
-    /// topology kind (see [`topology_kind`]); `CUSTOM` uses `adjacency`
+    /// topology kind (see [`topology_kind`](crate::topology_kind)); `CUSTOM` uses `adjacency`
     pub kind: u32,
+    /// padding, always 0
     pub _pad: u32,
+    /// `CUSTOM`: row i, whom robot i listens to and with what weight (the first n rows and
+    /// columns; the rest 0)
     pub adjacency: [[f64; MAX_AGENTS]; MAX_AGENTS],
 }
 
@@ -553,6 +641,8 @@ impl TruthV1 {
 }
 
 impl StateV1 {
+    /// A state an agent of this run could have sent: a robot of the plan, a sample of the plan,
+    /// a known flag; its acceleration finite, its errors too when it says they are valid.
     pub fn validate(&self, run: u64, n: usize, samples: u64) -> Result<(), Malformed> {
         check_header("state", self.version, self.run, self.robot, run, n)?;
         check_seq("state", self.seq, samples)?;
@@ -586,6 +676,8 @@ impl StatusV3 {
 }
 
 impl CommandV3 {
+    /// A command an agent of this run could have sent: a robot of the plan, a sender (pid); a
+    /// new one finite, its wheel speeds within `max_wheel_speed` (rad/s), a known safety outcome.
     pub fn validate(&self, run: u64, n: usize, max_wheel_speed: f64) -> Result<(), Malformed> {
         check_header("command", self.version, self.run, self.robot, run, n)?;
         if self.pid == 0 {
@@ -635,6 +727,7 @@ pub fn zero_pose() -> PoseV1 {
     }
 }
 
+/// A state with every number zero (its errors not valid).
 pub fn zero_state() -> StateV1 {
     StateV1 {
         version: WIRE_VERSION,
@@ -679,6 +772,7 @@ pub fn zero_record() -> RecordV2 {
     }
 }
 
+/// A command with every number zero: a hold, of no sender yet (pid 0).
 pub fn zero_command() -> CommandV3 {
     CommandV3 {
         version: WIRE_VERSION,
@@ -700,6 +794,7 @@ pub fn zero_command() -> CommandV3 {
     }
 }
 
+/// A status with every number zero, but for this process's pid.
 pub fn zero_status() -> StatusV3 {
     StatusV3 {
         version: WIRE_VERSION,
@@ -723,6 +818,7 @@ pub fn zero_status() -> StatusV3 {
     }
 }
 
+/// A control message with every number zero (no operation, run 0).
 pub fn zero_control() -> ControlV1 {
     ControlV1 {
         version: WIRE_VERSION,

@@ -21,7 +21,7 @@ pub fn die_with_parent() {
 /// Why: a frame wakes every agent at once, and the kernel queues most of them on the core of
 /// the process that woke them; the other core, once its few are done, does not take queued
 /// ones that ran there a moment ago (they count as cache-hot), and idles while the first
-/// still has a queue (`perf sched` with 64 agents on 2 cores: README, Speed).
+/// still has a queue (`perf sched` with 64 agents on 2 cores: docs/performance-notes.md).
 pub fn pin_to_one_cpu(index: usize) -> std::io::Result<usize> {
     let size = std::mem::size_of::<libc::cpu_set_t>();
     let allowed = allowed_cpus()?;

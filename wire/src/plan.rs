@@ -20,9 +20,13 @@ pub const PLAN_REPUBLISH: std::time::Duration = std::time::Duration::from_millis
 #[type_name("fm::PlanV1")]
 #[repr(C)]
 pub struct PlanV1 {
+    /// the wire version: [`WIRE_VERSION`] (a plan of another is refused)
     pub version: u32,
+    /// how many bytes of `bytes` the encoded plan takes
     pub len: u32,
+    /// the run's id, the same as the encoded plan's (checked on decoding)
     pub run: u64,
+    /// the postcard-encoded [`PlanWire`] in its first `len` bytes, the rest 0
     pub bytes: [u8; PLAN_BYTES],
 }
 
@@ -40,9 +44,40 @@ pub enum PoseSource {
     Camera,
 }
 
+/// What each pose source implies for the rest of the system: every process asks these
+/// instead of comparing the variants, so a new source is one place to add.
+impl PoseSource {
+    /// The robots are simulated (`plant-sim` moves them from its ground truth); with a live
+    /// camera there is nothing to simulate.
+    pub fn simulated(self) -> bool {
+        self != PoseSource::Camera
+    }
+
+    /// A `vision` process publishes the poses (the run starts one and records its report,
+    /// vision.json).
+    pub fn from_vision(self) -> bool {
+        self != PoseSource::Plant
+    }
+
+    /// `vision` follows the plant sample by sample: it renders (or replays) the plant's
+    /// ground truth, so it needs the truth service and can run in lockstep.
+    pub fn renders_truth(self) -> bool {
+        self == PoseSource::Vision
+    }
+
+    /// A free-running camera measures real robots: `robot-link` is the robots' side of the
+    /// wire, what the camera measured is all the truth there is, and the camera ending (a
+    /// video's last frame) ends the run.
+    pub fn live_camera(self) -> bool {
+        self == PoseSource::Camera
+    }
+}
+
 /// What the plan says, decoded.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlanWire {
+    /// the run's id (never 0): every message of the run carries it, and one of another run is
+    /// dropped
     pub run: u64,
     /// the experiment file (after command-line overrides), as TOML
     pub experiment_toml: String,
@@ -55,7 +90,7 @@ pub struct PlanWire {
     pub poses: PoseSource,
     /// real time: how long before its next frame is due an agent wakes once to touch what
     /// the frame will need (its ports, its neighbours' queues), so that the frame finds it
-    /// warm; 0: never. See [`default_warm_up_us`].
+    /// warm; 0: never. See the supervisor's `default_warm_up_us`.
     pub warm_up_us: u64,
     /// scripted restarts (`--restart K@T`): (robot, sample) at which the plant expects the
     /// restarted agent, so that in lockstep it holds that very sample for it, however far
@@ -80,13 +115,18 @@ pub struct PlanWire {
 /// plan's encoding (`adjacency`: n x n, row-major, for `CUSTOM` only).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SwitchWire {
+    /// the first sample the topology is in force for
     pub from_seq: u64,
+    /// number of robots the topology is for
     pub n: u32,
+    /// topology kind ([`topology_kind`])
     pub kind: u32,
+    /// `CUSTOM`: the n x n adjacency, row-major (row i: whom robot i listens to); else empty
     pub adjacency: Vec<f64>,
 }
 
 impl SwitchWire {
+    /// The switch a `TOPOLOGY` control message carries, in the plan's encoding.
     pub fn of(c: &ControlV1) -> SwitchWire {
         let n = (c.n as usize).min(MAX_AGENTS);
         let adjacency = if c.kind == topology_kind::CUSTOM {
@@ -145,6 +185,7 @@ impl PlanWire {
         }
     }
 
+    /// The plan as one message; Err if it encodes to more than [`PLAN_BYTES`].
     pub fn encode(&self) -> Result<PlanV1, Malformed> {
         let bytes = postcard::to_stdvec(self).map_err(|e| Malformed(format!("plan: {e}")))?;
         if bytes.len() > PLAN_BYTES {
@@ -177,6 +218,8 @@ impl PlanWire {
         Ok(exp)
     }
 
+    /// The plan a message carries: of this wire version, at most [`PLAN_BYTES`], decodable, and
+    /// of the header's run.
     pub fn decode(msg: &PlanV1) -> Result<PlanWire, Malformed> {
         if msg.version != WIRE_VERSION {
             return Err(Malformed(format!(

@@ -20,8 +20,11 @@ const MAX_BYTES: u64 = 64 * 1024;
 /// A node on another host: its iceoryx2 node name, its pid there, the host's name.
 #[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
 pub struct RemoteNode {
+    /// its iceoryx2 node name
     pub name: String,
+    /// its process id on its host
     pub pid: i32,
+    /// the host's name (as hosts.toml names it)
     pub host: String,
 }
 

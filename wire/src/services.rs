@@ -17,10 +17,12 @@ use std::fmt::Debug;
 /// created with).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Limits {
+    /// the number of agents (robots) the services are sized for
     pub n: usize,
 }
 
 impl Limits {
+    /// The limits for a system of n agents.
     pub fn for_agents(n: usize) -> Self {
         Limits { n }
     }
@@ -34,14 +36,17 @@ impl Limits {
 /// How many scenes a subscriber may hold at once (the agent's current, ahead and incoming).
 const SCENES_HELD: usize = 3;
 
+/// The iceoryx2 service name `s`, one of this crate's (`fm/...`); panics on an invalid one.
 pub fn service_name(s: &str) -> ServiceName {
     ServiceName::new(s).expect("service names here are valid")
 }
 
+/// The error of this crate's fallible calls: a message naming what failed.
 pub type Error = Box<dyn std::error::Error>;
 
 /// Turns an iceoryx2 error into this crate's error, naming what failed.
 pub trait OrWire<T> {
+    /// The error as this crate's, prefixed with `what`.
     fn or_wire(self, what: &str) -> Result<T, Error>;
 }
 
@@ -57,11 +62,14 @@ fn e<E: Debug>(what: &str) -> impl FnOnce(E) -> Error + '_ {
 
 /// Opens (or creates) the services of a domain with the settings for n agents.
 pub struct Services<'a> {
+    /// the node the services are opened on
     pub node: &'a Node<Ipc>,
+    /// the limits for the domain's n
     pub limits: Limits,
 }
 
 impl<'a> Services<'a> {
+    /// The services of a domain of n agents, opened on `node`.
     pub fn new(node: &'a Node<Ipc>, n: usize) -> Self {
         Services {
             node,
@@ -121,17 +129,24 @@ impl<'a> Services<'a> {
             .map_err(e("fm/plan"))
     }
 
+    /// Control (`fm/control`): stop, topology requests and switches, restarts expected;
+    /// history 4, for a process that subscribes late.
     pub fn control(&self) -> Result<PubSubFactory<Ipc, ControlV1, ()>, Error> {
         let n = self.limits.n;
         self.pubsub("fm/control", 8, n + 8, 8, 4, true)
     }
+    /// Robot `robot`'s frames (`fm/pose/<robot>`, from 1): the pose source publishes, its agent
+    /// reads; history 1.
     pub fn pose(&self, robot: usize) -> Result<PubSubFactory<Ipc, PoseV1, ()>, Error> {
         self.pubsub(&format!("fm/pose/{robot}"), 4, 6, 8, 1, true)
     }
+    /// Agent `robot`'s state for its neighbours (`fm/state/<robot>`, from 1): its current
+    /// neighbours read it.
     pub fn state(&self, robot: usize) -> Result<PubSubFactory<Ipc, StateV1, ()>, Error> {
         let n = self.limits.n;
         self.pubsub(&format!("fm/state/{robot}"), 4, n + 4, 8, 0, true)
     }
+    /// Every agent's wheel commands (`fm/commands`): the plant reads them.
     pub fn commands(&self) -> Result<PubSubFactory<Ipc, CommandV3, ()>, Error> {
         let n = self.limits.n;
         self.pubsub("fm/commands", 2 * n + 4, 4, 8 * n + 8, 0, true)
@@ -147,6 +162,7 @@ impl<'a> Services<'a> {
         let n = self.limits.n;
         self.pubsub("fm/link", 2, 2, 256 * n, 0, true)
     }
+    /// Every process's status (`fm/status`), and its hello and goodbye.
     pub fn status(&self) -> Result<PubSubFactory<Ipc, StatusV3, ()>, Error> {
         let n = self.limits.n;
         // subscribers: the plant, the link, the supervisor, `ctl`, `top`, tests
@@ -175,6 +191,7 @@ impl<'a> Services<'a> {
         self.pubsub_holding("fm/scene", 2, n + 4, (4, 1, SCENES_HELD), true)
     }
 
+    /// The plant's ground truth (`fm/truth`), for a synthetic camera in the loop to render.
     pub fn truth(&self) -> Result<PubSubFactory<Ipc, TruthV1, ()>, Error> {
         let n = self.limits.n;
         self.pubsub("fm/truth", 2, 4, 8 * n + 8, 0, true)
@@ -184,6 +201,7 @@ impl<'a> Services<'a> {
 /// Opens existing services whatever n they were created for (a tool that does not know n,
 /// such as `supervisor ctl` after the supervisor died): every limit is asked at its minimum.
 pub struct Existing<'a> {
+    /// the node the services are opened on
     pub node: &'a Node<Ipc>,
 }
 
@@ -210,9 +228,11 @@ impl Existing<'_> {
             Err(err) => Err(e(name)(err)),
         }
     }
+    /// The domain's control service; `Ok(None)`: no system runs there.
     pub fn control(&self) -> Result<Option<PubSubFactory<Ipc, ControlV1, ()>>, Error> {
         self.pubsub("fm/control")
     }
+    /// The domain's status service; `Ok(None)`: no system runs there.
     pub fn status(&self) -> Result<Option<PubSubFactory<Ipc, StatusV3, ()>>, Error> {
         self.pubsub("fm/status")
     }

@@ -7,6 +7,7 @@ use formation::topology::Topology;
 /// The `kind` field of a topology on the wire: a named kind is its place in
 /// `Topology::NAMED` plus one; a custom adjacency is `CUSTOM` (out of the named kinds' way).
 pub mod topology_kind {
+    /// a custom adjacency, in the message's `adjacency`
     pub const CUSTOM: u32 = 256;
 }
 

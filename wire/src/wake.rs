@@ -34,6 +34,7 @@ pub struct DoorbellWake {
 }
 
 impl DoorbellWake {
+    /// Waits at `mine`'s bell, rings `other`'s.
     pub fn new(bells: &Doorbells, mine: Who, other: Who) -> DoorbellWake {
         DoorbellWake {
             bells: bells.clone(),

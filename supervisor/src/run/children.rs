@@ -152,13 +152,14 @@ impl Children {
         let plant = Some(spawn(side, &side_args, logs)?);
         let mut link_args = common.clone();
         link_args.insert(0, "run".into());
-        let link = match (p.poses, &p.plan.robots) {
-            (PoseSource::Plant, Some(_)) => Some(spawn("robot-link", &link_args, logs)?),
-            _ => None,
+        // (robots with a camera following the plant are refused before anything starts)
+        let link = match p.poses.simulated() && p.plan.robots.is_some() {
+            true => Some(spawn("robot-link", &link_args, logs)?),
+            false => None,
         };
-        let vision = match p.poses {
-            PoseSource::Plant => None,
-            _ => {
+        let vision = match p.poses.from_vision() {
+            false => None,
+            true => {
                 let mut a = vision_args(args, &p.dir);
                 a.extend(common.iter().cloned());
                 Some(spawn("vision", &a, logs)?)
@@ -341,7 +342,7 @@ impl Children {
             // The camera is the only pose source: without it the run cannot go on.
             if let Some(st) = v.child.try_wait()? {
                 self.vision = None;
-                if self.poses == PoseSource::Camera && st.success() {
+                if self.poses.live_camera() && st.success() {
                     return Ok(Some(Ended::CameraDone));
                 }
                 return Ok(Some(Ended::CameraFailed(self.failure("vision", st, t))));

@@ -163,7 +163,7 @@ fn children_found(poses: PoseSource, robots: bool, hosts: bool) -> Result<(), In
     if robots {
         bin("robot-link")?;
     }
-    if poses != PoseSource::Plant {
+    if poses.from_vision() {
         bin("vision")?;
     }
     Ok(())
@@ -172,9 +172,9 @@ fn children_found(poses: PoseSource, robots: bool, hosts: bool) -> Result<(), In
 /// Who is the robots' side of the wire: with a live camera the robots are real and
 /// `robot-link` is; otherwise the plant.
 pub fn robots_side(poses: PoseSource) -> &'static str {
-    match poses {
-        PoseSource::Camera => "robot-link",
-        _ => "plant-sim",
+    match poses.simulated() {
+        false => "robot-link",
+        true => "plant-sim",
     }
 }
 
@@ -196,7 +196,7 @@ fn robots_file(
             "--robots {at}: robots run in real time (--realtime)"
         )));
     }
-    if poses == PoseSource::Vision {
+    if poses.renders_truth() {
         return Err(InputError(format!(
             "--robots {at}: with --poses plant (emulated robots) or camera (real ones)"
         )));
@@ -248,7 +248,7 @@ fn scripted(events: &[(usize, f64)], rate_hz: f64) -> Vec<(u32, u64)> {
 /// A thread woken after a whole period asleep runs late and finds cold caches; one woken
 /// shortly before its frame does not. The closer the better, as long as the warm-ups of all
 /// the agents are over before the frame (at 4 agents on 2 cores, 300 us ahead beat 1 ms and
-/// 500 us, and 150 us was too late: README, Speed). With many agents the warm-ups
+/// 500 us, and 150 us was too late: docs/performance-notes.md). With many agents the warm-ups
 /// themselves cost more CPU than they save: 300 us ahead for up to 4 agents, 1 ms up to
 /// 16, none above; none in lockstep, where nothing is timed.
 pub fn default_warm_up_us(n: usize, lockstep: bool) -> u64 {

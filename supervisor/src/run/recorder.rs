@@ -229,7 +229,7 @@ pub struct Recorder {
     link: Option<BTreeMap<u64, Vec<Option<LinkV1>>>>,
 }
 
-/// samples.csv's columns from the link (`--robots`); README, "Real robots".
+/// samples.csv's columns from the link (`--robots`); docs/file-formats.md, "samples.csv".
 pub const LINK_COLUMNS: &str = ",link_state,sent_wl,sent_wr,counts_l,counts_r,battery";
 
 /// How many samples the recording waits for the link's record of a sample before it writes

@@ -83,7 +83,7 @@ fn extra(p: &Prepared, rec: Recorder, done: usize, wall_s: f64, quiet: bool) -> 
     extra.insert("events".into(), Value::Array(rec.events.sorted()));
     extra.insert("messages".into(), json!(messages));
     extra.insert("plant_malformed_dropped".into(), json!(plant_malformed));
-    if p.poses != wire::PoseSource::Plant {
+    if p.poses.from_vision() {
         // The camera's pose error against the ground truth it rendered (null with a live
         // camera: there is none), markers found and missed.
         let v = std::fs::read(p.dir.join("vision.json"))

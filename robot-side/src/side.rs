@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use wire::{
     command_kind, control_op, cpu_ns, now_ns, status_kind, termination_requested, topology_control,
     zero_status, Bell, CommandV3, Control, ControlReader, ControlV1, Doorbells, Error, Ipc, OrWire,
-    PlanWire, PoseSource, RecordV2, Services, StatusV3, Who,
+    PlanWire, RecordV2, Services, StatusV3, Who,
 };
 
 /// How long to wait at start for every agent's hello, and for a restarting agent.
@@ -106,8 +106,8 @@ impl Side {
             wake: bells.bell(Who::Plant),
             bells: bells.clone(),
             malformed: 0,
-            vision_ready: pw.poses != PoseSource::Vision,
-            link_ready: pw.robots.is_none() || pw.poses == PoseSource::Camera,
+            vision_ready: !pw.poses.renders_truth(),
+            link_ready: pw.robots.is_none() || pw.poses.live_camera(),
             stop: false,
             kind: status_kind::PLANT,
         })
