@@ -3,6 +3,7 @@
 //! (`formation::safety::solve_by_enumeration`) in the same run. Medians of repeats (the
 //! machine is shared).
 
+use crate::Error;
 use clap::Args;
 use formation::plant::RobotParams;
 use formation::safety::{solve_by_enumeration, Pose, SafetyFilter, SafetyParams};
@@ -107,7 +108,7 @@ fn measure(cs: &[Config], s: &SafetyParams, r: &RobotParams, repeats: usize) -> 
     (median(ours), median(peer), acted)
 }
 
-pub fn run(args: &BenchSafetyArgs) -> Result<(), Box<dyn std::error::Error>> {
+pub fn run(args: &BenchSafetyArgs) -> Result<(), Error> {
     let (s, r) = (SafetyParams::LAB, RobotParams::LAB);
     let mut rows = Vec::new();
     for m in [4usize, 64] {

@@ -90,7 +90,7 @@ fn run_peer(args: &BenchSimArgs, python: &str) -> Result<(f64, String), String> 
     Ok((rate, text))
 }
 
-type Error = Box<dyn std::error::Error>;
+use crate::Error;
 type Report = serde_json::Map<String, serde_json::Value>;
 
 pub fn run(args: &BenchSimArgs) -> Result<(), Error> {

@@ -2,6 +2,7 @@
 //! whether or not the supervisor that started the system is still alive.
 
 use crate::load::InputError;
+use crate::Error;
 use clap::Subcommand;
 use formation::topology::Topology;
 use iceoryx2::node::Node;
@@ -9,7 +10,7 @@ use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 use wire::{
     control_op, now_ns, remove_domain_leftovers, status_kind, topology_control, zero_control,
-    Domain, Doorbells, Error, Existing, Ipc, OrWire, StatusV3, Who, WIRE_VERSION,
+    Domain, Doorbells, Existing, Ipc, OrWire, StatusV3, Who, WIRE_VERSION,
 };
 
 #[derive(Subcommand, Debug, Clone)]
@@ -113,7 +114,7 @@ fn status_json(seen: &BTreeMap<(u32, u32), StatusV3>) -> serde_json::Value {
     serde_json::json!({"agents": agents, "plant": plant})
 }
 
-pub fn run(domain: &str, cmd: &CtlCommand) -> Result<(), Box<dyn std::error::Error>> {
+pub fn run(domain: &str, cmd: &CtlCommand) -> Result<(), Error> {
     let domain = Domain::parse(domain).map_err(|e| InputError(format!("--domain: {e}")))?;
     let result = talk(&domain, cmd);
     // If this was the last process of the domain (after `stop`), leave no files behind.

@@ -5,6 +5,7 @@
 //! distance of their mean statistics from the recording's.
 
 use crate::load::{shown, ExperimentArgs, InputError};
+use crate::Error;
 use clap::Args;
 use formation::experiment::Experiment;
 use formation::fit::{grid, Candidate, ErrorSample, ErrorStats, SLOW};
@@ -56,7 +57,7 @@ struct Fitted {
     distance: f64,
 }
 
-pub fn run(args: &FitArgs) -> Result<(), Box<dyn std::error::Error>> {
+pub fn run(args: &FitArgs) -> Result<(), Error> {
     let (_, exp) = args.exp.load()?;
     let candidates = candidates(args)?;
     let target = ErrorStats::of(exp.n, &read_recording(&args.recording, exp.n)?);

@@ -12,9 +12,10 @@ use serde_json::{json, Value};
 use std::fmt::Write as _;
 use std::path::Path;
 
-/// The summary object (summary.json).
+/// The summary object (summary.json): the experiment as run and its metrics, every field of
+/// `Metrics` under its own name.
 pub fn summary(exp: &Experiment, m: &Metrics) -> Value {
-    json!({
+    let mut v = json!({
         "experiment": exp.name,
         "controller": exp.controller.name(),
         "plant": exp.plant.name(),
@@ -28,23 +29,17 @@ pub fn summary(exp: &Experiment, m: &Metrics) -> Value {
         "noise": exp.noise,
         "robot": exp.robot,
         "safety": exp.safety,
-        "mean_error_norm_m": m.mean_error_norm_m,
-        "formation_error_m": m.formation_error_m,
-        "final_error_norm_m": m.final_error_norm_m,
-        "saturation_s": m.saturation_s,
-        "saturation_any_s": m.saturation_any_s,
-        "min_distance_m": m.min_distance_m,
-        "safety_active_s": m.safety_active_s,
-        "safety_infeasible_samples": m.safety_infeasible_samples,
-        "recovery_time_s": m.recovery_time_s,
-        "recovered_at_s": m.recovered_at_s,
-        "robot_recovery_time_s": m.robot_recovery_time_s,
-        "robot_recovered_at_s": m.robot_recovered_at_s,
         "perturbations": exp.perturbations.iter().map(|p| json!({
             "robot": p.robot + 1, "start_s": p.start_s, "end_s": p.end_s
         })).collect::<Vec<_>>(),
-        "segments": m.segments,
-    })
+    });
+    if let (Some(out), Value::Object(metrics)) = (
+        v.as_object_mut(),
+        serde_json::to_value(m).expect("metrics serialize as JSON"),
+    ) {
+        out.extend(metrics);
+    }
+    v
 }
 
 /// The header of samples.csv.

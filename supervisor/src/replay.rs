@@ -11,7 +11,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-type Error = Box<dyn std::error::Error>;
+use crate::Error;
 
 /// The largest recording replayed (it is read whole).
 const MAX_MCAP_BYTES: u64 = 8 << 30;

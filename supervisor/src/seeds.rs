@@ -38,37 +38,50 @@ fn spread(xs: &[f64]) -> Value {
     json!({"mean": mean, "std": std, "values": xs})
 }
 
-/// summary.json's `seeds`: each metric over the seeds (per topology segment too).
-pub fn summary(exp: &Experiment, ms: &[Metrics]) -> Value {
-    let of = |f: &dyn Fn(&Metrics) -> f64| spread(&ms.iter().map(f).collect::<Vec<_>>());
-    let times = |f: &dyn Fn(&Metrics) -> Option<f64>| {
-        let xs: Vec<f64> = ms.iter().filter_map(f).collect();
-        if xs.is_empty() {
-            Value::Null
-        } else {
-            spread(&xs)
-        }
-    };
-    let segments: Vec<Value> = (0..ms[0].segments.len())
-        .map(|s| {
-            json!({
-                "topology": ms[0].segments[s].topology,
-                "start_s": ms[0].segments[s].start_s,
-                "mean_error_norm_m": of(&|m| m.segments[s].mean_error_norm_m),
-                "last10s_mean_error_norm_m": of(&|m| m.segments[s].last10s_mean_error_norm_m),
+/// The fields of a segment's figures that name it, the same in every seed.
+const SEGMENT_IDENTITY: [&str; 2] = ["topology", "start_s"];
+
+/// One figure over the seeds, `vs[j]` seed j's (as `Metrics` serializes it): numbers (an
+/// absent one, such as a recovery time that did not happen, left out) as their spread, or
+/// null when no seed has one; a list (per robot, per segment) element by element; an object
+/// key by key, its identity (`SEGMENT_IDENTITY`) as it is.
+fn over(vs: &[&Value]) -> Value {
+    match vs[0] {
+        Value::Array(first) => (0..first.len())
+            .map(|i| over(&vs.iter().map(|v| &v[i]).collect::<Vec<_>>()))
+            .collect(),
+        Value::Object(first) => first
+            .iter()
+            .map(|(k, x)| {
+                let v = match SEGMENT_IDENTITY.contains(&k.as_str()) {
+                    true => x.clone(),
+                    false => over(&vs.iter().map(|v| &v[k]).collect::<Vec<_>>()),
+                };
+                (k.clone(), v)
             })
-        })
+            .collect(),
+        Value::String(_) => vs[0].clone(),
+        _ => {
+            let xs: Vec<f64> = vs.iter().filter_map(|v| v.as_f64()).collect();
+            match xs.is_empty() {
+                true => Value::Null,
+                false => spread(&xs),
+            }
+        }
+    }
+}
+
+/// summary.json's `seeds`: every figure of the metrics (summary.json's own, as `Metrics`
+/// serializes them) over the seeds, per robot and per topology segment too.
+pub fn summary(exp: &Experiment, ms: &[Metrics]) -> Value {
+    let each: Vec<Value> = ms
+        .iter()
+        .map(|m| serde_json::to_value(m).expect("metrics serialize as JSON"))
         .collect();
-    json!({
-        "count": ms.len(),
-        "first_seed": exp.seed,
-        "mean_error_norm_m": of(&|m| m.mean_error_norm_m),
-        "formation_error_m": of(&|m| m.formation_error_m),
-        "final_error_norm_m": of(&|m| m.final_error_norm_m),
-        "recovery_time_s": times(&|m| m.recovery_time_s),
-        "robot_recovery_time_s": times(&|m| m.robot_recovery_time_s),
-        "segments": segments,
-    })
+    let mut v = over(&each.iter().collect::<Vec<_>>());
+    v["count"] = json!(ms.len());
+    v["first_seed"] = json!(exp.seed);
+    v
 }
 
 /// The table: each metric as mean +- std over the seeds, mm.
@@ -113,7 +126,32 @@ pub fn print(v: &Value) {
 
 #[cfg(test)]
 mod tests {
-    use super::mean_std;
+    use super::{mean_std, over};
+    use serde_json::json;
+
+    /// Truth: worked by hand. Two seeds' figures: a number becomes its spread (mean of 1 and
+    /// 3 is 2, the sample standard deviation sqrt(2)); a recovery that happened in one seed
+    /// only is the spread of that one; one that never happened is null; per-robot lists go
+    /// element by element; a segment keeps its name and start.
+    #[test]
+    fn every_figure_is_spread_over_the_seeds() {
+        let a = json!({"e": 1.0, "r": null, "t": 4.0, "per": [1.0, 10.0],
+                       "segments": [{"topology": "ring", "start_s": 0.0, "x": 2.0}]});
+        let b = json!({"e": 3.0, "r": null, "t": null, "per": [3.0, 30.0],
+                       "segments": [{"topology": "ring", "start_s": 0.0, "x": 4.0}]});
+        let v = over(&[&a, &b]);
+        let s2 = 2f64.sqrt();
+        assert_eq!(
+            v["e"],
+            json!({"mean": 2.0, "std": s2, "values": [1.0, 3.0]})
+        );
+        assert_eq!(v["r"], json!(null));
+        assert_eq!(v["t"], json!({"mean": 4.0, "std": 0.0, "values": [4.0]}));
+        assert_eq!(v["per"][1]["mean"], json!(20.0));
+        assert_eq!(v["segments"][0]["topology"], json!("ring"));
+        assert_eq!(v["segments"][0]["start_s"], json!(0.0));
+        assert_eq!(v["segments"][0]["x"]["mean"], json!(3.0));
+    }
 
     /// Truth: worked by hand: mean 5, squared deviations 9+1+1+9 = 20, 20/3, sqrt.
     #[test]

@@ -14,7 +14,7 @@ use formation::sim::{simulate_each, LaneGains, RobotSample};
 use std::path::Path;
 use std::sync::mpsc::Receiver;
 
-type Error = Box<dyn std::error::Error>;
+use crate::Error;
 
 /// Samples the recording's thread may be behind the kernel.
 const QUEUED: usize = 64;

@@ -3,6 +3,7 @@
 //! mode and delay margin in frames. Exit status 1 when a segment's sampled loop is not stable.
 
 use crate::load::ExperimentArgs;
+use crate::Error;
 use formation::experiment::Experiment;
 use formation::sampled::{self, SampledLoop};
 use formation::stability::{self, StabilityReport};
@@ -48,7 +49,7 @@ fn analyse<'a>(e: &Experiment, s: &'a Segment) -> SegmentReport<'a> {
     }
 }
 
-pub fn command(args: &ExperimentArgs, json: bool) -> Result<(), Box<dyn std::error::Error>> {
+pub fn command(args: &ExperimentArgs, json: bool) -> Result<(), Error> {
     let (_, e) = args.load()?;
     let segs: Vec<SegmentReport> = e.schedule.segments.iter().map(|s| analyse(&e, s)).collect();
     if json {

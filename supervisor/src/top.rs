@@ -8,7 +8,7 @@ use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 use wire::{status_kind, Control, ControlReader, OrWire, Services, StatusV3};
 
-type Error = Box<dyn std::error::Error>;
+use crate::Error;
 
 /// What an agent last said.
 #[derive(Clone, Debug, PartialEq)]

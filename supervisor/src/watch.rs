@@ -13,7 +13,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 use wire::{record_flag, wait_for_plan, Domain, OrWire, Services};
 
-type Error = Box<dyn std::error::Error>;
+use crate::Error;
 
 /// How long to wait for a running system's plan.
 const PLAN_WAIT: Duration = Duration::from_secs(3);

@@ -11,7 +11,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use wire::{Bell, Domain, Doorbells, Who};
 
-type Error = Box<dyn std::error::Error>;
+use crate::Error;
 
 /// Rounds measured per shape, and the pause before each: asleep as an agent is between
 /// its samples, long enough that its caches are no longer its own.

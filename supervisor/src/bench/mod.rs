@@ -75,7 +75,7 @@ fn figures(ns: &[u64]) -> Figures {
     }
 }
 
-type Error = Box<dyn std::error::Error>;
+use crate::Error;
 
 pub fn run(args: &BenchArgs) -> Result<(), Error> {
     check(args)?;

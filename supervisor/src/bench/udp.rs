@@ -11,7 +11,7 @@ use std::net::{SocketAddr, UdpSocket};
 use std::sync::{Arc, Barrier};
 use std::time::{Duration, Instant};
 
-type Error = Box<dyn std::error::Error>;
+use crate::Error;
 
 /// What one wake-up costs here: two threads bounce a byte over UDP on 127.0.0.1, each
 /// blocked in `recv` until the other sends, after `pause` asleep; the median and the 99th

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use wire::wake::{node_of, DoorbellWake, EventWake, SemaphoreIpc, Wake};
 use wire::{Domain, Doorbells, Who};
 
-type Error = Box<dyn std::error::Error>;
+use crate::Error;
 
 /// One implementation's figures.
 pub struct WakeFigures {

@@ -10,7 +10,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 use wire::{control_op, zero_control, ControlV1, Doorbells, Ipc, PoseSource, Who};
 
-type Error = Box<dyn std::error::Error>;
+use crate::Error;
 type ControlPub = iceoryx2::port::publisher::Publisher<Ipc, ControlV1, ()>;
 
 /// The last line a child wrote to its log (its error, when it failed).

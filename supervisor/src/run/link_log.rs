@@ -9,7 +9,7 @@ use std::io::{BufWriter, Write};
 use std::path::Path;
 use wire::{link_state, LinkV1};
 
-type Error = Box<dyn std::error::Error>;
+use crate::Error;
 
 /// The columns of link.csv (docs/file-formats.md, "link.csv", says what each means).
 pub const LINK_HEADER: &str = "t,robot,seq,link_state,sent_wl,sent_wr,robot_flags,counts_l,counts_r,battery,bad_frames,write_us,echo_us,echo_seq\n";

@@ -36,7 +36,7 @@ use wire::{
     Doorbells, Ipc, LinkV1, OrWire, PlanV1, RecordV2, Services, StatusV3, Who,
 };
 
-type Error = Box<dyn std::error::Error>;
+use crate::Error;
 
 /// What a run measured of itself, for `bench`.
 pub struct RunReport {

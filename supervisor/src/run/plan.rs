@@ -3,6 +3,7 @@
 
 use super::args::{check_pose_files, check_pose_options, RunArgs};
 use crate::load::InputError;
+use crate::Error;
 use formation::experiment::Experiment;
 use std::path::PathBuf;
 use wire::{Domain, HostsFile, PlanV1, PlanWire, PoseSource, MAX_AGENTS};
@@ -35,7 +36,7 @@ impl Prepared {
 
 /// Checks every input (in the order a user meets them) and encodes the plan; nothing is
 /// started or written.
-pub fn prepare(args: &RunArgs) -> Result<Prepared, Box<dyn std::error::Error>> {
+pub fn prepare(args: &RunArgs) -> Result<Prepared, Error> {
     let (file, exp) = args.exp.load()?;
     let n = exp.n;
     if n > MAX_AGENTS {

@@ -15,7 +15,7 @@ use std::process::ExitStatus;
 use std::time::{Duration, Instant};
 use wire::{record_flag, status_kind, LinkV1, RecordV2, StatusV3};
 
-type Error = Box<dyn std::error::Error>;
+use crate::Error;
 
 /// Per-robot message counts, from the plant's records (so a crash of an agent loses none).
 #[derive(Default, Clone, Copy)]

@@ -14,7 +14,7 @@ use formation::sim::Record;
 use formation::topology::{Segment, Topology};
 use serde_json::{json, Map, Value};
 
-type Error = Box<dyn std::error::Error>;
+use crate::Error;
 
 /// The experiment as it was run: cut to the samples recorded, and a `ctl` switch replaces
 /// the schedule from its sample on (the scheduled segments that start before the first one

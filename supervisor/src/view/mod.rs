@@ -33,10 +33,9 @@ use serde_json::Value;
 use std::path::Path;
 use std::sync::Arc;
 
-mod mcap_file;
 mod out;
 
-type Error = Box<dyn std::error::Error>;
+use crate::Error;
 
 /// Robot i's plot channel.
 #[derive(serde::Serialize)]

@@ -1,16 +1,16 @@
-//! Where the view's messages go: the MCAP file (`mcap_file`'s writer), and the live view's
+//! Where the view's messages go: the MCAP file (the `mcap-writer` crate's writer), and the live view's
 //! WebSocket server (the foxglove SDK's). A message is encoded once, into
 //! one reused buffer, and the same bytes go to both: the SDK's context, with its channel and
 //! sink bookkeeping for every message, serves only the live view.
 
-use super::mcap_file::{ChunkSize, McapWriter};
 use crate::files::AtomicFile;
 use foxglove::{Context, Encode, PartialMetadata, RawChannel, WebSocketServerHandle};
+use mcap_writer::{ChunkSize, McapWriter};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-type Error = Box<dyn std::error::Error>;
+use crate::Error;
 
 /// The MCAP file's chunks (uncompressed bytes): 4 KiB a channel, so that the writer's chunk
 /// indexes (an offset for every channel in a chunk, kept until the file closes) take about
