@@ -62,7 +62,7 @@ impl Scene {
         self.current = None;
         if self.ahead.as_ref().is_some_and(|s| s.seq == mine.0.seq) {
             let s = self.ahead.take().expect("just looked");
-            self.current = self.accept(s, mine, false, stats);
+            self.current = self.accept(s, mine, stats);
         }
         loop {
             self.take(Some(mine), checks, stats)?;
@@ -98,7 +98,7 @@ impl Scene {
                 self.ahead = Some(sample);
             } else if let Some(m) = mine.filter(|(p, _, _)| sample.seq == p.seq) {
                 match self.current.is_none() {
-                    true => self.current = self.accept(sample, m, true, stats),
+                    true => self.current = self.accept(sample, m, stats),
                     false => stats.malformed += 1,
                 }
             }
@@ -107,19 +107,13 @@ impl Scene {
     }
 
     /// The scene `s` of my frame's sample (its header checked), if [`judge`] says use it.
-    /// Invalid entries are counted as malformed, and with `count_disagreeing` so is a
-    /// disagreeing entry of mine.
-    fn accept(
-        &self,
-        s: SceneSample,
-        mine: Mine<'_>,
-        count_disagreeing: bool,
-        stats: &mut StatusV3,
-    ) -> Option<SceneSample> {
+    /// A scene refused is counted as malformed, whether it came before my frame (kept ahead)
+    /// or after it: the camera's own scene always agrees with my frame (both are one
+    /// measurement), so one that disagrees or holds an invalid entry is not the camera's.
+    fn accept(&self, s: SceneSample, mine: Mine<'_>, stats: &mut StatusV3) -> Option<SceneSample> {
         match judge(&s, mine, self.uses_all) {
             Verdict::Use => return Some(s),
-            Verdict::Disagrees => stats.malformed += count_disagreeing as u64,
-            Verdict::BadEntry => stats.malformed += 1,
+            Verdict::Disagrees | Verdict::BadEntry => stats.malformed += 1,
         }
         None
     }

@@ -12,17 +12,19 @@
 
 mod camera;
 mod hosted;
+mod kills;
 
 use camera::Camera;
 use clap::Parser;
 use formation::sim::{plant_advance, CommandPipe, Plan};
 use hosted::Hosted;
+use kills::KillHolds;
 use robot_side::robot::{Robot, SILENCE_S};
 use robot_side::side;
 use std::time::{Duration, Instant};
 use wire::{
-    claim, now_ns, process_gone, role, run_member, termination_requested, wait_for_plan, CommandV3,
-    Domain, Doorbells, Error, MemberArgs, PlanWire, Refused, Services, Who,
+    claim, now_ns, role, run_member, termination_requested, wait_for_plan, CommandV3, Domain,
+    Doorbells, Error, MemberArgs, Refused, Services, Who,
 };
 
 #[derive(Parser)]
@@ -84,6 +86,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Error> {
         period: Duration::from_secs_f64(plan.dt),
         lockstep: pw.lockstep,
     };
+    let mut kills = KillHolds::new(plan.n);
     for k in 0..plan.samples {
         if termination_requested() || side.stop {
             break;
@@ -96,7 +99,7 @@ fn run(args: &Args, domain: &Domain) -> Result<(), Error> {
                 r.expect();
             }
         }
-        hold_for_kills(&pw, k, &world.robots);
+        kills.hold(&pw, k, &world.robots);
         wait_until_due(&mut side, &mut world.robots, &clock, k);
         if side.stop {
             break;
@@ -129,31 +132,6 @@ struct Clock {
     start: Instant,
     period: Duration,
     lockstep: bool,
-}
-
-/// Lockstep: where the plan has the supervisor kill an agent at sample k, the sample is held
-/// until that agent's process is gone (the supervisor, whose recording can run far behind,
-/// kills it once it has recorded the samples before k, and records it lost at k when it
-/// reaps it), for at most the plant's deadline. The sample then waits for the robot's agent
-/// as for any live one (up to the deadline), so that one restarted on failure answers it.
-fn hold_for_kills(pw: &PlanWire, k: usize, robots: &[Robot]) {
-    if !pw.lockstep {
-        return;
-    }
-    let until = Instant::now() + Duration::from_micros(pw.deadline_us);
-    for &(robot, _) in pw.kills.iter().filter(|e| e.1 == k as u64) {
-        let Some(r) = (robot as usize).checked_sub(1).and_then(|i| robots.get(i)) else {
-            continue;
-        };
-        // one being restarted is killed only once it rejoined (the supervisor's rule), and
-        // one already gone needs no hold
-        let Some(pid) = r.agent_pid.filter(|&p| !r.expecting && !process_gone(p)) else {
-            continue;
-        };
-        while !process_gone(pid) && Instant::now() < until && !termination_requested() {
-            std::thread::sleep(Duration::from_millis(1));
-        }
-    }
 }
 
 /// Control, and in real time the wait until sample k is due.

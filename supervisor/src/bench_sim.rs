@@ -2,10 +2,10 @@
 //! in the same process run for the ratio. Medians throughout (the machine is shared).
 
 mod child;
-mod flops;
 mod lockstep;
 
 use crate::sweep::{self as driver, SweepConfig};
+use bench_kit::flops;
 use clap::Args;
 use formation::experiment::preset;
 use formation::isa::Isa;

@@ -10,7 +10,6 @@
 extern crate wire;
 
 mod bench;
-mod bench_safety;
 mod bench_sim;
 mod ctl;
 mod files;
@@ -141,7 +140,7 @@ enum Command {
     BenchSim(bench_sim::BenchSimArgs),
     /// Cost of the safety filter per agent per sample, 4 and 64 robots in range, against the
     /// same QP solved by enumerating its KKT points
-    BenchSafety(bench_safety::BenchSafetyArgs),
+    BenchSafety(bench_kit::safety::BenchSafetyArgs),
     /// One waiter of `bench`'s rounds of bare wake-ups, as its own process
     #[command(hide = true)]
     BenchWaiter {
@@ -175,7 +174,7 @@ fn run(cli: Cli) -> Result<(), Error> {
         Command::Fit(args) => fit::run(&args)?,
         Command::Bench(args) => bench::run(&args)?,
         Command::BenchSim(args) => bench_sim::run(&args)?,
-        Command::BenchSafety(args) => bench_safety::run(&args)?,
+        Command::BenchSafety(args) => bench_kit::safety::run(&args)?,
         Command::BenchWaiter { domain } => bench::waiter_process(&domain)?,
         Command::Run(args) => {
             run::run(&args)?;

@@ -172,11 +172,15 @@ fn forged_frames_and_control_are_refused_and_counted() {
     assert!(cleanup(&d));
 }
 
-/// Truth: a forged scene (well-formed, of this run, of the samples under way, every robot
-/// placed 5 cm in front of robot 1, which would make a fooled filter brake) disagrees with
-/// the agents' own frames and is refused, so the lockstep run with the safety filter on
-/// still equals `simulate` byte for byte (set1's formation never needs the filter), and the
-/// agents count what they refused.
+/// Truth: counts of what was offered and what was taken. A forged scene (well-formed, of
+/// this run, of the next sample, every robot placed 5 cm in front of robot 1, which would
+/// make a fooled filter brake) disagrees with the agents' own frames: none is taken, so the
+/// lockstep run with the safety filter on still equals `simulate` byte for byte (set1's
+/// formation never needs the filter), and each of the 4 agents counts every one it was
+/// offered. The offer is made certain by a handshake, not by racing the camera: the plant is
+/// stopped (SIGSTOP), the scene it published last names the sample under way, the forged
+/// scene is sent for the sample after it, and the plant goes on (SIGCONT); once the camera
+/// publishes two samples later, every agent has served the forged scene's sample.
 #[test]
 fn forged_scenes_are_refused_and_counted() {
     let _serial = serial();
@@ -189,75 +193,94 @@ fn forged_scenes_are_refused_and_counted() {
     );
     let csv = dir.path().join("m/samples.csv");
     let (_dom, node, plan) = inject_once_under_way(&d, &csv);
+    let plant = process_of(&d, "plant-sim");
     let svc = Services::new(&node, 4);
     let scene = svc.scene().unwrap().publisher_builder().create().unwrap();
-    // The camera's own scenes say which sample is under way (the recorded rows lag behind
-    // it by as much as the supervisor does on a loaded machine).
     let real = svc.scene().unwrap().subscriber_builder().create().unwrap();
-    let mut k = 0u64;
-    let mut sent = 0u64;
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_millis(1500) {
-        // the sample under way and the next ones
+    let latest = |k: &mut u64| {
         while let Some(s) = real.receive().unwrap() {
-            k = k.max(s.seq);
+            *k = (*k).max(s.seq);
         }
-        for seq in k..k + 40 {
-            let mut p = vec![zero_pose(); 4];
-            for (i, q) in p.iter_mut().enumerate() {
-                q.seen = 1;
-                q.pos[0] = 0.75 + 0.05 * i as f64;
-                q.pos[1] = 0.0;
-            }
-            scene
-                .send_copy(SceneV1::of_frames(plan.run, seq, &p))
-                .unwrap();
-            sent += 1;
+    };
+    let (rounds, mut k) = (5u64, 0u64);
+    // a scene seen first: before it, k says nothing of the sample under way
+    assert!(eventually(Duration::from_secs(30), || {
+        latest(&mut k);
+        k > 0
+    }));
+    for _ in 0..rounds {
+        signal(plant, libc::SIGSTOP);
+        assert!(eventually(Duration::from_secs(10), || stopped(plant)));
+        latest(&mut k);
+        let mut p = vec![zero_pose(); 4];
+        for (i, q) in p.iter_mut().enumerate() {
+            q.seen = 1;
+            q.pos[0] = 0.75 + 0.05 * i as f64;
         }
-        std::thread::sleep(Duration::from_millis(3));
+        scene
+            .send_copy(SceneV1::of_frames(plan.run, k + 1, &p))
+            .unwrap();
+        signal(plant, libc::SIGCONT);
+        let offered = k + 1;
+        assert!(eventually(Duration::from_secs(30), || {
+            latest(&mut k);
+            k > offered // the camera is two samples on: the forged one was served
+        }));
     }
     drop((scene, real));
     let o = run.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
     let s = summary(&dir.path().join("m"));
-    let refused: u64 = (0..4)
+    let refused: Vec<u64> = (0..4)
         .map(|i| s["messages"][i]["malformed_dropped"].as_u64().unwrap())
-        .sum();
-    assert!(refused > 0, "no forged scene was refused of {sent}");
-    assert!(
-        s["safety_active_s"]
+        .collect();
+    assert_eq!(
+        refused, [rounds; 4],
+        "each agent refuses each forged scene once"
+    );
+    let zeros = |key: &str| {
+        s[key]
             .as_array()
             .unwrap()
             .iter()
-            .all(|a| a == 0.0),
+            .all(|a| a.as_f64() == Some(0.0))
+    };
+    assert!(zeros("safety_active_s"), "{}", s["safety_active_s"]);
+    assert!(
+        zeros("safety_infeasible_samples"),
         "{}",
-        s["safety_active_s"]
+        s["safety_infeasible_samples"]
     );
-    assert!(s["safety_infeasible_samples"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .all(|a| a == 0));
-    let o = supervisor(
-        &[
-            "simulate",
-            "-e",
-            "set1",
-            "--safety",
-            "on",
-            "--duration",
-            "300",
-            "--out",
-            "sim",
-        ],
-        dir.path(),
-    );
-    assert!(o.status.success(), "{}", text(&o));
-    let a = std::fs::read(dir.path().join("m/samples.csv")).unwrap();
-    let b = std::fs::read(dir.path().join("sim/samples.csv")).unwrap();
-    assert!(a == b, "the run differs from simulate");
+    same_as_simulate(dir.path(), "m", &["--safety", "on", "--duration", "300"]);
     drop(node);
     assert!(cleanup(&d));
+}
+
+/// The pid of domain `d`'s process whose command line starts with `binary` (one of them).
+fn process_of(d: &str, binary: &str) -> u32 {
+    let domain = format!("--domain {d}");
+    let pids = pids_with(&domain);
+    *pids
+        .iter()
+        .find(|&&p| {
+            let cmd = std::fs::read(format!("/proc/{p}/cmdline")).unwrap_or_default();
+            let first = cmd.split(|&b| b == 0).next().unwrap_or_default();
+            std::path::Path::new(std::str::from_utf8(first).unwrap_or(""))
+                .file_name()
+                .is_some_and(|f| f == binary)
+        })
+        .unwrap_or_else(|| panic!("no {binary} in domain {d}: {pids:?}"))
+}
+
+fn signal(pid: u32, sig: i32) {
+    // SAFETY: kill(2) with a pid and a signal number.
+    unsafe { libc::kill(pid as i32, sig) };
+}
+
+/// Whether process `pid` is stopped by a signal (state T in /proc/<pid>/stat).
+fn stopped(pid: u32) -> bool {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    stat.split(") ").nth(1).is_some_and(|s| s.starts_with('T'))
 }
 
 /// Truth: admission is atomic. Of two runs started at the same moment in one domain,
@@ -389,50 +412,46 @@ fn planted_doorbell_files_are_never_adopted() {
     assert_eq!(std::fs::read(&target).unwrap(), b"precious");
 }
 
-/// Truth: every agent-lost is followed by its agent-rejoined, also when the agent comes
-/// back before its robot is stopped (here at once: lockstep, restarted on failure, the
-/// plant waits for it, so it misses no sample at all), and when two kills fall due in one
-/// look of the supervisor (both at 1 s: the second waits for the first's rejoin; before,
-/// it hit the restarted agent before its first answer: two lost, one rejoined).
+/// Truth: each kill is one agent-lost followed by its agent-rejoined, also when the agent
+/// comes back before its robot is stopped (here at once: lockstep, restarted on failure, the
+/// plant waits for it, so it misses no sample at all), when kills fall due at one sample
+/// (each later one hits the restarted agent once it has answered, not before), and when they
+/// fall due 3 samples before the end (none is left for after the last sample).
 #[test]
 fn an_agent_back_within_the_stop_threshold_rejoins() {
     let _serial = serial();
-    for (out, second) in [("m", "1@0.5"), ("same", "1@1")] {
-        killed_twice_rejoins_twice(out, second);
+    // two kills 0.5 s apart; two at one sample (a kill, a restart, a kill of the new agent
+    // once it has answered); three at one sample 0.1 s before the end: each later kill is
+    // held for at the sample after the new agent's first answer, so none falls after the
+    // last sample (before, the plant ran the last samples while the supervisor had yet to
+    // kill, and the run ended with fewer losses than kills)
+    for (out, kills) in [
+        ("m", &["1@0.5", "1@1"][..]),
+        ("same", &["1@1", "1@1"][..]),
+        ("end", &["1@2.9", "1@2.9", "1@2.9"][..]),
+    ] {
+        killed_and_rejoined(out, kills);
     }
 }
 
-fn killed_twice_rejoins_twice(out: &str, second: &str) {
+fn killed_and_rejoined(out: &str, kills: &[&str]) {
     let dir = tempfile::tempdir().unwrap();
     let d = domain(&format!("rejoin-{out}"));
-    let o = supervisor(
-        &[
-            "run",
-            "-e",
-            "set1",
-            "--duration",
-            "3",
-            "--domain",
-            &d,
-            "--out",
-            out,
-            "--kill",
-            second,
-            "--kill",
-            "1@1",
-            "--restart-policy",
-            "on-failure",
-            "--deadline-ms",
-            "1000",
-        ],
-        dir.path(),
-    );
+    let mut args = vec!["run", "-e", "set1", "--duration", "3", "--domain", &d];
+    args.extend(["--out", out, "--restart-policy", "on-failure"]);
+    // the hold for a kill ends as soon as the process is gone: the deadline only bounds
+    // how long a loaded machine's supervisor may take to kill and reap
+    args.extend(["--deadline-ms", "10000"]);
+    for k in kills {
+        args.extend(["--kill", k]);
+    }
+    let o = supervisor(&args, dir.path());
     assert!(o.status.success(), "{}", text(&o));
     let s = summary(&dir.path().join(out));
     let lost = events(&s, "agent-lost");
     let back = events(&s, "agent-rejoined");
-    assert_eq!(lost.len(), 2, "{}", s["events"]);
-    assert_eq!(back.len(), 2, "{}", s["events"]);
+    assert_eq!(lost.len(), kills.len(), "{}", s["events"]);
+    assert_eq!(back.len(), kills.len(), "{}", s["events"]);
     for (l, b) in lost.iter().zip(&back) {
         assert_eq!(l["robot"], 1);
         assert_eq!(b["robot"], 1);

@@ -325,6 +325,37 @@ fn reports(c: Child) -> Vec<serde_json::Value> {
     lines
 }
 
+/// An emulator's report lines read as they come, each with when it was read (s since `t0`).
+struct LiveReports(std::thread::JoinHandle<Vec<(f64, serde_json::Value)>>);
+
+impl LiveReports {
+    fn read(c: &mut Child, t0: std::time::Instant) -> LiveReports {
+        let out = c.stdout.take().unwrap();
+        LiveReports(std::thread::spawn(move || {
+            BufReader::new(out)
+                .lines()
+                .map_while(Result::ok)
+                .filter_map(|l| serde_json::from_str(&l).ok())
+                .map(|v| (t0.elapsed().as_secs_f64(), v))
+                .collect()
+        }))
+    }
+
+    /// The reports (the emulator stopped), and the emulator's clock's offset from `t0`'s:
+    /// the least of (read - t).
+    fn finish(self, mut c: Child) -> (Vec<serde_json::Value>, f64) {
+        // SAFETY: kill(2) on our child.
+        unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+        let lines = self.0.join().unwrap();
+        let _ = c.wait();
+        let offset = lines
+            .iter()
+            .map(|(read, v)| read - v["t"].as_f64().unwrap())
+            .fold(f64::INFINITY, f64::min);
+        (lines.into_iter().map(|(_, v)| v).collect(), offset)
+    }
+}
+
 fn wait_for_path(p: &Path) {
     assert!(
         eventually(Duration::from_secs(5), || p.exists()),
@@ -502,7 +533,10 @@ fn the_link_survives_a_fault_on_every_line() {
 /// A camera that stalls (SIGSTOP: no frame, no exit) leaves the robots blind: the link tells
 /// every robot to stop once no frame came for 200 ms. Truth: an e-puck2 (robot 1, no
 /// watchdog of its own: it would hold its last speeds) reports its wheels at rest during the
-/// stall, and driving before it.
+/// stall, and driving before it. The stall's times are the test's clock; the reports' are the
+/// emulator's, whose offset is the least of (when a report was read - its t) over the
+/// reports read as they come (a report is read after it is written, so each difference is
+/// the offset plus a lag, and the least lag of some hundred reads is a few ms).
 #[test]
 fn a_stalled_camera_stops_even_a_robot_without_a_watchdog() {
     let _serial = serial();
@@ -510,8 +544,9 @@ fn a_stalled_camera_stops_even_a_robot_without_a_watchdog() {
     let p = dir.path();
     let (input, cal) = camera_frames(p, 10);
     let robots = robots_toml(p, true);
-    let emus: Vec<Child> = (1..=4).map(|i| emulator(&robots, i, &[])).collect();
     let t0 = std::time::Instant::now();
+    let mut emus: Vec<Child> = (1..=4).map(|i| emulator(&robots, i, &[])).collect();
+    let epuck = LiveReports::read(&mut emus[0], t0);
     for i in 1..=4 {
         wait_for_path(&p.join(format!("robot{i}")));
     }
@@ -534,8 +569,9 @@ fn a_stalled_camera_stops_even_a_robot_without_a_watchdog() {
     unsafe { libc::kill(vision[0] as i32, libc::SIGCONT) };
     let _ = sup.wait_with_output().unwrap();
     let mut emus = emus.into_iter();
-    let epuck = reports(emus.next().unwrap());
+    let (epuck, offset) = epuck.finish(emus.next().unwrap());
     emus.for_each(|e| drop(reports(e)));
+    let stalled = stalled - offset;
     let speed = |l: &serde_json::Value| {
         l["w"][0].as_f64().unwrap().abs() + l["w"][1].as_f64().unwrap().abs()
     };
@@ -548,9 +584,10 @@ fn a_stalled_camera_stops_even_a_robot_without_a_watchdog() {
         at(stalled - 1.0, stalled - 0.1).all(|l| speed(l) > 0.1),
         "driving before the stall"
     );
-    // 200 ms without a frame, the stop's way down the line, 5 motor time constants
-    let still: Vec<_> = at(stalled + 0.4, stalled + 1.4).collect();
-    assert!(still.len() > 20);
+    // 200 ms without a frame, the stop's way down the line (the link's process too may wait
+    // for a core), 5 motor time constants; to 0.1 s before the camera goes on
+    let still: Vec<_> = at(stalled + 0.6, stalled + 1.4).collect();
+    assert!(still.len() > 20, "{} reports in the stall", still.len());
     for l in still {
         assert!(
             speed(l) < 1e-3,

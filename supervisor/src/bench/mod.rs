@@ -5,11 +5,8 @@
 //! sends them to its neighbours, waits for theirs, computes its command and sends it; the
 //! loop ends when the plant holds every robot's command. Measured by the plant's clock.
 
-mod floor;
-mod udp;
-mod wake;
-
-pub use floor::waiter_process;
+pub use bench_kit::floor::waiter_process;
+use bench_kit::{floor, udp, wake};
 
 use crate::load::{ExperimentArgs, InputError, ModelArgs};
 use crate::run::{self, RestartPolicy, RunArgs, RunReport};

@@ -234,6 +234,11 @@ impl Children {
         Ok(())
     }
 
+    /// Whether an agent this run killed has not yet been seen to exit.
+    pub fn kill_unreaped(&self) -> bool {
+        !self.killed.is_empty()
+    }
+
     /// With `recorded` samples in the recording (sample time t): the scripted kills and
     /// restarts due by then (the plan's samples), the agents that exited (lost, and restarted
     /// by the policy). `stopping`: a `ctl stop` is under way (an agent that exits cleanly on it

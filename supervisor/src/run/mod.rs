@@ -318,7 +318,10 @@ fn watch(
             let _ = ports.plan.send_copy(p.plan_msg);
             last_plan = Instant::now();
         }
-        if rec.done() >= p.exp.samples || run_over(children, t, &mut w.failed)? {
+        // a kill issued is reaped (and recorded lost) before the run ends: a kill that
+        // landed with the last samples is not missing from the events
+        let recorded_all = rec.done() >= p.exp.samples && !children.kill_unreaped();
+        if recorded_all || run_over(children, t, &mut w.failed)? {
             break;
         }
     }
