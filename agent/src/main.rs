@@ -63,8 +63,7 @@ fn main() -> std::process::ExitCode {
         eprintln!("agent: --id 0: robots are numbered from 1");
         return std::process::ExitCode::from(2);
     }
-    let who = format!("agent {}", args.id);
-    run_member("agent", &who, &args.member, |domain| {
+    run_member("agent", Some(args.id), &args.member, |domain| {
         if let Some(Err(e)) = args.connect.as_deref().map(wire::check_endpoint) {
             return Err(Refused(format!("--connect {e}")).into());
         }

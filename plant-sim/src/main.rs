@@ -42,7 +42,7 @@ struct Args {
 fn main() -> std::process::ExitCode {
     let args = Args::parse();
     args.log.init();
-    run_member("plant-sim", "plant-sim", &args.member, |domain| {
+    run_member("plant-sim", None, &args.member, |domain| {
         // One plant per domain: a second would publish frames to the same agents and take
         // their commands (the claim is atomic and held for the process's life).
         let _claimed = claim(domain, role::PLANT)

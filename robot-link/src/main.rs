@@ -73,7 +73,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     cli.log.init();
     match cli.cmd {
-        Cmd::Run { member } => run_member("robot-link", "robot-link", &member, |domain| {
+        Cmd::Run { member } => run_member("robot-link", None, &member, |domain| {
             serve(domain, member.plan_timeout(30.0)?)
         }),
         Cmd::Bench { frames, json } => bench_cmd(frames.max(10), json),

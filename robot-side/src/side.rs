@@ -162,7 +162,10 @@ impl Side {
             if st.kind == status_kind::AGENT && st.robot >= 1 && st.robot as usize <= n {
                 let r = &mut robots[st.robot as usize - 1];
                 r.hello = true;
-                if st.exiting == 0 && !r.live && r.last_heard.is_some() {
+                if st.exiting == 1 && r.agent_pid == Some(st.pid) {
+                    // its agent's final status (it stops as asked): not waited for again
+                    r.live = false;
+                } else if st.exiting == 0 && !r.live && r.last_heard.is_some() {
                     r.live = true;
                 }
             }
@@ -172,7 +175,16 @@ impl Side {
     /// Control: a stop, an agent being (re)started; as the pose source, the plant sequences
     /// topology requests: it assigns each a sample and republishes it as the switch.
     fn drain_control(&mut self, robots: &mut [Robot], k: Option<usize>) {
-        while let Ok(Some(c)) = self.control.next() {
+        loop {
+            let c = match self.control.next() {
+                Ok(Some(c)) => c,
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::warn!(error = %e, "control: receive failed");
+                    break;
+                }
+            };
+            tracing::debug!(?c, "control");
             match c {
                 Ok(Control::Stop) => self.stop = true,
                 Ok(Control::Expect { robot }) => robots[robot - 1].expect(),
@@ -315,6 +327,9 @@ impl Side {
                 self.stop = true;
                 break;
             }
+            // an agent that says it is exiting is not waited out (a `ctl stop`: every agent
+            // stops at once, and the plant goes on to take the stop)
+            self.drain_status(robots);
             for (i, r) in robots.iter().enumerate() {
                 if r.expecting && !a.answered(i) {
                     offer_again(i);

@@ -222,3 +222,37 @@ pub fn allowed_cpus(status: &str) -> Vec<usize> {
     }
     out
 }
+
+/// A child's output read line by line as it comes (on a thread of its own), each line with
+/// when it was read: what a test waits on while the system runs.
+pub struct LiveLines {
+    lines: std::sync::Arc<std::sync::Mutex<Vec<(Instant, String)>>>,
+    thread: std::thread::JoinHandle<()>,
+}
+
+impl LiveLines {
+    /// Reads `out` (a child's stdout or stderr) until it closes.
+    pub fn read(out: impl std::io::Read + Send + 'static) -> LiveLines {
+        use std::io::BufRead;
+        let lines = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let into = lines.clone();
+        let thread = std::thread::spawn(move || {
+            for l in std::io::BufReader::new(out).lines().map_while(Result::ok) {
+                into.lock().unwrap().push((Instant::now(), l));
+            }
+        });
+        LiveLines { lines, thread }
+    }
+
+    /// The lines read so far.
+    pub fn now(&self) -> Vec<String> {
+        let lines = self.lines.lock().unwrap();
+        lines.iter().map(|(_, l)| l.clone()).collect()
+    }
+
+    /// Every line, once the output closed (the child exited or closed it).
+    pub fn finish(self) -> Vec<(Instant, String)> {
+        self.thread.join().unwrap();
+        std::mem::take(&mut *self.lines.lock().unwrap())
+    }
+}

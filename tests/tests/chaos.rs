@@ -34,6 +34,7 @@ fn random_kills_leave_no_robot_driving_and_nothing_behind() {
     }
     let mut args: Vec<String> = [
         "run",
+        "-v", // info: the log says "agent rejoined" (the handshake below)
         "-e",
         "set1",
         "--realtime",
@@ -52,13 +53,20 @@ fn random_kills_leave_no_robot_driving_and_nothing_behind() {
         args.extend(["--kill".to_string(), k.clone()]);
     }
     let a: Vec<&str> = args.iter().map(String::as_str).collect();
-    let run = spawn_supervisor(&a, dir.path());
+    let mut run = spawn_supervisor(&a, dir.path());
+    let log = LiveLines::read(run.stderr.take().unwrap());
     assert!(all_up(&d, 4));
-    // The plant, once the agents' kills are over and their restarts are in (sample time 13 s).
-    let csv = dir.path().join("c/samples.csv");
-    assert!(eventually(Duration::from_secs(40), || {
-        std::fs::read_to_string(&csv).is_ok_and(|s| s.lines().count() > 4 * 30 * 13)
-    }));
+    // The plant, once every kill has landed and each killed agent's restart has rejoined: a
+    // handshake with the supervisor's log, not a time by which a loaded machine is done.
+    let robots: Vec<usize> = kills.iter().map(|k| k[..1].parse().unwrap()).collect();
+    assert!(
+        eventually(Duration::from_secs(60), || every_kill_rejoined(
+            &log.now(),
+            &robots
+        )),
+        "{:#?}",
+        log.now()
+    );
     let plant = pids_with(&format!("plant-sim --domain {d}"));
     assert_eq!(plant.len(), 1, "{plant:?}");
     sigkill(plant[0]);
@@ -68,18 +76,17 @@ fn random_kills_leave_no_robot_driving_and_nothing_behind() {
         t0.elapsed() < Duration::from_secs(10),
         "the run ended with its plant"
     );
-    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
-    assert!(text(&o).contains("plant-sim exited"), "{}", text(&o));
+    let log = log.finish().into_iter().map(|(_, l)| l + "\n");
+    let text = String::from_utf8_lossy(&o.stdout).to_string() + &log.collect::<String>();
+    assert_eq!(o.status.code(), Some(1), "{text}");
+    assert!(text.contains("plant-sim exited"), "{text}");
 
     let s = summary(&dir.path().join("c"));
     let lost = events(&s, "agent-lost");
     let back = events(&s, "agent-rejoined");
-    assert!(
-        lost.len() >= kills.len() - 2,
-        "{} kills, {} lost",
-        kills.len(),
-        lost.len()
-    );
+    // each kill hits a live incarnation (one killed and not yet rejoined is waited for)
+    assert_eq!(lost.len(), kills.len(), "{kills:?}: {}", s["events"]);
+    let csv = dir.path().join("c/samples.csv");
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
@@ -122,4 +129,20 @@ fn random_kills_leave_no_robot_driving_and_nothing_behind() {
         "left in /dev/shm: {:?}",
         shm_files(&d)
     );
+}
+
+/// Whether the supervisor's log has each robot's agent exit once per kill of it (`robots`:
+/// the robot of each kill) and rejoin after its last exit.
+fn every_kill_rejoined(log: &[String], robots: &[usize]) -> bool {
+    (1..=4).all(|r| {
+        let tag = format!("robot={r} ");
+        let of_r: Vec<&String> = log.iter().filter(|l| l.contains(&tag)).collect();
+        let exits = of_r.iter().filter(|l| l.contains("agent exited")).count();
+        let last = of_r
+            .iter()
+            .rev()
+            .find(|l| l.contains("agent exited") || l.contains("agent rejoined"));
+        exits == robots.iter().filter(|&&k| k == r).count()
+            && (exits == 0 || last.is_some_and(|l| l.contains("agent rejoined")))
+    })
 }

@@ -87,6 +87,7 @@ fn forged_frames_and_control_are_refused_and_counted() {
         .unwrap();
     let (bells, agents) = Doorbells::open(&dom).unwrap();
     assert_eq!(agents, 4, "the doorbells say whose system they are");
+    let mut progress = Progress::new(&svc);
     // The injection ends after 1.5 s or at a quarter of the run, whichever is first: the
     // forged frame of the last sample must stay beyond the reach of the agents' frame gate
     // (8 samples past the last frame taken), and a lockstep run of these 18,000 samples can
@@ -149,9 +150,12 @@ fn forged_frames_and_control_are_refused_and_counted() {
         bells.ring_all_agents(n);
         bells.ring(Who::Plant);
         bells.ring(Who::Supervisor);
-        std::thread::sleep(Duration::from_millis(3));
+        // the next round once the camera is two samples on: every agent has served a sample
+        // since and read this round's messages, so none is lost to a full buffer
+        let k = progress.latest();
+        progress.wait_past(k + 1);
     }
-    drop((pose, control, record, plans, bells));
+    drop((pose, control, record, plans, bells, progress));
     assert!(
         sent > 0,
         "the run was a quarter done before the injection began"
@@ -196,22 +200,14 @@ fn forged_scenes_are_refused_and_counted() {
     let plant = process_of(&d, "plant-sim");
     let svc = Services::new(&node, 4);
     let scene = svc.scene().unwrap().publisher_builder().create().unwrap();
-    let real = svc.scene().unwrap().subscriber_builder().create().unwrap();
-    let latest = |k: &mut u64| {
-        while let Some(s) = real.receive().unwrap() {
-            *k = (*k).max(s.seq);
-        }
-    };
-    let (rounds, mut k) = (5u64, 0u64);
-    // a scene seen first: before it, k says nothing of the sample under way
-    assert!(eventually(Duration::from_secs(30), || {
-        latest(&mut k);
-        k > 0
-    }));
+    let mut progress = Progress::new(&svc);
+    let rounds = 5u64;
+    // a scene seen first: before it, nothing is known of the sample under way
+    progress.wait_past(0);
     for _ in 0..rounds {
         signal(plant, libc::SIGSTOP);
         assert!(eventually(Duration::from_secs(10), || stopped(plant)));
-        latest(&mut k);
+        let k = progress.latest();
         let mut p = vec![zero_pose(); 4];
         for (i, q) in p.iter_mut().enumerate() {
             q.seen = 1;
@@ -221,13 +217,10 @@ fn forged_scenes_are_refused_and_counted() {
             .send_copy(SceneV1::of_frames(plan.run, k + 1, &p))
             .unwrap();
         signal(plant, libc::SIGCONT);
-        let offered = k + 1;
-        assert!(eventually(Duration::from_secs(30), || {
-            latest(&mut k);
-            k > offered // the camera is two samples on: the forged one was served
-        }));
+        // the camera two samples on: every agent has served the forged scene's sample
+        progress.wait_past(k + 1);
     }
-    drop((scene, real));
+    drop((scene, progress));
     let o = run.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
     let s = summary(&dir.path().join("m"));
@@ -254,6 +247,36 @@ fn forged_scenes_are_refused_and_counted() {
     same_as_simulate(dir.path(), "m", &["--safety", "on", "--duration", "300"]);
     drop(node);
     assert!(cleanup(&d));
+}
+
+/// The sample under way, as the camera's scenes say.
+struct Progress {
+    scenes: iceoryx2::port::subscriber::Subscriber<Ipc, SceneV1, ()>,
+    k: u64,
+}
+
+impl Progress {
+    fn new(svc: &Services) -> Progress {
+        let scenes = svc.scene().unwrap().subscriber_builder().create().unwrap();
+        Progress { scenes, k: 0 }
+    }
+
+    /// The latest sample the camera published a scene of (0: none seen yet).
+    fn latest(&mut self) -> u64 {
+        while let Some(s) = self.scenes.receive().unwrap() {
+            self.k = self.k.max(s.seq);
+        }
+        self.k
+    }
+
+    /// Waits (up to 30 s) until the camera published a scene of a sample after `k`.
+    fn wait_past(&mut self, k: u64) {
+        assert!(
+            eventually(Duration::from_secs(30), || self.latest() > k),
+            "the camera stayed at {} (waited for a sample after {k})",
+            self.k
+        );
+    }
 }
 
 /// The pid of domain `d`'s process whose command line starts with `binary` (one of them).
@@ -284,54 +307,94 @@ fn stopped(pid: u32) -> bool {
 }
 
 /// Truth: admission is atomic. Of two runs started at the same moment in one domain,
-/// exactly one runs (and equals `simulate`), the other exits 2 naming the domain, having
-/// written nothing.
+/// exactly one runs, the other exits 2 naming the domain, having written nothing. The two
+/// overlap by a handshake, not by hoping the loser decides before a short run is over: the
+/// runs are long (3,000 s of samples, some 13 s of a lockstep run here), the first to exit
+/// must be the loser, the winner is then stopped (`ctl stop`): it ends before its plan's end
+/// (before, the stop could vanish with `ctl` while the plant waited out the agents that had
+/// stopped, and the run went on to its end), and every sample it recorded equals
+/// `simulate`'s.
 #[test]
 fn two_runs_racing_for_a_domain_admit_one() {
     let _serial = serial();
+    let sim = tempfile::tempdir().unwrap();
+    let o = supervisor(
+        &[
+            "simulate",
+            "-e",
+            "set1",
+            "--duration",
+            "3000",
+            "--out",
+            "sim",
+        ],
+        sim.path(),
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    let simulated = std::fs::read_to_string(sim.path().join("sim/samples.csv")).unwrap();
     for round in 0..3 {
         let dir = tempfile::tempdir().unwrap();
         let d = domain(&format!("race{round}"));
-        let args = |out: &'static str| {
-            vec![
-                "run".to_string(),
-                "-e".into(),
-                "set1".into(),
-                "--duration".into(),
-                "3".into(),
-                "--domain".into(),
-                d.clone(),
-                "--out".into(),
-                out.into(),
-            ]
-        };
-        let (a, b) = (args("a"), args("b"));
-        let a: Vec<&str> = a.iter().map(String::as_str).collect();
-        let b: Vec<&str> = b.iter().map(String::as_str).collect();
-        let pa = spawn_supervisor(&a, dir.path());
-        let pb = spawn_supervisor(&b, dir.path());
-        let (oa, ob) = (
-            pa.wait_with_output().unwrap(),
-            pb.wait_with_output().unwrap(),
-        );
-        let codes = [oa.status.code(), ob.status.code()];
+        let args = |out| run_args("set1", &d, out, &["--duration", "3000"]);
+        let mut runs = [
+            spawn_supervisor(&args("a"), dir.path()),
+            spawn_supervisor(&args("b"), dir.path()),
+        ];
+        let mut first = None;
+        assert!(eventually(Duration::from_secs(120), || {
+            first = (0..2).find(|&i| runs[i].try_wait().unwrap().is_some());
+            first.is_some()
+        }));
+        let lost = first.unwrap();
+        let won = 1 - lost;
         assert!(
-            codes == [Some(0), Some(2)] || codes == [Some(2), Some(0)],
-            "round {round}: {codes:?}\n{}\n{}",
-            text(&oa),
-            text(&ob)
+            runs[won].try_wait().unwrap().is_none(),
+            "round {round}: the winner runs on"
         );
-        let (won, lost, lost_out) = if codes[0] == Some(0) {
-            ("a", &ob, "b")
-        } else {
-            ("b", &oa, "a")
-        };
-        assert!(text(lost).contains(&d), "{}", text(lost));
+        let outs = ["a", "b"];
+        let csv = dir.path().join(outs[won]).join("samples.csv");
         assert!(
-            !dir.path().join(lost_out).exists(),
+            wait_recorded(&csv, 1.0),
+            "round {round}: the winner records"
+        );
+        let o = supervisor(&["ctl", "--domain", &d, "stop"], dir.path());
+        assert!(o.status.success(), "{}", text(&o));
+        let [a, b] = runs.map(|r| r.wait_with_output().unwrap());
+        let (won_o, lost_o) = if won == 0 { (&a, &b) } else { (&b, &a) };
+        assert_eq!(
+            lost_o.status.code(),
+            Some(2),
+            "round {round}: {}",
+            text(lost_o)
+        );
+        assert_eq!(
+            won_o.status.code(),
+            Some(0),
+            "round {round}: {}",
+            text(won_o)
+        );
+        assert!(text(lost_o).contains(&d), "{}", text(lost_o));
+        assert!(
+            !dir.path().join(outs[lost]).exists(),
             "the loser wrote nothing"
         );
-        same_as_simulate(dir.path(), won, &["--duration", "3"]);
+        let recorded = std::fs::read_to_string(&csv).unwrap();
+        let rows = recorded.lines().count();
+        assert!(rows > 1, "round {round}: nothing recorded");
+        assert!(
+            rows < simulated.lines().count(),
+            "round {round}: the stop did not stop the run"
+        );
+        let differ = recorded
+            .lines()
+            .zip(simulated.lines())
+            .position(|(x, y)| x != y);
+        assert!(
+            differ.is_none(),
+            "round {round}: the stopped run's {rows} lines differ from simulate's at {differ:?}:\n{}\n{}",
+            recorded.lines().nth(differ.unwrap_or(0)).unwrap_or(""),
+            simulated.lines().nth(differ.unwrap_or(0)).unwrap_or("")
+        );
         assert!(cleanup(&d));
     }
 }
@@ -416,19 +479,20 @@ fn planted_doorbell_files_are_never_adopted() {
 /// comes back before its robot is stopped (here at once: lockstep, restarted on failure, the
 /// plant waits for it, so it misses no sample at all), when kills fall due at one sample
 /// (each later one hits the restarted agent once it has answered, not before), and when they
-/// fall due 3 samples before the end (none is left for after the last sample).
+/// fall due 6 samples before the end (the later one is not left for after the last sample).
 #[test]
 fn an_agent_back_within_the_stop_threshold_rejoins() {
     let _serial = serial();
     // two kills 0.5 s apart; two at one sample (a kill, a restart, a kill of the new agent
-    // once it has answered); three at one sample 0.1 s before the end: each later kill is
-    // held for at the sample after the new agent's first answer, so none falls after the
+    // once it has answered); two at one sample 6 samples before the end: the later kill is
+    // held for at the sample after the new agent's first answer (a kill at k, its rejoin at
+    // k + 1, the next kill at k + 2, its rejoin at k + 3), so it does not fall after the
     // last sample (before, the plant ran the last samples while the supervisor had yet to
     // kill, and the run ended with fewer losses than kills)
     for (out, kills) in [
         ("m", &["1@0.5", "1@1"][..]),
         ("same", &["1@1", "1@1"][..]),
-        ("end", &["1@2.9", "1@2.9", "1@2.9"][..]),
+        ("end", &["1@2.8", "1@2.8"][..]),
     ] {
         killed_and_rejoined(out, kills);
     }

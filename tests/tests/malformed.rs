@@ -116,12 +116,21 @@ fn malformed_messages_are_dropped_and_counted() {
         bells.ring_all_agents(n);
         bells.ring(Who::Plant);
         sent += 1;
-        std::thread::sleep(Duration::from_millis(2));
+        // The next round once robot 2's frames are two samples on: every process has served
+        // a sample since, and read this round's messages, so none is lost to a full buffer
+        // (the counts below are of what was offered, not of what a busy machine let in).
+        let k = k_now;
+        assert!(eventually(Duration::from_secs(30), || {
+            while let Some(p) = now.receive().unwrap() {
+                k_now = k_now.max(p.seq);
+            }
+            k_now >= k + 2
+        }));
     }
     drop((pose, state, cmds, control, status, bells, now));
     let o = run.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
-    assert!(sent > 100);
+    assert!(sent > 20, "{sent} rounds");
 
     let s = summary(&dir.path().join("m"));
     assert!(k_now > 0, "the run was under way during the injection");

@@ -325,34 +325,35 @@ fn reports(c: Child) -> Vec<serde_json::Value> {
     lines
 }
 
-/// An emulator's report lines read as they come, each with when it was read (s since `t0`).
-struct LiveReports(std::thread::JoinHandle<Vec<(f64, serde_json::Value)>>);
+/// An emulator's report lines read as they come, each with when it was read.
+struct LiveReports(LiveLines, std::time::Instant);
 
 impl LiveReports {
     fn read(c: &mut Child, t0: std::time::Instant) -> LiveReports {
-        let out = c.stdout.take().unwrap();
-        LiveReports(std::thread::spawn(move || {
-            BufReader::new(out)
-                .lines()
-                .map_while(Result::ok)
-                .filter_map(|l| serde_json::from_str(&l).ok())
-                .map(|v| (t0.elapsed().as_secs_f64(), v))
-                .collect()
-        }))
+        LiveReports(LiveLines::read(c.stdout.take().unwrap()), t0)
     }
 
-    /// The reports (the emulator stopped), and the emulator's clock's offset from `t0`'s:
-    /// the least of (read - t).
+    /// The reports (the emulator stopped), and the emulator's clock's offset from `t0`'s
+    /// (s): the least of (read - t).
     fn finish(self, mut c: Child) -> (Vec<serde_json::Value>, f64) {
         // SAFETY: kill(2) on our child.
         unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
-        let lines = self.0.join().unwrap();
+        let lines = self.0.finish();
         let _ = c.wait();
-        let offset = lines
+        let reports: Vec<(f64, serde_json::Value)> = lines
+            .into_iter()
+            .filter_map(|(at, l)| {
+                Some((
+                    at.duration_since(self.1).as_secs_f64(),
+                    serde_json::from_str(&l).ok()?,
+                ))
+            })
+            .collect();
+        let offset = reports
             .iter()
             .map(|(read, v)| read - v["t"].as_f64().unwrap())
             .fold(f64::INFINITY, f64::min);
-        (lines.into_iter().map(|(_, v)| v).collect(), offset)
+        (reports.into_iter().map(|(_, v)| v).collect(), offset)
     }
 }
 

@@ -103,7 +103,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     cli.log.init();
     match cli.command {
-        Cmd::Run(a) => wire::run_member("vision", "vision", &a.member, |domain| {
+        Cmd::Run(a) => wire::run_member("vision", None, &a.member, |domain| {
             // The source is opened before anything else: a missing camera or file is refused
             // at once, and the running system never hears of this process.
             let source = open_source(&a).map_err(|e| wire::Refused(e.to_string()))?;

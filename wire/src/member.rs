@@ -72,24 +72,29 @@ pub fn exit_status(process: &str, result: Result<(), Error>) -> ExitCode {
 /// Runs a member process: arms `--die-with-parent`, parses the domain (a bad one is refused),
 /// runs `body` in it, then removes the domain's files if this was the last process there
 /// (the body has dropped its claims and ports by then), and returns the exit status. `name`
-/// is the binary's (the log's `<name> exiting` line); `who` prefixes an error (`agent 3`).
+/// is the binary's and `robot` the one robot the process serves, if one: the log's last line
+/// (`agent exiting robot=3 ok=true`) and an error's prefix (`agent 3: ...`) say both.
 pub fn run_member(
     name: &str,
-    who: &str,
+    robot: Option<usize>,
     args: &MemberArgs,
     body: impl FnOnce(&Domain) -> Result<(), Error>,
 ) -> ExitCode {
+    let who = robot.map_or(name.to_string(), |r| format!("{name} {r}"));
     if args.die_with_parent {
         die_with_parent();
     }
     let domain = match Domain::parse(&args.domain) {
         Ok(d) => d,
-        Err(e) => return exit_status(who, Err(Refused(format!("--domain: {e}")).into())),
+        Err(e) => return exit_status(&who, Err(Refused(format!("--domain: {e}")).into())),
     };
     let result = body(&domain);
-    tracing::info!(ok = result.is_ok(), "{name} exiting");
+    match robot {
+        Some(r) => tracing::info!(robot = r, ok = result.is_ok(), "{name} exiting"),
+        None => tracing::info!(ok = result.is_ok(), "{name} exiting"),
+    }
     remove_domain_leftovers(&domain);
-    exit_status(who, result)
+    exit_status(&who, result)
 }
 
 #[cfg(test)]
@@ -138,7 +143,7 @@ mod tests {
             plan_timeout: None,
         };
         let mut ran = false;
-        let code = run_member("t", "t", &a, |_| {
+        let code = run_member("t", None, &a, |_| {
             ran = true;
             Ok(())
         });

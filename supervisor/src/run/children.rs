@@ -234,6 +234,20 @@ impl Children {
         Ok(())
     }
 
+    /// Says in the log each scripted kill the run ended before: a later kill of one agent
+    /// waits for its restarted agent's rejoin, and the run may have no sample left for it.
+    pub fn say_undone_kills(&self) {
+        for &(robot, sample, done) in &self.kills {
+            if !done {
+                tracing::warn!(
+                    robot,
+                    sample,
+                    "kill not done: the run ended before its agent rejoined"
+                );
+            }
+        }
+    }
+
     /// Whether an agent this run killed has not yet been seen to exit.
     pub fn kill_unreaped(&self) -> bool {
         !self.killed.is_empty()

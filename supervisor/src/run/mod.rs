@@ -100,13 +100,10 @@ pub fn run(args: &RunArgs) -> Result<RunReport, Error> {
     let t_wall = Instant::now();
     let watched = watch(&mut p, &mut ports, &mut children, &mut rec, &bells);
     let wall_s = t_wall.elapsed().as_secs_f64();
+    children.say_undone_kills();
 
     // Stop every process of the run, politely first.
-    let mut stop = zero_control();
-    stop.op = control_op::STOP;
-    stop.run = p.run_id();
-    let _ = ports.control_pub.send_copy(stop);
-    bells.ring_everyone(p.n);
+    send_stop(&p, &ports, &bells);
     children.stop(|| while let Ok(Some(_)) = ports.record.receive() {});
     drain_goodbyes(&ports, &mut rec, p.run_id());
     drain_link(&mut ports, &mut rec)?;
@@ -274,6 +271,15 @@ struct Watched {
     switches: Vec<(u64, Topology)>,
 }
 
+/// Tells every process of the run to stop (the control service's STOP), and wakes them.
+fn send_stop(p: &Prepared, ports: &Ports, bells: &Doorbells) {
+    let mut stop = zero_control();
+    stop.op = control_op::STOP;
+    stop.run = p.run_id();
+    let _ = ports.control_pub.send_copy(stop);
+    bells.ring_everyone(p.n);
+}
+
 /// Watches the run until it ends (every sample recorded, the plant done, the camera gone,
 /// or SIGINT/SIGTERM): records, statuses, control, the children.
 fn watch(
@@ -299,7 +305,14 @@ fn watch(
         ports.wake.wait(Duration::from_millis(20));
         take_messages(p, ports, rec)?;
         tend_link_and_gateway(children, rec)?;
-        stopping |= take_control(p, ports, rec, &mut w.switches)?;
+        let asked = take_control(p, ports, rec, &mut w.switches)?;
+        if asked && !stopping {
+            // `ctl`'s message goes with its publisher when it exits, perhaps before a
+            // process busy elsewhere (a lockstep plant waiting out the agents that stopped
+            // at once) took it: said again on the run's own publisher, which stays
+            send_stop(p, ports, bells);
+        }
+        stopping |= asked;
         let t = rec.now_t();
         let recorded = (rec.done() as u64, t);
         children.tend_agents(

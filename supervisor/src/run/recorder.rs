@@ -122,8 +122,7 @@ impl Events {
         let dead_agents_own = self.lost_pending[i].is_some() && flags & record_flag::NEW_AGENT == 0;
         if rejoined && dead_agents_own {
             if std::mem::take(&mut self.stopped[i]) {
-                self.list
-                    .push(json!({"t": t, "kind": "agent-rejoined", "robot": i + 1}));
+                self.rejoined(t, i);
             }
         } else if rejoined && (self.stopped[i] || self.awaiting_rejoin[i]) {
             self.stopped[i] = false;
@@ -133,9 +132,16 @@ impl Events {
                 let lost_t = self.list[e]["t"].as_f64().unwrap_or(t);
                 self.list[e]["t"] = json!(lost_t.min(t));
             }
-            self.list
-                .push(json!({"t": t, "kind": "agent-rejoined", "robot": i + 1}));
+            self.rejoined(t, i);
         }
+    }
+
+    /// Robot i's agent rejoined at sample time t: the event, and the log's line beside the
+    /// loss's ("agent exited").
+    fn rejoined(&mut self, t: f64, i: usize) {
+        tracing::info!(robot = i + 1, t, "agent rejoined");
+        self.list
+            .push(json!({"t": t, "kind": "agent-rejoined", "robot": i + 1}));
     }
 
     /// A topology switch in force from sample time t on (`scheduled`: its segment's index).
