@@ -86,6 +86,8 @@ impl NaturalSpline {
         let (t, y, m) = (&self.t, &self.y, &self.m);
         if x <= t[0] || x >= t[n - 1] {
             // Linear continuation: value and slope of the end point, curvature 0 (natural end).
+            // Equivalent mutant: the end's own moment's `+ 2.0 * m[..]` made `- 2.0 * m[..]`
+            // cannot be killed: a natural spline's end moment is 0 (tests/by_hand.rs).
             let (i, j) = if x <= t[0] { (0, 1) } else { (n - 2, n - 1) };
             let h = t[j] - t[i];
             let end = if x <= t[0] { i } else { j };

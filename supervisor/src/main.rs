@@ -37,9 +37,9 @@ use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// The supervisor's one error type: any error, printed as `error: ...`; one that is (or
-/// wraps) an [`InputError`], the user's input refused before anything was written or
-/// started, exits 2, any other 1.
+/// The supervisor's one error type: any error, printed as `error: ...`; one that is an
+/// [`InputError`] (the user's input refused before anything was written or started) exits
+/// 2, any other 1.
 pub type Error = Box<dyn std::error::Error>;
 
 #[derive(Parser)]

@@ -181,8 +181,9 @@ fn forged_frames_and_control_are_refused_and_counted() {
 /// make a fooled filter brake) disagrees with the agents' own frames: none is taken, so the
 /// lockstep run with the safety filter on still equals `simulate` byte for byte (set1's
 /// formation never needs the filter), and each of the 4 agents counts every one it was
-/// offered. The offer is made certain by a handshake, not by racing the camera: the plant is
-/// stopped (SIGSTOP), the scene it published last names the sample under way, the forged
+/// offered for a sample in whose frame the camera saw its robot (samples.csv's `seen`; of
+/// a frame without its robot an agent uses no scene). The offer is made certain by a
+/// handshake, not by racing the camera: the plant is stopped (SIGSTOP), the scene it published last names the sample under way, the forged
 /// scene is sent for the sample after it, and the plant goes on (SIGCONT); once the camera
 /// publishes two samples later, every agent has served the forged scene's sample.
 #[test]
@@ -204,6 +205,7 @@ fn forged_scenes_are_refused_and_counted() {
     let rounds = 5u64;
     // a scene seen first: before it, nothing is known of the sample under way
     progress.wait_past(0);
+    let mut offered = Vec::new();
     for _ in 0..rounds {
         signal(plant, libc::SIGSTOP);
         assert!(eventually(Duration::from_secs(10), || stopped(plant)));
@@ -217,6 +219,7 @@ fn forged_scenes_are_refused_and_counted() {
             .send_copy(SceneV1::of_frames(plan.run, k + 1, &p))
             .unwrap();
         signal(plant, libc::SIGCONT);
+        offered.push(k + 1);
         // the camera two samples on: every agent has served the forged scene's sample
         progress.wait_past(k + 1);
     }
@@ -227,9 +230,13 @@ fn forged_scenes_are_refused_and_counted() {
     let refused: Vec<u64> = (0..4)
         .map(|i| s["messages"][i]["malformed_dropped"].as_u64().unwrap())
         .collect();
+    // An agent judges the scene of a frame in which the camera saw its robot (of one it did
+    // not see, it holds its command and uses no scene): those are the offers it refuses.
+    let seen = seen_at(&csv, &offered);
+    assert!(seen.iter().sum::<u64>() >= 2 * rounds, "{seen:?}");
     assert_eq!(
-        refused, [rounds; 4],
-        "each agent refuses each forged scene once"
+        refused, seen,
+        "each agent refuses each forged scene of a sample it saw itself in, once"
     );
     let zeros = |key: &str| {
         s[key]
@@ -247,6 +254,24 @@ fn forged_scenes_are_refused_and_counted() {
     same_as_simulate(dir.path(), "m", &["--safety", "on", "--duration", "300"]);
     drop(node);
     assert!(cleanup(&d));
+}
+
+/// For each robot, in how many of `samples` the camera saw it (samples.csv's `seen`).
+fn seen_at(csv: &Path, samples: &[u64]) -> Vec<u64> {
+    let text = std::fs::read_to_string(csv).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (t, robot, seen) = (col("t"), col("robot"), col("seen"));
+    let mut n = vec![0u64; 4];
+    for l in lines {
+        let c: Vec<&str> = l.split(',').collect();
+        let k = (c[t].parse::<f64>().unwrap() * 30.0).round() as u64;
+        if samples.contains(&k) && c[seen] == "1" {
+            n[c[robot].parse::<usize>().unwrap() - 1] += 1;
+        }
+    }
+    n
 }
 
 /// The sample under way, as the camera's scenes say.

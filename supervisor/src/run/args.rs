@@ -62,7 +62,8 @@ pub struct RunArgs {
     #[arg(long)]
     pub deadline_ms: Option<u64>,
     /// Real time: each agent wakes this long before its next frame is due to touch what the
-    /// frame will need, microseconds; 0: never (default: 1000 up to 16 agents, else 0)
+    /// frame will need, microseconds; 0: never (default: 300 up to 4 agents, 1000 up to 16,
+    /// else 0)
     #[arg(long)]
     pub warm_up_us: Option<u64>,
     /// Pin robot i's agent to one processor, the (i - 1)th of those allowed modulo their
