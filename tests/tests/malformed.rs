@@ -57,7 +57,9 @@ fn malformed_messages_are_dropped_and_counted() {
     let mut k_now = 0u64;
     let t0 = Instant::now();
     let mut sent = 0;
-    while t0.elapsed() < Duration::from_millis(1500) {
+    // (until 1.5 s or a quarter of the run's 18,000 samples: the run goes on at its own pace,
+    // and each round waits for two more of its samples, so it must not end meanwhile)
+    while t0.elapsed() < Duration::from_millis(1500) && k_now < 600 * 30 / 4 {
         while let Some(p) = now.receive().unwrap() {
             k_now = k_now.max(p.seq);
         }
@@ -119,18 +121,22 @@ fn malformed_messages_are_dropped_and_counted() {
         // The next round once robot 2's frames are two samples on: every process has served
         // a sample since, and read this round's messages, so none is lost to a full buffer
         // (the counts below are of what was offered, not of what a busy machine let in).
-        let k = k_now;
-        assert!(eventually(Duration::from_secs(30), || {
+        let (k, waiting) = (k_now, Instant::now());
+        while k_now < k + 2 {
+            assert!(
+                waiting.elapsed() < Duration::from_secs(30),
+                "the run stayed at {k_now}"
+            );
+            std::thread::sleep(Duration::from_micros(200));
             while let Some(p) = now.receive().unwrap() {
                 k_now = k_now.max(p.seq);
             }
-            k_now >= k + 2
-        }));
+        }
     }
     drop((pose, state, cmds, control, status, bells, now));
     let o = run.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
-    assert!(sent > 20, "{sent} rounds");
+    assert!(sent > 10, "{sent} rounds");
 
     let s = summary(&dir.path().join("m"));
     assert!(k_now > 0, "the run was under way during the injection");
