@@ -274,12 +274,34 @@ fn run_loop(
         run,
         samples: exp.samples as u64,
     };
-    let mut measurer = match &source {
+    let mut measurer = measurer_for(&source, n, &exp)?;
+    match source {
+        Source::Live(cap, _) => {
+            if !robots_side_up(&svc, &ports, run)? {
+                return Ok(());
+            }
+            free_run(&ports, cap, &mut measurer, exp.rate_hz, errors)
+        }
+        source => {
+            errors.against_truth = true;
+            in_step_with_plant(&svc, &ports, source, &mut measurer, errors, n)
+        }
+    }
+}
+
+/// The measurer of the source's frames: its dictionary, floor map and markers' mounts (the
+/// synthetic camera's own; a calibration's for replay and live, for robots 1 to n).
+fn measurer_for(
+    source: &Source,
+    n: usize,
+    exp: &formation::experiment::Experiment,
+) -> Result<Measurer, Error> {
+    Ok(match source {
         Source::Synthetic { camera, .. } => Measurer::new(
             "DICT_4X4_50",
             camera.floor_map(),
             (0..n).map(|i| (i, mount(i + 1))).collect(),
-            &exp,
+            exp,
         )?,
         Source::Replay(_, cal) | Source::Live(_, cal) => Measurer::new(
             &cal.dictionary,
@@ -289,39 +311,34 @@ fn run_loop(
                 .filter(|(r, _)| (1..=n).contains(r))
                 .map(|(r, m)| (r - 1, m))
                 .collect(),
-            &exp,
+            exp,
         )?,
-    };
-    match source {
-        Source::Live(cap, _) => {
-            // Start when the robots' side is up (agents subscribed): a file's first frames
-            // would go to nobody otherwise. A camera would lose them as well.
-            let status = svc
-                .status()?
-                .subscriber_builder()
-                .create()
-                .or_wire("status")?;
-            let t0 = Instant::now();
-            'ready: loop {
-                if ports.stopped()? {
-                    return Ok(());
-                }
-                while let Some(s) = status.receive().or_wire("status")? {
-                    if s.validate(run).is_ok() && s.kind == status_kind::PLANT {
-                        break 'ready;
-                    }
-                }
-                if t0.elapsed() > Duration::from_secs(30) {
-                    return Err("the robots' side (plant-sim) did not come up in 30 s".into());
-                }
-                std::thread::sleep(Duration::from_millis(10));
+    })
+}
+
+/// Waits (up to 30 s) until the robots' side is up; false if the system was stopped first.
+fn robots_side_up(svc: &Services, ports: &Ports, run: u64) -> Result<bool, Error> {
+    // Start when the robots' side is up (agents subscribed): a file's first frames
+    // would go to nobody otherwise. A camera would lose them as well.
+    let status = svc
+        .status()?
+        .subscriber_builder()
+        .create()
+        .or_wire("status")?;
+    let t0 = Instant::now();
+    loop {
+        if ports.stopped()? {
+            return Ok(false);
+        }
+        while let Some(s) = status.receive().or_wire("status")? {
+            if s.validate(run).is_ok() && s.kind == status_kind::PLANT {
+                return Ok(true);
             }
-            free_run(&ports, cap, &mut measurer, exp.rate_hz, errors)
         }
-        source => {
-            errors.against_truth = true;
-            in_step_with_plant(&svc, &ports, source, &mut measurer, errors, n)
+        if t0.elapsed() > Duration::from_secs(30) {
+            return Err("the robots' side (plant-sim) did not come up in 30 s".into());
         }
+        std::thread::sleep(Duration::from_millis(10));
     }
 }
 
