@@ -256,3 +256,26 @@ impl LiveLines {
         std::mem::take(&mut *self.lines.lock().unwrap())
     }
 }
+
+/// Asserts that run `run_out`'s samples.csv (under `dir`) is, byte for byte, what
+/// `simulate -e set1 EXTRA...` writes (into `dir/sim`); else names the first line that differs.
+pub fn same_as_simulate(dir: &Path, run_out: &str, extra: &[&str]) {
+    let mut args = vec!["simulate", "-e", "set1", "--out", "sim"];
+    args.extend_from_slice(extra);
+    let o = supervisor(&args, dir);
+    assert!(o.status.success(), "{}", text(&o));
+    let a = std::fs::read(dir.join(run_out).join("samples.csv")).unwrap();
+    let b = std::fs::read(dir.join("sim/samples.csv")).unwrap();
+    if a != b {
+        let (a, b) = (String::from_utf8_lossy(&a), String::from_utf8_lossy(&b));
+        let first = a.lines().zip(b.lines()).position(|(x, y)| x != y);
+        let at = first.unwrap_or(a.lines().count().min(b.lines().count()));
+        panic!(
+            "the run differs from the in-process simulation at line {at} ({} vs {} lines):\n{}\n{}",
+            a.lines().count(),
+            b.lines().count(),
+            a.lines().nth(at).unwrap_or(""),
+            b.lines().nth(at).unwrap_or("")
+        );
+    }
+}

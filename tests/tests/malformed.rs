@@ -166,22 +166,7 @@ fn malformed_messages_are_dropped_and_counted() {
     }
     assert!(s["plant_malformed_dropped"].as_u64().unwrap() > 0);
     // Never acted on: the recording is the simulation's.
-    let o = supervisor(
-        &[
-            "simulate",
-            "-e",
-            "set1",
-            "--duration",
-            "600",
-            "--out",
-            "sim",
-        ],
-        dir.path(),
-    );
-    assert!(o.status.success());
-    let a = std::fs::read(dir.path().join("m/samples.csv")).unwrap();
-    let b = std::fs::read(dir.path().join("sim/samples.csv")).unwrap();
-    assert!(a == b, "a malformed message changed the run");
+    same_as_simulate(dir.path(), "m", &["--duration", "600"]);
     drop(node);
     assert!(cleanup(&d), "left in /dev/shm: {:?}", shm_files(&d));
 }
